@@ -1,0 +1,29 @@
+# Two entry points: `make run` (set up, then run the built-in default scenario)
+# and `make test` (set up, then run every test).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup run test bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip
+	$(BIN)/pip install -e '.[dev,plot]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/reform run
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/reform bench scale
+	$(BIN)/reform bench table4 --quick
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,1 @@
+"""Robot agents: pure motion and right-of-way logic, and the robot process around them."""

@@ -1,0 +1,1 @@
+"""The coordinator: scenarios, the pure planning core, and the coordinator process."""

@@ -1,0 +1,1 @@
+"""PURE planning core: numpy/scipy (and optional numba) only; no I/O, no printing."""

@@ -1,0 +1,46 @@
+"""Enumerations shared by every process: robot modes, run phases, event kinds."""
+
+from enum import Enum, unique
+
+
+@unique
+class RobotMode(str, Enum):
+    """What a robot is doing, as published in its state."""
+
+    STARTING = "starting"    # announced, no plan yet
+    READY = "ready"          # plan received and acknowledged, waiting for start
+    MOVING = "moving"
+    YIELDING = "yielding"    # stepping back to give way
+    WAITING = "waiting"      # holding until the way is clear
+    ARRIVED = "arrived"
+    IDLE = "idle"            # redundant robot without a target
+    LOST = "lost"            # declared dead by the coordinator (never self-published)
+
+
+@unique
+class Phase(str, Enum):
+    """Coordinator phase of a run."""
+
+    DISCOVERING = "discovering"
+    PLANNING = "planning"
+    DISPATCHING = "dispatching"
+    EXECUTING = "executing"
+    COMPLETE = "complete"
+    FAILED = "failed"
+
+
+@unique
+class RightOfWayKind(str, Enum):
+    """A right-of-way event: a robot gives way to a lower-numbered (or moving) one, then resumes."""
+
+    YIELD = "yield"
+    RESUME = "resume"
+
+
+@unique
+class ResolutionKind(str, Enum):
+    """How the coordinator broke a wait that would not resolve by itself."""
+
+    SWAP_TARGETS = "swap_targets"
+    REPLAN = "replan"
+    REASSIGN = "reassign"

@@ -1,0 +1,187 @@
+"""One typed, versioned message class per kind of bus traffic.
+
+Every message is a msgspec Struct encoded as a JSON object carrying a ``kind``
+tag, the schema version ``v``, the ``run`` id, the sender's sequence number
+``seq`` (per sender and kind, from 0, for loss accounting) and ``stamp_ns``
+(sender wall clock, nanoseconds since the Unix epoch; the MCAP publish_time).
+Positions are metres in the map frame, times ``t`` are simulated seconds since
+the run's common start.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+from protocol.kinds import Phase, ResolutionKind, RightOfWayKind, RobotMode
+
+SCHEMA_VERSION = 1
+
+Point = tuple[float, float]
+
+
+class Message(msgspec.Struct, kw_only=True, tag_field="kind", forbid_unknown_fields=False):
+    v: int = SCHEMA_VERSION
+    run: str
+    seq: int = 0
+    stamp_ns: int = 0
+
+
+class RobotState(Message, tag="robot_state"):
+    """A robot's pose and intent, published at a fixed wall rate.
+
+    ``next`` holds the path points the robot will pass through next (its
+    committed motion), so states can be interpolated and conflicts predicted.
+    """
+
+    robot: int
+    t: float
+    x: float
+    y: float
+    mode: RobotMode
+    target: int | None = None
+    plan_id: int = -1
+    next: list[Point] = []
+    speed: float = 0.0                 # metres per simulated second, current
+    distance_done: float = 0.0         # metres travelled along the path
+    distance_left: float = 0.0         # metres left to the target
+    yields: int = 0                    # times this robot gave way
+
+
+class RobotPlan(Message, tag="robot_plan"):
+    """The coordinator's instruction to one robot: its target and path (None target = stay idle)."""
+
+    robot: int
+    plan_id: int
+    target: int | None
+    path: list[Point]
+    max_speed: float = 1.0             # metres per simulated second
+    robot_radius: float = 0.5          # metres
+
+
+class PlanAck(Message, tag="plan_ack"):
+    robot: int
+    plan_id: int
+
+
+class StartCommand(Message, tag="start"):
+    """Common start: simulated t = 0 happens at wall time ``start_wall_ns``; sim runs ``speed`` x real time."""
+
+    plan_id: int
+    start_wall_ns: int
+    speed: float
+
+
+class Arrival(Message, tag="arrival"):
+    robot: int
+    target: int
+    t: float
+    x: float
+    y: float
+    distance: float                    # metres actually travelled
+
+
+class RightOfWay(Message, tag="right_of_way"):
+    """``robot`` gave way to (or, for RESUME, goes on after) ``other``."""
+
+    event: RightOfWayKind
+    robot: int
+    other: int
+    t: float
+    x: float
+    y: float
+
+
+class PlannedPath(msgspec.Struct, kw_only=True):
+    robot: int
+    target: int
+    grid_length: float
+    length: float
+    path: list[Point]
+
+
+class RunSetup(Message, tag="run_setup"):
+    """Everything a late joiner needs: the scenario and the current plan."""
+
+    scenario_name: str
+    size: Point
+    resolution: float
+    robot_radius: float
+    obstacles: list[tuple[float, float, float, float]]
+    robots: list[Point]
+    targets: list[Point]
+    method: str
+    planning_seconds: float
+    plan_id: int
+    assignment: list[PlannedPath]
+    total_length: float
+    speed: float = 1.0
+    blocked_rle: list[int] = []        # optional run-length encoded blocked grid (row-major), for maps without rectangles
+
+
+class CoordinatorStatus(Message, tag="coordinator_status"):
+    phase: Phase
+    t: float
+    robots_known: int
+    robots_total: int
+    assigned: int
+    arrived: int
+    lost: list[int] = []
+    unfilled: list[int] = []
+    detail: str = ""
+
+
+class FleetEntry(msgspec.Struct, kw_only=True, array_like=True):
+    robot: int
+    x: float
+    y: float
+    mode: RobotMode
+    next: list[Point] = []
+
+
+class FleetState(Message, tag="fleet"):
+    """The coordinator's digest of every robot's state, so a robot listens to one key, not N."""
+
+    t: float
+    robots: list[FleetEntry]
+
+
+class Reassignment(Message, tag="reassignment"):
+    """A target changed hands: its robot was lost or a deadlock was broken."""
+
+    target: int
+    old_robot: int | None
+    new_robot: int | None
+    reason: str
+    t: float
+
+
+class DeadlockResolution(Message, tag="deadlock_resolution"):
+    resolution: ResolutionKind
+    robots: list[int]
+    t: float
+    detail: str = ""
+
+
+class Shutdown(Message, tag="shutdown"):
+    reason: str
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    RobotState,
+    RobotPlan,
+    PlanAck,
+    StartCommand,
+    Arrival,
+    RightOfWay,
+    RunSetup,
+    CoordinatorStatus,
+    FleetState,
+    Reassignment,
+    DeadlockResolution,
+    Shutdown,
+)
+
+AnyMessage = (
+    RobotState | RobotPlan | PlanAck | StartCommand | Arrival | RightOfWay | RunSetup
+    | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | Shutdown
+)

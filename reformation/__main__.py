@@ -1,0 +1,5 @@
+import sys
+
+from reformation.cli import main
+
+sys.exit(main())

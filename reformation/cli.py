@@ -1,0 +1,74 @@
+"""The ``reform`` command: a thin dispatcher over ``reformation.commands.*``.
+
+Each command module exposes ``configure(parser)`` and ``run(args) -> int`` and
+keeps heavy imports (zenoh, textual, numba, scipy) inside ``run`` so that
+``reform --help`` and a cold ``reform plan`` start fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from protocol.errors import ReformError, ScenarioError
+
+# command name -> (module under reformation.commands, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("plan", "plan a scenario and print the assignment and paths"),
+    "movingai": ("movingai", "check the grid planner against a MovingAI .map/.scen pair"),
+    "bench": ("bench", "benchmarks: table4 (the paper's Table 4) and scale"),
+    "run": ("run", "run a whole formation change: recorder, coordinator and one process per robot"),
+    "coordinator": ("coordinator", "the coordinator process alone"),
+    "agent": ("agent", "one robot process"),
+    "record": ("record", "the MCAP recorder process alone"),
+    "tui": ("tui", "the dashboard: a live run or an MCAP recording"),
+    "analyze": ("analyze", "report on one or more MCAP recordings"),
+    "replay": ("replay", "re-publish a recording onto the bus under a new run id"),
+    "export-foxglove": ("export_foxglove", "derive Foxglove channels from a recording"),
+}
+
+
+def _load(name: str):
+    module, _ = COMMANDS[name]
+    return importlib.import_module(f"reformation.commands.{module}")
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="reform", description="Re-form a group of robots.")
+    parser.add_argument("--version", action="version", version="reformation 0.1.0")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    # Only import the module of the command being run (plus all for --help).
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, (_, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if wanted is None or wanted == name:
+            try:
+                _load(name).configure(p)
+            except ModuleNotFoundError as exc:  # command not built yet in this checkout
+                if exc.name != f"reformation.commands.{COMMANDS[name][0]}":
+                    raise
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 2
+    try:
+        return int(_load(args.command).run(args) or 0)
+    except ScenarioError as exc:
+        print(f"reform: error: {exc}", file=sys.stderr)
+        return 2
+    except ReformError as exc:
+        print(f"reform: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

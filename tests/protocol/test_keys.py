@@ -1,0 +1,27 @@
+import pytest
+
+from protocol import keys
+from protocol.errors import ProtocolError
+
+
+def test_robot_key_round_trip():
+    key = keys.robot_key("run-1", 7, keys.ROBOT_STATE)
+    assert key == "reform/run-1/robot/7/state"
+    parsed = keys.parse_key(key)
+    assert (parsed.run, parsed.role, parsed.robot, parsed.leaf) == ("run-1", "robot", 7, "state")
+
+
+def test_coordinator_key_round_trip():
+    parsed = keys.parse_key(keys.coordinator_key("abc", keys.COORD_STATUS))
+    assert (parsed.role, parsed.robot, parsed.leaf) == ("coordinator", None, "status")
+
+
+@pytest.mark.parametrize("bad", ["other/x/robot/1/state", "reform/x/robot/one/state", "reform/x/y"])
+def test_parse_rejects_foreign_keys(bad):
+    with pytest.raises(ProtocolError):
+        keys.parse_key(bad)
+
+
+def test_run_id_is_checked():
+    with pytest.raises(ProtocolError):
+        keys.run_prefix("bad/run")

@@ -1,0 +1,1 @@
+"""The Textual dashboard: one data model fed by a live bus source or an MCAP replay source."""
