@@ -45,6 +45,7 @@ class RobotState(Message, tag="robot_state"):
     distance_done: float = 0.0         # metres travelled along the path
     distance_left: float = 0.0         # metres left to the target
     yields: int = 0                    # times this robot gave way
+    waiting_for: int | None = None     # the robot it is yielding to or waiting on, for wait-for cycles
 
 
 class RobotPlan(Message, tag="robot_plan"):

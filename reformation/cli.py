@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "coordinator": ("coordinator", "the coordinator process alone"),
     "agent": ("agent", "one robot process"),
     "record": ("record", "the MCAP recorder process alone"),
+    "router": ("router", "a Zenoh router on this machine for robots on other machines"),
     "tui": ("tui", "the dashboard: a live run or an MCAP recording"),
     "analyze": ("analyze", "report on one or more MCAP recordings"),
     "replay": ("replay", "re-publish a recording onto the bus under a new run id"),

@@ -1,0 +1,19 @@
+"""``reform bench table4|scale``: benchmarks that print figures (never timed assertions)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    from reformation.bench import scale, table4
+
+    table4.configure(sub.add_parser("table4", help="the paper's Table 4, reproduced in one run"))
+    scale.configure(sub.add_parser("scale", help="planning speed and memory at scale"))
+
+
+def run(args: argparse.Namespace) -> int:
+    from reformation.bench import scale, table4
+
+    return {"table4": table4.run, "scale": scale.run}[args.bench](args)
