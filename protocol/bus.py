@@ -1,0 +1,338 @@
+"""The only module that opens Zenoh sessions: config, endpoints, run namespace.
+
+Everything else talks to the bus through :class:`Bus`, which publishes and
+decodes :mod:`protocol.messages` and never lets a bad payload or a failing
+callback escape into Zenoh's threads.
+
+Defaults are safe for one machine: loopback endpoints only, multicast
+scouting and gossip off, a 1 s lease so a dead process is noticed within 2 s.
+Prefer a star: one router (``reform router``) or one listening peer, with
+every other process a client connected to it (a peer mesh costs O(N^2) links).
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import logging
+import threading
+import time
+import weakref
+from collections import Counter
+from dataclasses import dataclass
+from typing import Callable
+
+import msgspec
+import zenoh
+
+from protocol import codec
+from protocol.errors import BusError, ProtocolError
+from protocol.messages import Message
+
+log = logging.getLogger(__name__)
+
+MODES = ("peer", "client", "router")
+DEFAULT_PORT = 7447
+# After a put, Zenoh may still hold the sample in its tx queue; close() waits this long at most.
+_FLUSH_S = 0.15
+
+
+def default_endpoint(port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> str:
+    """A loopback TCP endpoint, e.g. ``tcp/127.0.0.1:7447``."""
+    return f"tcp/{host}:{int(port)}"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How to join the bus. Empty ``listen`` means loopback only (random port for peers)."""
+
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    mode: str = "peer"
+    config_file: str | None = None
+    lease_ms: int = 1000
+    gossip: bool = False
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise BusError(f"zenoh mode {self.mode!r}: must be one of {', '.join(MODES)}")
+        if self.mode == "client" and not self.connect and self.config_file is None:
+            raise BusError("zenoh client mode needs at least one --connect endpoint (multicast scouting is off)")
+        object.__setattr__(self, "connect", tuple(self.connect))
+        object.__setattr__(self, "listen", tuple(self.listen))
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """The bus options every process shares."""
+    g = parser.add_argument_group("bus (Zenoh)")
+    g.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
+                   help="endpoint to listen on (repeatable; default loopback only)")
+    g.add_argument("--mode", choices=MODES, default=None,
+                   help="zenoh mode (default: peer, or the config file's mode)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="a Zenoh JSON5 config file; --connect/--listen/--mode given here override it")
+
+
+def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
+    mode = args.mode
+    if mode is None and args.zenoh_config:
+        mode = _load_file(args.zenoh_config).get_json("mode") or "peer"
+    return BusConfig(connect=tuple(args.connect or ()), listen=tuple(args.listen or ()),
+                     mode=mode or "peer", config_file=args.zenoh_config)
+
+
+def _load_file(path: str) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(path)
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        raise BusError(f"{path}: not a usable Zenoh config: {exc}") from None
+
+
+def _json(value) -> str:
+    return msgspec.json.encode(value).decode()
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """Build the Zenoh config: file (if any), then our safe defaults, then explicit endpoints."""
+    if cfg.config_file:
+        conf = _load_file(cfg.config_file)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", _json(cfg.gossip))
+        conf.insert_json5("transport/link/tx/lease", _json(int(cfg.lease_ms)))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
+        if not cfg.listen:
+            # Zenoh's defaults listen on every interface; stay on loopback unless told otherwise.
+            default = [default_endpoint(DEFAULT_PORT)] if cfg.mode == "router" else (
+                [default_endpoint(0)] if cfg.mode == "peer" else [])
+            conf.insert_json5("listen/endpoints", _json(default))
+    conf.insert_json5("mode", _json(cfg.mode))
+    try:
+        if cfg.connect:
+            conf.insert_json5("connect/endpoints", _json(list(cfg.connect)))
+        if cfg.listen:
+            conf.insert_json5("listen/endpoints", _json(list(cfg.listen)))
+    except (zenoh.ZError, ValueError) as exc:
+        raise BusError(f"bad endpoint in {cfg.connect + cfg.listen}: {exc}") from None
+    return conf
+
+
+_open_buses: "weakref.WeakSet[Bus]" = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    """Zenoh hangs at interpreter exit while a callback subscriber is open: close what is left."""
+    for bus in list(_open_buses):
+        bus.close(flush=False)
+
+
+class Bus:
+    """One Zenoh session bound to one run and one sender name (e.g. ``robot-3``)."""
+
+    def __init__(self, cfg: BusConfig, run: str, sender: str):
+        from protocol.keys import check_run
+
+        self.cfg = cfg
+        self.run = check_run(run)
+        self.sender = sender
+        self.drops = codec.DropCounter(logging.getLogger(f"{__name__}.{sender}"))
+        self.dropped: Counter[str] = self.drops.counts
+        self.published: Counter[str] = Counter()   # messages sent, by key
+        self.received: Counter[str] = Counter()    # messages delivered to callbacks, by key
+        self._seq: dict[str, int] = {}
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._entities: list = []                  # subscribers, tokens, queryables
+        self._lock = threading.Lock()
+        self._closed = False
+        self._failed_callbacks: set[str] = set()
+        self._last_put = 0.0
+        try:
+            self._session = zenoh.open(zenoh_config(cfg))
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot open a Zenoh session ({cfg}): {exc}") from None
+        _open_buses.add(self)
+
+    # -- context manager -------------------------------------------------
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusError(f"bus of {self.sender} is closed")
+
+    # -- publishing --------------------------------------------------------
+    def stamp(self, key: str, msg: Message) -> Message:
+        """A copy of ``msg`` with this run, the next per-key sequence number and a wall stamp (ns)."""
+        with self._lock:
+            seq = self._seq.get(key, 0)
+            self._seq[key] = seq + 1
+        return msgspec.structs.replace(msg, run=self.run, seq=seq, stamp_ns=time.time_ns())
+
+    def publish(self, key: str, msg: Message, *, droppable: bool = False) -> Message:
+        """Send ``msg`` on ``key``; returns the message as sent (with run, seq, stamp_ns).
+
+        Samples are sent reliably with congestion control BLOCK unless ``droppable``
+        (then Zenoh may drop them when a link is congested).
+        """
+        self._check_open()
+        sent = self.stamp(key, msg)
+        pub = self._publishers.get(key)
+        if pub is None:
+            cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
+            pub = self._session.declare_publisher(key, congestion_control=cc)
+            self._publishers[key] = pub
+        pub.put(codec.encode(sent))
+        self._last_put = time.monotonic()
+        self.published[key] += 1
+        return sent
+
+    def put_raw(self, key: str, payload: bytes) -> None:
+        """Send bytes as they are (tests and replay: garbage, foreign runs)."""
+        self._check_open()
+        self._session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._last_put = time.monotonic()
+
+    # -- subscribing -------------------------------------------------------
+    def subscribe(self, key_expr: str, on_message: Callable[[str, Message], None]):
+        """Decoded messages of this run on ``key_expr``; bad payloads are counted and dropped."""
+        self._check_open()
+
+        def on_sample(sample) -> None:
+            key = str(sample.key_expr)
+            try:
+                msg = codec.decode(sample.payload.to_bytes(), run=self.run)
+            except ProtocolError as exc:
+                self.drops.drop_error(exc, key)
+                return
+            self.received[key] += 1
+            self._call(on_message, key, msg)
+
+        sub = self._session.declare_subscriber(key_expr, on_sample)
+        self._entities.append(sub)
+        return sub
+
+    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]):
+        """Every sample on ``key_expr`` as bytes, undecoded (the recorder)."""
+        self._check_open()
+
+        def cb(sample) -> None:
+            self._call(on_sample, str(sample.key_expr), sample.payload.to_bytes())
+
+        sub = self._session.declare_subscriber(key_expr, cb)
+        self._entities.append(sub)
+        return sub
+
+    def _call(self, fn, *args) -> None:
+        """Run a user callback on a Zenoh thread: an exception is logged and counted, never raised."""
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001 - a callback must not raise into zenoh
+            self._callback_failed(getattr(fn, "__qualname__", repr(fn)), args[0] if args else "")
+
+    def _callback_failed(self, name: str, key: str) -> None:
+        """Count a failed callback; log its traceback once per callback, so a bug cannot flood the log."""
+        self.dropped["callback"] += 1
+        if name not in self._failed_callbacks:
+            self._failed_callbacks.add(name)
+            log.exception("%s: callback %s failed on %s (further failures are counted only)",
+                          self.sender, name, key)
+
+    # -- liveliness --------------------------------------------------------
+    def liveliness_token(self, key: str):
+        """Declare that this process is alive on ``key`` until close() (or death)."""
+        self._check_open()
+        token = self._session.liveliness().declare_token(key)
+        self._entities.append(token)
+        return token
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]):
+        """``on_change(key, alive)`` for tokens appearing/disappearing, including those already alive."""
+        self._check_open()
+
+        def cb(sample) -> None:
+            self._call(on_change, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self._session.liveliness().declare_subscriber(key_expr, cb, history=True)
+        self._entities.append(sub)
+        return sub
+
+    def alive(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens alive now on ``key_expr``."""
+        self._check_open()
+        keys: set[str] = set()
+        for reply in self._session.liveliness().get(key_expr, timeout=timeout_s):
+            if reply.ok is not None:
+                keys.add(str(reply.ok.key_expr))
+        return sorted(keys)
+
+    # -- queries -----------------------------------------------------------
+    def queryable(self, key: str, handler: Callable[[], Message | None]):
+        """Answer ``get`` on ``key`` with ``handler()`` (None = no reply); for late joiners."""
+        self._check_open()
+
+        def cb(query) -> None:
+            try:
+                msg = handler()
+                if msg is not None:
+                    msg = msgspec.structs.replace(msg, run=self.run, stamp_ns=time.time_ns())
+                    query.reply(key, codec.encode(msg))
+            except Exception:  # noqa: BLE001 - never raise into zenoh
+                self._callback_failed(f"queryable {getattr(handler, '__qualname__', handler)}", key)
+
+        q = self._session.declare_queryable(key, cb)
+        self._entities.append(q)
+        return q
+
+    def get(self, key_expr: str, timeout_s: float = 1.0) -> list[Message]:
+        """Ask the queryables on ``key_expr``; decoded replies of this run (bad ones dropped)."""
+        self._check_open()
+        out: list[Message] = []
+        for reply in self._session.get(key_expr, timeout=timeout_s):
+            sample = reply.ok
+            if sample is None:
+                continue
+            key = str(sample.key_expr)
+            try:
+                out.append(codec.decode(sample.payload.to_bytes(), run=self.run))
+            except ProtocolError as exc:
+                self.drops.drop_error(exc, key)
+        return out
+
+    # -- closing -----------------------------------------------------------
+    def close(self, flush: bool = True) -> None:
+        """Undeclare everything and close the session; safe to call twice.
+
+        With ``flush``, first wait (at most ~0.15 s) after the last put, since
+        closing right after a burst of puts can drop the tail.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        if flush and self._last_put:
+            wait = _FLUSH_S - (time.monotonic() - self._last_put)
+            if wait > 0:
+                time.sleep(wait)
+        for entity in reversed(self._entities + list(self._publishers.values())):
+            try:
+                entity.undeclare()
+            except zenoh.ZError as exc:
+                log.debug("%s: undeclare failed: %s", self.sender, exc)
+        self._entities.clear()
+        self._publishers.clear()
+        try:
+            self._session.close()
+        except zenoh.ZError as exc:
+            log.warning("%s: closing the Zenoh session failed: %s", self.sender, exc)
+        _open_buses.discard(self)
