@@ -78,7 +78,7 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
 def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
     mode = args.mode
     if mode is None and args.zenoh_config:
-        mode = _load_file(args.zenoh_config).get_json("mode") or "peer"
+        mode = config_value(_load_file(args.zenoh_config), "mode") or "peer"
     return BusConfig(connect=tuple(args.connect or ()), listen=tuple(args.listen or ()),
                      mode=mode or "peer", config_file=args.zenoh_config)
 
@@ -88,6 +88,11 @@ def _load_file(path: str) -> zenoh.Config:
         return zenoh.Config.from_file(path)
     except (zenoh.ZError, OSError, ValueError) as exc:
         raise BusError(f"{path}: not a usable Zenoh config: {exc}") from None
+
+
+def config_value(conf: zenoh.Config, key: str):
+    """One value of a Zenoh config, decoded (Zenoh returns JSON text)."""
+    return msgspec.json.decode(conf.get_json(key))
 
 
 def _json(value) -> str:
