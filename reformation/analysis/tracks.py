@@ -1,0 +1,201 @@
+"""Robot tracks from recorded states, resampled on a common clock, and the contacts between them.
+
+PURE numpy. A track is what each robot said: its recorded ``(t, x, y)`` states,
+with the path corners it announced in ``next`` and passed between two states
+put back in, so a robot turning a corner between two samples is not judged as
+cutting it. Times are simulated seconds, positions metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.md: at most 0.05)
+_SAME_POINT = 1e-6       # metres: two path points closer than this are the same point
+_CHUNK_ELEMENTS = 4_000_000   # time steps x pairs per block of the pairwise distance computation
+
+
+@dataclass(frozen=True)
+class Track:
+    """One robot's motion: ``t`` increasing simulated seconds, ``xy`` (K, 2) metres."""
+
+    robot: int
+    t: np.ndarray
+    xy: np.ndarray
+
+    @property
+    def length(self) -> float:
+        """Polyline length through every point of the track, metres."""
+        if len(self.xy) < 2:
+            return 0.0
+        return float(np.hypot(*np.diff(self.xy, axis=0).T).sum())
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact episode: robots ``a < b`` closer than the contact distance from ``t_start`` to ``t_end``."""
+
+    a: int
+    b: int
+    t_start: float
+    t_end: float
+    min_distance: float    # metres, closest approach during the episode
+
+
+@dataclass(frozen=True)
+class Proximity:
+    """What the resampled tracks say about distances between robots."""
+
+    contacts: tuple[Contact, ...]
+    min_separation: dict[int, float]     # robot -> closest approach to any other robot, metres
+    nearest: dict[int, int]              # robot -> the robot it came closest to
+    steps: int                           # resampled instants judged
+    dt: float
+
+
+def _same(p, q) -> bool:
+    return abs(p[0] - q[0]) <= _SAME_POINT and abs(p[1] - q[1]) <= _SAME_POINT
+
+
+def passed_corners(next_now: list, next_then: list, end) -> list:
+    """The announced path points a robot passed between two states.
+
+    ``next_now`` is what it announced at the first state, ``next_then`` at the
+    second, ``end`` its position at the second. Announced points are a suffix of
+    its path, so the points passed are the prefix of ``next_now`` before the
+    first point it still announces; when it announces nothing any more (arrived)
+    it passed all of them up to ``end``. Anything else (a new plan, a step back)
+    puts nothing in.
+    """
+    if not next_now:
+        return []
+    if next_then:
+        head = next_then[0]
+        for j, p in enumerate(next_now):
+            if _same(p, head):
+                return list(next_now[:j])
+        return []
+    for j, p in enumerate(next_now):
+        if _same(p, end):
+            return list(next_now[:j])
+    return []
+
+
+def build_track(robot: int, t, x, y, nexts=None) -> Track:
+    """A robot's track from its states (any order); equal times keep the last state.
+
+    ``nexts[k]`` is the ``next`` list of state k (or None to skip corner insertion).
+    """
+    t = np.asarray(t, dtype=float)
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    xs = np.asarray(x, dtype=float)[order]
+    ys = np.asarray(y, dtype=float)[order]
+    keep = np.ones(len(t), dtype=bool)
+    if len(t) > 1:
+        keep[:-1] = t[1:] > t[:-1]     # for equal times keep the later one
+    idx = np.nonzero(keep)[0]
+    t, xs, ys = t[idx], xs[idx], ys[idx]
+    if nexts is None or len(t) < 2:
+        return Track(robot, t, np.stack([xs, ys], axis=1).reshape(-1, 2))
+    nx = [nexts[order[k]] for k in idx]
+    out_t: list[float] = [float(t[0])]
+    out_x: list[float] = [float(xs[0])]
+    out_y: list[float] = [float(ys[0])]
+    for k in range(len(t) - 1):
+        a, b = nx[k], nx[k + 1]
+        end = (xs[k + 1], ys[k + 1])
+        if a and not (b and _same(a[0], b[0])):
+            corners = passed_corners(a, b, end)
+            if corners:
+                pts = np.array([(xs[k], ys[k]), *corners, end], dtype=float)
+                seg = np.hypot(*np.diff(pts, axis=0).T)
+                total = float(seg.sum())
+                if total > 0.0:
+                    frac = np.cumsum(seg)[:-1] / total
+                    tk = t[k] + (t[k + 1] - t[k]) * frac
+                    out_t.extend(tk.tolist())
+                    out_x.extend(pts[1:-1, 0].tolist())
+                    out_y.extend(pts[1:-1, 1].tolist())
+        out_t.append(float(t[k + 1]))
+        out_x.append(float(xs[k + 1]))
+        out_y.append(float(ys[k + 1]))
+    tt = np.asarray(out_t)
+    keep = np.ones(len(tt), dtype=bool)
+    keep[:-1] = tt[1:] > tt[:-1]
+    return Track(robot, tt[keep], np.stack([out_x, out_y], axis=1)[keep])
+
+
+def resample(tracks: list[Track], dt: float = DEFAULT_DT) -> tuple[np.ndarray, np.ndarray]:
+    """Every track on one clock: (T,) simulated seconds and (T, N, 2) metres.
+
+    Before its first and after its last state a robot is where it was then
+    (a stopped or lost robot still occupies its place).
+    """
+    tracks = [tr for tr in tracks if len(tr.t)]
+    if not tracks:
+        return np.zeros(0), np.zeros((0, 0, 2))
+    t0 = min(float(tr.t[0]) for tr in tracks)
+    t1 = max(float(tr.t[-1]) for tr in tracks)
+    steps = int(math.floor((t1 - t0) / dt + 1e-9)) + 1
+    clock = t0 + dt * np.arange(steps)
+    if clock[-1] < t1 - 1e-12:
+        clock = np.append(clock, t1)
+    pos = np.empty((len(clock), len(tracks), 2))
+    for i, tr in enumerate(tracks):
+        pos[:, i, 0] = np.interp(clock, tr.t, tr.xy[:, 0])
+        pos[:, i, 1] = np.interp(clock, tr.t, tr.xy[:, 1])
+    return clock, pos
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) index pairs (end inclusive) of the True runs of a 1-D bool array."""
+    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    edges = np.diff(padded)
+    starts = np.nonzero(edges == 1)[0]
+    ends = np.nonzero(edges == -1)[0] - 1
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def proximity(tracks: list[Track], contact_distance: float, dt: float = DEFAULT_DT) -> Proximity:
+    """Contact episodes and minimum separations from tracks resampled every ``dt`` seconds.
+
+    A contact is two centres strictly closer than ``contact_distance`` metres
+    (2 * robot radius); an episode starts at each rising edge of that per pair.
+    """
+    tracks = [tr for tr in tracks if len(tr.t)]
+    robots = [tr.robot for tr in tracks]
+    n = len(tracks)
+    if n < 2:
+        return Proximity((), {r: math.inf for r in robots}, {}, 0, dt)
+    clock, pos = resample(tracks, dt)
+    ia, ib = np.triu_indices(n, k=1)
+    pairs = len(ia)
+    pair_min = np.full(pairs, np.inf)
+    touched = np.zeros(pairs, dtype=bool)
+    limit = contact_distance - 1e-9
+    block = max(1, _CHUNK_ELEMENTS // pairs)
+    for s in range(0, len(clock), block):
+        p = pos[s:s + block]
+        d = np.hypot(p[:, ia, 0] - p[:, ib, 0], p[:, ia, 1] - p[:, ib, 1])
+        np.minimum(pair_min, d.min(axis=0), out=pair_min)
+        touched |= (d < limit).any(axis=0)
+    contacts: list[Contact] = []
+    for k in np.nonzero(touched)[0]:
+        a, b = int(ia[k]), int(ib[k])
+        d = np.hypot(pos[:, a, 0] - pos[:, b, 0], pos[:, a, 1] - pos[:, b, 1])
+        for s, e in _runs(d < limit):
+            ra, rb = sorted((robots[a], robots[b]))
+            contacts.append(Contact(ra, rb, float(clock[s]), float(clock[e]), float(d[s:e + 1].min())))
+    contacts.sort(key=lambda c: (c.t_start, c.a, c.b))
+    min_sep: dict[int, float] = {}
+    nearest: dict[int, int] = {}
+    for i in range(n):
+        mask = (ia == i) | (ib == i)
+        k = int(np.argmin(np.where(mask, pair_min, np.inf)))
+        min_sep[robots[i]] = float(pair_min[k])
+        nearest[robots[i]] = robots[int(ib[k]) if ia[k] == i else int(ia[k])]
+    return Proximity(tuple(contacts), min_sep, nearest, len(clock), dt)
