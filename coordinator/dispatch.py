@@ -1,0 +1,146 @@
+"""Plans the coordinator sends after the first one: single robot-to-target paths from where robots are now.
+
+Bus-free: builds Problems and calls the planning pipeline, and turns plans
+into protocol messages. A replanned path starts at the robot's reported
+position, goes to its (possibly new) target and avoids the grid's obstacles
+plus any extra cells (dead robots, blockers).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from coordinator.planning.grid import Grid
+from coordinator.planning.types import Method, PathAssignment, Plan, Problem
+from protocol.errors import PlanningError
+from protocol.messages import PlannedPath, RobotPlan, RunSetup
+
+
+def plan_pair(
+    grid: Grid, start: tuple[float, float], goal: tuple[float, float], robot_radius: float,
+    blocked_extra: np.ndarray | None = None,
+) -> PathAssignment | None:
+    """The optimal path of one robot to one point, or None if unreachable.
+
+    With extra obstacles that make it unreachable, the path without them is
+    tried next (a blocker may move away; better a long wait than no plan).
+    """
+    from coordinator.planning.pipeline import plan
+
+    problem = Problem(grid=grid, robots=np.array([start], dtype=float),
+                      targets=np.array([goal], dtype=float), robot_radius=robot_radius)
+    for extra in ((blocked_extra,) if blocked_extra is None else (blocked_extra, None)):
+        try:
+            result = plan(problem, Method.OPTIMAL, blocked_extra=extra)
+        except PlanningError:
+            continue
+        if result.assignment:
+            return result.assignment[0]
+    return None
+
+
+def forced_plan(
+    grid: Grid, robots: np.ndarray, targets: np.ndarray, robot_radius: float,
+    pairs: Mapping[int, int], method: Method,
+) -> Plan:
+    """A Plan with a given robot -> target assignment (tests and demos: build a deadlock on purpose)."""
+    t0 = time.perf_counter()
+    out = []
+    for r, tg in sorted(pairs.items()):
+        a = plan_pair(grid, tuple(robots[r]), tuple(targets[tg]), robot_radius)
+        if a is None:
+            raise PlanningError(f"forced assignment: robot {r} cannot reach target {tg}")
+        out.append(PathAssignment(robot=r, target=tg, grid_length=a.grid_length,
+                                  length=a.length, path=a.path, curved=a.curved))
+    return Plan(method=method, assignment=tuple(out), planning_seconds=time.perf_counter() - t0,
+                params={"forced": True})
+
+
+def parse_assign(text: str) -> dict[int, int]:
+    """``"0:1,1:0"`` -> {0: 1, 1: 0} (robot:target pairs)."""
+    pairs: dict[int, int] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        r, _, t = item.partition(":")
+        try:
+            pairs[int(r)] = int(t)
+        except ValueError:
+            raise PlanningError(f"--assign {text!r}: expected robot:target pairs like 0:1,1:0") from None
+    if len(set(pairs.values())) != len(pairs):
+        raise PlanningError(f"--assign {text!r}: a target is given twice")
+    return pairs
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    denom = float(ab @ ab)
+    s = 0.0 if denom == 0.0 else min(max(float((p - a) @ ab) / denom, 0.0), 1.0)
+    return float(np.hypot(*(a + s * ab - p)))
+
+
+def remaining_path(path: np.ndarray, position: tuple[float, float]) -> np.ndarray:
+    """The part of ``path`` still ahead of a robot at ``position`` (from its nearest segment on)."""
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(path) < 2:
+        return path
+    p = np.asarray(position, dtype=float)
+    d = [point_segment_distance(p, path[i], path[i + 1]) for i in range(len(path) - 1)]
+    k = int(np.argmin(d))
+    return np.vstack([p, path[k + 1:]])
+
+
+def passes_near(path: np.ndarray, point: tuple[float, float], dist_m: float) -> bool:
+    """True when the polyline comes closer than ``dist_m`` metres to ``point``."""
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    p = np.asarray(point, dtype=float)
+    if len(path) == 1:
+        return bool(np.hypot(*(path[0] - p)) < dist_m)
+    return any(point_segment_distance(p, path[i], path[i + 1]) < dist_m for i in range(len(path) - 1))
+
+
+def robot_plan(run: str, robot: int, plan_id: int, target: int | None, path, *,
+               max_speed: float, robot_radius: float) -> RobotPlan:
+    pts = [(float(x), float(y)) for x, y in np.asarray(path, dtype=float).reshape(-1, 2)]
+    return RobotPlan(run=run, robot=robot, plan_id=plan_id, target=target, path=pts,
+                     max_speed=max_speed, robot_radius=robot_radius)
+
+
+def blocked_rle(blocked: np.ndarray) -> list[int]:
+    """Run lengths of the row-major blocked grid, alternating free/blocked, starting with free."""
+    flat = np.asarray(blocked, dtype=bool).ravel()
+    if flat.size == 0:
+        return []
+    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    bounds = np.concatenate([[0], change, [flat.size]])
+    runs = np.diff(bounds).tolist()
+    return ([0] + runs) if flat[0] else runs
+
+
+def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, speed: float,
+              method: str) -> RunSetup:
+    """What a late joiner (dashboard, restarted coordinator) needs: the map, the fleet and the plan."""
+    rle = blocked_rle(scenario.grid().blocked) if getattr(scenario, "blocked", None) is not None else []
+    return RunSetup(
+        run=run, scenario_name=scenario.name, size=tuple(map(float, scenario.size)),
+        resolution=float(scenario.resolution), robot_radius=float(scenario.robot_radius),
+        obstacles=[tuple(map(float, o)) for o in np.asarray(scenario.obstacles, float).reshape(-1, 4)],
+        robots=[(float(x), float(y)) for x, y in robots],
+        targets=[(float(x), float(y)) for x, y in np.asarray(scenario.targets, float)],
+        method=method, planning_seconds=float(plan.planning_seconds), plan_id=plan_id,
+        assignment=[
+            PlannedPath(robot=int(a.robot), target=int(a.target), grid_length=float(a.grid_length),
+                        length=float(a.length),
+                        path=[(float(x), float(y)) for x, y in np.asarray(a.path)])
+            for a in plan.assignment
+        ],
+        total_length=float(plan.total_length), speed=float(speed), blocked_rle=rle,
+    )
+
+
+def travel_bound_s(plan: Plan, max_speed: float) -> float:
+    """A generous simulated-time bound for a plan: 4x its longest path at max speed, plus a minute."""
+    longest = max((a.length for a in plan.assignment), default=0.0)
+    return 4.0 * longest / max(max_speed, 1e-9) + 60.0 if math.isfinite(longest) else 600.0

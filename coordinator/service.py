@@ -1,0 +1,443 @@
+"""The coordinator process: discover the robots, plan, dispatch, monitor, reassign, finish.
+
+Bus callbacks only queue what arrives; one loop in the calling thread drains
+the queue at the fleet rate (10 Hz wall) and makes every decision, so no lock
+guards the fleet. Decisions themselves live in pure modules: ``monitor``
+(bookkeeping), ``deadlock`` (detection and remedy), ``reassign`` (who takes
+an orphaned target), ``dispatch`` (paths from where robots are now).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator import dispatch
+from coordinator.deadlock import DEFAULT_WAIT_BOUND_S, choose_resolution, detect_deadlocks
+from coordinator.monitor import Fleet
+from coordinator.planning.types import Method, Plan
+from coordinator.reassign import assign_orphans, idle_candidates, obstacle_mask
+from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
+from protocol.kinds import Phase, RobotMode
+from protocol.messages import (
+    Arrival, CoordinatorStatus, DeadlockResolution, FleetState, PlanAck, Reassignment, RobotState,
+    RunSetup, Shutdown, StartCommand,
+)
+
+log = logging.getLogger(__name__)
+
+TICK_S = 0.1            # fleet digest period (wall): the robots' state rate
+STATUS_S = 0.5          # coordinator status period (wall)
+RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
+START_DELAY_S = 0.5     # common start this far after the last ack (wall)
+RESUME_GRACE_S = 3.0    # on resume, robots not back after this (wall) are lost
+CANDIDATES_PER_ORPHAN = 8
+
+
+@dataclass
+class Options:
+    method: Method = Method.OPTIMAL
+    seed: int | None = None
+    speed: float = 10.0              # simulated seconds per wall second
+    expect: int | None = None        # robots to wait for (default: all of the scenario)
+    wait_timeout_s: float = 30.0     # wall seconds to wait for every robot (and their acks)
+    wait_bound_s: float = DEFAULT_WAIT_BOUND_S   # simulated seconds before a wait counts as stuck
+    max_sim_s: float | None = None   # simulated-time bound of the run (default from the plan)
+    max_speed: float = 1.0           # metres per simulated second, sent in each plan
+    resume: bool = False
+    assign: dict[int, int] | None = None   # forced initial assignment robot -> target
+
+
+class Coordinator:
+    def __init__(self, bus, scenario, opts: Options):
+        self.bus, self.sc, self.o = bus, scenario, opts
+        self.run_id = bus.run
+        self.grid = scenario.grid()
+        self.radius = float(scenario.robot_radius)
+        self.targets = np.asarray(scenario.targets, dtype=float).reshape(-1, 2)
+        self.expected = list(range(opts.expect if opts.expect is not None else len(scenario.robots)))
+        self.fleet = Fleet()
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.phase = Phase.DISCOVERING
+        self.detail = ""
+        self.owner: dict[int, int | None] = {t: None for t in range(len(self.targets))}  # target -> robot
+        self.plan_of: dict[int, tuple[int, int | None, np.ndarray]] = {}   # robot -> (plan_id, target, path)
+        self.pending: dict[int, float] = {}      # robot -> wall time its un-acked plan was last sent
+        self.next_plan_id = 0
+        self.start_wall_ns: int | None = None
+        self.lost_at: dict[int, tuple[float, float]] = {}
+        self.setup: RunSetup | None = None
+        self.attempts: dict[frozenset, int] = {}
+        self.cooldown: dict[int, float] = {}     # robot -> sim t before which it is not re-resolved
+        self.max_sim_s = opts.max_sim_s
+
+    # -- bus plumbing (callbacks only queue) -------------------------------
+    def attach(self) -> None:
+        b, run = self.bus, self.run_id
+        b.watch_liveliness(robot_wild(run, "alive"), lambda k, a: self.inbox.put(("alive", k, a)))
+        for leaf in ("state", "ack", "arrival"):
+            b.subscribe(robot_wild(run, leaf), lambda k, m: self.inbox.put(("msg", k, m)))
+        b.queryable(coordinator_key(run, "setup"), lambda: self.setup)
+
+    def drain(self) -> None:
+        while True:
+            try:
+                what, key, value = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if what == "alive":
+                robot = parse_key(key).robot
+                if robot is not None and self.fleet.on_alive(robot, value) and self.phase != Phase.DISCOVERING:
+                    self.on_lost(robot)
+            elif isinstance(value, RobotState):
+                self.fleet.on_state(value)
+                if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
+                        and value.mode != RobotMode.STARTING:
+                    self.pending.pop(value.robot, None)
+            elif isinstance(value, PlanAck):
+                if value.plan_id >= self.plan_of.get(value.robot, (0,))[0]:
+                    self.pending.pop(value.robot, None)
+            elif isinstance(value, Arrival):
+                self.fleet.on_arrival(value)
+
+    # -- time and publishing -----------------------------------------------
+    def sim_t(self) -> float:
+        if self.start_wall_ns is None:
+            return 0.0
+        return max(0.0, (time.time_ns() - self.start_wall_ns) / 1e9 * self.o.speed)
+
+    def status(self) -> None:
+        arrived = sum(1 for t, r in self.owner.items() if r is not None and self.at_target(r, t))
+        self.bus.publish(coordinator_key(self.run_id, "status"), CoordinatorStatus(
+            run=self.run_id, phase=self.phase, t=self.sim_t(),
+            robots_known=len(self.fleet.ready(self.expected)[0]), robots_total=len(self.expected),
+            assigned=sum(1 for r in self.owner.values() if r is not None), arrived=arrived,
+            lost=sorted(self.lost_at), unfilled=self.unfilled(), detail=self.detail))
+
+    def event(self, msg) -> None:
+        self.bus.publish(coordinator_key(self.run_id, "event"), msg)
+
+    def unfilled(self) -> list[int]:
+        return [t for t, r in self.owner.items() if r is None]
+
+    def at_target(self, robot: int, target: int) -> bool:
+        pid = self.plan_of.get(robot, (0,))[0]
+        return self.fleet.is_at(robot, target, pid)
+
+    def send_plan(self, robot: int, target: int | None, path, plan_id: int | None = None) -> None:
+        """Send ``robot`` a plan; without ``plan_id`` it gets a fresh one, higher than any before."""
+        if plan_id is None:
+            self.next_plan_id += 1
+            plan_id = self.next_plan_id
+        pid = plan_id
+        path = np.asarray(path, dtype=float).reshape(-1, 2)
+        self.plan_of[robot] = (pid, target, path)
+        self.bus.publish(robot_key(self.run_id, robot, "plan"), dispatch.robot_plan(
+            self.run_id, robot, pid, target, path, max_speed=self.o.max_speed, robot_radius=self.radius))
+        self.pending[robot] = time.monotonic()
+
+    def resend(self) -> None:
+        now = time.monotonic()
+        for r, sent in list(self.pending.items()):
+            if r in self.lost_at:
+                self.pending.pop(r)
+            elif now - sent >= RESEND_S:
+                pid, tgt, path = self.plan_of[r]
+                self.bus.publish(robot_key(self.run_id, r, "plan"), dispatch.robot_plan(
+                    self.run_id, r, pid, tgt, path, max_speed=self.o.max_speed, robot_radius=self.radius))
+                self.pending[r] = now
+
+    def extra_blocked(self, keep_free: list, avoid: list[int] = ()) -> np.ndarray | None:
+        """Cells around dead robots (and ``avoid`` robots) as obstacles, sparing ``keep_free`` points."""
+        pts = list(self.lost_at.values()) + [p for r in avoid if (p := self.fleet.position(r)) is not None]
+        if not pts:
+            return None
+        return obstacle_mask(self.grid, np.array(pts), 2 * self.radius, np.array(keep_free).reshape(-1, 2))
+
+    def replan(self, robot: int, target: int | None, avoid: list[int] = ()) -> bool:
+        """New plan for ``robot`` from where it is; False when its target is unreachable from there."""
+        pos = self.fleet.position(robot)
+        if pos is None:
+            return False
+        if target is None:
+            self.send_plan(robot, None, [pos])
+            return True
+        goal = tuple(self.targets[target])
+        a = dispatch.plan_pair(self.grid, pos, goal, self.radius, self.extra_blocked([pos, goal], avoid))
+        if a is None:
+            return False
+        self.send_plan(robot, target, a.path)
+        return True
+
+    # -- phases ------------------------------------------------------------
+    def discover(self, stop: threading.Event) -> bool:
+        deadline = time.monotonic() + self.o.wait_timeout_s
+        resume_seen: float | None = None
+        next_status = 0.0
+        while not stop.is_set():
+            self.drain()
+            present, missing = self.fleet.ready(self.expected)
+            if not missing:
+                return True
+            if self.o.resume or self.fleet.running_plans():
+                resume_seen = resume_seen or time.monotonic()
+                if time.monotonic() - resume_seen >= RESUME_GRACE_S:
+                    for r in missing:
+                        self.fleet.view(r).lost = True
+                        self.lost_at[r] = self.fleet.position(r) or (float("nan"), float("nan"))
+                    log.warning("resume: robots %s did not come back; treated as lost", missing)
+                    return True
+            if time.monotonic() >= deadline:
+                self.detail = (f"robots missing after {self.o.wait_timeout_s:g} s: {missing} "
+                               f"({len(present)} of {len(self.expected)} present)")
+                return False
+            if time.monotonic() >= next_status:
+                self.detail = f"waiting for {len(missing)} robots"
+                self.status()
+                next_status = time.monotonic() + STATUS_S
+            time.sleep(0.05)
+        return False
+
+    def positions(self) -> np.ndarray:
+        return np.array([self.fleet.position(r) for r in self.expected], dtype=float)
+
+    def plan_and_dispatch(self) -> None:
+        from coordinator.planning.pipeline import plan
+
+        self.phase = Phase.PLANNING
+        self.status()
+        robots = self.positions()
+        if self.o.assign:
+            result: Plan = dispatch.forced_plan(self.grid, robots, self.targets, self.radius,
+                                                self.o.assign, self.o.method)
+        else:
+            result = plan(self.sc.problem(robots=robots), self.o.method, seed=self.o.seed)
+        log.info("planned %d robots -> %d targets in %.3f s (%s), total %.1f m", len(robots),
+                 len(self.targets), result.planning_seconds, self.o.method.value, result.total_length)
+        self.setup = dispatch.run_setup(self.run_id, self.sc, robots, result, 0, self.o.speed, self.o.method.value)
+        self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
+        if self.max_sim_s is None:
+            self.max_sim_s = dispatch.travel_bound_s(result, self.o.max_speed)
+        self.phase = Phase.DISPATCHING
+        by_robot = {a.robot: a for a in result.assignment}
+        for i, r in enumerate(self.expected):
+            a = by_robot.get(i)
+            if a is not None:
+                self.owner[a.target] = r
+                self.send_plan(r, a.target, a.path, plan_id=0)
+            else:
+                self.send_plan(r, None, [tuple(robots[i])], plan_id=0)
+
+    def resume_run(self) -> None:
+        """Pick a run up from the robots' states: targets, plan ids, the common start."""
+        states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
+        self.next_plan_id = max((s.plan_id for s in states.values()), default=0)
+        for r, s in states.items():
+            if s.plan_id >= 0:
+                self.plan_of[r] = (s.plan_id, s.target, np.array([(s.x, s.y)] + list(s.next)))
+                if s.target is not None and self.owner.get(s.target) is None:
+                    self.owner[s.target] = r
+        running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
+        if running:
+            s = max(running, key=lambda s: s.stamp_ns)
+            self.start_wall_ns = int(s.stamp_ns - s.t / self.o.speed * 1e9)
+        robots = self.positions() if not self.lost_at else np.array(
+            [self.fleet.position(r) or (0.0, 0.0) for r in self.expected], dtype=float)
+        placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0)
+        self.setup = dispatch.run_setup(self.run_id, self.sc, robots, placeholder, self.next_plan_id,
+                                        self.o.speed, self.o.method.value)
+        self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
+        self.max_sim_s = self.max_sim_s or (self.sim_t() + 600.0)
+        for r in sorted(self.lost_at):
+            tgt = self.plan_of.get(r, (0, None))[1]
+            self.lost_at[r] = self.fleet.position(r) or self.lost_at[r]
+            if tgt is not None and self.owner.get(tgt) == r:
+                self.owner[tgt] = None
+        self.lost_at = {r: p for r, p in self.lost_at.items() if np.isfinite(p[0])}
+        for r, s in states.items():   # robots that never got a plan stay idle where they are
+            if s.plan_id < 0:
+                self.send_plan(r, None, [(s.x, s.y)])
+        self.detail = f"resumed at plan {self.next_plan_id}"
+        log.info("resumed run %s: %s", self.run_id, self.detail)
+
+    def await_acks(self, stop: threading.Event) -> bool:
+        deadline = time.monotonic() + self.o.wait_timeout_s
+        next_status = 0.0
+        while self.pending and not stop.is_set():
+            self.drain()
+            self.resend()
+            if time.monotonic() >= deadline:
+                self.detail = f"no plan acknowledgement from robots {sorted(self.pending)}"
+                return False
+            if time.monotonic() >= next_status:
+                self.detail = f"waiting for {len(self.pending)} acknowledgements"
+                self.status()
+                next_status = time.monotonic() + STATUS_S
+            time.sleep(0.02)
+        return not stop.is_set()
+
+    def start(self) -> None:
+        self.start_wall_ns = time.time_ns() + int(START_DELAY_S * 1e9)
+        self.bus.publish(coordinator_key(self.run_id, "start"), StartCommand(
+            run=self.run_id, plan_id=0, start_wall_ns=self.start_wall_ns, speed=self.o.speed))
+
+    # -- faults --------------------------------------------------------------
+    def on_lost(self, robot: int) -> None:
+        pos = self.fleet.position(robot)
+        v = self.fleet.view(robot)
+        v.lost = True
+        self.pending.pop(robot, None)
+        if pos is not None:
+            self.lost_at[robot] = pos
+        tgt = self.plan_of.get(robot, (0, None))[1]
+        log.warning("robot %d lost at %s (target %s)", robot, pos, tgt)
+        if tgt is not None and self.owner.get(tgt) == robot:
+            self.owner[tgt] = None
+            self.event(Reassignment(run=self.run_id, target=tgt, old_robot=robot, new_robot=None,
+                                    reason=f"robot {robot} lost", t=self.sim_t()))
+        if self.phase == Phase.EXECUTING and pos is not None:
+            # whoever would drive through the dead robot gets a way around it
+            for r, (pid, t, path) in list(self.plan_of.items()):
+                p = self.fleet.position(r)
+                if t is None or r in self.lost_at or p is None or self.at_target(r, t):
+                    continue
+                if dispatch.passes_near(dispatch.remaining_path(path, p), pos, 2 * self.radius):
+                    self.replan(r, t)
+        self.fill_orphans()
+
+    def fill_orphans(self) -> None:
+        orphans = self.unfilled()
+        if not orphans or self.phase not in (Phase.DISPATCHING, Phase.EXECUTING):
+            return
+        modes = {r: v.state.mode for r, v in self.fleet.robots.items() if v.state is not None}
+        targets = {r: p[1] for r, p in self.plan_of.items()}
+        cands = [r for r in idle_candidates(modes, targets, self.lost_at)
+                 if r in self.plan_of and self.fleet.robots[r].alive]
+        if not cands:
+            return
+        pos = {r: self.fleet.position(r) for r in cands}
+        # a few nearest candidates (straight line) per orphan, then the exact assignment on paths
+        near: set[int] = set()
+        for t in orphans:
+            d = sorted(cands, key=lambda r: np.hypot(*(np.array(pos[r]) - self.targets[t])))
+            near.update(d[:CANDIDATES_PER_ORPHAN])
+        cands = sorted(near)
+        paths: dict[tuple[int, int], object] = {}
+        cost = np.full((len(cands), len(orphans)), np.inf)
+        for i, r in enumerate(cands):
+            for j, t in enumerate(orphans):
+                goal = tuple(self.targets[t])
+                a = dispatch.plan_pair(self.grid, pos[r], goal, self.radius,
+                                       self.extra_blocked([pos[r], goal]))
+                if a is not None:
+                    paths[(r, t)] = a
+                    cost[i, j] = a.grid_length
+        for t, r in sorted(assign_orphans(orphans, cands, cost).items()):
+            self.owner[t] = r
+            self.send_plan(r, t, paths[(r, t)].path)
+            self.event(Reassignment(run=self.run_id, target=t, old_robot=None, new_robot=r,
+                                    reason="orphaned target to the nearest idle robot", t=self.sim_t()))
+            log.info("target %d reassigned to robot %d", t, r)
+
+    def resolve_deadlocks(self) -> None:
+        t = self.sim_t()
+        waits = self.fleet.waits()
+        for dl in detect_deadlocks(waits, t, self.o.wait_bound_s):
+            if any(self.cooldown.get(r, -1.0) > t or r in self.pending for r in dl.robots):
+                continue
+            key = frozenset(dl.robots)
+            res = choose_resolution(dl, waits, self.attempts.get(key, 0), set(self.lost_at))
+            self.attempts[key] = self.attempts.get(key, 0) + 1
+            before = {r: self.plan_of.get(r, (0, None))[1] for r in res.targets}
+            for r, old in before.items():
+                if old is not None and self.owner.get(old) == r:
+                    self.owner[old] = None
+            for r, tgt in res.targets.items():
+                if tgt is None:
+                    continue
+                prev = next((q for q, old in before.items() if old == tgt), self.owner.get(tgt))
+                self.owner[tgt] = r
+                self.event(Reassignment(run=self.run_id, target=tgt, old_robot=prev, new_robot=r,
+                                        reason=res.detail, t=t))
+            for r in res.replan:
+                tgt = res.targets.get(r, self.plan_of.get(r, (0, None))[1])
+                if not self.replan(r, tgt, list(res.avoid)):
+                    log.warning("deadlock: robot %d cannot reach target %s from where it is", r, tgt)
+            for r in res.robots:
+                self.fleet.reset_wait(r, t)
+                self.cooldown[r] = t + min(self.o.wait_bound_s, 5.0)
+            self.event(DeadlockResolution(run=self.run_id, resolution=res.kind, robots=list(res.robots),
+                                          t=t, detail=res.detail))
+            log.info("deadlock %s %s: %s", dl.kind, list(dl.robots), res.detail)
+
+    # -- the run -------------------------------------------------------------
+    def execute(self, stop: threading.Event) -> bool:
+        self.phase = Phase.EXECUTING
+        fleet_key = coordinator_key(self.run_id, "fleet")
+        next_tick = next_status = time.monotonic()
+        while not stop.is_set():
+            self.drain()
+            self.resend()
+            now = time.monotonic()
+            if now >= next_tick:
+                self.bus.publish(fleet_key, FleetState(run=self.run_id, t=self.sim_t(),
+                                                       robots=self.fleet.digest()))
+                next_tick += TICK_S
+                if next_tick < now:
+                    next_tick = now + TICK_S
+                if self.start_wall_ns is not None and time.time_ns() >= self.start_wall_ns:
+                    self.resolve_deadlocks()
+                    self.fill_orphans()
+            filled = [t for t, r in self.owner.items() if r is not None and self.at_target(r, t)]
+            unfilled = self.unfilled()
+            if len(filled) + len(unfilled) == len(self.owner):
+                if not unfilled:
+                    self.detail = f"formation complete: {len(filled)} targets at t = {self.sim_t():.1f} s"
+                    return True
+                if not idle_candidates({r: v.state.mode for r, v in self.fleet.robots.items() if v.state},
+                                       {r: p[1] for r, p in self.plan_of.items()}, self.lost_at):
+                    self.detail = f"targets {unfilled} could not be filled: no robot left to take them"
+                    return False
+            if self.max_sim_s is not None and self.sim_t() > self.max_sim_s:
+                missing = [t for t in self.owner if t not in filled]
+                self.detail = (f"time bound {self.max_sim_s:.0f} simulated s exceeded; "
+                               f"targets not filled: {missing}")
+                for t in missing:
+                    self.owner[t] = None
+                return False
+            if now >= next_status:
+                self.detail = ""
+                self.status()
+                next_status = now + STATUS_S
+            time.sleep(max(0.0, min(next_tick, next_status) - time.monotonic()))
+        return False
+
+    def run(self, stop: threading.Event) -> int:
+        """The whole run; 0 when the formation is complete, 1 when it failed, 130 when stopped."""
+        self.attach()
+        ok = self.discover(stop)
+        if ok and not stop.is_set():
+            if self.o.resume or self.fleet.running_plans():
+                self.phase = Phase.DISPATCHING
+                self.resume_run()
+            else:
+                self.plan_and_dispatch()
+            ok = self.await_acks(stop)
+            if ok and self.start_wall_ns is None:
+                self.start()
+            ok = ok and self.execute(stop)
+        if stop.is_set():
+            log.info("coordinator stopped; robots carry on with their plans")
+            return 130
+        self.phase = Phase.COMPLETE if ok else Phase.FAILED
+        log.log(logging.INFO if ok else logging.ERROR, "%s: %s", self.phase.value, self.detail)
+        self.status()
+        self.bus.publish(coordinator_key(self.run_id, "shutdown"), Shutdown(
+            run=self.run_id, reason=f"{self.phase.value}: {self.detail}"))
+        time.sleep(0.3)
+        return 0 if ok else 1

@@ -1,0 +1,65 @@
+"""``reform coordinator``: the coordinator process alone (``reform run`` starts one for you).
+
+It waits for ``--expect`` robots on the bus, plans from the positions they
+report, dispatches, watches the run, reassigns the targets of dead robots,
+breaks deadlocks, and ends with Shutdown once the formation is complete
+(exit 0) or a target cannot be filled (exit 1). With ``--resume`` (or by
+itself when robots already run plans) it picks up a run whose coordinator died.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    from protocol.bus import add_bus_arguments
+
+    parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
+    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")
+    parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
+    parser.add_argument("--expect", type=int, default=None, help="robots to wait for (default: all of the scenario)")
+    parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+                        help="wall seconds to wait for every robot before failing")
+    parser.add_argument("--wait-bound", type=float, default=15.0, metavar="S",
+                        help="simulated seconds a robot may wait before the coordinator breaks the deadlock")
+    parser.add_argument("--max-sim-time", type=float, default=None, metavar="S",
+                        help="simulated-time bound of the run (default: from the plan)")
+    parser.add_argument("--max-speed", type=float, default=1.0, help="robot speed, metres per simulated second")
+    parser.add_argument("--resume", action="store_true", help="pick up a running run from the robots' states")
+    parser.add_argument("--assign", default=None, metavar="R:T,...",
+                        help="force the initial assignment (tests and demos), e.g. 0:1,1:0")
+    add_bus_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+    import threading
+
+    from coordinator.dispatch import parse_assign
+    from coordinator.planning.types import Method
+    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from coordinator.service import Coordinator, Options
+    from protocol.bus import Bus, bus_config_from_args
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")
+    scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    opts = Options(
+        method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
+        wait_timeout_s=args.wait_timeout, wait_bound_s=args.wait_bound, max_sim_s=args.max_sim_time,
+        max_speed=args.max_speed, resume=args.resume,
+        assign=parse_assign(args.assign) if args.assign else None,
+    )
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    with Bus(bus_config_from_args(args), args.run, "coordinator") as bus:
+        return Coordinator(bus, scenario, opts).run(stop)
