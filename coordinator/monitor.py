@@ -102,7 +102,8 @@ class Fleet:
             if v.state is None:
                 continue
             mode = RobotMode.LOST if v.lost else v.state.mode
-            out.append(FleetEntry(robot=r, x=v.state.x, y=v.state.y, mode=mode, next=list(v.state.next)))
+            out.append(FleetEntry(robot=r, x=v.state.x, y=v.state.y, mode=mode, next=list(v.state.next),
+                                  t=v.state.t, claim=list(v.state.claim)))
         return out
 
     def is_at(self, robot: int, target: int, plan_id: int) -> bool:

@@ -46,6 +46,7 @@ class RobotState(Message, tag="robot_state"):
     distance_left: float = 0.0         # metres left to the target
     yields: int = 0                    # times this robot gave way
     waiting_for: int | None = None     # the robot it is yielding to or waiting on, for wait-for cycles
+    claim: list[Point] = []            # the route it asks for beyond ``next`` (starts at x, y); see agents/rightofway.py
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -137,6 +138,8 @@ class FleetEntry(msgspec.Struct, kw_only=True, array_like=True):
     y: float
     mode: RobotMode
     next: list[Point] = []
+    t: float = -1.0                    # simulated s of the robot's state this entry copies (-1: unknown)
+    claim: list[Point] = []            # RobotState.claim: the route asked for beyond ``next``
 
 
 class FleetState(Message, tag="fleet"):
