@@ -1,0 +1,95 @@
+"""``reform record``: the MCAP recorder process alone.
+
+Records every sample under ``reform/<run>/**`` into ``--out`` until SIGINT or
+SIGTERM (or ``--duration``, or the coordinator's shutdown with
+``--until-shutdown``), then finishes the file. A SIGKILL leaves a file whose
+complete chunks (at most ~0.5 s old) are still read.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    from protocol.bus import add_bus_arguments
+
+    parser.add_argument("--run", required=True, help="run id to record (the key segment after reform/)")
+    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
+    parser.add_argument("--scenario", metavar="SPEC", default=None,
+                        help="scenario (TOML path or built-in name) stored as metadata and attachment")
+    parser.add_argument("--param", metavar="KEY=VALUE", action="append", default=[],
+                        help="a run parameter stored in the 'parameters' metadata (repeatable)")
+    parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                        help="stop after this many wall seconds")
+    parser.add_argument("--until-shutdown", action="store_true",
+                        help="stop by itself shortly after the coordinator's shutdown message")
+    parser.add_argument("--json", action="store_true", help="print the final counts as one JSON object")
+    add_bus_arguments(parser)
+
+
+def _parameters(items: list[str]) -> dict[str, str]:
+    from protocol.errors import ScenarioError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ScenarioError("--param", item, "expected KEY=VALUE")
+        out[key] = value
+    return out
+
+
+def _load(spec: str | None):
+    if not spec:
+        return None
+    try:
+        from coordinator.scenario import load_scenario
+    except ImportError:
+        return None   # scenario support not installed: the spec alone goes into the metadata
+    return load_scenario(spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import logging
+    import os
+    import signal
+    import sys
+    import threading
+
+    from protocol.bus import Bus, bus_config_from_args
+    from protocol.errors import RecordingError
+    from reformation.recorder import record
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s record %(levelname)s %(message)s")
+    params = _parameters(args.param)
+    scenario = _load(args.scenario)
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+
+    directory = os.path.dirname(os.path.abspath(args.out))
+    try:
+        os.makedirs(directory, exist_ok=True)
+        out = open(args.out, "wb")
+    except OSError as exc:
+        raise RecordingError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+
+    def ready():
+        print(f"reform record: recording reform/{args.run}/** to {args.out}", flush=True)
+
+    with out, Bus(bus_config_from_args(args), args.run, "recorder") as bus:
+        stats = record(bus, out, stop=stop, scenario=scenario, spec=args.scenario, parameters=params,
+                       duration_s=args.duration, until_shutdown=args.until_shutdown, on_ready=ready)
+    if args.json:
+        print(json.dumps({**{k: int(v) for k, v in stats.as_dict().items()}, "out": args.out}), flush=True)
+    else:
+        print(f"reform record: {stats.written} messages on {len(stats.by_topic)} topics to {args.out} "
+              f"({stats.undecodable} undecodable, {stats.foreign_run} of other runs, "
+              f"{stats.seq_gaps} sequence gaps)", file=sys.stderr, flush=True)
+    return 0

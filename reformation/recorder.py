@@ -1,0 +1,195 @@
+"""The recorder: every sample under ``reform/<run>/**`` into one MCAP file.
+
+Zenoh callbacks only stamp the receipt time and enqueue; one writer thread
+drains the queue, decodes each payload for its ``seq``/``stamp_ns`` and writes
+it, and ends a chunk at least every ``flush_interval_s`` so a killed recorder
+loses at most that much. Payloads that do not decode are still recorded, raw,
+on their topic (see ``protocol/recording.py``): the file shows what was on the
+bus, and the reader counts them in its warnings.
+"""
+
+from __future__ import annotations
+
+import logging
+import platform
+import queue
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from importlib import metadata as pkg_metadata
+from typing import IO
+
+from protocol import codec, keys
+from protocol.bus import Bus
+from protocol.errors import ProtocolError
+from protocol.messages import Shutdown
+from protocol.recording import RecordingWriter
+
+log = logging.getLogger(__name__)
+
+FLUSH_INTERVAL_S = 0.5     # wall seconds between chunk flushes (the brief asks for <= 1 s)
+_STOP = object()
+
+
+def versions() -> dict[str, str]:
+    """Versions worth knowing when a recording is read later."""
+    out = {"python": platform.python_version()}
+    for dist in ("reformation", "eclipse-zenoh", "msgspec", "mcap"):
+        try:
+            out[dist] = pkg_metadata.version(dist)
+        except pkg_metadata.PackageNotFoundError:
+            out[dist] = "unknown"
+    return out
+
+
+@dataclass
+class RecorderStats:
+    """What the recorder saw; ``seq_gaps`` counts sequence numbers skipped per topic (lost upstream)."""
+
+    received: int = 0
+    written: int = 0
+    undecodable: int = 0
+    foreign_run: int = 0
+    seq_gaps: int = 0
+    by_topic: Counter = field(default_factory=Counter)
+    started_ns: int = 0
+    stopped_ns: int = 0
+    max_queue: int = 0
+
+    def as_dict(self) -> dict[str, str]:
+        return {"received": str(self.received), "written": str(self.written),
+                "undecodable": str(self.undecodable), "foreign_run": str(self.foreign_run),
+                "seq_gaps": str(self.seq_gaps), "topics": str(len(self.by_topic)),
+                "started_ns": str(self.started_ns), "stopped_ns": str(self.stopped_ns),
+                "max_queue": str(self.max_queue)}
+
+
+class Recorder:
+    """Subscribes one run on ``bus`` and writes into ``writer`` until :meth:`stop`."""
+
+    def __init__(self, bus: Bus, writer: RecordingWriter, *, flush_interval_s: float = FLUSH_INTERVAL_S):
+        self.bus = bus
+        self.run = bus.run
+        self.writer = writer
+        self.flush_interval_s = flush_interval_s
+        self.stats = RecorderStats()
+        self.shutdown_seen = threading.Event()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._last_seq: dict[str, int] = {}
+        self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
+        self._sub = None
+        self._stopped = False
+
+    def start(self) -> "Recorder":
+        self.stats.started_ns = time.time_ns()
+        self._thread.start()
+        self._sub = self.bus.subscribe_raw(keys.run_all(self.run), self._on_sample)
+        return self
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        """Zenoh thread: stamp and enqueue only."""
+        self._queue.put((key, payload, time.time_ns()))
+
+    def _drain(self) -> None:
+        last_flush = time.monotonic()
+        dirty = False
+        while True:
+            try:
+                item = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                break
+            if item is not None:
+                self._write(*item)
+                dirty = True
+                size = self._queue.qsize()
+                if size > self.stats.max_queue:
+                    self.stats.max_queue = size
+            if dirty and time.monotonic() - last_flush >= self.flush_interval_s:
+                self.writer.flush()
+                last_flush = time.monotonic()
+                dirty = False
+
+    def _write(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        stats = self.stats
+        stats.received += 1
+        stats.by_topic[key] += 1
+        try:
+            msg = codec.decode(payload)
+        except ProtocolError:
+            stats.undecodable += 1
+            self.writer.write(key, payload, log_time_ns, 0, 0)
+        else:
+            if msg.run != self.run:
+                stats.foreign_run += 1
+            else:
+                last = self._last_seq.get(key)
+                if last is not None and msg.seq > last + 1:
+                    stats.seq_gaps += msg.seq - last - 1
+                self._last_seq[key] = msg.seq
+            self.writer.write(key, payload, log_time_ns, msg.stamp_ns, msg.seq, kind=codec.kind_of(msg))
+            if isinstance(msg, Shutdown) and msg.run == self.run:
+                self.shutdown_seen.set()
+        stats.written += 1
+
+    def stop(self) -> RecorderStats:
+        """Stop listening, write what is queued, add the recorder's own metadata; idempotent."""
+        if self._stopped:
+            return self.stats
+        self._stopped = True
+        if self._sub is not None:
+            self._sub.undeclare()
+        self._queue.put(_STOP)
+        self._thread.join(timeout=30)
+        self.stats.stopped_ns = time.time_ns()
+        self.writer.add_metadata("recorder", self.stats.as_dict())
+        self.writer.flush()
+        return self.stats
+
+
+def run_metadata(run: str, scenario=None, spec: str | None = None,
+                 parameters: dict[str, str] | None = None) -> dict[str, dict[str, str]]:
+    """The metadata records a recording starts with: run, versions, scenario, parameters."""
+    meta: dict[str, dict[str, str]] = {
+        "run": {"id": run, "started_ns": str(time.time_ns()), "host": platform.node()},
+        "versions": versions(),
+    }
+    if scenario is not None:
+        meta["scenario"] = {
+            "name": str(scenario.name), "source": str(scenario.source), "spec": spec or str(scenario.source),
+            "size": f"{scenario.size[0]} {scenario.size[1]}", "resolution": str(scenario.resolution),
+            "robot_radius": str(scenario.robot_radius), "robots": str(len(scenario.robots)),
+            "targets": str(len(scenario.targets)), "obstacles": str(len(scenario.obstacles)),
+        }
+    elif spec:
+        meta["scenario"] = {"spec": spec}
+    if parameters:
+        meta["parameters"] = {str(k): str(v) for k, v in parameters.items()}
+    return meta
+
+
+def record(bus: Bus, out: IO[bytes], *, stop: threading.Event, scenario=None, spec: str | None = None,
+           parameters: dict[str, str] | None = None, duration_s: float | None = None,
+           until_shutdown: bool = False, on_ready=None) -> RecorderStats:
+    """Record ``bus``'s run into ``out`` until ``stop`` is set (or ``duration_s``, or a Shutdown)."""
+    with RecordingWriter(out, metadata=run_metadata(bus.run, scenario, spec, parameters)) as writer:
+        text = getattr(scenario, "text", None)
+        if text:
+            writer.add_attachment("scenario.toml", text.encode(), "application/toml")
+        writer.flush()
+        recorder = Recorder(bus, writer).start()
+        try:
+            if on_ready is not None:
+                on_ready()
+            deadline = None if duration_s is None else time.monotonic() + duration_s
+            while not stop.wait(0.1):
+                if deadline is not None and time.monotonic() >= deadline:
+                    break
+                if until_shutdown and recorder.shutdown_seen.is_set():
+                    stop.wait(0.5)   # trailing messages after the shutdown
+                    break
+        finally:
+            stats = recorder.stop()
+    return stats
