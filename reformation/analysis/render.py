@@ -1,0 +1,202 @@
+"""Reports as text tables, Markdown, CSV or JSON; several reports as one comparison table."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections import defaultdict
+
+from reformation.analysis.metrics import ChannelStats
+from reformation.analysis.report import Report, jsonable
+
+FORMATS = ("text", "md", "csv", "json")
+MAX_CHANNEL_ROWS = 40       # above this, text and Markdown group channels by key pattern
+
+
+def fmt(value, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return "-" if not math.isfinite(value) else f"{value:.{digits}f}"
+    if isinstance(value, (list, tuple)):
+        return ",".join(str(v) for v in value) if value else "-"
+    return str(value)
+
+
+def table(headers: list[str], rows: list[list], markdown: bool = False, left: int = 1) -> str:
+    """A table; the first ``left`` columns are left-aligned, the others right-aligned."""
+    cells = [[fmt(c) if not isinstance(c, str) else c for c in row] for row in rows]
+    if markdown:
+        out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+        out += ["| " + " | ".join(r) + " |" for r in cells]
+        return "\n".join(out)
+    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(headers)]
+    def just(row):
+        return "  ".join(c.ljust(w) if i < left else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
+
+    out = [just(headers), "  ".join("-" * w for w in widths)] + [just(r) for r in cells]
+    return "\n".join(line.rstrip() for line in out)
+
+
+def totals_rows(r: Report) -> list[list]:
+    t = r.totals
+    return [
+        ["robots / targets", f"{t.robots} / {t.targets}"],
+        ["assigned / arrived", f"{t.assigned} / {t.arrived}" + (" (complete)" if t.complete else " (incomplete)")],
+        ["makespan (sim s)", fmt(t.makespan_s, 2)],
+        ["total length (m, planned)", fmt(t.total_length)],
+        ["mean length (m, planned)", fmt(t.mean_length)],
+        ["total length (m, executed)", fmt(t.total_executed_length)],
+        ["mean length (m, executed)", fmt(t.mean_executed_length)],
+        ["collisions (contact episodes)", str(t.collisions)],
+        ["yields", str(t.yields)],
+        ["deadlock resolutions", str(t.deadlock_resolutions)],
+        ["reassignments", str(t.reassignments)],
+        ["robots lost", fmt(t.robots_lost)],
+        ["targets unfilled", fmt(t.targets_unfilled)],
+        ["planning seconds", fmt(t.planning_seconds, 4)],
+        ["replans", str(t.replans)],
+        ["simulated duration (s)", fmt(t.sim_duration_s, 2)],
+        ["bus messages / bytes", f"{r.bus.messages} / {r.bus.bytes}"],
+        ["bus lost (sequence gaps)", str(r.bus.lost)],
+        ["bus latency p50 / p99 (ms)", f"{fmt(r.bus.latency_p50_ms, 2)} / {fmt(r.bus.latency_p99_ms, 2)}"],
+        ["undecodable messages", str(r.bus.undecoded)],
+    ]
+
+
+ROBOT_HEADERS = ["robot", "target", "planned m", "executed m", "start s", "arrival s", "yields given",
+                 "yields recv", "waiting s", "min sep m", "nearest", "lost"]
+
+
+def robot_rows(r: Report) -> list[list]:
+    return [[rm.robot, rm.target, rm.planned_length, rm.executed_length, fmt(rm.start_t, 2),
+             fmt(rm.arrival_t, 2), rm.yields_given, rm.yields_received, fmt(rm.waiting_s, 2),
+             rm.min_separation, rm.nearest, rm.lost] for rm in r.metrics.robots]
+
+
+CHANNEL_HEADERS = ["topic", "kind", "count", "rate Hz", "lat p50 ms", "lat p99 ms", "lost", "bytes"]
+
+
+def _pattern(topic: str) -> str:
+    parts = topic.split("/")
+    if len(parts) == 5 and parts[2] == "robot":
+        parts[3] = "*"
+    return "/".join(parts)
+
+
+def channel_rows(channels: tuple[ChannelStats, ...], group: bool) -> list[list]:
+    if not group:
+        return [[c.topic, c.kind, c.count, fmt(c.rate_hz, 2), fmt(c.latency_p50_ms, 2),
+                 fmt(c.latency_p99_ms, 2), c.lost, c.bytes] for c in channels]
+    groups: dict[str, list[ChannelStats]] = defaultdict(list)
+    for c in channels:
+        groups[_pattern(c.topic)].append(c)
+    rows = []
+    for pattern, cs in sorted(groups.items()):
+        n = sum(c.count for c in cs)
+        rows.append([f"{pattern} ({len(cs)} ch)", cs[0].kind, n, fmt(sum(c.rate_hz for c in cs) / len(cs), 2),
+                     fmt(max(c.latency_p50_ms for c in cs), 2), fmt(max(c.latency_p99_ms for c in cs), 2),
+                     sum(c.lost for c in cs), sum(c.bytes for c in cs)])
+    return rows
+
+
+def truncation_note(r: Report) -> str:
+    if not r.truncated:
+        return ""
+    return (f"TRUNCATED: read {r.bytes_read} of {r.bytes_total} bytes ({100 * r.read_fraction:.1f} %), "
+            "analysed up to the last complete chunk")
+
+
+def render_one(r: Report, markdown: bool = False) -> str:
+    t = r.totals
+    h = (lambda s: f"## {s}") if markdown else (lambda s: s)
+    out = [("# " if markdown else "") + f"reform analyze: {r.source or '(stream)'}",
+           f"run {t.run or '-'}  scenario {t.scenario or '-'}  method {t.method or '-'}  "
+           f"robot radius {fmt(t.robot_radius, 2)} m"]
+    if r.truncated:
+        out.append(("**" if markdown else "") + truncation_note(r) + ("**" if markdown else ""))
+    out += ["", h("Totals"), table(["figure", "value"], totals_rows(r), markdown, left=2)]
+    out += ["", h("Robots"), table(ROBOT_HEADERS, robot_rows(r), markdown, left=0)]
+    if r.metrics.contacts:
+        out += ["", h("Collisions (contact episodes)"), table(
+            ["robots", "from s", "to s", "closest m"],
+            [[f"{c.a}-{c.b}", fmt(c.t_start, 2), fmt(c.t_end, 2), c.min_distance] for c in r.metrics.contacts],
+            markdown)]
+    group = len(r.channels) > MAX_CHANNEL_ROWS
+    out += ["", h("Bus" + (" (robot channels grouped; --json or --csv for each)" if group else "")),
+            table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
+    if r.invalid_plans:
+        out += ["", h("Invalid plans")] + [f"- {p}" for p in r.invalid_plans]
+    if r.warnings:
+        out += ["", h(f"Warnings ({len(r.warnings)})")] + [f"- {w}" for w in r.warnings]
+    return "\n".join(out) + "\n"
+
+
+COMPARE_HEADERS = ["recording", "run", "method", "robots", "targets", "complete", "makespan s", "total m",
+                   "mean m", "collisions", "yields", "deadlocks", "reassign", "lost", "unfilled", "planning s",
+                   "messages", "bus lost", "p99 ms", "truncated"]
+
+
+def compare_row(r: Report) -> list:
+    t = r.totals
+    return [r.source, t.run, t.method, t.robots, t.targets, t.complete, t.makespan_s, t.total_length,
+            t.mean_length, t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
+            len(t.targets_unfilled), t.planning_seconds, r.bus.messages, r.bus.lost, r.bus.latency_p99_ms,
+            f"{100 * r.read_fraction:.0f}% read" if r.truncated else False]
+
+
+def render_compare(reports: list[Report], markdown: bool = False) -> str:
+    out = [("# " if markdown else "") + f"reform analyze: {len(reports)} recordings",
+           "", table(COMPARE_HEADERS, [compare_row(r) for r in reports], markdown)]
+    notes = [f"- {r.source}: {truncation_note(r)}" for r in reports if r.truncated]
+    notes += [f"- {r.source}: {w}" for r in reports for w in r.warnings if not w.startswith(r.source + ": truncated")]
+    if notes:
+        out += ["", "Notes:"] + notes
+    return "\n".join(out) + "\n"
+
+
+def _csv(blocks: list[tuple[str, list[str], list[list]]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    for i, (name, headers, rows) in enumerate(blocks):
+        if i:
+            buf.write("\n")
+        if name:
+            buf.write(f"# {name}\n")
+        w.writerow(headers)
+        for row in rows:
+            w.writerow(["" if c is None else (c if not isinstance(c, float) or math.isfinite(c) else "")
+                        for c in row])
+    return buf.getvalue()
+
+
+def render_csv(reports: list[Report]) -> str:
+    if len(reports) > 1:
+        return _csv([("", COMPARE_HEADERS, [compare_row(r) for r in reports])])
+    r = reports[0]
+    robots = [[rm.robot, rm.target, rm.planned_length, rm.executed_length, rm.start_t, rm.arrival_t,
+               rm.yields_given, rm.yields_received, rm.waiting_s, rm.min_separation, rm.nearest, rm.lost]
+              for rm in r.metrics.robots]
+    channels = [[c.topic, c.kind, c.count, c.rate_hz, c.latency_p50_ms, c.latency_p99_ms, c.lost, c.bytes]
+                for c in r.channels]
+    return _csv([("totals", COMPARE_HEADERS, [compare_row(r)]), ("robots", ROBOT_HEADERS, robots),
+                 ("channels", CHANNEL_HEADERS, channels)])
+
+
+def render(reports: list[Report], form: str = "text") -> str:
+    """All reports in one format; several reports give one comparison table."""
+    if form == "json":
+        if len(reports) == 1:
+            return json.dumps(reports[0].to_dict(), indent=2) + "\n"
+        return json.dumps(jsonable({"comparison": [dict(zip(COMPARE_HEADERS, compare_row(r))) for r in reports],
+                                  "reports": [r.to_dict() for r in reports]}), indent=2) + "\n"
+    if form == "csv":
+        return render_csv(reports)
+    markdown = form == "md"
+    if len(reports) == 1:
+        return render_one(reports[0], markdown)
+    return render_compare(reports, markdown)

@@ -1,0 +1,146 @@
+"""``analyze(recording) -> Report``: the metrics of one recording, with what was (not) readable.
+
+The Report is plain data (``to_dict`` gives JSON-able figures); rendering to
+text, Markdown, CSV and JSON lives in :mod:`reformation.analysis.render`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from protocol.errors import RecordingError, ReformError
+from protocol.keys import ROOT
+from protocol.messages import RunSetup
+from reformation.analysis.metrics import BusTotals, ChannelStats, RunMetrics, bus_metrics, run_metrics
+from reformation.analysis.tracks import DEFAULT_DT
+
+
+@dataclass
+class Report:
+    source: str
+    metrics: RunMetrics
+    channels: tuple[ChannelStats, ...]
+    bus: BusTotals
+    truncated: bool = False
+    bytes_read: int = 0
+    bytes_total: int = 0
+    warnings: list[str] = field(default_factory=list)
+    invalid_plans: list[str] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def totals(self):
+        return self.metrics.totals
+
+    @property
+    def read_fraction(self) -> float:
+        return self.bytes_read / self.bytes_total if self.bytes_total else 1.0
+
+    def to_dict(self) -> dict:
+        """JSON-able: infinities become None, tuples lists."""
+        m = self.metrics
+        return jsonable({
+            "source": self.source,
+            "truncated": self.truncated,
+            "bytes_read": self.bytes_read,
+            "bytes_total": self.bytes_total,
+            "warnings": list(self.warnings),
+            "invalid_plans": list(self.invalid_plans),
+            "totals": asdict(m.totals),
+            "robots": [asdict(r) for r in m.robots],
+            "yields": [asdict(y) for y in m.yields],
+            "collisions": [asdict(c) for c in m.contacts],
+            "bus": {"totals": asdict(self.bus), "channels": [asdict(c) for c in self.channels]},
+            "metadata": self.metadata,
+        })
+
+
+def jsonable(value):
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return jsonable(value.item())
+    if hasattr(value, "value") and isinstance(getattr(value, "value"), str):   # str enums
+        return value.value
+    return value
+
+
+def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
+    """(problems, why not checked) of the recorded plan per the shared validator."""
+    try:
+        from coordinator.planning.grid import build_grid
+        from coordinator.planning.types import Method, PathAssignment, Plan, Problem
+        from coordinator.planning.validate import validate_plan
+    except ImportError as exc:
+        return [], f"plan not checked: validator unavailable ({exc.name})"
+    if setup.blocked_rle:
+        return [], "plan not checked: the map is a run-length grid, not rectangles"
+    if not setup.assignment:
+        return [], None
+    grid = build_grid(tuple(setup.size), setup.resolution, np.asarray(setup.obstacles, dtype=float).reshape(-1, 4),
+                      setup.robot_radius)
+    problem = Problem(grid=grid, robots=np.asarray(setup.robots, dtype=float).reshape(-1, 2),
+                      targets=np.asarray(setup.targets, dtype=float).reshape(-1, 2),
+                      robot_radius=setup.robot_radius)
+    try:
+        method = Method(setup.method)
+    except ValueError:
+        method = Method.OPTIMAL
+    plan = Plan(method=method, planning_seconds=setup.planning_seconds, assignment=tuple(
+        PathAssignment(robot=pa.robot, target=pa.target, grid_length=pa.grid_length, length=pa.length,
+                       path=np.asarray(pa.path, dtype=float).reshape(-1, 2), curved=len(pa.path) > 2)
+        for pa in sorted(setup.assignment, key=lambda a: a.robot)))
+    try:
+        validate_plan(plan, problem)
+    except ReformError as exc:
+        return [f"plan {setup.plan_id}: {exc}"], None
+    return [], None
+
+
+def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
+    """The report of one :class:`protocol.recording.Recording`; RecordingError if it holds no run."""
+    entries = [e for e in recording.messages if e.topic.split("/", 1)[0] == ROOT]
+    if not entries:
+        raise RecordingError(f"{source or 'recording'}: holds no reform channels "
+                             f"({len(recording.messages)} message(s) on other topics)")
+    warnings = list(recording.warnings)
+    msgs = [e.msg for e in entries if e.msg is not None]
+    runs = Counter(m.run for m in msgs)
+    if len(runs) > 1:
+        main, _ = runs.most_common(1)[0]
+        warnings.append(f"several runs in one recording ({', '.join(sorted(runs))}): analysing {main}")
+        msgs = [m for m in msgs if m.run == main]
+        entries = [e for e in entries if e.msg is None or e.msg.run == main]
+    if not msgs:
+        raise RecordingError(f"{source or 'recording'}: no message on the reform channels decodes "
+                             f"({len(entries)} undecodable)")
+    metrics = run_metrics(msgs, dt=dt)
+    channels, bus = bus_metrics(entries)
+    if bus.undecoded and not any("did not decode" in w for w in warnings):
+        warnings.append(f"{bus.undecoded} message(s) failed their schema and were skipped")
+    warnings.extend(metrics.warnings)
+    invalid: list[str] = []
+    if metrics.setup is not None:
+        invalid, note = check_plan(metrics.setup)
+        if note:
+            warnings.append(note)
+    return Report(source=source, metrics=metrics, channels=channels, bus=bus,
+                  truncated=bool(recording.truncated), bytes_read=int(recording.bytes_read),
+                  bytes_total=int(recording.bytes_total), warnings=warnings, invalid_plans=invalid,
+                  metadata=dict(recording.metadata))
+
+
+def analyze_file(path: str, *, dt: float = DEFAULT_DT) -> tuple[Report, object]:
+    """(report, recording) of an MCAP file; RecordingError when unreadable."""
+    from protocol.recording import read_recording_file
+
+    recording = read_recording_file(path)
+    return analyze(recording, source=path, dt=dt), recording

@@ -1,0 +1,38 @@
+"""``reform analyze REC.mcap [REC2.mcap ...] [--json | --csv | --md] [--plot OUT.png]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recordings", nargs="+", metavar="REC.mcap", help="MCAP recording(s) of runs")
+    form = parser.add_mutually_exclusive_group()
+    form.add_argument("--json", dest="form", action="store_const", const="json", help="JSON output")
+    form.add_argument("--csv", dest="form", action="store_const", const="csv", help="CSV output")
+    form.add_argument("--md", dest="form", action="store_const", const="md", help="Markdown output")
+    parser.set_defaults(form="text")
+    parser.add_argument("--plot", metavar="OUT.png", default=None,
+                        help="write the paper-style map figure to OUT.png and progress over time to "
+                             "OUT-progress.png (needs matplotlib: pip install 'reformation[plot]')")
+    parser.add_argument("--dt", type=float, default=0.05, metavar="S",
+                        help="simulated seconds between the instants collisions are judged at (max 0.05)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from protocol.errors import RecordingError
+    from reformation.analysis.render import render
+    from reformation.analysis.report import analyze_file
+
+    if not 0 < args.dt <= 0.05:
+        raise RecordingError(f"--dt {args.dt}: must be in (0, 0.05] simulated seconds")
+    pairs = [analyze_file(path, dt=args.dt) for path in args.recordings]
+    reports = [rep for rep, _ in pairs]
+    sys.stdout.write(render(reports, args.form))
+    if args.plot:
+        from reformation.analysis.plot import plot_outputs
+
+        for path in plot_outputs([(rep, rec) for rep, rec in pairs], args.plot):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0
