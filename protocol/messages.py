@@ -130,6 +130,7 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     lost: list[int] = []
     unfilled: list[int] = []
     detail: str = ""
+    dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
 
 
 class FleetEntry(msgspec.Struct, kw_only=True, array_like=True):
