@@ -1,0 +1,327 @@
+"""The map: obstacles, targets, planned paths, trails and numbered robots in half-block cells.
+
+Each terminal cell shows two square "pixels" (upper half block, foreground =
+top pixel, background = bottom pixel), so a 400 m x 100 m map at 118 columns
+is about 3.4 m per pixel. Layers are rasterised with numpy; the static map is
+cached per viewport. Robot numbers and target marks are drawn as text on top.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rich.segment import Segment
+from rich.style import Style
+from textual.strip import Strip
+from textual.widget import Widget
+
+from protocol.kinds import RobotMode
+from tui.model import Model
+
+# Pixel palette (indices < 16).
+OUTSIDE, FREE, OBSTACLE, PATH, TRAIL, SELECTED, SELECTED_TRAIL = range(7)
+PALETTE = {
+    OUTSIDE: "#0b0d10",
+    FREE: "#1b2029",
+    OBSTACLE: "#7c8491",
+    PATH: "#2f4b6e",
+    TRAIL: "#2f7a55",
+    SELECTED: "#f4f4f4",
+    SELECTED_TRAIL: "#b3f5c8",
+}
+MODE_COLOURS = {
+    RobotMode.MOVING: "#3ddc84",
+    RobotMode.YIELDING: "#ffd166",
+    RobotMode.WAITING: "#ff8c42",
+    RobotMode.ARRIVED: "#4cc9f0",
+    RobotMode.IDLE: "#9aa5b1",
+    RobotMode.LOST: "#ef476f",
+    RobotMode.STARTING: "#d0d0d0",
+    RobotMode.READY: "#d0d0d0",
+}
+TARGET_COLOUR = "#ffd60a"
+LEGEND_MODES = (RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.ARRIVED,
+                RobotMode.IDLE, RobotMode.LOST)
+ZOOM_STEP = 1.5
+MAX_ZOOM = 64.0
+
+
+def legend_markup() -> str:
+    """Mode colours as Textual markup, for the map's border."""
+    return " ".join(f"[{MODE_COLOURS[m]}]■[/] {m.value}" for m in LEGEND_MODES) + f" [{TARGET_COLOUR}]+[/] target"
+
+
+class Viewport:
+    """World (metres, y up) to pixel (column, row from the top) mapping for one frame."""
+
+    def __init__(self, extent: tuple[float, float, float, float], cols: int, px_rows: int,
+                 zoom: float, center: tuple[float, float] | None):
+        x0, y0, x1, y1 = extent
+        w, h = max(x1 - x0, 1e-6), max(y1 - y0, 1e-6)
+        self.fit_scale = max(w / cols, h / px_rows)          # metres per pixel, whole map visible
+        self.scale = self.fit_scale / zoom
+        cx, cy = center if center is not None else ((x0 + x1) / 2, (y0 + y1) / 2)
+        self.cx, self.cy = cx, cy
+        self.left = cx - cols * self.scale / 2
+        self.top = cy + px_rows * self.scale / 2
+        self.cols, self.px_rows = cols, px_rows
+
+    def key(self) -> tuple:
+        return (self.cols, self.px_rows, round(self.scale, 9), round(self.left, 6), round(self.top, 6))
+
+    def px(self, x):
+        return np.floor((np.asarray(x, dtype=float) - self.left) / self.scale).astype(np.int64)
+
+    def py(self, y):
+        return np.floor((self.top - np.asarray(y, dtype=float)) / self.scale).astype(np.int64)
+
+    def fill_rect(self, pix: np.ndarray, x0: float, y0: float, x1: float, y1: float, value: int) -> None:
+        """Every pixel that overlaps the rectangle (at least one pixel, however small)."""
+        c0 = int(math.floor((min(x0, x1) - self.left) / self.scale))
+        c1 = int(math.ceil((max(x0, x1) - self.left) / self.scale))
+        r0 = int(math.floor((self.top - max(y0, y1)) / self.scale))
+        r1 = int(math.ceil((self.top - min(y0, y1)) / self.scale))
+        c1, r1 = max(c1, c0 + 1), max(r1, r0 + 1)
+        c0, r0 = max(c0, 0), max(r0, 0)
+        c1, r1 = min(c1, self.cols), min(r1, self.px_rows)
+        if c0 < c1 and r0 < r1:
+            pix[r0:r1, c0:c1] = value
+
+    def polyline(self, pix: np.ndarray, points, value: int) -> None:
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or len(pts) == 0:
+            return
+        if len(pts) == 1:
+            xs, ys = pts[:, 0], pts[:, 1]
+        else:
+            seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])) / self.scale
+            xs_l, ys_l = [], []
+            for (a, b), n in zip(zip(pts[:-1], pts[1:]), np.ceil(seg * 2).astype(int) + 1):
+                f = np.linspace(0.0, 1.0, min(int(n), 4 * (self.cols + self.px_rows)))
+                xs_l.append(a[0] + f * (b[0] - a[0]))
+                ys_l.append(a[1] + f * (b[1] - a[1]))
+            xs, ys = np.concatenate(xs_l), np.concatenate(ys_l)
+        c, r = self.px(xs), self.py(ys)
+        ok = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.px_rows)
+        pix[r[ok], c[ok]] = value
+
+
+class MapView(Widget, can_focus=True):
+    """The map of the run; zoom with +/-, pan with arrows or hjkl, fit with 0."""
+
+    DEFAULT_CSS = """
+    MapView { border: round $primary-darken-2; height: 1fr; min-height: 8; }
+    MapView:focus { border: round $accent; }
+    """
+
+    def __init__(self, model: Model, **kw):
+        super().__init__(**kw)
+        self.model = model
+        self.zoom = 1.0
+        self.center: tuple[float, float] | None = None
+        self.selected: int | None = None
+        self.show_trails = True
+        self._strips: list[Strip] = []
+        self._drawn: tuple | None = None
+        self._static_key: tuple | None = None
+        self._static: np.ndarray | None = None
+        self._styles: dict[tuple[int, int], Style] = {}
+        self.frames = 0
+        self.border_subtitle = legend_markup()
+
+    # -- controls ----------------------------------------------------------
+    def changed(self) -> None:
+        """The model moved on: redraw on the next refresh."""
+        self._drawn = None
+        self.refresh()
+
+    def zoom_by(self, steps: int) -> None:
+        self.zoom = min(MAX_ZOOM, max(1.0, self.zoom * ZOOM_STEP ** steps))
+        if self.zoom == 1.0:
+            self.center = None
+        self.changed()
+
+    def pan(self, dx: float, dy: float) -> None:
+        """Move the view by a fraction of its width/height (dy > 0 is north)."""
+        extent = self.extent()
+        if extent is None:
+            return
+        vp = self._viewport(extent)
+        x0, y0, x1, y1 = extent
+        cx = min(max(vp.cx + dx * vp.cols * vp.scale / 4, x0), x1)
+        cy = min(max(vp.cy + dy * vp.px_rows * vp.scale / 4, y0), y1)
+        self.center = (cx, cy)
+        self.changed()
+
+    def reset_view(self) -> None:
+        self.zoom, self.center = 1.0, None
+        self.changed()
+
+    def select(self, robot: int | None) -> None:
+        if robot != self.selected:
+            self.selected = robot
+            self.changed()
+
+    # -- drawing -----------------------------------------------------------
+    def extent(self) -> tuple[float, float, float, float] | None:
+        """The world rectangle to fit: the map, or the bounding box of what is known."""
+        m = self.model
+        if m.size is not None:
+            return (0.0, 0.0, m.size[0], m.size[1])
+        pts = [(r.x, r.y) for r in m.robots.values() if r.known] + list(m.targets)
+        if not pts:
+            return None
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        pad = max(2.0, 0.05 * max(max(xs) - min(xs), max(ys) - min(ys)))
+        return (min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad)
+
+    def _viewport(self, extent) -> Viewport:
+        w, h = max(1, self.size.width), max(1, self.size.height)
+        return Viewport(extent, w, 2 * h, self.zoom, self.center)
+
+    def render_line(self, y: int) -> Strip:
+        key = (self.model.version, self.size.width, self.size.height, self.zoom, self.center, self.selected)
+        if key != self._drawn:
+            self._strips = self._draw()
+            self._drawn = key
+            self.frames += 1
+        if y < len(self._strips):
+            return self._strips[y]
+        return Strip.blank(self.size.width)
+
+    def _style(self, top: int, bottom: int) -> Style:
+        s = self._styles.get((top, bottom))
+        if s is None:
+            s = self._styles[(top, bottom)] = Style(color=PALETTE[top], bgcolor=PALETTE[bottom])
+        return s
+
+    def _static_layer(self, vp: Viewport) -> np.ndarray:
+        m = self.model
+        key = vp.key() + (m.map_version,)
+        if key != self._static_key:
+            pix = np.full((vp.px_rows, vp.cols), OUTSIDE, dtype=np.uint8)
+            if m.size is not None:
+                vp.fill_rect(pix, 0.0, 0.0, m.size[0], m.size[1], FREE)
+                if m.blocked is not None:
+                    self._blocked(pix, vp, m.blocked, m.resolution)
+                for x0, y0, x1, y1 in m.obstacles:
+                    vp.fill_rect(pix, x0, y0, x1, y1, OBSTACLE)
+            else:
+                pix[:] = FREE
+            self._static, self._static_key = pix, key
+        return self._static
+
+    @staticmethod
+    def _blocked(pix: np.ndarray, vp: Viewport, blocked: np.ndarray, res: float) -> None:
+        """Sample a blocked grid at 3 x 3 points per pixel (thin walls stay visible)."""
+        ny, nx = blocked.shape
+        hit = np.zeros(pix.shape, dtype=bool)
+        cols = np.arange(vp.cols)
+        rows = np.arange(vp.px_rows)
+        for f in (0.17, 0.5, 0.83):
+            xs = vp.left + (cols + f) * vp.scale
+            ix = np.floor(xs / res).astype(np.int64)
+            for g in (0.17, 0.5, 0.83):
+                ys = vp.top - (rows + g) * vp.scale
+                iy = np.floor(ys / res).astype(np.int64)
+                okx, oky = (ix >= 0) & (ix < nx), (iy >= 0) & (iy < ny)
+                sub = np.zeros(pix.shape, dtype=bool)
+                sub[np.ix_(oky, okx)] = blocked[np.ix_(iy[oky], ix[okx])]
+                hit |= sub
+        pix[hit] = OBSTACLE
+
+    def _draw(self) -> list[Strip]:
+        width, height = self.size.width, self.size.height
+        extent = self.extent()
+        if extent is None or width < 2 or height < 1:
+            return self._placeholder(width, height)
+        m = self.model
+        vp = self._viewport(extent)
+        pix = self._static_layer(vp).copy()
+        robots = sorted(m.robots.values(), key=lambda r: (r.robot == self.selected, r.robot))
+        for r in robots:
+            if len(r.path) > 1 and r.mode is not RobotMode.LOST:
+                vp.polyline(pix, r.path, SELECTED if r.robot == self.selected else PATH)
+        if self.show_trails:
+            for r in robots:
+                if len(r.trail) > 1:
+                    vp.polyline(pix, list(r.trail), SELECTED_TRAIL if r.robot == self.selected else TRAIL)
+        self._update_title(vp)
+        overlays = self._overlays(vp, robots)
+        top, bottom = pix[0::2], pix[1::2]
+        if bottom.shape[0] < top.shape[0]:
+            bottom = np.vstack([bottom, np.full((1, width), OUTSIDE, dtype=np.uint8)])
+        codes = top.astype(np.int32) * 16 + bottom
+        strips = []
+        for row in range(height):
+            strips.append(self._row(codes[row], overlays.get(row, {})))
+        return strips
+
+    def _overlays(self, vp: Viewport, robots) -> dict[int, dict[int, tuple[str, Style]]]:
+        """Target marks, then robot numbers (selected last, so on top): row -> col -> (char, style)."""
+        out: dict[int, dict[int, tuple[str, Style]]] = {}
+        m = self.model
+        target_style = Style(color=TARGET_COLOUR, bgcolor=PALETTE[FREE], bold=True)
+        for x, y in m.targets:
+            c, r = int(vp.px(x)), int(vp.py(y)) // 2
+            if 0 <= c < vp.cols and 0 <= r < vp.px_rows // 2:
+                out.setdefault(r, {})[c] = ("+", target_style)
+        for rob in robots:
+            if not rob.known:
+                continue
+            c, r = int(vp.px(rob.x)), int(vp.py(rob.y)) // 2
+            if not (0 <= r < vp.px_rows // 2):
+                continue
+            label = str(rob.robot)
+            colour = MODE_COLOURS.get(rob.mode, "#d0d0d0")
+            if rob.robot == self.selected:
+                style = Style(color=colour, bgcolor="#000000", bold=True, reverse=True, underline=True)
+            else:
+                style = Style(color="#000000", bgcolor=colour, bold=True)
+            start = c - (len(label) - 1) // 2
+            for k, ch in enumerate(label):
+                if 0 <= start + k < vp.cols:
+                    out.setdefault(r, {})[start + k] = (ch, style)
+        return out
+
+    def _row(self, codes: np.ndarray, overlay: dict[int, tuple[str, Style]]) -> Strip:
+        n = len(codes)
+        cuts = set((np.flatnonzero(np.diff(codes)) + 1).tolist())
+        for c in overlay:
+            cuts.add(c)
+            cuts.add(c + 1)
+        bounds = [0] + sorted(b for b in cuts if 0 < b < n) + [n]
+        segs = []
+        for a, b in zip(bounds, bounds[1:]):
+            if a in overlay and b == a + 1:
+                ch, style = overlay[a]
+                segs.append(Segment(ch, style))
+                continue
+            code = int(codes[a])
+            top, bottom = code >> 4, code & 15
+            if top == bottom:
+                segs.append(Segment(" " * (b - a), Style(bgcolor=PALETTE[bottom])))
+            else:
+                segs.append(Segment("▀" * (b - a), self._style(top, bottom)))
+        return Strip(segs, n)
+
+    def _placeholder(self, width: int, height: int) -> list[Strip]:
+        text = "waiting for the run's setup (map, plan) ..."
+        style = Style(color="#9aa5b1")
+        strips = [Strip.blank(width) for _ in range(height)]
+        if height:
+            pad = max(0, (width - len(text)) // 2)
+            strips[height // 2] = Strip([Segment(" " * pad), Segment(text[:width], style)]).adjust_cell_length(width)
+        return strips
+
+    def _update_title(self, vp: Viewport) -> None:
+        m = self.model
+        size = f"{m.size[0]:g} x {m.size[1]:g} m" if m.size else "map unknown"
+        title = f"map {size} · {vp.scale:.2f} m/px"
+        if self.zoom > 1.0:
+            title += f" · zoom {self.zoom:.2g}x"
+        if self.selected is not None:
+            title += f" · robot {self.selected} highlighted"
+        if title != self.border_title:
+            self.border_title = title

@@ -1,0 +1,160 @@
+"""The header line (run, phase, time, arrivals, distance, rate) and the replay timeline."""
+
+from __future__ import annotations
+
+import bisect
+
+from rich.text import Text
+from textual import events
+from textual.widget import Widget
+from textual.widgets import Static
+
+from protocol.kinds import Phase
+from protocol.messages import (
+    Arrival,
+    DeadlockResolution,
+    Reassignment,
+    RightOfWay,
+    RobotPlan,
+    RunSetup,
+    Shutdown,
+    StartCommand,
+)
+from tui.messages import SeekRequested
+from tui.model import NOTABLE, Model
+
+PHASE_COLOURS = {
+    Phase.DISCOVERING: "#9aa5b1",
+    Phase.PLANNING: "#7aa2f7",
+    Phase.DISPATCHING: "#7dcfff",
+    Phase.EXECUTING: "#3ddc84",
+    Phase.COMPLETE: "#4cc9f0",
+    Phase.FAILED: "#ef476f",
+}
+
+
+def header_text(model: Model, source, now_ns: int) -> Text:
+    """`` reform  run demo │ executing │ t 23.4 s │ arrived 3/4 │ 123.4 m │ 44 msg/s │ ▶ x4``."""
+    sep = Text(" │ ", style="#4a5060")
+    t = Text()
+    t.append(" reform ", style="bold #0b0d10 on #7aa2f7")
+    t.append(" run ", style="#9aa5b1")
+    t.append(model.run or "?", style="bold")
+    t.append_text(sep)
+    phase = model.phase
+    t.append(phase.value if phase else "no status", style=f"bold {PHASE_COLOURS.get(phase, '#9aa5b1')}")
+    t.append_text(sep)
+    t.append(f"t {model.t:.1f} s", style="bold")
+    t.append_text(sep)
+    t.append(f"arrived {model.arrived}/{model.total}", style="bold")
+    t.append_text(sep)
+    t.append(f"{model.total_distance:.1f} m travelled")
+    t.append_text(sep)
+    t.append(f"{model.rate(now_ns):.0f} msg/s")
+    if model.lost:
+        t.append_text(sep)
+        t.append(f"lost {','.join(map(str, sorted(model.lost)))}", style="bold #ef476f")
+    if source.replay:
+        t.append_text(sep)
+        t.append(("▶ " if source.playing else "⏸ ") + f"x{source.speed:g}", style="bold #ffd166")
+    elif model.shutdown:
+        t.append_text(sep)
+        t.append("run ended", style="#ef476f")
+    return t
+
+
+class HeaderBar(Static):
+    """One line of run figures, updated when its text changes."""
+
+    DEFAULT_CSS = "HeaderBar { height: 1; background: $panel; }"
+
+    def __init__(self, **kw):
+        super().__init__("", **kw)
+        self._plain = None
+
+    def update_from(self, model: Model, source, now_ns: int) -> None:
+        text = header_text(model, source, now_ns)
+        if text.plain != self._plain:
+            self._plain = text.plain
+            self.update(text)
+
+
+def _mark_class(msg) -> tuple[int, str]:
+    """Timeline mark priority and colour of a notable message."""
+    if isinstance(msg, (Reassignment, DeadlockResolution)):
+        return 4, "#ef476f"
+    if isinstance(msg, RightOfWay):
+        return 3, "#ffd166"
+    if isinstance(msg, Arrival):
+        return 2, "#4cc9f0"
+    if isinstance(msg, (StartCommand, RunSetup, Shutdown)):
+        return 1, "#bb9af7"
+    if isinstance(msg, RobotPlan):
+        return 1, "#7aa2f7"
+    return 0, "#6b7394"
+
+
+class Timeline(Widget):
+    """Replay position over the whole recording, with event marks; click to seek."""
+
+    DEFAULT_CSS = "Timeline { height: 2; background: $panel; padding: 0 1; }"
+
+    def __init__(self, source, **kw):
+        super().__init__(**kw)
+        self.source = source
+        self._marks = [(ns, *_mark_class(m)) for m, ns in source.items if isinstance(m, NOTABLE)]
+        self._mark_times = [ns for ns, _, _ in self._marks]
+        self._plain = None
+
+    def _bar_width(self) -> int:
+        return max(10, self.content_size.width)
+
+    def state(self) -> tuple:
+        s = self.source
+        return (self._bar_width(), s.cursor_ns, s.playing, s.speed)
+
+    def update_from(self) -> None:
+        key = self.state()
+        if key != self._plain:
+            self._plain = key
+            self.refresh()
+
+    def render(self) -> Text:
+        s = self.source
+        width = self._bar_width()
+        span = max(1, s.t1_ns - s.t0_ns)
+        cells: list[tuple[int, str] | None] = [None] * width
+        for ns, prio, colour in self._marks:
+            c = min(width - 1, (ns - s.t0_ns) * width // span)
+            if cells[c] is None or cells[c][0] < prio:
+                cells[c] = (prio, colour)
+        cur = min(width - 1, (s.cursor_ns - s.t0_ns) * width // span)
+        bar = Text()
+        for c in range(width):
+            played = c <= cur
+            if c == cur:
+                bar.append("◆", style="bold #ffffff")
+            elif cells[c] is not None:
+                bar.append("┃" if cells[c][0] >= 2 else "│", style=cells[c][1] if played else f"{cells[c][1]} dim")
+            else:
+                bar.append("━" if played else "─", style="#7aa2f7" if played else "#3a3f4b")
+        n = bisect.bisect_right(self._mark_times, s.cursor_ns)
+        state = "▶ playing" if s.playing else ("■ end" if s.at_end else "⏸ paused")
+        info = Text()
+        info.append(f"{state}  x{s.speed:g}  ", style="bold #ffd166")
+        info.append(f"{s.position_s:6.1f} / {s.duration_s:.1f} s  ", style="bold")
+        info.append(f"event {n}/{len(self._marks)}  ", style="#9aa5b1")
+        info.append("marks: ", style="#6b7394")
+        info.append("┃yield ", style="#ffd166")
+        info.append("┃arrival ", style="#4cc9f0")
+        info.append("┃fault/reassign ", style="#ef476f")
+        info.append("│plan/start", style="#7aa2f7")
+        bar.append("\n")
+        bar.append_text(info)
+        return bar
+
+    def on_click(self, event: events.Click) -> None:
+        width = self._bar_width()
+        x = event.x - 1  # padding
+        if 0 <= x < width and event.y == 0:
+            self.post_message(SeekRequested(self.source.duration_s * x / max(1, width - 1)))
