@@ -83,3 +83,39 @@ def crossing_run() -> list:
     msgs.append(CoordinatorStatus(run=RUN, phase=Phase.COMPLETE, t=23.0, robots_known=4, robots_total=4,
                                   assigned=3, arrived=3))
     return msgs
+
+
+def topic_for(msg, run: str = RUN) -> str:
+    """The key a message travels on (the MCAP topic)."""
+    from protocol import keys
+    from protocol.messages import DeadlockResolution, PlanAck, Reassignment
+
+    robot_leaf = {RobotState: keys.ROBOT_STATE, RobotPlan: keys.ROBOT_PLAN, PlanAck: keys.ROBOT_ACK,
+                  Arrival: keys.ROBOT_ARRIVAL, RightOfWay: keys.ROBOT_RIGHTOFWAY}
+    coord_leaf = {RunSetup: keys.COORD_SETUP, StartCommand: keys.COORD_START, CoordinatorStatus: keys.COORD_STATUS,
+                  Reassignment: keys.COORD_EVENT, DeadlockResolution: keys.COORD_EVENT}
+    if type(msg) in robot_leaf:
+        return keys.robot_key(run, msg.robot, robot_leaf[type(msg)])
+    return keys.coordinator_key(run, coord_leaf[type(msg)])
+
+
+T0_NS = 1_800_000_000_000_000_000
+
+
+def write_messages(stream, msgs, *, step_ns: int = 10_000_000, flush_every: int = 0) -> int:
+    """Record ``msgs`` in order, 10 ms apart, each key with its own sequence from 0; returns bytes written."""
+    import msgspec
+
+    from protocol.recording import RecordingWriter
+
+    seqs: dict[str, int] = {}
+    with RecordingWriter(stream, metadata={"run": {"id": RUN}}) as w:
+        for k, msg in enumerate(msgs):
+            topic = topic_for(msg)
+            seq = seqs.get(topic, 0)
+            seqs[topic] = seq + 1
+            t_ns = T0_NS + k * step_ns
+            w.write_message(topic, msgspec.structs.replace(msg, seq=seq, stamp_ns=t_ns), t_ns + 1_000_000)
+            if flush_every and k % flush_every == flush_every - 1:
+                w.flush()
+    return stream.tell()
