@@ -62,23 +62,26 @@ def normal_points(
     robot_radius: float,
 ) -> np.ndarray:
     """``count`` points from N(mean, diag(std^2)) metres, each draw outside ``allowed`` redrawn."""
+    free = int(allowed.sum())
+    if count > free:
+        raise PlacementFailed(f"only {free} free cells for {count} points")
     occ = _Occupancy(grid, 2.0 * robot_radius)
     out: list[tuple[float, float]] = []
-    budget = 1000 * count + 10_000
+    budget = 200 * count + 100_000
     while len(out) < count:
         if budget <= 0:
             raise PlacementFailed(f"placed only {len(out)} of {count} points after many redraws")
         batch = max(64, 2 * (count - len(out)))
         budget -= batch
         draws = np.round(rng.normal(loc=mean, scale=std, size=(batch, 2)), ROUND_DECIMALS)
-        for x, y in draws:
-            x, y = float(x), float(y)
-            if not _inside(x, y, size):
+        inside = ((draws[:, 0] >= 0) & (draws[:, 0] <= size[0])
+                  & (draws[:, 1] >= 0) & (draws[:, 1] <= size[1]))
+        cells = grid.cells_of(draws)
+        keep = inside & allowed[cells[:, 1], cells[:, 0]]
+        for (x, y), (ix, iy) in zip(draws[keep].tolist(), cells[keep].tolist()):
+            if not occ.fits(x, y, (ix, iy)):
                 continue
-            cell = grid.cell_of(x, y)
-            if not allowed[cell[1], cell[0]] or not occ.fits(x, y, cell):
-                continue
-            occ.add(x, y, cell)
+            occ.add(x, y, (ix, iy))
             out.append((x, y))
             if len(out) == count:
                 break
