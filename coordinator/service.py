@@ -117,7 +117,8 @@ class Coordinator:
             run=self.run_id, phase=self.phase, t=self.sim_t(),
             robots_known=len(self.fleet.ready(self.expected)[0]), robots_total=len(self.expected),
             assigned=sum(1 for r in self.owner.values() if r is not None), arrived=arrived,
-            lost=sorted(self.lost_at), unfilled=self.unfilled(), detail=self.detail))
+            lost=sorted(self.lost_at), unfilled=self.unfilled(), detail=self.detail,
+            dropped=int(sum(self.bus.dropped.values()))))
 
     def event(self, msg) -> None:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)

@@ -1,0 +1,220 @@
+"""``reform bench runtime``: the bus runtime at scale (one OS process per robot), figures printed.
+
+Runs ``reform run paper-1:TxR --speed 10`` as a child, samples the machine's
+CPU and every process of the run (CPU time, RSS) while it runs, then reads the
+recording: completion, collisions, bus latency p99, messages missing (gaps in
+each sender's sequence numbers). With ``--robots 50,100,200`` it runs each in
+turn and reports the largest that completed with 0 collisions.
+
+Also ``python -m reformation.bench.runtime``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+TARGETS = {"cpu_pct": 40.0, "latency_p99_ms": 20.0, "robot_rss_mb": 60.0}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robots", default="50", help="robot counts to run, comma separated (default 50)")
+    parser.add_argument("--layout", type=int, default=1, help="paper layout 1, 2 or 3 (default 1)")
+    parser.add_argument("--scenario", default=None, help="a scenario spec instead of paper-K:TxR")
+    parser.add_argument("--speed", type=float, default=10.0)
+    parser.add_argument("--method", default="optimal")
+    parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds per run")
+    parser.add_argument("--out", default="recordings", help="directory for the recordings (default recordings/)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object per run")
+
+
+@dataclass
+class Figures:
+    scenario: str
+    robots: int
+    exit_code: int
+    complete: bool
+    collisions: int | None
+    yields: int | None
+    makespan_s: float | None
+    wall_s: float                 # the whole reform run, start-up included
+    exec_wall_s: float | None     # from the common start to the final status
+    machine_cpu_pct: float        # all cores, the machine (shared) over the execution window
+    machine_cpu_pct_all: float    # same, over the whole run incl. start-up
+    run_cpu_pct: float            # CPU time of the run's own processes / (wall * cores), whole run
+    run_cpu_pct_exec: float | None
+    latency_p50_ms: float | None
+    latency_p99_ms: float | None
+    messages: int | None
+    missing: int | None
+    robot_rss_max_mb: float
+    robot_rss_mean_mb: float
+    mcap: str
+
+
+def _targets_for(robots: int) -> int:
+    """The paper's Table 1 ratio (46 targets for 50 robots)."""
+    return max(1, round(robots * 46 / 50))
+
+
+class _Sampler:
+    """Machine CPU and the run's process tree, every ``period_s``."""
+
+    def __init__(self, root_pid: int, period_s: float = 0.5):
+        import psutil
+
+        self.ps = psutil
+        self.root = psutil.Process(root_pid)
+        self.period_s = period_s
+        self.cpu: list[tuple[float, float]] = []          # (wall s, machine %)
+        self.proc_cpu: dict[int, float] = {}              # pid -> last cpu seconds seen
+        self.cpu_at: list[tuple[float, float]] = []       # (wall s, run cpu seconds so far)
+        self.rss: dict[int, float] = {}                   # robot pid -> max RSS MB
+        psutil.cpu_percent(None)
+
+    def sample(self) -> None:
+        now = time.time()
+        self.cpu.append((now, self.ps.cpu_percent(None)))
+        try:
+            procs = [self.root] + self.root.children(recursive=True)
+        except self.ps.NoSuchProcess:
+            return
+        for p in procs:
+            try:
+                with p.oneshot():
+                    t = p.cpu_times()
+                    self.proc_cpu[p.pid] = t.user + t.system
+                    if "agent" in p.cmdline():
+                        mb = p.memory_info().rss / 2**20
+                        self.rss[p.pid] = max(self.rss.get(p.pid, 0.0), mb)
+            except (self.ps.NoSuchProcess, self.ps.AccessDenied, self.ps.ZombieProcess):
+                continue
+        self.cpu_at.append((now, sum(self.proc_cpu.values())))
+
+    def machine_mean(self, t0: float | None = None, t1: float | None = None) -> float:
+        vals = [c for t, c in self.cpu if (t0 is None or t >= t0) and (t1 is None or t <= t1)]
+        return sum(vals) / len(vals) if vals else 0.0
+
+    def run_share(self, t0: float, t1: float) -> float | None:
+        """CPU seconds of the run's processes between t0 and t1 over (t1 - t0) * cores, in %."""
+        inside = [(t, c) for t, c in self.cpu_at if t0 <= t <= t1]
+        if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
+            return None
+        (ta, ca), (tb, cb) = inside[0], inside[-1]
+        return 100.0 * (cb - ca) / ((tb - ta) * self.ps.cpu_count())
+
+
+def _exec_window(mcap: str) -> tuple[float, float] | None:
+    """Wall seconds (epoch) of the common start and of the final coordinator status."""
+    from protocol.kinds import Phase
+    from protocol.messages import CoordinatorStatus, StartCommand
+    from protocol.recording import read_recording_file
+
+    rec = read_recording_file(mcap)
+    start = next((m.msg.start_wall_ns for m in rec.messages if isinstance(m.msg, StartCommand)), None)
+    end = next((m.log_time_ns for m in reversed(rec.messages) if isinstance(m.msg, CoordinatorStatus)
+                and m.msg.phase in (Phase.COMPLETE, Phase.FAILED)), None)
+    if start is None or end is None:
+        return None
+    return start / 1e9, end / 1e9
+
+
+def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, timeout_s: float) -> Figures:
+    run_id = f"bench-{robots}-{int(time.time())}"
+    cmd = [sys.executable, "-m", "reformation", "run", spec, "--run", run_id, "--speed", f"{speed:g}",
+           "--method", method, "--out", str(out), "--json", "--timeout", f"{timeout_s:g}"]
+    t0 = time.time()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    sampler = _Sampler(proc.pid)
+    try:
+        while proc.poll() is None:
+            sampler.sample()
+            time.sleep(sampler.period_s)
+            if time.time() - t0 > timeout_s + 60:
+                proc.send_signal(2)
+                break
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    t1 = time.time()
+    lines = [ln for ln in stdout.decode().splitlines() if ln.startswith("{")]
+    s = json.loads(lines[-1]) if lines else {}
+    if not s:
+        sys.stderr.write(stderr.decode(errors="replace")[-3000:])
+    mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
+    window = _exec_window(mcap) if Path(mcap).exists() else None
+    rss = list(sampler.rss.values()) or [0.0]
+    return Figures(
+        scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
+        collisions=s.get("collisions"), yields=s.get("yields"), makespan_s=s.get("makespan_s"),
+        wall_s=t1 - t0, exec_wall_s=None if window is None else window[1] - window[0],
+        machine_cpu_pct=sampler.machine_mean(*(window or (None, None))),
+        machine_cpu_pct_all=sampler.machine_mean(),
+        run_cpu_pct=sampler.run_share(t0, t1) or 0.0,
+        run_cpu_pct_exec=None if window is None else sampler.run_share(*window),
+        latency_p50_ms=s.get("latency_p50_ms"), latency_p99_ms=s.get("latency_p99_ms"),
+        messages=s.get("messages_recorded"), missing=s.get("messages_missing"),
+        robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss), mcap=mcap,
+    )
+
+
+def _fmt(v, spec: str = ".1f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _print(f: Figures) -> None:
+    ok = lambda good: "ok" if good else "MISSED"  # noqa: E731
+    print(f"runtime: {f.scenario} ({f.robots} robot processes)")
+    print(f"  completion          {'complete' if f.complete else 'INCOMPLETE'} (exit {f.exit_code}), "
+          f"makespan {_fmt(f.makespan_s)} simulated s, {f.wall_s:.1f} s wall "
+          f"({_fmt(f.exec_wall_s)} s executing)")
+    print(f"  collisions          {f.collisions}   yields {f.yields}")
+    print(f"  machine CPU         {f.machine_cpu_pct:.1f} % while executing, {f.machine_cpu_pct_all:.1f} % "
+          f"with start-up (shared machine; target <= {TARGETS['cpu_pct']:g} %: "
+          f"{ok(f.machine_cpu_pct <= TARGETS['cpu_pct'])})")
+    print(f"  run's own CPU       {_fmt(f.run_cpu_pct_exec)} % while executing, {f.run_cpu_pct:.1f} % with start-up")
+    print(f"  bus latency         p50 {_fmt(f.latency_p50_ms, '.2f')} ms, p99 {_fmt(f.latency_p99_ms, '.2f')} ms "
+          f"(target <= {TARGETS['latency_p99_ms']:g} ms: "
+          f"{ok(f.latency_p99_ms is not None and f.latency_p99_ms <= TARGETS['latency_p99_ms'])})")
+    print(f"  robot RSS           max {f.robot_rss_max_mb:.1f} MB, mean {f.robot_rss_mean_mb:.1f} MB "
+          f"(target <= {TARGETS['robot_rss_mb']:g} MB: {ok(f.robot_rss_max_mb <= TARGETS['robot_rss_mb'])})")
+    print(f"  recorder            {f.messages} messages, {f.missing} missing")
+    print(f"  recording           {f.mcap}")
+
+
+def run(args: argparse.Namespace) -> int:
+    counts = [int(x) for x in str(args.robots).split(",") if x.strip()]
+    out = Path(args.out)
+    largest = None
+    for n in counts:
+        spec = args.scenario or f"paper-{args.layout}:{_targets_for(n)}x{n}"
+        f = run_once(spec, n, out, speed=args.speed, method=args.method, timeout_s=args.timeout)
+        if args.json:
+            print(json.dumps(asdict(f)), flush=True)
+        else:
+            _print(f)
+            sys.stdout.flush()
+        if f.complete and f.collisions == 0:
+            largest = n
+        else:
+            break
+    if len(counts) > 1:
+        print(f"largest robot count completed with 0 collisions: {largest}")
+    return 0 if largest is not None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m reformation.bench.runtime", description=__doc__)
+    configure(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

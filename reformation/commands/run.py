@@ -1,0 +1,162 @@
+"""``reform run``: a whole formation change on this machine, recorded to ``recordings/<run>.mcap``.
+
+Starts a Zenoh router on a free loopback port, the recorder, the coordinator
+and one ``reform agent --id N`` process per robot, shows progress on stderr,
+ends by itself when the formation is complete (or cannot be), and prints a
+summary computed from the recording. Ctrl-C stops every child and still
+leaves a readable recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
+    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second (default 10)")
+    parser.add_argument("--out", default="recordings", help="directory of the MCAP file (default recordings/)")
+    parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
+    parser.add_argument("--timeout", type=float, default=None, metavar="S", help="wall-seconds bound of the run")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    parser.add_argument("--tui", action="store_true", help="show the live dashboard while the run proceeds")
+    parser.add_argument("--port", type=int, default=None,
+                        help="loopback port of the run's Zenoh router (default: a free one)")
+    parser.add_argument("--connect", default=None, metavar="ENDPOINT",
+                        help="join this Zenoh router (e.g. tcp/127.0.0.1:7447) instead of starting one")
+    parser.add_argument("--no-logs", action="store_true", help="do not keep the children's logs under OUT/logs/RUN/")
+    g = parser.add_argument_group("experiments and tests")
+    g.add_argument("--assign", default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
+    g.add_argument("--wait-bound", type=float, default=None, metavar="S",
+                   help="simulated seconds a wait may last before the coordinator breaks it (default 15)")
+    g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                   help="extra argument for every robot process (repeatable)")
+    g.add_argument("--coordinator-arg", action="append", default=[], metavar="ARG",
+                   help="extra argument for the coordinator (repeatable)")
+
+
+class _Progress:
+    """One status line on stderr: rewritten in place on a terminal, every few seconds otherwise."""
+
+    def __init__(self, stream, total_targets: int):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.total = total_targets
+        self.last_line = 0.0
+        self.last_phase = None
+        self.quiet = False
+
+    def __call__(self, st) -> None:
+        import time
+
+        if self.quiet:
+            return
+        now = time.monotonic()
+        lost = f"  lost {st.lost}" if st.lost else ""
+        line = (f"[{st.phase.value:<11}] t = {st.t:7.1f} s  arrived {st.arrived}/{self.total}  "
+                f"assigned {st.assigned}  robots {st.robots_known}/{st.robots_total}{lost}")
+        if st.detail and st.phase.value not in ("executing",):
+            line += f"  {st.detail}"
+        if self.tty:
+            self.stream.write("\r" + line[:150].ljust(150))
+            self.stream.flush()
+        elif st.phase != self.last_phase or now - self.last_line >= 2.0:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self.last_line = now
+        self.last_phase = st.phase
+
+    def end(self) -> None:
+        if self.tty and self.last_phase is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import signal
+    import sys
+    from pathlib import Path
+
+    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from protocol.keys import check_run
+    from reformation.launcher import run_id_default
+    from reformation.orchestrate import RunConfig, RunSession
+    from reformation.summary import format_summary, summarize
+
+    spec = args.scenario or DEFAULT_SCENARIO
+    scenario = load_scenario(spec)
+    run_id = check_run(args.run or run_id_default(scenario.name))
+    coord_args = list(args.coordinator_arg)
+    if args.assign:
+        coord_args += ["--assign", args.assign]
+    if args.wait_bound is not None:
+        coord_args += ["--wait-bound", f"{args.wait_bound:g}"]
+    cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
+                    seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
+                    coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
+                    keep_logs=not args.no_logs, port=args.port, connect=args.connect)
+    progress = _Progress(sys.stderr, len(scenario.targets))
+    session = RunSession(cfg, progress)
+    interrupts = 0
+
+    def on_sigint(signum, _frame):
+        nonlocal interrupts
+        interrupts += 1
+        session.stop.set()
+        if interrupts > 1:
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGTERM, on_sigint)
+    print(f"reform run {run_id}: {scenario.name}, {len(scenario.robots)} robots -> "
+          f"{len(scenario.targets)} targets, method {args.method}, speed x{args.speed:g}; "
+          f"recording {cfg.mcap_path}; bus {session.endpoint}", file=sys.stderr)
+    outcome = None
+    tui = None
+    try:
+        session.start()
+        if args.tui:
+            tui = _start_tui(session)
+            progress.quiet = tui is not None
+        outcome = session.follow()
+    finally:
+        progress.end()
+        if tui is not None and outcome is not None and outcome.exit_code != 130:
+            print("run finished; quit the dashboard to see the summary", file=sys.stderr)
+            try:
+                tui.proc.wait()
+            except KeyboardInterrupt:
+                pass
+        session.finish()
+        signal.signal(signal.SIGINT, previous)
+    if outcome.phase not in ("complete", "failed"):
+        print(f"reform run {run_id}: {outcome.phase}: {outcome.detail}", file=sys.stderr)
+    elif outcome.phase == "failed":
+        print(f"reform run {run_id}: FAILED: {outcome.detail}", file=sys.stderr)
+    if not cfg.mcap_path.exists():
+        print(f"reform run {run_id}: no recording was written", file=sys.stderr)
+        return outcome.exit_code or 1
+    summary = summarize(cfg.mcap_path)
+    summary["outcome"] = outcome.phase
+    summary["detail"] = outcome.detail
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"reform run {run_id}: {outcome.phase}\n{format_summary(summary)}")
+    return outcome.exit_code
+
+
+def _start_tui(session):
+    """The dashboard hook: ``reform tui --run ID --connect EP`` in the foreground, if that command exists."""
+    import importlib.util
+    import sys
+
+    if importlib.util.find_spec("reformation.commands.tui") is None:
+        print("reform run: --tui: the dashboard is not available in this checkout", file=sys.stderr)
+        return None
+    return session.procs.start("tui", ["tui", "--run", session.cfg.run_id, *session.client_args()],
+                               foreground=True)

@@ -1,0 +1,144 @@
+"""Start a whole run on this machine: router, recorder, coordinator and one process per robot.
+
+Every child is ``python -m reformation <command> ...`` in its own session (so
+a Ctrl-C at the terminal reaches only the launcher, which then stops the
+children in order: robots and coordinator, then the recorder, so the
+recording holds the end of the run, then the router). Each child dies with
+the launcher too (PDEATHSIG), so an interrupted launcher leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from protocol.errors import ReformError
+
+STOP_GRACE_S = 3.0      # wall seconds a child gets after SIGINT, and again after SIGTERM, before SIGKILL
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nobody listens on right now (the router binds it a moment later)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(host: str, port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            return False
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the launcher dies (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: orderly stop still works, only a SIGKILLed launcher can leak children
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    log_path: Path | None
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+
+@dataclass
+class Processes:
+    """The children of one run, in start order, with orderly stop."""
+
+    log_dir: Path | None
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, name: str, argv: list[str], *, foreground: bool = False) -> Child:
+        cmd = [sys.executable, "-m", "reformation", *argv]
+        log_path = None
+        if foreground:
+            proc = subprocess.Popen(cmd)
+        else:
+            out = subprocess.DEVNULL
+            if self.log_dir is not None:
+                log_path = self.log_dir / f"{name}.log"
+                out = open(log_path, "wb")
+            try:
+                proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                        start_new_session=True, preexec_fn=_die_with_parent)
+            finally:
+                if out is not subprocess.DEVNULL:
+                    out.close()
+        child = Child(name, proc, log_path)
+        self.children.append(child)
+        return child
+
+    def by_name(self, name: str) -> Child | None:
+        return next((c for c in self.children if c.name == name), None)
+
+    def stop(self, children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL, each after ``grace_s`` without exit."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            live = [c for c in children if c.alive]
+            if not live:
+                return
+            for c in live:
+                try:
+                    c.proc.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + (grace_s if sig != signal.SIGKILL else 5.0)
+            for c in live:
+                try:
+                    c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+
+    def wait_exit(self, children: list[Child], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        for c in children:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                return False
+        return True
+
+    def stop_all(self) -> None:
+        """Robots, coordinator and dashboard first, then the recorder, then the router."""
+        last = {"recorder": 1, "router": 2}
+        for rank in (0, 1, 2):
+            self.stop([c for c in self.children if last.get(c.name, 0) == rank])
+
+
+def tail(path: Path | None, lines: int = 15) -> str:
+    if path is None or not path.exists():
+        return ""
+    text = path.read_text(errors="replace").splitlines()
+    return "\n".join(text[-lines:])
+
+
+class LaunchError(ReformError):
+    """A child process of ``reform run`` failed to start."""
+
+
+def run_id_default(scenario_name: str) -> str:
+    """``<scenario>-<yyyymmdd-hhmmss>-<pid>``, valid as a key segment."""
+    base = "".join(ch if ch.isalnum() or ch in "_-" else "-" for ch in scenario_name)[:40] or "run"
+    return f"{base}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid() % 10000}"

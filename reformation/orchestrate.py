@@ -1,0 +1,172 @@
+"""One ``reform run``: start every process, follow the coordinator's status, stop, summarise.
+
+The launcher joins the bus itself as a client of the router, only to hear
+the coordinator's status (progress) and shutdown; it decides nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from reformation.launcher import LaunchError, Processes, free_port, tail, wait_port
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunConfig:
+    scenario: str
+    run_id: str
+    robots: int                        # robot processes to start (0 .. robots-1)
+    method: str = "optimal"
+    seed: int | None = None
+    speed: float = 10.0
+    out_dir: Path = Path("recordings")
+    timeout_s: float | None = None     # wall bound of the whole run
+    coordinator_args: list[str] = field(default_factory=list)
+    agent_args: list[str] = field(default_factory=list)
+    tui: bool = False
+    keep_logs: bool = True
+    port: int | None = None            # loopback port of the run's router (default: a free one)
+    connect: str | None = None         # join this router instead of starting one
+
+    @property
+    def mcap_path(self) -> Path:
+        return self.out_dir / f"{self.run_id}.mcap"
+
+
+@dataclass
+class Outcome:
+    phase: str                  # complete / failed / interrupted / timeout / coordinator-died
+    detail: str
+    exit_code: int
+    last_status: object = None
+
+
+class RunSession:
+    def __init__(self, cfg: RunConfig, progress=None):
+        self.cfg = cfg
+        self.port = cfg.port or free_port()
+        self.endpoint = cfg.connect or f"tcp/127.0.0.1:{self.port}"
+        log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs = Processes(log_dir)
+        self.progress = progress            # callable(CoordinatorStatus) or None
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+        self.stop = threading.Event()
+        self.bus = None
+
+    def client_args(self) -> list[str]:
+        return ["--mode", "client", "--connect", self.endpoint]
+
+    # -- start ---------------------------------------------------------------
+    def start(self) -> None:
+        cfg, p = self.cfg, self.procs
+        cfg.out_dir.mkdir(parents=True, exist_ok=True)
+        if cfg.connect is None:
+            router = p.start("router", ["router", "--listen", self.endpoint])
+            if not wait_port("127.0.0.1", self.port, 15.0, router.proc):
+                raise LaunchError(f"the router did not listen on {self.endpoint}\n{tail(router.log_path)}")
+        self.join_bus()
+        params = [f"method={cfg.method}", f"speed={cfg.speed:g}", f"seed={cfg.seed}", f"robots={cfg.robots}"]
+        recorder = p.start("recorder", ["record", "--run", cfg.run_id, "--out", str(cfg.mcap_path),
+                                        "--scenario", cfg.scenario, *self.client_args(),
+                                        *[a for kv in params for a in ("--param", kv)]])
+        self.wait_recorder(recorder)
+        common = ["--run", cfg.run_id, "--scenario", cfg.scenario, *self.client_args()]
+        wait = max(30.0, 0.6 * cfg.robots)
+        coord = ["coordinator", *common, "--method", cfg.method, "--speed", f"{cfg.speed:g}",
+                 "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
+        if cfg.seed is not None:
+            coord += ["--seed", str(cfg.seed)]
+        p.start("coordinator", coord)
+        for n in range(cfg.robots):
+            p.start(f"robot-{n}", ["agent", "--id", str(n), *common, *cfg.agent_args])
+
+    def join_bus(self) -> None:
+        from protocol.bus import Bus, BusConfig
+        from protocol.keys import coordinator_key
+
+        self.bus = Bus(BusConfig(mode="client", connect=(self.endpoint,)), self.cfg.run_id, "launcher")
+        for leaf in ("status", "shutdown"):
+            self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m))
+
+    def wait_recorder(self, recorder, timeout_s: float = 20.0) -> None:
+        """The recorder is ready once it says so on stdout (it has subscribed); without a log, once its file exists."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not recorder.alive:
+                raise LaunchError(f"the recorder exited at start\n{tail(recorder.log_path)}")
+            if recorder.log_path is not None:
+                if "reform record: recording" in recorder.log_path.read_text(errors="replace"):
+                    time.sleep(0.2)   # let the subscription reach the router
+                    return
+            elif self.cfg.mcap_path.exists() and self.cfg.mcap_path.stat().st_size > 0:
+                time.sleep(0.5)
+                return
+            time.sleep(0.05)
+        raise LaunchError(f"the recorder did not start within {timeout_s:g} s\n{tail(recorder.log_path)}")
+
+    # -- follow --------------------------------------------------------------
+    def follow(self) -> Outcome:
+        from protocol.kinds import Phase
+        from protocol.messages import CoordinatorStatus, Shutdown
+
+        cfg = self.cfg
+        deadline = None if cfg.timeout_s is None else time.monotonic() + cfg.timeout_s
+        coord = self.procs.by_name("coordinator")
+        last: CoordinatorStatus | None = None
+        final: CoordinatorStatus | None = None
+        shutdown: Shutdown | None = None
+        while True:
+            try:
+                msg = self.events.get(timeout=0.2)
+            except queue.Empty:
+                msg = None
+            if isinstance(msg, CoordinatorStatus):
+                last = msg
+                if msg.phase in (Phase.COMPLETE, Phase.FAILED):
+                    final = msg
+                if self.progress is not None:
+                    self.progress(msg)
+            elif isinstance(msg, Shutdown):
+                shutdown = msg
+            if self.stop.is_set():
+                return Outcome("interrupted", "stopped by the user", 130, last)
+            if shutdown is not None or (coord is not None and not coord.alive):
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                return Outcome("timeout", f"run not finished after {cfg.timeout_s:g} s (wall)", 1, last)
+        if coord is not None:
+            self.procs.wait_exit([coord], 5.0)
+        # the final status may trail the shutdown by a moment
+        t_end = time.monotonic() + 0.5
+        while final is None and time.monotonic() < t_end:
+            try:
+                msg = self.events.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if isinstance(msg, CoordinatorStatus) and msg.phase in (Phase.COMPLETE, Phase.FAILED):
+                final = msg
+        if final is not None and final.phase == Phase.COMPLETE:
+            return Outcome("complete", final.detail, 0, final)
+        if final is not None:
+            return Outcome("failed", final.detail, 1, final)
+        code = coord.proc.returncode if coord is not None else None
+        return Outcome("coordinator-died", f"the coordinator exited (status {code}) without a final status\n"
+                       f"{tail(coord.log_path) if coord else ''}", 1, last)
+
+    def finish(self) -> None:
+        """Let robots exit on the Shutdown they heard, then stop whatever is left, recorder last."""
+        robots = [c for c in self.procs.children if c.name.startswith("robot-")]
+        self.procs.wait_exit(robots, 5.0)
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+        self.procs.stop_all()

@@ -1,0 +1,74 @@
+"""The summary ``reform run`` prints, computed from the run's MCAP file with the analysis metrics."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+
+def summarize(mcap_path: Path | str) -> dict:
+    """Planning seconds, makespan, lengths, yields, collisions, bus figures of one recording."""
+    from protocol.recording import read_recording_file
+    from reformation.analysis.metrics import bus_metrics, run_metrics
+
+    rec = read_recording_file(str(mcap_path))
+    metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None])
+    _, bus = bus_metrics(rec.messages)
+    tot = metrics.totals
+    return {
+        "run": tot.run,
+        "scenario": tot.scenario,
+        "method": tot.method,
+        "complete": bool(tot.complete),
+        "robots": tot.robots,
+        "targets": tot.targets,
+        "arrived": tot.arrived,
+        "planning_seconds": tot.planning_seconds,
+        "makespan_s": tot.makespan_s,
+        "total_length": tot.total_length,
+        "mean_length": tot.mean_length,
+        "total_executed_length": tot.total_executed_length,
+        "yields": tot.yields,
+        "collisions": tot.collisions,
+        "deadlock_resolutions": tot.deadlock_resolutions,
+        "reassignments": tot.reassignments,
+        "robots_lost": list(tot.robots_lost),
+        "targets_unfilled": list(tot.targets_unfilled),
+        "messages_recorded": bus.messages,
+        "messages_missing": bus.lost,
+        "latency_p50_ms": bus.latency_p50_ms,
+        "latency_p99_ms": bus.latency_p99_ms,
+        "recording_truncated": bool(rec.truncated),
+        "mcap": str(mcap_path),
+    }
+
+
+def _fmt(value, unit: str = "", digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{unit}"
+    return f"{value}{unit}"
+
+
+def format_summary(s: dict) -> str:
+    """The human-readable summary block."""
+    rows = [
+        ("formation", "complete" if s["complete"] else
+         f"INCOMPLETE (unfilled targets: {s['targets_unfilled'] or '?'})"),
+        ("robots / targets", f"{s['robots']} / {s['targets']} ({s['arrived']} arrived)"),
+        ("planning", _fmt(s["planning_seconds"], " s", 3)),
+        ("makespan", _fmt(s["makespan_s"], " simulated s", 1)),
+        ("total length", _fmt(s["total_length"], " m", 1)),
+        ("mean length", _fmt(s["mean_length"], " m", 2)),
+        ("yields", _fmt(s["yields"])),
+        ("collisions", _fmt(s["collisions"])),
+        ("deadlocks resolved", _fmt(s["deadlock_resolutions"])),
+        ("reassignments", _fmt(s["reassignments"])),
+        ("robots lost", ", ".join(map(str, s["robots_lost"])) or "none"),
+        ("messages recorded", f"{s['messages_recorded']} ({s['messages_missing']} missing, "
+                              f"latency p99 {_fmt(s['latency_p99_ms'], ' ms', 1)})"),
+        ("recording", s["mcap"] + (" (truncated)" if s["recording_truncated"] else "")),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

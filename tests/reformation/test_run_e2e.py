@@ -1,0 +1,316 @@
+"""End to end: ``reform run`` with real processes on loopback, checked from the MCAP files they leave.
+
+Each test bounds every wait and kills whatever it started (and any process
+carrying its run id) in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import psutil
+import pytest
+
+from protocol import codec
+from protocol.bus import Bus, BusConfig
+from protocol.keys import coordinator_key, robot_key
+from protocol.kinds import Phase, RobotMode
+from protocol.messages import (
+    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState,
+)
+from protocol.recording import read_recording_file
+from reformation.launcher import free_port, wait_port
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
+PARKED = str(ROOT / "tests" / "fixtures" / "parked_corridor.toml")
+RUN_TIMEOUT_S = 90.0
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def _run_id(tag: str) -> str:
+    return f"t{tag}-{uuid.uuid4().hex[:8]}"
+
+
+def _reform(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "reformation", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def _procs_of(run_id: str) -> list[psutil.Process]:
+    out = []
+    for p in psutil.process_iter(["cmdline"]):
+        cmd = p.info.get("cmdline") or []
+        if run_id in cmd or any(run_id in c for c in cmd):
+            out.append(p)
+    return out
+
+
+def _find(run_id: str, *words: str) -> psutil.Process | None:
+    for p in _procs_of(run_id):
+        cmd = p.info.get("cmdline") or []
+        if all(_has(cmd, w) for w in words):
+            return p
+    return None
+
+
+def _has(cmd: list[str], word: str) -> bool:
+    if " " in word:   # "--id 3": consecutive arguments
+        a, b = word.split(" ", 1)
+        return any(x == a and y == b for x, y in zip(cmd, cmd[1:]))
+    return word in cmd
+
+
+def _cleanup(procs: list[subprocess.Popen], run_ids: list[str]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 10
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5)
+    for rid in run_ids:
+        for q in _procs_of(rid):
+            try:
+                q.kill()
+            except psutil.NoSuchProcess:
+                pass
+
+
+def _finish(proc: subprocess.Popen) -> tuple[int, dict, str]:
+    """Wait for ``reform run --json``; its exit code, JSON summary and stderr."""
+    out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    text = err.decode(errors="replace")
+    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
+    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
+    return proc.returncode, json.loads(lines[-1]), text
+
+
+def _messages(path: str, cls):
+    return [m.msg for m in read_recording_file(path).messages if isinstance(m.msg, cls)]
+
+
+def _final_status(path: str) -> CoordinatorStatus:
+    st = [m for m in _messages(path, CoordinatorStatus) if m.phase in (Phase.COMPLETE, Phase.FAILED)]
+    assert st, "no final coordinator status recorded"
+    return st[-1]
+
+
+class _Watcher:
+    """A test client on the run's bus: remembers the latest state of every robot."""
+
+    def __init__(self, endpoint: str, run_id: str):
+        self.bus = Bus(BusConfig(mode="client", connect=(endpoint,)), run_id, "test")
+        self.states: dict[int, RobotState] = {}
+        self.bus.subscribe(f"reform/{run_id}/robot/*/state", self._on)
+
+    def _on(self, key, msg):
+        if isinstance(msg, RobotState):
+            self.states[msg.robot] = msg
+
+    def wait(self, pred, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if pred(self.states):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def close(self):
+        self.bus.close()
+
+
+def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None:
+    """Junk on keys the coordinator, robots and recorder listen to, until ``stop``."""
+    foreign = codec.encode(RobotState(run="someone-else", robot=0, t=0.0, x=1.0, y=1.0, mode=RobotMode.MOVING))
+    payloads = [b"\x00\xffnot json", b'{"kind": "robot_state"}', b'{"kind": "nope", "v": 1, "run": "%s"}'
+                % run_id.encode(), b'{"kind": "shutdown", "v": 99, "run": "%s", "reason": "x"}' % run_id.encode(),
+                foreign]
+    keys = [robot_key(run_id, 0, "state"), robot_key(run_id, 1, "state"), coordinator_key(run_id, "fleet"),
+            robot_key(run_id, 2, "plan"), coordinator_key(run_id, "start")]
+    while not stop.wait(0.15):
+        for k in keys:
+            for p in payloads:
+                bus.put_raw(k, p)
+                counts["sent"] = counts.get("sent", 0) + 1
+
+
+def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_garbage(tmp_path):
+    """(a) 6 robots, 5 targets, a curved path and a door crossing; (d) junk on the bus is dropped and counted."""
+    run_id, port = _run_id("a"), free_port()
+    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "10", "--out", str(tmp_path),
+                   "--json", "--timeout", "80")
+    bus = None
+    stop = threading.Event()
+    counts: dict = {}
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        bus = Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",)), run_id, "garbage")
+        t = threading.Thread(target=_garbage, args=(bus, run_id, stop, counts), daemon=True)
+        t.start()
+        code, summary, err = _finish(proc)
+        stop.set()
+        t.join(5)
+        assert code == 0, err[-3000:]
+        assert summary["complete"] and summary["outcome"] == "complete"
+        assert summary["collisions"] == 0
+        assert summary["yields"] >= 1
+        path = summary["mcap"]
+        assert Path(path).name == f"{run_id}.mcap"
+        yields = [e for e in _messages(path, RightOfWay) if e.event.value == "yield"]
+        assert yields and all(e.robot != e.other for e in yields)
+        final = _final_status(path)
+        assert final.phase == Phase.COMPLETE and final.unfilled == []
+        # (d): the coordinator dropped and counted the junk on robot states; the recorder kept and counted it
+        assert counts["sent"] > 0
+        assert final.dropped > 0
+        rec = read_recording_file(path)
+        assert int(rec.metadata["recorder"]["undecodable"]) > 0
+        assert int(rec.metadata["recorder"]["foreign_run"]) > 0
+        # the robots survived the junk: every one of them reported to the end
+        robots = {m.msg.robot for m in rec.messages if isinstance(m.msg, RobotState) and m.msg.run == run_id}
+        assert robots == set(range(6))
+    finally:
+        stop.set()
+        if bus is not None:
+            bus.close()
+        _cleanup([proc], [run_id])
+
+
+def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
+    """(b) robot 0 dies on its way to the door: the spare robot 5 takes its target."""
+    run_id, port = _run_id("b"), free_port()
+    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "8", "--out", str(tmp_path),
+                   "--json", "--timeout", "80")
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        moving = lambda s: 0 in s and s[0].mode == RobotMode.MOVING and s[0].t >= 1.0  # noqa: E731
+        assert watcher.wait(moving, 60.0), "robot 0 never moved"
+        victim = _find(run_id, "agent", "--id 0")
+        assert victim is not None, "robot 0's process (agent --id 0) not found by its command line"
+        target = watcher.states[0].target
+        victim.kill()
+        code, summary, err = _finish(proc)
+        assert code == 0, err[-3000:]
+        assert summary["complete"] and summary["collisions"] == 0
+        assert summary["robots_lost"] == [0]
+        path = summary["mcap"]
+        moves = _messages(path, Reassignment)
+        assert any(r.target == target and r.old_robot == 0 for r in moves)
+        assert any(r.target == target and r.new_robot == 5 for r in moves)
+        final = _final_status(path)
+        assert final.phase == Phase.COMPLETE and final.lost == [0]
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
+
+
+def test_parked_robot_deadlock_is_resolved_and_the_run_ends(tmp_path):
+    """(c) an idle robot parked in a one-cell corridor on the only way to robot 0's target."""
+    run_id = _run_id("c")
+    proc = _reform("run", PARKED, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
+                   "--assign", "0:0", "--wait-bound", "6", "--timeout", "80")
+    try:
+        code, summary, err = _finish(proc)
+        assert code == 0, err[-3000:]
+        assert summary["complete"] and summary["collisions"] == 0
+        path = summary["mcap"]
+        resolutions = _messages(path, DeadlockResolution)
+        assert resolutions, "no deadlock resolution recorded"
+        assert set(resolutions[0].robots) == {0, 1}
+        assert _final_status(path).phase == Phase.COMPLETE
+    finally:
+        _cleanup([proc], [run_id])
+
+
+def test_two_runs_on_one_router_do_not_interfere(tmp_path):
+    """(e) two runs of the same scenario share one router under different run ids."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", ep], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ids = [_run_id("e1"), _run_id("e2")]
+    procs: list[subprocess.Popen] = []
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, router)
+        procs = [_reform("run", SMALL, "--run", rid, "--connect", ep, "--speed", "10", "--out",
+                         str(tmp_path / rid), "--json", "--timeout", "100") for rid in ids]
+        results = [_finish(p) for p in procs]
+        for rid, (code, summary, err) in zip(ids, results):
+            assert code == 0, err[-3000:]
+            assert summary["complete"] and summary["collisions"] == 0
+            rec = read_recording_file(summary["mcap"])
+            assert all(m.topic.startswith(f"reform/{rid}/") for m in rec.messages)
+            assert int(rec.metadata["recorder"]["foreign_run"]) == 0
+            assert {m.msg.run for m in rec.messages if m.msg is not None} == {rid}
+    finally:
+        _cleanup(procs + [router], ids)
+
+
+def test_killed_recorder_leaves_a_readable_file(tmp_path):
+    """(f) SIGKILL the recorder mid-run: the run still completes and the file reads up to its last chunk."""
+    run_id, port = _run_id("f"), free_port()
+    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
+                   "--json", "--timeout", "80")
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        assert watcher.wait(lambda s: any(st.t >= 3.0 for st in s.values()), 60.0), "the run never started"
+        recorder = _find(run_id, "record")
+        assert recorder is not None
+        recorder.kill()
+        killed_at = time.time_ns()
+        code, summary, err = _finish(proc)
+        assert code == 0, err[-3000:]
+        rec = read_recording_file(str(tmp_path / f"{run_id}.mcap"))
+        assert rec.truncated
+        states = [m for m in rec.messages if isinstance(m.msg, RobotState)]
+        assert len(states) > 20
+        # what was read is what came before the kill; at most about a flush interval (0.5 s) was lost
+        assert max(m.log_time_ns for m in rec.messages) <= killed_at
+        assert killed_at - max(m.log_time_ns for m in rec.messages) < 2.0e9
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
+
+
+def test_ctrl_c_stops_every_child_and_leaves_a_readable_recording(tmp_path):
+    """SIGINT to ``reform run`` mid-run: no child left, the recording is finished and readable."""
+    run_id, port = _run_id("g"), free_port()
+    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "2", "--out", str(tmp_path),
+                   "--json", "--timeout", "80")
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        assert watcher.wait(lambda s: any(st.t >= 1.0 for st in s.values()), 60.0), "the run never started"
+        watcher.close()
+        watcher = None
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=40)
+        assert proc.returncode == 130, err.decode()[-3000:]
+        assert _procs_of(run_id) == []
+        rec = read_recording_file(str(tmp_path / f"{run_id}.mcap"))
+        assert not rec.truncated
+        assert any(isinstance(m.msg, RobotState) for m in rec.messages)
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
+
