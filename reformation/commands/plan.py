@@ -1,0 +1,106 @@
+"""``reform plan``: plan a scenario and print a summary or the JSON contract (DESIGN.md).
+
+Imports stay inside ``run`` so ``reform --help`` and a cold ``reform plan`` start fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+METHODS = ("optimal", "paper", "control")
+DEFAULT_SCENARIO = "paper-1"   # mirrors coordinator.scenarios.model.DEFAULT_SCENARIO (kept import-free)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, metavar="SCENARIO",
+                        help="a .toml file, paper-1|paper-2|paper-3[:TxR] or movingai:<file.map>[:TxR] "
+                             f"(default {DEFAULT_SCENARIO})")
+    parser.add_argument("--method", choices=METHODS, default="optimal",
+                        help="optimal (default): exact; paper: GA + ant colony; control: the paper's control group")
+    parser.add_argument("--seed", type=int, default=None, help="seed for the stochastic methods")
+    parser.add_argument("--json", action="store_true", help="print the JSON contract instead of a summary")
+    parser.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
+    parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a planner parameter (repeatable), e.g. --param ga.generations=200")
+
+
+def parse_params(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings -> dict; VALUE is read as JSON (numbers, true/false) or kept as text."""
+    from protocol.errors import ScenarioError
+
+    params: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError("--param", item, "expected KEY=VALUE")
+        try:
+            params[key] = json.loads(value)
+        except json.JSONDecodeError:
+            params[key] = value
+    return params
+
+
+def plan_document(scn, plan, seed) -> dict:
+    """Plan.to_json() plus where it came from: the object ``--json`` prints."""
+    doc = {
+        "scenario": scn.name,
+        "source": scn.source,
+        "size": list(scn.size),
+        "resolution": scn.resolution,
+        "robot_radius": scn.robot_radius,
+        "n_robots": scn.n_robots,
+        "n_targets": scn.n_targets,
+        "seed": seed,
+    }
+    doc.update(plan.to_json())
+    curved = sum(1 for a in plan.assignment if a.curved)
+    doc["curved_paths"] = curved
+    doc["straight_paths"] = len(plan.assignment) - curved
+    return doc
+
+
+def summary(doc: dict) -> str:
+    spare = doc["n_robots"] - doc["n_targets"]
+    lines = [
+        f"scenario  {doc['scenario']}  ({doc['size'][0]:g} m x {doc['size'][1]:g} m, "
+        f"{doc['resolution']:g} m cells, robot radius {doc['robot_radius']:g} m)",
+        f"method    {doc['method']}" + (f"  seed {doc['seed']}" if doc["seed"] is not None else ""),
+        f"robots    {doc['n_robots']}  targets {doc['n_targets']}  spare {spare}",
+        f"planning  {doc['planning_seconds']:.4f} s",
+        f"length    total {doc['total_length']:.2f} m  mean {doc['mean_length']:.2f} m",
+        f"paths     {doc['straight_paths']} straight  {doc['curved_paths']} curved",
+    ]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from coordinator.scenario import load_scenario
+
+    params = parse_params(args.param)
+    scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
+
+    from coordinator.planning.pipeline import plan as make_plan
+    from coordinator.planning.types import Method
+    from coordinator.planning.validate import validate_plan
+
+    problem = scn.problem()
+    result = make_plan(problem, Method(args.method), seed=args.seed, params=params or None)
+    validate_plan(result, problem)
+    doc = plan_document(scn, result, args.seed)
+    text = json.dumps(doc)
+    if args.out:
+        try:
+            with open(args.out, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+        except OSError as exc:
+            print(f"reform: error: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+    try:
+        print(text if args.json else summary(doc), flush=True)
+    except BrokenPipeError:                     # e.g. ``reform plan --json | head``
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
