@@ -128,11 +128,21 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 _open_buses: "weakref.WeakSet[Bus]" = weakref.WeakSet()
 
 
-@atexit.register
 def _close_all() -> None:
-    """Zenoh hangs at interpreter exit while a callback subscriber is open: close what is left."""
+    """Zenoh hangs at interpreter exit while a callback subscriber is open: close what is left.
+
+    zenoh-python runs each Python callback on a non-daemon thread, which the interpreter
+    joins *before* ordinary atexit hooks run; so this hook goes in through
+    ``threading._register_atexit`` (called before that join), with atexit as the fallback.
+    """
     for bus in list(_open_buses):
         bus.close(flush=False)
+
+
+try:
+    threading._register_atexit(_close_all)
+except (AttributeError, RuntimeError):  # another interpreter, or already shutting down
+    atexit.register(_close_all)
 
 
 class Bus:

@@ -202,3 +202,26 @@ def test_bad_configs_raise_bus_error(tmp_path):
     bad.write_text("{ this is not json5 ")
     with pytest.raises(BusError):
         zenoh_config(BusConfig(config_file=os.fspath(bad)))
+
+
+FORGETFUL = """
+import sys
+from protocol.bus import Bus, BusConfig
+bus = Bus(BusConfig(mode="client", connect=(sys.argv[1],)), "t1", "forgetful")
+bus.subscribe("reform/t1/**", lambda k, m: None)
+bus.watch_liveliness("reform/t1/**", lambda k, a: None)
+bus.liveliness_token("reform/t1/robot/9/alive")
+raise RuntimeError("uncaught, and the bus never closed")
+"""
+
+
+def test_a_process_that_forgets_to_close_still_exits(endpoint):
+    """Zenoh 1.10 alone hangs here at interpreter exit (callback threads); Bus closes itself."""
+    with Bus(BusConfig(listen=(endpoint,)), RUN, "hub"):
+        child = subprocess.Popen([sys.executable, "-c", FORGETFUL, endpoint], stderr=subprocess.PIPE, text=True)
+        try:
+            _, err = child.communicate(timeout=15)
+            assert child.returncode == 1 and "never closed" in err
+        finally:
+            child.kill()
+            child.wait(10)
