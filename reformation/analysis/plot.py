@@ -31,17 +31,10 @@ def _pyplot():
 
 
 def blocked_from_rle(setup: RunSetup) -> np.ndarray | None:
-    """The blocked grid [iy, ix] from ``blocked_rle`` (alternating run lengths, free first, row-major)."""
-    if not setup.blocked_rle:
-        return None
-    nx = int(math.ceil(setup.size[0] / setup.resolution - 1e-9))
-    ny = int(math.ceil(setup.size[1] / setup.resolution - 1e-9))
-    runs = np.asarray(setup.blocked_rle, dtype=np.int64)
-    values = np.arange(len(runs)) % 2 == 1
-    flat = np.repeat(values, runs)
-    if flat.size != nx * ny:
-        return None
-    return flat.reshape(ny, nx)
+    """The blocked grid [iy, ix] of a map given as run lengths (None for rectangle maps)."""
+    from reformation.analysis.scene import decode_rle, grid_shape
+
+    return decode_rle(setup.blocked_rle, grid_shape(setup)) if setup.blocked_rle else None
 
 
 def plot_map(setup: RunSetup, out: str | Path, title: str = "") -> Path:

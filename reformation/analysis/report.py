@@ -76,17 +76,15 @@ def jsonable(value):
 def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
     """(problems, why not checked) of the recorded plan per the shared validator."""
     try:
-        from coordinator.planning.grid import build_grid
         from coordinator.planning.types import Method, PathAssignment, Plan, Problem
         from coordinator.planning.validate import validate_plan
     except ImportError as exc:
         return [], f"plan not checked: validator unavailable ({exc.name})"
-    if setup.blocked_rle:
-        return [], "plan not checked: the map is a run-length grid, not rectangles"
+    from reformation.analysis.scene import setup_grid
+
     if not setup.assignment:
         return [], None
-    grid = build_grid(tuple(setup.size), setup.resolution, np.asarray(setup.obstacles, dtype=float).reshape(-1, 4),
-                      setup.robot_radius)
+    grid = setup_grid(setup)
     problem = Problem(grid=grid, robots=np.asarray(setup.robots, dtype=float).reshape(-1, 2),
                       targets=np.asarray(setup.targets, dtype=float).reshape(-1, 2),
                       robot_radius=setup.robot_radius)
@@ -111,7 +109,9 @@ def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
     if not entries:
         raise RecordingError(f"{source or 'recording'}: holds no reform channels "
                              f"({len(recording.messages)} message(s) on other topics)")
-    warnings = list(recording.warnings)
+    # The reader notes undecodable messages per topic; those of other (e.g. Foxglove) channels are not ours.
+    warnings = [w for w in recording.warnings
+                if "did not decode" not in w or w.split("/", 1)[0] == ROOT]
     msgs = [e.msg for e in entries if e.msg is not None]
     runs = Counter(m.run for m in msgs)
     if len(runs) > 1:
