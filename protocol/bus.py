@@ -204,9 +204,12 @@ class Bus:
         sent = self.stamp(key, msg)
         pub = self._publishers.get(key)
         if pub is None:
-            cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
-            pub = self._session.declare_publisher(key, congestion_control=cc)
-            self._publishers[key] = pub
+            with self._lock:
+                pub = self._publishers.get(key)
+                if pub is None:   # the first publish on a key decides its congestion control
+                    cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
+                    pub = self._session.declare_publisher(key, congestion_control=cc)
+                    self._publishers[key] = pub
         pub.put(codec.encode(sent))
         self._last_put = time.monotonic()
         self.published[key] += 1
