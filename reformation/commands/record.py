@@ -63,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     from reformation.recorder import record
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s record %(levelname)s %(message)s")
+    from protocol.keys import check_run
+
+    check_run(args.run)
+    cfg = bus_config_from_args(args)          # bad options fail before the file is created
     params = _parameters(args.param)
     scenario = _load(args.scenario)
     stop = threading.Event()
@@ -83,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     def ready():
         print(f"reform record: recording reform/{args.run}/** to {args.out}", flush=True)
 
-    with out, Bus(bus_config_from_args(args), args.run, "recorder") as bus:
+    with out, Bus(cfg, args.run, "recorder") as bus:
         stats = record(bus, out, stop=stop, scenario=scenario, spec=args.scenario, parameters=params,
                        duration_s=args.duration, until_shutdown=args.until_shutdown, on_ready=ready)
     if args.json:
