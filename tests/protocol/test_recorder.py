@@ -55,13 +55,14 @@ def stop(proc):
     proc.stderr.close()
 
 
-def test_sigint_finishes_a_complete_file_with_every_message(endpoint, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_finishes_a_complete_file_with_every_message(endpoint, tmp_path, sig):
     out = tmp_path / "run.mcap"
     proc = start_recorder(endpoint, out, "--scenario", "paper-1", "--json")
     try:
         published = publish_states(endpoint, robots=10, rounds=50, foreign=True)
         time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         stdout, _ = proc.communicate(timeout=20)
         assert proc.returncode == 0
         counts = json.loads(stdout.strip().splitlines()[-1])
