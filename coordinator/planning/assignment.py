@@ -1,0 +1,248 @@
+"""Exact rectangular min-sum assignment of targets to robots over geodesic distances.
+
+Two ways to the same optimum:
+
+* :func:`assign_matrix`: ``scipy.optimize.linear_sum_assignment`` on a full cost
+  matrix (M targets x N robots, M <= N).
+* :func:`assign_lazy`: never computes the full matrix. The octile distance is a
+  lower bound of the geodesic, so solve the assignment on bounds; for chosen pairs
+  still on bounds run goal-limited searches from their targets, which make every
+  robot the search settled exact and raise every other robot's bound to the radius
+  reached; re-solve; stop when every chosen pair is exact. Then the assignment is
+  optimal: its cost is exact, and every other assignment costs at least its bounds,
+  which the solver already found no cheaper.
+
+Distances are in cells; :func:`assign_lazy` works on a :class:`~geodesic.Searcher`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from coordinator.planning.geodesic import Searcher, octile_cells
+from protocol.errors import PlanningError
+
+BIG = 1e12  # stands for "unreachable" inside the solver (inf makes scipy refuse)
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """robot_of[t] is the robot assigned to target t; cost[t] its exact distance (cells)."""
+
+    robot_of: np.ndarray   # (M,) int
+    cost: np.ndarray       # (M,) float, cells
+    iterations: int = 1    # assignment solves
+    searches: int = 0      # single-source searches run
+
+    @property
+    def total(self) -> float:
+        return float(self.cost.sum())
+
+
+def _solve(cost: np.ndarray) -> np.ndarray:
+    """Column (robot) chosen per row (target) of a finite-or-inf cost matrix."""
+    from scipy.optimize import linear_sum_assignment
+
+    finite = np.where(np.isfinite(cost), cost, BIG)
+    rows, cols = linear_sum_assignment(finite)
+    robot_of = np.empty(cost.shape[0], dtype=np.int64)
+    robot_of[rows] = cols
+    return robot_of
+
+
+def _check_feasible(cost: np.ndarray, robot_of: np.ndarray, names: "TargetNames") -> None:
+    chosen = cost[np.arange(cost.shape[0]), robot_of]
+    bad = np.flatnonzero(~np.isfinite(chosen))
+    if bad.size == 0:
+        return
+    t = int(bad[0])
+    if not np.isfinite(cost[t]).any():
+        raise PlanningError(f"target {t}{names(t)}: no robot can reach it")
+    raise PlanningError(
+        f"target {t}{names(t)}: every robot that can reach it is needed by another target"
+    )
+
+
+class TargetNames:
+    """Where a target is, for error messages (e.g. ' at (12.5, 3.0) m')."""
+
+    def __init__(self, where: np.ndarray | None = None, unit: str = "m"):
+        self.where = where
+        self.unit = unit
+
+    def __call__(self, t: int) -> str:
+        if self.where is None:
+            return ""
+        x, y = np.asarray(self.where)[t]
+        return f" at ({x:g}, {y:g}) {self.unit}"
+
+
+def assign_matrix(cost: np.ndarray, names: TargetNames | None = None) -> Assignment:
+    """Exact assignment on a full (M, N) cost matrix (inf = unreachable)."""
+    cost = np.asarray(cost, dtype=np.float64)
+    if cost.shape[0] > cost.shape[1]:
+        raise PlanningError(f"{cost.shape[0]} targets but only {cost.shape[1]} robots")
+    if cost.shape[0] == 0:
+        return Assignment(np.empty(0, np.int64), np.empty(0), 0, 0)
+    robot_of = _solve(cost)
+    _check_feasible(cost, robot_of, names or TargetNames())
+    return Assignment(robot_of, cost[np.arange(cost.shape[0]), robot_of], 1, 0)
+
+
+@njit(cache=True, nogil=True)
+def _augment_free(cost, u, v, col4row, row4col):  # pragma: no cover - compiled
+    """Shortest augmenting paths (Hungarian, dense) for every free row of a square problem.
+
+    Needs reduced costs ``cost - u - v >= 0`` and every matched pair tight; both
+    survive cost *increases* off the matching, which is what makes a warm re-solve
+    after raising lower bounds cheap: free the rows whose matched cost rose, re-augment.
+    Returns False when some row cannot be matched (all remaining costs inf).
+    """
+    n = cost.shape[0]
+    spc = np.empty(n)
+    path = np.empty(n, np.int64)
+    remaining = np.empty(n, np.int64)
+    in_sr = np.zeros(n, np.bool_)
+    in_sc = np.zeros(n, np.bool_)
+    for cur in range(n):
+        if col4row[cur] != -1:
+            continue
+        for j in range(n):
+            remaining[j] = n - j - 1
+            spc[j] = np.inf
+            in_sr[j] = False
+            in_sc[j] = False
+        n_rem = n
+        min_val = 0.0
+        i = cur
+        sink = -1
+        while sink == -1:
+            in_sr[i] = True
+            index = -1
+            lowest = np.inf
+            for it in range(n_rem):
+                j = remaining[it]
+                r = min_val + cost[i, j] - u[i] - v[j]
+                if r < spc[j]:
+                    path[j] = i
+                    spc[j] = r
+                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1):
+                    lowest = spc[j]
+                    index = it
+            min_val = lowest
+            if min_val == np.inf:
+                return False
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            in_sc[j] = True
+            n_rem -= 1
+            remaining[index] = remaining[n_rem]
+        u[cur] += min_val
+        for i in range(n):
+            if in_sr[i] and i != cur:
+                u[i] += min_val - spc[col4row[i]]
+        for j in range(n):
+            if in_sc[j]:
+                v[j] -= min_val - spc[j]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            nxt = col4row[i]
+            col4row[i] = j
+            j = nxt
+            if i == cur:
+                break
+    return True
+
+
+class WarmAssignment:
+    """A square min-sum assignment kept optimal while costs only increase.
+
+    Rows are the M targets plus N - M zero-cost dummy rows (robots left idle).
+    """
+
+    def __init__(self, cost: np.ndarray, big: float):
+        m, n = cost.shape
+        self.m, self.n, self.big = m, n, float(big)
+        self.cost = np.zeros((n, n))
+        self.cost[:m] = np.where(np.isfinite(cost), cost, self.big)
+        self.u = np.zeros(n)
+        self.v = np.zeros(n)
+        self.col4row = np.full(n, -1, np.int64)
+        self.row4col = np.full(n, -1, np.int64)
+        self._augment()
+
+    def _augment(self) -> None:
+        if not _augment_free(self.cost, self.u, self.v, self.col4row, self.row4col):
+            raise PlanningError("assignment infeasible")  # unreachable: costs are finite
+
+    @property
+    def robot_of(self) -> np.ndarray:
+        return self.col4row[: self.m].copy()
+
+    def raise_rows(self, rows: np.ndarray, new_costs: np.ndarray) -> None:
+        """Set target rows to (elementwise not lower) costs and restore optimality."""
+        self.cost[rows] = np.where(np.isfinite(new_costs), new_costs, self.big)
+        cols = self.col4row[rows]
+        slack = self.cost[rows, cols] - self.u[rows] - self.v[cols]
+        loose = slack > 1e-9 * (1.0 + np.abs(self.cost[rows, cols]))
+        free_rows, free_cols = rows[loose], cols[loose]
+        self.col4row[free_rows] = -1
+        self.row4col[free_cols] = -1
+        if free_rows.size:
+            self._augment()
+
+
+def assign_lazy(
+    searcher: Searcher,
+    robot_cells: np.ndarray,
+    target_cells: np.ndarray,
+    *,
+    growth: float = 1.5,
+    names: TargetNames | None = None,
+    max_iterations: int = 100_000,
+) -> Assignment:
+    """Exact assignment of targets to robots by geodesic distance, refining octile bounds lazily.
+
+    ``growth``: a target searched again searches at least ``growth`` times its
+    previous radius, so no target is re-searched more than O(log size) times.
+    """
+    names = names or TargetNames()
+    rc = np.asarray(robot_cells, dtype=np.int64).reshape(-1, 2)
+    tc = np.asarray(target_cells, dtype=np.int64).reshape(-1, 2)
+    m, n = len(tc), len(rc)
+    if m > n:
+        raise PlanningError(f"{m} targets but only {n} robots")
+    if m == 0:
+        return Assignment(np.empty(0, np.int64), np.empty(0), 0, 0)
+    bound = octile_cells(tc, rc)
+    exact = np.zeros((m, n), dtype=bool)
+    radius = np.zeros(m)
+    searches = 0
+    # "unreachable" must cost more than any assignment of reachable pairs
+    big = 2.0 * math.sqrt(2.0) * searcher.nx * searcher.ny * m + 1e6
+    solver = WarmAssignment(bound, big)
+    everything = np.arange(m)
+    for iteration in range(1, max_iterations + 1):
+        robot_of = solver.robot_of
+        pending = np.flatnonzero(~exact[everything, robot_of])
+        if pending.size == 0:
+            _check_feasible(bound, robot_of, names)
+            return Assignment(robot_of, bound[everything, robot_of], iteration, searches)
+        values, ex, reached = searcher.rows(
+            tc[pending], rc, goal_of=robot_of[pending], min_radius=radius[pending] * growth
+        )
+        searches += pending.size
+        bound[pending] = np.where(ex, values, np.maximum(bound[pending], values))
+        exact[pending] |= ex
+        radius[pending] = reached
+        solver.raise_rows(pending, bound[pending])
+    raise PlanningError(f"exact assignment did not converge in {max_iterations} iterations")

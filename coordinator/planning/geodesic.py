@@ -1,0 +1,383 @@
+"""Exact geodesic distances on the 8-connected grid, without corner cutting.
+
+A step to an orthogonal neighbour costs 1 cell, a diagonal step sqrt(2) cells;
+a diagonal step needs both orthogonal neighbours free (no corner cutting).
+Every distance here is in CELLS; multiply by ``Grid.resolution`` for metres.
+
+Two implementations of the same definition:
+
+* :class:`Searcher`: a grid-specialised Dijkstra compiled with numba. Steps cost
+  1 or sqrt(2) (>= 1), so a node whose tentative distance lies in the 1-wide bucket
+  ``[k, k+1)`` is final once buckets ``< k`` are done: buckets settle without
+  ordering, and only three buckets are ever live. Allowed moves are precomputed
+  per cell as a bit mask. Searches can stop once given goal cells are settled
+  (and a minimum radius is reached) or once a distance bound is exceeded; the
+  workspace is reset only where a search touched it, so short searches stay cheap
+  on big grids.
+* :func:`distances_scipy`: ``scipy.sparse.csgraph.dijkstra`` on the same graph,
+  the slow reference the tests compare against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SQRT2 = math.sqrt(2.0)
+
+# Moves: 4 orthogonal then 4 diagonal, as (dx, dy); bit j of a cell's mask allows move j.
+MOVES = np.array(
+    [(1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1)], dtype=np.int64
+)
+MOVE_COST = np.array([1.0] * 4 + [SQRT2] * 4, dtype=np.float64)
+
+
+def move_masks(blocked: np.ndarray) -> np.ndarray:
+    """Per-cell bit mask of allowed moves (flat ``iy * nx + ix``, uint8).
+
+    Move j is allowed from a free cell when its destination is free and, for a
+    diagonal, both orthogonally adjacent cells are free. The relation is
+    symmetric, so the same masks serve searches from targets and from robots.
+    """
+    blocked = np.asarray(blocked, dtype=bool)
+    ny, nx = blocked.shape
+    free = np.zeros((ny + 2, nx + 2), dtype=bool)
+    free[1:-1, 1:-1] = ~blocked
+
+    def shifted(dx: int, dy: int) -> np.ndarray:
+        return free[1 + dy : 1 + dy + ny, 1 + dx : 1 + dx + nx]
+
+    here = shifted(0, 0)
+    mask = np.zeros((ny, nx), dtype=np.uint8)
+    for j, (dx, dy) in enumerate(MOVES.tolist()):
+        ok = here & shifted(dx, dy)
+        if dx != 0 and dy != 0:
+            ok &= shifted(dx, 0) & shifted(0, dy)
+        mask |= ok.astype(np.uint8) << np.uint8(j)
+    return mask.ravel()
+
+
+def octile_cells(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Octile distance between cells (cells units): a lower bound of the geodesic.
+
+    ``a`` (M, 2) and ``b`` (N, 2) integer (ix, iy); returns (M, N).
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    dx = np.abs(a[:, None, 0] - b[None, :, 0])
+    dy = np.abs(a[:, None, 1] - b[None, :, 1])
+    return np.maximum(dx, dy) + (SQRT2 - 1.0) * np.minimum(dx, dy)
+
+
+def flat_cells(cells: np.ndarray, nx: int) -> np.ndarray:
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    return np.ascontiguousarray(cells[:, 1] * nx + cells[:, 0], dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- scipy reference
+
+
+def grid_graph(blocked: np.ndarray):
+    """The grid as a scipy CSR matrix (flat cell indices, weights in cells)."""
+    from scipy.sparse import csr_matrix
+
+    blocked = np.asarray(blocked, dtype=bool)
+    ny, nx = blocked.shape
+    mask = move_masks(blocked)
+    rows, cols, weights = [], [], []
+    cells = np.arange(ny * nx, dtype=np.int64)
+    for j, (dx, dy) in enumerate(MOVES.tolist()):
+        src = cells[(mask >> j) & 1 == 1]
+        rows.append(src)
+        cols.append(src + dx + dy * nx)
+        weights.append(np.full(src.size, MOVE_COST[j]))
+    return csr_matrix(
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(ny * nx, ny * nx),
+    )
+
+
+def distances_scipy(blocked: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """Full distance fields (cells) from each source cell (K, 2) -> (K, ny, nx); inf if unreachable."""
+    from scipy.sparse.csgraph import dijkstra
+
+    blocked = np.asarray(blocked, dtype=bool)
+    ny, nx = blocked.shape
+    src = flat_cells(sources, nx)
+    d = dijkstra(grid_graph(blocked), directed=True, indices=src)
+    d = np.atleast_2d(d)
+    d[:, blocked.ravel()] = np.inf
+    d[np.arange(src.size), src] = 0.0  # a source is at distance 0 from itself, blocked or not
+    return d.reshape(src.size, ny, nx)
+
+
+# ----------------------------------------------------------------------------- numba kernels
+
+from numba import njit  # noqa: E402  (kept below the pure-numpy reference on purpose)
+
+GOAL_BIT = np.uint16(1 << 8)
+
+
+@njit(cache=True, nogil=True)
+def _search(mask, nx, src, goals, min_radius, max_radius,
+            dist, buckets, touched):  # pragma: no cover - compiled
+    """Bucket Dijkstra from ``src``; returns (cells touched, radius in cells).
+
+    ``mask`` bits 0-7 allow moves, bit 8 marks a goal (set and cleared here).
+    A settled cell stores its distance negated (the source -0.0), a queued cell
+    its tentative distance, an untouched one inf; a settled cell thus never
+    passes ``nd < dist[v]`` again, and one array carries both facts.
+
+    Stops when every goal is settled and the radius reached ``min_radius``, when
+    the radius exceeds ``max_radius``, or when the queue is empty (radius inf).
+    On return every cell with distance < radius is settled (final) and every
+    unsettled cell is at distance >= radius.
+    """
+    offs = np.empty(8, np.int64)
+    cost = np.empty(8, np.float64)
+    for j in range(8):
+        offs[j] = MOVES[j, 0] + MOVES[j, 1] * nx
+        cost[j] = MOVE_COST[j]
+    remaining = 0
+    for g in goals:
+        if not mask[g] & GOAL_BIT:
+            remaining += 1
+            mask[g] |= GOAL_BIT
+    n0 = 0
+    n1 = 0
+    n2 = 0
+    nt = 0
+    dist[src] = 0.0
+    touched[nt] = src
+    nt += 1
+    buckets[0, 0] = src
+    n0 = 1
+    k = 0
+    radius = np.inf
+    while True:
+        slot = k % 3
+        nb = n0 if slot == 0 else (n1 if slot == 1 else n2)
+        if nb == 0:
+            if n0 + n1 + n2 == 0:
+                radius = np.inf
+                break
+        else:
+            row = buckets[slot]
+            for i in range(nb):
+                u = row[i]
+                du = dist[u]
+                if du < 0.0:          # settled in an earlier bucket (pushed twice)
+                    continue
+                dist[u] = -du
+                m = mask[u]
+                if m & GOAL_BIT:
+                    remaining -= 1
+                for j in range(8):
+                    if (m >> j) & 1:
+                        v = u + offs[j]
+                        nd = du + cost[j]
+                        dv = dist[v]
+                        if nd < dv:
+                            b = int(nd)
+                            if dv == np.inf:
+                                touched[nt] = v
+                                nt += 1
+                            elif int(dv) == b:   # already queued in bucket b
+                                dist[v] = nd
+                                continue
+                            dist[v] = nd
+                            sb = b % 3
+                            if sb == 0:
+                                buckets[0, n0] = v
+                                n0 += 1
+                            elif sb == 1:
+                                buckets[1, n1] = v
+                                n1 += 1
+                            else:
+                                buckets[2, n2] = v
+                                n2 += 1
+            if slot == 0:
+                n0 = 0
+            elif slot == 1:
+                n1 = 0
+            else:
+                n2 = 0
+        radius = k + 1.0
+        if remaining <= 0 and radius >= min_radius:
+            break
+        if radius > max_radius:
+            break
+        k += 1
+    for g in goals:
+        mask[g] &= ~GOAL_BIT
+    return nt, radius
+
+
+@njit(cache=True, nogil=True)
+def _reset(nt, dist, touched):  # pragma: no cover - compiled
+    for i in range(nt):
+        dist[touched[i]] = np.inf
+
+
+@njit(cache=True, nogil=True)
+def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
+          dist, buckets, touched):  # pragma: no cover - compiled
+    """For each source s: search (goal cell ``goal_of[s]`` unless < 0), then write
+    ``out[s, :]`` at ``cells`` (``goal_of[s] == -2``: every one of ``cells`` is a goal):
+    the exact distance where settled (``exact`` True), else the radius reached (a
+    lower bound). Unreachable cells get inf, exact."""
+    goal = np.empty(1, np.int64)
+    nogoal = np.empty(0, np.int64)
+    for s in range(srcs.size):
+        if goal_of[s] >= 0:
+            goal[0] = goal_of[s]
+            g = goal
+        elif goal_of[s] == -2:
+            g = cells
+        else:
+            g = nogoal
+        src = srcs[s]
+        nt, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, buckets, touched)
+        radius_out[s] = radius
+        for r in range(cells.size):
+            c = cells[r]
+            d = dist[c]
+            if d < 0.0 or c == src:
+                out[s, r] = -d
+                exact[s, r] = True
+            elif radius == np.inf:
+                out[s, r] = np.inf
+                exact[s, r] = True
+            else:
+                out[s, r] = radius
+                exact[s, r] = False
+        _reset(nt, dist, touched)
+
+
+@njit(cache=True, nogil=True)
+def _descend(mask, nx, start, dist):  # pragma: no cover - compiled
+    """Cells (flat) from ``start`` down a settled field (negated distances) to its source."""
+    offs = np.empty(8, np.int64)
+    for j in range(8):
+        offs[j] = MOVES[j, 0] + MOVES[j, 1] * nx
+    du = -dist[start]
+    n_max = int(du) + 2
+    path = np.empty(n_max, np.int64)
+    path[0] = start
+    n = 1
+    u = start
+    while du > 0.0 and n < n_max:
+        best = -1
+        best_d = du
+        for j in range(8):
+            if (mask[u] >> j) & 1:
+                v = u + offs[j]
+                if dist[v] > 0.0:     # not settled: not on a shortest path to the source
+                    continue
+                dv = -dist[v]
+                # on a shortest path: dist[v] + step == dist[u] (float tolerance)
+                if dv < best_d and abs(dv + MOVE_COST[j] - du) < 1e-9 * (1.0 + du):
+                    best = v
+                    best_d = dv
+        if best < 0:
+            break
+        u = best
+        du = best_d
+        path[n] = u
+        n += 1
+    return path[:n]
+
+
+# ----------------------------------------------------------------------------- workspace API
+
+
+class Searcher:
+    """Reusable numba workspace over one grid (cells units).
+
+    Memory: about 30 bytes per cell, independent of the number of searches.
+    """
+
+    def __init__(self, blocked: np.ndarray):
+        blocked = np.asarray(blocked, dtype=bool)
+        self.ny, self.nx = blocked.shape
+        n = self.ny * self.nx
+        self.blocked = blocked
+        self.mask = np.ascontiguousarray(move_masks(blocked).astype(np.uint16))
+        self.dist = np.full(n, np.inf)
+        self.buckets = np.empty((3, n), np.int32)
+        self.touched = np.empty(n, np.int32)
+
+    def _ws(self):
+        return (self.dist, self.buckets, self.touched)
+
+    def _clear(self, nt: int) -> None:
+        _reset(nt, self.dist, self.touched)
+
+    def _settled(self, src: int) -> np.ndarray:
+        done = self.dist < 0.0
+        done[src] = True
+        return done
+
+    def field(self, source: tuple[int, int], goals: np.ndarray | None = None,
+              min_radius: float = 0.0, max_radius: float = np.inf) -> tuple[np.ndarray, float]:
+        """Distance field (ny, nx) from ``source`` cell; cells not settled are inf.
+
+        With ``goals`` (K, 2) cells the search stops once they are all settled
+        (and ``min_radius`` is reached), or when ``max_radius`` is exceeded.
+        Returns (field, radius): every cell with distance < radius is exact.
+        """
+        src = int(source[1]) * self.nx + int(source[0])
+        g = flat_cells(goals, self.nx) if goals is not None else np.empty(0, np.int64)
+        if goals is None:
+            min_radius = max_radius  # no goals: run to the bound (inf: to exhaustion)
+        nt, radius = _search(self.mask, self.nx, src, g, float(min_radius), float(max_radius),
+                             *self._ws())
+        out = np.where(self._settled(src), -self.dist, np.inf).reshape(self.ny, self.nx)
+        self._clear(nt)
+        return out, float(radius)
+
+    def rows(self, sources: np.ndarray, cells: np.ndarray, goal_of: np.ndarray | None = None,
+             min_radius: np.ndarray | float = np.inf):
+        """Distances from each source cell to each of ``cells`` (cells units).
+
+        Returns (values (S, C), exact (S, C) bool, radius (S,)); where not exact the
+        value is a lower bound (the radius the search reached). ``goal_of[s]`` is an
+        index into ``cells`` the search from source s must settle, -1 for none, -2 for all.
+        """
+        srcs = flat_cells(sources, self.nx)
+        cflat = flat_cells(cells, self.nx)
+        if goal_of is None:
+            goal_flat = np.full(srcs.size, -1, np.int64)
+        else:
+            goal_of = np.broadcast_to(np.asarray(goal_of, dtype=np.int64), srcs.shape)
+            picked = cflat[np.clip(goal_of, 0, max(cflat.size - 1, 0))] if cflat.size else goal_of
+            goal_flat = np.where(goal_of >= 0, picked, goal_of).astype(np.int64)
+        rad = np.ascontiguousarray(np.broadcast_to(np.asarray(min_radius, np.float64), srcs.shape))
+        out = np.empty((srcs.size, cflat.size), np.float64)
+        exact = np.zeros((srcs.size, cflat.size), np.bool_)
+        radius = np.empty(srcs.size, np.float64)
+        _rows(self.mask, self.nx, srcs, goal_flat, rad, cflat, out, exact, radius, *self._ws())
+        return out, exact, radius
+
+    def path(self, source: tuple[int, int], start: tuple[int, int]) -> np.ndarray:
+        """Shortest cell path (K, 2) (ix, iy) from ``start`` to ``source``; empty if unreachable."""
+        src = int(source[1]) * self.nx + int(source[0])
+        st = np.array([int(start[1]) * self.nx + int(start[0])], np.int64)
+        nt, _ = _search(self.mask, self.nx, src, st, 0.0, np.inf, *self._ws())
+        try:
+            if not (self.dist[st[0]] < 0.0 or st[0] == src):
+                return np.empty((0, 2), np.int64)
+            flat = _descend(self.mask, self.nx, st[0], self.dist)
+        finally:
+            self._clear(nt)
+        return np.stack([flat % self.nx, flat // self.nx], axis=1)
+
+
+def distance_matrix(blocked: np.ndarray, sources: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Exact distances (cells) from every source cell to every cell of ``cells``; inf if unreachable.
+
+    Each search stops once all ``cells`` are settled.
+    """
+    out, _, _ = Searcher(blocked).rows(sources, cells, -2, 0.0)
+    return out

@@ -1,0 +1,85 @@
+"""The optimal method: exact geodesics, exact min-sum assignment, smoothed paths.
+
+``grid_length`` is the exact 8-connected, no-corner-cutting geodesic between the
+robot's cell and the target's cell (metres): the quantity whose sum the
+assignment minimises. ``path`` runs from the robot's exact position through the
+cell centres of one shortest grid path to the target's exact position, then is
+shortened by line of sight (never entering a blocked cell).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coordinator.planning.assignment import TargetNames, assign_lazy, assign_matrix
+from coordinator.planning.geodesic import Searcher
+from coordinator.planning.grid import Grid
+from coordinator.planning.smoothing import smooth_path
+from coordinator.planning.types import PathAssignment, Problem
+from coordinator.planning.validate import polyline_length
+from protocol.errors import PlanningError
+
+DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5}
+
+
+def check_cells(grid: Grid, points: np.ndarray, what: str) -> np.ndarray:
+    """Cells (K, 2) of the points; PlanningError naming the first one in a blocked cell."""
+    cells = grid.cells_of(points)
+    bad = np.flatnonzero(grid.blocked[cells[:, 1], cells[:, 0]])
+    if bad.size:
+        i = int(bad[0])
+        x, y = np.asarray(points, dtype=float)[i]
+        raise PlanningError(
+            f"{what} {i} at ({x:g}, {y:g}) m is in blocked cell {tuple(int(c) for c in cells[i])}"
+            " (an obstacle grown by the robot radius)"
+        )
+    return cells
+
+
+def grid_polyline(grid: Grid, start: np.ndarray, cells: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """start -> centres of ``cells`` -> end, metres."""
+    centres = (np.asarray(cells, dtype=np.float64) + 0.5) * grid.resolution
+    return np.vstack([np.asarray(start, float)[None], centres, np.asarray(end, float)[None]])
+
+
+def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssignment]:
+    """Exact minimum total geodesic length assignment with smoothed paths.
+
+    params: ``smooth`` (default True), ``full_matrix`` (compute every distance
+    first instead of refining octile bounds lazily; same optimum, slower),
+    ``growth`` (radius growth of repeated lazy searches).
+    """
+    p = {**DEFAULTS, **(params or {})}
+    grid = problem.grid
+    robots = np.asarray(problem.robots, dtype=np.float64).reshape(-1, 2)
+    targets = np.asarray(problem.targets, dtype=np.float64).reshape(-1, 2)
+    if len(targets) > len(robots):
+        raise PlanningError(f"{len(targets)} targets but only {len(robots)} robots")
+    rc = check_cells(grid, robots, "robot")
+    tc = check_cells(grid, targets, "target")
+    searcher = Searcher(grid.blocked)
+    names = TargetNames(targets)
+    if p["full_matrix"]:
+        result = assign_matrix(searcher.rows(tc, rc, -2, 0.0)[0], names)
+    else:
+        result = assign_lazy(searcher, rc, tc, growth=float(p["growth"]), names=names)
+    out = []
+    for t, r in enumerate(result.robot_of.tolist()):
+        cells = searcher.path(tuple(tc[t]), tuple(rc[r]))
+        if len(cells) == 0:
+            raise PlanningError(f"target {t}{names(t)}: no path from robot {r}")
+        path = grid_polyline(grid, robots[r], cells, targets[t])
+        if p["smooth"]:
+            path = smooth_path(grid.blocked, grid.resolution, path)
+        else:
+            path = smooth_path(grid.blocked, grid.resolution, path) if len(path) <= 2 else path
+        out.append(PathAssignment(
+            robot=r,
+            target=t,
+            grid_length=float(result.cost[t]) * grid.resolution,
+            length=polyline_length(path),
+            path=path,
+            curved=len(path) > 2,
+        ))
+    out.sort(key=lambda a: a.robot)
+    return out
