@@ -1,0 +1,130 @@
+"""The paper's method (experimental group) and its control group (section 5.2).
+
+Paper (``plan_paper``), section 3.1.3 steps 1-4 and section 4:
+  1. the (M targets x N robots) cost matrix gamma = d * delta (eq. 2, 3, 16);
+  2. the elite multi-population GA on gamma picks the assignment;
+  3. every assigned pair with delta == 1 gets its straight segment; every pair
+     with delta != 1 gets the ant colony's path on the coarse grid.
+  ``grid_length`` is gamma_ij, the cost the GA minimised.
+
+Control (``plan_control``), section 5.2: "first uses the ant colony algorithm to
+solve the path planning of all robots to all deployment points and obtains the
+corresponding distance matrix. Then, according to the distance matrix, the
+multi-population genetic algorithm is used". The colony runs for every one of
+the M x N pairs, in full. A pair's entry in the distance matrix is the length of
+the shortest path known for it: the colony's, or the straight segment's when
+that is free (delta == 1), since a free straight segment is never longer and the
+paper's control plans show straight paths too (Figures 13-21, magenta lines).
+``grid_length`` is that matrix entry. A pair no ant reached and with no free
+straight segment is unreachable for the GA (a prohibitive cost); if the GA must
+still use one, planning fails.
+
+``params`` overrides any GA or ant colony field: ``{"ga": {"generations": 100},
+"aco": {"ants": 20}}``; ``resolve_params`` gives the full set used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import fields
+
+import numpy as np
+
+from coordinator.planning.aco import ACOParams, AntPlanner, polyline_length
+from coordinator.planning.cost import cost_matrix
+from coordinator.planning.ga import GAParams, run_ga
+from coordinator.planning.types import PathAssignment, Problem
+from protocol.errors import PlanningError
+
+Progress = Callable[[int, int], None]   # (pairs done, pairs in all)
+
+
+def _override(cls, given: dict | None, section: str):
+    given = dict(given or {})
+    known = {f.name: f.type for f in fields(cls)}
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise PlanningError(f"unknown {section} parameter(s) {unknown}; known: {sorted(known)}")
+    defaults = cls()
+    out = {}
+    for key, value in given.items():
+        kind = type(getattr(defaults, key))
+        try:
+            out[key] = kind(value)
+        except (TypeError, ValueError):
+            raise PlanningError(f"{section}.{key} = {value!r} is not a {kind.__name__}") from None
+    return cls(**out)
+
+
+def params_of(params: dict | None) -> tuple[GAParams, ACOParams]:
+    """The GA and ant colony parameters: Table 2 / Table 3 defaults with ``params`` over them."""
+    params = params or {}
+    return _override(GAParams, params.get("ga"), "ga"), _override(ACOParams, params.get("aco"), "aco")
+
+
+def resolve_params(params: dict | None) -> dict:
+    """Every parameter the paper and control methods use, as plain JSON-able dicts."""
+    ga, aco = params_of(params)
+    return {"ga": ga.to_dict(), "aco": aco.to_dict()}
+
+
+def _assignment(robot, target, grid_length, path, curved) -> PathAssignment:
+    path = np.asarray(path, dtype=float)
+    return PathAssignment(robot=int(robot), target=int(target), grid_length=float(grid_length),
+                          length=polyline_length(path), path=path, curved=bool(curved))
+
+
+def plan_paper(problem: Problem, rng: np.random.Generator, params: dict | None = None) -> list[PathAssignment]:
+    """The experimental group: cost matrix -> GA -> ant colony on the pairs with delta != 1."""
+    ga_p, aco_p = params_of(params)
+    robots, targets = np.asarray(problem.robots, float), np.asarray(problem.targets, float)
+    cm = cost_matrix(problem.grid, robots, targets)
+    best = run_ga(cm.gamma, rng, ga_p)
+    ants = AntPlanner(problem.grid, aco_p)
+    out = []
+    for i, j in enumerate(best.assignment):
+        if cm.straight[i, j]:
+            out.append(_assignment(j, i, cm.gamma[i, j], [robots[j], targets[i]], False))
+            continue
+        found = ants.plan(robots[j], targets[i], rng)
+        if found is None:
+            raise PlanningError(f"ant colony found no path from robot {j} to target {i}")
+        out.append(_assignment(j, i, cm.gamma[i, j], found.path, True))
+    return sorted(out, key=lambda a: a.robot)
+
+
+def plan_control(problem: Problem, rng: np.random.Generator, params: dict | None = None,
+                 progress: Progress | None = None) -> list[PathAssignment]:
+    """The control group: the ant colony for all M x N pairs, then the GA on those lengths."""
+    ga_p, aco_p = params_of(params)
+    robots, targets = np.asarray(problem.robots, float), np.asarray(problem.targets, float)
+    m, n = len(targets), len(robots)
+    cm = cost_matrix(problem.grid, robots, targets)
+    ants = AntPlanner(problem.grid, aco_p)
+    lengths = np.full((m, n), np.inf)
+    paths: dict[tuple[int, int], np.ndarray] = {}
+    for i in range(m):
+        for j in range(n):
+            found = ants.plan(robots[j], targets[i], rng)
+            if found is not None:
+                lengths[i, j], paths[i, j] = found.length, found.path
+            if cm.straight[i, j] and cm.distance[i, j] <= lengths[i, j]:
+                lengths[i, j] = cm.distance[i, j]
+                paths.pop((i, j), None)
+            if progress is not None:
+                progress(i * n + j + 1, m * n)
+    reachable = np.isfinite(lengths)
+    if not reachable.any(axis=1).all():
+        lost = int(np.flatnonzero(~reachable.any(axis=1))[0])
+        raise PlanningError(f"ant colony found no path from any robot to target {lost}")
+    penalty = 10.0 * m * float(lengths[reachable].max() + 1.0)
+    best = run_ga(np.where(reachable, lengths, penalty), rng, ga_p)
+    out = []
+    for i, j in enumerate(best.assignment):
+        if not reachable[i, j]:
+            raise PlanningError(f"the GA left target {i} with robot {j}, which no ant reached")
+        if (i, j) in paths:
+            out.append(_assignment(j, i, lengths[i, j], paths[i, j], True))
+        else:
+            out.append(_assignment(j, i, lengths[i, j], [robots[j], targets[i]], False))
+    return sorted(out, key=lambda a: a.robot)
