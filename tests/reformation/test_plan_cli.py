@@ -36,7 +36,9 @@ def check_contract(doc: dict, n_robots: int, n_targets: int, robots, targets) ->
         assert math.dist(path[0], robots[r["robot"]]) < 1e-6
         assert math.dist(path[-1], targets[r["target"]]) < 1e-6
         assert r["length"] == pytest.approx(polyline(path), abs=1e-6)
-        assert r["grid_length"] >= math.dist(path[0], path[-1]) - 1e-6
+        # cell-centre geodesic: within a cell diagonal of the straight distance or above it
+        assert math.isfinite(r["grid_length"])
+        assert r["grid_length"] >= math.dist(path[0], path[-1]) - 2 * math.sqrt(2) * doc["resolution"]
     assert doc["total_length"] == pytest.approx(sum(r["length"] for r in rows), rel=1e-9)
     assert doc["planning_seconds"] >= 0
 
