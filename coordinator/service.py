@@ -18,15 +18,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator import dispatch
-from coordinator.deadlock import DEFAULT_WAIT_BOUND_S, choose_resolution, detect_deadlocks
+from coordinator.deadlock import DEFAULT_WAIT_BOUND_S
+from coordinator.faults import FaultHandling
 from coordinator.monitor import Fleet
-from coordinator.planning.types import Method, Plan
-from coordinator.reassign import assign_orphans, idle_candidates, obstacle_mask
+from coordinator.planning.types import Method, PathAssignment, Plan
+from coordinator.reassign import idle_candidates, obstacle_mask
 from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
-    Arrival, CoordinatorStatus, DeadlockResolution, FleetState, PlanAck, Reassignment, RobotState,
-    RunSetup, Shutdown, StartCommand,
+    Arrival, CoordinatorStatus, FleetState, PlanAck, RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger(__name__)
@@ -36,7 +36,6 @@ STATUS_S = 0.5          # coordinator status period (wall)
 RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 RESUME_GRACE_S = 3.0    # on resume, robots not back after this (wall) are lost
-CANDIDATES_PER_ORPHAN = 8
 
 
 @dataclass
@@ -53,7 +52,7 @@ class Options:
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
 
 
-class Coordinator:
+class Coordinator(FaultHandling):
     def __init__(self, bus, scenario, opts: Options):
         self.bus, self.sc, self.o = bus, scenario, opts
         self.run_id = bus.run
@@ -249,7 +248,14 @@ class Coordinator:
             self.start_wall_ns = int(s.stamp_ns - s.t / self.o.speed * 1e9)
         robots = self.positions() if not self.lost_at else np.array(
             [self.fleet.position(r) or (0.0, 0.0) for r in self.expected], dtype=float)
-        placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0)
+        known = []
+        for r, (pid, tgt, path) in sorted(self.plan_of.items()):
+            if tgt is not None:
+                length = float(np.sum(np.hypot(*np.diff(path, axis=0).T))) if len(path) > 1 else 0.0
+                known.append(PathAssignment(robot=r, target=tgt, grid_length=length, length=length,
+                                            path=path, curved=len(path) > 2))
+        placeholder = Plan(method=self.o.method, assignment=tuple(known), planning_seconds=0.0,
+                           params={"resumed": True})
         self.setup = dispatch.run_setup(self.run_id, self.sc, robots, placeholder, self.next_plan_id,
                                         self.o.speed, self.o.method.value)
         self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
@@ -286,95 +292,6 @@ class Coordinator:
         self.start_wall_ns = time.time_ns() + int(START_DELAY_S * 1e9)
         self.bus.publish(coordinator_key(self.run_id, "start"), StartCommand(
             run=self.run_id, plan_id=0, start_wall_ns=self.start_wall_ns, speed=self.o.speed))
-
-    # -- faults --------------------------------------------------------------
-    def on_lost(self, robot: int) -> None:
-        pos = self.fleet.position(robot)
-        v = self.fleet.view(robot)
-        v.lost = True
-        self.pending.pop(robot, None)
-        if pos is not None:
-            self.lost_at[robot] = pos
-        tgt = self.plan_of.get(robot, (0, None))[1]
-        log.warning("robot %d lost at %s (target %s)", robot, pos, tgt)
-        if tgt is not None and self.owner.get(tgt) == robot:
-            self.owner[tgt] = None
-            self.event(Reassignment(run=self.run_id, target=tgt, old_robot=robot, new_robot=None,
-                                    reason=f"robot {robot} lost", t=self.sim_t()))
-        if self.phase == Phase.EXECUTING and pos is not None:
-            # whoever would drive through the dead robot gets a way around it
-            for r, (pid, t, path) in list(self.plan_of.items()):
-                p = self.fleet.position(r)
-                if t is None or r in self.lost_at or p is None or self.at_target(r, t):
-                    continue
-                if dispatch.passes_near(dispatch.remaining_path(path, p), pos, 2 * self.radius):
-                    self.replan(r, t)
-        self.fill_orphans()
-
-    def fill_orphans(self) -> None:
-        orphans = self.unfilled()
-        if not orphans or self.phase not in (Phase.DISPATCHING, Phase.EXECUTING):
-            return
-        modes = {r: v.state.mode for r, v in self.fleet.robots.items() if v.state is not None}
-        targets = {r: p[1] for r, p in self.plan_of.items()}
-        cands = [r for r in idle_candidates(modes, targets, self.lost_at)
-                 if r in self.plan_of and self.fleet.robots[r].alive]
-        if not cands:
-            return
-        pos = {r: self.fleet.position(r) for r in cands}
-        # a few nearest candidates (straight line) per orphan, then the exact assignment on paths
-        near: set[int] = set()
-        for t in orphans:
-            d = sorted(cands, key=lambda r: np.hypot(*(np.array(pos[r]) - self.targets[t])))
-            near.update(d[:CANDIDATES_PER_ORPHAN])
-        cands = sorted(near)
-        paths: dict[tuple[int, int], object] = {}
-        cost = np.full((len(cands), len(orphans)), np.inf)
-        for i, r in enumerate(cands):
-            for j, t in enumerate(orphans):
-                goal = tuple(self.targets[t])
-                a = dispatch.plan_pair(self.grid, pos[r], goal, self.radius,
-                                       self.extra_blocked([pos[r], goal]))
-                if a is not None:
-                    paths[(r, t)] = a
-                    cost[i, j] = a.grid_length
-        for t, r in sorted(assign_orphans(orphans, cands, cost).items()):
-            self.owner[t] = r
-            self.send_plan(r, t, paths[(r, t)].path)
-            self.event(Reassignment(run=self.run_id, target=t, old_robot=None, new_robot=r,
-                                    reason="orphaned target to the nearest idle robot", t=self.sim_t()))
-            log.info("target %d reassigned to robot %d", t, r)
-
-    def resolve_deadlocks(self) -> None:
-        t = self.sim_t()
-        waits = self.fleet.waits()
-        for dl in detect_deadlocks(waits, t, self.o.wait_bound_s):
-            if any(self.cooldown.get(r, -1.0) > t or r in self.pending for r in dl.robots):
-                continue
-            key = frozenset(dl.robots)
-            res = choose_resolution(dl, waits, self.attempts.get(key, 0), set(self.lost_at))
-            self.attempts[key] = self.attempts.get(key, 0) + 1
-            before = {r: self.plan_of.get(r, (0, None))[1] for r in res.targets}
-            for r, old in before.items():
-                if old is not None and self.owner.get(old) == r:
-                    self.owner[old] = None
-            for r, tgt in res.targets.items():
-                if tgt is None:
-                    continue
-                prev = next((q for q, old in before.items() if old == tgt), self.owner.get(tgt))
-                self.owner[tgt] = r
-                self.event(Reassignment(run=self.run_id, target=tgt, old_robot=prev, new_robot=r,
-                                        reason=res.detail, t=t))
-            for r in res.replan:
-                tgt = res.targets.get(r, self.plan_of.get(r, (0, None))[1])
-                if not self.replan(r, tgt, list(res.avoid)):
-                    log.warning("deadlock: robot %d cannot reach target %s from where it is", r, tgt)
-            for r in res.robots:
-                self.fleet.reset_wait(r, t)
-                self.cooldown[r] = t + min(self.o.wait_bound_s, 5.0)
-            self.event(DeadlockResolution(run=self.run_id, resolution=res.kind, robots=list(res.robots),
-                                          t=t, detail=res.detail))
-            log.info("deadlock %s %s: %s", dl.kind, list(dl.robots), res.detail)
 
     # -- the run -------------------------------------------------------------
     def execute(self, stop: threading.Event) -> bool:

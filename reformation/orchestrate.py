@@ -17,6 +17,8 @@ from reformation.launcher import LaunchError, Processes, free_port, tail, wait_p
 
 log = logging.getLogger(__name__)
 
+MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
+
 
 @dataclass
 class RunConfig:
@@ -61,6 +63,8 @@ class RunSession:
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.stop = threading.Event()
         self.bus = None
+        self.coordinator_argv: list[str] = []
+        self.restarts = 0
 
     def client_args(self) -> list[str]:
         return ["--mode", "client", "--connect", self.endpoint]
@@ -85,6 +89,7 @@ class RunSession:
                  "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
+        self.coordinator_argv = coord
         p.start("coordinator", coord)
         for n in range(cfg.robots):
             p.start(f"robot-{n}", ["agent", "--id", str(n), *common, *cfg.agent_args])
@@ -139,8 +144,16 @@ class RunSession:
                 shutdown = msg
             if self.stop.is_set():
                 return Outcome("interrupted", "stopped by the user", 130, last)
-            if shutdown is not None or (coord is not None and not coord.alive):
+            if shutdown is not None:
                 break
+            if coord is not None and not coord.alive:
+                if self.restarts >= MAX_RESTARTS:
+                    break
+                # the robots carry on with their plans; a new coordinator picks the run up from them
+                self.restarts += 1
+                log.warning("the coordinator exited (status %s); restarting it with --resume (%d of %d)",
+                            coord.proc.returncode, self.restarts, MAX_RESTARTS)
+                coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
             if deadline is not None and time.monotonic() > deadline:
                 return Outcome("timeout", f"run not finished after {cfg.timeout_s:g} s (wall)", 1, last)
         if coord is not None:
