@@ -140,3 +140,31 @@ def test_parse_assign():
         parse_assign("0:1,1:1")
     with pytest.raises(PlanningError):
         parse_assign("zero:1")
+
+
+def test_replanned_path_goes_around_a_dead_robot():
+    from coordinator.dispatch import plan_pair
+    from coordinator.planning.grid import build_grid
+
+    grid = build_grid((10.0, 10.0), 0.5, [], 0.25)
+    dead = np.array([[5.0, 5.0]])
+    extra = obstacle_mask(grid, dead, 1.0, np.array([[1.0, 5.0], [9.0, 5.0]]))
+    a = plan_pair(grid, (1.0, 5.0), (9.0, 5.0), 0.25, extra)
+    assert a is not None
+    assert not passes_near(a.path, (5.0, 5.0), 1.0)
+    assert np.allclose(a.path[0], (1.0, 5.0)) and np.allclose(a.path[-1], (9.0, 5.0))
+    straight = plan_pair(grid, (1.0, 5.0), (9.0, 5.0), 0.25)
+    assert straight.length < a.length
+
+
+def test_forced_plan_keeps_the_given_pairs():
+    from coordinator.dispatch import forced_plan
+    from coordinator.planning.grid import build_grid
+    from coordinator.planning.types import Method
+
+    grid = build_grid((10.0, 4.0), 1.0, [], 0.5)
+    robots = np.array([[1.5, 1.5], [8.5, 1.5]])
+    targets = np.array([[1.5, 2.5], [8.5, 2.5]])
+    plan = forced_plan(grid, robots, targets, 0.5, {0: 1, 1: 0}, Method.OPTIMAL)
+    assert [(a.robot, a.target) for a in plan.assignment] == [(0, 1), (1, 0)]
+    assert plan.total_length > 13.0
