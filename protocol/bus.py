@@ -52,6 +52,7 @@ class BusConfig:
     config_file: str | None = None
     lease_ms: int = 1000
     gossip: bool = False
+    connect_timeout_ms: int = 10000    # a client waits this long at open for its router to be up
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -109,6 +110,9 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         conf.insert_json5("scouting/gossip/enabled", _json(cfg.gossip))
         conf.insert_json5("transport/link/tx/lease", _json(int(cfg.lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
+        conf.insert_json5("connect/timeout_ms", _json(int(cfg.connect_timeout_ms)))
+        conf.insert_json5("connect/retry", _json({"period_init_ms": 100, "period_max_ms": 1000,
+                                                 "period_increase_factor": 2}))
         if not cfg.listen:
             # Zenoh's defaults listen on every interface; stay on loopback unless told otherwise.
             default = [default_endpoint(DEFAULT_PORT)] if cfg.mode == "router" else (
