@@ -225,3 +225,23 @@ def test_a_process_that_forgets_to_close_still_exits(endpoint):
         finally:
             child.kill()
             child.wait(10)
+
+
+def test_a_client_started_before_its_router_waits_for_it(endpoint):
+    got = []
+
+    def late_router():
+        time.sleep(1.0)
+        with Bus(BusConfig(mode="router", listen=(endpoint,)), RUN, "router") as router:
+            router.subscribe(keys.run_all(RUN), lambda k, m: got.append(m.plan_id))
+            wait_for(lambda: got, 5)
+
+    thread = threading.Thread(target=late_router)
+    thread.start()
+    try:
+        with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "early") as client:
+            time.sleep(0.3)
+            client.publish(keys.robot_key(RUN, 1, keys.ROBOT_ACK), PlanAck(run="", robot=1, plan_id=3))
+            assert wait_for(lambda: got == [3], 5)
+    finally:
+        thread.join(15)
