@@ -24,7 +24,7 @@ from tui.widgets.robots import RobotTable
 from tui.widgets.status import HeaderBar, Timeline
 
 MAX_FPS = 20.0
-TABLE_PERIOD_S = 0.25
+TABLE_PERIOD_S = 0.5
 REPLAY_ACTIONS = {"toggle_play", "faster", "slower", "seek", "next_event", "prev_event"}
 
 

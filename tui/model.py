@@ -264,6 +264,7 @@ class Model:
         r = self.robot(m.robot)
         if m.robot in self.lost and m.mode is not RobotMode.LOST:
             self.lost.discard(m.robot)
+            self.paths_version = self.version
             self._event(m.t, recv_ns, EventKind.DROPOUT, f"robot {m.robot} is back", (m.robot,))
         self._move(r, m.x, m.y)
         r.mode = m.mode
@@ -361,6 +362,7 @@ class Model:
     def _lose(self, robot: int, t: float, recv_ns: int, why: str) -> None:
         r = self.robot(robot)
         r.mode = RobotMode.LOST
+        self.paths_version = self.version
         if robot not in self.lost:
             self.lost.add(robot)
             self._event(t, recv_ns, EventKind.DROPOUT, f"robot {robot} lost: {why}", (robot,))

@@ -229,3 +229,33 @@ def _state(run: str, r: int, t: float, wall: float) -> RobotState:
                       next=nxt, speed=1.0 if mode is RobotMode.MOVING else 0.0,
                       distance_done=0.0 if idle else d, distance_left=0.0 if idle else length - d, yields=yields,
                       waiting_for=2 if mode in (RobotMode.YIELDING, RobotMode.WAITING) else None)
+
+
+def write_recording(stream, samples: list[Sample], *, chunk_size: int = 1024 * 1024, flush_every: int = 0) -> int:
+    """Write ``samples`` as an MCAP recording (as the recorder would); returns the message count.
+
+    ``flush_every`` > 0 ends a chunk every that many messages (small chunks for truncation tests).
+    """
+    from protocol.recording import RecordingWriter
+
+    run = samples[0].msg.run if samples else "demo"
+    with RecordingWriter(stream, metadata={"run": {"id": run}}, chunk_size=chunk_size) as w:
+        for i, s in enumerate(samples, 1):
+            w.write_message(s.key, s.msg, s.recv_ns)
+            if flush_every and i % flush_every == 0:
+                w.flush()
+    return len(samples)
+
+
+def main() -> None:
+    """``python -m tui.synthetic OUT.mcap``: write the demo run as a recording."""
+    import sys
+
+    out = sys.argv[1] if len(sys.argv) > 1 else "demo.mcap"
+    with open(out, "wb") as f:
+        n = write_recording(f, synthetic_run())
+    print(f"{out}: {n} messages")
+
+
+if __name__ == "__main__":
+    main()

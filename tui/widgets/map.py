@@ -89,19 +89,29 @@ class Viewport:
             pix[r0:r1, c0:c1] = value
 
     def polyline(self, pix: np.ndarray, points, value: int) -> None:
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or len(pts) == 0:
+        self.polylines(pix, [points], value)
+
+    def polylines(self, pix: np.ndarray, paths, value: int) -> None:
+        """Rasterise many polylines at once (vectorised: about two samples per pixel of length)."""
+        starts, ends = [], []
+        for p in paths:
+            pts = np.asarray(p, dtype=float).reshape(-1, 2)
+            if len(pts) == 1:
+                pts = np.vstack([pts, pts])
+            starts.append(pts[:-1])
+            ends.append(pts[1:])
+        if not starts:
             return
-        if len(pts) == 1:
-            xs, ys = pts[:, 0], pts[:, 1]
-        else:
-            seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])) / self.scale
-            xs_l, ys_l = [], []
-            for (a, b), n in zip(zip(pts[:-1], pts[1:]), np.ceil(seg * 2).astype(int) + 1):
-                f = np.linspace(0.0, 1.0, min(int(n), 4 * (self.cols + self.px_rows)))
-                xs_l.append(a[0] + f * (b[0] - a[0]))
-                ys_l.append(a[1] + f * (b[1] - a[1]))
-            xs, ys = np.concatenate(xs_l), np.concatenate(ys_l)
+        a, b = np.concatenate(starts), np.concatenate(ends)
+        if len(a) == 0:
+            return
+        n = np.ceil(np.hypot(*(b - a).T) / self.scale * 2).astype(np.int64) + 1
+        n = np.minimum(n, 4 * (self.cols + self.px_rows))
+        seg = np.repeat(np.arange(len(a)), n)
+        offsets = np.concatenate([[0], np.cumsum(n)[:-1]])
+        f = (np.arange(seg.size) - offsets[seg]) / np.maximum(n - 1, 1)[seg]
+        xs = a[seg, 0] + f * (b[seg, 0] - a[seg, 0])
+        ys = a[seg, 1] + f * (b[seg, 1] - a[seg, 1])
         c, r = self.px(xs), self.py(ys)
         ok = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.px_rows)
         pix[r[ok], c[ok]] = value
@@ -126,6 +136,8 @@ class MapView(Widget, can_focus=True):
         self._drawn: tuple | None = None
         self._static_key: tuple | None = None
         self._static: np.ndarray | None = None
+        self._paths_key: tuple | None = None
+        self._paths: np.ndarray | None = None
         self._styles: dict[tuple[int, int], Style] = {}
         self.frames = 0
         self.border_subtitle = legend_markup()
@@ -212,6 +224,21 @@ class MapView(Widget, can_focus=True):
             self._static, self._static_key = pix, key
         return self._static
 
+    def _paths_layer(self, vp: Viewport) -> np.ndarray:
+        """Static map plus planned paths (the selected one bright), cached until a plan changes."""
+        m = self.model
+        key = vp.key() + (m.map_version, m.paths_version, self.selected)
+        if key != self._paths_key:
+            pix = self._static_layer(vp).copy()
+            others = [r.path for r in m.robots.values()
+                      if len(r.path) > 1 and r.mode is not RobotMode.LOST and r.robot != self.selected]
+            vp.polylines(pix, others, PATH)
+            sel = m.robots.get(self.selected) if self.selected is not None else None
+            if sel is not None and len(sel.path) > 1:
+                vp.polyline(pix, sel.path, SELECTED)
+            self._paths, self._paths_key = pix, key
+        return self._paths
+
     @staticmethod
     def _blocked(pix: np.ndarray, vp: Viewport, blocked: np.ndarray, res: float) -> None:
         """Sample a blocked grid at 3 x 3 points per pixel (thin walls stay visible)."""
@@ -238,15 +265,14 @@ class MapView(Widget, can_focus=True):
             return self._placeholder(width, height)
         m = self.model
         vp = self._viewport(extent)
-        pix = self._static_layer(vp).copy()
+        pix = self._paths_layer(vp).copy()
         robots = sorted(m.robots.values(), key=lambda r: (r.robot == self.selected, r.robot))
-        for r in robots:
-            if len(r.path) > 1 and r.mode is not RobotMode.LOST:
-                vp.polyline(pix, r.path, SELECTED if r.robot == self.selected else PATH)
         if self.show_trails:
-            for r in robots:
-                if len(r.trail) > 1:
-                    vp.polyline(pix, list(r.trail), SELECTED_TRAIL if r.robot == self.selected else TRAIL)
+            vp.polylines(pix, [list(r.trail) for r in robots if len(r.trail) > 1 and r.robot != self.selected],
+                         TRAIL)
+            sel = m.robots.get(self.selected) if self.selected is not None else None
+            if sel is not None and len(sel.trail) > 1:
+                vp.polyline(pix, list(sel.trail), SELECTED_TRAIL)
         self._update_title(vp)
         overlays = self._overlays(vp, robots)
         top, bottom = pix[0::2], pix[1::2]
@@ -267,22 +293,44 @@ class MapView(Widget, can_focus=True):
             c, r = int(vp.px(x)), int(vp.py(y)) // 2
             if 0 <= c < vp.cols and 0 <= r < vp.px_rows // 2:
                 out.setdefault(r, {})[c] = ("+", target_style)
-        for rob in robots:
-            if not rob.known:
-                continue
+        # Robots: a coloured cell at the exact position; the number beside it where there is room
+        # (selected first, so its label always shows), nothing more where robots crowd together.
+        placed: set[tuple[int, int]] = set()      # cells taken by a dot or a number
+        text: set[tuple[int, int]] = set()        # cells taken by a number
+        cells: list[tuple[int, int, Style, str]] = []
+        labels: list[tuple[int, int, str, Style]] = []
+        rows = vp.px_rows // 2
+        order = sorted((r for r in robots if r.known), key=lambda r: (r.robot != self.selected, r.robot))
+        for rob in order:
             c, r = int(vp.px(rob.x)), int(vp.py(rob.y)) // 2
-            if not (0 <= r < vp.px_rows // 2):
+            if not (0 <= r < rows and 0 <= c < vp.cols):
                 continue
-            label = str(rob.robot)
             colour = MODE_COLOURS.get(rob.mode, "#d0d0d0")
             if rob.robot == self.selected:
-                style = Style(color=colour, bgcolor="#000000", bold=True, reverse=True, underline=True)
+                style = Style(color="#000000", bgcolor="#ffffff", bold=True, underline=True)
             else:
                 style = Style(color="#000000", bgcolor=colour, bold=True)
-            start = c - (len(label) - 1) // 2
+            cells.append((r, c, style, str(rob.robot)))
+            placed.add((r, c))
+        for r, c, style, label in cells:
+            for dc, dr in ((0, 0), (1, 0), (-len(label), 0), (0, -1), (0, 1)):
+                rr, c0 = r + dr, c + dc
+                span = [(rr, c0 + k) for k in range(len(label))]
+                if not all(0 <= cc < vp.cols for _, cc in span) or not 0 <= rr < rows:
+                    continue
+                # a free span (its own dot aside), with a gap to any other number so two never run together
+                if any(cell in placed and cell != (r, c) for cell in span) or (rr, c0 - 1) in text \
+                        or (rr, c0 + len(label)) in text:
+                    continue
+                placed.update(span)
+                text.update(span)
+                labels.append((rr, c0, label, style))
+                break
+        for r, c, style, _ in cells:
+            out.setdefault(r, {})[c] = (" ", style)
+        for r, c, label, style in labels:
             for k, ch in enumerate(label):
-                if 0 <= start + k < vp.cols:
-                    out.setdefault(r, {})[start + k] = (ch, style)
+                out.setdefault(r, {})[c + k] = (ch, style)
         return out
 
     def _row(self, codes: np.ndarray, overlay: dict[int, tuple[str, Style]]) -> Strip:

@@ -7,7 +7,6 @@ import bisect
 from rich.text import Text
 from textual import events
 from textual.widget import Widget
-from textual.widgets import Static
 
 from protocol.kinds import Phase
 from protocol.messages import (
@@ -56,27 +55,30 @@ def header_text(model: Model, source, now_ns: int) -> Text:
         t.append(f"lost {','.join(map(str, sorted(model.lost)))}", style="bold #ef476f")
     if source.replay:
         t.append_text(sep)
-        t.append(("▶ " if source.playing else "⏸ ") + f"x{source.speed:g}", style="bold #ffd166")
+        t.append(("▶ " if source.playing else "‖ ") + f"x{source.speed:g}", style="bold #ffd166")
     elif model.shutdown:
         t.append_text(sep)
         t.append("run ended", style="#ef476f")
     return t
 
 
-class HeaderBar(Static):
-    """One line of run figures, updated when its text changes."""
+class HeaderBar(Widget):
+    """One line of run figures, repainted (no layout pass) when its text changes."""
 
     DEFAULT_CSS = "HeaderBar { height: 1; background: $panel; }"
 
     def __init__(self, **kw):
-        super().__init__("", **kw)
-        self._plain = None
+        super().__init__(**kw)
+        self._text = Text()
 
     def update_from(self, model: Model, source, now_ns: int) -> None:
         text = header_text(model, source, now_ns)
-        if text.plain != self._plain:
-            self._plain = text.plain
-            self.update(text)
+        if text.plain != self._text.plain:
+            self._text = text
+            self.refresh()
+
+    def render(self) -> Text:
+        return self._text
 
 
 def _mark_class(msg) -> tuple[int, str]:
@@ -139,7 +141,7 @@ class Timeline(Widget):
             else:
                 bar.append("━" if played else "─", style="#7aa2f7" if played else "#3a3f4b")
         n = bisect.bisect_right(self._mark_times, s.cursor_ns)
-        state = "▶ playing" if s.playing else ("■ end" if s.at_end else "⏸ paused")
+        state = "▶ playing" if s.playing else ("■ end" if s.at_end else "‖ paused")
         info = Text()
         info.append(f"{state}  x{s.speed:g}  ", style="bold #ffd166")
         info.append(f"{s.position_s:6.1f} / {s.duration_s:.1f} s  ", style="bold")

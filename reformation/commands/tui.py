@@ -1,0 +1,62 @@
+"""``reform tui [REC.mcap] [--run ID]``: replay a recording, or attach to a live run on the bus."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", nargs="?", metavar="REC.mcap",
+                        help="an MCAP recording to replay; without it, attach to a live run on the bus")
+    parser.add_argument("--run", metavar="ID", help="the run to show (default: the only run seen)")
+    parser.add_argument("--speed", type=float, default=1.0, help="initial replay speed (default 1x)")
+    parser.add_argument("--paused", action="store_true", help="start the replay paused")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second, at most 20 (default 10)")
+    parser.add_argument("--discover-s", type=float, default=3.0, metavar="S",
+                        help="how long to look for a run on the bus without --run (default 3 s)")
+    from protocol.bus import add_bus_arguments
+
+    add_bus_arguments(parser)
+
+
+def build_source(args: argparse.Namespace):
+    """The source the arguments ask for; ReformError (RecordingError, BusError) if it cannot be had."""
+    from protocol.errors import BusError, RecordingError
+
+    if args.recording:
+        from tui.sources import open_recording
+
+        try:
+            f = open(args.recording, "rb")
+        except OSError as exc:
+            raise RecordingError(f"{args.recording}: {exc.strerror or exc}") from None
+        with f:
+            return open_recording(f, name=args.recording, run=args.run, speed=args.speed,
+                                  playing=not args.paused)
+    from protocol.bus import bus_config_from_args
+    from tui.sources import LiveSource, discover_runs
+
+    cfg = bus_config_from_args(args)
+    run = args.run
+    if run is None:
+        runs = discover_runs(cfg, wait_s=args.discover_s)
+        if not runs:
+            raise BusError(f"no run seen on the bus within {args.discover_s:g} s "
+                           "(start one with `reform run`, or pass --connect / --run)")
+        if len(runs) > 1:
+            raise BusError(f"several runs on the bus: {', '.join(runs)}; pick one with --run")
+        run = runs[0]
+    source = LiveSource(cfg, run)
+    source.open()
+    return source
+
+
+def run(args: argparse.Namespace) -> int:
+    source = build_source(args)
+    from tui.app import make_app
+
+    try:
+        make_app(source, fps=args.fps).run()
+    finally:
+        source.stop()
+    return 0

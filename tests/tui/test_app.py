@@ -1,0 +1,152 @@
+"""The app under Textual's Pilot: a fake source, the fixture recording, replay key bindings, the CLI."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import threading
+
+from protocol.kinds import RobotMode
+from protocol.messages import RobotState
+from reformation.cli import main
+from tui.app import make_app
+from tui.sources import QueueSource, open_recording
+from tui.widgets.events import EventLog
+from tui.widgets.map import MapView
+from tui.widgets.robots import RobotTable
+
+SIZE = (120, 40)
+
+
+def pilot_test(fn):
+    """Run an async Pilot test body with asyncio (no pytest plugin needed)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kw):
+        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=60))
+    return wrapper
+
+
+def screen_text(app) -> str:
+    return "\n".join(strip.text for strip in app.screen._compositor.render_strips())
+
+
+@pilot_test
+async def test_fake_source_fills_every_view(fake_source):
+    app = make_app(fake_source)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.frame(force=True)
+        await pilot.pause()
+        text = screen_text(app)
+        assert "run demo" in text and "executing" in text
+        assert app.query_one(RobotTable).row_count == 5
+        assert "3 gives way to 2" in text
+        assert "lost 1" in text                      # header names the lost robot
+        assert app.query_one(MapView).frames >= 1
+        assert app.model.messages == len(fake_source.samples)
+    assert fake_source.stopped
+
+
+@pilot_test
+async def test_bus_thread_posts_are_coalesced_and_never_dropped():
+    src = QueueSource()
+    app = make_app(src, fps=20)
+    async with app.run_test(size=SIZE) as pilot:
+        def feed():
+            for i in range(2000):
+                src.push(RobotState(run="live", robot=i % 50, t=i / 500, x=i % 400, y=50, mode=RobotMode.MOVING))
+
+        t = threading.Thread(target=feed)
+        t.start()
+        t.join()
+        await pilot.pause(0.2)
+        assert app.model.messages == 2000
+        assert app.pumps < 2000
+        assert len(app.model.robots) == 50
+
+
+@pilot_test
+async def test_replay_keys_play_speed_seek_and_events(fixture_recording):
+    with open(fixture_recording, "rb") as f:
+        src = open_recording(f, name="demo.mcap", playing=False)
+    app = make_app(src)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        assert not src.playing
+        await pilot.press("space")
+        assert src.playing
+        await pilot.press("space")
+        assert not src.playing
+        await pilot.press("greater_than_sign")
+        assert src.speed == 2.0
+        await pilot.press("less_than_sign", "less_than_sign")
+        assert src.speed == 0.5
+        pos = src.position_s
+        await pilot.press("right_square_bracket")
+        assert src.position_s > pos
+        await pilot.press("left_square_bracket")
+        assert src.position_s == pos
+        n = src.event_index
+        await pilot.press("n")
+        assert src.event_index == n + 1
+        await pilot.press("n", "n", "p")
+        assert src.event_index == n + 2
+        src.seek_to(5.0)
+        await pilot.press("n")
+        await pilot.pause()
+        assert app.model.events and app.model.events[-1].recv_ns == src.cursor_ns
+        assert "event" in screen_text(app)           # the timeline line
+        at = src.event_index
+        await pilot.press("slash", "n", "p", "space")   # typed into the filter box, not replay actions
+        assert src.event_index == at and not src.playing
+        assert app.query_one("#event-filter").value == "np "
+
+
+@pilot_test
+async def test_map_zoom_pan_and_table_selection(fake_source):
+    app = make_app(fake_source)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        view = app.query_one(MapView)
+        await pilot.press("plus")
+        assert view.zoom > 1.0
+        await pilot.press("left", "h", "k")
+        assert view.center is not None
+        await pilot.press("0")
+        assert view.zoom == 1.0 and view.center is None
+        await pilot.press("tab")                      # focus the robot table
+        assert app.query_one(RobotTable).has_focus
+        await pilot.press("down")
+        await pilot.pause()
+        assert view.selected == 1
+        assert "robot 1 highlighted" in screen_text(app)
+        await pilot.press("s")
+        assert app.query_one(RobotTable).sort_by == "mode"
+
+
+@pilot_test
+async def test_event_filter(fake_source):
+    app = make_app(fake_source)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.frame(force=True)
+        log = app.query_one(EventLog)
+        total = log._shown
+        await pilot.press("slash")
+        await pilot.press(*"yield")
+        await pilot.pause()
+        assert log._shown == 1 < total
+        await pilot.press("escape")
+        await pilot.press("slash", "ctrl+a", "ctrl+k", "4")
+        await pilot.pause()
+        assert log._shown == sum(1 for e in app.model.events if 4 in e.robots)
+
+
+def test_cli_errors_are_clear(tmp_path, capsys):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"definitely not mcap")
+    assert main(["tui", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert "not an MCAP file" in err and "Traceback" not in err
+    assert main(["tui", str(tmp_path / "missing.mcap")]) == 1
+    assert "missing.mcap" in capsys.readouterr().err

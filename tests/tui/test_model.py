@@ -1,0 +1,126 @@
+"""The dashboard model: pure updates from protocol messages."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from protocol.kinds import Phase, RightOfWayKind, RobotMode
+from protocol.messages import (
+    CoordinatorStatus,
+    FleetEntry,
+    FleetState,
+    RightOfWay,
+    RobotPlan,
+    RobotState,
+)
+from tui.model import EventKind, Liveness, Model, decode_blocked_rle
+
+RUN = "r1"
+
+
+def state(robot=7, t=1.0, x=1.0, y=2.0, mode=RobotMode.MOVING, **kw):
+    return RobotState(run=RUN, robot=robot, t=t, x=x, y=y, mode=mode, **kw)
+
+
+def test_state_updates_pose_mode_distances_and_trail():
+    m = Model()
+    m.apply(state(x=1.0, distance_done=1.0, distance_left=3.0, target=2), 10)
+    m.apply(state(x=2.0, t=2.0, distance_done=2.0, distance_left=2.0, target=2), 20)
+    r = m.robots[7]
+    assert (r.x, r.y, r.mode, r.target) == (2.0, 2.0, RobotMode.MOVING, 2)
+    assert r.progress == 0.5
+    assert list(r.trail) == [(1.0, 2.0), (2.0, 2.0)]
+    assert m.t == 2.0 and m.run == RUN and m.messages == 2
+    assert m.total_distance == 2.0
+    assert m.age_s(7, 1_000_000_020) == 1.0
+
+
+def test_every_message_is_applied_and_bumps_the_version():
+    m = Model()
+    v0 = m.version
+    for i in range(500):
+        m.apply(state(t=i * 0.1, x=i * 0.5), i)
+    assert m.version == v0 + 500
+    assert m.messages == 500
+    assert m.robots[7].x == 499 * 0.5
+
+
+def test_yield_event_names_both_robots():
+    m = Model()
+    m.apply(RightOfWay(run=RUN, event=RightOfWayKind.YIELD, robot=7, other=3, t=4.0, x=0, y=0), 5)
+    m.apply(RightOfWay(run=RUN, event=RightOfWayKind.RESUME, robot=7, other=3, t=6.0, x=0, y=0), 6)
+    assert [e.text for e in m.events] == ["7 gives way to 3", "7 goes on after 3"]
+    assert m.events[0].kind is EventKind.YIELD and m.events[0].robots == (7, 3)
+    assert m.robots[7].yields == 1
+
+
+def test_dropout_by_liveliness_and_status_is_reported_once():
+    m = Model()
+    m.apply(state(robot=4), 1)
+    m.apply(Liveness(4, False), 2)
+    m.apply(CoordinatorStatus(run=RUN, phase=Phase.EXECUTING, t=3.0, robots_known=4, robots_total=5,
+                              assigned=4, arrived=0, lost=[4]), 3)
+    assert m.robots[4].mode is RobotMode.LOST and m.lost == {4}
+    assert [e.kind for e in m.events].count(EventKind.DROPOUT) == 1
+    m.apply(state(robot=4, mode=RobotMode.MOVING), 4)
+    assert m.lost == set() and m.robots[4].mode is RobotMode.MOVING
+
+
+def test_fleet_digest_only_fills_robots_not_heard_directly():
+    m = Model()
+    m.apply(state(robot=1, x=5.0), 1)
+    m.apply(FleetState(run=RUN, t=2.0, robots=[FleetEntry(robot=1, x=9.0, y=9.0, mode=RobotMode.WAITING),
+                                                FleetEntry(robot=2, x=3.0, y=4.0, mode=RobotMode.IDLE)]), 2)
+    assert m.robots[1].x == 5.0 and m.robots[1].mode is RobotMode.MOVING
+    assert (m.robots[2].x, m.robots[2].mode) == (3.0, RobotMode.IDLE)
+
+
+def test_plan_sets_path_and_makes_an_event():
+    m = Model()
+    m.apply(RobotPlan(run=RUN, robot=3, plan_id=2, target=5, path=[(0, 0), (3, 4)]), 1)
+    r = m.robots[3]
+    assert r.path == [(0, 0), (3, 4)] and r.target == 5 and (r.x, r.y) == (0, 0)
+    assert m.events[-1].text == "robot 3: plan 2 to target 5 (5.0 m)"
+
+
+def test_demo_run_end_to_end(demo_samples):
+    m = Model()
+    for s in demo_samples:
+        m.apply(s.msg, s.recv_ns)
+    assert m.phase is Phase.COMPLETE and m.shutdown == "formation complete"
+    assert (m.arrived, m.total) == (4, 4)
+    assert m.lost == {1}
+    assert m.robots[4].target == 1 and m.robots[4].mode is RobotMode.ARRIVED
+    kinds = {e.kind for e in m.events}
+    assert {EventKind.PLAN, EventKind.ACK, EventKind.START, EventKind.YIELD, EventKind.RESUME, EventKind.ARRIVAL,
+            EventKind.DROPOUT, EventKind.REASSIGN, EventKind.PHASE, EventKind.SHUTDOWN} <= kinds
+    assert "3 gives way to 2" in [e.text for e in m.events]
+    assert m.size == (40.0, 16.0) and len(m.targets) == 4 and m.obstacles
+    # the setup's plan counts once even if it is published again
+    before = len(m.events)
+    setup = next(s for s in demo_samples if type(s.msg).__name__ == "RunSetup")
+    m.apply(setup.msg, setup.recv_ns)
+    assert len(m.events) == before
+
+
+def test_rate_counts_the_last_second():
+    m = Model()
+    for i in range(30):
+        m.apply(state(t=i), i * 100_000_000)        # 10 per second for 3 s
+    assert m.rate() == 10.0
+    assert m.rate(m.clock_ns + 2_000_000_000) == 0.0
+
+
+def test_reset_forgets_and_changes_epoch():
+    m = Model()
+    m.apply(state(), 1)
+    epoch = m.epoch
+    m.reset()
+    assert m.robots == {} and m.events == [] and m.epoch == epoch + 1
+
+
+def test_blocked_rle_decodes_row_major_free_first():
+    grid = decode_blocked_rle([2, 1, 3], (2, 3))
+    assert grid.tolist() == [[False, False, True], [False, False, False]]
+    assert decode_blocked_rle([1, 1], (2, 3)) is None
+    assert np.asarray(decode_blocked_rle([0, 6], (2, 3))).all()

@@ -1,0 +1,184 @@
+"""``python -m tui.bench``: the dashboard's cost with a fleet publishing state.
+
+50 robots (``--robots``) on a 400 m x 100 m map publish state at 10 Hz
+(``--rate``); each sample is encoded and decoded as on the bus, queued by the
+live source's path (thread -> queue -> one coalesced app message) and applied
+to the model, while a headless app at 120 x 40 renders at ``--fps``. Prints
+the process CPU (percent of one core; it includes the feeding thread, so it
+is an upper bound for the dashboard alone), frames drawn and messages applied.
+With ``--bus`` the states come from a child process over Zenoh on loopback,
+and only the dashboard process is measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import subprocess
+import sys
+import threading
+import time
+
+from protocol import codec
+from protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
+from protocol.kinds import RobotMode
+from protocol.messages import PlannedPath, RobotState, RunSetup
+
+SIZE = (400.0, 100.0)
+OBSTACLES = [(120.0, 20.0, 150.0, 80.0), (240.0, 0.0, 260.0, 45.0), (240.0, 60.0, 260.0, 100.0),
+             (310.0, 0.0, 325.0, 12.0)]
+
+
+def fleet_setup(run: str, n: int) -> RunSetup:
+    """A 400 x 100 m map: ``n`` robots in a block on the left, targets in a column block on the right."""
+    robots, targets, paths = [], [], []
+    cols = max(1, math.ceil(n / 10))
+    for i in range(n):
+        sx, sy = 10.0 + 6.0 * (i // 10), 10.0 + 8.5 * (i % 10)
+        tx, ty = 385.0 - 4.0 * (i % cols), 8.0 + 84.0 * (i // cols) / max(1, math.ceil(n / cols) - 1)
+        gap_y = 52.5                               # through the gap in the middle wall
+        side = 12.0 + (i % 5) if sy < 50 else 88.0 - (i % 5)     # round the first block
+        path = [(sx, sy), (110.0, side), (155.0, side), (225.0, gap_y + (i % 5) - 2),
+                (270.0, gap_y + (i % 5) - 2), (tx, ty)]
+        robots.append((sx, sy))
+        targets.append((tx, ty))
+        length = sum(math.dist(a, b) for a, b in zip(path, path[1:]))
+        paths.append(PlannedPath(robot=i, target=i, grid_length=length, length=length, path=path))
+    return RunSetup(run=run, scenario_name=f"bench-{n}", size=SIZE, resolution=1.0, robot_radius=0.5,
+                    obstacles=OBSTACLES, robots=robots, targets=targets, method="optimal",
+                    planning_seconds=0.1, plan_id=1, assignment=paths,
+                    total_length=sum(p.length for p in paths), speed=10.0)
+
+
+def along(path, d: float) -> tuple[float, float, float]:
+    """Point at ``d`` metres along ``path`` and the metres left."""
+    total = sum(math.dist(a, b) for a, b in zip(path, path[1:]))
+    d = min(max(d, 0.0), total)
+    rest = d
+    for a, b in zip(path, path[1:]):
+        seg = math.dist(a, b)
+        if rest <= seg and seg > 0:
+            f = rest / seg
+            return a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), total - d
+        rest -= seg
+    return path[-1][0], path[-1][1], 0.0
+
+
+def fleet_state(setup: RunSetup, robot: int, t: float) -> RobotState:
+    """Robot ``robot`` at simulated ``t`` (1 m/s along its path; a few wait now and then)."""
+    path = setup.assignment[robot].path
+    waiting = robot % 7 == 3 and int(t) % 20 < 3
+    d = t - 3.0 * (int(t) // 20 if robot % 7 == 3 else 0)
+    x, y, left = along(path, d)
+    mode = RobotMode.ARRIVED if left <= 0 else (RobotMode.WAITING if waiting else RobotMode.MOVING)
+    return RobotState(run=setup.run, robot=robot, t=t, x=x, y=y, mode=mode, target=robot, plan_id=1,
+                      next=[(x, y)], speed=1.0, distance_done=setup.assignment[robot].length - left,
+                      distance_left=left, yields=int(t) // 20 if robot % 7 == 3 else 0)
+
+
+def _feed(push, setup: RunSetup, n: int, rate_hz: float, sim_speed: float, stop: threading.Event) -> int:
+    """Publish every robot's state at ``rate_hz`` (encode + decode, like the bus) until ``stop``."""
+    sent = 0
+    t0 = time.monotonic()
+    tick = 0
+    while not stop.is_set():
+        t = (time.monotonic() - t0) * sim_speed
+        for r in range(n):
+            push(codec.decode(codec.encode(fleet_state(setup, r, t))))
+            sent += 1
+        tick += 1
+        delay = t0 + tick / rate_hz - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+    return sent
+
+
+def _publisher(args) -> int:
+    """Child process for ``--bus``: publish the fleet's states on loopback until killed."""
+    from protocol.bus import Bus, BusConfig
+
+    setup = fleet_setup(args.run, args.robots)
+    with Bus(BusConfig(listen=(args.endpoint,)), args.run, "bench-fleet") as bus:
+        bus.queryable(coordinator_key(args.run, COORD_SETUP), lambda: setup)
+        stop = threading.Event()
+        try:
+            _feed(lambda m: bus.publish(robot_key(args.run, m.robot, ROBOT_STATE), m), setup, args.robots,
+                  args.rate, args.sim_speed, stop)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+async def _measure(app, seconds: float):
+    import psutil
+
+    proc = psutil.Process()
+    async with app.run_test(headless=True, size=(120, 40)) as pilot:
+        await pilot.pause(1.0)                       # warm up: first frames, late join
+        c0, w0 = proc.cpu_times(), time.monotonic()
+        m0, f0 = app.model.messages, app.query_one("MapView").frames
+        await asyncio.sleep(seconds)
+        c1, w1 = proc.cpu_times(), time.monotonic()
+        m1, f1 = app.model.messages, app.query_one("MapView").frames
+    cpu = (c1.user + c1.system - c0.user - c0.system) / (w1 - w0) * 100
+    return cpu, (m1 - m0) / (w1 - w0), (f1 - f0) / (w1 - w0), app.model
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tui.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--robots", type=int, default=50)
+    p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per second")
+    p.add_argument("--seconds", type=float, default=10.0, help="measured wall seconds")
+    p.add_argument("--fps", type=float, default=10.0)
+    p.add_argument("--sim-speed", type=float, default=2.0, help="simulated seconds per wall second")
+    p.add_argument("--bus", action="store_true", help="states over Zenoh from a child process")
+    p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help=argparse.SUPPRESS)
+    p.add_argument("--run", default="bench", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.publish:
+        return _publisher(args)
+
+    from tui.app import make_app
+    from tui.sources import LiveSource, QueueSource
+
+    setup = fleet_setup(args.run, args.robots)
+    stop = threading.Event()
+    child = None
+    if args.bus:
+        from protocol.bus import BusConfig
+
+        child = subprocess.Popen([sys.executable, "-m", "tui.bench", "--publish", "--robots", str(args.robots),
+                                  "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
+                                  "--endpoint", args.endpoint, "--run", args.run])
+        time.sleep(1.0)
+        source = LiveSource(BusConfig(connect=(args.endpoint,), mode="client"), args.run)
+    else:
+        source = QueueSource()
+        source.push(setup)
+        threading.Thread(target=_feed, args=(source.push, setup, args.robots, args.rate, args.sim_speed, stop),
+                         daemon=True).start()
+    try:
+        app = make_app(source, fps=args.fps)
+        cpu, msgs, fps, model = asyncio.run(_measure(app, args.seconds))
+    finally:
+        stop.set()
+        source.stop()
+        if child is not None:
+            child.terminate()
+            try:
+                child.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    feed = "zenoh from a child process" if args.bus else "in-process feeder thread (counted)"
+    print(f"tui bench: {args.robots} robots x {args.rate:g} Hz state, {args.seconds:g} s, 120x40 headless, "
+          f"fps cap {args.fps:g}, feed: {feed}")
+    print(f"  messages applied  {msgs:8.1f} /s   (model total {model.messages}, robots {len(model.robots)})")
+    print(f"  frames drawn      {fps:8.1f} /s")
+    print(f"  process CPU       {cpu:8.1f} % of one core")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
