@@ -340,31 +340,49 @@ def _pct(values: np.ndarray, q: float) -> float:
 
 def bus_metrics(entries: Sequence[Entry]) -> tuple[tuple[ChannelStats, ...], BusTotals]:
     """Per-channel count, rate, latency p50/p99, loss and bytes, and the same over all channels."""
-    by_topic: dict[str, list[int]] = defaultdict(list)
-    for i, e in enumerate(entries):
-        by_topic[e.topic].append(i)
-    log = np.fromiter((e.log_time_ns for e in entries), dtype=np.int64, count=len(entries))
-    pub = np.fromiter((e.publish_time_ns for e in entries), dtype=np.int64, count=len(entries))
-    size = np.fromiter((len(e.payload) for e in entries), dtype=np.int64, count=len(entries))
-    latency_ms = (log - pub) / 1e6
-    channels: list[ChannelStats] = []
+    n = len(entries)
+    topic_ids: dict[str, int] = {}
+    kinds: dict[int, str] = {}
+    tid = np.empty(n, dtype=np.int64)
+    seq = np.empty(n, dtype=np.int64)
+    log = np.empty(n, dtype=np.int64)
+    pub = np.empty(n, dtype=np.int64)
+    size = np.empty(n, dtype=np.int64)
     undecoded = 0
-    for topic in sorted(by_topic):
-        idx = np.asarray(by_topic[topic])
-        msgs = [entries[i].msg for i in idx]
-        seqs = [m.seq if m is not None else entries[i].sequence for i, m in zip(idx, msgs)]
-        undecoded += sum(m is None for m in msgs)
-        kind = next((type(m).__struct_config__.tag for m in msgs if m is not None), "?")
+    for i, e in enumerate(entries):
+        k = topic_ids.setdefault(e.topic, len(topic_ids))
+        tid[i] = k
+        m = e.msg
+        if m is None:
+            seq[i] = e.sequence
+            undecoded += 1
+        else:
+            seq[i] = m.seq
+            if k not in kinds:
+                kinds[k] = type(m).__struct_config__.tag
+        log[i] = e.log_time_ns
+        pub[i] = e.publish_time_ns
+        size[i] = len(e.payload)
+    latency_ms = (log - pub) / 1e6
+    order = np.argsort(tid, kind="stable")              # receipt order kept within a channel
+    bounds = np.searchsorted(tid[order], np.arange(len(topic_ids) + 1))
+    names = {k: t for t, k in topic_ids.items()}
+    channels: list[ChannelStats] = []
+    for k in range(len(topic_ids)):
+        idx = order[bounds[k]:bounds[k + 1]]
         span_s = (log[idx].max() - log[idx].min()) / 1e9
+        lat = latency_ms[idx]
+        p50, p99 = np.percentile(lat, [50, 99]) if len(lat) else (0.0, 0.0)
         channels.append(ChannelStats(
-            topic=topic, kind=str(kind), count=len(idx),
+            topic=names[k], kind=str(kinds.get(k, "?")), count=len(idx),
             rate_hz=float((len(idx) - 1) / span_s) if span_s > 0 else 0.0,
-            latency_p50_ms=_pct(latency_ms[idx], 50), latency_p99_ms=_pct(latency_ms[idx], 99),
-            lost=sequence_gaps(seqs), bytes=int(size[idx].sum()),
+            latency_p50_ms=float(p50), latency_p99_ms=float(p99),
+            lost=sequence_gaps(seq[idx]), bytes=int(size[idx].sum()),
         ))
+    channels.sort(key=lambda c: c.topic)
     totals = BusTotals(
-        messages=len(entries), bytes=int(size.sum()), lost=sum(c.lost for c in channels),
-        undecoded=undecoded, duration_s=float((log.max() - log.min()) / 1e9) if len(log) else 0.0,
+        messages=n, bytes=int(size.sum()), lost=sum(c.lost for c in channels),
+        undecoded=undecoded, duration_s=float((log.max() - log.min()) / 1e9) if n else 0.0,
         latency_p50_ms=_pct(latency_ms, 50), latency_p99_ms=_pct(latency_ms, 99),
     )
     return tuple(channels), totals

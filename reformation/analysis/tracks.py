@@ -1,9 +1,10 @@
 """Robot tracks from recorded states, resampled on a common clock, and the contacts between them.
 
 PURE numpy. A track is what each robot said: its recorded ``(t, x, y)`` states,
-with the path corners it announced in ``next`` and passed between two states
-put back in, so a robot turning a corner between two samples is not judged as
-cutting it. Times are simulated seconds, positions metres.
+with the path corners it announced in ``next`` (its committed motion) and
+passed before the following state put back in, at constant speed between the
+two, so a robot turning a corner between two samples is not judged as cutting
+it. Times are simulated seconds, positions metres.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.md: at most 0.05)
 _SAME_POINT = 1e-6       # metres: two path points closer than this are the same point
+_ON_PATH = 1e-4          # metres: a position this close to an announced segment is on it
 _CHUNK_ELEMENTS = 4_000_000   # time steps x pairs per block of the pairwise distance computation
 
 
@@ -60,27 +62,30 @@ def _same(p, q) -> bool:
     return abs(p[0] - q[0]) <= _SAME_POINT and abs(p[1] - q[1]) <= _SAME_POINT
 
 
-def passed_corners(next_now: list, next_then: list, end) -> list:
+def _on_segment(q, a, b, tol: float) -> bool:
+    """Whether point q lies within ``tol`` metres of segment a-b."""
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
+    n2 = dx * dx + dy * dy
+    u = 0.0 if n2 == 0.0 else min(1.0, max(0.0, ((q[0] - ax) * dx + (q[1] - ay) * dy) / n2))
+    return math.hypot(ax + u * dx - q[0], ay + u * dy - q[1]) <= tol
+
+
+def passed_corners(start, announced: list, end, tol: float = _ON_PATH) -> list:
     """The announced path points a robot passed between two states.
 
-    ``next_now`` is what it announced at the first state, ``next_then`` at the
-    second, ``end`` its position at the second. Announced points are a suffix of
-    its path, so the points passed are the prefix of ``next_now`` before the
-    first point it still announces; when it announces nothing any more (arrived)
-    it passed all of them up to ``end``. Anything else (a new plan, a step back)
-    puts nothing in.
+    ``start`` is its position at the first state and ``announced`` the ``next``
+    points it gave there (its committed motion, with or without its own
+    position first); ``end`` is its position at the second state. When ``end``
+    lies on that polyline, the vertices before its segment were passed; when it
+    does not (a new plan, a step back), nothing is put in.
     """
-    if not next_now:
+    pts = [start] + [p for k, p in enumerate(announced) if not (k == 0 and _same(p, start))]
+    if len(pts) < 3:
         return []
-    if next_then:
-        head = next_then[0]
-        for j, p in enumerate(next_now):
-            if _same(p, head):
-                return list(next_now[:j])
-        return []
-    for j, p in enumerate(next_now):
-        if _same(p, end):
-            return list(next_now[:j])
+    for j in range(len(pts) - 1):
+        if _on_segment(end, pts[j], pts[j + 1], tol):
+            return [tuple(p) for p in pts[1:j + 1]]
     return []
 
 
@@ -106,12 +111,12 @@ def build_track(robot: int, t, x, y, nexts=None) -> Track:
     out_x: list[float] = [float(xs[0])]
     out_y: list[float] = [float(ys[0])]
     for k in range(len(t) - 1):
-        a, b = nx[k], nx[k + 1]
-        end = (xs[k + 1], ys[k + 1])
-        if a and not (b and _same(a[0], b[0])):
-            corners = passed_corners(a, b, end)
+        a = nx[k]
+        start, end = (xs[k], ys[k]), (xs[k + 1], ys[k + 1])
+        if a and len(a) >= 2 and not (len(a) == 2 and _same(a[0], start)):
+            corners = passed_corners(start, a, end)
             if corners:
-                pts = np.array([(xs[k], ys[k]), *corners, end], dtype=float)
+                pts = np.array([start, *corners, end], dtype=float)
                 seg = np.hypot(*np.diff(pts, axis=0).T)
                 total = float(seg.sum())
                 if total > 0.0:

@@ -70,9 +70,10 @@ def test_parked_side_by_side_at_exactly_two_radii_is_not_contact():
     assert run_metrics(msgs).totals.collisions == 0
 
 
-def test_corner_announced_in_next_is_not_cut():
+@pytest.mark.parametrize("announced", [[(1.0, 0.0), (1.0, 1.0)], [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]])
+def test_corner_announced_in_next_is_not_cut(announced):
     # A turns the corner (1, 0) between two samples; B sits 0.28 m off the diagonal but 0.7 m off the path.
-    a = build_track(0, [0.0, 2.0], [0.0, 1.0], [0.0, 1.0], [[(1.0, 0.0), (1.0, 1.0)], []])
+    a = build_track(0, [0.0, 2.0], [0.0, 1.0], [0.0, 1.0], [announced, [(1.0, 1.0)]])
     assert a.xy.tolist() == [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]
     assert a.t.tolist() == [0.0, 1.0, 2.0]
     b = build_track(1, [0.0, 2.0], [0.3, 0.3], [0.7, 0.7])
@@ -81,11 +82,13 @@ def test_corner_announced_in_next_is_not_cut():
     assert len(proximity([straight, b], 0.4).contacts) == 1
 
 
-def test_passed_corners_prefix_rule():
-    assert passed_corners([(1, 0), (2, 0), (3, 0)], [(3, 0)], (2.5, 0)) == [(1, 0), (2, 0)]
-    assert passed_corners([(1, 0), (2, 0)], [(1, 0), (2, 0)], (0.5, 0)) == []
-    assert passed_corners([(1, 0), (2, 0)], [], (2, 0)) == [(1, 0)]
-    assert passed_corners([(1, 0), (2, 0)], [(7, 7)], (0, 1)) == []     # new plan: nothing inserted
+def test_passed_corners():
+    path = [(0, 0), (1, 0), (2, 0), (2, 5)]
+    assert passed_corners((0, 0), path, (2, 1)) == [(1, 0), (2, 0)]
+    assert passed_corners((0, 0), path[1:], (2, 1)) == [(1, 0), (2, 0)]     # without its own position
+    assert passed_corners((0, 0), path, (0.5, 0)) == []                       # still on the first segment
+    assert passed_corners((0, 0), path, (7, 7)) == []                         # off the announced path
+    assert passed_corners((0, 0), [(0, 0), (3, 0)], (2, 0)) == []             # straight: no corner
 
 
 def test_lost_robot_and_reassignment():
