@@ -16,6 +16,7 @@ import re
 import numpy as np
 
 from coordinator.scenarios import generators
+from coordinator.scenarios.regions import largest_free_region
 from coordinator.scenarios.model import expanded_grid
 from protocol.errors import ScenarioError
 
@@ -90,7 +91,7 @@ def load_builtin(spec: str):
                             "need at least as many robots as targets (TxR: T targets, R robots)")
     obstacles = np.array(LAYOUTS[layout], dtype=float)
     grid = expanded_grid(SIZE_M, RESOLUTION_M, ROBOT_RADIUS_M, obstacles, None)
-    allowed = generators.largest_free_region(grid.blocked)
+    allowed = largest_free_region(grid.blocked)
     if n_robots > int(allowed.sum()) // 2:
         raise ScenarioError(source, "robots", f"{n_robots} robots do not fit on this map")
     rng = np.random.default_rng(builtin_seed(layout, n_targets, n_robots))

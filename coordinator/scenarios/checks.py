@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from coordinator.planning.grid import Grid
+from coordinator.scenarios.regions import label_free
 from protocol.errors import ScenarioError
 
 
@@ -87,9 +88,7 @@ def check_reachable(
     targets: np.ndarray,
 ) -> None:
     """Every connected free region holds at least as many robots as targets."""
-    from scipy import ndimage
-
-    labels, _ = ndimage.label(~grid.blocked)
+    labels, _ = label_free(grid.blocked)
     rc = grid.cells_of(robots)
     tc = grid.cells_of(targets)
     robot_regions = labels[rc[:, 1], rc[:, 0]]

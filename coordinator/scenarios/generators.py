@@ -157,15 +157,3 @@ def lattice_points(
         occ.add(*placed)
         out.append(placed[:2])
     return np.array(out, dtype=float).reshape(-1, 2)
-
-
-def largest_free_region(blocked: np.ndarray) -> np.ndarray:
-    """Mask of the largest 4-connected free region (= 8-connected without corner cutting)."""
-    from scipy import ndimage
-
-    labels, n = ndimage.label(~blocked)
-    if n == 0:
-        return np.zeros_like(blocked)
-    sizes = np.bincount(labels.ravel())
-    sizes[0] = 0
-    return labels == int(np.argmax(sizes))

@@ -18,6 +18,7 @@ import os
 import numpy as np
 
 from coordinator.scenarios import checks, generators
+from coordinator.scenarios.regions import largest_free_region
 from coordinator.scenarios.model import Scenario, expanded_grid
 from coordinator.scenarios.movingai import read_map, rows_to_blocked
 from protocol.errors import ScenarioError
@@ -168,7 +169,7 @@ def _points(f: Fields, data, table: str, size, grid, radius: float, allowed_cach
     f.table(g, field, GENERATOR_KEYS[kind], required=("count",))
     count = f.integer(g["count"], f"{field}.count", minimum=1)
     if "allowed" not in allowed_cache:
-        allowed_cache["allowed"] = generators.largest_free_region(grid.blocked)
+        allowed_cache["allowed"] = largest_free_region(grid.blocked)
     allowed = allowed_cache["allowed"]
     try:
         if kind == "normal":

@@ -359,3 +359,35 @@ def test_movingai_spec_generates_reachable_points():
     assert scn.size == (32.0, 32.0) and scn.robot_radius == 0.0
     assert scn.robots.shape == (10, 2) and scn.targets.shape == (8, 2)
     assert scn.blocked is not None and scn.blocked.sum() > 0
+
+
+def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:
+    free = a > 0
+    if not ((b > 0) == free).all():
+        return False
+    pairs = np.unique(np.stack([a[free], b[free]]), axis=1)
+    return len(np.unique(pairs[0])) == pairs.shape[1] == len(np.unique(pairs[1]))
+
+
+def test_region_labels_match_ndimage():
+    from scipy import ndimage
+
+    from coordinator.scenarios.regions import label_free, largest_free_region
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        ny, nx = rng.integers(1, 25, size=2)
+        blocked = rng.random((ny, nx)) < rng.uniform(0.0, 0.8)
+        ours, n_ours = label_free(blocked)
+        ref, n_ref = ndimage.label(~blocked)
+        assert n_ours == n_ref and _same_partition(ours, ref)
+    maze = MOVINGAI / "den520d.map"
+    from coordinator.scenarios.movingai import read_map
+
+    blocked = read_map(str(maze))
+    ours, n = label_free(blocked)
+    ref, n_ref = ndimage.label(~blocked)
+    assert n == n_ref and _same_partition(ours, ref)
+    # diagonal-only contact does not connect
+    diag = np.array([[False, True], [True, False]])
+    assert label_free(diag)[1] == 2 and largest_free_region(diag).sum() == 1
