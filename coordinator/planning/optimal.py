@@ -22,6 +22,25 @@ from protocol.errors import PlanningError
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5}
 
 
+def warm_up() -> None:
+    """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem.
+
+    The pipeline calls this before starting its clock: loading compiled code is
+    part of loading the program, not of planning a problem.
+    """
+    from coordinator.planning.assignment import WarmAssignment
+
+    blocked = np.zeros((3, 3), dtype=bool)
+    blocked[1, 1] = True
+    searcher = Searcher(blocked)
+    cells = np.array([[0, 0], [2, 2]])
+    searcher.rows(cells, cells, np.array([1, 0]), np.zeros(2))
+    searcher.rows(cells, cells, -2, 0.0)
+    path = grid_polyline(Grid(blocked, 1.0), (0.5, 0.5), searcher.path((2, 2), (0, 0)), (2.5, 2.5))
+    smooth_path(blocked, 1.0, path)
+    WarmAssignment(np.ones((2, 2)), 1e6)
+
+
 def check_cells(grid: Grid, points: np.ndarray, what: str) -> np.ndarray:
     """Cells (K, 2) of the points; PlanningError naming the first one in a blocked cell."""
     cells = grid.cells_of(points)

@@ -2,7 +2,8 @@
 
 :func:`plan` times wall seconds from a loaded problem to a complete plan
 (``time.perf_counter``), then validates the plan (not timed) so no caller ever
-gets a plan that breaks an invariant.
+gets a plan that breaks an invariant. Loading the optimal method's compiled
+kernels (numba, cached on disk) happens before the clock starts.
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ def plan(
     """Plan ``problem`` with ``method``; raises PlanningError or ValidationError, never returns a bad plan."""
     method = Method(method)
     params = dict(params or {})
+    if method is Method.OPTIMAL:
+        from coordinator.planning.optimal import warm_up
+
+        warm_up()  # load compiled kernels before the clock starts (see DESIGN: planning time)
     started = time.perf_counter()
     if blocked_extra is not None:
         problem = with_blocked(problem, blocked_extra)

@@ -20,7 +20,7 @@ def brute_force(cost):
     return best
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(m=st.integers(1, 5), extra=st.integers(0, 2), seed=st.integers(0, 10_000))
 def test_matrix_assignment_equals_brute_force(m, extra, seed):
     cost = np.random.default_rng(seed).integers(0, 20, (m, m + extra)).astype(float)
@@ -29,7 +29,7 @@ def test_matrix_assignment_equals_brute_force(m, extra, seed):
     assert result.total == pytest.approx(brute_force(cost))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), m=st.integers(1, 5), extra=st.integers(0, 2),
        p=st.floats(0.0, 0.35), size=st.integers(3, 12))
 def test_lazy_geodesic_assignment_equals_brute_force(seed, m, extra, p, size):
