@@ -83,13 +83,11 @@ def run(args: argparse.Namespace) -> int:
     params = parse_params(args.param)
     scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
 
-    from coordinator.planning.pipeline import plan as make_plan
+    from coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
     from coordinator.planning.types import Method
-    from coordinator.planning.validate import validate_plan
 
     problem = scn.problem()
     result = make_plan(problem, Method(args.method), seed=args.seed, params=params or None)
-    validate_plan(result, problem)
     doc = plan_document(scn, result, args.seed)
     text = json.dumps(doc)
     if args.out:

@@ -109,3 +109,17 @@ def test_bad_scenario_file_exits_2_without_traceback(tmp_path, text, words):
 def test_bad_spec_exits_2():
     proc = reform("plan", "paper-7")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "paper-7" in proc.stderr
+
+
+def test_default_scenario_constant_matches():
+    from coordinator.scenario import DEFAULT_SCENARIO
+    from reformation.commands import plan
+
+    assert plan.DEFAULT_SCENARIO == DEFAULT_SCENARIO
+
+
+def test_plan_movingai_spec():
+    proc = reform("plan", "movingai:/work/shared/data/movingai/random-32-32-10.map:6x8", "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["n_targets"] == 6 and doc["n_robots"] == 8 and len(doc["assignment"]) == 6
