@@ -163,7 +163,9 @@ def _points(f: Fields, data, table: str, size, grid, radius: float, allowed_cach
     g = t["generate"]
     if not isinstance(g, dict):
         f.fail(field, f"expected a table, got {_kind(g)}")
-    kind = f.string(g.get("kind"), f"{field}.kind") if "kind" in g else f.fail(f"{field}.kind", "missing")
+    if "kind" not in g:
+        f.fail(f"{field}.kind", "missing")
+    kind = f.string(g["kind"], f"{field}.kind")
     if kind not in GENERATOR_KEYS:
         f.fail(f"{field}.kind", f"unknown generator {kind!r} (known: {', '.join(sorted(GENERATOR_KEYS))})")
     f.table(g, field, GENERATOR_KEYS[kind], required=("count",))

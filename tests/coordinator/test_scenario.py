@@ -135,6 +135,10 @@ def test_unknown_key_inside_generator(tmp_path):
     assert err.field == "robots.generate.count" and err.reason == "missing"
     err = error_of(tmp_path, text.replace("count = 3", "count = 2.5").replace(", sigma = 2", ""))
     assert err.field == "robots.generate.count" and "integer" in err.reason
+    err = error_of(tmp_path, text.replace('kind = "normal", ', "").replace(", sigma = 2", ""))
+    assert err.field == "robots.generate.kind" and err.reason == "missing"
+    err = error_of(tmp_path, replace("positions = [[1.5, 1.5], [1.5, 4.5], [8.5, 1.5]]", "generate = 5"))
+    assert err.field == "robots.generate" and "expected a table" in err.reason
 
 
 WALLED = """\
