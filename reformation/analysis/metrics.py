@@ -40,7 +40,7 @@ class RobotMetrics:
     target: int | None          # final target (None: idle or lost)
     planned_length: float       # metres, the plan it was sent for that target
     executed_length: float      # metres: its reported odometer at arrival, else its recorded track
-    start_t: float | None       # simulated s it first moved
+    start_t: float | None       # simulated s it set off (last state at its first position), None if it never moved
     arrival_t: float | None     # simulated s it was (finally) at its target
     yields_given: int
     yields_received: int
@@ -133,6 +133,21 @@ def _arrival_time(rb: _Robot, target: int | None, order: np.ndarray) -> tuple[fl
             return float(last.t), float(last.distance)
         return streak, None
     return streak, None
+
+
+_MOVED = 1e-6     # metres: a smaller displacement is not a move
+
+
+def _start_time(rb: _Robot, order: np.ndarray) -> float | None:
+    """The last recorded instant at its first position before it first left it."""
+    if len(order) < 2:
+        return None
+    x = np.asarray(rb.x, dtype=float)[order]
+    y = np.asarray(rb.y, dtype=float)[order]
+    moved = np.nonzero(np.hypot(x - x[0], y - y[0]) > _MOVED)[0]
+    if not len(moved):
+        return None
+    return float(rb.t[order[moved[0] - 1]])
 
 
 def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:
@@ -239,7 +254,7 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
         arrival_t, reported = _arrival_time(rb, target, order)
         track = tracks.get(r)
         executed = reported if reported is not None else (track.length if track else 0.0)
-        start_t = next((rb.t[k] for k in order if rb.mode[k] in (RobotMode.MOVING, RobotMode.YIELDING)), None)
+        start_t = _start_time(rb, order)
         waiting = 0.0
         for a, b in zip(order[:-1], order[1:]):
             if rb.mode[a] == RobotMode.WAITING:

@@ -49,7 +49,7 @@ def test_crossing_per_robot_exact():
     assert (r0.target, r1.target, r2.target, r3.target) == (0, 1, 2, None)
     assert (r0.planned_length, r1.planned_length, r2.planned_length, r3.planned_length) == (10.0, 10.0, 0.0, 0.0)
     assert (r0.arrival_t, r1.arrival_t, r2.arrival_t, r3.arrival_t) == (10.0, 10.0, 0.0, None)
-    assert (r0.start_t, r1.start_t, r2.start_t, r3.start_t) == (0.0, 0.0, None, None)
+    assert (r0.start_t, r1.start_t, r2.start_t, r3.start_t) == (0.0, 0.0, None, 0.0)
     assert (r0.yields_given, r1.yields_given, r2.yields_given, r3.yields_given) == (0, 1, 0, 1)
     assert (r0.yields_received, r1.yields_received, r2.yields_received, r3.yields_received) == (1, 0, 1, 0)
     assert r3.waiting_s == 2.0 and r0.waiting_s == 0.0
@@ -133,6 +133,13 @@ def test_robot_that_left_its_target_arrives_when_it_is_back():
     r = run_metrics(msgs).robots[0]
     assert r.arrival_t == 3.0
     assert run_metrics(msgs).totals.makespan_s == 3.0
+
+
+def test_start_time_is_the_last_instant_at_the_start():
+    msgs = [setup_message([(0, 0, 2.0, [(0, 0), (2, 0)])], [(0.0, 0.0)], [(2.0, 0.0)])]
+    xs = [0, 0, 0, 0, 1, 2]
+    msgs += [state(0, t, xs[t], 0, RobotMode.MOVING, 0) for t in range(6)]
+    assert run_metrics(msgs).robots[0].start_t == 3.0
 
 
 def test_no_states_warns():
