@@ -94,16 +94,24 @@ class Fleet:
         s = self.robots[robot].state if robot in self.robots else None
         return None if s is None else (s.x, s.y)
 
-    def digest(self, robots: list[int] | None = None) -> list[FleetEntry]:
-        """The FleetState entries: each robot's last reported position, mode and next points."""
+    def digest(self, t_now: float | None = None) -> list[FleetEntry]:
+        """The FleetState entries: each robot's last reported position, mode, next points and claim.
+
+        A lost robot is a still obstacle: no motion, no claim, and stamped
+        ``t_now`` (simulated s) so nobody extrapolates where it might have gone.
+        """
         out = []
-        for r in sorted(self.robots) if robots is None else robots:
+        for r in sorted(self.robots):
             v = self.robots[r]
             if v.state is None:
                 continue
-            mode = RobotMode.LOST if v.lost else v.state.mode
-            out.append(FleetEntry(robot=r, x=v.state.x, y=v.state.y, mode=mode, next=list(v.state.next),
-                                  t=v.state.t, claim=list(v.state.claim)))
+            s = v.state
+            if v.lost:
+                out.append(FleetEntry(robot=r, x=s.x, y=s.y, mode=RobotMode.LOST, next=[], claim=[],
+                                      t=s.t if t_now is None else t_now))
+            else:
+                out.append(FleetEntry(robot=r, x=s.x, y=s.y, mode=s.mode, next=list(s.next),
+                                      t=s.t, claim=list(s.claim)))
         return out
 
     def is_at(self, robot: int, target: int, plan_id: int) -> bool:

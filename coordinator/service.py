@@ -304,7 +304,7 @@ class Coordinator(FaultHandling):
             now = time.monotonic()
             if now >= next_tick:
                 self.bus.publish(fleet_key, FleetState(run=self.run_id, t=self.sim_t(),
-                                                       robots=self.fleet.digest()))
+                                                       robots=self.fleet.digest(self.sim_t())))
                 next_tick += TICK_S
                 if next_tick < now:
                     next_tick = now + TICK_S

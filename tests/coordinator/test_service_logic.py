@@ -168,3 +168,14 @@ def test_forced_plan_keeps_the_given_pairs():
     plan = forced_plan(grid, robots, targets, 0.5, {0: 1, 1: 0}, Method.OPTIMAL)
     assert [(a.robot, a.target) for a in plan.assignment] == [(0, 1), (1, 0)]
     assert plan.total_length > 13.0
+
+
+def test_digest_shows_a_lost_robot_as_a_still_obstacle():
+    f = Fleet()
+    f.on_alive(3, True)
+    f.on_state(RobotState(run="r", robot=3, t=4.0, x=2.0, y=3.0, mode=M, target=0, plan_id=0,
+                          next=[(2.5, 3.0)], claim=[(2.0, 3.0), (9.0, 3.0)]))
+    assert f.digest(5.0)[0].claim == [(2.0, 3.0), (9.0, 3.0)]
+    f.view(3).lost = True
+    e = f.digest(7.5)[0]
+    assert (e.mode, e.next, e.claim, e.t, e.x, e.y) == (RobotMode.LOST, [], [], 7.5, 2.0, 3.0)
