@@ -63,13 +63,16 @@ def test_schemas_are_valid_json_schemas_named_as_foxglove():
 
 def test_every_foxglove_message_validates_against_its_stored_schema(exported):
     seen = {}
+    validators = {}
     for schema, channel, body in foxglove_messages(exported):
         assert schema.name == FOXGLOVE_TOPICS[channel.topic]
         assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
-        stored = json.loads(schema.data)
-        assert stored == fx.SCHEMAS[schema.name]
-        jsonschema.validate(body, stored)
-        jsonschema.validate(body, strict(stored))
+        if schema.name not in validators:
+            stored = json.loads(schema.data)
+            assert stored == fx.SCHEMAS[schema.name]
+            validators[schema.name] = (jsonschema.Draft7Validator(stored), jsonschema.Draft7Validator(strict(stored)))
+        for v in validators[schema.name]:
+            v.validate(body)
         seen[channel.topic] = seen.get(channel.topic, 0) + 1
     assert set(seen) == set(FOXGLOVE_TOPICS)
     assert seen[MAP_TOPIC] == 1 and seen[PLAN_TOPIC] == 1
