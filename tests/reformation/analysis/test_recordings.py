@@ -152,3 +152,30 @@ def test_cli_analyze_with_plot(tmp_path, capsys, crossing_bytes):
     assert d["totals"]["yields"] == 2
     for p in (out, tmp_path / "fig-progress.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_without_matplotlib_is_a_clear_error(tmp_path, capsys, monkeypatch, crossing_bytes):
+    import sys
+
+    path = tmp_path / "crossing.mcap"
+    path.write_bytes(crossing_bytes)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)        # as if the [plot] extra were not installed
+    assert main(["analyze", str(path), "--plot", str(tmp_path / "f.png")]) == 1
+    err = capsys.readouterr().err
+    assert "pip install 'reformation[plot]'" in err and "Traceback" not in err
+
+
+def test_run_length_map_decodes_as_the_coordinator_encodes_it():
+    import msgspec
+    import numpy as np
+
+    from coordinator.dispatch import blocked_rle
+    from reformation.analysis.scene import setup_grid
+    from tests.reformation.analysis.cases import setup_message
+
+    rng = np.random.default_rng(3)
+    blocked = rng.random((7, 9)) < 0.3
+    blocked[0, 0] = True
+    setup = msgspec.structs.replace(setup_message([], [], []), size=(9.0, 7.0), resolution=1.0, obstacles=[],
+                                    blocked_rle=blocked_rle(blocked))
+    assert (setup_grid(setup).blocked == blocked).all()
