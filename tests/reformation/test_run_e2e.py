@@ -23,7 +23,7 @@ from protocol.bus import Bus, BusConfig
 from protocol.keys import coordinator_key, robot_key
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
-    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState,
+    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, StartCommand,
 )
 from protocol.recording import read_recording_file
 from reformation.launcher import free_port, wait_port
@@ -284,6 +284,33 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
         # what was read is what came before the kill; at most about a flush interval (0.5 s) was lost
         assert max(m.log_time_ns for m in rec.messages) <= killed_at
         assert killed_at - max(m.log_time_ns for m in rec.messages) < 2.0e9
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
+
+
+def test_killed_coordinator_is_restarted_and_picks_the_run_up(tmp_path):
+    """The coordinator dies mid-run: robots carry on, ``reform run`` restarts it with --resume, the run ends."""
+    run_id, port = _run_id("h"), free_port()
+    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
+                   "--json", "--timeout", "80")
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        assert watcher.wait(lambda s: any(st.t >= 2.0 for st in s.values()), 60.0), "the run never started"
+        coordinator = _find(run_id, "coordinator")
+        assert coordinator is not None
+        coordinator.kill()
+        code, summary, err = _finish(proc)
+        assert code == 0, err[-3000:]
+        assert summary["complete"] and summary["collisions"] == 0
+        assert "--resume" in err or (tmp_path / "logs" / run_id / "coordinator-1.log").exists()
+        final = _final_status(summary["mcap"])
+        assert final.phase == Phase.COMPLETE
+        starts = _messages(summary["mcap"], StartCommand)
+        assert len(starts) == 1          # the resumed coordinator kept the common start
     finally:
         if watcher is not None:
             watcher.close()
