@@ -13,6 +13,7 @@ from reformation.analysis.report import Report, jsonable
 
 FORMATS = ("text", "md", "csv", "json")
 MAX_CHANNEL_ROWS = 40       # above this, text and Markdown group channels by key pattern
+MAX_EVENT_ROWS = 30         # yields listed in text and Markdown (all of them in JSON and CSV)
 
 
 def fmt(value, digits: int = 3) -> str:
@@ -126,6 +127,13 @@ def render_one(r: Report, markdown: bool = False) -> str:
             ["robots", "from s", "to s", "closest m"],
             [[f"{c.a}-{c.b}", fmt(c.t_start, 2), fmt(c.t_end, 2), c.min_distance] for c in r.metrics.contacts],
             markdown)]
+    if r.metrics.yields:
+        ys = r.metrics.yields
+        shown = ys[:MAX_EVENT_ROWS]
+        out += ["", h("Yields (robot gave way to other)"), table(
+            ["t s", "robot", "other"], [[fmt(y.t, 2), y.robot, y.other] for y in shown], markdown)]
+        if len(ys) > len(shown):
+            out.append(f"... {len(ys) - len(shown)} more (--json or --csv for all)")
     group = len(r.channels) > MAX_CHANNEL_ROWS
     out += ["", h("Bus" + (" (robot channels grouped; --json or --csv for each)" if group else "")),
             table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
@@ -183,8 +191,11 @@ def render_csv(reports: list[Report]) -> str:
               for rm in r.metrics.robots]
     channels = [[c.topic, c.kind, c.count, c.rate_hz, c.latency_p50_ms, c.latency_p99_ms, c.lost, c.bytes]
                 for c in r.channels]
+    yields = [[y.t, y.robot, y.other] for y in r.metrics.yields]
+    contacts = [[c.a, c.b, c.t_start, c.t_end, c.min_distance] for c in r.metrics.contacts]
     return _csv([("totals", COMPARE_HEADERS, [compare_row(r)]), ("robots", ROBOT_HEADERS, robots),
-                 ("channels", CHANNEL_HEADERS, channels)])
+                 ("channels", CHANNEL_HEADERS, channels), ("yields", ["t s", "robot", "other"], yields),
+                 ("collisions", ["a", "b", "from s", "to s", "closest m"], contacts)])
 
 
 def render(reports: list[Report], form: str = "text") -> str:

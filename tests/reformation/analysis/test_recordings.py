@@ -82,7 +82,9 @@ def test_json_csv_md_outputs(crossing_bytes):
     assert [row["robot"] for row in d["robots"]] == [0, 1, 2, 3]
     assert d["robots"][3]["arrival_t"] is None
     blocks = render([r], "csv").split("\n\n")
-    assert [b.splitlines()[0] for b in blocks] == ["# totals", "# robots", "# channels"]
+    assert [b.splitlines()[0] for b in blocks] == ["# totals", "# robots", "# channels", "# yields", "# collisions"]
+    assert blocks[3].splitlines()[2:] == ["4.0,1,0", "9.0,3,2"]
+    assert len(blocks[4].splitlines()) == 2 + 3
     robots = list(csv.DictReader(io.StringIO(blocks[1].split("\n", 1)[1])))
     assert [row["yields given"] for row in robots] == ["0", "1", "0", "1"]
     md = render([r], "md")
