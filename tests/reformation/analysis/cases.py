@@ -1,8 +1,8 @@
 """Hand-built runs with figures known by hand, shared by the analysis tests.
 
 ``crossing_run``: radius 0.5 m (contact below 1.0 m), four robots, states every simulated second.
-- robot 0: (0, 0) -> (10, 0) along x, t 0..10, target 0, plan length 10.
-- robot 1: (5, -5) -> (5, 5) along y, t 0..10, target 1, plan length 10. It crosses robot 0 at
+- robot 0: (0, 6) -> (10, 6) along x, t 0..10, target 0, plan length 10.
+- robot 1: (5, 1) -> (5, 11) along y, t 0..10, target 1, plan length 10. It crosses robot 0 at
   t = 5: distance sqrt(2)|t - 5| < 1 for t in (4.293, 5.707): ONE contact episode (0, 1),
   resampled instants 4.30 .. 5.70.
 - robot 2: parked on target 2 at (20, 20) from t = 0, plan length 0.
@@ -47,11 +47,11 @@ def setup_message(assignment, robots, targets, plan_id=0, planning_seconds=0.25)
 
 
 def crossing_run() -> list:
-    robots = [(0.0, 0.0), (5.0, -5.0), (20.0, 20.0), (15.0, 20.5)]
-    targets = [(10.0, 0.0), (5.0, 5.0), (20.0, 20.0)]
+    robots = [(0.0, 6.0), (5.0, 1.0), (20.0, 20.0), (15.0, 20.5)]
+    targets = [(10.0, 6.0), (5.0, 11.0), (20.0, 20.0)]
     msgs: list = [setup_message(
-        [(0, 0, 10.0, [(0.0, 0.0), (10.0, 0.0)]),
-         (1, 1, 10.0, [(5.0, -5.0), (5.0, 5.0)]),
+        [(0, 0, 10.0, [(0.0, 6.0), (10.0, 6.0)]),
+         (1, 1, 10.0, [(5.0, 1.0), (5.0, 11.0)]),
          (2, 2, 0.0, [(20.0, 20.0), (20.0, 20.0)])],
         robots, targets)]
     msgs += [RobotPlan(run=RUN, robot=r, plan_id=0, target=t, path=[robots[r], targets[t]] if t is not None else [],
@@ -60,8 +60,8 @@ def crossing_run() -> list:
     for t in range(0, 24):
         if t <= 10:
             mode = RobotMode.MOVING if t < 10 else RobotMode.ARRIVED
-            msgs.append(state(0, t, t, 0, mode, 0))
-            msgs.append(state(1, t, 5, t - 5, mode, 1))
+            msgs.append(state(0, t, t, 6, mode, 0))
+            msgs.append(state(1, t, 5, t + 1, mode, 1))
         msgs.append(state(2, t, 20, 20, RobotMode.ARRIVED, 2))
         if t <= 10:
             msgs.append(state(3, t, 15 + t, 20.5, RobotMode.IDLE))
@@ -70,16 +70,16 @@ def crossing_run() -> list:
         else:
             msgs.append(state(3, t, 15, 20.5, RobotMode.WAITING if t < 23 else RobotMode.IDLE))
         if t == 4:
-            msgs.append(RightOfWay(run=RUN, event=RightOfWayKind.YIELD, robot=1, other=0, t=4.0, x=5.0, y=-1.0))
+            msgs.append(RightOfWay(run=RUN, event=RightOfWayKind.YIELD, robot=1, other=0, t=4.0, x=5.0, y=5.0))
         if t == 6:
-            msgs.append(RightOfWay(run=RUN, event=RightOfWayKind.RESUME, robot=1, other=0, t=6.0, x=5.0, y=1.0))
+            msgs.append(RightOfWay(run=RUN, event=RightOfWayKind.RESUME, robot=1, other=0, t=6.0, x=5.0, y=7.0))
         if t == 9:
             msgs.append(RightOfWay(run=RUN, event=RightOfWayKind.YIELD, robot=3, other=2, t=9.0, x=24.0, y=20.5))
         if t == 0:
             msgs.append(Arrival(run=RUN, robot=2, target=2, t=0.0, x=20.0, y=20.0, distance=0.0))
         if t == 10:
-            msgs.append(Arrival(run=RUN, robot=0, target=0, t=10.0, x=10.0, y=0.0, distance=10.0))
-            msgs.append(Arrival(run=RUN, robot=1, target=1, t=10.0, x=5.0, y=5.0, distance=10.0))
+            msgs.append(Arrival(run=RUN, robot=0, target=0, t=10.0, x=10.0, y=6.0, distance=10.0))
+            msgs.append(Arrival(run=RUN, robot=1, target=1, t=10.0, x=5.0, y=11.0, distance=10.0))
     msgs.append(CoordinatorStatus(run=RUN, phase=Phase.COMPLETE, t=23.0, robots_known=4, robots_total=4,
                                   assigned=3, arrived=3))
     return msgs

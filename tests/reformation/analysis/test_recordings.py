@@ -181,3 +181,21 @@ def test_run_length_map_decodes_as_the_coordinator_encodes_it():
     setup = msgspec.structs.replace(setup_message([], [], []), size=(9.0, 7.0), resolution=1.0, obstacles=[],
                                     blocked_rle=blocked_rle(blocked))
     assert (setup_grid(setup).blocked == blocked).all()
+
+
+def test_a_plan_through_an_obstacle_is_reported_invalid():
+    from tests.reformation.analysis.cases import setup_message
+
+    bad = setup_message([(0, 0, 6.0, [(10.0, 6.5), (16.0, 6.5)])], [(10.0, 6.5)], [(16.0, 6.5)])
+    buf = io.BytesIO()
+    write_messages(buf, [bad])
+    r = report_of(buf.getvalue())
+    assert len(r.invalid_plans) == 1 and "robot 0" in r.invalid_plans[0]
+    assert "Invalid plans" in render([r])
+    assert not report_of(crossing_bytes_of()).invalid_plans
+
+
+def crossing_bytes_of() -> bytes:
+    buf = io.BytesIO()
+    write_messages(buf, crossing_run())
+    return buf.getvalue()
