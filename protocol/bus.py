@@ -110,6 +110,9 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         conf.insert_json5("scouting/gossip/enabled", _json(cfg.gossip))
         conf.insert_json5("transport/link/tx/lease", _json(int(cfg.lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
+        # Shared memory maps the sender's 16 MB pool into every receiver of a payload > 3 KB
+        # (the fleet digest): +16 MB RSS per robot process. Loopback TCP is fast enough here.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
         conf.insert_json5("connect/timeout_ms", _json(int(cfg.connect_timeout_ms)))
         conf.insert_json5("connect/retry", _json({"period_init_ms": 100, "period_max_ms": 1000,
                                                  "period_increase_factor": 2}))
