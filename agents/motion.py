@@ -66,8 +66,12 @@ class Route:
     def samples(self, s0: float, s1: float, ds: float) -> tuple[np.ndarray, np.ndarray]:
         """Points every <= ``ds`` metres from ``s0`` to ``s1`` (both included) and their arcs."""
         n = max(int(np.ceil(abs(s1 - s0) / ds)), 1) + 1
-        arcs = np.linspace(s0, s1, n)
-        return np.array([self.point_at(s) for s in arcs]), arcs
+        arcs = np.linspace(self.clamp(s0), self.clamp(s1), n)
+        if len(self.points) == 1:
+            return np.repeat(self.points, n, axis=0), arcs
+        pts = np.stack([np.interp(arcs, self.cum, self.points[:, 0]),
+                        np.interp(arcs, self.cum, self.points[:, 1])], axis=1)
+        return pts, arcs
 
     def heading_at(self, s: float) -> np.ndarray:
         """Unit direction of travel at arc ``s`` (zero vector for a single-point route)."""

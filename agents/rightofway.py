@@ -29,6 +29,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from functools import cached_property
+import math
 
 import numpy as np
 
@@ -104,6 +106,18 @@ class Neighbour:
     def pos(self) -> np.ndarray:
         return np.array([self.x, self.y])
 
+    @cached_property
+    def extent(self) -> float:
+        """Farthest point of ``next`` and ``claim`` from its position, metres."""
+        region = np.vstack([self.next, self.claim])
+        return float(np.linalg.norm(region - self.pos, axis=1).max())
+
+    def claim_samples(self, ds: float) -> np.ndarray:
+        cache = self.__dict__.setdefault("_claim_samples", {})
+        if ds not in cache:
+            cache[ds] = resample(self.claim, ds)[0]
+        return cache[ds]
+
 
 def neighbour(robot: int, x: float, y: float, mode: RobotMode, next_pts=(), claim_pts=(),
               age: float = 0.0) -> Neighbour:
@@ -115,6 +129,14 @@ def neighbour(robot: int, x: float, y: float, mode: RobotMode, next_pts=(), clai
     if len(clm) == 0:
         clm = nxt
     return Neighbour(robot, float(x), float(y), RobotMode(mode), nxt, clm, float(age))
+
+
+def may_matter(my_x: float, my_y: float, x: float, y: float, pts, age: float, p: Params) -> bool:
+    """Cheap pre-filter (plain floats): could a robot at (x, y) with these ``next``/``claim`` points
+    and information ``age`` sim s old affect my next decisions (moves, claims, stepping aside)?"""
+    extent = max((math.hypot(a - x, b - y) for a, b in pts), default=0.0)
+    horizon = p.claim_ahead + 10.0 + 2 * p.clearance + p.max_speed * (max(age, 0.0) + p.claim_age)
+    return math.hypot(x - my_x, y - my_y) - extent <= horizon
 
 
 def rank(robot: int, mode: RobotMode) -> tuple[int, int]:
@@ -157,13 +179,12 @@ def free_prefix(me: int, my_mode: RobotMode, my_pos, stretch: np.ndarray,
     for o in others:
         if o.robot == me:
             continue
-        region = np.vstack([o.next, o.claim])
-        extent = float(np.linalg.norm(region - o.pos, axis=1).max())
-        far = float(np.linalg.norm(o.pos - pos[0])) - reach - extent
+        far = float(np.linalg.norm(o.pos - pos[0])) - reach - o.extent
         if o.age > p.latency:
             # too old to reason about: keep away from everywhere it could have got to
             if far > c + p.max_speed * (o.age + p.claim_age):
                 continue
+            region = np.vstack([o.next, o.claim])
             k = _first_hit(_pairwise(stretch, region).min(axis=1)
                            < c + p.max_speed * (o.age + p.claim_age))
         else:
@@ -193,7 +214,9 @@ def in_way_of(me: int, my_mode: RobotMode, my_pos, others: list[Neighbour], p: P
     for o in others:
         if o.robot == me or not outranks(o.robot, o.mode, me, my_mode) or o.mode not in MOVING_MODES:
             continue
-        pts, _ = resample(o.claim, p.ds)
+        if float(np.hypot(*(o.pos - pos[0]))) - o.extent > p.clearance + slack:
+            continue
+        pts = o.claim_samples(p.ds)
         if float(_pairwise(pos, pts).min()) < p.clearance + slack:
             out.append(o)
     return out
@@ -219,7 +242,7 @@ def aside_point(my_pos, movers: list[Neighbour], others: list[Neighbour], p: Par
         return None
     blocked_at = blocked_at or (lambda x, y: False)
     mover = movers[0]
-    pts, _ = resample(mover.claim, p.ds)
+    pts = mover.claim_samples(p.ds)
     d = np.linalg.norm(pts - pos, axis=1)
     i = int(d.argmin())
     j = min(i + 1, len(pts) - 1)
@@ -229,7 +252,7 @@ def aside_point(my_pos, movers: list[Neighbour], others: list[Neighbour], p: Par
     tangent = tangent / float(np.hypot(*tangent))
     normal = np.array([-tangent[1], tangent[0]])
     side = 1.0 if float(np.dot(pos - pts[i], normal)) >= 0 else -1.0
-    corridors = [resample(m.claim, p.ds)[0] for m in movers]
+    corridors = [m.claim_samples(p.ds) for m in movers]
     rest = [np.vstack([o.next, o.claim]) for o in others
             if o.robot != me and all(o.robot != m.robot for m in movers)]
     base = np.arctan2(*(side * normal)[::-1])

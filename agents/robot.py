@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.pilot import ARRIVAL, Pilot
-from agents.rightofway import Neighbour, neighbour, params_for
+from agents.rightofway import Neighbour, may_matter, neighbour, params_for
 from protocol.keys import coordinator_key, robot_key, robot_wild
 from protocol.kinds import RobotMode
 from protocol.messages import (
@@ -81,8 +81,9 @@ class RobotNode:
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.fleet: FleetState | None = None
         self.fleet_wall = 0.0
+        self.started_wall = 0.0
         self.states: dict[int, RobotState] = {}
-        self.listening_states = False
+        self.state_sub = None                   # the fallback subscription to every robot's state
         self.start_cmd: StartCommand | None = None
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
         self.stop = threading.Event()
@@ -152,19 +153,22 @@ class RobotNode:
 
     def neighbours(self, now: float) -> list[Neighbour]:
         """Everyone else as last heard of: the digest, or (if it went stale) their own states."""
-        tick_sim = self.pilot.params.tick
-        best: dict[int, tuple[float, Neighbour]] = {}
+        p = self.pilot.params
+        mx, my = self.pilot.motion.position
+        best: dict[int, tuple[float, object]] = {}
         f = self.fleet
         if f is not None:
             for e in f.robots:
-                if e.robot == self.robot:
-                    continue
-                t = e.t if e.t >= 0 else f.t - tick_sim
-                best[e.robot] = (t, neighbour(e.robot, e.x, e.y, e.mode, e.next, e.claim, age=now - t))
+                if e.robot != self.robot:
+                    best[e.robot] = (e.t if e.t >= 0 else f.t - p.tick, e)
         for r, s in list(self.states.items()):
             if r not in best or s.t > best[r][0]:
-                best[r] = (s.t, neighbour(r, s.x, s.y, s.mode, s.next, s.claim, age=now - s.t))
-        return [nb for _, nb in best.values()]
+                best[r] = (s.t, s)
+        out = []
+        for r, (t, e) in best.items():
+            if may_matter(mx, my, e.x, e.y, e.claim or e.next, now - t, p):
+                out.append(neighbour(r, e.x, e.y, e.mode, e.next, e.claim, age=now - t))
+        return out
 
     def step(self) -> None:
         """One tick: commands, decision and motion, then the state and events."""
@@ -173,15 +177,12 @@ class RobotNode:
                 self._handle(self.inbox.get_nowait())
             except queue.Empty:
                 break
-        if not self.listening_states and self.fleet_wall and time.monotonic() - self.fleet_wall > FLEET_STALE_S:
-            self.bus.subscribe(robot_wild(self.run_id, "state"), self._on_state)
-            self.listening_states = True
-            log.info("robot %d: no fleet digest for %.1f s, listening to every robot's state",
-                     self.robot, FLEET_STALE_S)
         p = self.pilot
+        self._fallback(p.started and not self.finished())
         now = self.sim_time()
         if self.start_cmd is not None and not p.started and time.time_ns() >= self.start_cmd.start_wall_ns:
             p.start(now)
+            self.started_wall = time.monotonic()
         events = p.tick(now, self.neighbours(now)) if p.started else []
         state = p.snapshot()
         self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **state))
@@ -194,6 +195,23 @@ class RobotNode:
             else:
                 self.bus.publish(robot_key(self.run_id, self.robot, "rightofway"), RightOfWay(
                     run=self.run_id, event=e.kind, robot=self.robot, other=int(e.other), t=e.t, x=e.x, y=e.y))
+
+    def _fallback(self, active: bool) -> None:
+        """Listen to every robot's state while the digest is stale (coordinator gone) and it still moves.
+
+        N robots listening to N states costs O(N^2) deliveries, so this only
+        lasts while needed: it ends when the digest is back or the robot is done.
+        """
+        stale = time.monotonic() - max(self.fleet_wall, self.started_wall) > FLEET_STALE_S
+        if self.state_sub is None and active and stale:
+            self.state_sub = self.bus.subscribe(robot_wild(self.run_id, "state"), self._on_state)
+            log.info("robot %d: no fleet digest for %.1f s, listening to every robot's state",
+                     self.robot, FLEET_STALE_S)
+        elif self.state_sub is not None and (not active or not stale):
+            self.state_sub.undeclare()
+            self.state_sub = None
+            self.states.clear()
+            log.info("robot %d: fleet digest back (or done), stopped listening to every state", self.robot)
 
     def finished(self) -> bool:
         p = self.pilot
