@@ -54,6 +54,8 @@ class Figures:
     missing: int | None
     robot_rss_max_mb: float
     robot_rss_mean_mb: float
+    cpu_s_by_role: dict           # CPU seconds per process role, whole run
+    cpu_s_by_role_exec: dict      # the same while executing
     mcap: str
 
 
@@ -75,6 +77,8 @@ class _Sampler:
         self.proc_cpu: dict[int, float] = {}              # pid -> last cpu seconds seen
         self.cpu_at: list[tuple[float, float]] = []       # (wall s, run cpu seconds so far)
         self.rss: dict[int, float] = {}                   # robot pid -> max RSS MB
+        self.role: dict[int, str] = {}                    # pid -> router / record / coordinator / agent / ...
+        self.hist: dict[int, list[tuple[float, float]]] = {}   # pid -> (wall s, cpu s) samples
         psutil.cpu_percent(None)
 
     def sample(self) -> None:
@@ -89,12 +93,28 @@ class _Sampler:
                 with p.oneshot():
                     t = p.cpu_times()
                     self.proc_cpu[p.pid] = t.user + t.system
-                    if "agent" in p.cmdline():
+                    self.hist.setdefault(p.pid, []).append((now, t.user + t.system))
+                    if p.pid not in self.role:
+                        self.role[p.pid] = _role(p.cmdline())
+                    if self.role[p.pid] == "agent":
                         mb = p.memory_info().rss / 2**20
                         self.rss[p.pid] = max(self.rss.get(p.pid, 0.0), mb)
             except (self.ps.NoSuchProcess, self.ps.AccessDenied, self.ps.ZombieProcess):
                 continue
         self.cpu_at.append((now, sum(self.proc_cpu.values())))
+
+    def cpu_by_role(self, t0: float | None = None, t1: float | None = None) -> dict[str, float]:
+        """CPU seconds per role (robots summed) between t0 and t1 (default: the whole run)."""
+        out: dict[str, float] = {}
+        for pid, hist in self.hist.items():
+            inside = [c for t, c in hist if (t0 is None or t >= t0) and (t1 is None or t <= t1)]
+            if t0 is None:
+                used = inside[-1] if inside else 0.0
+            else:
+                used = inside[-1] - inside[0] if len(inside) > 1 else 0.0
+            role = self.role.get(pid, "?")
+            out[role] = out.get(role, 0.0) + used
+        return {k: round(v, 2) for k, v in sorted(out.items())}
 
     def machine_mean(self, t0: float | None = None, t1: float | None = None) -> float:
         vals = [c for t, c in self.cpu if (t0 is None or t >= t0) and (t1 is None or t <= t1)]
@@ -107,6 +127,15 @@ class _Sampler:
             return None
         (ta, ca), (tb, cb) = inside[0], inside[-1]
         return 100.0 * (cb - ca) / ((tb - ta) * self.ps.cpu_count())
+
+
+def _role(cmd: list[str]) -> str:
+    """The reform sub-command of a process (``launcher`` for ``run``), from its command line."""
+    if "reformation" in cmd:
+        i = cmd.index("reformation")
+        sub = cmd[i + 1] if i + 1 < len(cmd) else ""
+        return "launcher" if sub == "run" else sub
+    return "probe" if "-c" in cmd else "other"
 
 
 def _exec_window(mcap: str) -> tuple[float, float] | None:
@@ -161,7 +190,9 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         run_cpu_pct_exec=None if window is None else sampler.run_share(*window),
         latency_p50_ms=s.get("latency_p50_ms"), latency_p99_ms=s.get("latency_p99_ms"),
         messages=s.get("messages_recorded"), missing=s.get("messages_missing"),
-        robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss), mcap=mcap,
+        robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss),
+        cpu_s_by_role=sampler.cpu_by_role(), cpu_s_by_role_exec=sampler.cpu_by_role(*window) if window else {},
+        mcap=mcap,
     )
 
 
@@ -180,6 +211,8 @@ def _print(f: Figures) -> None:
           f"with start-up (shared machine; target <= {TARGETS['cpu_pct']:g} %: "
           f"{ok(f.machine_cpu_pct <= TARGETS['cpu_pct'])})")
     print(f"  run's own CPU       {_fmt(f.run_cpu_pct_exec)} % while executing, {f.run_cpu_pct:.1f} % with start-up")
+    print(f"  CPU s by role       {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role.items())}")
+    print(f"  ... while executing {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role_exec.items())}")
     print(f"  bus latency         p50 {_fmt(f.latency_p50_ms, '.2f')} ms, p99 {_fmt(f.latency_p99_ms, '.2f')} ms "
           f"(target <= {TARGETS['latency_p99_ms']:g} ms: "
           f"{ok(f.latency_p99_ms is not None and f.latency_p99_ms <= TARGETS['latency_p99_ms'])})")
