@@ -77,11 +77,13 @@ def test_plan_summary_and_small_crossing():
 
 
 def test_plan_paper_method_with_seed_and_params():
-    proc = reform("plan", "small-crossing", "--method", "paper", "--seed", "3", "--json")
+    args = ("plan", "small-crossing", "--method", "paper", "--seed", "3", "--json",
+            "--param", "ga.generations=200")
+    proc = reform(*args)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["method"] == "paper" and doc["seed"] == 3
-    again = json.loads(reform("plan", "small-crossing", "--method", "paper", "--seed", "3", "--json").stdout)
+    again = json.loads(reform(*args).stdout)
     assert [r["robot"] for r in again["assignment"]] == [r["robot"] for r in doc["assignment"]]
 
 
