@@ -229,6 +229,7 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
     lower bound). Unreachable cells get inf, exact."""
     goal = np.empty(1, np.int64)
     nogoal = np.empty(0, np.int64)
+    work = 0
     for s in range(srcs.size):
         if goal_of[s] >= 0:
             goal[0] = goal_of[s]
@@ -253,6 +254,8 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
                 out[s, r] = radius
                 exact[s, r] = False
         _reset(nt, dist, touched)
+        work += nt
+    return work
 
 
 @njit(cache=True, nogil=True)
@@ -307,11 +310,15 @@ class Searcher:
         self.dist = np.full(n, np.inf)
         self.buckets = np.empty((3, n), np.int32)
         self.touched = np.empty(n, np.int32)
+        self.work = 0  # cells touched by all searches so far: a machine-independent cost
+        self.threads = 1
+        self._clones: list[Searcher] = []
 
     def _ws(self):
         return (self.dist, self.buckets, self.touched)
 
     def _clear(self, nt: int) -> None:
+        self.work += nt
         _reset(nt, self.dist, self.touched)
 
     def _settled(self, src: int) -> np.ndarray:
@@ -337,6 +344,20 @@ class Searcher:
         self._clear(nt)
         return out, float(radius)
 
+    def clone(self) -> "Searcher":
+        """A second workspace over the same grid (for a second thread)."""
+        other = Searcher.__new__(Searcher)
+        other.ny, other.nx, other.blocked = self.ny, self.nx, self.blocked
+        other.mask = self.mask.copy()  # searches set goal bits: never share
+        n = self.ny * self.nx
+        other.dist = np.full(n, np.inf)
+        other.buckets = np.empty((3, n), np.int32)
+        other.touched = np.empty(n, np.int32)
+        other.work = 0
+        other.threads = 1
+        other._clones = []
+        return other
+
     def rows(self, sources: np.ndarray, cells: np.ndarray, goal_of: np.ndarray | None = None,
              min_radius: np.ndarray | float = np.inf):
         """Distances from each source cell to each of ``cells`` (cells units).
@@ -344,6 +365,8 @@ class Searcher:
         Returns (values (S, C), exact (S, C) bool, radius (S,)); where not exact the
         value is a lower bound (the radius the search reached). ``goal_of[s]`` is an
         index into ``cells`` the search from source s must settle, -1 for none, -2 for all.
+        With ``threads`` > 1 (attribute) large batches are split over that many
+        threads (the kernels release the GIL), each with its own workspace.
         """
         srcs = flat_cells(sources, self.nx)
         cflat = flat_cells(cells, self.nx)
@@ -357,7 +380,29 @@ class Searcher:
         out = np.empty((srcs.size, cflat.size), np.float64)
         exact = np.zeros((srcs.size, cflat.size), np.bool_)
         radius = np.empty(srcs.size, np.float64)
-        _rows(self.mask, self.nx, srcs, goal_flat, rad, cflat, out, exact, radius, *self._ws())
+        k = min(self.threads, srcs.size // 8)
+        if k <= 1:
+            self.work += _rows(self.mask, self.nx, srcs, goal_flat, rad, cflat, out, exact, radius,
+                               *self._ws())
+            return out, exact, radius
+        from concurrent.futures import ThreadPoolExecutor
+
+        while len(self._clones) < k - 1:
+            self._clones.append(self.clone())
+        workers = [self, *self._clones[: k - 1]]
+        parts = [np.arange(i, srcs.size, k) for i in range(k)]  # interleaved: balances near/far
+
+        def job(w: "Searcher", idx: np.ndarray):
+            o = np.empty((idx.size, cflat.size), np.float64)
+            e = np.zeros((idx.size, cflat.size), np.bool_)
+            r = np.empty(idx.size, np.float64)
+            done = _rows(w.mask, w.nx, srcs[idx], goal_flat[idx], rad[idx], cflat, o, e, r, *w._ws())
+            return idx, o, e, r, done
+
+        with ThreadPoolExecutor(max_workers=k) as pool:
+            for idx, o, e, r, done in pool.map(job, workers, parts):
+                out[idx], exact[idx], radius[idx] = o, e, r
+                self.work += done
         return out, exact, radius
 
     def path(self, source: tuple[int, int], start: tuple[int, int]) -> np.ndarray:

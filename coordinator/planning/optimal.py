@@ -9,17 +9,20 @@ shortened by line of sight (never entering a blocked cell).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from coordinator.planning.assignment import TargetNames, assign_lazy, assign_matrix
+from coordinator.planning.astar import PairSearcher
 from coordinator.planning.geodesic import Searcher
 from coordinator.planning.grid import Grid
-from coordinator.planning.smoothing import smooth_path
+from coordinator.planning.smoothing import dedupe, smooth_path
 from coordinator.planning.types import PathAssignment, Problem
 from coordinator.planning.validate import polyline_length
 from protocol.errors import PlanningError
 
-DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5}
+DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 
 
 def warm_up() -> None:
@@ -38,6 +41,7 @@ def warm_up() -> None:
     searcher.rows(cells, cells, -2, 0.0)
     path = grid_polyline(Grid(blocked, 1.0), (0.5, 0.5), searcher.path((2, 2), (0, 0)), (2.5, 2.5))
     smooth_path(blocked, 1.0, path)
+    PairSearcher(searcher).path((2, 2), (0, 0))
     WarmAssignment(np.ones((2, 2)), 1e6)
 
 
@@ -66,7 +70,8 @@ def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssig
 
     params: ``smooth`` (default True), ``full_matrix`` (compute every distance
     first instead of refining octile bounds lazily; same optimum, slower),
-    ``growth`` (radius growth of repeated lazy searches).
+    ``growth`` (radius growth of repeated lazy searches), ``threads`` (searches of
+    one batch spread over this many threads; default min(2, cores)).
     """
     p = {**DEFAULTS, **(params or {})}
     grid = problem.grid
@@ -77,21 +82,22 @@ def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssig
     rc = check_cells(grid, robots, "robot")
     tc = check_cells(grid, targets, "target")
     searcher = Searcher(grid.blocked)
+    searcher.threads = int(p["threads"])
     names = TargetNames(targets)
     if p["full_matrix"]:
         result = assign_matrix(searcher.rows(tc, rc, -2, 0.0)[0], names)
     else:
         result = assign_lazy(searcher, rc, tc, growth=float(p["growth"]), names=names)
+    pairs = PairSearcher(searcher)
     out = []
     for t, r in enumerate(result.robot_of.tolist()):
-        cells = searcher.path(tuple(tc[t]), tuple(rc[r]))
+        cells, d = pairs.path(tuple(tc[t]), tuple(rc[r]))  # A*: exact, explores a narrow band
+        if not abs(d - result.cost[t]) <= 1e-9 * (1.0 + d):  # never expected; Dijkstra's descent then
+            cells = searcher.path(tuple(tc[t]), tuple(rc[r]))
         if len(cells) == 0:
             raise PlanningError(f"target {t}{names(t)}: no path from robot {r}")
         path = grid_polyline(grid, robots[r], cells, targets[t])
-        if p["smooth"]:
-            path = smooth_path(grid.blocked, grid.resolution, path)
-        else:
-            path = smooth_path(grid.blocked, grid.resolution, path) if len(path) <= 2 else path
+        path = smooth_path(grid.blocked, grid.resolution, path) if p["smooth"] else dedupe(path)
         out.append(PathAssignment(
             robot=r,
             target=t,

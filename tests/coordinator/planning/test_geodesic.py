@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -134,3 +135,40 @@ def test_path_descends_the_field():
                 assert not blocked[y, x + dx] and not blocked[y + dy, x]
         length = sum(MOVE_COST[4] if dx and dy else MOVE_COST[0] for dx, dy in steps)
         assert abs(length - ref) < 1e-9
+
+
+def test_astar_pairs_equal_dijkstra():
+    from coordinator.planning.astar import PairSearcher
+
+    rng = np.random.default_rng(5)
+    for p in (0.0, 0.2, 0.4):
+        blocked = rng.random((40, 70)) < p
+        s = Searcher(blocked)
+        pairs = PairSearcher(s)
+        free = np.argwhere(~blocked)[:, ::-1]
+        for _ in range(40):
+            a, b = free[rng.choice(len(free), 2)]
+            ref = distances_scipy(blocked, np.array([a]))[0][b[1], b[0]]
+            cells, d = pairs.path(tuple(a), tuple(b))
+            assert d == pytest.approx(ref, abs=1e-9) if np.isfinite(ref) else np.isinf(d)
+            assert pairs.distance(tuple(a), tuple(b)) == d or np.isinf(ref)
+            if np.isfinite(ref):
+                assert tuple(cells[0]) == tuple(b) and tuple(cells[-1]) == tuple(a)
+                steps = np.diff(cells, axis=0)
+                assert sum(SQ2 if dx and dy else 1.0 for dx, dy in steps) == pytest.approx(ref)
+                assert not blocked[cells[:, 1], cells[:, 0]].any()
+
+
+def test_threaded_rows_equal_single_thread():
+    blocked = random_grid(9, 90, 90, 0.2)
+    free = np.argwhere(~blocked)[:, ::-1]
+    rng = np.random.default_rng(1)
+    src = free[rng.choice(len(free), 40, replace=False)]
+    cells = free[rng.choice(len(free), 30, replace=False)]
+    goal = rng.integers(0, 30, 40)
+    one = Searcher(blocked).rows(src, cells, goal, 5.0)
+    s = Searcher(blocked)
+    s.threads = 2
+    two = s.rows(src, cells, goal, 5.0)
+    for x, y in zip(one, two):
+        np.testing.assert_array_equal(x, y)
