@@ -85,7 +85,13 @@ class Dashboard(App):
 
     def on_mount(self) -> None:
         self.title = f"reform · {self.source.title}"
-        self.query_one(MapView).focus()
+        # Views held directly: the frame timer may fire once more while the screen is torn down.
+        self._map = self.query_one(MapView)
+        self._events = self.query_one(EventLog)
+        self._header = self.query_one(HeaderBar)
+        self._table = self.query_one(RobotTable)
+        self._timeline = self.query_one(Timeline) if self.source.replay else None
+        self._map.focus()
         self.source.start(self._notify)
         for text in self.source.notices():
             self.notify(text, title="recording", severity="warning", timeout=20)
@@ -113,33 +119,33 @@ class Dashboard(App):
         changed = force or model.version != self._drawn_version
         if changed:
             self._drawn_version = model.version
-            self.query_one(MapView).changed()
-            self.query_one(EventLog).update_from(model)
+            self._map.changed()
+            self._events.update_from(model)
             self.frames += 1
-        self.query_one(HeaderBar).update_from(model, source, now_ns)
+        self._header.update_from(model, source, now_ns)
         wall = time.monotonic()
         table_due = wall - self._table_at >= TABLE_PERIOD_S
         if force or (table_due and (model.version != self._table_version or not source.replay)):
             self._table_at, self._table_version = wall, model.version
-            self.query_one(RobotTable).update_from(model, now_ns)
-        if source.replay:
-            self.query_one(Timeline).update_from()
+            self._table.update_from(model, now_ns)
+        if self._timeline is not None:
+            self._timeline.update_from()
 
     # -- selection -------------------------------------------------------------
     def on_robot_selected(self, message: RobotSelected) -> None:
-        if self.query_one(RobotTable).has_focus:
+        if self._table.has_focus:
             self._select(message.robot)
 
     def on_descendant_focus(self, event) -> None:
         if isinstance(event.widget, DataTable):
-            table = self.query_one(RobotTable)
+            table = self._table
             robot = table._selected_robot()
             if robot is not None:
                 self._select(robot)
 
     def _select(self, robot: int | None) -> None:
         self.selected = robot
-        self.query_one(MapView).select(robot)
+        self._map.select(robot)
 
     def on_seek_requested(self, message: SeekRequested) -> None:
         self.source.seek_to(message.position_s)
@@ -174,16 +180,16 @@ class Dashboard(App):
         self._replay(self.source.prev_event)
 
     def action_zoom(self, steps: int) -> None:
-        self.query_one(MapView).zoom_by(steps)
+        self._map.zoom_by(steps)
 
     def action_reset_view(self) -> None:
-        self.query_one(MapView).reset_view()
+        self._map.reset_view()
 
     def action_pan(self, dx: float, dy: float) -> None:
-        self.query_one(MapView).pan(dx, dy)
+        self._map.pan(dx, dy)
 
     def action_cycle_sort(self) -> None:
-        table = self.query_one(RobotTable)
+        table = self._table
         table.cycle_sort()
         table.update_from(self.model, self.source.now_ns())
 
@@ -191,14 +197,14 @@ class Dashboard(App):
         self.query_one("#event-filter", Input).focus()
 
     def action_toggle_trails(self) -> None:
-        view = self.query_one(MapView)
+        view = self._map
         view.show_trails = not view.show_trails
         view.changed()
 
     def action_clear_selection(self) -> None:
         self._select(None)
         if isinstance(self.focused, Input):
-            self.query_one(MapView).focus()
+            self._map.focus()
 
 
 def make_app(source: Source, *, fps: float = 10.0) -> Dashboard:
