@@ -31,6 +31,7 @@ from reformation.launcher import free_port, wait_port
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 PARKED = str(ROOT / "tests" / "fixtures" / "parked_corridor.toml")
+HEAD_ON = str(ROOT / "tests" / "fixtures" / "head_on_corridor.toml")
 RUN_TIMEOUT_S = 90.0
 
 pytestmark = pytest.mark.timeout(240)
@@ -219,11 +220,12 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
         _cleanup([proc], [run_id])
 
 
-def test_parked_robot_deadlock_is_resolved_and_the_run_ends(tmp_path):
-    """(c) an idle robot parked in a one-cell corridor on the only way to robot 0's target."""
+@pytest.mark.parametrize("fixture, assign", [(PARKED, "0:0"), (HEAD_ON, "0:0,1:1")], ids=["parked", "head-on"])
+def test_deadlock_is_resolved_and_the_run_ends(tmp_path, fixture, assign):
+    """(c) a one-cell corridor: an idle robot parked on the only way, or two robots meeting head-on."""
     run_id = _run_id("c")
-    proc = _reform("run", PARKED, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
-                   "--assign", "0:0", "--wait-bound", "6", "--timeout", "80")
+    proc = _reform("run", fixture, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
+                   "--assign", assign, "--wait-bound", "6", "--timeout", "80")
     try:
         code, summary, err = _finish(proc)
         assert code == 0, err[-3000:]
@@ -232,6 +234,7 @@ def test_parked_robot_deadlock_is_resolved_and_the_run_ends(tmp_path):
         resolutions = _messages(path, DeadlockResolution)
         assert resolutions, "no deadlock resolution recorded"
         assert set(resolutions[0].robots) == {0, 1}
+        assert _messages(path, Reassignment), "the swap of targets was not announced"
         assert _final_status(path).phase == Phase.COMPLETE
     finally:
         _cleanup([proc], [run_id])
