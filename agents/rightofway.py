@@ -224,7 +224,17 @@ def in_way_of(me: int, my_mode: RobotMode, my_pos, others: list[Neighbour], p: P
 
 def _segment_free(a: np.ndarray, b: np.ndarray, blocked_at, step: float) -> bool:
     n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
-    return not any(blocked_at(*(a + (b - a) * i / n)) for i in range(n + 1))
+    return not any(blocked_at(*(a + (b - a) * i / n)) for i in range(1, n + 1))   # it may stand on a blocked cell
+
+
+def _extended(m: Neighbour, p: Params) -> np.ndarray:
+    """A mover's claim and its straight continuation by as much again: it will want that next."""
+    pts = m.claim_samples(p.ds)
+    if len(pts) < 2 or float(np.hypot(*(pts[-1] - pts[-2]))) < 1e-9:
+        return pts
+    u = (pts[-1] - pts[-2]) / float(np.hypot(*(pts[-1] - pts[-2])))
+    ahead = pts[-1] + u * np.arange(p.ds, p.claim_ahead, p.ds)[:, None]
+    return np.vstack([pts, ahead])
 
 
 def aside_point(my_pos, movers: list[Neighbour], others: list[Neighbour], p: Params,
@@ -252,7 +262,7 @@ def aside_point(my_pos, movers: list[Neighbour], others: list[Neighbour], p: Par
     tangent = tangent / float(np.hypot(*tangent))
     normal = np.array([-tangent[1], tangent[0]])
     side = 1.0 if float(np.dot(pos - pts[i], normal)) >= 0 else -1.0
-    corridors = [m.claim_samples(p.ds) for m in movers]
+    corridors = [_extended(m, p) for m in movers]
     rest = [np.vstack([o.next, o.claim]) for o in others
             if o.robot != me and all(o.robot != m.robot for m in movers)]
     base = np.arctan2(*(side * normal)[::-1])
