@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from protocol.recording import read_recording
-    from reformation.analysis.report import analyze
+    from reformation.analysis.report import analyze, paused_gc
     from reformation.analysis.synth import write_synthetic
 
     buf = io.BytesIO()
@@ -30,17 +30,20 @@ def main(argv: list[str] | None = None) -> int:
                            speed=args.speed)
     t1 = time.perf_counter()
     buf.seek(0)
-    recording = read_recording(buf)
-    t2 = time.perf_counter()
-    report = analyze(recording, "synthetic")
-    t3 = time.perf_counter()
+    c1 = time.process_time()
+    with paused_gc():                      # as reform analyze reads (reformation.analysis.report.analyze_file)
+        recording = read_recording(buf)
+        t2 = time.perf_counter()
+        report = analyze(recording, "synthetic")
+        t3 = time.perf_counter()
+    c3 = time.process_time()
     t = report.totals
     print(f"recording: {args.robots} robots, {args.minutes:g} min at {args.rate:g} Hz: {info['messages']} messages, "
           f"{len(buf.getvalue()) / 1e6:.1f} MB (synthesised in {t1 - t0:.2f} s)")
     print(f"read (MCAP decode):       {t2 - t1:6.2f} s")
     print(f"metrics (run + bus):      {t3 - t2:6.2f} s  ({report.metrics.totals.sim_duration_s / 0.05:.0f} instants"
           f" x {args.robots * (args.robots - 1) // 2} pairs)")
-    print(f"analysis total:           {t3 - t1:6.2f} s  (target <= 5 s)")
+    print(f"analysis total:           {t3 - t1:6.2f} s wall, {c3 - c1:.2f} s CPU of this process (target <= 5 s)")
     print(f"check: makespan {t.makespan_s} s (expected {info['makespan_s']}), collisions {t.collisions} "
           f"(expected 0), bus lost {report.bus.lost}")
     ok = t.makespan_s is not None and abs(t.makespan_s - info["makespan_s"]) < 1e-6 and t.collisions == 0

@@ -357,27 +357,12 @@ def bus_metrics(entries: Sequence[Entry]) -> tuple[tuple[ChannelStats, ...], Bus
     """Per-channel count, rate, latency p50/p99, loss and bytes, and the same over all channels."""
     n = len(entries)
     topic_ids: dict[str, int] = {}
-    kinds: dict[int, str] = {}
-    tid = np.empty(n, dtype=np.int64)
-    seq = np.empty(n, dtype=np.int64)
-    log = np.empty(n, dtype=np.int64)
-    pub = np.empty(n, dtype=np.int64)
-    size = np.empty(n, dtype=np.int64)
-    undecoded = 0
-    for i, e in enumerate(entries):
-        k = topic_ids.setdefault(e.topic, len(topic_ids))
-        tid[i] = k
-        m = e.msg
-        if m is None:
-            seq[i] = e.sequence
-            undecoded += 1
-        else:
-            seq[i] = m.seq
-            if k not in kinds:
-                kinds[k] = type(m).__struct_config__.tag
-        log[i] = e.log_time_ns
-        pub[i] = e.publish_time_ns
-        size[i] = len(e.payload)
+    tid = np.fromiter((topic_ids.setdefault(e.topic, len(topic_ids)) for e in entries), dtype=np.int64, count=n)
+    seq = np.fromiter((e.sequence if e.msg is None else e.msg.seq for e in entries), dtype=np.int64, count=n)
+    log = np.fromiter((e.log_time_ns for e in entries), dtype=np.int64, count=n)
+    pub = np.fromiter((e.publish_time_ns for e in entries), dtype=np.int64, count=n)
+    size = np.fromiter((len(e.payload) for e in entries), dtype=np.int64, count=n)
+    undecoded = sum(1 for e in entries if e.msg is None)
     latency_ms = (log - pub) / 1e6
     order = np.argsort(tid, kind="stable")              # receipt order kept within a channel
     bounds = np.searchsorted(tid[order], np.arange(len(topic_ids) + 1))
@@ -385,11 +370,12 @@ def bus_metrics(entries: Sequence[Entry]) -> tuple[tuple[ChannelStats, ...], Bus
     channels: list[ChannelStats] = []
     for k in range(len(topic_ids)):
         idx = order[bounds[k]:bounds[k + 1]]
+        kind = next((type(entries[i].msg).__struct_config__.tag for i in idx if entries[i].msg is not None), "?")
         span_s = (log[idx].max() - log[idx].min()) / 1e9
         lat = latency_ms[idx]
         p50, p99 = np.percentile(lat, [50, 99]) if len(lat) else (0.0, 0.0)
         channels.append(ChannelStats(
-            topic=names[k], kind=str(kinds.get(k, "?")), count=len(idx),
+            topic=names[k], kind=str(kind), count=len(idx),
             rate_hz=float((len(idx) - 1) / span_s) if span_s > 0 else 0.0,
             latency_p50_ms=float(p50), latency_p99_ms=float(p99),
             lost=sequence_gaps(seq[idx]), bytes=int(size[idx].sum()),

@@ -107,31 +107,36 @@ def build_track(robot: int, t, x, y, nexts=None) -> Track:
     if nexts is None or len(t) < 2:
         return Track(robot, t, np.stack([xs, ys], axis=1).reshape(-1, 2))
     nx = [nexts[order[k]] for k in idx]
-    out_t: list[float] = [float(t[0])]
-    out_x: list[float] = [float(xs[0])]
-    out_y: list[float] = [float(ys[0])]
-    for k in range(len(t) - 1):
+    lx, ly, lt = xs.tolist(), ys.tolist(), t.tolist()
+    at: list[int] = []                 # insert before this state index ...
+    ins_t: list[float] = []            # ... at these times and positions
+    ins_xy: list = []
+    for k in range(len(lt) - 1):
         a = nx[k]
-        start, end = (xs[k], ys[k]), (xs[k + 1], ys[k + 1])
-        if a and len(a) >= 2 and not (len(a) == 2 and _same(a[0], start)):
-            corners = passed_corners(start, a, end)
-            if corners:
-                pts = np.array([start, *corners, end], dtype=float)
-                seg = np.hypot(*np.diff(pts, axis=0).T)
-                total = float(seg.sum())
-                if total > 0.0:
-                    frac = np.cumsum(seg)[:-1] / total
-                    tk = t[k] + (t[k + 1] - t[k]) * frac
-                    out_t.extend(tk.tolist())
-                    out_x.extend(pts[1:-1, 0].tolist())
-                    out_y.extend(pts[1:-1, 1].tolist())
-        out_t.append(float(t[k + 1]))
-        out_x.append(float(xs[k + 1]))
-        out_y.append(float(ys[k + 1]))
-    tt = np.asarray(out_t)
-    keep = np.ones(len(tt), dtype=bool)
-    keep[:-1] = tt[1:] > tt[:-1]
-    return Track(robot, tt[keep], np.stack([out_x, out_y], axis=1)[keep])
+        if not a or len(a) < 2:
+            continue
+        start = (lx[k], ly[k])
+        if len(a) == 2 and _same(a[0], start):
+            continue                   # own position and one point ahead: a straight move
+        corners = passed_corners(start, a, (lx[k + 1], ly[k + 1]))
+        if not corners:
+            continue
+        pts = np.array([start, *corners, (lx[k + 1], ly[k + 1])], dtype=float)
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        total = float(seg.sum())
+        if total > 0.0:
+            frac = np.cumsum(seg)[:-1] / total
+            at.extend([k + 1] * len(corners))
+            ins_t.extend((lt[k] + (lt[k + 1] - lt[k]) * frac).tolist())
+            ins_xy.extend(corners)
+    xy = np.stack([xs, ys], axis=1)
+    if at:
+        t = np.insert(t, at, ins_t)
+        xy = np.insert(xy, at, np.asarray(ins_xy, dtype=float), axis=0)
+        keep = np.ones(len(t), dtype=bool)
+        keep[:-1] = t[1:] > t[:-1]
+        t, xy = t[keep], xy[keep]
+    return Track(robot, t, xy)
 
 
 def resample(tracks: list[Track], dt: float = DEFAULT_DT) -> tuple[np.ndarray, np.ndarray]:
@@ -177,17 +182,21 @@ def proximity(tracks: list[Track], contact_distance: float, dt: float = DEFAULT_
     if n < 2:
         return Proximity((), {r: math.inf for r in robots}, {}, 0, dt)
     clock, pos = resample(tracks, dt)
+    px, py = np.ascontiguousarray(pos[:, :, 0]), np.ascontiguousarray(pos[:, :, 1])
     ia, ib = np.triu_indices(n, k=1)
     pairs = len(ia)
-    pair_min = np.full(pairs, np.inf)
+    pair_min2 = np.full(pairs, np.inf)
     touched = np.zeros(pairs, dtype=bool)
     limit = contact_distance - 1e-9
+    limit2 = limit * limit
     block = max(1, _CHUNK_ELEMENTS // pairs)
     for s in range(0, len(clock), block):
-        p = pos[s:s + block]
-        d = np.hypot(p[:, ia, 0] - p[:, ib, 0], p[:, ia, 1] - p[:, ib, 1])
-        np.minimum(pair_min, d.min(axis=0), out=pair_min)
-        touched |= (d < limit).any(axis=0)
+        dx = px[s:s + block, ia] - px[s:s + block, ib]
+        dy = py[s:s + block, ia] - py[s:s + block, ib]
+        d2 = dx * dx + dy * dy
+        np.minimum(pair_min2, d2.min(axis=0), out=pair_min2)
+        touched |= (d2 < limit2).any(axis=0)
+    pair_min = np.sqrt(pair_min2)
     contacts: list[Contact] = []
     for k in np.nonzero(touched)[0]:
         a, b = int(ia[k]), int(ib[k])
