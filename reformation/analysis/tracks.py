@@ -18,6 +18,7 @@ DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.
 _SAME_POINT = 1e-6       # metres: two path points closer than this are the same point
 _ON_PATH = 1e-4          # metres: a position this close to an announced segment is on it
 _CHUNK_ELEMENTS = 4_000_000   # time steps x pairs per block of the pairwise distance computation
+_BLOCK_STEPS = 40             # resampled instants per block (2 simulated s): short blocks, tight boxes
 
 
 @dataclass(frozen=True)
@@ -184,18 +185,36 @@ def proximity(tracks: list[Track], contact_distance: float, dt: float = DEFAULT_
     clock, pos = resample(tracks, dt)
     px, py = np.ascontiguousarray(pos[:, :, 0]), np.ascontiguousarray(pos[:, :, 1])
     ia, ib = np.triu_indices(n, k=1)
-    pairs = len(ia)
-    pair_min2 = np.full(pairs, np.inf)
-    touched = np.zeros(pairs, dtype=bool)
     limit = contact_distance - 1e-9
     limit2 = limit * limit
-    block = max(1, _CHUNK_ELEMENTS // pairs)
+    # Upper bounds of each robot's minimum separation, from a few instants. A pair whose bounding
+    # boxes over a block of instants are farther apart than both robots' bounds (and than contact)
+    # cannot lower either minimum nor touch there, so that block skips it: exact, and cheap when
+    # robots are spread out.
+    probe = np.unique(np.linspace(0, len(clock) - 1, min(len(clock), 16)).astype(np.int64))
+    d2p = (px[probe][:, ia] - px[probe][:, ib]) ** 2 + (py[probe][:, ia] - py[probe][:, ib]) ** 2
+    pair_ub2 = d2p.min(axis=0)
+    ub2 = np.full(n, np.inf)
+    np.minimum.at(ub2, ia, pair_ub2)
+    np.minimum.at(ub2, ib, pair_ub2)
+    need2 = np.maximum(np.maximum(ub2[ia], ub2[ib]), limit2)
+    pair_min2 = pair_ub2.copy()
+    touched = np.zeros(len(ia), dtype=bool)
+    block = int(max(1, min(_BLOCK_STEPS, _CHUNK_ELEMENTS // len(ia))))
     for s in range(0, len(clock), block):
-        dx = px[s:s + block, ia] - px[s:s + block, ib]
-        dy = py[s:s + block, ia] - py[s:s + block, ib]
+        bx, by = px[s:s + block], py[s:s + block]
+        x0, x1, y0, y1 = bx.min(axis=0), bx.max(axis=0), by.min(axis=0), by.max(axis=0)
+        gx = np.maximum(np.maximum(x0[ib] - x1[ia], x0[ia] - x1[ib]), 0.0)
+        gy = np.maximum(np.maximum(y0[ib] - y1[ia], y0[ia] - y1[ib]), 0.0)
+        cand = np.nonzero(gx * gx + gy * gy <= need2)[0]
+        if not len(cand):
+            continue
+        ca, cb = ia[cand], ib[cand]
+        dx = bx[:, ca] - bx[:, cb]
+        dy = by[:, ca] - by[:, cb]
         d2 = dx * dx + dy * dy
-        np.minimum(pair_min2, d2.min(axis=0), out=pair_min2)
-        touched |= (d2 < limit2).any(axis=0)
+        pair_min2[cand] = np.minimum(pair_min2[cand], d2.min(axis=0))
+        touched[cand] |= (d2 < limit2).any(axis=0)
     pair_min = np.sqrt(pair_min2)
     contacts: list[Contact] = []
     for k in np.nonzero(touched)[0]:

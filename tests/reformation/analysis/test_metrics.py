@@ -181,3 +181,41 @@ def test_bus_metrics_exact():
     assert c0.latency_p99_ms == pytest.approx(4.96)
     assert (c1.count, c1.kind, c1.lost) == (1, "?", 0)
     assert (totals.messages, totals.bytes, totals.lost, totals.undecoded) == (6, 57, 1, 1)
+
+
+def _brute(tracks, contact, dt=0.05):
+    """Reference: every pair at every resampled instant."""
+    import numpy as np
+
+    from reformation.analysis.tracks import _runs, resample
+
+    clock, pos = resample(tracks, dt)
+    robots = [tr.robot for tr in tracks]
+    mins, episodes = {}, []
+    for a in range(len(tracks)):
+        for b in range(a + 1, len(tracks)):
+            d = np.hypot(*(pos[:, a] - pos[:, b]).T)
+            for r, o in ((a, b), (b, a)):
+                if d.min() < mins.get(robots[r], (math.inf,))[0]:
+                    mins[robots[r]] = (float(d.min()), robots[o])
+            episodes += [(robots[a], robots[b], float(clock[s])) for s, _ in _runs(d < contact - 1e-9)]
+    return mins, sorted(episodes, key=lambda e: (e[2], e[0], e[1]))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_proximity_pruning_matches_brute_force(seed):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    tracks = []
+    for r in range(12):
+        t = np.sort(rng.uniform(0, 30, 40))
+        xy = np.cumsum(rng.normal(0, 1.5, (40, 2)), axis=0) + rng.uniform(0, 25, 2)
+        tracks.append(build_track(r, t, xy[:, 0], xy[:, 1]))
+    prox = proximity(tracks, 1.0)
+    mins, episodes = _brute(tracks, 1.0)
+    assert [(c.a, c.b, round(c.t_start, 6)) for c in prox.contacts] == [(a, b, round(t, 6)) for a, b, t in episodes]
+    assert len(episodes) > 0
+    for r, (d, other) in mins.items():
+        assert prox.min_separation[r] == pytest.approx(d, abs=1e-9)
+        assert prox.nearest[r] == other
