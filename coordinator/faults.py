@@ -28,8 +28,7 @@ class FaultHandling:
         v = self.fleet.view(robot)
         v.lost = True
         self.pending.pop(robot, None)
-        if pos is not None:
-            self.lost_at[robot] = pos
+        self.lost_at[robot] = pos if pos is not None else (float("nan"), float("nan"))
         tgt = self.plan_of.get(robot, (0, None))[1]
         log.warning("robot %d lost at %s (target %s)", robot, pos, tgt)
         if tgt is not None and self.owner.get(tgt) == robot:
@@ -45,6 +44,13 @@ class FaultHandling:
                 if dispatch.passes_near(dispatch.remaining_path(path, p), pos, 2 * self.radius):
                     self.replan(r, t)
         self.fill_orphans()
+
+    def on_back(self, robot: int) -> None:
+        """A robot declared lost is alive again: its target went to someone else, so it becomes a spare."""
+        self.fleet.view(robot).lost = False
+        pos = self.lost_at.pop(robot)
+        log.warning("robot %d is back; it stays a spare at %s", robot, pos)
+        self.send_plan(robot, None, [self.fleet.position(robot) or pos])
 
     def fill_orphans(self) -> None:
         orphans = self.unfilled()

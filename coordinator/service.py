@@ -23,6 +23,7 @@ from coordinator.faults import FaultHandling
 from coordinator.monitor import Fleet
 from coordinator.planning.types import Method, PathAssignment, Plan
 from coordinator.reassign import idle_candidates, obstacle_mask
+from protocol.errors import PlanningError, ValidationError
 from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
@@ -91,8 +92,12 @@ class Coordinator(FaultHandling):
                 return
             if what == "alive":
                 robot = parse_key(key).robot
-                if robot is not None and self.fleet.on_alive(robot, value) and self.phase != Phase.DISCOVERING:
+                if robot is None:
+                    continue
+                if self.fleet.on_alive(robot, value) and self.phase != Phase.DISCOVERING:
                     self.on_lost(robot)
+                elif value and robot in self.lost_at:
+                    self.on_back(robot)
             elif isinstance(value, RobotState):
                 self.fleet.on_state(value)
                 if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
@@ -154,7 +159,8 @@ class Coordinator(FaultHandling):
 
     def extra_blocked(self, keep_free: list, avoid: list[int] = ()) -> np.ndarray | None:
         """Cells around dead robots (and ``avoid`` robots) as obstacles, sparing ``keep_free`` points."""
-        pts = list(self.lost_at.values()) + [p for r in avoid if (p := self.fleet.position(r)) is not None]
+        pts = [p for p in self.lost_at.values() if np.isfinite(p[0])]
+        pts += [p for r in avoid if (p := self.fleet.position(r)) is not None]
         if not pts:
             return None
         return obstacle_mask(self.grid, np.array(pts), 2 * self.radius, np.array(keep_free).reshape(-1, 2))
@@ -265,7 +271,6 @@ class Coordinator(FaultHandling):
             self.lost_at[r] = self.fleet.position(r) or self.lost_at[r]
             if tgt is not None and self.owner.get(tgt) == r:
                 self.owner[tgt] = None
-        self.lost_at = {r: p for r, p in self.lost_at.items() if np.isfinite(p[0])}
         for r, s in states.items():   # robots that never got a plan stay idle where they are
             if s.plan_id < 0:
                 self.send_plan(r, None, [(s.x, s.y)])
@@ -340,12 +345,18 @@ class Coordinator(FaultHandling):
         self.attach()
         ok = self.discover(stop)
         if ok and not stop.is_set():
-            if self.o.resume or self.fleet.running_plans():
-                self.phase = Phase.DISPATCHING
-                self.resume_run()
-            else:
-                self.plan_and_dispatch()
-            ok = self.await_acks(stop)
+            try:
+                if self.o.resume or self.fleet.running_plans():
+                    self.phase = Phase.DISPATCHING
+                    self.resume_run()
+                else:
+                    self.plan_and_dispatch()
+            except (PlanningError, ValidationError) as exc:
+                # no plan, no run: say so on the bus (FAILED, every target unfilled) rather than vanish
+                self.detail = f"planning failed: {exc}"
+                self.owner = {t: None for t in self.owner}
+                ok = False
+            ok = ok and self.await_acks(stop)
             if ok and self.start_wall_ns is None:
                 self.start()
             ok = ok and self.execute(stop)
