@@ -21,12 +21,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.errors import RecordingError
+    from protocol.errors import ReformError
     from reformation.analysis.render import render
     from reformation.analysis.report import analyze_file
 
     if not 0 < args.dt <= 0.05:
-        raise RecordingError(f"--dt {args.dt}: must be in (0, 0.05] simulated seconds")
+        raise ReformError(f"--dt {args.dt}: must be in (0, 0.05] simulated seconds")
     pairs = [analyze_file(path, dt=args.dt) for path in args.recordings]
     reports = [rep for rep, _ in pairs]
     sys.stdout.write(render(reports, args.form))

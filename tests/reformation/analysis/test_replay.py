@@ -61,7 +61,7 @@ def test_replay_onto_zenoh_under_a_new_run(tmp_path, capsys):
     with Bus(BusConfig(listen=(endpoint,)), "again", "test-listener") as listener:
         listener.subscribe(keys.run_all("again"), on_message)
         t0 = time.monotonic()
-        rc = main(["replay", str(path), "--run", "again", "--speed", "4", "--delay", "1.0",
+        rc = main(["replay", str(path), "--run", "again", "--speed", "4", "--delay", "1.5",
                    "--connect", endpoint])
         took = time.monotonic() - t0
         deadline = time.monotonic() + 5.0
@@ -73,7 +73,7 @@ def test_replay_onto_zenoh_under_a_new_run(tmp_path, capsys):
         dropped = sum(listener.dropped.values())
     assert rc == 0
     assert f"replayed {info['messages']} messages as run again" in capsys.readouterr().out
-    assert took >= 1.0 + 2.0 / 4 - 0.05                            # delay, then the recording's 2 s at 4x
+    assert took >= 1.5 + 2.0 / 4 - 0.05                            # delay, then the recording's 2 s at 4x
     assert len(got) == info["messages"] and dropped == 0
     assert all(key.startswith("reform/again/") and msg.run == "again" for key, msg in got)
     states = [m for _, m in got if isinstance(m, RobotState)]
