@@ -109,7 +109,7 @@ def truncation_note(r: Report) -> str:
     if not r.truncated:
         return ""
     return (f"TRUNCATED: read {r.bytes_read} of {r.bytes_total} bytes ({100 * r.read_fraction:.1f} %), "
-            "analysed up to the last complete chunk")
+            f"analysed up to the last complete chunk ({r.bus.messages} messages)")
 
 
 def render_one(r: Report, markdown: bool = False) -> str:
