@@ -10,6 +10,8 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
+from protocol.kinds import ResolutionKind
+from protocol.messages import DeadlockResolution, Reassignment
 from protocol.recording import read_recording
 from reformation.analysis import foxglove as fx
 from reformation.analysis.export import FOXGLOVE_TOPICS, LOG_TOPIC, MAP_TOPIC, PLAN_TOPIC, ROBOTS_TOPIC, export
@@ -17,8 +19,6 @@ from reformation.analysis.report import analyze
 from reformation.analysis.scene import setup_grid
 from reformation.cli import main
 from tests.reformation.analysis.cases import crossing_run, write_messages
-from protocol.messages import DeadlockResolution, Reassignment
-from protocol.kinds import ResolutionKind
 
 
 def strict(schema):
