@@ -105,7 +105,7 @@ def export(recording, out: IO[bytes]) -> dict[str, int]:
     """Write ``recording`` plus its Foxglove channels to ``out``; returns messages written per topic kind."""
     derived = list(derive(recording.messages))
     rows = [(e.log_time_ns, 0, e.topic, e.schema, e.payload, e.publish_time_ns, e.sequence)
-            for e in recording.messages]
+            for e in recording.messages if e.topic not in FOXGLOVE_TOPICS]     # an exported file: derive anew
     enc = msgspec.json.Encoder()
     rows += [(ts, 1, topic, FOXGLOVE_TOPICS[topic], enc.encode(body), ts, k)
              for k, (topic, ts, body) in enumerate(derived)]

@@ -137,3 +137,11 @@ def test_cli_export(tmp_path, capsys):
     assert sum(1 for _ in foxglove_messages(out.read_bytes())) > 0
     assert main(["export-foxglove", str(src), str(src)]) == 1
     assert "must not be the recording itself" in capsys.readouterr().err
+
+
+def test_exporting_an_exported_file_derives_the_channels_once(exported):
+    again = io.BytesIO()
+    export(read_recording(io.BytesIO(exported)), again)
+    first = [ch.topic for _, ch, _ in foxglove_messages(exported)]
+    second = [ch.topic for _, ch, _ in foxglove_messages(again.getvalue())]
+    assert sorted(first) == sorted(second)
