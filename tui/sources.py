@@ -186,7 +186,7 @@ class ReplaySource(Source):
 
     def __init__(self, items: Iterable[tuple[Message, int]], *, title: str = "replay", speed: float = 1.0,
                  playing: bool = True, notices: list[str] | None = None, setup: RunSetup | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 truncated: bool = False, clock: Callable[[], float] = time.monotonic):
         self.items = sorted(items, key=lambda it: it[1])
         if not self.items:
             raise RecordingError(f"{title}: no reformation messages to replay")
@@ -205,6 +205,7 @@ class ReplaySource(Source):
         self._clock = clock
         self._last_wall: float | None = None
         self._notices = list(notices or [])
+        self.truncated = truncated
 
     # -- the Source interface ----------------------------------------------
     def now_ns(self) -> int:
@@ -320,6 +321,9 @@ def open_recording(stream, *, name: str = "recording", run: str | None = None, *
         if run is None or m.msg.run == run:
             items.append((m.msg, m.log_time_ns))
     if not items:
+        if rec.truncated and not rec.messages:
+            raise RecordingError(f"{name}: truncated before its first complete chunk "
+                                 f"({rec.bytes_read:,} of {rec.bytes_total:,} bytes usable): nothing to replay")
         if run is not None and runs:
             raise RecordingError(f"{name}: no messages of run {run!r} (runs in it: {', '.join(sorted(runs))})")
         raise RecordingError(f"{name}: no reform channels (no decodable messages on reform/<run>/... topics)")
@@ -329,4 +333,4 @@ def open_recording(stream, *, name: str = "recording", run: str | None = None, *
                        f"({rec.bytes_read:,} of {rec.bytes_total:,} bytes)")
     if len(runs) > 1 and run is None:
         notices.append(f"{name} holds several runs ({', '.join(sorted(runs))}); showing all, use --run to pick one")
-    return ReplaySource(items, title=name, notices=notices, **kw)
+    return ReplaySource(items, title=name, notices=notices, truncated=rec.truncated, **kw)

@@ -253,7 +253,7 @@ def main() -> None:
 
     out = sys.argv[1] if len(sys.argv) > 1 else "demo.mcap"
     with open(out, "wb") as f:
-        n = write_recording(f, synthetic_run())
+        n = write_recording(f, synthetic_run(), flush_every=100)   # a chunk per ~2 s, as the recorder flushes
     print(f"{out}: {n} messages")
 
 

@@ -113,7 +113,13 @@ def test_truncated_recording_replays_its_complete_chunks_with_a_notice():
     cut = io.BytesIO(data[: len(data) * 2 // 3])
     src = open_recording(cut, name="cut.mcap")
     assert 0 < len(src.items) < len(samples)
-    assert "truncated" in src.notices()[0]
+    assert "truncated" in src.notices()[0] and src.truncated
+
+
+def test_recording_cut_before_its_first_chunk_is_a_clear_error(fixture_recording):
+    data = fixture_recording.read_bytes()
+    with pytest.raises(RecordingError, match="truncated before its first complete chunk"):
+        open_recording(io.BytesIO(data[:200]), name="cut.mcap")
 
 
 def test_not_mcap_and_no_reform_channels_are_clear_errors():

@@ -146,6 +146,8 @@ class Timeline(Widget):
         info.append(f"{state}  x{s.speed:g}  ", style="bold #ffd166")
         info.append(f"{s.position_s:6.1f} / {s.duration_s:.1f} s  ", style="bold")
         info.append(f"event {n}/{len(self._marks)}  ", style="#9aa5b1")
+        if s.truncated:
+            info.append("truncated recording  ", style="bold #ef476f")
         info.append("marks: ", style="#6b7394")
         info.append("┃yield ", style="#ffd166")
         info.append("┃arrival ", style="#4cc9f0")
