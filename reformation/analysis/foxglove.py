@@ -286,15 +286,16 @@ def plan_scene(setup: RunSetup, ts_ns: int) -> dict:
 
 
 def robots_scene(states: dict[int, RobotState], radius: float, ts_ns: int) -> dict:
-    """One entity per robot: a disc coloured by mode, its number above it."""
+    """One entity per robot: a disc coloured by mode, its number above it, its ``next`` points as a line."""
     ents = []
     for robot, s in sorted(states.items()):
         color = MODE_COLORS.get(s.mode, _DEFAULT_COLOR)
         meta = [{"key": "mode", "value": str(getattr(s.mode, "value", s.mode))},
                 {"key": "target", "value": "-" if s.target is None else str(s.target)},
                 {"key": "t", "value": f"{s.t:.2f}"}]
+        intent = [_line(s.next, color, 0.04)] if len(s.next) >= 2 else []     # its committed motion
         ents.append(entity(f"robot/{robot}", ts_ns, cylinders=[_cylinder(s.x, s.y, 2 * radius, 0.3, color)],
-                           texts=[_text(s.x, s.y, 0.7, robot)], metadata=meta))
+                           texts=[_text(s.x, s.y, 0.7, robot)], lines=intent, metadata=meta))
     return {"deletions": [], "entities": ents}
 
 
