@@ -39,9 +39,8 @@ def warm_up() -> None:
     cells = np.array([[0, 0], [2, 2]])
     searcher.rows(cells, cells, np.array([1, 0]), np.zeros(2))
     searcher.rows(cells, cells, -2, 0.0)
-    path = grid_polyline(Grid(blocked, 1.0), (0.5, 0.5), searcher.path((2, 2), (0, 0)), (2.5, 2.5))
-    smooth_path(blocked, 1.0, path)
-    PairSearcher(searcher).path((2, 2), (0, 0))
+    cells, _ = PairSearcher(searcher).path((2, 2), (0, 0))
+    smooth_path(blocked, 1.0, grid_polyline(Grid(blocked, 1.0), (0.5, 0.5), cells, (2.5, 2.5)))
     WarmAssignment(np.ones((2, 2)), 1e6)
 
 

@@ -45,14 +45,20 @@ def with_blocked(problem: Problem, blocked_extra) -> Problem:
     """The problem with extra blocked cells: a bool grid of the same shape, or points (K, 2) metres.
 
     A point (say a dead robot's position) blocks the cells a robot's centre cannot
-    enter without touching a robot there: within 2 * robot_radius (its disc grown by ours).
+    enter without touching a robot there: within 2 * robot_radius (its disc grown by
+    ours). The cells holding the problem's own robots and targets are never blocked
+    this way: a live robot next to a dead one must still be able to leave.
     """
     grid = problem.grid
     extra = np.asarray(blocked_extra)
     if extra.dtype == bool and extra.shape == grid.blocked.shape:
-        blocked = grid.blocked | extra
+        added = extra & ~grid.blocked
     else:
-        blocked = blocked_around(grid, extra, 2.0 * problem.robot_radius)
+        added = blocked_around(grid, extra, 2.0 * problem.robot_radius) & ~grid.blocked
+    for points in (problem.robots, problem.targets):
+        cells = grid.cells_of(points)
+        added[cells[:, 1], cells[:, 0]] = False
+    blocked = grid.blocked | added
     return Problem(grid=Grid(blocked=blocked, resolution=grid.resolution), robots=problem.robots,
                    targets=problem.targets, robot_radius=problem.robot_radius)
 

@@ -135,6 +135,7 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
 
     from coordinator.planning.assignment import TargetNames, assign_lazy
     from coordinator.planning.geodesic import Searcher
+    from coordinator.planning.optimal import DEFAULTS
     from coordinator.planning.pipeline import plan
 
     t = time.perf_counter()
@@ -151,9 +152,11 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
     g = problem.grid
     rc, tc = g.cells_of(problem.robots), g.cells_of(problem.targets)
     searcher = Searcher(g.blocked)
+    searcher.threads = DEFAULTS["threads"]
     t = time.perf_counter()
     lazy = assign_lazy(searcher, rc, tc, names=TargetNames(problem.targets))
-    out.update(assign_s=time.perf_counter() - t, iterations=lazy.iterations, searches=lazy.searches)
+    out.update(assign_s=time.perf_counter() - t, iterations=lazy.iterations, searches=lazy.searches,
+               threads=searcher.threads, work_cells=searcher.work)
     if full:
         from coordinator.planning.assignment import assign_matrix
 
@@ -241,8 +244,9 @@ def run(args: argparse.Namespace) -> int:
          f"planning {f['planning_s']:.2f} s (plan() call {f['plan_call_s']:.2f} s), "
          f"peak RSS {f['peak_rss_mb']:.0f} MB (process); targets <= {TARGETS['big_wall']} s, "
          f"<= {TARGETS['big_rss']:.0f} MB")
-    show(f"  lazy exact assignment alone {f['assign_s']:.2f} s: {f['iterations']} solves, "
-         f"{f['searches']} searches ({f['searches'] / n:.2f} per target); total {f['grid_total_m']:.1f} m grid, "
+    show(f"  lazy exact assignment alone {f['assign_s']:.2f} s ({f['threads']} threads): {f['iterations']} solves, "
+         f"{f['searches']} searches ({f['searches'] / n:.2f} per target, {f['work_cells'] / 1e6:.1f} M cells "
+         f"touched = {f['work_cells'] / size ** 2:.0f} full maps); total {f['grid_total_m']:.1f} m grid, "
          f"{f['total_length_m']:.1f} m smoothed, {f['curved']} curved")
     if args.full_matrix:
         show(f"  full {n}x{n} distance matrix {f['full_matrix_s']:.2f} s (+ assignment "

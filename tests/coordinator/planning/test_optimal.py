@@ -113,3 +113,10 @@ def test_json_contract_fields():
         assert set(entry) >= {"robot", "target", "grid_length", "length", "path"}
         assert entry["path"][0] == pytest.approx(list(problem.robots[entry["robot"]]))
         assert entry["path"][-1] == pytest.approx(list(problem.targets[entry["target"]]))
+
+
+def test_blocked_extra_never_blocks_a_live_robot_or_target_cell():
+    grid = build_grid((10.0, 5.0), 1.0, [])
+    problem = Problem(grid, np.array([[4.5, 2.5]]), np.array([[8.5, 2.5]]), 0.5)
+    (a,) = plan(problem, blocked_extra=np.array([[5.2, 2.5]])).assignment  # dead robot right beside it
+    assert np.allclose(a.path[0], [4.5, 2.5]) and np.allclose(a.path[-1], [8.5, 2.5])

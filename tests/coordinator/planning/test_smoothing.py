@@ -74,3 +74,19 @@ def test_straight_when_line_of_sight():
     blocked = np.zeros((10, 10), dtype=bool)
     pts = np.array([[0.2, 0.3], [1.5, 1.5], [2.5, 2.5], [3.5, 2.5], [9.1, 8.7]])
     assert smooth_path(blocked, 1.0, pts).tolist() == [[0.2, 0.3], [9.1, 8.7]]
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 100_000))
+def test_agrees_with_the_loss_coefficient_supercover(seed):
+    """The compiled check says 'clear' exactly when cost.supercover_cells holds no blocked cell."""
+    from coordinator.planning.cost import supercover_cells
+
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((10, 13)) < 0.15
+    grid = Grid(blocked, 1.0)
+    p, q = rng.random(2) * [13.0, 10.0], rng.random(2) * [13.0, 10.0]
+    if rng.random() < 0.4:
+        p, q = np.round(p * 2) / 2, np.round(q * 2) / 2
+    cells = supercover_cells(grid, p, q)
+    assert segment_clear(blocked, 1.0, p, q) == (not blocked[cells[:, 1], cells[:, 0]].any())
