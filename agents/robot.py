@@ -11,6 +11,7 @@ heard for ``idle_exit_s`` wall seconds.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -165,7 +166,11 @@ class RobotNode:
             if r not in best or s.t > best[r][0]:
                 best[r] = (s.t, s)
         out = []
+        # a claim reaches at most ``claim_ahead`` (+ a step aside); far robots are dropped at one hypot each
+        rough = p.claim_ahead + 10.0 + 2 * p.clearance + p.max_speed * p.claim_age + p.claim_ahead + 10.0
         for r, (t, e) in best.items():
+            if math.hypot(e.x - mx, e.y - my) - p.max_speed * max(now - t, 0.0) > rough:
+                continue
             if may_matter(mx, my, e.x, e.y, e.claim or e.next, now - t, p):
                 out.append(neighbour(r, e.x, e.y, e.mode, e.next, e.claim, age=now - t))
         return out

@@ -140,11 +140,15 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
         bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
         events: list[RightOfWay] = []
         arrived = False
-        deadline = time.monotonic() + 30
+        released_at = None                     # wall time robot 1 stops claiming the crossing
+        deadline = time.monotonic() + 60
         while not arrived and time.monotonic() < deadline:
             t = max((time.time_ns() - start) / 1e8, 0.0)
-            # robot 1 stands still at (4, 9) claiming the way east along y = 9 for the first 6 s
-            claim = [(4.0, 9.0), (16.0, 9.0)] if t < 6.0 else [(4.0, 9.0)]
+            if released_at is None and events:
+                released_at = time.monotonic() + 1.0
+            claimed = released_at is None or time.monotonic() < released_at
+            # robot 1 stands still at (4, 9) claiming the way east along y = 9 until robot 5 gave way
+            claim = [(4.0, 9.0), (16.0, 9.0)] if claimed else [(4.0, 9.0)]
             bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=t, robots=[
                 FleetEntry(robot=1, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)], t=t, claim=claim)]))
             try:
@@ -154,7 +158,7 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
                         events.append(msg)
                     elif isinstance(msg, Arrival):
                         arrived = True
-                    elif isinstance(msg, RobotState) and msg.t < 6.0:
+                    elif isinstance(msg, RobotState) and claimed:
                         # never inside the claimed corridor while it is claimed
                         assert abs(msg.y - 9.0) >= 1.0
             except queue.Empty:
