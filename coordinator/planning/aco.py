@@ -16,6 +16,13 @@ Faithful to the paper:
   every coarse move is free on the fine grid (a coarse cell cut by the map's
   edge keeps the fine cells it has, and its centre is the centre of that part).
 
+The paper does not give its coarse cell size. ``coarsen = 4`` (4 m cells on the
+1 m built-ins, a 100 x 25 grid) was measured best: eq. 11's 1/d hardly steers
+an ant far from its goal (200 cells away, a step closer raises eta^7 by 3.5 %),
+so on 2 m cells many ants wander into dead ends (paths averaged 26-32 % over
+the geodesic on 40 sampled pairs of paper-1/3, some pairs failed), on 4 m cells
+12-16 %, on 8 m cells 30-47 % (narrow passages close).
+
 Choices the paper leaves open: no corner cutting (a diagonal move needs both
 orthogonal neighbours free, so a move never touches a blocked cell); lengths L
 in metres; tau0 = 1. The metric path is the robot's position, the coarse cell
@@ -245,7 +252,10 @@ def _colony_kernel(nbr, step_m, eta_b, start, goal, n_iter, n_ants, alpha, rho, 
                     nb = nbr[cur, d]
                     wd = 0.0
                     if nb >= 0 and stamp[nb] != mark:
-                        wd = tau[cur, d] ** alpha * eta_b[nb]
+                        td = tau[cur, d]
+                        if alpha != 1.0:        # x ** 1.0 == x: skip the pow on the default
+                            td = td ** alpha
+                        wd = td * eta_b[nb]
                     w[d] = wd
                     total += wd
                     cum[d] = total

@@ -20,7 +20,8 @@ straight segment is unreachable for the GA (a prohibitive cost); if the GA must
 still use one, planning fails.
 
 ``params`` overrides any GA or ant colony field: ``{"ga": {"generations": 100},
-"aco": {"ants": 20}}``; ``resolve_params`` gives the full set used.
+"aco": {"ants": 20}}`` or, as ``reform plan --param`` gives them, ``{"ga.generations":
+100}``; ``resolve_params`` gives the full set used.
 """
 
 from __future__ import annotations
@@ -56,16 +57,45 @@ def _override(cls, given: dict | None, section: str):
     return cls(**out)
 
 
+def _sections(params: dict | None) -> dict[str, dict]:
+    """``{"ga": {...}, "aco": {...}}`` from nested sections and/or dotted keys (``ga.generations``)."""
+    out: dict[str, dict] = {"ga": {}, "aco": {}}
+    for key, value in (params or {}).items():
+        section, dot, name = str(key).partition(".")
+        if section in out and not dot and isinstance(value, dict):
+            out[section].update(value)
+        elif section in out and dot and name:
+            out[section][name] = value
+        else:
+            raise PlanningError(f"unknown parameter {key!r} for the paper/control methods: "
+                                "use ga.<field> or aco.<field>")
+    return out
+
+
 def params_of(params: dict | None) -> tuple[GAParams, ACOParams]:
     """The GA and ant colony parameters: Table 2 / Table 3 defaults with ``params`` over them."""
-    params = params or {}
-    return _override(GAParams, params.get("ga"), "ga"), _override(ACOParams, params.get("aco"), "aco")
+    sections = _sections(params)
+    return _override(GAParams, sections["ga"], "ga"), _override(ACOParams, sections["aco"], "aco")
 
 
 def resolve_params(params: dict | None) -> dict:
     """Every parameter the paper and control methods use, as plain JSON-able dicts."""
     ga, aco = params_of(params)
     return {"ga": ga.to_dict(), "aco": aco.to_dict()}
+
+
+def warm_up() -> None:
+    """Load (or compile, once, into numba's on-disk cache) the GA and colony kernels.
+
+    Call before timing so the first plan does not pay for it.
+    """
+    from coordinator.planning.aco import AntGrid, run_colony
+    from coordinator.planning.grid import Grid
+
+    run_ga(np.array([[1.0, 2.0], [2.0, 1.0]]), np.random.default_rng(0),
+           GAParams(populations=1, individuals=2, generations=1))
+    ag = AntGrid.build(Grid(blocked=np.zeros((3, 3), dtype=bool), resolution=1.0))
+    run_colony(ag, 0, 8, ACOParams(iterations=1, ants=1), seed=0)
 
 
 def _assignment(robot, target, grid_length, path, curved) -> PathAssignment:

@@ -56,11 +56,14 @@ def test_coarse_cell_is_blocked_when_any_fine_cell_is():
     assert ag.centre(ag.index((0, 0))) == (1.0, 1.0)
 
 
-def test_numba_kernel_equals_numpy_reference():
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+def test_numba_kernel_equals_numpy_reference(alpha):
     ag = AntGrid.build(wall_grid(), 2)
     start, goal = ag.index((1, 1)), ag.index((28, 2))
-    a = run_colony(ag, start, goal, ACOParams(iterations=6, ants=15, backend="numpy"), seed=99)
-    b = run_colony(ag, start, goal, ACOParams(iterations=6, ants=15, backend="numba"), seed=99)
+    p = dict(iterations=6, ants=15, alpha=alpha)
+    a = run_colony(ag, start, goal, ACOParams(backend="numpy", **p), seed=99)
+    b = run_colony(ag, start, goal, ACOParams(backend="numba", **p), seed=99)
+    assert len(a[0]) > 1
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
 
 

@@ -76,10 +76,14 @@ def test_params_override_the_tables():
     assert p["ga"]["generations"] == 100 and p["ga"]["populations"] == 15 and p["ga"]["individuals"] == 50
     assert p["aco"]["ants"] == 20 and p["aco"]["iterations"] == 30 and p["aco"]["beta"] == 7.0
     assert resolve_params(None)["aco"]["rho"] == 0.3
+    dotted = resolve_params({"ga.generations": 7, "aco.beta": 3})     # as ``reform plan --param`` gives them
+    assert dotted["ga"]["generations"] == 7 and dotted["aco"]["beta"] == 3.0
 
 
 def test_unknown_or_bad_params_are_errors():
     with pytest.raises(PlanningError, match="unknown ga parameter"):
         resolve_params({"ga": {"generation": 5}})
+    with pytest.raises(PlanningError, match="unknown parameter 'generations'"):
+        resolve_params({"generations": 5})
     with pytest.raises(PlanningError, match="aco.ants"):
         resolve_params({"aco": {"ants": "many"}})
