@@ -376,7 +376,7 @@ class Searcher:
             goal_of = np.broadcast_to(np.asarray(goal_of, dtype=np.int64), srcs.shape)
             picked = cflat[np.clip(goal_of, 0, max(cflat.size - 1, 0))] if cflat.size else goal_of
             goal_flat = np.where(goal_of >= 0, picked, goal_of).astype(np.int64)
-        rad = np.ascontiguousarray(np.broadcast_to(np.asarray(min_radius, np.float64), srcs.shape))
+        rad = np.array(np.broadcast_to(np.asarray(min_radius, np.float64), srcs.shape))  # writable: one signature
         out = np.empty((srcs.size, cflat.size), np.float64)
         exact = np.zeros((srcs.size, cflat.size), np.bool_)
         radius = np.empty(srcs.size, np.float64)
