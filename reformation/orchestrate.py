@@ -36,6 +36,9 @@ class RunConfig:
     keep_logs: bool = True
     port: int | None = None            # loopback port of the run's router (default: a free one)
     connect: str | None = None         # join this router instead of starting one
+    # start positions (metres) of the robots: agents get ``--at X,Y`` instead of loading the
+    # scenario themselves (which pulls scipy into every robot process: +25 MB RSS, ~0.5 s CPU each)
+    robot_positions: list[tuple[float, float]] | None = None
 
     @property
     def mcap_path(self) -> Path:
@@ -92,7 +95,12 @@ class RunSession:
         self.coordinator_argv = coord
         p.start("coordinator", coord)
         for n in range(cfg.robots):
-            p.start(f"robot-{n}", ["agent", "--id", str(n), *common, *cfg.agent_args])
+            if cfg.robot_positions is not None:
+                x, y = cfg.robot_positions[n]
+                where = ["--run", cfg.run_id, "--at", f"{float(x)!r},{float(y)!r}", *self.client_args()]
+            else:
+                where = common
+            p.start(f"robot-{n}", ["agent", "--id", str(n), *where, *cfg.agent_args])
 
     def join_bus(self) -> None:
         from protocol.bus import Bus, BusConfig

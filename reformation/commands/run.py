@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
-                    keep_logs=not args.no_logs, port=args.port, connect=args.connect)
+                    keep_logs=not args.no_logs, port=args.port, connect=args.connect,
+                    robot_positions=[(float(x), float(y)) for x, y in scenario.robots])
     progress = _Progress(sys.stderr, len(scenario.targets))
     session = RunSession(cfg, progress)
     interrupts = 0
