@@ -147,6 +147,7 @@ class RobotNode:
             self.stop.set()
         elif isinstance(msg, RunSetup) and self.map is None:
             self.map = map_from_setup(msg)
+            log.info("robot %d: map %gx%g m from the run setup", self.robot, self.map.width, self.map.height)
 
     def _retune(self) -> None:
         speed = self.start_cmd.speed if self.start_cmd is not None else 1.0

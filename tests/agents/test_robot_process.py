@@ -171,3 +171,63 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
         assert proc.wait(timeout=15) == 0
     finally:
         stop(proc)
+
+
+def test_agent_exits_cleanly_on_sigterm_and_when_nobody_is_there(coordinator_bus):
+    bus, endpoint = coordinator_bus
+    run = bus.run
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    bus.subscribe(f"reform/{run}/robot/*/state", lambda k, m: inbox.put((k, m)))
+    term = spawn_agent(run, 0, "2,2", endpoint)
+    lonely = subprocess.Popen(
+        [sys.executable, "-m", "reformation", "agent", "--id", "1", "--run", run, "--at", "5,5",
+         "--mode", "client", "--connect", endpoint, "--idle-exit", "2"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.robot == 0, 20)
+        term.send_signal(signal.SIGTERM)
+        assert term.wait(timeout=15) == 0
+        assert lonely.wait(timeout=30) == 0           # no coordinator for 2 s, nothing to do: it leaves
+    finally:
+        out_term, out_lonely = stop(term), stop(lonely)
+    assert "exiting (SIGTERM)" in out_term
+    assert "no coordinator heard for 2 s" in out_lonely
+
+
+def test_without_a_digest_the_agent_listens_to_the_other_robots_directly(coordinator_bus):
+    """The coordinator went quiet after the start: robot 5 still hears robot 1's own state and yields."""
+    bus, endpoint = coordinator_bus
+    run = bus.run
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    bus.subscribe(f"reform/{run}/robot/5/*", lambda k, m: inbox.put((k, m)))
+    proc = spawn_agent(run, 5, "10,-20", endpoint)
+    try:
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 20)
+        bus.publish(robot_key(run, 5, "plan"), RobotPlan(run=run, robot=5, plan_id=0, target=1,
+                                                         path=[(10.0, -20.0), (10.0, 16.0)]))
+        wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
+        start = time.time_ns() + 200_000_000
+        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        deadline = time.monotonic() + 40
+        yielded = None
+        while yielded is None and time.monotonic() < deadline:
+            t = max((time.time_ns() - start) / 1e8, 0.0)
+            bus.publish(robot_key(run, 1, "state"), RobotState(
+                run=run, robot=1, t=t, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)],
+                claim=[(4.0, 9.0), (16.0, 9.0)]))
+            try:
+                while True:
+                    key, msg = inbox.get(timeout=0.1)
+                    if isinstance(msg, RightOfWay):
+                        yielded = msg
+                    elif isinstance(msg, RobotState):
+                        assert abs(msg.y - 9.0) >= 1.0
+            except queue.Empty:
+                pass
+        assert yielded is not None and (yielded.event, yielded.other) == (RightOfWayKind.YIELD, 1)
+        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
+        assert proc.wait(timeout=15) == 0
+    finally:
+        out = stop(proc)
+    assert "listening to every robot's state" in out
