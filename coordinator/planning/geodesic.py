@@ -134,11 +134,6 @@ def _search(mask, nx, src, goals, min_radius, max_radius,
     On return every cell with distance < radius is settled (final) and every
     unsettled cell is at distance >= radius.
     """
-    offs = np.empty(8, np.int64)
-    cost = np.empty(8, np.float64)
-    for j in range(8):
-        offs[j] = MOVES[j, 0] + MOVES[j, 1] * nx
-        cost[j] = MOVE_COST[j]
     remaining = 0
     for g in goals:
         if not mask[g] & GOAL_BIT:
@@ -175,8 +170,31 @@ def _search(mask, nx, src, goals, min_radius, max_radius,
                     remaining -= 1
                 for j in range(8):
                     if (m >> j) & 1:
-                        v = u + offs[j]
-                        nd = du + cost[j]
+                        # an if-chain over the (unrolled) j: constant offsets and costs
+                        if j == 0:
+                            v = u + 1
+                            nd = du + 1.0
+                        elif j == 1:
+                            v = u + nx
+                            nd = du + 1.0
+                        elif j == 2:
+                            v = u - 1
+                            nd = du + 1.0
+                        elif j == 3:
+                            v = u - nx
+                            nd = du + 1.0
+                        elif j == 4:
+                            v = u + nx + 1
+                            nd = du + SQRT2
+                        elif j == 5:
+                            v = u + nx - 1
+                            nd = du + SQRT2
+                        elif j == 6:
+                            v = u - nx - 1
+                            nd = du + SQRT2
+                        else:
+                            v = u - nx + 1
+                            nd = du + SQRT2
                         dv = dist[v]
                         if nd < dv:
                             b = int(nd)
@@ -187,7 +205,9 @@ def _search(mask, nx, src, goals, min_radius, max_radius,
                                 dist[v] = nd
                                 continue
                             dist[v] = nd
-                            sb = b % 3
+                            sb = slot + (b - k)  # b is k + 1 or k + 2
+                            if sb >= 3:
+                                sb -= 3
                             if sb == 0:
                                 buckets[0, n0] = v
                                 n0 += 1
