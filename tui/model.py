@@ -309,16 +309,16 @@ class Model:
             r.x, r.y = r.path[0]
         self.paths_version = self.version
         if m.target is None:
-            text = f"robot {m.robot}: plan {m.plan_id}, stay idle"
+            text = f"{m.robot} stays idle (plan {m.plan_id})"
         else:
-            text = f"robot {m.robot}: plan {m.plan_id} to target {m.target} ({_polyline_m(r.path):.1f} m)"
+            text = f"{m.robot} to target {m.target} ({_polyline_m(r.path):.1f} m)"
         self._event(self.t, recv_ns, EventKind.PLAN, text, (m.robot,))
 
     def _ack(self, m: PlanAck, recv_ns: int) -> None:
         r = self.robot(m.robot)
         r.acked = True
         r.last_heard_ns = recv_ns
-        self._event(self.t, recv_ns, EventKind.ACK, f"robot {m.robot} acknowledged plan {m.plan_id}", (m.robot,))
+        self._event(self.t, recv_ns, EventKind.ACK, f"{m.robot} acknowledged plan {m.plan_id}", (m.robot,))
 
     def _start(self, m: StartCommand, recv_ns: int) -> None:
         self.started = True
@@ -336,7 +336,7 @@ class Model:
         r.last_heard_ns = recv_ns
         self.t = max(self.t, m.t)
         self._event(m.t, recv_ns, EventKind.ARRIVAL,
-                    f"{m.robot} arrived at target {m.target} ({m.distance:.1f} m)", (m.robot,))
+                    f"{m.robot} at target {m.target} ({m.distance:.1f} m)", (m.robot,))
 
     def _rightofway(self, m: RightOfWay, recv_ns: int) -> None:
         self.t = max(self.t, m.t)

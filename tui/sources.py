@@ -90,6 +90,7 @@ class LiveSource(QueueSource):
         super().__init__()
         self.cfg = cfg
         self.run = run
+        self.sender = sender
         self.title = f"live: {run}"
         self.setup_timeout_s = setup_timeout_s
         self._bus = None
@@ -100,11 +101,7 @@ class LiveSource(QueueSource):
         from protocol.bus import Bus
 
         if self._bus is None:
-            self._bus = Bus(self.cfg, self.run, self.sender_name)
-
-    @property
-    def sender_name(self) -> str:
-        return "tui"
+            self._bus = Bus(self.cfg, self.run, self.sender)
 
     def start(self, notify: Notify) -> None:
         super().start(notify)

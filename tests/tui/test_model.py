@@ -80,7 +80,7 @@ def test_plan_sets_path_and_makes_an_event():
     m.apply(RobotPlan(run=RUN, robot=3, plan_id=2, target=5, path=[(0, 0), (3, 4)]), 1)
     r = m.robots[3]
     assert r.path == [(0, 0), (3, 4)] and r.target == 5 and (r.x, r.y) == (0, 0)
-    assert m.events[-1].text == "robot 3: plan 2 to target 5 (5.0 m)"
+    assert m.events[-1].text == "3 to target 5 (5.0 m)"
 
 
 def test_demo_run_end_to_end(demo_samples):

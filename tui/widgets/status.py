@@ -32,33 +32,32 @@ PHASE_COLOURS = {
 }
 
 
-def header_text(model: Model, source, now_ns: int) -> Text:
-    """`` reform  run demo │ executing │ t 23.4 s │ arrived 3/4 │ 123.4 m │ 44 msg/s │ ▶ x4``."""
-    sep = Text(" │ ", style="#4a5060")
-    t = Text()
-    t.append(" reform ", style="bold #0b0d10 on #7aa2f7")
-    t.append(" run ", style="#9aa5b1")
-    t.append(model.run or "?", style="bold")
-    t.append_text(sep)
+def header_text(model: Model, source, now_ns: int, width: int = 120) -> Text:
+    """``run demo │ executing │ t 23.4 s │ arrived 3/4 │ 123.4 m │ 44 msg/s │ ▶ x4``, fitted to ``width``."""
+    parts: list[tuple[str, str]] = []
     phase = model.phase
-    t.append(phase.value if phase else "no status", style=f"bold {PHASE_COLOURS.get(phase, '#9aa5b1')}")
-    t.append_text(sep)
-    t.append(f"t {model.t:.1f} s", style="bold")
-    t.append_text(sep)
-    t.append(f"arrived {model.arrived}/{model.total}", style="bold")
-    t.append_text(sep)
-    t.append(f"{model.total_distance:.1f} m travelled")
-    t.append_text(sep)
-    t.append(f"{model.rate(now_ns):.0f} msg/s")
+    parts.append((phase.value if phase else "no status", f"bold {PHASE_COLOURS.get(phase, '#9aa5b1')}"))
+    parts.append((f"t {model.t:.1f} s", "bold"))
+    parts.append((f"arrived {model.arrived}/{model.total}", "bold"))
+    parts.append((f"{model.total_distance:.1f} m travelled", ""))
+    parts.append((f"{model.rate(now_ns):.0f} msg/s", ""))
     if model.lost:
-        t.append_text(sep)
-        t.append(f"lost {','.join(map(str, sorted(model.lost)))}", style="bold #ef476f")
+        parts.append((f"lost {','.join(map(str, sorted(model.lost)))}", "bold #ef476f"))
     if source.replay:
-        t.append_text(sep)
-        t.append(("▶ " if source.playing else "‖ ") + f"x{source.speed:g}", style="bold #ffd166")
+        parts.append((("▶ " if source.playing else "‖ ") + f"x{source.speed:g}", "bold #ffd166"))
     elif model.shutdown:
-        t.append_text(sep)
-        t.append("run ended", style="#ef476f")
+        parts.append(("run ended", "#ef476f"))
+    rest = sum(len(p) + 3 for p, _ in parts)
+    run = model.run or "?"
+    room = max(8, width - rest - 6)
+    if len(run) > room:                          # keep both ends of a long run id
+        run = run[: room // 2 - 1] + "…" + run[-(room - room // 2):]
+    t = Text()
+    t.append(" run ", style="#9aa5b1")
+    t.append(run, style="bold #7aa2f7")
+    for text, style in parts:
+        t.append(" │ ", style="#4a5060")
+        t.append(text, style=style)
     return t
 
 
@@ -72,7 +71,7 @@ class HeaderBar(Widget):
         self._text = Text()
 
     def update_from(self, model: Model, source, now_ns: int) -> None:
-        text = header_text(model, source, now_ns)
+        text = header_text(model, source, now_ns, self.size.width or 120)
         if text.plain != self._text.plain:
             self._text = text
             self.refresh()
