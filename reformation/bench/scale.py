@@ -142,10 +142,11 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
     problem, fill = random_rect_problem(seed, size, n, n)
     build = time.perf_counter() - t
     plan(random_rect_problem(seed, 40, 5, 5)[0])  # load kernels
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     result = plan(problem)
-    wall = time.perf_counter() - t
-    out = {"fill": fill, "build_s": build, "plan_call_s": wall, "planning_s": result.planning_seconds,
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+    out = {"fill": fill, "build_s": build, "plan_call_s": wall, "plan_cpu_s": cpu,
+           "planning_s": result.planning_seconds,
            "grid_total_m": sum(a.grid_length for a in result.assignment),
            "total_length_m": result.total_length,
            "curved": sum(a.curved for a in result.assignment)}
@@ -160,9 +161,10 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
     if full:
         from coordinator.planning.assignment import assign_matrix
 
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         matrix = searcher.rows(tc, rc, -2, 0.0)[0]
         out["full_matrix_s"] = time.perf_counter() - t
+        out["full_matrix_cpu_s"] = time.process_time() - cpu
         exact = assign_matrix(matrix)
         out["full_assign_s"] = time.perf_counter() - t - out["full_matrix_s"]
         out["full_total_cells"] = exact.total
@@ -241,7 +243,8 @@ def run(args: argparse.Namespace) -> int:
     size = 300 if q else args.size
     f = figures["big"] = run_child(args.seed, size, n, args.full_matrix)
     show(f"optimal {n} robots / {n} targets on {size} m x {size} m, 1 m cells, {f['fill']:.1%} blocked: "
-         f"planning {f['planning_s']:.2f} s (plan() call {f['plan_call_s']:.2f} s), "
+         f"planning {f['planning_s']:.2f} s (plan() call {f['plan_call_s']:.2f} s wall, "
+         f"{f['plan_cpu_s']:.2f} s CPU), "
          f"peak RSS {f['peak_rss_mb']:.0f} MB (process); targets <= {TARGETS['big_wall']} s, "
          f"<= {TARGETS['big_rss']:.0f} MB")
     show(f"  lazy exact assignment alone {f['assign_s']:.2f} s ({f['threads']} threads): {f['iterations']} solves, "
@@ -249,7 +252,8 @@ def run(args: argparse.Namespace) -> int:
          f"touched = {f['work_cells'] / size ** 2:.0f} full maps); total {f['grid_total_m']:.1f} m grid, "
          f"{f['total_length_m']:.1f} m smoothed, {f['curved']} curved")
     if args.full_matrix:
-        show(f"  full {n}x{n} distance matrix {f['full_matrix_s']:.2f} s (+ assignment "
+        show(f"  full {n}x{n} distance matrix {f['full_matrix_s']:.2f} s wall, "
+             f"{f['full_matrix_cpu_s']:.2f} s CPU ({f['threads']} threads) (+ assignment "
              f"{f['full_assign_s']:.2f} s); lazy optimum equals full-matrix optimum: {f['exact']}; "
              f"target <= {TARGETS['full']} s")
     f = figures["exactness"] = exactness(args.seed + 1, 150 if q else 300, 100 if q else 300)
