@@ -1,0 +1,105 @@
+"""Figures for the robot processes: ``python -m agents.bench --robots 50 --seconds 20``.
+
+Starts N real ``reform agent`` processes (clients of one listening test bus
+that plays a quiet coordinator: it publishes a fleet digest of all N robots at
+10 Hz, nothing else), lets them settle, then measures with psutil over
+``--seconds`` wall seconds: each agent's RSS and CPU, the machine CPU, and
+how many states arrived. Prints one line per figure; kills every child at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import psutil
+
+    from protocol.bus import Bus, BusConfig
+    from protocol.keys import coordinator_key, robot_wild
+    from protocol.messages import FleetEntry, FleetState, RobotState
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--settle", type=float, default=8.0, help="wall seconds to let them start")
+    ap.add_argument("--no-digest", action="store_true", help="do not publish a fleet digest")
+    a = ap.parse_args(argv)
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    run = f"agentbench{os.getpid()}"
+    latest: dict[int, RobotState] = {}
+    got: Counter[int] = Counter()
+    procs: list[subprocess.Popen] = []
+    with Bus(BusConfig(listen=(endpoint,)), run, "bench-coordinator") as bus:
+        def on_state(key, msg):
+            if isinstance(msg, RobotState):
+                latest[msg.robot] = msg
+                got[msg.robot] += 1
+
+        bus.subscribe(robot_wild(run, "state"), on_state)
+        stop = threading.Event()
+
+        def digest():
+            while not stop.wait(0.1):
+                if a.no_digest:
+                    continue
+                entries = [FleetEntry(robot=s.robot, x=s.x, y=s.y, mode=s.mode, next=s.next, t=s.t, claim=s.claim)
+                           for s in list(latest.values())]
+                bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=0.0, robots=entries))
+
+        pub = threading.Thread(target=digest, daemon=True)
+        pub.start()
+        try:
+            for n in range(a.robots):
+                x, y = 5.0 + 8.0 * (n % 50), 5.0 + 8.0 * (n // 50)
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "reformation", "agent", "--id", str(n), "--run", run,
+                     "--at", f"{x},{y}", "--mode", "client", "--connect", endpoint, "--idle-exit", "60",
+                     "--log-level", "WARNING"],
+                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                    env={**os.environ, "PYTHONPATH": str(ROOT)}))
+            time.sleep(a.settle)
+            ps = [psutil.Process(p.pid) for p in procs]
+            c0 = [sum(p.cpu_times()[:2]) for p in ps]
+            got.clear()
+            psutil.cpu_percent(None)
+            t0 = time.monotonic()
+            time.sleep(a.seconds)
+            dt = time.monotonic() - t0
+            machine = psutil.cpu_percent(None)
+            cpu = [(sum(p.cpu_times()[:2]) - c) / dt * 100 for p, c in zip(ps, c0)]
+            rss = sorted(p.memory_info().rss / 1e6 for p in ps)
+            uss = sorted(p.memory_full_info().uss / 1e6 for p in ps)
+        finally:
+            stop.set()
+            for p in procs:
+                p.kill()
+            for p in procs:
+                p.wait(timeout=10)
+    n = len(procs)
+    print(f"agents                 {n} idle (STARTING), digest {'off' if a.no_digest else f'{n} entries at 10 Hz'}")
+    print(f"agent RSS              max {rss[-1]:.1f} MB, median {rss[n // 2]:.1f} MB (USS median {uss[n // 2]:.1f} MB)")
+    print(f"agent CPU              mean {sum(cpu) / n:.2f} % of one core each, all agents {sum(cpu):.0f} %")
+    print(f"machine CPU            {machine:.0f} % (of {psutil.cpu_count()} cores, everything running here)")
+    print(f"states received        {sum(got.values()) / dt:.0f} per s (expected {10 * n})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
