@@ -9,6 +9,7 @@ shortened by line of sight (never entering a blocked cell).
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -25,6 +26,7 @@ from protocol.errors import PlanningError
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 
 
+@functools.cache
 def warm_up() -> None:
     """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem.
 
