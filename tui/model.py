@@ -369,9 +369,10 @@ class Model:
 
     def _liveness(self, m: Liveness, recv_ns: int) -> None:
         r = self.robot(m.robot)
+        ended = self.shutdown is not None or self.phase in (Phase.COMPLETE, Phase.FAILED)
         if m.alive:
             r.last_heard_ns = max(r.last_heard_ns, recv_ns)
-        elif r.mode is not RobotMode.LOST:
+        elif r.mode is not RobotMode.LOST and not ended:   # robots leave when the run is over
             self._lose(m.robot, self.t, recv_ns, "its liveliness token vanished")
 
     def _reassign(self, m: Reassignment, recv_ns: int) -> None:

@@ -12,6 +12,7 @@ from protocol.messages import (
     RightOfWay,
     RobotPlan,
     RobotState,
+    Shutdown,
 )
 from tui.model import EventKind, Liveness, Model, decode_blocked_rle
 
@@ -124,3 +125,11 @@ def test_blocked_rle_decodes_row_major_free_first():
     assert grid.tolist() == [[False, False, True], [False, False, False]]
     assert decode_blocked_rle([1, 1], (2, 3)) is None
     assert np.asarray(decode_blocked_rle([0, 6], (2, 3))).all()
+
+
+def test_robots_leaving_after_the_run_are_not_dropouts():
+    m = Model()
+    m.apply(state(robot=4, mode=RobotMode.ARRIVED), 1)
+    m.apply(Shutdown(run=RUN, reason="formation complete"), 2)
+    m.apply(Liveness(4, False), 3)
+    assert m.robots[4].mode is RobotMode.ARRIVED and not m.lost
