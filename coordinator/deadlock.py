@@ -18,6 +18,7 @@ WAIT_MODES = frozenset({RobotMode.WAITING, RobotMode.YIELDING})
 PARKED_MODES = frozenset({RobotMode.ARRIVED, RobotMode.IDLE, RobotMode.READY})
 
 DEFAULT_WAIT_BOUND_S = 15.0   # simulated seconds a wait may last before it counts as stuck
+PATIENCE = 3.0                # ... times this when the robot waited on still moves or queues itself
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,10 @@ def detect_deadlocks(
 ) -> list[Deadlock]:
     """Cycles among waiting robots first, then robots waiting longer than ``bound_s`` simulated seconds.
 
+    Behind a parked (arrived, idle), lost or unknown robot the bound applies
+    as it is; behind one that moves or waits in turn, ``PATIENCE`` times it
+    (a queue in a crowd drains by itself; its head is resolved first).
+
     A robot is in a cycle only if every member is currently waiting (a robot
     that reports ``waiting_for`` while moving again is not stuck).
     """
@@ -103,9 +108,12 @@ def detect_deadlocks(
         w = waits[r]
         if r in in_cycle or w.mode not in WAIT_MODES or w.wait_since_t is None:
             continue
-        if t - w.wait_since_t >= bound_s:
-            other = w.waiting_for
-            found.append(Deadlock("stuck", (r,) if other is None or other == r else (r, other)))
+        other = w.waiting_for if w.waiting_for != r else None
+        blocker = waits.get(other) if other is not None else None
+        # behind a robot that goes on (moving, or itself waiting in a queue) a wait may take longer
+        patient = blocker is not None and blocker.mode not in PARKED_MODES
+        if t - w.wait_since_t >= bound_s * (PATIENCE if patient else 1.0):
+            found.append(Deadlock("stuck", (r,) if other is None else (r, other)))
     return found
 
 

@@ -20,6 +20,8 @@ from protocol.messages import DeadlockResolution, Reassignment
 log = logging.getLogger("coordinator.service")
 
 CANDIDATES_PER_ORPHAN = 8   # idle robots (nearest in a straight line) considered per orphaned target
+RESOLUTIONS_PER_TICK = 4    # deadlocks broken per tick (each replans one or two robots)
+ORPHANS_PER_TICK = 4        # orphaned targets handed out per tick, so one tick stays short
 
 
 class FaultHandling:
@@ -43,7 +45,6 @@ class FaultHandling:
                     continue
                 if dispatch.passes_near(dispatch.remaining_path(path, p), pos, 2 * self.radius):
                     self.replan(r, t)
-        self.fill_orphans()
 
     def on_back(self, robot: int) -> None:
         """A robot declared lost is alive again: its target went to someone else, so it becomes a spare."""
@@ -51,6 +52,17 @@ class FaultHandling:
         pos = self.lost_at.pop(robot)
         log.warning("robot %d is back; it stays a spare at %s", robot, pos)
         self.send_plan(robot, None, [self.fleet.position(robot) or pos])
+
+    def geodesic_cost(self, starts: list, targets: list[int]) -> np.ndarray:
+        """(len(starts), len(targets)) geodesic metres on the grid with the dead robots as obstacles."""
+        from coordinator.planning.geodesic import distance_matrix
+
+        goals = [tuple(self.targets[t]) for t in targets]
+        extra = self.extra_blocked(list(starts) + goals)
+        blocked = self.grid.blocked if extra is None else (self.grid.blocked | extra)
+        src = self.grid.cells_of(np.array(goals, dtype=float))
+        cells = self.grid.cells_of(np.array(starts, dtype=float))
+        return distance_matrix(blocked, src, cells).T * self.grid.resolution
 
     def fill_orphans(self) -> None:
         orphans = self.unfilled()
@@ -62,24 +74,22 @@ class FaultHandling:
                  if r in self.plan_of and self.fleet.robots[r].alive]
         if not cands:
             return
+        orphans = orphans[:ORPHANS_PER_TICK]
         pos = {r: self.fleet.position(r) for r in cands}
-        # a few nearest candidates (straight line) per orphan, then the exact assignment on paths
+        # a few nearest candidates (straight line) per orphan, then the exact assignment on geodesics
         near: set[int] = set()
         for t in orphans:
             d = sorted(cands, key=lambda r: np.hypot(*(np.array(pos[r]) - self.targets[t])))
             near.update(d[:CANDIDATES_PER_ORPHAN])
         cands = sorted(near)
+        cost = self.geodesic_cost([pos[r] for r in cands], orphans)
         paths: dict[tuple[int, int], object] = {}
-        cost = np.full((len(cands), len(orphans)), np.inf)
-        for i, r in enumerate(cands):
-            for j, t in enumerate(orphans):
-                goal = tuple(self.targets[t])
-                a = dispatch.plan_pair(self.grid, pos[r], goal, self.radius,
-                                       self.extra_blocked([pos[r], goal]))
-                if a is not None:
-                    paths[(r, t)] = a
-                    cost[i, j] = a.grid_length
         for t, r in sorted(assign_orphans(orphans, cands, cost).items()):
+            goal = tuple(self.targets[t])
+            a = dispatch.plan_pair(self.grid, pos[r], goal, self.radius, self.extra_blocked([pos[r], goal]))
+            if a is not None:
+                paths[(r, t)] = a
+        for (r, t) in sorted(paths, key=lambda rt: rt[1]):
             self.owner[t] = r
             self.send_plan(r, t, paths[(r, t)].path)
             self.event(Reassignment(run=self.run_id, target=t, old_robot=None, new_robot=r,
@@ -89,9 +99,13 @@ class FaultHandling:
     def resolve_deadlocks(self) -> None:
         t = self.sim_t()
         waits = self.fleet.waits()
+        done = 0
         for dl in detect_deadlocks(waits, t, self.o.wait_bound_s):
             if any(self.cooldown.get(r, -1.0) > t or r in self.pending for r in dl.robots):
                 continue
+            if done >= RESOLUTIONS_PER_TICK:
+                break
+            done += 1
             key = frozenset(dl.robots)
             res = choose_resolution(dl, waits, self.attempts.get(key, 0), set(self.lost_at))
             self.attempts[key] = self.attempts.get(key, 0) + 1

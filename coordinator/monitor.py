@@ -25,6 +25,8 @@ class RobotView:
     lost: bool = False
     wait_since_t: float | None = None    # simulated s when the current wait began
     arrived_target: int | None = None    # target of the last Arrival (cleared on a new plan)
+    ever_alive: bool = False
+    last_wall_s: float = 0.0             # monotonic wall s of its last state
 
 
 @dataclass
@@ -44,10 +46,25 @@ class Fleet:
         v = self.view(robot)
         was = v.alive
         v.alive = alive
+        v.ever_alive |= alive
         return was and not alive and not v.lost
 
-    def on_state(self, state: RobotState) -> None:
+    def dead(self, now_s: float, confirm_s: float) -> list[int]:
+        """Robots to declare lost: token gone and no state for ``confirm_s`` wall seconds.
+
+        A token can vanish while the robot still talks (a starved process
+        missing its lease on a loaded machine); its states keep it alive.
+        """
+        return sorted(
+            r for r, v in self.robots.items()
+            if v.ever_alive and not v.alive and not v.lost and v.state is not None
+            and now_s - v.last_wall_s >= confirm_s
+        )
+
+    def on_state(self, state: RobotState, wall_s: float = 0.0) -> None:
+        """Record a state; ``wall_s`` is when it arrived (monotonic wall seconds)."""
         v = self.view(state.robot)
+        v.last_wall_s = wall_s
         prev = v.state
         if state.mode in WAIT_MODES:
             was_waiting = prev is not None and prev.mode in WAIT_MODES

@@ -37,6 +37,8 @@ STATUS_S = 0.5          # coordinator status period (wall)
 RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 RESUME_GRACE_S = 3.0    # on resume, robots not back after this (wall) are lost
+LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
+MAX_DRAIN = 20000       # bus items applied per loop turn, so a backlog cannot starve the loop
 
 
 @dataclass
@@ -85,7 +87,14 @@ class Coordinator(FaultHandling):
         b.queryable(coordinator_key(run, "setup"), lambda: self.setup)
 
     def drain(self) -> None:
-        while True:
+        """Apply what the bus brought; then declare lost the robots whose token went and who fell silent."""
+        self._drain_inbox()
+        if self.phase != Phase.DISCOVERING:
+            for r in self.fleet.dead(time.monotonic(), LOSS_CONFIRM_S):
+                self.on_lost(r)
+
+    def _drain_inbox(self) -> None:
+        for _ in range(MAX_DRAIN):
             try:
                 what, key, value = self.inbox.get_nowait()
             except queue.Empty:
@@ -94,12 +103,11 @@ class Coordinator(FaultHandling):
                 robot = parse_key(key).robot
                 if robot is None:
                     continue
-                if self.fleet.on_alive(robot, value) and self.phase != Phase.DISCOVERING:
-                    self.on_lost(robot)
-                elif value and robot in self.lost_at:
+                self.fleet.on_alive(robot, value)
+                if value and robot in self.lost_at:
                     self.on_back(robot)
             elif isinstance(value, RobotState):
-                self.fleet.on_state(value)
+                self.fleet.on_state(value, time.monotonic())
                 if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
                         and value.mode != RobotMode.STARTING:
                     self.pending.pop(value.robot, None)

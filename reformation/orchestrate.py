@@ -185,9 +185,12 @@ class RunSession:
 
     def finish(self) -> None:
         """Let robots exit on the Shutdown they heard, then stop whatever is left, recorder last."""
-        robots = [c for c in self.procs.children if c.name.startswith("robot-")]
-        self.procs.wait_exit(robots, 5.0)
-        if self.bus is not None:
-            self.bus.close()
-            self.bus = None
-        self.procs.stop_all()
+        try:
+            robots = [c for c in self.procs.children if c.name.startswith("robot-")]
+            if not self.stop.is_set():
+                self.procs.wait_exit(robots, 5.0)
+            if self.bus is not None:
+                bus, self.bus = self.bus, None
+                bus.close()
+        finally:
+            self.procs.stop_all()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -57,6 +58,10 @@ class Figures:
     cpu_s_by_role: dict           # CPU seconds per process role, whole run
     cpu_s_by_role_exec: dict      # the same while executing
     mcap: str
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt
 
 
 def _targets_for(robots: int) -> int:
@@ -160,18 +165,26 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     t0 = time.time()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sampler = _Sampler(proc.pid)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         while proc.poll() is None:
             sampler.sample()
             time.sleep(sampler.period_s)
             if time.time() - t0 > timeout_s + 60:
-                proc.send_signal(2)
                 break
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
         if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+            proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if proc.poll() is None:
+            # reform run stops its children in order on SIGINT; SIGKILL only if it does not
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
     t1 = time.time()
     lines = [ln for ln in stdout.decode().splitlines() if ln.startswith("{")]
     s = json.loads(lines[-1]) if lines else {}

@@ -41,6 +41,14 @@ def test_long_wait_is_stuck_only_past_the_bound():
     assert detect_deadlocks(alone, 20.0) == [Deadlock("stuck", (4,))]
 
 
+def test_behind_a_moving_or_queued_robot_the_wait_gets_longer():
+    waits = {4: WaitInfo(W, 2, 7, 0.0), 7: WaitInfo(M, 5, None, None)}
+    assert detect_deadlocks(waits, 20.0, bound_s=15.0) == []
+    assert detect_deadlocks(waits, 45.0, bound_s=15.0) == [Deadlock("stuck", (4, 7))]
+    lost_blocker = {4: WaitInfo(W, 2, 9, 0.0)}                 # 9 is lost: not among the waits
+    assert detect_deadlocks(lost_blocker, 15.0, bound_s=15.0) == [Deadlock("stuck", (4, 9))]
+
+
 def test_head_on_swaps_targets():
     waits = {0: WaitInfo(W, 3, 1, 0.0), 1: WaitInfo(W, 4, 0, 0.0)}
     res = choose_resolution(Deadlock("cycle", (0, 1)), waits)
@@ -118,6 +126,19 @@ def test_fleet_tracks_waits_arrivals_and_losses():
     assert f.waits()[0].wait_since_t is None
     assert f.on_alive(0, False)                    # a death to handle
     assert not f.on_alive(0, False)                # ... once
+
+
+def test_a_robot_is_dead_once_its_token_is_gone_and_it_fell_silent():
+    f = Fleet()
+    f.on_alive(2, True)
+    f.on_state(RobotState(run="r", robot=2, t=1.0, x=1, y=1, mode=M, target=0, plan_id=0), wall_s=100.0)
+    assert f.dead(101.0, 0.5) == []                # token still there
+    f.on_alive(2, False)
+    f.on_state(RobotState(run="r", robot=2, t=1.1, x=1, y=1, mode=M, target=0, plan_id=0), wall_s=100.9)
+    assert f.dead(101.0, 0.5) == []                # no token, but it still talks
+    assert f.dead(101.5, 0.5) == [2]
+    f.view(2).lost = True
+    assert f.dead(105.0, 0.5) == []                # declared once
 
 
 def test_path_helpers():
