@@ -18,6 +18,7 @@ WAIT_MODES = frozenset({RobotMode.WAITING, RobotMode.YIELDING})
 PARKED_MODES = frozenset({RobotMode.ARRIVED, RobotMode.IDLE, RobotMode.READY})
 
 DEFAULT_WAIT_BOUND_S = 15.0   # simulated seconds a wait may last before it counts as stuck
+CYCLE_SETTLE_S = 3.0          # simulated seconds every member of a wait cycle must have waited
 PATIENCE = 3.0                # ... times this when the robot waited on still moves or queues itself
 
 
@@ -101,9 +102,12 @@ def detect_deadlocks(
     }
     found: list[Deadlock] = []
     in_cycle: set[int] = set()
+    settle = min(CYCLE_SETTLE_S, bound_s)
     for cyc in wait_for_cycles(graph):
-        found.append(Deadlock("cycle", cyc))
         in_cycle.update(cyc)
+        # a cycle may be a passing moment of the negotiation; it counts once every member has held it a while
+        if all(waits[r].wait_since_t is not None and t - waits[r].wait_since_t >= settle for r in cyc):
+            found.append(Deadlock("cycle", cyc))
     for r in sorted(waits):
         w = waits[r]
         if r in in_cycle or w.mode not in WAIT_MODES or w.wait_since_t is None:

@@ -28,9 +28,11 @@ def test_cycles_found_once_and_rotated_to_lowest():
 
 def test_head_on_is_a_cycle_only_while_both_wait():
     waits = {0: WaitInfo(W, 0, 1, 10.0), 1: WaitInfo(Y, 1, 0, 10.0)}
-    assert detect_deadlocks(waits, 11.0) == [Deadlock("cycle", (0, 1))]
+    assert detect_deadlocks(waits, 11.0) == []          # a moment of the negotiation, not yet a deadlock
+    assert detect_deadlocks(waits, 13.0) == [Deadlock("cycle", (0, 1))]
     moving = {0: WaitInfo(M, 0, 1, None), 1: WaitInfo(Y, 1, 0, 10.0)}
-    assert detect_deadlocks(moving, 11.0) == []
+    assert detect_deadlocks(moving, 30.0) == []
+    assert detect_deadlocks(moving, 55.0) == [Deadlock("stuck", (1, 0))]   # only by the long bound
 
 
 def test_long_wait_is_stuck_only_past_the_bound():
