@@ -41,8 +41,9 @@ def build_source(args: argparse.Namespace):
     if run is None:
         runs = discover_runs(cfg, wait_s=args.discover_s)
         if not runs:
-            raise BusError(f"no run seen on the bus within {args.discover_s:g} s "
-                           "(start one with `reform run`, or pass --connect / --run)")
+            hint = ("" if cfg.connect or cfg.config_file else
+                    "; nothing to connect to: give --connect ENDPOINT (`reform run` prints its bus endpoint)")
+            raise BusError(f"no run seen on the bus within {args.discover_s:g} s{hint}")
         if len(runs) > 1:
             raise BusError(f"several runs on the bus: {', '.join(runs)}; pick one with --run")
         run = runs[0]

@@ -61,3 +61,17 @@ def test_late_joiner_gets_setup_states_and_dropouts():
         finally:
             source.stop()
             robot.close()
+
+
+def test_cli_names_the_runs_when_several_are_on_the_bus(capsys):
+    from reformation.cli import main
+
+    endpoint = free_endpoint()
+    with Bus(BusConfig(listen=(endpoint,)), "run-a", "a") as a, \
+            Bus(BusConfig(mode="client", connect=(endpoint,)), "run-b", "b") as b:
+        a.liveliness_token(robot_key("run-a", 0, ROBOT_ALIVE))
+        b.liveliness_token(robot_key("run-b", 0, ROBOT_ALIVE))
+        time.sleep(0.3)
+        code = main(["tui", "--mode", "client", "--connect", endpoint, "--discover-s", "2"])
+    assert code == 1
+    assert "several runs on the bus: run-a, run-b" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -103,6 +104,13 @@ def test_open_recording_reads_the_fixture(fixture_recording):
     assert len(src.items) == len(synthetic_run())
     assert src.notices() == []
     assert src.setup is not None and src.event_times
+
+
+def test_the_committed_fixture_still_reads():
+    path = Path(__file__).parent / "fixtures" / "demo.mcap"
+    with open(path, "rb") as f:
+        src = open_recording(f, name=path.name)
+    assert len(src.items) == len(synthetic_run()) and not src.truncated
 
 
 def test_truncated_recording_replays_its_complete_chunks_with_a_notice():
