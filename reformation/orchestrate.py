@@ -134,22 +134,28 @@ class RunSession:
         cfg = self.cfg
         deadline = None if cfg.timeout_s is None else time.monotonic() + cfg.timeout_s
         coord = self.procs.by_name("coordinator")
+        robots = [c for c in self.procs.children if c.name.startswith("robot-")]
         last: CoordinatorStatus | None = None
         final: CoordinatorStatus | None = None
         shutdown: Shutdown | None = None
+        robots_gone_at: float | None = None
         while True:
+            msgs = []
             try:
-                msg = self.events.get(timeout=0.2)
+                msgs.append(self.events.get(timeout=0.2))
+                while True:
+                    msgs.append(self.events.get_nowait())
             except queue.Empty:
-                msg = None
-            if isinstance(msg, CoordinatorStatus):
-                last = msg
-                if msg.phase in (Phase.COMPLETE, Phase.FAILED):
-                    final = msg
-                if self.progress is not None:
-                    self.progress(msg)
-            elif isinstance(msg, Shutdown):
-                shutdown = msg
+                pass
+            for msg in msgs:
+                if isinstance(msg, CoordinatorStatus):
+                    last = msg
+                    if msg.phase in (Phase.COMPLETE, Phase.FAILED):
+                        final = msg
+                    if self.progress is not None:
+                        self.progress(msg)
+                elif isinstance(msg, Shutdown):
+                    shutdown = msg
             if self.stop.is_set():
                 return Outcome("interrupted", "stopped by the user", 130, last)
             if shutdown is not None:
@@ -162,6 +168,11 @@ class RunSession:
                 log.warning("the coordinator exited (status %s); restarting it with --resume (%d of %d)",
                             coord.proc.returncode, self.restarts, MAX_RESTARTS)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
+            if robots and not any(c.alive for c in robots):
+                # (robots leave on the coordinator's shutdown too: give that message a moment to arrive)
+                robots_gone_at = robots_gone_at or time.monotonic()
+                if time.monotonic() - robots_gone_at > 2.0:
+                    return Outcome("failed", "every robot process exited before the run ended", 1, last)
             if deadline is not None and time.monotonic() > deadline:
                 return Outcome("timeout", f"run not finished after {cfg.timeout_s:g} s (wall)", 1, last)
         if coord is not None:
@@ -182,6 +193,15 @@ class RunSession:
         code = coord.proc.returncode if coord is not None else None
         return Outcome("coordinator-died", f"the coordinator exited (status {code}) without a final status\n"
                        f"{tail(coord.log_path) if coord else ''}", 1, last)
+
+    def failed_children(self) -> list:
+        """Children that already exited with an error (before the orderly stop): name, status, log tail."""
+        out = []
+        for c in self.procs.children:
+            code = c.proc.poll()
+            if code not in (None, 0) and not c.name.startswith("coordinator"):
+                out.append((c.name, code, tail(c.log_path, 6)))
+        return out
 
     def finish(self) -> None:
         """Let robots exit on the Shutdown they heard, then stop whatever is left, recorder last."""

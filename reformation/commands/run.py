@@ -33,7 +33,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--wait-bound", type=float, default=None, metavar="S",
                    help="simulated seconds a wait may last before the coordinator breaks it (default 15)")
     g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
-                   help="extra argument for every robot process (repeatable)")
+                   help="extra argument for every robot process (repeatable), e.g. --agent-arg=--state-hz=5")
     g.add_argument("--coordinator-arg", action="append", default=[], metavar="ARG",
                    help="extra argument for the coordinator (repeatable)")
 
@@ -117,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(scenario.targets)} targets, method {args.method}, speed x{args.speed:g}; "
           f"recording {cfg.mcap_path}; bus {session.endpoint}", file=sys.stderr)
     outcome = None
+    failed: list = []
     tui = None
     try:
         session.start()
@@ -124,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
             tui = _start_tui(session)
             progress.quiet = tui is not None
         outcome = session.follow()
+        failed = session.failed_children() if outcome.exit_code not in (0, 130) else []
     finally:
         progress.end()
         if tui is not None and outcome is not None and outcome.exit_code != 130:
@@ -134,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
                 pass
         session.finish()
         signal.signal(signal.SIGINT, previous)
+    for name, code, log_tail in failed[:5]:
+        print(f"reform run {run_id}: {name} exited with status {code}:\n{log_tail}", file=sys.stderr)
     if outcome.phase not in ("complete", "failed"):
         print(f"reform run {run_id}: {outcome.phase}: {outcome.detail}", file=sys.stderr)
     elif outcome.phase == "failed":
