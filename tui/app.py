@@ -51,6 +51,7 @@ class Dashboard(App):
         Binding("plus,equals_sign", "zoom(1)", "zoom+", key_display="+"),
         Binding("minus", "zoom(-1)", "zoom-", key_display="-"),
         Binding("0", "reset_view", "fit"),
+        Binding("c", "center", "centre", show=False),
         Binding("left,h", "pan(-1, 0)", "pan", show=False),
         Binding("right,l", "pan(1, 0)", "pan", show=False),
         Binding("up,k", "pan(0, 1)", "pan", show=False),
@@ -181,6 +182,11 @@ class Dashboard(App):
 
     def action_zoom(self, steps: int) -> None:
         self._map.zoom_by(steps)
+
+    def action_center(self) -> None:
+        """Centre the map on the selected robot."""
+        if not self._map.center_on(self.selected):
+            self.notify("select a robot in the table first", timeout=3)
 
     def action_reset_view(self) -> None:
         self._map.reset_view()

@@ -120,6 +120,8 @@ async def test_map_zoom_pan_and_table_selection(fake_source):
         await pilot.pause()
         assert view.selected == 1
         assert "robot 1 highlighted" in screen_text(app)
+        await pilot.press("c")
+        assert view.center == (app.model.robots[1].x, app.model.robots[1].y) and view.zoom > 1.0
         await pilot.press("s")
         assert app.query_one(RobotTable).sort_by == "mode"
 
@@ -150,3 +152,46 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert "not an MCAP file" in err and "Traceback" not in err
     assert main(["tui", str(tmp_path / "missing.mcap")]) == 1
     assert "missing.mcap" in capsys.readouterr().err
+
+
+@pilot_test
+async def test_clicking_the_timeline_seeks(fixture_recording):
+    with open(fixture_recording, "rb") as f:
+        src = open_recording(f, name="demo.mcap", playing=False)
+    app = make_app(src)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        width = app.query_one("#timeline").content_size.width
+        await pilot.click("#timeline", offset=(1 + width // 2, 0))
+        await pilot.pause()
+        assert abs(src.position_s - src.duration_s / 2) < src.duration_s / width * 2
+        assert app.model.messages > 0
+
+
+@pilot_test
+async def test_a_blocked_grid_map_is_drawn():
+    """Maps imported from a grid (MovingAI) come as a run-length grid, not rectangles."""
+    import numpy as np
+
+    from coordinator.dispatch import blocked_rle
+    from protocol.messages import RunSetup
+    from tests.tui.conftest import FakeSource
+    from tui.synthetic import Sample
+    from tui.widgets.map import OBSTACLE
+
+    blocked = np.zeros((20, 80), dtype=bool)
+    blocked[5:15, 30:34] = True
+    setup = RunSetup(run="grid", scenario_name="maze", size=(40.0, 10.0), resolution=0.5, robot_radius=0.25,
+                     obstacles=[], robots=[(2.0, 5.0)], targets=[(38.0, 5.0)], method="optimal",
+                     planning_seconds=0.0, plan_id=0, assignment=[], total_length=0.0,
+                     blocked_rle=blocked_rle(blocked))
+    app = make_app(FakeSource([Sample("setup", setup, 1)], 1))
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.frame(force=True)
+        await pilot.pause()
+        pix = app._map._static
+        assert pix is not None and (pix == OBSTACLE).any()
+        cols = np.flatnonzero((pix == OBSTACLE).any(axis=0))
+        # the wall spans x = 15..17 m of a 40 m map
+        assert 0.3 < cols.min() / pix.shape[1] < 0.45 and cols.max() / pix.shape[1] < 0.5

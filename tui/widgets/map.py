@@ -166,6 +166,17 @@ class MapView(Widget, can_focus=True):
         self.center = (cx, cy)
         self.changed()
 
+    def center_on(self, robot: int | None) -> bool:
+        """Centre the view on a robot (zooming in once if at full view); False if unknown."""
+        r = self.model.robots.get(robot) if robot is not None else None
+        if r is None or not r.known:
+            return False
+        if self.zoom == 1.0:
+            self.zoom = ZOOM_STEP ** 2
+        self.center = (r.x, r.y)
+        self.changed()
+        return True
+
     def reset_view(self) -> None:
         self.zoom, self.center = 1.0, None
         self.changed()
