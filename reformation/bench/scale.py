@@ -213,8 +213,6 @@ def exactness(seed: int, size: int, n: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     figures: dict = {}
 
     def show(line: str) -> None:
@@ -262,5 +260,4 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(figures, fh, indent=2, default=float)
-    del np
     return 0 if figures["exactness"]["equal"] and figures["big"].get("exact", True) else 1
