@@ -63,6 +63,11 @@ class Params:
         """Centre distance two committed stretches must keep (sampling error included)."""
         return 2 * self.radius + self.margin + self.ds
 
+    def floor(self, gap_now: float) -> float:
+        """Distance a stretch must keep from a robot now ``gap_now`` metres away: the clearance, or
+        for robots already nearer, their present gap (never below 2 r plus the sampling error)."""
+        return max(2 * self.radius + self.ds + 0.02, min(self.clearance, gap_now - 0.02))
+
     @property
     def claim_age(self) -> float:
         """D: how long a stretch must have been claimed before it may be committed."""
@@ -191,7 +196,8 @@ def free_prefix(me: int, my_mode: RobotMode, my_pos, stretch: np.ndarray,
             if far > c:
                 continue
             nxt, _ = resample(o.next, p.ds)
-            k = _first_hit(_pairwise(stretch, nxt).min(axis=1) < c)
+            # robots already closer than the clearance (e.g. placed so) may keep, never shrink, their gap
+            k = _first_hit(_pairwise(stretch, nxt).min(axis=1) < p.floor(float(_pairwise(pos, nxt).min())))
             if outranks(o.robot, o.mode, me, my_mode):
                 beyond = _claim_beyond(o, p.ds)
                 if len(beyond):
