@@ -52,7 +52,7 @@ class Dashboard(App):
         Binding("minus", "zoom(-1)", "zoom-", key_display="-"),
         Binding("0", "reset_view", "fit"),
         Binding("c", "center", "centre", show=False),
-        Binding("left,h", "pan(-1, 0)", "pan", show=False),
+        Binding("left,h", "pan(-1, 0)", "pan", key_display="hjkl"),
         Binding("right,l", "pan(1, 0)", "pan", show=False),
         Binding("up,k", "pan(0, 1)", "pan", show=False),
         Binding("down,j", "pan(0, -1)", "pan", show=False),
