@@ -19,7 +19,7 @@ SCHEMA_VERSION = 1
 Point = tuple[float, float]
 
 
-class Message(msgspec.Struct, kw_only=True, tag_field="kind", forbid_unknown_fields=False):
+class Message(msgspec.Struct, kw_only=True, tag_field="kind", forbid_unknown_fields=False, gc=False):
     v: int = SCHEMA_VERSION
     run: str
     seq: int = 0
@@ -93,7 +93,7 @@ class RightOfWay(Message, tag="right_of_way"):
     y: float
 
 
-class PlannedPath(msgspec.Struct, kw_only=True):
+class PlannedPath(msgspec.Struct, kw_only=True, gc=False):
     robot: int
     target: int
     grid_length: float
@@ -133,7 +133,7 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
 
 
-class FleetEntry(msgspec.Struct, kw_only=True, array_like=True):
+class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):
     robot: int
     x: float
     y: float
