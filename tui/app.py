@@ -134,7 +134,10 @@ class Dashboard(App):
 
     # -- selection -------------------------------------------------------------
     def on_robot_selected(self, message: RobotSelected) -> None:
-        if self._table.has_focus:
+        if message.from_map:
+            self._select(message.robot)
+            self._table.show_robot(message.robot)
+        elif self._table.has_focus:
             self._select(message.robot)
 
     def on_descendant_focus(self, event) -> None:

@@ -22,9 +22,10 @@ class DataPending(Message):
 
 @dataclass
 class RobotSelected(Message):
-    """The user picked a robot (robot table cursor); None clears the highlight."""
+    """The user picked a robot (robot table cursor or a click on the map); None clears the highlight."""
 
     robot: int | None
+    from_map: bool = False
 
 
 @dataclass

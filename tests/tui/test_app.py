@@ -195,3 +195,20 @@ async def test_a_blocked_grid_map_is_drawn():
         cols = np.flatnonzero((pix == OBSTACLE).any(axis=0))
         # the wall spans x = 15..17 m of a 40 m map
         assert 0.3 < cols.min() / pix.shape[1] < 0.45 and cols.max() / pix.shape[1] < 0.5
+
+
+@pilot_test
+async def test_clicking_a_robot_on_the_map_selects_it(fake_source):
+    app = make_app(fake_source)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.frame(force=True)
+        await pilot.pause()
+        view = app._map
+        vp = view._viewport(view.extent())
+        r = app.model.robots[3]
+        col, row = int(vp.px(r.x)), int(vp.py(r.y)) // 2
+        await pilot.click("#map", offset=(col + 1, row + 1))     # + the border
+        await pilot.pause()
+        assert view.selected == 3 and app.selected == 3
+        assert app._table.cursor_row == 3

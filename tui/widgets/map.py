@@ -13,10 +13,12 @@ import math
 import numpy as np
 from rich.segment import Segment
 from rich.style import Style
+from textual import events
 from textual.strip import Strip
 from textual.widget import Widget
 
 from protocol.kinds import RobotMode
+from tui.messages import RobotSelected
 from tui.model import Model
 
 # Pixel palette (indices < 16).
@@ -185,6 +187,31 @@ class MapView(Widget, can_focus=True):
         if robot != self.selected:
             self.selected = robot
             self.changed()
+
+    def robot_at(self, col: int, row: int, reach: int = 2) -> int | None:
+        """The robot drawn nearest to a content cell (within ``reach`` cells), for mouse picks."""
+        extent = self.extent()
+        if extent is None:
+            return None
+        vp = self._viewport(extent)
+        best, best_d = None, None
+        for r in self.model.robots.values():
+            if not r.known:
+                continue
+            dc = int(vp.px(r.x)) - col
+            dr = int(vp.py(r.y)) // 2 - row
+            d = dc * dc + 4 * dr * dr
+            if abs(dc) <= reach and abs(dr) <= reach // 2 + 1 and (best_d is None or d < best_d):
+                best, best_d = r.robot, d
+        return best
+
+    def on_click(self, event: events.Click) -> None:
+        offset = event.get_content_offset(self)
+        if offset is None:
+            return
+        robot = self.robot_at(offset.x, offset.y)
+        if robot is not None:
+            self.post_message(RobotSelected(robot, from_map=True))
 
     # -- drawing -----------------------------------------------------------
     def extent(self) -> tuple[float, float, float, float] | None:

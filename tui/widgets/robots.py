@@ -112,6 +112,11 @@ class RobotTable(DataTable):
                     self.update_cell(str(robot), key, cells[i])
             self._cells[robot] = plain
 
+    def show_robot(self, robot: int) -> None:
+        """Move the cursor to ``robot``'s row (a pick on the map)."""
+        if robot in self._order:
+            self.move_cursor(row=self._order.index(robot), animate=False)
+
     def _selected_robot(self) -> int | None:
         if not self._order or self.row_count == 0:
             return None
