@@ -50,6 +50,17 @@ def wait_for(q: queue.SimpleQueue, pred, timeout_s: float):
     raise AssertionError("timed out waiting for a message")
 
 
+def drain(q: queue.SimpleQueue, seconds: float = 0.1) -> list:
+    """Messages that arrive within ``seconds`` (bounded, so the caller keeps its own pace)."""
+    out, deadline = [], time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            out.append(q.get(timeout=left)[1])
+        except queue.Empty:
+            break
+    return out
+
+
 def stop(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
         proc.send_signal(signal.SIGKILL)
@@ -97,15 +108,11 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
             t = max((time.time_ns() - start) / 1e8, 0.0)
             bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=t, robots=[
                 FleetEntry(robot=4, x=8.0, y=8.0, mode=RobotMode.IDLE, next=[(8.0, 8.0)], t=t)]))
-            try:
-                while True:
-                    key, msg = inbox.get(timeout=0.1)
-                    if isinstance(msg, Arrival):
-                        arrival = msg
-                    elif isinstance(msg, RobotState):
-                        states.append(msg)
-            except queue.Empty:
-                pass
+            for msg in drain(inbox):
+                if isinstance(msg, Arrival):
+                    arrival = msg
+                elif isinstance(msg, RobotState):
+                    states.append(msg)
         assert arrival is not None, "no arrival"
         assert (arrival.robot, arrival.target) == (3, 7)
         assert arrival.distance == pytest.approx(5.0, abs=1e-6)
@@ -151,21 +158,18 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
             claim = [(4.0, 9.0), (16.0, 9.0)] if claimed else [(4.0, 9.0)]
             bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=t, robots=[
                 FleetEntry(robot=1, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)], t=t, claim=claim)]))
-            try:
-                while True:
-                    key, msg = inbox.get(timeout=0.1)
-                    if isinstance(msg, RightOfWay):
-                        events.append(msg)
-                    elif isinstance(msg, Arrival):
-                        arrived = True
-                    elif isinstance(msg, RobotState) and claimed:
-                        # never inside the claimed corridor while it is claimed
-                        assert abs(msg.y - 9.0) >= 1.0
-            except queue.Empty:
-                pass
+            for msg in drain(inbox):
+                if isinstance(msg, RightOfWay):
+                    events.append(msg)
+                elif isinstance(msg, Arrival):
+                    arrived = True
+                elif isinstance(msg, RobotState) and claimed:
+                    # never inside the claimed corridor while it is claimed
+                    assert abs(msg.y - 9.0) >= 1.0
         assert arrived
         kinds = [(e.event, e.robot, e.other) for e in events]
         assert kinds[0] == (RightOfWayKind.YIELD, 5, 1)
+        assert 3.0 < events[0].y < 9.0 - 1.0
         assert (RightOfWayKind.RESUME, 5, 1) in kinds
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=15) == 0
@@ -216,16 +220,13 @@ def test_without_a_digest_the_agent_listens_to_the_other_robots_directly(coordin
             bus.publish(robot_key(run, 1, "state"), RobotState(
                 run=run, robot=1, t=t, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)],
                 claim=[(4.0, 9.0), (16.0, 9.0)]))
-            try:
-                while True:
-                    key, msg = inbox.get(timeout=0.1)
-                    if isinstance(msg, RightOfWay):
-                        yielded = msg
-                    elif isinstance(msg, RobotState):
-                        assert abs(msg.y - 9.0) >= 1.0
-            except queue.Empty:
-                pass
+            for msg in drain(inbox):
+                if isinstance(msg, RightOfWay):
+                    yielded = yielded or msg
+                elif isinstance(msg, RobotState):
+                    assert abs(msg.y - 9.0) >= 1.0
         assert yielded is not None and (yielded.event, yielded.other) == (RightOfWayKind.YIELD, 1)
+        assert 3.0 < yielded.y < 9.0 - 1.0          # it stopped at the corridor's edge, not far off
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=15) == 0
     finally:
