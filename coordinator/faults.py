@@ -33,6 +33,7 @@ class FaultHandling:
         self.lost_at[robot] = pos if pos is not None else (float("nan"), float("nan"))
         tgt = self.plan_of.get(robot, (0, None))[1]
         log.warning("robot %d lost at %s (target %s)", robot, pos, tgt)
+        self.note_plan(robot, None, None)
         if tgt is not None and self.owner.get(tgt) == robot:
             self.owner[tgt] = None
             self.event(Reassignment(run=self.run_id, target=tgt, old_robot=robot, new_robot=None,

@@ -15,6 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from coordinator import dispatch
@@ -27,7 +28,8 @@ from protocol.errors import PlanningError, ValidationError
 from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
-    Arrival, CoordinatorStatus, FleetState, PlanAck, RobotState, RunSetup, Shutdown, StartCommand,
+    Arrival, CoordinatorStatus, FleetState, PlanAck, PlannedPath, RobotState, RunSetup, Shutdown,
+    StartCommand,
 )
 
 log = logging.getLogger(__name__)
@@ -74,6 +76,8 @@ class Coordinator(FaultHandling):
         self.start_wall_ns: int | None = None
         self.lost_at: dict[int, tuple[float, float]] = {}
         self.setup: RunSetup | None = None
+        self.planned: dict[int, PlannedPath] = {}   # robot -> its current path, for the setup
+        self.setup_dirty = False
         self.attempts: dict[frozenset, int] = {}
         self.cooldown: dict[int, float] = {}     # robot -> sim t before which it is not re-resolved
         self.max_sim_s = opts.max_sim_s
@@ -153,6 +157,28 @@ class Coordinator(FaultHandling):
         self.bus.publish(robot_key(self.run_id, robot, "plan"), dispatch.robot_plan(
             self.run_id, robot, pid, target, path, max_speed=self.o.max_speed, robot_radius=self.radius))
         self.pending[robot] = time.monotonic()
+        if self.setup is not None and pid > self.setup.plan_id:
+            self.note_plan(robot, target, path)
+
+    def note_plan(self, robot: int, target: int | None, path: np.ndarray | None) -> None:
+        """Keep the current plan for late joiners: the setup is republished (once per tick) with it."""
+        if target is None or path is None:
+            self.planned.pop(robot, None)
+        else:
+            length = float(np.sum(np.hypot(*np.diff(path, axis=0).T))) if len(path) > 1 else 0.0
+            self.planned[robot] = PlannedPath(robot=robot, target=target, grid_length=length, length=length,
+                                              path=[(float(x), float(y)) for x, y in path])
+        self.setup_dirty = True
+
+    def publish_setup(self) -> None:
+        """The current plan as a RunSetup (new plan id), if it changed since the last one."""
+        if not self.setup_dirty or self.setup is None:
+            return
+        self.setup_dirty = False
+        assignment = [self.planned[r] for r in sorted(self.planned)]
+        self.setup = msgspec.structs.replace(self.setup, plan_id=self.next_plan_id, assignment=assignment,
+                                             total_length=float(sum(a.length for a in assignment)))
+        self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
 
     def resend(self) -> None:
         now = time.monotonic()
@@ -234,6 +260,7 @@ class Coordinator(FaultHandling):
         log.info("planned %d robots -> %d targets in %.3f s (%s), total %.1f m", len(robots),
                  len(self.targets), result.planning_seconds, self.o.method.value, result.total_length)
         self.setup = dispatch.run_setup(self.run_id, self.sc, robots, result, 0, self.o.speed, self.o.method.value)
+        self.planned = {a.robot: a for a in self.setup.assignment}
         self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
         if self.max_sim_s is None:
             self.max_sim_s = dispatch.travel_bound_s(result, self.o.max_speed)
@@ -272,6 +299,7 @@ class Coordinator(FaultHandling):
                            params={"resumed": True})
         self.setup = dispatch.run_setup(self.run_id, self.sc, robots, placeholder, self.next_plan_id,
                                         self.o.speed, self.o.method.value)
+        self.planned = {a.robot: a for a in self.setup.assignment}
         self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
         self.max_sim_s = self.max_sim_s or (self.sim_t() + 600.0)
         for r in sorted(self.lost_at):
@@ -324,6 +352,7 @@ class Coordinator(FaultHandling):
                 if self.start_wall_ns is not None and time.time_ns() >= self.start_wall_ns:
                     self.resolve_deadlocks()
                     self.fill_orphans()
+                self.publish_setup()
             filled = [t for t, r in self.owner.items() if r is not None and self.at_target(r, t)]
             unfilled = self.unfilled()
             if len(filled) + len(unfilled) == len(self.owner):

@@ -23,7 +23,7 @@ from protocol.bus import Bus, BusConfig
 from protocol.keys import coordinator_key, robot_key
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
-    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, StartCommand,
+    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
 )
 from protocol.recording import read_recording_file
 from reformation.launcher import free_port, wait_port
@@ -214,6 +214,11 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
         assert any(r.target == target and r.new_robot == 5 for r in moves)
         final = _final_status(path)
         assert final.phase == Phase.COMPLETE and final.lost == [0]
+        # late joiners get the current plan: the last setup gives the target to robot 5, none to robot 0
+        setups = _messages(path, RunSetup)
+        assert setups[-1].plan_id > setups[0].plan_id
+        owners = {a.target: a.robot for a in setups[-1].assignment}
+        assert owners[target] == 5 and 0 not in owners.values()
     finally:
         if watcher is not None:
             watcher.close()
