@@ -28,8 +28,9 @@ orthogonal neighbours free, so a move never touches a blocked cell); lengths L
 in metres; tau0 = 1. The metric path is the robot's position, the coarse cell
 centres, the target (step 7). When the robot's or target's coarse cell is
 blocked, a short breadth-first connector over free fine cells reaches the
-nearest free coarse cell. When no ant reaches the goal on the coarse grid the
-colony is rerun on the fine grid itself (coarsen 1).
+nearest free coarse cell. When no ant reaches the goal (or coarsening cut the
+goal off) the colony is rerun on cells half as big, down to the fine grid, and
+there up to ``retries`` more times with fresh seeds.
 
 Randomness: each colony gets one 64-bit seed from the caller's Generator; the
 uniform that ant ``a`` uses at step ``s`` of iteration ``i`` is a splitmix64 hash
@@ -70,6 +71,7 @@ class ACOParams:
     goal_heuristic: float = 100.0  # eta at the goal (eq. 11)
     elites: int = 3               # elite reinforcement (eq. 15)
     coarsen: int = 4              # coarse cell = coarsen x coarsen fine cells (4 m on the 1 m built-ins)
+    retries: int = 2              # extra fine-grid colonies (fresh seeds) when every grid failed
     backend: str = "auto"         # "numba", "numpy" or "auto"
 
     def to_dict(self) -> dict:
@@ -86,6 +88,7 @@ class AntGrid:
     step_m: np.ndarray       # (8,) metres per move
     xs: np.ndarray           # (nx,) x of each coarse column's on-map centre, metres
     ys: np.ndarray           # (ny,) y of each coarse row's on-map centre, metres
+    component: np.ndarray    # (cells,) connected-component label, 0 for blocked cells
 
     @classmethod
     def build(cls, fine: Grid, factor: int = 1) -> AntGrid:
@@ -101,7 +104,8 @@ class AntGrid:
         xs = (np.minimum((np.arange(cx) + 1) * factor, nx) + np.arange(cx) * factor) * 0.5 * res
         ys = (np.minimum((np.arange(cy) + 1) * factor, ny) + np.arange(cy) * factor) * 0.5 * res
         return cls(grid=coarse, factor=factor, nbr=_neighbours(blocked),
-                   step_m=np.hypot(MOVES[:, 0], MOVES[:, 1]) * coarse.resolution, xs=xs, ys=ys)
+                   step_m=np.hypot(MOVES[:, 0], MOVES[:, 1]) * coarse.resolution, xs=xs, ys=ys,
+                   component=_components(blocked))
 
     def index(self, cell) -> int:
         return int(cell[1]) * self.grid.nx + int(cell[0])
@@ -119,6 +123,15 @@ class AntGrid:
         eta = 1.0 / d
         eta[goal] = params.goal_heuristic
         return eta ** params.beta
+
+
+def _components(blocked: np.ndarray) -> np.ndarray:
+    """Labels of the free regions. Without corner cutting a diagonal move is two
+    orthogonal ones, so 4-connected labelling is exactly the ants' connectivity."""
+    from scipy.ndimage import label
+
+    labels, _ = label(~blocked)
+    return labels.ravel()
 
 
 def _neighbours(blocked: np.ndarray) -> np.ndarray:
@@ -380,10 +393,21 @@ class AntPlanner:
         return self._grids[factor]
 
     def plan(self, start, goal, rng: np.random.Generator) -> AntPath | None:
-        """Path from ``start`` to ``goal`` (metres), or None when no ant arrives."""
+        """Path from ``start`` to ``goal`` (metres), or None when no ant arrives.
+
+        Tries the coarse grid first, then halves the cell size down to the fine
+        grid (coarsening can close a narrow passage or cut a region off), and on
+        the fine grid gives the colony ``retries`` fresh seeds.
+        """
         seed = int(rng.integers(0, 2**63 - 1))
-        for factor in dict.fromkeys((max(int(self.params.coarsen), 1), 1)):
-            found = self._plan_at(factor, start, goal, seed)
+        factor = max(int(self.params.coarsen), 1)
+        factors = []
+        while factor > 1:
+            factors.append(factor)
+            factor //= 2
+        factors += [1] * (1 + max(int(self.params.retries), 0))
+        for k, factor in enumerate(factors):
+            found = self._plan_at(factor, start, goal, (seed + k * 0x9E3779B9) % 2**63)
             if found is not None:
                 return found
         return None
@@ -394,6 +418,8 @@ class AntPlanner:
         if a is None or b is None:
             return None
         (head, s), (tail, g) = a, b
+        if ag.component[s] != ag.component[g]:
+            return None
         key = (factor, g)
         if key not in self._eta:
             self._eta[key] = ag.heuristic(g, self.params)

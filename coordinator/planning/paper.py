@@ -5,7 +5,10 @@ Paper (``plan_paper``), section 3.1.3 steps 1-4 and section 4:
   2. the elite multi-population GA on gamma picks the assignment;
   3. every assigned pair with delta == 1 gets its straight segment; every pair
      with delta != 1 gets the ant colony's path on the coarse grid.
-  ``grid_length`` is gamma_ij, the cost the GA minimised.
+  ``grid_length`` is gamma_ij, the cost the GA minimised. Two additions for
+  maps unlike the paper's (MovingAI; neither fires on the built-ins): a pair
+  whose robot and target lie in separate free regions gets a prohibitive cost,
+  and pairs the colony cannot connect are barred and the GA rerun.
 
 Control (``plan_control``), section 5.2: "first uses the ant colony algorithm to
 solve the path planning of all robots to all deployment points and obtains the
@@ -84,6 +87,21 @@ def resolve_params(params: dict | None) -> dict:
     return {"ga": ga.to_dict(), "aco": aco.to_dict()}
 
 
+def same_region(grid, robots: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(M, N) True where robot j and target i lie in the same free region of the grid.
+
+    Not in the paper (its maps are connected): on a map with separate regions
+    gamma would happily pair a robot with a target it can never reach, so such
+    pairs get a prohibitive cost. 4-connected labels are exact for 8 moves
+    without corner cutting.
+    """
+    from scipy.ndimage import label
+
+    labels, _ = label(~np.asarray(grid.blocked, dtype=bool))
+    rc, tc = grid.cells_of(robots), grid.cells_of(targets)
+    return labels[tc[:, 1], tc[:, 0]][:, None] == labels[rc[:, 1], rc[:, 0]][None, :]
+
+
 def warm_up() -> None:
     """Load (or compile, once, into numba's on-disk cache) the GA and colony kernels.
 
@@ -104,22 +122,49 @@ def _assignment(robot, target, grid_length, path, curved) -> PathAssignment:
                           length=polyline_length(path), path=path, curved=bool(curved))
 
 
+MAX_ROUNDS = 5    # GA reruns after pairs the colony could not connect
+
+
 def plan_paper(problem: Problem, rng: np.random.Generator, params: dict | None = None) -> list[PathAssignment]:
-    """The experimental group: cost matrix -> GA -> ant colony on the pairs with delta != 1."""
+    """The experimental group: cost matrix -> GA -> ant colony on the pairs with delta != 1.
+
+    Not in the paper (on its maps every colony arrives): when the colony finds
+    no path for an assigned pair (a maze whose detour eq. 11 cannot steer
+    round), those pairs are barred and the GA rerun, up to ``MAX_ROUNDS`` times.
+    """
     ga_p, aco_p = params_of(params)
     robots, targets = np.asarray(problem.robots, float), np.asarray(problem.targets, float)
     cm = cost_matrix(problem.grid, robots, targets)
-    best = run_ga(cm.gamma, rng, ga_p)
+    feasible = same_region(problem.grid, robots, targets)
+    penalty = 10.0 * len(targets) * float(cm.gamma.max() + 1.0)
     ants = AntPlanner(problem.grid, aco_p)
+    paths: dict[tuple[int, int], np.ndarray | None] = {}
+    for _ in range(MAX_ROUNDS):
+        best = run_ga(np.where(feasible, cm.gamma, penalty), rng, ga_p)
+        pairs = list(enumerate(best.assignment.tolist()))
+        barred = [(i, j) for i, j in pairs if not feasible[i, j]]
+        if barred:
+            i, j = barred[0]
+            raise PlanningError(f"the GA left target {i} with robot {j}, which cannot reach it")
+        for i, j in pairs:
+            if not cm.straight[i, j] and (i, j) not in paths:
+                found = ants.plan(robots[j], targets[i], rng)
+                paths[i, j] = None if found is None else found.path
+        failed = [(i, j) for i, j in pairs if not cm.straight[i, j] and paths[i, j] is None]
+        if not failed:
+            break
+        for i, j in failed:
+            feasible[i, j] = False
+    else:
+        i, j = failed[0]
+        raise PlanningError(f"ant colony found no path from robot {j} to target {i} "
+                            f"({len(failed)} pairs still unconnected after {MAX_ROUNDS} GA rounds)")
     out = []
-    for i, j in enumerate(best.assignment):
+    for i, j in pairs:
         if cm.straight[i, j]:
             out.append(_assignment(j, i, cm.gamma[i, j], [robots[j], targets[i]], False))
-            continue
-        found = ants.plan(robots[j], targets[i], rng)
-        if found is None:
-            raise PlanningError(f"ant colony found no path from robot {j} to target {i}")
-        out.append(_assignment(j, i, cm.gamma[i, j], found.path, True))
+        else:
+            out.append(_assignment(j, i, cm.gamma[i, j], paths[i, j], True))
     return sorted(out, key=lambda a: a.robot)
 
 

@@ -45,6 +45,8 @@ COLUMNS = ("scenario", "n_z", "n_d", "T_E", "T_C", "eta_T", "L_E", "L_C", "mu_L"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.description = ("The paper's Table 4 in one run: paper method (E) vs control group (C) vs optimal "
+                          "on paper-1..3 in the sizes 26x29, 36x39, 46x50, beside the published figures.")
     parser.add_argument("--quick", action="store_true",
                         help="shrink the GA and ant colony parameters for a smoke run")
     parser.add_argument("--seed", type=int, default=0, help="seed of the paper and control methods (default 0)")

@@ -7,7 +7,7 @@ import pytest
 
 from coordinator.planning.cost import cost_matrix
 from coordinator.planning.grid import build_grid
-from coordinator.planning.paper import plan_control, plan_paper, resolve_params
+from coordinator.planning.paper import plan_control, plan_paper, resolve_params, same_region
 from coordinator.planning.types import Method, Plan, Problem
 from coordinator.planning.validate import validate_plan
 from protocol.errors import PlanningError
@@ -87,3 +87,16 @@ def test_unknown_or_bad_params_are_errors():
         resolve_params({"generations": 5})
     with pytest.raises(PlanningError, match="aco.ants"):
         resolve_params({"aco": {"ants": "many"}})
+
+
+def test_pairs_in_separate_regions_are_never_assigned():
+    # a full-height wall splits the map; the nearest robot of each target is across it
+    grid = build_grid((40, 10), 1.0, [[19, 0, 21, 10]], 0.0)
+    robots = np.array([[21.8, 5.0], [18.2, 5.0], [2.0, 5.0], [38.0, 5.0]])
+    targets = np.array([[17.5, 5.0], [22.5, 5.0]])
+    problem = Problem(grid=grid, robots=robots, targets=targets, robot_radius=0.5)
+    feasible = same_region(grid, robots, targets)
+    assert feasible.tolist() == [[False, True, True, False], [True, False, False, True]]
+    out = plan_paper(problem, np.random.default_rng(0), SMALL)
+    validate_plan(as_plan(Method.PAPER, out), problem)
+    assert {(a.target, a.robot) for a in out} == {(0, 1), (1, 0)}
