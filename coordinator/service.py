@@ -224,7 +224,7 @@ class Coordinator(FaultHandling):
             present, missing = self.fleet.ready(self.expected)
             if not missing:
                 return True
-            if self.o.resume or self.fleet.running_plans():
+            if self.fleet.running_plans():
                 resume_seen = resume_seen or time.monotonic()
                 if time.monotonic() - resume_seen >= RESUME_GRACE_S:
                     for r in missing:
@@ -383,10 +383,12 @@ class Coordinator(FaultHandling):
         ok = self.discover(stop)
         if ok and not stop.is_set():
             try:
-                if self.o.resume or self.fleet.running_plans():
+                if self.fleet.running_plans():
                     self.phase = Phase.DISPATCHING
                     self.resume_run()
                 else:
+                    if self.o.resume:
+                        log.info("--resume: no robot runs a plan yet; planning afresh")
                     self.plan_and_dispatch()
             except (PlanningError, ValidationError) as exc:
                 # no plan, no run: say so on the bus (FAILED, every target unfilled) rather than vanish
