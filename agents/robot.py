@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.pilot import ARRIVAL, Pilot
-from agents.rightofway import Neighbour, may_matter, neighbour, params_for
+from agents.rightofway import MOVING_MODES, Neighbour, may_matter, neighbour, params_for
 from protocol.keys import coordinator_key, robot_key, robot_wild
 from protocol.kinds import RobotMode
 from protocol.messages import (
@@ -30,6 +30,7 @@ from protocol.messages import (
 log = logging.getLogger("agent")
 
 FLEET_STALE_S = 1.0        # wall s without a digest before listening to every robot's state directly
+QUIET_S = 5.0              # wall s of hearing nobody move before a finished robot stops listening
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
 
 
@@ -85,6 +86,8 @@ class RobotNode:
         self.started_wall = 0.0
         self.states: dict[int, RobotState] = {}
         self.state_sub = None                   # the fallback subscription to every robot's state
+        self.fallback_since = 0.0
+        self.fallback_over = False
         self.start_cmd: StartCommand | None = None
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
         self.stop = threading.Event()
@@ -184,7 +187,7 @@ class RobotNode:
             except queue.Empty:
                 break
         p = self.pilot
-        self._fallback(p.started and not self.finished())
+        self._fallback()
         now = self.sim_time()
         if self.start_cmd is not None and not p.started and time.time_ns() >= self.start_cmd.start_wall_ns:
             p.start(now)
@@ -202,22 +205,35 @@ class RobotNode:
                 self.bus.publish(robot_key(self.run_id, self.robot, "rightofway"), RightOfWay(
                     run=self.run_id, event=e.kind, robot=self.robot, other=int(e.other), t=e.t, x=e.x, y=e.y))
 
-    def _fallback(self, active: bool) -> None:
-        """Listen to every robot's state while the digest is stale (coordinator gone) and it still moves.
+    def _fallback(self) -> None:
+        """Listen to every robot's state while the digest is stale (coordinator gone) and robots move.
 
-        N robots listening to N states costs O(N^2) deliveries, so this only
-        lasts while needed: it ends when the digest is back or the robot is done.
+        N robots listening to N states costs O(N^2) deliveries, so this lasts only
+        while needed: until the digest is back, or until this robot is done and has
+        heard nobody moving for a while (parked robots listen too: they must still
+        step aside). A robot that stopped listening waits for a digest before it
+        would listen again.
         """
-        stale = time.monotonic() - max(self.fleet_wall, self.started_wall) > FLEET_STALE_S
-        if self.state_sub is None and active and stale:
-            self.state_sub = self.bus.subscribe(robot_wild(self.run_id, "state"), self._on_state)
-            log.info("robot %d: no fleet digest for %.1f s, listening to every robot's state",
-                     self.robot, FLEET_STALE_S)
-        elif self.state_sub is not None and (not active or not stale):
+        now = time.monotonic()
+        stale = now - max(self.fleet_wall, self.started_wall) > FLEET_STALE_S
+        if not stale:
+            self.fallback_over = False
+        if self.state_sub is None:
+            if stale and self.pilot.started and not self.fallback_over:
+                self.state_sub = self.bus.subscribe(robot_wild(self.run_id, "state"), self._on_state)
+                self.fallback_since = now
+                log.info("robot %d: no fleet digest for %.1f s, listening to every robot's state",
+                         self.robot, FLEET_STALE_S)
+            return
+        moving = any(s.mode in MOVING_MODES for s in list(self.states.values()))
+        quiet = self.finished() and not moving and now - self.fallback_since > QUIET_S
+        if not stale or quiet:
             self.state_sub.undeclare()
             self.state_sub = None
             self.states.clear()
-            log.info("robot %d: fleet digest back (or done), stopped listening to every state", self.robot)
+            self.fallback_over = quiet
+            log.info("robot %d: %s, stopped listening to every state", self.robot,
+                     "nobody moves any more" if quiet else "fleet digest back")
 
     def finished(self) -> bool:
         p = self.pilot
