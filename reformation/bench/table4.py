@@ -149,7 +149,10 @@ def markdown(rows: list[dict], quick: bool, seed: int) -> str:
                   f"eta_T {min(etas):.2f} .. {max(etas):.2f} %  (paper 98.48 .. 99.63 %);  "
                   f"mu_L {min(mus):.2f} .. {max(mus):.2f} %  (paper 0.41 .. 15.91 %)",
                   f"optimal mean length <= control's on {ok} of {len(rows)} rows; "
-                  f"optimal vs paper method: {sum(r['L_opt'] <= r['L_E'] + 1e-9 for r in rows)} of {len(rows)}"]
+                  f"optimal vs paper method: {sum(r['L_opt'] <= r['L_E'] + 1e-9 for r in rows)} of {len(rows)}",
+                  "T: wall seconds on this machine (planning only). eta_T follows the ratio of one colony "
+                  "to one GA run: the paper's MATLAB colony took about (T_C - T_E) / (n_z n_d) = 10-21 s "
+                  "a pair, the compiled one here a few milliseconds."]
     lines += ["", "Published (paper Table 4, MATLAB R2022a on an i7-7700HQ)", "",
               "| scenario | n_z x n_d | T_E (s) | T_C (s) | eta_T (%) | L_E (m) | L_C (m) | mu_L (%) |",
               "|---|---|---|---|---|---|---|---|"]
