@@ -19,6 +19,7 @@ PARKED_MODES = frozenset({RobotMode.ARRIVED, RobotMode.IDLE, RobotMode.READY})
 
 DEFAULT_WAIT_BOUND_S = 15.0   # simulated seconds a wait may last before it counts as stuck
 CYCLE_SETTLE_S = 3.0          # simulated seconds every member of a wait cycle must have waited
+GIVE_UP_AFTER = 2             # attempts (swap, detour) before a robot of a persisting wait gives its target up
 PATIENCE = 3.0                # ... times this when the robot waited on still moves or queues itself
 
 
@@ -143,13 +144,27 @@ def choose_resolution(
     waiting robot and the robot it waits on (head-on: both turn back; parked:
     the parked robot takes the target it sits on or near). When a swap was
     already tried, or cannot change anything, the waiting robot is replanned
-    from where it is with its blocker as an obstacle. A lost robot never
-    takes a target: waiting on one means replanning around it.
+    from where it is with its blocker as an obstacle. If that did not help
+    either (``GIVE_UP_AFTER`` attempts), the lowest-ranked robot of the wait
+    gives its target up. A lost robot never takes a target: waiting on one
+    means replanning around it.
     """
     targets = {r: w.target for r, w in waits.items()}
     robots = deadlock.robots
     if any(r in lost for r in robots[1:]):
         attempts = max(attempts, 1)
+    if attempts >= GIVE_UP_AFTER:
+        # neither swapping nor detours helped: one robot gives its target up and, now idle, makes way
+        # (idle robots step aside for movers); the target goes to another robot, or back to it later
+        pool = [r for r in (robots if deadlock.kind == "cycle" else robots[:1])
+                if r not in lost and targets.get(r) is not None]
+        if pool:
+            h = max(pool)
+            return Resolution(
+                ResolutionKind.REASSIGN, tuple(robots), targets={h: None}, replan=(h,),
+                detail=f"{deadlock.kind} {list(robots)} persists: robot {h} gives up target {targets[h]} "
+                       "and makes way; the target is reassigned",
+            )
     if deadlock.kind == "cycle":
         # Swap the first waiting pair that has something to swap; the rest resolves by itself or next time.
         if attempts == 0:

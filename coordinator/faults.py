@@ -21,6 +21,7 @@ log = logging.getLogger("coordinator.service")
 
 CANDIDATES_PER_ORPHAN = 8   # idle robots (nearest in a straight line) considered per orphaned target
 RESOLUTIONS_PER_TICK = 4    # deadlocks broken per tick (each replans one or two robots)
+HOLD_FACTOR = 1.0           # a robot that gave its target up is no taker for this many wait bounds
 ORPHANS_PER_TICK = 4        # orphaned targets handed out per tick, so one tick stays short
 
 
@@ -71,8 +72,9 @@ class FaultHandling:
             return
         modes = {r: v.state.mode for r, v in self.fleet.robots.items() if v.state is not None}
         targets = {r: p[1] for r, p in self.plan_of.items()}
+        now = self.sim_t()
         cands = [r for r in idle_candidates(modes, targets, self.lost_at)
-                 if r in self.plan_of and self.fleet.robots[r].alive]
+                 if r in self.plan_of and self.fleet.robots[r].alive and self.hold.get(r, -1.0) <= now]
         if not cands:
             return
         orphans = orphans[:ORPHANS_PER_TICK]
@@ -116,6 +118,11 @@ class FaultHandling:
                     self.owner[old] = None
             for r, tgt in res.targets.items():
                 if tgt is None:
+                    if before[r] is not None and before[r] not in res.targets.values():
+                        # given up: the target is an orphan now, and this robot not its taker for a while
+                        self.hold[r] = t + HOLD_FACTOR * self.o.wait_bound_s
+                        self.event(Reassignment(run=self.run_id, target=before[r], old_robot=r, new_robot=None,
+                                                reason=res.detail, t=t))
                     continue
                 prev = next((q for q, old in before.items() if old == tgt), self.owner.get(tgt))
                 self.owner[tgt] = r
@@ -123,7 +130,7 @@ class FaultHandling:
                                         reason=res.detail, t=t))
             for r in res.replan:
                 tgt = res.targets.get(r, self.plan_of.get(r, (0, None))[1])
-                if not self.replan(r, tgt, list(res.avoid)):
+                if not self.replan(r, tgt, [q for q in res.avoid if q != r]):
                     log.warning("deadlock: robot %d cannot reach target %s from where it is", r, tgt)
             for r in res.robots:
                 self.fleet.reset_wait(r, t)

@@ -80,6 +80,7 @@ class Coordinator(FaultHandling):
         self.setup_dirty = False
         self.attempts: dict[frozenset, int] = {}
         self.cooldown: dict[int, float] = {}     # robot -> sim t before which it is not re-resolved
+        self.hold: dict[int, float] = {}         # robot -> sim t before which it takes no orphaned target
         self.max_sim_s = opts.max_sim_s
 
     # -- bus plumbing (callbacks only queue) -------------------------------

@@ -74,6 +74,16 @@ def test_second_attempt_replans_around_the_blocker():
     assert res.replan == (2,) and res.avoid == (5,) and res.targets == {}
 
 
+def test_a_persisting_wait_makes_the_lowest_ranked_robot_give_its_target_up():
+    cycle = {29: WaitInfo(W, 21, 35, 0.0), 35: WaitInfo(W, 22, 29, 0.0)}
+    res = choose_resolution(Deadlock("cycle", (29, 35)), cycle, attempts=2)
+    assert res.kind == ResolutionKind.REASSIGN
+    assert res.targets == {35: None} and res.replan == (35,)
+    stuck = {2: WaitInfo(W, 1, 5, 0.0), 5: WaitInfo(A, 0, None, None)}
+    res = choose_resolution(Deadlock("stuck", (2, 5)), stuck, attempts=3)
+    assert res.kind == ResolutionKind.REASSIGN and res.targets == {2: None}
+
+
 def test_a_lost_blocker_never_takes_a_target():
     waits = {2: WaitInfo(W, 1, 5, 0.0)}
     res = choose_resolution(Deadlock("stuck", (2, 5)), waits, lost={5})
