@@ -87,6 +87,8 @@ class RobotNode:
         self.states: dict[int, RobotState] = {}
         self.state_sub = None                   # the fallback subscription to every robot's state
         self.fallback_since = 0.0
+        self.seen_near = 0                      # neighbour entries acted upon, and those older than L
+        self.seen_stale = 0
         self.fallback_over = False
         self.start_cmd: StartCommand | None = None
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
@@ -177,6 +179,8 @@ class RobotNode:
                 continue
             if may_matter(mx, my, e.x, e.y, e.claim or e.next, now - t, p):
                 out.append(neighbour(r, e.x, e.y, e.mode, e.next, e.claim, age=now - t))
+                self.seen_near += 1
+                self.seen_stale += (now - t) > p.latency and self.pilot.started
         return out
 
     def step(self) -> None:
@@ -253,5 +257,6 @@ class RobotNode:
             if delay < 0:                       # late: do not try to catch up with a burst
                 nxt, delay = time.monotonic(), 0.0
             self.stop.wait(delay)
-        log.info("robot %d: exiting (%s)", self.robot, self.reason or "stopped")
+        log.info("robot %d: exiting (%s); %d of %d nearby entries were older than L = %.2f sim s",
+                 self.robot, self.reason or "stopped", self.seen_stale, self.seen_near, self.pilot.params.latency)
         return 0
