@@ -49,17 +49,26 @@ class Fleet:
         v.ever_alive |= alive
         return was and not alive and not v.lost
 
-    def dead(self, now_s: float, confirm_s: float) -> list[int]:
-        """Robots to declare lost: token gone and no state for ``confirm_s`` wall seconds.
+    def dead(self, now_s: float, confirm_s: float, stall_s: float | None = None) -> list[int]:
+        """Robots to declare lost: token gone and silent for ``confirm_s`` wall seconds.
 
         A token can vanish while the robot still talks (a starved process
         missing its lease on a loaded machine); its states keep it alive.
+        Silence is measured against the freshest state heard from any other
+        robot: when the whole bus stalls (router or coordinator starved),
+        nobody is lost, unless the stall outlasts ``stall_s`` (default 5 x confirm_s).
         """
-        return sorted(
-            r for r, v in self.robots.items()
-            if v.ever_alive and not v.alive and not v.lost and v.state is not None
-            and now_s - v.last_wall_s >= confirm_s
-        )
+        stall_s = 5.0 * confirm_s if stall_s is None else stall_s
+        heard = sorted((v.last_wall_s, r) for r, v in self.robots.items() if v.state is not None and not v.lost)
+        out = []
+        for r, v in self.robots.items():
+            if not (v.ever_alive and not v.alive and not v.lost and v.state is not None):
+                continue
+            others = [w for w, q in heard if q != r]
+            ref = min(now_s, max(others)) if others else now_s
+            if ref - v.last_wall_s >= confirm_s or now_s - v.last_wall_s >= stall_s:
+                out.append(r)
+        return sorted(out)
 
     def on_state(self, state: RobotState, wall_s: float = 0.0) -> None:
         """Record a state; ``wall_s`` is when it arrived (monotonic wall seconds)."""

@@ -153,6 +153,18 @@ def test_a_robot_is_dead_once_its_token_is_gone_and_it_fell_silent():
     assert f.dead(105.0, 0.5) == []                # declared once
 
 
+def test_nobody_is_lost_when_the_whole_bus_stalls():
+    f = Fleet()
+    for r in (0, 1):
+        f.on_alive(r, True)
+        f.on_state(RobotState(run="r", robot=r, t=1.0, x=r, y=1, mode=M, target=r, plan_id=0), wall_s=100.0)
+        f.on_alive(r, False)                       # tokens drop together: the router or we were starved
+    assert f.dead(104.0, 1.0) == []
+    f.on_state(RobotState(run="r", robot=1, t=2.0, x=1, y=1, mode=M, target=1, plan_id=0), wall_s=104.5)
+    assert f.dead(104.5, 1.0) == [0]               # robot 1 talks again, robot 0 stays silent
+    assert f.dead(120.0, 1.0) == [0, 1]            # a stall beyond 5 x confirm_s: both gone
+
+
 def test_path_helpers():
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     assert passes_near(path, (5.0, 0.4), 1.0)
