@@ -74,10 +74,13 @@ def plan(
     """Plan ``problem`` with ``method``; raises PlanningError or ValidationError, never returns a bad plan."""
     method = Method(method)
     params = dict(params or {})
+    # Load compiled kernels before the clock starts: a one-time cost (cached on
+    # disk), not part of "a loaded problem to a complete plan".
     if method is Method.OPTIMAL:
         from coordinator.planning.optimal import warm_up
-
-        warm_up()  # load compiled kernels before the clock starts (see DESIGN: planning time)
+    else:
+        from coordinator.planning.paper import warm_up
+    warm_up()
     started = time.perf_counter()
     if blocked_extra is not None:
         problem = with_blocked(problem, blocked_extra)
@@ -95,7 +98,7 @@ def plan(
         result = result.assignment
     assignment: tuple[PathAssignment, ...] = tuple(sorted(result, key=lambda a: a.robot))
     seconds = time.perf_counter() - started
-    recorded = dict(params)
+    recorded = dict(params) if method is Method.OPTIMAL else paper.resolve_params(params)
     if seed is not None:
         recorded["seed"] = seed
     done = Plan(method=method, assignment=assignment, planning_seconds=seconds, params=recorded)
