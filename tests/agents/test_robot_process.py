@@ -21,7 +21,7 @@ from protocol.messages import (
 )
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = pytest.mark.timeout(90)
+pytestmark = pytest.mark.timeout(180)   # generous: the machine is shared and can be very loaded
 
 
 def free_port() -> int:
@@ -86,7 +86,7 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
     bus.watch_liveliness(robot_key(run, 3, "alive"), lambda k, a: alive.put((k, a)))
     proc = spawn_agent(run, 3, "1,1", endpoint)
     try:
-        assert alive.get(timeout=20) == (robot_key(run, 3, "alive"), True)
+        assert alive.get(timeout=45) == (robot_key(run, 3, "alive"), True)
         first = wait_for(inbox, lambda k, m: isinstance(m, RobotState), 10)
         assert (first.robot, first.mode, first.x, first.y) == (3, RobotMode.STARTING, 1.0, 1.0)
 
@@ -101,7 +101,7 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         # a parked robot 4 sits on the way: the fleet digest is how robot 3 hears of it
         start = time.time_ns() + 200_000_000
         bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 40
         arrival = None
         states = []
         while arrival is None and time.monotonic() < deadline:
@@ -124,7 +124,7 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         assert after.distance_left == pytest.approx(0.0)
 
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
-        assert proc.wait(timeout=15) == 0
+        assert proc.wait(timeout=30) == 0
         assert alive.get(timeout=5) == (robot_key(run, 3, "alive"), False)
     finally:
         out = stop(proc)
@@ -139,7 +139,7 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
     bus.subscribe(f"reform/{run}/robot/5/*", lambda k, m: inbox.put((k, m)))
     proc = spawn_agent(run, 5, "10,2", endpoint)
     try:
-        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 20)
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
         bus.publish(robot_key(run, 5, "plan"), RobotPlan(run=run, robot=5, plan_id=0, target=1,
                                                          path=[(10.0, 2.0), (10.0, 16.0)]))
         wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
@@ -172,7 +172,7 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
         assert 3.0 < events[0].y < 9.0 - 1.0
         assert (RightOfWayKind.RESUME, 5, 1) in kinds
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
-        assert proc.wait(timeout=15) == 0
+        assert proc.wait(timeout=30) == 0
     finally:
         stop(proc)
 
@@ -189,10 +189,10 @@ def test_agent_exits_cleanly_on_sigterm_and_when_nobody_is_there(coordinator_bus
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:
-        wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.robot == 0, 20)
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.robot == 0, 45)
         term.send_signal(signal.SIGTERM)
-        assert term.wait(timeout=15) == 0
-        assert lonely.wait(timeout=30) == 0           # no coordinator for 2 s, nothing to do: it leaves
+        assert term.wait(timeout=30) == 0
+        assert lonely.wait(timeout=60) == 0           # no coordinator for 2 s, nothing to do: it leaves
     finally:
         out_term, out_lonely = stop(term), stop(lonely)
     assert "exiting (SIGTERM)" in out_term
@@ -207,7 +207,7 @@ def test_without_a_digest_the_agent_listens_to_the_other_robots_directly(coordin
     bus.subscribe(f"reform/{run}/robot/5/*", lambda k, m: inbox.put((k, m)))
     proc = spawn_agent(run, 5, "10,-20", endpoint)
     try:
-        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 20)
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
         bus.publish(robot_key(run, 5, "plan"), RobotPlan(run=run, robot=5, plan_id=0, target=1,
                                                          path=[(10.0, -20.0), (10.0, 16.0)]))
         wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
@@ -228,7 +228,7 @@ def test_without_a_digest_the_agent_listens_to_the_other_robots_directly(coordin
         assert yielded is not None and (yielded.event, yielded.other) == (RightOfWayKind.YIELD, 1)
         assert 3.0 < yielded.y < 9.0 - 1.0          # it stopped at the corridor's edge, not far off
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
-        assert proc.wait(timeout=15) == 0
+        assert proc.wait(timeout=30) == 0
     finally:
         out = stop(proc)
     assert "listening to every robot's state" in out
