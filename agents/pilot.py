@@ -74,7 +74,7 @@ class Pilot:
         else:
             # keep a body length of the way it came, so it can still step back
             back = self.trail if self.started else pos.reshape(1, 2)
-            route = Route.of(np.vstack([back, pts]))
+            route = Route.of(np.vstack([back, self._join(pos, pts)]))
             s = polyline_length(back)
         self.motion = Motion.start(route, s)
         self.retreat_to, self.retreated = None, False
@@ -85,6 +85,23 @@ class Pilot:
             self.mode = RobotMode.IDLE if target is None else RobotMode.MOVING
             self.arrived_plan = None
         return True
+
+    def _join(self, pos: np.ndarray, pts: np.ndarray, reach_m: float = 10.0) -> np.ndarray:
+        """The new path from where the robot stands: it was planned from a position reported a
+        moment ago, so join it in a straight line through free cells at the farthest point
+        within ``reach_m`` that can be seen (moving robots never step into blocked cells)."""
+        if self.blocked_at is None or float(np.hypot(*(pts[0] - pos))) < 1e-6:
+            return pts
+        route = Route.of(pts)
+        step = self.params.ds
+        cands, arcs = route.samples(0.0, min(route.length, reach_m), max(step, 0.25))
+        for q, a in zip(cands[::-1], arcs[::-1]):
+            n = max(int(np.ceil(float(np.hypot(*(q - pos))) / step)), 1)
+            line = pos + (q - pos) * (np.arange(1, n + 1)[:, None] / n)
+            if not any(self.blocked_at(float(x), float(y)) for x, y in line):
+                rest = pts[route.cum > a + 1e-9]
+                return np.vstack([q, rest])
+        return pts             # nothing in sight: the reported position is at most a tick away
 
     def start(self, t: float) -> None:
         if self.started:

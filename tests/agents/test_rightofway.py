@@ -196,3 +196,23 @@ def test_information_older_than_assumed_costs_progress_not_safety():
     starts, plans = random_fleet(1, 8, 30.0)
     run = simulate(starts, plans, t_max=120, delay_ticks=5, resolve_after=10)
     check(run)
+
+
+def test_a_new_plan_is_joined_through_free_cells_from_where_the_robot_stands():
+    # a block south-east of the corner (3, 3); the robot goes north, then east above it
+    block = lambda x, y: x > 3.2 and y < 2.8
+    pl = Pilot(0, (3.0, 0.0), params_for(0.5, 1.0, 10.0, 10.0), block)
+    pl.set_plan(0, 0, [(3, 0), (3, 3), (9, 3)])
+    pl.start(0.0)
+    k = 0
+    while pl.motion.position[0] < 4.5 and k < 40:
+        k += 1
+        pl.snapshot()
+        pl.tick(float(k), [])
+    assert pl.motion.position[0] >= 4.5                # past the corner
+    # planned from where it was reported a moment ago, before the corner
+    pl.set_plan(1, 1, [(3.0, 1.0), (3.0, 3.0), (8.0, 3.0), (8.0, 6.0)])
+    m = pl.motion
+    ahead = m.route.samples(m.s, m.route.length, 0.05)[0]
+    assert not any(block(x, y) for x, y in ahead)      # a straight line back to (3, 1) would cross it
+    assert np.allclose(m.route.points[-1], (8.0, 6.0))
