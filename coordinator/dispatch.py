@@ -16,7 +16,7 @@ import numpy as np
 
 from coordinator.planning.grid import Grid
 from coordinator.planning.types import Method, PathAssignment, Plan, Problem
-from protocol.errors import PlanningError
+from protocol.errors import PlanningError, ValidationError
 from protocol.messages import PlannedPath, RobotPlan, RunSetup
 
 
@@ -36,7 +36,7 @@ def plan_pair(
     for extra in ((blocked_extra,) if blocked_extra is None else (blocked_extra, None)):
         try:
             result = plan(problem, Method.OPTIMAL, blocked_extra=extra)
-        except PlanningError:
+        except (PlanningError, ValidationError):
             continue
         if result.assignment:
             return result.assignment[0]

@@ -127,11 +127,12 @@ class Fleet:
         ``t_now`` (simulated s) so nobody extrapolates where it might have gone.
         """
         out = []
-        for r in sorted(self.robots):
-            v = self.robots[r]
-            if v.state is None:
-                continue
+        # list() copies the items at once (the GIL holds), so the fleet thread may call this while
+        # the main loop adds robots
+        for r, v in sorted(list(self.robots.items())):
             s = v.state
+            if s is None:
+                continue
             if v.lost:
                 out.append(FleetEntry(robot=r, x=s.x, y=s.y, mode=RobotMode.LOST, next=[], claim=[],
                                       t=s.t if t_now is None else t_now))

@@ -24,7 +24,7 @@ from coordinator.faults import FaultHandling
 from coordinator.monitor import Fleet
 from coordinator.planning.types import Method, PathAssignment, Plan
 from coordinator.reassign import idle_candidates, obstacle_mask
-from protocol.errors import PlanningError, ValidationError
+from protocol.errors import BusError, PlanningError, ValidationError
 from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, RobotMode
 from protocol.messages import (
@@ -216,7 +216,15 @@ class Coordinator(FaultHandling):
         return True
 
     # -- phases ------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Compile the single-path planner now (numba), not in the middle of the run where it would stall."""
+        if len(self.targets) and len(self.sc.robots):
+            t0 = time.perf_counter()
+            dispatch.plan_pair(self.grid, tuple(self.sc.robots[0]), tuple(self.targets[0]), self.radius)
+            log.debug("path planner warmed up in %.2f s", time.perf_counter() - t0)
+
     def discover(self, stop: threading.Event) -> bool:
+        self.warm_up()
         deadline = time.monotonic() + self.o.wait_timeout_s
         resume_seen: float | None = None
         next_status = 0.0
@@ -336,17 +344,41 @@ class Coordinator(FaultHandling):
             run=self.run_id, plan_id=0, start_wall_ns=self.start_wall_ns, speed=self.o.speed))
 
     # -- the run -------------------------------------------------------------
+    def publish_fleet(self, done: threading.Event) -> None:
+        """The fleet digest at the state rate, on its own thread: planning in the main loop never delays it
+        (robots that miss the digest for a second fall back to hearing every robot, which is costly)."""
+        fleet_key = coordinator_key(self.run_id, "fleet")
+        next_tick = time.monotonic()
+        while not done.is_set():
+            t = self.sim_t()
+            try:
+                self.bus.publish(fleet_key, FleetState(run=self.run_id, t=t, robots=self.fleet.digest(t)))
+            except BusError as exc:   # the bus is closing under us
+                log.debug("fleet digest not sent: %s", exc)
+                return
+            next_tick += TICK_S
+            done.wait(max(0.0, next_tick - time.monotonic()))
+            if next_tick < time.monotonic():
+                next_tick = time.monotonic()
+
     def execute(self, stop: threading.Event) -> bool:
         self.phase = Phase.EXECUTING
-        fleet_key = coordinator_key(self.run_id, "fleet")
+        done = threading.Event()
+        fleet = threading.Thread(target=self.publish_fleet, args=(done,), name="fleet", daemon=True)
+        fleet.start()
+        try:
+            return self._execute(stop)
+        finally:
+            done.set()
+            fleet.join(timeout=2.0)
+
+    def _execute(self, stop: threading.Event) -> bool:
         next_tick = next_status = time.monotonic()
         while not stop.is_set():
             self.drain()
             self.resend()
             now = time.monotonic()
             if now >= next_tick:
-                self.bus.publish(fleet_key, FleetState(run=self.run_id, t=self.sim_t(),
-                                                       robots=self.fleet.digest(self.sim_t())))
                 next_tick += TICK_S
                 if next_tick < now:
                     next_tick = now + TICK_S
