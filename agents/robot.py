@@ -29,7 +29,7 @@ from protocol.messages import (
 
 log = logging.getLogger("agent")
 
-FLEET_STALE_S = 1.0        # wall s without a digest before listening to every robot's state directly
+FLEET_STALE_S = 3.0        # wall s without a digest (coordinator gone, not merely late) before listening to every state
 QUIET_S = 5.0              # wall s of hearing nobody move before a finished robot stops listening
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
 

@@ -61,7 +61,7 @@ def supercover_cells(grid: Grid, p, q) -> np.ndarray:
 
 def _y_range(x0, y0, x1, y1, lo, hi) -> tuple[float, float]:
     """The segment's y extent over x in [lo, hi] (grid units)."""
-    if x1 - x0 <= 0.0:
+    if x1 - x0 <= EPS:  # (near-)vertical: the slope would overflow, the x extent is nil
         return min(y0, y1), max(y0, y1)
     slope = (y1 - y0) / (x1 - x0)
     ya, yb = y0 + slope * (lo - x0), y0 + slope * (hi - x0)
@@ -112,7 +112,7 @@ def segment_counts(grid: Grid, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray
     c_lo = np.maximum(np.ceil(x0 - EPS).astype(np.int64) - 1, 0)
     c_hi = np.minimum(np.floor(x1 + EPS).astype(np.int64), nx - 1)
     dx = x1 - x0
-    vertical = dx <= 0.0
+    vertical = dx <= EPS
     slope = np.where(vertical, 0.0, (y1 - y0) / np.where(vertical, 1.0, dx))
     n_ob = np.zeros(len(p), dtype=np.int64)
     n_gr = np.zeros(len(p), dtype=np.int64)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from coordinator.planning.cost import cost_matrix, loss_coefficient, segment_counts, supercover_cells
@@ -93,6 +93,7 @@ coord = st.one_of(st.floats(0.0, 12.0), st.integers(0, 12).map(float), st.intege
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(coord, coord, coord, coord), min_size=1, max_size=20), st.integers(0, 2**32 - 1))
+@example(segs=[(0.0, 0.0, 0.0, 0.0), (5e-324, 0.0, 0.0, 1.0)], seed=0)  # denormal dx once overflowed the slope
 def test_vectorised_counts_equal_segment_by_segment(segs, seed):
     blocked = np.random.default_rng(seed).random((8, 12)) < 0.3   # 12 x 8 metres at 1 m
     g = Grid(blocked=blocked, resolution=1.0)
