@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+
 from coordinator.scenario import (
     DEFAULT_SCENARIO,
     Scenario,
@@ -20,9 +21,10 @@ from coordinator.scenarios.generators import lattice_layout
 from coordinator.scenarios.load import positions_equal
 from coordinator.scenarios.model import dilate
 from protocol.errors import ScenarioError
+from tests.shared_data import MOVINGAI
 
 REPO = Path(__file__).resolve().parents[2]
-MOVINGAI = Path("/work/shared/data/movingai")
+
 
 GOOD = """\
 name = "tiny"

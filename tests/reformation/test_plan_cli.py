@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from tests.shared_data import MOVINGAI
+
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -121,7 +124,7 @@ def test_default_scenario_constant_matches():
 
 
 def test_plan_movingai_spec():
-    proc = reform("plan", "movingai:/work/shared/data/movingai/random-32-32-10.map:6x8", "--json")
+    proc = reform("plan", f"movingai:{MOVINGAI / 'random-32-32-10.map'}:6x8", "--json")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["n_targets"] == 6 and doc["n_robots"] == 8 and len(doc["assignment"]) == 6

@@ -5,13 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+
 from coordinator.planning.movingai import parse_map, parse_scen
 from protocol.errors import ScenarioError
 from reformation.commands.movingai import check
+from tests.shared_data import MOVINGAI
 
-DATA = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "movingai"
-if not DATA.is_dir():  # worktrees elsewhere: fall back to the shared location
-    DATA = Path("/work/shared/data/movingai")
+DATA = MOVINGAI
 
 TINY_MAP = """type octile
 height 3
