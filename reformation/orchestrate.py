@@ -18,6 +18,16 @@ from reformation.launcher import LaunchError, Processes, free_port, tail, wait_p
 log = logging.getLogger(__name__)
 
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
+FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
+
+
+def default_state_hz(robots: int) -> float:
+    """Robot state rate (per wall second): 10 Hz up to 60 robots, then the fleet total held at ~600/s.
+
+    Measured on 2 cores: 100 robots at 10 Hz starve the machine (leases expire,
+    robots are declared lost); at 6 Hz and below they complete.
+    """
+    return float(min(10.0, max(2.0, FLEET_STATES_PER_S / max(robots, 1))))
 
 
 @dataclass
@@ -39,6 +49,7 @@ class RunConfig:
     # start positions (metres) of the robots: agents get ``--at X,Y`` instead of loading the
     # scenario themselves (which pulls scipy into every robot process: +25 MB RSS, ~0.5 s CPU each)
     robot_positions: list[tuple[float, float]] | None = None
+    state_hz: float | None = None      # robot state rate, per wall second (default: default_state_hz)
 
     @property
     def mcap_path(self) -> Path:
@@ -100,7 +111,8 @@ class RunSession:
                 where = ["--run", cfg.run_id, "--at", f"{float(x)!r},{float(y)!r}", *self.client_args()]
             else:
                 where = common
-            p.start(f"robot-{n}", ["agent", "--id", str(n), *where, *cfg.agent_args])
+            hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
+            p.start(f"robot-{n}", ["agent", "--id", str(n), *where, "--state-hz", f"{hz:g}", *cfg.agent_args])
 
     def join_bus(self) -> None:
         from protocol.bus import Bus, BusConfig

@@ -22,6 +22,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
     parser.add_argument("--timeout", type=float, default=None, metavar="S", help="wall-seconds bound of the run")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    parser.add_argument("--state-hz", type=float, default=None, metavar="HZ",
+                        help="robot state messages per wall second (default 10, lower above 60 robots)")
     parser.add_argument("--tui", action="store_true", help="show the live dashboard while the run proceeds")
     parser.add_argument("--port", type=int, default=None,
                         help="loopback port of the run's Zenoh router (default: a free one)")
@@ -99,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
                     keep_logs=not args.no_logs, port=args.port, connect=args.connect,
-                    robot_positions=[(float(x), float(y)) for x, y in scenario.robots])
+                    robot_positions=[(float(x), float(y)) for x, y in scenario.robots],
+                    state_hz=args.state_hz)
     progress = _Progress(sys.stderr, len(scenario.targets))
     session = RunSession(cfg, progress)
     interrupts = 0
