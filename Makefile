@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test bench clean
+.PHONY: setup run test bench clean node
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,10 +15,15 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The MCAP cross-check test reads recordings with the independent reader @mcap/core,
+# which needs node and npm: install them from Debian when the machine lacks them.
+node:
+	@command -v npm >/dev/null 2>&1 || { apt-get update && apt-get install -y --no-install-recommends nodejs npm; }
+
 run: $(STAMP)
 	$(BIN)/reform run
 
-test: $(STAMP)
+test: $(STAMP) node
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
