@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reformation.launcher import LaunchError, Processes, free_port, tail, wait_port
+from reformation.launcher import LaunchError, Processes, free_port, port_is_free, tail, wait_port
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,10 @@ class Outcome:
 class RunSession:
     def __init__(self, cfg: RunConfig, progress=None):
         self.cfg = cfg
-        self.port = cfg.port or free_port()
+        from protocol.bus import DEFAULT_PORT
+
+        # The well-known port when free, so `reform tui` finds the run without --connect.
+        self.port = cfg.port or (DEFAULT_PORT if cfg.connect is None and port_is_free(DEFAULT_PORT) else free_port())
         self.endpoint = cfg.connect or f"tcp/127.0.0.1:{self.port}"
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
         if log_dir is not None:

@@ -33,16 +33,30 @@ def build_source(args: argparse.Namespace):
         with f:
             return open_recording(f, name=args.recording, run=args.run, speed=args.speed,
                                   playing=not args.paused)
-    from protocol.bus import bus_config_from_args
-    from tui.sources import LiveSource, discover_runs
+    from protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    from reformation.launcher import port_is_free
 
     cfg = bus_config_from_args(args)
+    if not (cfg.connect or cfg.listen or cfg.config_file or args.mode):
+        # No endpoint given: join the router `reform run` starts on the well-known loopback port.
+        if port_is_free(DEFAULT_PORT):
+            raise BusError(f"no router on {default_endpoint()} (is `reform run` running?); "
+                           "give --connect ENDPOINT, as `reform run` prints it")
+        cfg = BusConfig(mode="client", connect=(default_endpoint(),))
+    return _attach(cfg, args)
+
+
+def _attach(cfg, args: argparse.Namespace):
+    """The live source of ``args.run``, or of the only run seen on the bus."""
+    from protocol.errors import BusError
+    from tui.sources import LiveSource, discover_runs
+
     run = args.run
     if run is None:
         runs = discover_runs(cfg, wait_s=args.discover_s)
         if not runs:
-            hint = ("" if cfg.connect or cfg.config_file else
-                    "; nothing to connect to: give --connect ENDPOINT (`reform run` prints its bus endpoint)")
+            hint = (f"; looked on {', '.join(cfg.connect)}: give --connect ENDPOINT (`reform run` prints its bus"
+                    " endpoint)" if cfg.connect else "")
             raise BusError(f"no run seen on the bus within {args.discover_s:g} s{hint}")
         if len(runs) > 1:
             raise BusError(f"several runs on the bus: {', '.join(runs)}; pick one with --run")

@@ -1,0 +1,27 @@
+"""`reform run` takes the well-known port when free, so `reform tui` finds it without --connect."""
+
+import socket
+import subprocess
+import sys
+
+from reformation.launcher import free_port, port_is_free
+
+
+def test_port_is_free_sees_a_listener():
+    port = free_port()
+    assert port_is_free(port)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        assert not port_is_free(port)
+
+
+def test_tui_without_endpoint_and_without_a_run_says_so():
+    from protocol.bus import DEFAULT_PORT
+
+    assert port_is_free(DEFAULT_PORT), "this test needs nothing listening on the default port"
+    proc = subprocess.run([sys.executable, "-m", "reformation", "tui", "--discover-s", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "no router on tcp/127.0.0.1:7447" in proc.stderr
+    assert "Traceback" not in proc.stderr
