@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from protocol.recording import read_recording
-    from reformation.analysis.report import analyze, paused_gc
+    from reformation.analysis.report import analyze
     from reformation.analysis.synth import write_synthetic
 
     buf = io.BytesIO()
@@ -31,11 +31,10 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     buf.seek(0)
     c1 = time.process_time()
-    with paused_gc():                      # as reform analyze reads (reformation.analysis.report.analyze_file)
-        recording = read_recording(buf)
-        t2 = time.perf_counter()
-        report = analyze(recording, "synthetic")
-        t3 = time.perf_counter()
+    recording = read_recording(buf)
+    t2 = time.perf_counter()
+    report = analyze(recording, "synthetic")
+    t3 = time.perf_counter()
     c3 = time.process_time()
     t = report.totals
     print(f"recording: {args.robots} robots, {args.minutes:g} min at {args.rate:g} Hz: {info['messages']} messages, "

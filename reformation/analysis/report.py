@@ -6,10 +6,8 @@ text, Markdown, CSV and JSON lives in :mod:`reformation.analysis.render`.
 
 from __future__ import annotations
 
-import gc
 import math
 from collections import Counter
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -141,24 +139,9 @@ def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
                   metadata=dict(recording.metadata))
 
 
-@contextmanager
-def paused_gc():
-    """Bulk loading: a recording decodes into ~10^5 small objects without cycles, and the cyclic
-    collector would traverse them all again and again (measured: reading 92k messages 5.2 s with
-    it, 1.9 s without). Collection resumes afterwards."""
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
-
-
 def analyze_file(path: str, *, dt: float = DEFAULT_DT) -> tuple[Report, object]:
     """(report, recording) of an MCAP file; RecordingError when unreadable."""
     from protocol.recording import read_recording_file
 
-    with paused_gc():
-        recording = read_recording_file(path)
-        return analyze(recording, source=path, dt=dt), recording
+    recording = read_recording_file(path)
+    return analyze(recording, source=path, dt=dt), recording
