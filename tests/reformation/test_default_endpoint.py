@@ -25,3 +25,16 @@ def test_tui_without_endpoint_and_without_a_run_says_so():
     assert proc.returncode == 1
     assert "no router on tcp/127.0.0.1:7447" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_connections_lingering_in_time_wait_do_not_make_a_port_look_taken():
+    port = free_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("127.0.0.1", port))
+        server.listen()
+        client = socket.create_connection(("127.0.0.1", port), timeout=5)
+        conn, _ = server.accept()
+        conn.close()          # the server side closes first: its end lingers in TIME_WAIT
+        client.close()
+    assert port_is_free(port)
