@@ -1,22 +1,22 @@
-"""PURE per-robot decision loop: plan, claims, commitments, yields, arrival; no bus, no clock.
+"""PURE per-robot decision loop: follow the legs the coordinator granted, report progress; no bus, no clock.
 
-``robot.py`` feeds it plans, the start, neighbours and the simulated time; it
-answers with the state to publish and the events (yield, resume, arrival).
-Tests drive many pilots in one loop with a simulated delay.
+The robot's route is the list of waypoints granted to it so far (index 0 is
+where it stood at the start); it glides along them at ``max_speed`` without
+stopping at waypoints, and stops at the last one until more are granted. It
+never moves off its granted legs, which is what keeps it clear of every other
+robot (see ``coordinator/execution/traffic.py``). ``robot.py`` feeds it grants
+and the simulated time; the in-process simulator drives the same class.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
+import math
+from dataclasses import dataclass
 
-import numpy as np
-
-from agents.motion import Motion, Route, advance, polyline_length, step_back_arc
-from agents.rightofway import Neighbour, Params, aside_point, free_prefix, in_way_of, rank
+from protocol.grid import ARRIVAL_TOLERANCE_M
 from protocol.kinds import RightOfWayKind, RobotMode
 
-_EPS = 1e-6
+Point = tuple[float, float]
 ARRIVAL = "arrival"
 
 
@@ -33,261 +33,136 @@ class Event:
     distance: float = 0.0
 
 
-@dataclass
 class Pilot:
-    """One robot's mind. Times are simulated seconds; positions metres."""
+    """One robot's motion. Times are simulated seconds; positions metres; speeds metres per simulated second."""
 
-    robot: int
-    position: tuple[float, float]
-    params: Params = field(default_factory=Params)
-    blocked_at: Callable[[float, float], bool] | None = None   # (x, y) -> True on a blocked cell
-    max_speed: float = 1.0
-
-    def __post_init__(self):
-        self.motion = Motion.start(Route.of([self.position]))
+    def __init__(self, robot: int, position: Point, max_speed: float = 1.0,
+                 tolerance_m: float = ARRIVAL_TOLERANCE_M):
+        self.robot = int(robot)
+        self.max_speed = float(max_speed)
+        self.tolerance = float(tolerance_m)
+        self.route: list[Point] = [(float(position[0]), float(position[1]))]
+        self.reached = 0                   # last waypoint passed
+        self.x, self.y = self.route[0]
+        self.version = -1                  # newest grant applied
         self.plan_id = -1
         self.target: int | None = None
+        self.target_xy: Point | None = None
+        self.planned: list[Point] = []     # the coordinator's planned path (shown, not followed)
         self.started = False
-        self.mode = RobotMode.STARTING
-        self.claims: list[tuple[float, float]] = []   # (t published, claimed bound) of this epoch
-        self.retreat_to: float | None = None          # arc of a step back in progress
-        self.retreated = False                        # one step back per yield episode
-        self.yielded_to: list[int] = []               # robots given way to, in this episode
-        self.waiting_for: int | None = None
-        self.yields = 0
-        self.distance = 0.0                           # metres travelled in all
-        self.arrived_plan: int | None = None
-        self.trail = np.array([self.position], dtype=float)
         self.t = 0.0
         self.speed = 0.0
+        self.distance = 0.0
+        self.yields = 0
+        self.waiting_for: int | None = None
+        self.arrived_at: int | None = None   # target of the current arrival (None: not there)
+        self._told: int | None = None        # the robot it last published giving way to
 
-    # -- inputs ---------------------------------------------------------------
-    def set_plan(self, plan_id: int, target: int | None, path, max_speed: float = 1.0) -> bool:
-        """Take a plan with a higher id than the current one (from where it stands); False if stale."""
+    # -- inputs -------------------------------------------------------------------
+    def set_plan(self, plan_id: int, target: int | None, path) -> bool:
+        """The coordinator's plan (its id, target and planned path); False when older than the current one."""
         if plan_id <= self.plan_id:
             return False
-        self.plan_id, self.target, self.max_speed = int(plan_id), target, float(max_speed)
-        pos = np.array(self.motion.position)
-        pts = np.asarray(path, dtype=float).reshape(-1, 2)
-        if target is None or len(pts) == 0:
-            route, s = Route.of([pos]), 0.0
-        else:
-            # keep a body length of the way it came, so it can still step back
-            back = self.trail if self.started else pos.reshape(1, 2)
-            route = Route.of(np.vstack([back, self._join(pos, pts)]))
-            s = polyline_length(back)
-        self.motion = Motion.start(route, s)
-        self.retreat_to, self.retreated = None, False
-        self._new_epoch()
-        if not self.started:
-            self.mode = RobotMode.READY
-        else:
-            self.mode = RobotMode.IDLE if target is None else RobotMode.MOVING
-            self.arrived_plan = None
+        self.plan_id = int(plan_id)
+        self.planned = [(float(a), float(b)) for a, b in path]
+        if self.version < 0:
+            self.target = target
+            self.target_xy = self.planned[-1] if target is not None and self.planned else None
         return True
 
-    def _join(self, pos: np.ndarray, pts: np.ndarray, reach_m: float = 10.0) -> np.ndarray:
-        """The new path from where the robot stands: it was planned from a position reported a
-        moment ago, so join it in a straight line through free cells at the farthest point
-        within ``reach_m`` that can be seen (moving robots never step into blocked cells)."""
-        if self.blocked_at is None or float(np.hypot(*(pts[0] - pos))) < 1e-6:
-            return pts
-        route = Route.of(pts)
-        step = self.params.ds
-        cands, arcs = route.samples(0.0, min(route.length, reach_m), max(step, 0.25))
-        for q, a in zip(cands[::-1], arcs[::-1]):
-            n = max(int(np.ceil(float(np.hypot(*(q - pos))) / step)), 1)
-            line = pos + (q - pos) * (np.arange(1, n + 1)[:, None] / n)
-            if not any(self.blocked_at(float(x), float(y)) for x, y in line):
-                rest = pts[route.cum > a + 1e-9]
-                return np.vstack([q, rest])
-        return pts             # nothing in sight: the reported position is at most a tick away
+    def grant(self, version: int, first: int, points, target: int | None, target_xy: Point | None,
+              waiting_for: int | None = None) -> bool:
+        """Waypoints ``first ...`` of the route, and the current goal; stale or gapped grants change nothing."""
+        if version <= self.version:
+            return False
+        pts = [(float(a), float(b)) for a, b in points]
+        if first > len(self.route):
+            return False                   # a gap: the coordinator re-sends from what we report
+        self.route.extend(pts[len(self.route) - first:])
+        self.version = int(version)
+        self.target = target
+        self.target_xy = None if target_xy is None else (float(target_xy[0]), float(target_xy[1]))
+        self.waiting_for = waiting_for
+        return True
 
     def start(self, t: float) -> None:
-        if self.started:
-            return
-        self.started, self.t = True, float(t)
-        if self.plan_id >= 0:
-            self.mode = RobotMode.IDLE if self.target is None else RobotMode.MOVING
-        self._new_epoch()
-
-    # -- claims -----------------------------------------------------------------
-    def _new_epoch(self) -> None:
-        """Direction or rank changed: forget old claims, commit nothing beyond where it stands."""
-        self.claims = []
-        self.motion = self.motion.commit_to(self.motion.s)
-
-    def _goal_arc(self) -> float:
-        m = self.motion
-        if m.direction > 0:
-            return m.route.length
-        return self.retreat_to if self.retreat_to is not None else 0.0
-
-    def claim_bound(self) -> float:
-        m, p = self.motion, self.params
         if not self.started:
-            return m.s
-        if m.direction > 0:
-            return min(m.s + p.claim_ahead, m.route.length)
-        return self._goal_arc()
-
-    def _allowed_bound(self, now: float) -> float:
-        """The farthest arc claimed in every state published since ``now - D``."""
-        m, p = self.motion, self.params
-        old = [b for (t, b) in self.claims if t <= now - p.claim_age + 1e-9]
-        if not old:
-            return m.frontier
-        if m.direction > 0:
-            return min(max(old), m.s + p.commit_ahead)
-        return max(min(old), m.s - p.commit_ahead)
-
-    def _extend(self, now: float, others: list[Neighbour]) -> int | None:
-        """Commit as far as claims and neighbours allow; returns the robot that stops it, if any."""
-        m, p = self.motion, self.params
-        bound = self._allowed_bound(now)
-        f = m.frontier
-        if (bound - f) * m.direction <= _EPS:
-            return None
-        pts, arcs = m.route.samples(f, bound, p.ds)
-        k, blocker = free_prefix(self.robot, self.mode, m.position, pts[1:], others, p)
-        if k > 0:
-            self.motion = m.commit_to(arcs[k])
-        return blocker
+            self.started, self.t = True, float(t)
 
     # -- the tick -----------------------------------------------------------------
-    def tick(self, now: float, others: list[Neighbour]) -> list[Event]:
-        """Advance to simulated time ``now`` with what is known of the others; returns events."""
-        dt = max(now - self.t, 0.0)
-        self.t = now
+    def tick(self, now: float) -> list[Event]:
+        """Move on to simulated time ``now`` along the granted route; returns an arrival event, if any."""
+        dt = max(float(now) - self.t, 0.0)
+        self.t = float(now)
         if not self.started:
             return []
-        before = self.motion.s
-        self.motion, moved = advance(self.motion, dt, self.max_speed)
+        budget = dt * self.max_speed
+        moved = 0.0
+        while budget > 1e-12 and self.reached < len(self.route) - 1:
+            bx, by = self.route[self.reached + 1]
+            d = math.hypot(bx - self.x, by - self.y)
+            if d <= budget:
+                self.x, self.y = bx, by
+                self.reached += 1
+                budget -= d
+                moved += d
+            else:
+                f = budget / d
+                self.x += (bx - self.x) * f
+                self.y += (by - self.y) * f
+                moved += budget
+                budget = 0.0
         self.distance += moved
         self.speed = moved / dt if dt > 0 else 0.0
-        if moved > 0:
-            self._remember(self.motion.position)
-        if self.target is None or self.mode == RobotMode.ARRIVED:
-            return self._parked(now, others)
-        return self._assigned(now, others, moved > 0 and self.motion.s > before)
+        events = self._right_of_way()
+        at = self.at_target()
+        if at and self.arrived_at != self.target:
+            self.arrived_at = self.target
+            events.append(Event(ARRIVAL, self.t, self.x, self.y, target=self.target, distance=self.distance))
+        if not at:
+            self.arrived_at = None
+        return events
 
-    def _remember(self, pos) -> None:
-        trail = np.vstack([self.trail, pos])
-        body = 2 * self.params.radius
-        while len(trail) > 2 and polyline_length(trail[1:]) >= body:
-            trail = trail[1:]
-        self.trail = trail
-
-    def _event(self, kind, other=None, **kw) -> Event:
-        x, y = self.motion.position
-        return Event(kind, self.t, x, y, other, **kw)
-
-    def _resume(self) -> list[Event]:
-        out = [self._event(RightOfWayKind.RESUME, o) for o in self.yielded_to]
-        self.yielded_to, self.retreated, self.waiting_for = [], False, None
+    def _right_of_way(self) -> list[Event]:
+        """Yield and resume events when the robot it must give way to changes (the coordinator tells it)."""
+        if self.waiting_for == self._told:
+            return []
+        out = []
+        if self._told is not None:
+            out.append(Event(RightOfWayKind.RESUME, self.t, self.x, self.y, other=self._told))
+        if self.waiting_for is not None:
+            self.yields += 1
+            out.append(Event(RightOfWayKind.YIELD, self.t, self.x, self.y, other=self.waiting_for))
+        self._told = self.waiting_for
         return out
 
-    def _give_way(self, other: int) -> list[Event]:
-        if other in self.yielded_to:
-            return []
-        self.yielded_to.append(other)
-        self.yields += 1
-        return [self._event(RightOfWayKind.YIELD, other)]
+    def at_target(self) -> bool:
+        p = self.target_xy
+        return p is not None and self.reached == len(self.route) - 1 and \
+            math.hypot(p[0] - self.x, p[1] - self.y) <= self.tolerance
 
-    def _assigned(self, now: float, others: list[Neighbour], went_on: bool) -> list[Event]:
-        m = self.motion
-        events: list[Event] = []
-        if m.direction > 0 and m.at_end:
-            events += self._resume()
-            self.mode = RobotMode.ARRIVED
-            self.motion = Motion.start(Route.of([m.position]))   # home: where it arrived
-            self._new_epoch()
-            if self.arrived_plan != self.plan_id:
-                self.arrived_plan = self.plan_id
-                events.append(self._event(ARRIVAL, target=self.target, distance=self.distance))
-            return events
-        if m.direction < 0:
-            blocker = self._extend(now, others)
-            m = self.motion
-            if m.s <= self._goal_arc() + _EPS or (abs(m.s - m.frontier) < _EPS and blocker is not None):
-                self.retreat_to = None
-                self.motion = m.turn(+1)
-                self._new_epoch()
-                self.mode = RobotMode.WAITING
-            return events
-        blocker = self._extend(now, others)
-        if went_on and self.yielded_to and blocker is None:
-            events += self._resume()          # moving again and the way ahead is clear
-        m = self.motion
-        stopped = abs(m.s - m.frontier) < _EPS
-        if not stopped or blocker is None:
-            self.mode = RobotMode.MOVING
-            if not self.yielded_to:
-                self.waiting_for = None
-            return events
-        self.waiting_for = blocker
-        self.mode = RobotMode.WAITING
-        other = next((o for o in others if o.robot == blocker), None)
-        if other is None or rank(other.robot, other.mode) > rank(self.robot, self.mode):
-            return events                         # something of lower rank is in the way: wait for it
-        events += self._give_way(blocker)
-        if not self.retreated and m.s > _EPS and in_way_of(self.robot, self.mode, m.position, [other],
-                                                            self.params, slack=self.params.radius):
-            self.retreated = True
-            self.retreat_to = step_back_arc(m, 2 * self.params.radius)
-            self.motion = m.turn(-1)
-            self._new_epoch()
-            self.mode = RobotMode.YIELDING
-        return events
+    @property
+    def mode(self) -> RobotMode:
+        if not self.started:
+            return RobotMode.READY if self.plan_id >= 0 else RobotMode.STARTING
+        if self.reached < len(self.route) - 1:
+            return RobotMode.MOVING
+        if self.target is None:
+            return RobotMode.IDLE
+        return RobotMode.ARRIVED if self.at_target() else RobotMode.WAITING
 
-    def _parked(self, now: float, others: list[Neighbour]) -> list[Event]:
-        """Idle or arrived: stay, but leave the way of moving robots and come back afterwards."""
-        m, p = self.motion, self.params
-        events: list[Event] = []
-        threats = in_way_of(self.robot, self.mode, m.position, others, p)
-        going_out = m.direction > 0 and not m.at_end
-        stuck = going_out and abs(m.s - m.frontier) < _EPS and bool(self.claims) and \
-            self.t - self.claims[0][0] > 2 * p.claim_age
-        if threats and (not going_out or stuck):
-            spot = aside_point(m.position, threats, others, p, self.blocked_at, me=self.robot, my_mode=self.mode)
-            self.waiting_for = threats[0].robot
-            if spot is not None:
-                for o in threats:
-                    events += self._give_way(o.robot)
-                way = m.route.between(0.0, m.s)
-                self.motion = Motion.start(Route.of(np.vstack([way, spot])), polyline_length(way))
-                self._new_epoch()
-            return events
-        if going_out or m.direction < 0:
-            self._extend(now, others)
-            if m.direction < 0 and self.motion.s <= _EPS:
-                events += self._resume()
-                self.motion = Motion.start(Route.of([self.motion.position]))
-                self._new_epoch()
-            return events
-        if m.route.length > _EPS:       # aside, the way out is clear: go home when home is clear
-            home = m.route.point_at(0.0)
-            if not in_way_of(self.robot, self.mode, home, others, p, slack=p.radius):
-                self.motion = m.turn(-1)
-                self._new_epoch()
-        return events
+    def left_m(self) -> float:
+        """Metres of granted route still ahead."""
+        pts = [(self.x, self.y), *self.route[self.reached + 1:]]
+        return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(pts, pts[1:]))
 
-    # -- outputs --------------------------------------------------------------------
+    # -- outputs -------------------------------------------------------------------
     def snapshot(self) -> dict:
-        """The fields of the state to publish now; records the claim as published (call once per state)."""
-        m = self.motion
-        bound = self.claim_bound()
-        if self.started:
-            self.claims.append((self.t, bound))
-            if len(self.claims) > 64:
-                self.claims = self.claims[-64:]
-        x, y = m.position
-        nxt = m.committed()
-        claim = m.route.between(m.s, bound) if (bound - m.s) * m.direction >= 0 else nxt
-        left = 0.0 if self.target is None else max(m.route.length - m.s, 0.0)
+        """The fields of the state to publish now."""
+        nxt = [(float(a), float(b)) for a, b in self.route[self.reached + 1:]]
         return dict(
-            robot=self.robot, t=self.t, x=x, y=y, mode=self.mode, target=self.target, plan_id=self.plan_id,
-            next=[(float(a), float(b)) for a, b in nxt], claim=[(float(a), float(b)) for a, b in claim],
-            speed=self.speed, distance_done=self.distance, distance_left=left, yields=self.yields,
-            waiting_for=self.waiting_for,
+            robot=self.robot, t=self.t, x=self.x, y=self.y, mode=self.mode, target=self.target,
+            plan_id=self.plan_id, next=nxt, speed=self.speed, distance_done=self.distance,
+            distance_left=self.left_m(), yields=self.yields, waiting_for=self.waiting_for,
+            reached=self.reached, granted=len(self.route), version=self.version,
         )

@@ -17,6 +17,7 @@ _RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 # Leaf names, one place.
 ROBOT_STATE = "state"
 ROBOT_PLAN = "plan"
+ROBOT_GRANT = "grant"
 ROBOT_ACK = "ack"
 ROBOT_ARRIVAL = "arrival"
 ROBOT_RIGHTOFWAY = "rightofway"

@@ -46,7 +46,9 @@ class RobotState(Message, tag="robot_state"):
     distance_left: float = 0.0         # metres left to the target
     yields: int = 0                    # times this robot gave way
     waiting_for: int | None = None     # the robot it is yielding to or waiting on, for wait-for cycles
-    claim: list[Point] = []            # the route it asks for beyond ``next`` (starts at x, y); see agents/rightofway.py
+    reached: int = 0                   # index of the last waypoint of its granted route it has passed
+    granted: int = 0                   # waypoints of its route it holds a grant for (indices 0 .. granted - 1)
+    version: int = -1                  # newest MoveGrant applied
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -58,6 +60,25 @@ class RobotPlan(Message, tag="robot_plan"):
     path: list[Point]
     max_speed: float = 1.0             # metres per simulated second
     robot_radius: float = 0.5          # metres
+
+
+class MoveGrant(Message, tag="move_grant"):
+    """Waypoints ``first ..`` of a robot's route that it may now travel, and its current goal.
+
+    The route is the same list on both sides (index 0: where the robot stood at
+    the start); a robot extends it with the points past what it has and moves
+    only along it. ``version`` rises with every grant or goal change; older
+    ones are ignored. ``waiting_for`` names the robot it must give way to now.
+    See ``coordinator/execution/traffic.py``.
+    """
+
+    robot: int
+    version: int
+    first: int
+    points: list[Point]
+    target: int | None
+    target_xy: Point | None = None
+    waiting_for: int | None = None
 
 
 class PlanAck(Message, tag="plan_ack"):
@@ -140,7 +161,6 @@ class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):
     mode: RobotMode
     next: list[Point] = []
     t: float = -1.0                    # simulated s of the robot's state this entry copies (-1: unknown)
-    claim: list[Point] = []            # RobotState.claim: the route asked for beyond ``next``
 
 
 class FleetState(Message, tag="fleet"):
@@ -174,6 +194,7 @@ class Shutdown(Message, tag="shutdown"):
 ALL_MESSAGES: tuple[type[Message], ...] = (
     RobotState,
     RobotPlan,
+    MoveGrant,
     PlanAck,
     StartCommand,
     Arrival,
@@ -187,6 +208,6 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 )
 
 AnyMessage = (
-    RobotState | RobotPlan | PlanAck | StartCommand | Arrival | RightOfWay | RunSetup
+    RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | Shutdown
 )

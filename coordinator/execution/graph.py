@@ -1,0 +1,93 @@
+"""PURE the execution graph: free cells of the planning grid, 8-connected without corner cutting.
+
+Robots move between cell centres along its edges; each target has a distance
+field (cells) over it, recomputed when a dead robot closes cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from coordinator.planning.geodesic import MOVES, Searcher
+from coordinator.planning.grid import Grid
+
+Cell = tuple[int, int]
+Point = tuple[float, float]
+
+
+class CellGraph:
+    """Free cells, their neighbours, and per-target distance fields (cells units)."""
+
+    def __init__(self, grid: Grid, targets: np.ndarray):
+        self.grid = grid
+        self.res = float(grid.resolution)
+        self.targets: list[Point] = [(float(x), float(y)) for x, y in np.asarray(targets, float).reshape(-1, 2)]
+        self.target_cells: list[Cell] = [grid.cell_of(x, y) for x, y in self.targets]
+        self.closed = np.zeros_like(grid.blocked, dtype=bool)     # cells closed by dead robots
+        self._nbrs: dict[Cell, tuple[Cell, ...]] = {}
+        self.fields: list[np.ndarray] = []
+        self.rebuild()
+
+    @property
+    def blocked(self) -> np.ndarray:
+        return self.grid.blocked | self.closed
+
+    def rebuild(self) -> None:
+        """Neighbour lists and distance fields after a change of the closed cells."""
+        blocked = self.blocked
+        self._nbrs.clear()
+        searcher = Searcher(blocked)
+        self.fields = []
+        for cell in self.target_cells:
+            if blocked[cell[1], cell[0]]:
+                self.fields.append(np.full(blocked.shape, np.inf))
+            else:
+                self.fields.append(searcher.field(cell)[0])
+
+    def close(self, cells) -> None:
+        for ix, iy in cells:
+            if 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny:
+                self.closed[iy, ix] = True
+        self.rebuild()
+
+    def free(self, cell: Cell) -> bool:
+        ix, iy = cell
+        return 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny and not (
+            self.grid.blocked[iy, ix] or self.closed[iy, ix])
+
+    def neighbours(self, cell: Cell) -> tuple[Cell, ...]:
+        out = self._nbrs.get(cell)
+        if out is None:
+            ix, iy = cell
+            nb = []
+            for dx, dy in MOVES.tolist():
+                c = (ix + dx, iy + dy)
+                if not self.free(c):
+                    continue
+                if dx and dy and not (self.free((ix + dx, iy)) and self.free((ix, iy + dy))):
+                    continue
+                nb.append(c)
+            out = self._nbrs[cell] = tuple(nb)
+        return out
+
+    def centre(self, cell: Cell) -> Point:
+        return ((cell[0] + 0.5) * self.res, (cell[1] + 0.5) * self.res)
+
+    def cell_of(self, p: Point) -> Cell:
+        return self.grid.cell_of(p[0], p[1])
+
+    def dist(self, target: int, cell: Cell) -> float:
+        """Geodesic distance in cells from ``cell`` to target ``target`` (inf if cut off)."""
+        return float(self.fields[target][cell[1], cell[0]])
+
+    def descending(self, target: int, cell: Cell) -> list[Cell]:
+        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties)."""
+        f = self.fields[target]
+        here = float(f[cell[1], cell[0]])
+        cand = [(float(f[c[1], c[0]]), abs(c[0] - cell[0]) + abs(c[1] - cell[1]), c) for c in self.neighbours(cell)]
+        return [c for d, _, c in sorted(cand) if d < here - 1e-9]
+
+    def reachable(self, target: int, cell: Cell) -> bool:
+        return math.isfinite(self.dist(target, cell))

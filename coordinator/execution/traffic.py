@@ -1,0 +1,419 @@
+"""PURE the execution controller: TSWAP over cells, granted as legs that keep robots' discs apart.
+
+Every robot's *TSWAP vertex* is the cell of the last waypoint granted to it
+(its frontier); the cells behind it, up to where it reported itself, stay held
+until it reports having passed them. Each step, robots in number order (the
+lower number passes first) ask for the next cell on a shortest path to their
+goal (Okumura and Defago's TSWAP):
+
+* the cell is free and the leg to it keeps ``2 r`` from every leg any other
+  robot holds: granted (the robot glides on without stopping while grants
+  stay ahead of it);
+* the cell is another robot's vertex and that robot is parked (at its goal,
+  or has none): the two swap goals;
+* the cell's robot waits in turn on a chain that comes back to the asker:
+  goals rotate along the chain;
+* otherwise the robot waits (a yield, naming the robot it waits for).
+
+Safety never depends on timing: a leg is granted only against legs that are
+held until their robot *reports* having left them, and robots move only on
+granted legs. Delays and stalls only slow the run. The argument is written out
+in ``docs/execution.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from coordinator.execution.geometry import Cell, Point, point_segment, segment_distance, swept_cells
+from coordinator.execution.graph import CellGraph
+from protocol.errors import PlanningError
+
+_EPS = 1e-9
+
+
+class Retarget(str, Enum):
+    """Why a robot's goal changed during execution."""
+
+    SWAP = "swap"            # it met a parked robot on its way: they traded goals
+    ROTATION = "rotation"    # a cycle of waits: goals moved one step along it
+    LOSS = "loss"            # a robot died: the living were reassigned
+
+
+@dataclass(frozen=True)
+class Leg:
+    """A straight stretch a robot's centre may travel (a == b: standing), with the cells it touches."""
+
+    a: Point
+    b: Point
+    cells: tuple[Cell, ...]
+
+    @property
+    def length(self) -> float:
+        return math.hypot(self.b[0] - self.a[0], self.b[1] - self.a[1])
+
+
+@dataclass
+class Bot:
+    """The controller's view of one robot (metres; ``route`` indices are shared with the robot)."""
+
+    robot: int
+    route: list[Point]
+    vertex: Cell
+    goal: int | None
+    legs: list[Leg] = field(default_factory=list)      # legs[k]: route[k] -> route[k + 1]
+    reached: int = 0                                    # last waypoint it reported passing
+    pos: Point = (0.0, 0.0)                             # last reported position
+    held: list[Leg] = field(default_factory=list)
+    alive: bool = True
+    waiting_for: int | None = None
+    version: int = 0                                    # bumped by every grant or goal change
+
+    @property
+    def granted(self) -> int:
+        return len(self.route)
+
+
+@dataclass(frozen=True)
+class Wait:
+    """``robot`` gave way to ``other`` (``resumed``: it goes on again)."""
+
+    robot: int
+    other: int
+    resumed: bool = False
+
+
+@dataclass(frozen=True)
+class GoalChange:
+    robot: int
+    old: int | None
+    new: int | None
+    reason: Retarget
+
+
+@dataclass
+class StepResult:
+    """What one step changed: robots to send their route and goal to, waits, goal changes."""
+
+    orders: set[int] = field(default_factory=set)
+    waits: list[Wait] = field(default_factory=list)
+    goals: list[GoalChange] = field(default_factory=list)
+
+
+class Traffic:
+    """TSWAP execution over ``graph`` for robots of ``radius`` metres.
+
+    ``ahead_m``: how far ahead of its reported position a robot is granted, so it
+    glides through cells while grants travel to it (size it to cover the
+    round trip of a report and a grant at max speed, plus a cell).
+    """
+
+    def __init__(self, graph: CellGraph, radius: float, starts: dict[int, Point],
+                 goals: dict[int, int | None], ahead_m: float = 2.0):
+        self.g = graph
+        self.radius = float(radius)
+        self.clear = 2.0 * self.radius - 1e-9
+        self.ahead_m = float(ahead_m)
+        self.bots: dict[int, Bot] = {}
+        self.where: dict[Cell, set[int]] = {}          # cell -> robots holding a leg touching it
+        self.occupant: dict[Cell, int] = {}             # TSWAP vertex -> robot
+        self.unfillable: set[int] = set()
+        self._leg_cache: dict[tuple[int, int], tuple[Cell, ...]] = {}
+        for r in sorted(starts):
+            p = (float(starts[r][0]), float(starts[r][1]))
+            v = graph.cell_of(p)
+            if v in self.occupant:
+                raise PlanningError(f"robots {self.occupant[v]} and {r} start in the same cell {v}")
+            if not graph.free(v):
+                raise PlanningError(f"robot {r} starts in blocked cell {v} at ({p[0]:.2f}, {p[1]:.2f})")
+            bot = Bot(r, [p], v, goals.get(r), pos=p)
+            self.bots[r] = bot
+            self.occupant[v] = r
+            self._hold(bot, [self._leg(p, p)])
+
+    # -- legs and holdings ---------------------------------------------------------
+    def _leg(self, a: Point, b: Point) -> Leg:
+        res = self.g.res
+        ca, cb = self.g.cell_of(a), self.g.cell_of(b)
+        centred = all(abs(p[k] - (c[k] + 0.5) * res) < 1e-9 for p, c in ((a, ca), (b, cb)) for k in (0, 1))
+        if centred:
+            key = (cb[0] - ca[0], cb[1] - ca[1])
+            rel = self._leg_cache.get(key)
+            if rel is None:
+                o = (0.5 * res, 0.5 * res)
+                rel = self._leg_cache[key] = swept_cells(o, ((key[0] + 0.5) * res, (key[1] + 0.5) * res),
+                                                         self.radius, res)
+            return Leg(a, b, tuple((ca[0] + dx, ca[1] + dy) for dx, dy in rel))
+        return Leg(a, b, swept_cells(a, b, self.radius, res))
+
+    def _hold(self, bot: Bot, legs: list[Leg]) -> None:
+        for leg in bot.held:
+            for c in leg.cells:
+                s = self.where.get(c)
+                if s is not None:
+                    s.discard(bot.robot)
+        bot.held = legs
+        for leg in legs:
+            for c in leg.cells:
+                self.where.setdefault(c, set()).add(bot.robot)
+
+    def _holdings(self, bot: Bot) -> list[Leg]:
+        k = bot.reached
+        if k >= len(bot.legs):
+            p = bot.route[-1]
+            return [Leg(p, p, self._leg(p, p).cells)]
+        first = bot.legs[k]
+        # it reported itself part way along leg k: only the rest is held (same cells: a superset)
+        return [Leg(bot.pos, first.b, first.cells), *bot.legs[k + 1:]]
+
+    def blocker(self, robot: int, a: Point, b: Point) -> tuple[Leg, int | None]:
+        """The leg a -> b, and a robot one of whose held legs comes within 2 r of it (None if clear)."""
+        leg = self._leg(a, b)
+        seen: set[int] = set()
+        for c in leg.cells:
+            for j in self.where.get(c, ()):
+                if j == robot or j in seen:
+                    continue
+                seen.add(j)
+                for h in self.bots[j].held:
+                    if segment_distance(a, b, h.a, h.b) < self.clear:
+                        return leg, j
+        return leg, None
+
+    def _grant(self, bot: Bot, leg: Leg) -> None:
+        bot.route.append(leg.b)
+        bot.legs.append(leg)
+        bot.version += 1
+        self._hold(bot, self._holdings(bot))
+
+    # -- inputs --------------------------------------------------------------------
+    def report(self, robot: int, reached: int, pos: Point) -> None:
+        """A robot's state: it passed waypoint ``reached`` and stands at ``pos`` (metres)."""
+        bot = self.bots.get(robot)
+        if bot is None or not bot.alive:
+            return
+        reached = min(int(reached), bot.granted - 1)
+        if reached < bot.reached:
+            return
+        if reached < len(bot.legs):
+            leg = bot.legs[reached]
+            # trust a position only if it lies on the leg it claims (else keep the whole leg)
+            if point_segment(pos[0], pos[1], leg.a[0], leg.a[1], leg.b[0], leg.b[1]) > 1e-6:
+                pos = leg.a
+        else:
+            pos = bot.route[-1]
+        bot.reached, bot.pos = reached, (float(pos[0]), float(pos[1]))
+        self._hold(bot, self._holdings(bot))
+
+    def lose(self, robot: int) -> list[GoalChange]:
+        """``robot`` died: what it holds stays an obstacle, the cells it can touch close, goals are reassigned."""
+        bot = self.bots.get(robot)
+        if bot is None or not bot.alive:
+            return []
+        bot.alive = False
+        old_goal, bot.goal = bot.goal, None
+        if self.occupant.get(bot.vertex) == robot:
+            del self.occupant[bot.vertex]
+        res = self.g.res
+        shut = set()
+        for leg in bot.held:
+            for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
+                cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
+                if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
+                    shut.add((ix, iy))
+        self.g.close(shut)
+        for t, p in enumerate(self.g.targets):
+            if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
+                self.unfillable.add(t)
+        changes = self.reassign()
+        if old_goal is not None:
+            changes.insert(0, GoalChange(robot, old_goal, None, Retarget.LOSS))
+        return changes
+
+    def reassign(self) -> list[GoalChange]:
+        """Least-total assignment of the living robots (from their vertices) to the targets still fillable."""
+        alive = [b for b in self.bots.values() if b.alive]
+        targets = [t for t in range(len(self.g.targets)) if t not in self.unfillable]
+        cost = np.array([[self.g.dist(t, b.vertex) for t in targets] for b in alive], dtype=float).reshape(
+            len(alive), len(targets))
+        finite = np.isfinite(cost)
+        for j, t in enumerate(targets):
+            if not finite[:, j].any():
+                self.unfillable.add(t)
+        big = (np.nanmax(cost[finite]) + 1.0) * (cost.size + 1) if finite.any() else 1.0
+        new: dict[int, int] = {}
+        if cost.size:
+            rows, cols = linear_sum_assignment(np.where(finite, cost, big))
+            new = {alive[i].robot: targets[j] for i, j in zip(rows, cols) if finite[i, j]}
+        changes = []
+        for b in alive:
+            g = new.get(b.robot)
+            if g != b.goal:
+                changes.append(GoalChange(b.robot, b.goal, g, Retarget.LOSS))
+                b.goal = g
+                b.version += 1
+        return changes
+
+    # -- the step ------------------------------------------------------------------
+    def parked(self, bot: Bot) -> bool:
+        """At its goal vertex (or without a goal): it swaps its goal with a robot that needs its cell."""
+        return bot.goal is None or bot.vertex == self.g.target_cells[bot.goal]
+
+    @staticmethod
+    def _standing(bot: Bot) -> bool:
+        """It has nothing granted ahead (as far as it has reported)."""
+        return bot.reached >= bot.granted - 1
+
+    def _ahead_m(self, bot: Bot) -> float:
+        return sum(h.length for h in bot.held)
+
+    def step(self) -> StepResult:
+        out = StepResult()
+        waited = {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
+        for r in sorted(self.bots):
+            bot = self.bots[r]
+            if not bot.alive:
+                continue
+            before = bot.version
+            blocked_by = None
+            for _ in range(12):
+                if self._ahead_m(bot) >= self.ahead_m:
+                    break
+                verdict, who = self._decide(bot, r in waited, out)
+                if verdict == "wait":
+                    blocked_by = who
+                if verdict not in ("granted", "retry"):
+                    break
+            self._note_wait(bot, blocked_by, out)
+            if bot.version != before:
+                out.orders.add(r)
+        return out
+
+    def _note_wait(self, bot: Bot, other: int | None, out: StepResult) -> None:
+        if other == bot.waiting_for:
+            return
+        if bot.waiting_for is not None:
+            out.waits.append(Wait(bot.robot, bot.waiting_for, resumed=True))
+        if other is not None:
+            out.waits.append(Wait(bot.robot, other))
+        bot.waiting_for = other
+        bot.version += 1              # the robot publishes the yield: it is told whom it waits for
+
+    def _try(self, bot: Bot, a: Point, b: Point, vertex: Cell | None = None) -> int | None:
+        """Grant a -> b if clear (moving the TSWAP vertex to ``vertex``); else the robot in the way."""
+        leg, j = self.blocker(bot.robot, a, b)
+        if j is not None:
+            return j
+        if vertex is not None and vertex != bot.vertex:
+            if self.occupant.get(bot.vertex) == bot.robot:
+                del self.occupant[bot.vertex]
+            bot.vertex = vertex
+            self.occupant[vertex] = bot.robot
+        self._grant(bot, leg)
+        return None
+
+    def _decide(self, bot: Bot, waited_on: bool, out: StepResult) -> tuple[str, int | None]:
+        g = self.g
+        last, v = bot.route[-1], bot.vertex
+        cv = g.centre(v)
+        off = abs(last[0] - cv[0]) > _EPS or abs(last[1] - cv[1]) > _EPS
+        if self.parked(bot):
+            p = None if bot.goal is None else g.targets[bot.goal]
+            if p is not None and not off and not waited_on and (abs(p[0] - cv[0]) > _EPS or abs(p[1] - cv[1]) > _EPS):
+                j = self._try(bot, cv, p)                     # settle onto the exact target point
+                return ("granted", None) if j is None else ("done", None)
+            if off and (waited_on or (p is not None and last != p)):
+                j = self._try(bot, last, cv)                  # make room: back to the cell's centre
+                return ("granted", None) if j is None else ("wait", j)
+            return "done", None
+        if off:
+            j = self._try(bot, last, cv)                      # leave the start point or target point
+            return ("granted", None) if j is None else ("wait", j)
+        desc = g.descending(bot.goal, v)
+        if not desc:
+            return "stuck", None                              # cut off: the coordinator's fallback
+        geo = None
+        for u in desc:
+            j = self.occupant.get(u)
+            if j is not None:
+                if u == desc[0]:
+                    break
+                continue
+            j = self._try(bot, cv, g.centre(u), u)
+            if j is None:
+                return "granted", None
+            if geo is None:
+                geo = j
+        u0 = desc[0]
+        j = self.occupant.get(u0)
+        if j is None:
+            # the cell is free but legs keep the robot out; a parked robot standing beside a diagonal
+            # step is in the way as if it stood in the cell (its side cell is as near the goal)
+            side = [self.occupant.get(w) for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
+            side = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
+            if not side:
+                return "wait", geo
+            j = side[0]
+        other = self.bots[j]
+        if self.parked(other) and other.alive:
+            self._swap(bot, other, Retarget.SWAP, out)
+            return "retry", None
+        if self._rotate(bot, out):
+            return "retry", None
+        return "wait", j
+
+    def _swap(self, a: Bot, b: Bot, why: Retarget, out: StepResult) -> None:
+        out.goals.append(GoalChange(a.robot, a.goal, b.goal, why))
+        out.goals.append(GoalChange(b.robot, b.goal, a.goal, why))
+        a.goal, b.goal = b.goal, a.goal
+        a.version += 1
+        b.version += 1
+        out.orders.add(b.robot)
+
+    def _rotate(self, bot: Bot, out: StepResult) -> bool:
+        """TSWAP's deadlock rule: a chain of robots each wanting the next one's cell, closing on ``bot``."""
+        chain = [bot]
+        while True:
+            last = chain[-1]
+            if last is not bot and self.parked(last):
+                return False
+            desc = self.g.descending(last.goal, last.vertex) if last.goal is not None else []
+            if not desc:
+                return False
+            k = self.occupant.get(desc[0])
+            if k is None:
+                return False
+            if k == bot.robot:
+                break
+            nxt = self.bots[k]
+            if nxt in chain or not nxt.alive:
+                return False
+            chain.append(nxt)
+        if len(chain) < 2:
+            return False
+        goals = [b.goal for b in chain]
+        for m, b in enumerate(chain):
+            new = goals[m - 1]
+            out.goals.append(GoalChange(b.robot, b.goal, new, Retarget.ROTATION))
+            b.goal = new
+            b.version += 1
+            out.orders.add(b.robot)
+        return True
+
+    # -- reading -------------------------------------------------------------------
+    def complete(self, tolerance_m: float) -> bool:
+        """Every fillable target has a living robot reported within ``tolerance_m`` of it."""
+        return not self.unfilled(tolerance_m)
+
+    def unfilled(self, tolerance_m: float) -> list[int]:
+        out = []
+        pos = [b.pos for b in self.bots.values() if b.alive]
+        for t, p in enumerate(self.g.targets):
+            if not any(math.hypot(q[0] - p[0], q[1] - p[1]) <= tolerance_m for q in pos):
+                out.append(t)
+        return out
