@@ -1,9 +1,7 @@
-"""Plans the coordinator sends after the first one: single robot-to-target paths from where robots are now.
+"""Plans as messages: forced assignments, single robot-to-target paths, RobotPlan and RunSetup.
 
-Bus-free: builds Problems and calls the planning pipeline, and turns plans
-into protocol messages. A replanned path starts at the robot's reported
-position, goes to its (possibly new) target and avoids the grid's obstacles
-plus any extra cells (dead robots, blockers).
+Bus-free: builds Problems, calls the planning pipeline and turns plans into
+protocol messages.
 """
 
 from __future__ import annotations
@@ -17,6 +15,7 @@ import numpy as np
 from coordinator.planning.grid import Grid
 from coordinator.planning.types import Method, PathAssignment, Plan, Problem
 from protocol.errors import PlanningError, ValidationError
+from protocol.grid import encode_blocked
 from protocol.messages import PlannedPath, RobotPlan, RunSetup
 
 
@@ -74,33 +73,6 @@ def parse_assign(text: str) -> dict[int, int]:
     return pairs
 
 
-def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    denom = float(ab @ ab)
-    s = 0.0 if denom == 0.0 else min(max(float((p - a) @ ab) / denom, 0.0), 1.0)
-    return float(np.hypot(*(a + s * ab - p)))
-
-
-def remaining_path(path: np.ndarray, position: tuple[float, float]) -> np.ndarray:
-    """The part of ``path`` still ahead of a robot at ``position`` (from its nearest segment on)."""
-    path = np.asarray(path, dtype=float).reshape(-1, 2)
-    if len(path) < 2:
-        return path
-    p = np.asarray(position, dtype=float)
-    d = [point_segment_distance(p, path[i], path[i + 1]) for i in range(len(path) - 1)]
-    k = int(np.argmin(d))
-    return np.vstack([p, path[k + 1:]])
-
-
-def passes_near(path: np.ndarray, point: tuple[float, float], dist_m: float) -> bool:
-    """True when the polyline comes closer than ``dist_m`` metres to ``point``."""
-    path = np.asarray(path, dtype=float).reshape(-1, 2)
-    p = np.asarray(point, dtype=float)
-    if len(path) == 1:
-        return bool(np.hypot(*(path[0] - p)) < dist_m)
-    return any(point_segment_distance(p, path[i], path[i + 1]) < dist_m for i in range(len(path) - 1))
-
-
 def robot_plan(run: str, robot: int, plan_id: int, target: int | None, path, *,
                max_speed: float, robot_radius: float) -> RobotPlan:
     pts = [(float(x), float(y)) for x, y in np.asarray(path, dtype=float).reshape(-1, 2)]
@@ -108,21 +80,10 @@ def robot_plan(run: str, robot: int, plan_id: int, target: int | None, path, *,
                      max_speed=max_speed, robot_radius=robot_radius)
 
 
-def blocked_rle(blocked: np.ndarray) -> list[int]:
-    """Run lengths of the row-major blocked grid, alternating free/blocked, starting with free."""
-    flat = np.asarray(blocked, dtype=bool).ravel()
-    if flat.size == 0:
-        return []
-    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
-    bounds = np.concatenate([[0], change, [flat.size]])
-    runs = np.diff(bounds).tolist()
-    return ([0] + runs) if flat[0] else runs
-
-
 def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, speed: float,
               method: str) -> RunSetup:
     """What a late joiner (dashboard, restarted coordinator) needs: the map, the fleet and the plan."""
-    rle = blocked_rle(scenario.grid().blocked) if getattr(scenario, "blocked", None) is not None else []
+    rle = encode_blocked(scenario.grid().blocked) if getattr(scenario, "blocked", None) is not None else []
     return RunSetup(
         run=run, scenario_name=scenario.name, size=tuple(map(float, scenario.size)),
         resolution=float(scenario.resolution), robot_radius=float(scenario.robot_radius),

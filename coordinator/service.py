@@ -1,10 +1,10 @@
-"""The coordinator process: discover the robots, plan, dispatch, monitor, reassign, finish.
+"""The coordinator process: discover the robots, plan, dispatch, grant right-of-way, finish.
 
 Bus callbacks only queue what arrives; one loop in the calling thread drains
-the queue at the fleet rate (10 Hz wall) and makes every decision, so no lock
-guards the fleet. Decisions themselves live in pure modules: ``monitor``
-(bookkeeping), ``deadlock`` (detection and remedy), ``reassign`` (who takes
-an orphaned target), ``dispatch`` (paths from where robots are now).
+the queue at 10 Hz wall and makes every decision, so no lock guards the fleet.
+Decisions live in pure modules: ``monitor`` (bookkeeping), ``execution.traffic``
+(TSWAP: which robot may travel which leg next, goal swaps and rotations, what
+a dead robot closes), ``dispatch`` (plans as messages).
 """
 
 from __future__ import annotations
@@ -19,22 +19,22 @@ import msgspec
 import numpy as np
 
 from coordinator import dispatch
-from coordinator.deadlock import DEFAULT_WAIT_BOUND_S
-from coordinator.faults import FaultHandling
+from coordinator.execution.graph import CellGraph
+from coordinator.execution.traffic import Retarget, StepResult, Traffic
 from coordinator.monitor import Fleet
 from coordinator.planning.types import Method, PathAssignment, Plan
-from coordinator.reassign import idle_candidates, obstacle_mask
-from protocol.errors import BusError, PlanningError, ValidationError
-from protocol.keys import coordinator_key, parse_key, robot_key, robot_wild
-from protocol.kinds import Phase, RobotMode
+from protocol.errors import PlanningError, ValidationError
+from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
+from protocol.keys import ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
+from protocol.kinds import Phase, ResolutionKind, RobotMode
 from protocol.messages import (
-    Arrival, CoordinatorStatus, FleetState, PlanAck, PlannedPath, RobotState, RunSetup, Shutdown,
-    StartCommand,
+    Arrival, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment, RobotState,
+    RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger(__name__)
 
-TICK_S = 0.1            # fleet digest period (wall): the robots' state rate
+TICK_S = 0.1            # decision period (wall)
 STATUS_S = 0.5          # coordinator status period (wall)
 RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
@@ -50,14 +50,14 @@ class Options:
     speed: float = 10.0              # simulated seconds per wall second
     expect: int | None = None        # robots to wait for (default: all of the scenario)
     wait_timeout_s: float = 30.0     # wall seconds to wait for every robot (and their acks)
-    wait_bound_s: float = DEFAULT_WAIT_BOUND_S   # simulated seconds before a wait counts as stuck
+    state_hz: float = 10.0           # the robots' state rate (wall), which sets how far ahead grants reach
     max_sim_s: float | None = None   # simulated-time bound of the run (default from the plan)
     max_speed: float = 1.0           # metres per simulated second, sent in each plan
     resume: bool = False
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
 
 
-class Coordinator(FaultHandling):
+class Coordinator:
     def __init__(self, bus, scenario, opts: Options):
         self.bus, self.sc, self.o = bus, scenario, opts
         self.run_id = bus.run
@@ -78,10 +78,10 @@ class Coordinator(FaultHandling):
         self.setup: RunSetup | None = None
         self.planned: dict[int, PlannedPath] = {}   # robot -> its current path, for the setup
         self.setup_dirty = False
-        self.attempts: dict[frozenset, int] = {}
-        self.cooldown: dict[int, float] = {}     # robot -> sim t before which it is not re-resolved
-        self.hold: dict[int, float] = {}         # robot -> sim t before which it takes no orphaned target
         self.max_sim_s = opts.max_sim_s
+        self.traffic: Traffic | None = None
+        self.grant_sent: dict[int, float] = {}   # robot -> wall time of its last MoveGrant
+        self.missing: list[int] = []             # robots never heard of by the end of discovery
 
     # -- bus plumbing (callbacks only queue) -------------------------------
     def attach(self) -> None:
@@ -113,6 +113,8 @@ class Coordinator(FaultHandling):
                     self.on_back(robot)
             elif isinstance(value, RobotState):
                 self.fleet.on_state(value, time.monotonic())
+                if self.traffic is not None and value.robot not in self.lost_at:
+                    self.traffic.report(value.robot, value.reached, (value.x, value.y))
                 if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
                         and value.mode != RobotMode.STARTING:
                     self.pending.pop(value.robot, None)
@@ -129,53 +131,54 @@ class Coordinator(FaultHandling):
         return max(0.0, (time.time_ns() - self.start_wall_ns) / 1e9 * self.o.speed)
 
     def status(self) -> None:
-        arrived = sum(1 for t, r in self.owner.items() if r is not None and self.at_target(r, t))
+        unfilled = self.unfilled()
         self.bus.publish(coordinator_key(self.run_id, "status"), CoordinatorStatus(
             run=self.run_id, phase=self.phase, t=self.sim_t(),
             robots_known=len(self.fleet.ready(self.expected)[0]), robots_total=len(self.expected),
-            assigned=sum(1 for r in self.owner.values() if r is not None), arrived=arrived,
-            lost=sorted(self.lost_at), unfilled=self.unfilled(), detail=self.detail,
-            dropped=int(sum(self.bus.dropped.values()))))
+            assigned=sum(1 for r in self.owner.values() if r is not None),
+            arrived=len(self.targets) - len(unfilled), lost=sorted(self.lost_at), unfilled=unfilled,
+            detail=self.detail, dropped=int(sum(self.bus.dropped.values()))))
 
     def event(self, msg) -> None:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)
 
     def unfilled(self) -> list[int]:
-        return [t for t, r in self.owner.items() if r is None]
-
-    def at_target(self, robot: int, target: int) -> bool:
-        pid = self.plan_of.get(robot, (0,))[0]
-        return self.fleet.is_at(robot, target, pid)
+        """Targets without a living robot within the arrival tolerance, judged by the robots' reported positions."""
+        pos = [s.state for r, s in self.fleet.robots.items() if s.state is not None and r not in self.lost_at]
+        out = []
+        for t, (x, y) in enumerate(self.targets):
+            if not any(float(np.hypot(st.x - x, st.y - y)) <= ARRIVAL_TOLERANCE_M for st in pos):
+                out.append(t)
+        return out
 
     def send_plan(self, robot: int, target: int | None, path, plan_id: int | None = None) -> None:
-        """Send ``robot`` a plan; without ``plan_id`` it gets a fresh one, higher than any before."""
+        """Send ``robot`` a plan (its target and planned path); without ``plan_id`` a fresh, higher one."""
         if plan_id is None:
             self.next_plan_id += 1
             plan_id = self.next_plan_id
-        pid = plan_id
         path = np.asarray(path, dtype=float).reshape(-1, 2)
-        self.plan_of[robot] = (pid, target, path)
+        self.plan_of[robot] = (plan_id, target, path)
         self.bus.publish(robot_key(self.run_id, robot, "plan"), dispatch.robot_plan(
-            self.run_id, robot, pid, target, path, max_speed=self.o.max_speed, robot_radius=self.radius))
+            self.run_id, robot, plan_id, target, path, max_speed=self.o.max_speed, robot_radius=self.radius))
         self.pending[robot] = time.monotonic()
-        if self.setup is not None and pid > self.setup.plan_id:
-            self.note_plan(robot, target, path)
 
-    def note_plan(self, robot: int, target: int | None, path: np.ndarray | None) -> None:
-        """Keep the current plan for late joiners: the setup is republished (once per tick) with it."""
-        if target is None or path is None:
+    def note_plan(self, robot: int, target: int | None) -> None:
+        """Keep the current goals for late joiners: the setup is republished (once per tick) with them."""
+        if target is None:
             self.planned.pop(robot, None)
         else:
-            length = float(np.sum(np.hypot(*np.diff(path, axis=0).T))) if len(path) > 1 else 0.0
-            self.planned[robot] = PlannedPath(robot=robot, target=target, grid_length=length, length=length,
-                                              path=[(float(x), float(y)) for x, y in path])
+            pos = self.fleet.position(robot) or tuple(self.sc.robots[robot])
+            path = [(float(pos[0]), float(pos[1])), (float(self.targets[target][0]), float(self.targets[target][1]))]
+            length = polyline_length(path)
+            self.planned[robot] = PlannedPath(robot=robot, target=target, grid_length=length, length=length, path=path)
         self.setup_dirty = True
 
     def publish_setup(self) -> None:
-        """The current plan as a RunSetup (new plan id), if it changed since the last one."""
+        """The current goals as a RunSetup (new plan id), if they changed since the last one."""
         if not self.setup_dirty or self.setup is None:
             return
         self.setup_dirty = False
+        self.next_plan_id += 1
         assignment = [self.planned[r] for r in sorted(self.planned)]
         self.setup = msgspec.structs.replace(self.setup, plan_id=self.next_plan_id, assignment=assignment,
                                              total_length=float(sum(a.length for a in assignment)))
@@ -192,38 +195,82 @@ class Coordinator(FaultHandling):
                     self.run_id, r, pid, tgt, path, max_speed=self.o.max_speed, robot_radius=self.radius))
                 self.pending[r] = now
 
-    def extra_blocked(self, keep_free: list, avoid: list[int] = ()) -> np.ndarray | None:
-        """Cells around dead robots (and ``avoid`` robots) as obstacles, sparing ``keep_free`` points."""
-        pts = [p for p in self.lost_at.values() if np.isfinite(p[0])]
-        pts += [p for r in avoid if (p := self.fleet.position(r)) is not None]
-        if not pts:
-            return None
-        return obstacle_mask(self.grid, np.array(pts), 2 * self.radius, np.array(keep_free).reshape(-1, 2))
+    # -- right-of-way ------------------------------------------------------
+    def ahead_m(self) -> float:
+        """How far ahead grants reach: what a robot covers while its state and the next grant travel, plus a cell."""
+        wall = 2.0 / self.o.state_hz + TICK_S + 0.1
+        return self.o.max_speed * self.o.speed * wall + float(self.sc.resolution)
 
-    def replan(self, robot: int, target: int | None, avoid: list[int] = ()) -> bool:
-        """New plan for ``robot`` from where it is; False when its target is unreachable from there."""
+    def grant(self, robot: int) -> None:
+        """Send ``robot`` the part of its route it has not confirmed, its goal and whom it gives way to."""
+        b = self.traffic.bots[robot]
+        st = self.fleet.robots[robot].state if robot in self.fleet.robots else None
+        first = min(st.granted, b.granted) if st is not None and st.version >= 0 else 0
+        tgt = b.goal
+        self.bus.publish(robot_key(self.run_id, robot, ROBOT_GRANT), MoveGrant(
+            run=self.run_id, robot=robot, version=b.version, first=first, points=b.route[first:], target=tgt,
+            target_xy=None if tgt is None else tuple(map(float, self.targets[tgt])), waiting_for=b.waiting_for))
+        self.grant_sent[robot] = time.monotonic()
+
+    def regrant(self) -> None:
+        """Grants a robot has not confirmed (lost, or overtaken by a newer one) go out again."""
+        now = time.monotonic()
+        for r, b in self.traffic.bots.items():
+            if not b.alive or r in self.lost_at:
+                continue
+            st = self.fleet.robots[r].state if r in self.fleet.robots else None
+            behind = st is None or st.version < b.version or st.granted < b.granted
+            if behind and now - self.grant_sent.get(r, 0.0) >= RESEND_S:
+                self.grant(r)
+
+    def apply(self, res: StepResult) -> None:
+        """Publish what a traffic step decided: grants, goal changes, rotations."""
+        t = self.sim_t()
+        rotated = sorted({g.robot for g in res.goals if g.reason == Retarget.ROTATION})
+        if rotated:
+            self.event(DeadlockResolution(run=self.run_id, resolution=ResolutionKind.ROTATE_TARGETS, robots=rotated,
+                                          t=t, detail=f"wait cycle {rotated}: goals rotated one step along it"))
+        for g in res.goals:
+            if g.new is not None:
+                before = self.owner.get(g.new)
+                self.owner[g.new] = g.robot
+                self.event(Reassignment(run=self.run_id, target=g.new, old_robot=before, new_robot=g.robot, reason=f"{g.reason.value}: robot {g.robot} "
+                                        f"takes target {g.new} (had {g.old})", t=t))
+            elif g.old is not None and self.owner.get(g.old) == g.robot:
+                self.owner[g.old] = None
+            self.note_plan(g.robot, g.new)
+        for r in sorted(res.orders):
+            self.grant(r)
+
+    def on_lost(self, robot: int) -> None:
         pos = self.fleet.position(robot)
-        if pos is None:
-            return False
-        if target is None:
-            self.send_plan(robot, None, [pos])
-            return True
-        goal = tuple(self.targets[target])
-        a = dispatch.plan_pair(self.grid, pos, goal, self.radius, self.extra_blocked([pos, goal], avoid))
-        if a is None:
-            return False
-        self.send_plan(robot, target, a.path)
-        return True
+        self.fleet.view(robot).lost = True
+        self.pending.pop(robot, None)
+        self.lost_at[robot] = pos if pos is not None else (float("nan"), float("nan"))
+        log.warning("robot %d lost at %s", robot, pos)
+        if self.traffic is not None:
+            res = StepResult(goals=self.traffic.lose(robot))
+            res.orders = {g.robot for g in res.goals if g.robot != robot}
+            self.apply(res)
+            if self.traffic.unfillable:
+                self.detail = f"targets {sorted(self.traffic.unfillable)} cut off by dead robots"
+        self.note_plan(robot, None)
+
+    def on_back(self, robot: int) -> None:
+        """A robot declared lost is alive again: what it held stays closed, so it stays where it is."""
+        self.fleet.view(robot).lost = False
+        log.warning("robot %d is back after being declared lost; it stays where it stands", robot)
 
     # -- phases ------------------------------------------------------------
     def warm_up(self) -> None:
-        """Compile the single-path planner now (numba), not in the middle of the run where it would stall."""
-        if len(self.targets) and len(self.sc.robots):
+        """Compile the grid kernels now (numba), not in the middle of the run where they would stall it."""
+        if len(self.targets):
             t0 = time.perf_counter()
-            dispatch.plan_pair(self.grid, tuple(self.sc.robots[0]), tuple(self.targets[0]), self.radius)
-            log.debug("path planner warmed up in %.2f s", time.perf_counter() - t0)
+            CellGraph(self.grid, self.targets[:1])
+            log.debug("grid kernels warmed up in %.2f s", time.perf_counter() - t0)
 
     def discover(self, stop: threading.Event) -> bool:
+        """Wait for every expected robot; at the time-out go on with those present if they can fill the targets."""
         self.warm_up()
         deadline = time.monotonic() + self.o.wait_timeout_s
         resume_seen: float | None = None
@@ -236,14 +283,14 @@ class Coordinator(FaultHandling):
             if self.fleet.running_plans():
                 resume_seen = resume_seen or time.monotonic()
                 if time.monotonic() - resume_seen >= RESUME_GRACE_S:
-                    for r in missing:
-                        self.fleet.view(r).lost = True
-                        self.lost_at[r] = self.fleet.position(r) or (float("nan"), float("nan"))
-                    log.warning("resume: robots %s did not come back; treated as lost", missing)
+                    self.give_up_on(missing, "did not come back")
                     return True
             if time.monotonic() >= deadline:
+                if len(present) >= len(self.targets) and present:
+                    self.give_up_on(missing, f"missing after {self.o.wait_timeout_s:g} s")
+                    return True
                 self.detail = (f"robots missing after {self.o.wait_timeout_s:g} s: {missing} "
-                               f"({len(present)} of {len(self.expected)} present)")
+                               f"({len(present)} of {len(self.expected)} present, {len(self.targets)} targets)")
                 return False
             if time.monotonic() >= next_status:
                 self.detail = f"waiting for {len(missing)} robots"
@@ -252,70 +299,98 @@ class Coordinator(FaultHandling):
             time.sleep(0.05)
         return False
 
-    def positions(self) -> np.ndarray:
-        return np.array([self.fleet.position(r) for r in self.expected], dtype=float)
+    def give_up_on(self, missing: list[int], why: str) -> None:
+        """Go on without ``missing``: each is an obstacle where it was last heard of (or where the scenario put it)."""
+        for r in missing:
+            self.fleet.view(r).lost = True
+            self.lost_at[r] = self.fleet.position(r) or tuple(map(float, self.sc.robots[r]))
+        self.missing = list(missing)
+        self.detail = f"robots {missing} {why}; going on with the others"
+        log.warning("%s", self.detail)
+        self.status()
+
+    def positions(self) -> dict[int, tuple[float, float]]:
+        """Where every expected robot is (lost ones where last heard of)."""
+        return {r: self.fleet.position(r) or self.lost_at.get(r) or tuple(map(float, self.sc.robots[r]))
+                for r in self.expected}
 
     def plan_and_dispatch(self) -> None:
         from coordinator.planning.pipeline import plan
 
         self.phase = Phase.PLANNING
         self.status()
-        robots = self.positions()
+        where = self.positions()
+        alive = [r for r in self.expected if r not in self.lost_at]
+        robots = np.array([where[r] for r in alive], dtype=float).reshape(-1, 2)
         if self.o.assign:
+            bad = [r for r in self.o.assign if r not in alive]
+            if bad:
+                raise PlanningError(f"--assign names robots {bad} that are not present")
+            index = {r: i for i, r in enumerate(alive)}
             result: Plan = dispatch.forced_plan(self.grid, robots, self.targets, self.radius,
-                                                self.o.assign, self.o.method)
+                                                {index[r]: t for r, t in self.o.assign.items()}, self.o.method)
         else:
             result = plan(self.sc.problem(robots=robots), self.o.method, seed=self.o.seed)
+        # the planner numbers robots by their row: back to fleet numbers
+        result = Plan(method=result.method, planning_seconds=result.planning_seconds, params=result.params,
+                      assignment=tuple(PathAssignment(robot=alive[a.robot], target=a.target, grid_length=a.grid_length,
+                                                      length=a.length, path=a.path, curved=a.curved)
+                                       for a in result.assignment))
         log.info("planned %d robots -> %d targets in %.3f s (%s), total %.1f m", len(robots),
                  len(self.targets), result.planning_seconds, self.o.method.value, result.total_length)
-        self.setup = dispatch.run_setup(self.run_id, self.sc, robots, result, 0, self.o.speed, self.o.method.value)
+        full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
+        self.setup = dispatch.run_setup(self.run_id, self.sc, full, result, 0, self.o.speed, self.o.method.value)
         self.planned = {a.robot: a for a in self.setup.assignment}
         self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
         if self.max_sim_s is None:
             self.max_sim_s = dispatch.travel_bound_s(result, self.o.max_speed)
         self.phase = Phase.DISPATCHING
-        by_robot = {a.robot: a for a in result.assignment}
-        for i, r in enumerate(self.expected):
-            a = by_robot.get(i)
+        goals = {a.robot: a.target for a in result.assignment}
+        self.build_traffic(where, goals)
+        for r in alive:
+            a = next((a for a in result.assignment if a.robot == r), None)
             if a is not None:
                 self.owner[a.target] = r
                 self.send_plan(r, a.target, a.path, plan_id=0)
             else:
-                self.send_plan(r, None, [tuple(robots[i])], plan_id=0)
+                self.send_plan(r, None, [where[r]], plan_id=0)
+
+    def build_traffic(self, where: dict[int, tuple[float, float]], goals: dict[int, int | None]) -> None:
+        """The execution controller over every expected robot; robots already lost are obstacles from the start."""
+        self.traffic = Traffic(CellGraph(self.grid, self.targets), self.radius, where, goals, ahead_m=self.ahead_m())
+        for r in sorted(self.lost_at):
+            self.traffic.lose(r)
+        if self.traffic.unfillable:
+            self.detail = f"targets {sorted(self.traffic.unfillable)} cut off by missing robots"
 
     def resume_run(self) -> None:
-        """Pick a run up from the robots' states: targets, plan ids, the common start."""
+        """Pick a run up from the robots' states: goals, granted routes, the common start."""
         states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
         self.next_plan_id = max((s.plan_id for s in states.values()), default=0)
-        for r, s in states.items():
-            if s.plan_id >= 0:
-                self.plan_of[r] = (s.plan_id, s.target, np.array([(s.x, s.y)] + list(s.next)))
-                if s.target is not None and self.owner.get(s.target) is None:
-                    self.owner[s.target] = r
         running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
         if running:
             s = max(running, key=lambda s: s.stamp_ns)
             self.start_wall_ns = int(s.stamp_ns - s.t / self.o.speed * 1e9)
-        robots = self.positions() if not self.lost_at else np.array(
-            [self.fleet.position(r) or (0.0, 0.0) for r in self.expected], dtype=float)
-        known = []
-        for r, (pid, tgt, path) in sorted(self.plan_of.items()):
-            if tgt is not None:
-                length = float(np.sum(np.hypot(*np.diff(path, axis=0).T))) if len(path) > 1 else 0.0
-                known.append(PathAssignment(robot=r, target=tgt, grid_length=length, length=length,
-                                            path=path, curved=len(path) > 2))
-        placeholder = Plan(method=self.o.method, assignment=tuple(known), planning_seconds=0.0,
-                           params={"resumed": True})
-        self.setup = dispatch.run_setup(self.run_id, self.sc, robots, placeholder, self.next_plan_id,
-                                        self.o.speed, self.o.method.value)
-        self.planned = {a.robot: a for a in self.setup.assignment}
-        self.bus.publish(coordinator_key(self.run_id, "setup"), self.setup)
-        self.max_sim_s = self.max_sim_s or (self.sim_t() + 600.0)
+        where = self.positions()
+        goals = {r: s.target for r, s in states.items()}
+        self.traffic = Traffic(CellGraph(self.grid, self.targets), self.radius,
+                               {r: where[r] for r in states}, goals, ahead_m=self.ahead_m(),
+                               routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
         for r in sorted(self.lost_at):
-            tgt = self.plan_of.get(r, (0, None))[1]
-            self.lost_at[r] = self.fleet.position(r) or self.lost_at[r]
-            if tgt is not None and self.owner.get(tgt) == r:
-                self.owner[tgt] = None
+            if r in self.traffic.bots:
+                self.traffic.lose(r)
+        for r, s in states.items():
+            self.plan_of[r] = (s.plan_id, s.target, np.array([(s.x, s.y), *s.next]).reshape(-1, 2))
+            if s.target is not None:
+                self.owner[s.target] = r
+        placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
+        full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
+        self.setup = dispatch.run_setup(self.run_id, self.sc, full, placeholder, self.next_plan_id,
+                                        self.o.speed, self.o.method.value)
+        for r, s in states.items():
+            self.note_plan(r, s.target)
+        self.publish_setup()
+        self.max_sim_s = self.max_sim_s or (self.sim_t() + 600.0)
         for r, s in states.items():   # robots that never got a plan stay idle where they are
             if s.plan_id < 0:
                 self.send_plan(r, None, [(s.x, s.y)])
@@ -344,35 +419,8 @@ class Coordinator(FaultHandling):
             run=self.run_id, plan_id=0, start_wall_ns=self.start_wall_ns, speed=self.o.speed))
 
     # -- the run -------------------------------------------------------------
-    def publish_fleet(self, done: threading.Event) -> None:
-        """The fleet digest at the state rate, on its own thread: planning in the main loop never delays it
-        (robots that miss the digest for a second fall back to hearing every robot, which is costly)."""
-        fleet_key = coordinator_key(self.run_id, "fleet")
-        next_tick = time.monotonic()
-        while not done.is_set():
-            t = self.sim_t()
-            try:
-                self.bus.publish(fleet_key, FleetState(run=self.run_id, t=t, robots=self.fleet.digest(t)))
-            except BusError as exc:   # the bus is closing under us
-                log.debug("fleet digest not sent: %s", exc)
-                return
-            next_tick += TICK_S
-            done.wait(max(0.0, next_tick - time.monotonic()))
-            if next_tick < time.monotonic():
-                next_tick = time.monotonic()
-
     def execute(self, stop: threading.Event) -> bool:
         self.phase = Phase.EXECUTING
-        done = threading.Event()
-        fleet = threading.Thread(target=self.publish_fleet, args=(done,), name="fleet", daemon=True)
-        fleet.start()
-        try:
-            return self._execute(stop)
-        finally:
-            done.set()
-            fleet.join(timeout=2.0)
-
-    def _execute(self, stop: threading.Event) -> bool:
         next_tick = next_status = time.monotonic()
         while not stop.is_set():
             self.drain()
@@ -383,28 +431,24 @@ class Coordinator(FaultHandling):
                 if next_tick < now:
                     next_tick = now + TICK_S
                 if self.start_wall_ns is not None and time.time_ns() >= self.start_wall_ns:
-                    self.resolve_deadlocks()
-                    self.fill_orphans()
+                    self.apply(self.traffic.step())
+                    self.regrant()
                 self.publish_setup()
-            filled = [t for t, r in self.owner.items() if r is not None and self.at_target(r, t)]
             unfilled = self.unfilled()
-            if len(filled) + len(unfilled) == len(self.owner):
-                if not unfilled:
-                    self.detail = f"formation complete: {len(filled)} targets at t = {self.sim_t():.1f} s"
-                    return True
-                if not idle_candidates({r: v.state.mode for r, v in self.fleet.robots.items() if v.state},
-                                       {r: p[1] for r, p in self.plan_of.items()}, self.lost_at):
-                    self.detail = f"targets {unfilled} could not be filled: no robot left to take them"
-                    return False
+            gone = sorted(self.traffic.unfillable) if self.traffic is not None else []
+            if not unfilled:
+                self.detail = f"formation complete: {len(self.targets)} targets at t = {self.sim_t():.1f} s"
+                return True
+            if set(unfilled) <= set(gone):
+                self.detail = f"targets {gone} cannot be filled (cut off by dead robots); the rest are filled"
+                return False
             if self.max_sim_s is not None and self.sim_t() > self.max_sim_s:
-                missing = [t for t in self.owner if t not in filled]
                 self.detail = (f"time bound {self.max_sim_s:.0f} simulated s exceeded; "
-                               f"targets not filled: {missing}")
-                for t in missing:
-                    self.owner[t] = None
+                               f"targets not filled: {unfilled}")
                 return False
             if now >= next_status:
-                self.detail = ""
+                if not gone and not self.missing:
+                    self.detail = ""
                 self.status()
                 next_status = now + STATUS_S
             time.sleep(max(0.0, min(next_tick, next_status) - time.monotonic()))

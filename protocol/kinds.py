@@ -41,6 +41,4 @@ class RightOfWayKind(str, Enum):
 class ResolutionKind(str, Enum):
     """How the coordinator broke a wait that would not resolve by itself."""
 
-    SWAP_TARGETS = "swap_targets"
-    REPLAN = "replan"
-    REASSIGN = "reassign"
+    ROTATE_TARGETS = "rotate_targets"   # TSWAP: a cycle of robots each waiting on the next passes goals along it

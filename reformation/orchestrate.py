@@ -106,6 +106,8 @@ class RunSession:
                  "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
+        hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
+        coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
         p.start("coordinator", coord)
         for n in range(cfg.robots):
@@ -114,7 +116,6 @@ class RunSession:
                 where = ["--run", cfg.run_id, "--at", f"{float(x)!r},{float(y)!r}", *self.client_args()]
             else:
                 where = common
-            hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
             p.start(f"robot-{n}", ["agent", "--id", str(n), *where, "--state-hz", f"{hz:g}", *cfg.agent_args])
 
     def join_bus(self) -> None:

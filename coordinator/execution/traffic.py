@@ -114,7 +114,8 @@ class Traffic:
     """
 
     def __init__(self, graph: CellGraph, radius: float, starts: dict[int, Point],
-                 goals: dict[int, int | None], ahead_m: float = 2.0):
+                 goals: dict[int, int | None], ahead_m: float = 2.0,
+                 routes: dict[int, tuple[int, list[Point], int]] | None = None):
         self.g = graph
         self.radius = float(radius)
         self.clear = 2.0 * self.radius - 1e-9
@@ -132,9 +133,24 @@ class Traffic:
             if not graph.free(v):
                 raise PlanningError(f"robot {r} starts in blocked cell {v} at ({p[0]:.2f}, {p[1]:.2f})")
             bot = Bot(r, [p], v, goals.get(r), pos=p)
+            if routes and r in routes:
+                self._adopt(bot, *routes[r])
+                v = bot.vertex
+                if v in self.occupant:
+                    raise PlanningError(f"robots {self.occupant[v]} and {r} hold routes ending in the same cell {v}")
             self.bots[r] = bot
             self.occupant[v] = r
-            self._hold(bot, [self._leg(p, p)])
+            self._hold(bot, self._holdings(bot))
+
+    def _adopt(self, bot: Bot, reached: int, points: list[Point], version: int) -> None:
+        """Take over a route a robot already holds (a restarted coordinator): it stands at points[0] on
+        waypoint ``reached``, with points[1:] granted; indices stay the robot's."""
+        pts = [(float(x), float(y)) for x, y in points]
+        stay = self._leg(pts[0], pts[0])
+        bot.route = [pts[0]] * (reached + 1) + pts[1:]
+        bot.legs = [stay] * reached + [self._leg(a, b) for a, b in zip(pts, pts[1:])]
+        bot.reached, bot.pos, bot.version = reached, pts[0], version
+        bot.vertex = self.g.cell_of(bot.route[-1])
 
     # -- legs and holdings ---------------------------------------------------------
     def _leg(self, a: Point, b: Point) -> Leg:

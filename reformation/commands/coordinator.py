@@ -24,8 +24,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--expect", type=int, default=None, help="robots to wait for (default: all of the scenario)")
     parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                         help="wall seconds to wait for every robot before failing")
-    parser.add_argument("--wait-bound", type=float, default=15.0, metavar="S",
-                        help="simulated seconds a robot may wait before the coordinator breaks the deadlock")
+    parser.add_argument("--state-hz", type=float, default=10.0, metavar="HZ",
+                        help="the robots' state rate (wall); grants reach as far ahead as a round trip takes")
     parser.add_argument("--max-sim-time", type=float, default=None, metavar="S",
                         help="simulated-time bound of the run (default: from the plan)")
     parser.add_argument("--max-speed", type=float, default=1.0, help="robot speed, metres per simulated second")
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     opts = Options(
         method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
-        wait_timeout_s=args.wait_timeout, wait_bound_s=args.wait_bound, max_sim_s=args.max_sim_time,
+        wait_timeout_s=args.wait_timeout, state_hz=args.state_hz, max_sim_s=args.max_sim_time,
         max_speed=args.max_speed, resume=args.resume,
         assign=parse_assign(args.assign) if args.assign else None,
     )

@@ -32,8 +32,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-logs", action="store_true", help="do not keep the children's logs under OUT/logs/RUN/")
     g = parser.add_argument_group("experiments and tests")
     g.add_argument("--assign", default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
-    g.add_argument("--wait-bound", type=float, default=None, metavar="S",
-                   help="simulated seconds a wait may last before the coordinator breaks it (default 15)")
     g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                    help="extra argument for every robot process (repeatable), e.g. --agent-arg=--state-hz=5")
     g.add_argument("--coordinator-arg", action="append", default=[], metavar="ARG",
@@ -95,8 +93,6 @@ def run(args: argparse.Namespace) -> int:
     coord_args = list(args.coordinator_arg)
     if args.assign:
         coord_args += ["--assign", args.assign]
-    if args.wait_bound is not None:
-        coord_args += ["--wait-bound", f"{args.wait_bound:g}"]
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,

@@ -173,7 +173,7 @@ async def test_a_blocked_grid_map_is_drawn():
     """Maps imported from a grid (MovingAI) come as a run-length grid, not rectangles."""
     import numpy as np
 
-    from coordinator.dispatch import blocked_rle
+    from protocol.grid import encode_blocked as blocked_rle
     from protocol.messages import RunSetup
     from tests.tui.conftest import FakeSource
     from tui.synthetic import Sample

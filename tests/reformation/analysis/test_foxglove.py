@@ -39,7 +39,7 @@ def strict(schema):
 def exported() -> bytes:
     msgs = crossing_run()
     msgs.insert(-1, Reassignment(run="crossing", target=1, old_robot=1, new_robot=1, reason="test", t=11.0))
-    msgs.insert(-1, DeadlockResolution(run="crossing", resolution=ResolutionKind.SWAP_TARGETS, robots=[0, 1], t=11.0))
+    msgs.insert(-1, DeadlockResolution(run="crossing", resolution=ResolutionKind.ROTATE_TARGETS, robots=[0, 1], t=11.0))
     src = io.BytesIO()
     write_messages(src, msgs)
     src.seek(0)

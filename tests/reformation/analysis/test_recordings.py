@@ -171,7 +171,7 @@ def test_run_length_map_decodes_as_the_coordinator_encodes_it():
     import msgspec
     import numpy as np
 
-    from coordinator.dispatch import blocked_rle
+    from protocol.grid import encode_blocked as blocked_rle
     from reformation.analysis.scene import setup_grid
     from tests.reformation.analysis.cases import setup_message
 
