@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 
 from protocol.bus import Bus, BusConfig
-from protocol.keys import coordinator_key, robot_key
+from protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
 from protocol.kinds import RightOfWayKind, RobotMode
 from protocol.messages import (
-    Arrival, FleetEntry, FleetState, PlanAck, RightOfWay, RobotPlan, RobotState, Shutdown, StartCommand,
+    Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, Shutdown, StartCommand,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -98,16 +98,22 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
         wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.READY, 10)
 
-        # a parked robot 4 sits on the way: the fleet digest is how robot 3 hears of it
+        # the route is granted in two parts; it stops at the end of the first until the second comes
         start = time.time_ns() + 200_000_000
         bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        grant = robot_key(run, 3, ROBOT_GRANT)
+        bus.publish(grant, MoveGrant(run=run, robot=3, version=1, first=1, points=[(4.0, 1.0)], target=7,
+                                     target_xy=(4.0, 3.0)))
+        held = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.reached == 1 and m.speed == 0, 20)
+        assert (held.x, held.y, held.mode, held.granted) == (4.0, 1.0, RobotMode.WAITING, 2)
+        bus.publish(grant, MoveGrant(run=run, robot=3, version=0, first=2, points=[(9.0, 9.0)], target=7))
+        bus.publish(grant, MoveGrant(run=run, robot=3, version=2, first=3, points=[(9.0, 9.0)], target=7))
+        bus.publish(grant, MoveGrant(run=run, robot=3, version=3, first=1, points=[(4.0, 1.0), (4.0, 3.0)],
+                                     target=7, target_xy=(4.0, 3.0)))   # stale, then a gap, then the rest
         deadline = time.monotonic() + 40
         arrival = None
         states = []
         while arrival is None and time.monotonic() < deadline:
-            t = max((time.time_ns() - start) / 1e8, 0.0)
-            bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=t, robots=[
-                FleetEntry(robot=4, x=8.0, y=8.0, mode=RobotMode.IDLE, next=[(8.0, 8.0)], t=t)]))
             for msg in drain(inbox):
                 if isinstance(msg, Arrival):
                     arrival = msg
@@ -119,7 +125,8 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         assert (arrival.x, arrival.y) == pytest.approx((4.0, 3.0))
         moving = [s for s in states if s.mode == RobotMode.MOVING and s.speed > 0]
         assert moving and all(s.t >= 0 for s in moving)
-        assert all(len(s.next) >= 1 and s.next[0] == pytest.approx((s.x, s.y)) for s in moving)
+        assert all(s.next and s.next[-1] == pytest.approx((4.0, 3.0)) for s in moving)   # what is granted ahead
+        assert all(abs(s.x - 4.0) < 1e-9 or abs(s.y - 1.0) < 1e-9 for s in states)         # only on its legs
         after = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.ARRIVED, 5)
         assert after.distance_left == pytest.approx(0.0)
 
@@ -132,7 +139,7 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
 
 
 def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
-    """Robot 5 crosses the corridor robot 1 claims: it yields to 1 (an event naming both) and resumes."""
+    """Told to wait for robot 1, robot 5 stops where its grant ends, publishes a yield naming both, then resumes."""
     bus, endpoint = coordinator_bus
     run = bus.run
     inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -145,32 +152,18 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
         wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
         start = time.time_ns() + 200_000_000
         bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
-        events: list[RightOfWay] = []
-        arrived = False
-        released_at = None                     # wall time robot 1 stops claiming the crossing
-        deadline = time.monotonic() + 60
-        while not arrived and time.monotonic() < deadline:
-            t = max((time.time_ns() - start) / 1e8, 0.0)
-            if released_at is None and events:
-                released_at = time.monotonic() + 1.0
-            claimed = released_at is None or time.monotonic() < released_at
-            # robot 1 stands still at (4, 9) claiming the way east along y = 9 until robot 5 gave way
-            claim = [(4.0, 9.0), (16.0, 9.0)] if claimed else [(4.0, 9.0)]
-            bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=t, robots=[
-                FleetEntry(robot=1, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)], t=t, claim=claim)]))
-            for msg in drain(inbox):
-                if isinstance(msg, RightOfWay):
-                    events.append(msg)
-                elif isinstance(msg, Arrival):
-                    arrived = True
-                elif isinstance(msg, RobotState) and claimed:
-                    # never inside the claimed corridor while it is claimed
-                    assert abs(msg.y - 9.0) >= 1.0
-        assert arrived
-        kinds = [(e.event, e.robot, e.other) for e in events]
-        assert kinds[0] == (RightOfWayKind.YIELD, 5, 1)
-        assert 3.0 < events[0].y < 9.0 - 1.0
-        assert (RightOfWayKind.RESUME, 5, 1) in kinds
+        grant = robot_key(run, 5, ROBOT_GRANT)
+        bus.publish(grant, MoveGrant(run=run, robot=5, version=1, first=1, points=[(10.0, 7.0)], target=1,
+                                     target_xy=(10.0, 16.0), waiting_for=1))
+        y = wait_for(inbox, lambda k, m: isinstance(m, RightOfWay), 20)
+        assert (y.event, y.robot, y.other) == (RightOfWayKind.YIELD, 5, 1)
+        stopped = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.reached == 1, 20)
+        assert (stopped.x, stopped.y, stopped.mode) == (10.0, 7.0, RobotMode.WAITING)
+        bus.publish(grant, MoveGrant(run=run, robot=5, version=2, first=2, points=[(10.0, 16.0)], target=1,
+                                     target_xy=(10.0, 16.0)))
+        r = wait_for(inbox, lambda k, m: isinstance(m, RightOfWay), 20)
+        assert (r.event, r.robot, r.other) == (RightOfWayKind.RESUME, 5, 1)
+        wait_for(inbox, lambda k, m: isinstance(m, Arrival), 30)
         bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=30) == 0
     finally:
@@ -197,38 +190,3 @@ def test_agent_exits_cleanly_on_sigterm_and_when_nobody_is_there(coordinator_bus
         out_term, out_lonely = stop(term), stop(lonely)
     assert "exiting (SIGTERM)" in out_term
     assert "no coordinator heard for 2 s" in out_lonely
-
-
-def test_without_a_digest_the_agent_listens_to_the_other_robots_directly(coordinator_bus):
-    """The coordinator went quiet after the start: robot 5 still hears robot 1's own state and yields."""
-    bus, endpoint = coordinator_bus
-    run = bus.run
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-    bus.subscribe(f"reform/{run}/robot/5/*", lambda k, m: inbox.put((k, m)))
-    proc = spawn_agent(run, 5, "10,-20", endpoint)
-    try:
-        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
-        bus.publish(robot_key(run, 5, "plan"), RobotPlan(run=run, robot=5, plan_id=0, target=1,
-                                                         path=[(10.0, -20.0), (10.0, 16.0)]))
-        wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
-        start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
-        deadline = time.monotonic() + 40
-        yielded = None
-        while yielded is None and time.monotonic() < deadline:
-            t = max((time.time_ns() - start) / 1e8, 0.0)
-            bus.publish(robot_key(run, 1, "state"), RobotState(
-                run=run, robot=1, t=t, x=4.0, y=9.0, mode=RobotMode.MOVING, next=[(4.0, 9.0)],
-                claim=[(4.0, 9.0), (16.0, 9.0)]))
-            for msg in drain(inbox):
-                if isinstance(msg, RightOfWay):
-                    yielded = yielded or msg
-                elif isinstance(msg, RobotState):
-                    assert abs(msg.y - 9.0) >= 1.0
-        assert yielded is not None and (yielded.event, yielded.other) == (RightOfWayKind.YIELD, 1)
-        assert 3.0 < yielded.y < 9.0 - 1.0          # it stopped at the corridor's edge, not far off
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
-        assert proc.wait(timeout=30) == 0
-    finally:
-        out = stop(proc)
-    assert "listening to every robot's state" in out
