@@ -17,7 +17,7 @@ from protocol.errors import ReformError, ScenarioError
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario and print the assignment and paths"),
     "movingai": ("movingai", "check the grid planner against a MovingAI .map/.scen pair"),
-    "bench": ("bench", "benchmarks: table4 (the paper's Table 4) and scale"),
+    "bench": ("bench", "benchmarks: table4 (the paper's Table 4), scale, runtime, recorder, execution"),
     "run": ("run", "run a whole formation change: recorder, coordinator and one process per robot"),
     "coordinator": ("coordinator", "the coordinator process alone"),
     "agent": ("agent", "one robot process"),

@@ -1,0 +1,257 @@
+"""``reform bench execution``: the execution controller over instance families, figures printed.
+
+Runs every family of ``reformation.bench.execution_families`` at every size over
+many seeds through the in-process simulator (``reformation.simulate``, the
+coordinator's Traffic and the robots' Pilot with message delays up to 0.3 s,
+tick jitter and stalls up to 5 s: ``SimConfig`` defaults) in a process pool, and
+prints one row per family and size: completion, contacts, makespan over the
+instance's lower bound, waiting, wall seconds per instance. Rows that miss the
+targets (complete, 0 contacts, makespan <= 2 x LB; 1.2 x for the paper layouts)
+are listed with seeds to reproduce: ``reform bench execution --case door:32:7``.
+
+Nothing here asserts; the tests hold the assertions. Also
+``python -m reformation.bench.execution``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+# seeds per (family, size) in the full run, sized so the run stays near 6 minutes on 2 cores
+FULL_SEEDS: dict[str, list[int]] = {
+    "door": [110, 70, 30],
+    "lattice": [60, 40, 25],
+    "exchange": [90, 25, 15],
+    "corridor": [130, 90, 60],
+    "packed": [90, 40, 25],
+    "movingai": [40, 30, 20, 15],
+    "paper": [12, 12, 12],
+}
+RATIO_TARGET = {"paper": 1.2}          # makespan / LB target per family (default 2.0)
+DEFAULT_RATIO = 2.0
+# rough simulated cost per instance, to start the heavy ones first
+_COST = {"paper": 3.0, "exchange": 2.0, "movingai": 1.5, "lattice": 1.0, "packed": 0.7, "door": 0.5,
+         "corridor": 0.2}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.description = ("The execution controller (TSWAP cell grants) in the in-process simulator over door, "
+                          "lattice, exchange, corridor, packed, MovingAI and paper instances, with message delays, "
+                          "jitter and stalls.")
+    parser.add_argument("--quick", action="store_true", help="a small subset (about 30 instances)")
+    parser.add_argument("--seed", type=int, default=0, help="first instance seed (default 0)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the rows, totals and flagged cases as JSON")
+    parser.add_argument("--family", action="append", default=[], metavar="NAME",
+                        help="only this family (repeatable)")
+    parser.add_argument("--case", action="append", default=[], metavar="FAMILY:SIZE:SEED",
+                        help="run one instance and print its figures, e.g. door:32:7 or movingai:random:50:3")
+
+
+# ----------------------------------------------------------------------------- one instance
+
+
+def _sim_rng(family: str, size, seed: int):
+    import zlib
+
+    import numpy as np
+
+    return np.random.default_rng([zlib.crc32(f"{family}:{size}".encode()), int(seed)])
+
+
+def run_instance(family: str, size, seed: int) -> dict:
+    """Generate, plan and simulate one instance; its figures (wall seconds include planning)."""
+    from reformation.bench.execution_families import generate
+    from reformation.simulate import SimConfig, simulate
+
+    t0 = time.perf_counter()
+    inst = generate(family, size, seed)
+    t1 = time.perf_counter()
+    res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(),
+                   _sim_rng(family, size, seed), inst.lower_bound_s)
+    t2 = time.perf_counter()
+    return {
+        "family": family, "size": size, "seed": int(seed), "name": inst.name,
+        "robots": int(len(inst.starts)), "targets": int(len(inst.targets)),
+        "complete": bool(res.complete), "contacts": int(res.contacts),
+        "makespan_s": float(res.makespan_s), "lower_bound_s": float(inst.lower_bound_s),
+        "ratio": float(res.makespan_s / inst.lower_bound_s) if res.complete else math.inf,
+        "waiting_s": float(res.waiting_s), "min_separation_m": float(res.min_separation_m),
+        "yields": int(res.yields), "swaps": int(res.swaps), "rotations": int(res.rotations),
+        "unfilled": [int(u) for u in res.unfilled],
+        "gen_s": t1 - t0, "sim_s": t2 - t1, "wall_s": t2 - t0,
+    }
+
+
+def _job(task):
+    return run_instance(*task)
+
+
+def _parse_case(text: str):
+    from reformation.bench.execution_families import SIZES
+
+    parts = text.split(":")
+    family, seed = parts[0], int(parts[-1])
+    size_text = ":".join(parts[1:-1])
+    if family not in SIZES:
+        raise SystemExit(f"unknown family {family!r}; one of {', '.join(SIZES)}")
+    size = next((s for s in SIZES[family] if str(s) == size_text), None)
+    if size is None:
+        size = int(size_text) if size_text.isdigit() else size_text
+    return family, size, seed
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+def tasks(quick: bool, seed0: int, families: list[str] | None = None) -> list[tuple]:
+    from reformation.bench.execution_families import SIZES
+
+    out = []
+    for family, sizes in SIZES.items():
+        if families and family not in families:
+            continue
+        for k, size in enumerate(sizes):
+            count = (2 if k == 0 else 1) if quick else FULL_SEEDS[family][k]
+            out.extend((family, size, seed0 + i) for i in range(count))
+    return out
+
+
+def target_ratio(family: str) -> float:
+    return RATIO_TARGET.get(family, DEFAULT_RATIO)
+
+
+def summarise(results: list[dict]) -> tuple[list[dict], dict, list[dict]]:
+    """Rows per (family, size) in the families' order, the totals, and the instances that miss a target."""
+    from reformation.bench.execution_families import SIZES
+
+    order = {(f, str(s)): (i, j) for i, f in enumerate(SIZES) for j, s in enumerate(SIZES[f])}
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["family"], str(r["size"])), []).append(r)
+    rows = []
+    for key in sorted(groups, key=lambda k: order.get(k, (99, 99))):
+        rows.append(_row(key[0], key[1], groups[key]))
+    total = _row("all", "", results)
+    flagged = [r for r in sorted(results, key=lambda r: (order.get((r["family"], str(r["size"])), (99, 99)),
+                                                          r["seed"]))
+               if not r["complete"] or r["contacts"] > 0 or r["ratio"] > target_ratio(r["family"])]
+    return rows, total, flagged
+
+
+def _row(family: str, size: str, rs: list[dict]) -> dict:
+    done = [r for r in rs if r["complete"]]
+    ratios = [r["ratio"] for r in done]
+    target = target_ratio(family) if family != "all" else None
+    return {
+        "family": family, "size": size, "instances": len(rs),
+        "robots": max((r["robots"] for r in rs), default=0),
+        "complete_pct": 100.0 * len(done) / len(rs) if rs else 0.0,
+        "contacts": sum(r["contacts"] for r in rs),
+        "with_contacts": sum(r["contacts"] > 0 for r in rs),
+        "ratio_mean": sum(ratios) / len(ratios) if ratios else math.nan,
+        "ratio_max": max(ratios) if ratios else math.nan,
+        "over_target": sum(r["ratio"] > target for r in done) if target else None,
+        "waiting_mean_s": sum(r["waiting_s"] for r in rs) / len(rs) if rs else 0.0,
+        "wall_mean_s": sum(r["wall_s"] for r in rs) / len(rs) if rs else 0.0,
+        "sim_mean_s": sum(r["sim_s"] for r in rs) / len(rs) if rs else 0.0,
+    }
+
+
+HEADER = (f"{'family':<9} {'size':<14} {'inst':>5} {'robots':>6} {'done %':>7} {'contacts':>8} "
+          f"{'ms/LB mean':>10} {'ms/LB max':>9} {'>tgt':>5} {'wait s':>7} {'wall s/inst':>11}")
+
+
+def _fmt(row: dict) -> str:
+    over = "" if row["over_target"] is None else str(row["over_target"])
+    return (f"{row['family']:<9} {row['size']:<14} {row['instances']:>5} {row['robots']:>6} "
+            f"{row['complete_pct']:>7.1f} {row['contacts']:>8} {row['ratio_mean']:>10.3f} "
+            f"{row['ratio_max']:>9.3f} {over:>5} {row['waiting_mean_s']:>7.2f} {row['wall_mean_s']:>11.3f}")
+
+
+def _case_text(r: dict) -> str:
+    why = []
+    if not r["complete"]:
+        why.append(f"incomplete ({len(r['unfilled'])} unfilled)")
+    if r["contacts"]:
+        why.append(f"{r['contacts']} contacts")
+    if r["complete"] and r["ratio"] > target_ratio(r["family"]):
+        why.append(f"ms/LB {r['ratio']:.2f}")
+    return f"  {r['family']}:{r['size']}:{r['seed']}  " + ", ".join(why)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.case:
+        for text in args.case:
+            r = run_instance(*_parse_case(text))
+            print(json.dumps(r, default=str) if args.json else
+                  "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+        return 0
+    todo = tasks(args.quick, args.seed, args.family or None)
+    todo.sort(key=lambda t: -_COST.get(t[0], 1.0) * (1 + (t[1] if isinstance(t[1], int) else 50) / 50))
+    load0 = os.getloadavg()
+    t0 = time.perf_counter()
+    results: list[dict] = []
+    workers = max(1, int(args.workers))
+    progress = sys.stderr.isatty() and not args.json
+    if workers == 1:
+        for i, t in enumerate(todo):
+            results.append(_job(t))
+            if progress:
+                print(f"\r{i + 1}/{len(todo)}", end="", file=sys.stderr, flush=True)
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for i, r in enumerate(pool.imap_unordered(_job, todo, chunksize=1)):
+                results.append(r)
+                if progress:
+                    print(f"\r{i + 1}/{len(todo)}", end="", file=sys.stderr, flush=True)
+    if progress:
+        print(file=sys.stderr)
+    wall = time.perf_counter() - t0
+    load1 = os.getloadavg()
+    rows, total, flagged = summarise(results)
+    if args.json:
+        json.dump({"quick": args.quick, "seed": args.seed, "workers": workers, "wall_s": wall,
+                   "loadavg_start": load0, "loadavg_end": load1, "rows": rows, "total": total,
+                   "flagged": flagged}, sys.stdout, indent=2, default=str)
+        sys.stdout.write("\n")
+        return 0
+    print(HEADER)
+    print("-" * len(HEADER))
+    for row in rows:
+        print(_fmt(row))
+    print("-" * len(HEADER))
+    print(_fmt(total))
+    print(f"\n{len(results)} instances in {wall:.1f} s wall ({workers} workers); "
+          f"load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end")
+    print("targets: complete, 0 contacts, ms/LB <= 2.0 (paper <= 1.2); '>tgt' counts completed instances "
+          "over the ratio target; ms/LB over completed instances")
+    if flagged:
+        print(f"\n{len(flagged)} instances miss a target (reproduce: reform bench execution --case F:SIZE:SEED):")
+        shown: dict[str, int] = {}
+        for r in flagged:
+            key = f"{r['family']}:{r['size']}"
+            shown[key] = shown.get(key, 0) + 1
+            if shown[key] <= 3:
+                print(_case_text(r))
+        extra = {k: v - 3 for k, v in shown.items() if v > 3}
+        if extra:
+            print("  (and " + ", ".join(f"{v} more {k}" for k, v in extra.items()) + ")")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m reformation.bench.execution")
+    configure(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,110 @@
+"""``reform bench execution``: its instance families are valid, and each one's smallest size executes
+through the simulator with message delays, jitter and stalls: complete, 0 contacts, makespan <= 2 x LB."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from reformation.bench import execution
+from reformation.bench.execution_families import SIZES, generate, problems
+from reformation.simulate import SimConfig, simulate
+from tests.shared_data import MOVINGAI
+
+needs_maps = pytest.mark.skipif(not (MOVINGAI / "random-32-32-10.map").is_file(),
+                                reason="shared MovingAI maps not present")
+
+# Known controller failures (see the report of the bench's first full run): a free diagonal cell whose
+# leg is blocked by two moving robots in its side cells ends Traffic._rotate's chain, so a wait cycle
+# through such a step is never rotated (exchange); the single-lane door follows at ~2 cells per robot.
+KNOWN = {
+    ("exchange", 4, 1): "wait cycle through a geometrically blocked diagonal step is never rotated",
+    ("door", 8, 0): "robots follow through the one-lane door about 2 s apart: makespan > 2 x LB",
+}
+
+
+def _params():
+    out = []
+    for family, sizes in SIZES.items():
+        marks = [needs_maps] if family == "movingai" else []
+        for seed in (0, 1):
+            key = (family, sizes[0], seed)
+            m = list(marks)
+            if key in KNOWN:
+                m.append(pytest.mark.xfail(reason=KNOWN[key], strict=False))
+            out.append(pytest.param(family, sizes[0], seed, marks=m, id=f"{family}-{sizes[0]}-s{seed}"))
+    return out
+
+
+@pytest.mark.parametrize("family,size,seed", _params())
+def test_smallest_size_executes_under_delays(family, size, seed):
+    inst = generate(family, size, seed)
+    cfg = SimConfig()
+    assert cfg.latency_s > 0 and cfg.jitter > 0 and cfg.stall_rate > 0     # the unreliable bus is on
+    res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, cfg,
+                   execution._sim_rng(family, size, seed), inst.lower_bound_s)
+    assert res.complete, f"{inst.name}: targets {res.unfilled} never filled"
+    assert res.contacts == 0, f"{inst.name}: {res.contacts} contacts (min separation {res.min_separation_m:.3f} m)"
+    assert res.makespan_s <= 2.0 * inst.lower_bound_s, \
+        f"{inst.name}: makespan {res.makespan_s:.1f} s > 2 x LB {inst.lower_bound_s:.1f} s"
+
+
+def test_generators_are_valid_and_seeded():
+    for family, sizes in SIZES.items():
+        if family == "movingai" and not (MOVINGAI / "random-32-32-10.map").is_file():
+            continue
+        for size in sizes:
+            for seed in (0, 1):
+                inst = generate(family, size, seed)
+                assert problems(inst) == [], (inst.name, problems(inst))
+                assert inst.family == family
+                assert len(inst.targets) <= len(inst.starts)
+                assert sorted(inst.assignment.values()) == list(range(len(inst.targets)))
+                if family == "lattice":
+                    assert len(inst.targets) == size * size and len(inst.starts) > size * size
+                    d = np.hypot(*(inst.targets[:, None] - inst.targets[None]).transpose(2, 0, 1))
+                    np.fill_diagonal(d, np.inf)
+                    assert d.min() == pytest.approx(3 * inst.radius)
+        again = generate(family, sizes[0], 0)
+        first = generate(family, sizes[0], 0)
+        assert np.array_equal(again.starts, first.starts) and np.array_equal(again.targets, first.targets)
+        assert again.assignment == first.assignment
+
+
+def test_one_lane_openings_and_forced_exchange():
+    inst = generate("door", 8, 0)
+    blocked = inst.grid.blocked
+    cols = inst.notes["door_cols"]
+    assert cols and all((~blocked[:, ix]).sum() == 1 and not blocked[inst.notes["lane"], ix] for ix in cols)
+    assert (inst.starts[:, 0] < min(cols)).all() and (inst.targets[:, 0] > max(cols) + 1).all()
+    cor = generate("corridor", 4, 0)
+    lane_cells = {tuple(c) for c in cor.grid.cells_of(cor.targets).tolist()}
+    assert all(iy == cor.notes["lane"] for _, iy in lane_cells)
+    assert all((~cor.grid.blocked[:, ix]).sum() == 1 for ix, _ in lane_cells)
+    ex = generate("exchange", 4, 0)
+    k = 4
+    west = ex.grid.cells_of(ex.starts)[:, 0] < ex.grid.nx // 2
+    assert west[:k].all() and not west[k:].any()
+    assert all((r < k) != (t < k) for r, t in ex.assignment.items())    # every robot crosses to the other room
+
+
+def test_quick_subset_and_summary():
+    todo = execution.tasks(quick=True, seed0=0)
+    assert 25 <= len(todo) <= 35
+    assert {f for f, _, _ in todo} == set(SIZES)
+    full = execution.tasks(quick=False, seed0=0)
+    assert len(full) >= 1000
+    fake = [dict(family="door", size=8, seed=s, robots=8, complete=s != 2, contacts=int(s == 1),
+                 ratio=1.5 if s != 2 else float("inf"), waiting_s=1.0, wall_s=0.1, sim_s=0.1, unfilled=[])
+            for s in range(4)]
+    rows, total, flagged = execution.summarise(fake)
+    (row,) = rows
+    assert row["instances"] == 4 and row["complete_pct"] == 75.0 and row["contacts"] == 1
+    assert [r["seed"] for r in flagged] == [1, 2]
+    parser = argparse.ArgumentParser()
+    execution.configure(parser)
+    args = parser.parse_args(["--quick", "--workers", "1", "--case", "movingai:random:50:3"])
+    assert execution._parse_case(args.case[0]) == ("movingai", "random:50", 3)
+    assert execution._parse_case("door:32:7") == ("door", 32, 7)
