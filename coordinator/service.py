@@ -143,8 +143,10 @@ class Coordinator:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)
 
     def unfilled(self) -> list[int]:
-        """Targets without a living robot within the arrival tolerance, judged by the robots' reported positions."""
-        pos = [s.state for r, s in self.fleet.robots.items() if s.state is not None and r not in self.lost_at]
+        """Targets without a living robot at rest within the arrival tolerance, judged by the reported states
+        (a robot passing over a target on its way elsewhere does not fill it)."""
+        pos = [s.state for r, s in self.fleet.robots.items()
+               if s.state is not None and r not in self.lost_at and s.mode != RobotMode.MOVING and s.t > 0]
         out = []
         for t, (x, y) in enumerate(self.targets):
             if not any(float(np.hypot(st.x - x, st.y - y)) <= ARRIVAL_TOLERANCE_M for st in pos):
@@ -236,8 +238,11 @@ class Coordinator:
                 self.owner[g.new] = g.robot
                 self.event(Reassignment(run=self.run_id, target=g.new, old_robot=before, new_robot=g.robot, reason=f"{g.reason.value}: robot {g.robot} "
                                         f"takes target {g.new} (had {g.old})", t=t))
-            elif g.old is not None and self.owner.get(g.old) == g.robot:
-                self.owner[g.old] = None
+            elif g.old is not None:
+                if self.owner.get(g.old) == g.robot:
+                    self.owner[g.old] = None
+                self.event(Reassignment(run=self.run_id, target=g.old, old_robot=g.robot, new_robot=None,
+                                        reason=f"{g.reason.value}: robot {g.robot} gives target {g.old} up", t=t))
             self.note_plan(g.robot, g.new)
         for r in sorted(res.orders):
             self.grant(r)

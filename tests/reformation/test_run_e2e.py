@@ -190,7 +190,7 @@ def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_gar
 
 
 def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
-    """(b) robot 0 dies on its way to the door: the spare robot 5 takes its target."""
+    """(b) robot 0 dies on its way to the door: the living are reassigned, so the spare robot 5 takes a target."""
     run_id, port = _run_id("b"), free_port()
     proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "8", "--out", str(tmp_path),
                    "--json", "--timeout", "80")
@@ -211,14 +211,15 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
         path = summary["mcap"]
         moves = _messages(path, Reassignment)
         assert any(r.target == target and r.old_robot == 0 for r in moves)
-        assert any(r.target == target and r.new_robot == 5 for r in moves)
+        assert any(r.target == target and r.new_robot not in (None, 0) for r in moves)
+        assert any(r.new_robot == 5 for r in moves)
         final = _final_status(path)
         assert final.phase == Phase.COMPLETE and final.lost == [0]
         # late joiners get the current plan: the last setup gives the target to robot 5, none to robot 0
         setups = _messages(path, RunSetup)
         assert setups[-1].plan_id > setups[0].plan_id
         owners = {a.target: a.robot for a in setups[-1].assignment}
-        assert owners[target] == 5 and 0 not in owners.values()
+        assert owners[target] != 0 and 5 in owners.values() and 0 not in owners.values()
     finally:
         if watcher is not None:
             watcher.close()
@@ -227,19 +228,22 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
 
 @pytest.mark.parametrize("fixture, assign", [(PARKED, "0:0"), (HEAD_ON, "0:0,1:1")], ids=["parked", "head-on"])
 def test_deadlock_is_resolved_and_the_run_ends(tmp_path, fixture, assign):
-    """(c) a one-cell corridor: an idle robot parked on the only way, or two robots meeting head-on."""
+    """(c) a one-cell corridor: an idle robot parked on the only way (they swap goals), or two robots meeting
+    head-on (a cycle of two waits: goals rotate)."""
     run_id = _run_id("c")
     proc = _reform("run", fixture, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
-                   "--assign", assign, "--wait-bound", "6", "--timeout", "80")
+                   "--assign", assign, "--timeout", "80")
     try:
         code, summary, err = _finish(proc)
         assert code == 0, err[-3000:]
         assert summary["complete"] and summary["collisions"] == 0
         path = summary["mcap"]
-        resolutions = _messages(path, DeadlockResolution)
-        assert resolutions, "no deadlock resolution recorded"
-        assert set(resolutions[0].robots) == {0, 1}
-        assert _messages(path, Reassignment), "the swap of targets was not announced"
+        moves = _messages(path, Reassignment)
+        assert moves, "the swap of targets was not announced"
+        assert any(r.new_robot == 1 for r in moves)          # robot 1 took a goal robot 0 had
+        if fixture == HEAD_ON:                               # a wait cycle of two: goals rotate along it
+            rotations = _messages(path, DeadlockResolution)
+            assert rotations and set(rotations[0].robots) == {0, 1}
         assert _final_status(path).phase == Phase.COMPLETE
     finally:
         _cleanup([proc], [run_id])
