@@ -149,7 +149,8 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
         close = set(zip(*np.nonzero(np.triu(d < limit))))
         contacts += len(close - touching)
         touching = close
-        filled = (np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol).any(axis=0)
+        rest = np.array([p.mode != RobotMode.MOVING for p in pilots])
+        filled = ((np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol) & rest[:, None]).any(axis=0)
         if filled.all() and not traffic.unfillable:
             makespan = t
             break

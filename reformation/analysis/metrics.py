@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from protocol.grid import ARRIVAL_TOLERANCE_M
 from protocol.kinds import RightOfWayKind, RobotMode
 from protocol.messages import (
     Arrival,
@@ -63,7 +64,7 @@ class Totals:
     targets: int
     assigned: int
     arrived: int
-    complete: bool                  # every target filled by an arrived robot
+    complete: bool                  # every target filled by a robot at rest on it in the final states
     makespan_s: float | None        # simulated s until the last assigned robot is at its target
     total_length: float             # metres, planned, over the final assignment
     mean_length: float              # total_length / assigned
@@ -138,6 +139,35 @@ def _arrival_time(rb: _Robot, target: int | None, order: np.ndarray) -> tuple[fl
 _MOVED = 1e-6     # metres: a smaller displacement is not a move
 
 
+def final_fill(robots: dict, targets, lost: set[int]) -> dict[int, tuple[int, float]]:
+    """target -> (robot, since t): who fills each target in the final states, by position.
+
+    A target is filled by a living robot whose last state is at rest (not
+    moving) within the arrival tolerance of it; ``since`` is when the robot's
+    final stretch within the tolerance began. Targets are unlabelled: it need
+    not be the robot the plan sent there.
+    """
+    out: dict[int, tuple[int, float]] = {}
+    for r, rb in robots.items():
+        if r in lost or not rb.t:
+            continue
+        order = np.argsort(np.asarray(rb.t, dtype=float), kind="stable")
+        k = int(order[-1])
+        if rb.mode[k] == RobotMode.MOVING:
+            continue
+        for t, (tx, ty) in enumerate(targets):
+            if t in out or math.hypot(rb.x[k] - tx, rb.y[k] - ty) > ARRIVAL_TOLERANCE_M:
+                continue
+            since = rb.t[k]
+            for j in order[::-1]:
+                if math.hypot(rb.x[j] - tx, rb.y[j] - ty) > ARRIVAL_TOLERANCE_M:
+                    break
+                since = rb.t[j]
+            out[t] = (r, float(since))
+            break
+    return out
+
+
 def _start_time(rb: _Robot, order: np.ndarray) -> float | None:
     """The last recorded instant at its first position before it first left it."""
     if len(order) < 2:
@@ -160,7 +190,6 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     yields: list[YieldEvent] = []
     resolutions = reassignments = 0
     lost: set[int] = set()
-    unfilled_reported: list[int] = []
     radius: float | None = None
     warnings: list[str] = []
 
@@ -213,7 +242,6 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
             resolutions += 1
         elif isinstance(m, CoordinatorStatus):
             lost.update(m.lost)
-            unfilled_reported = list(m.unfilled)
         elif isinstance(m, FleetState):
             lost.update(e.robot for e in m.robots if e.mode == RobotMode.LOST)
 
@@ -230,6 +258,11 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
         if rb.t:
             tracks[r] = build_track(r, rb.t, rb.x, rb.y, rb.nexts)
     prox = proximity(list(tracks.values()), 2.0 * radius, dt)
+
+    fill = final_fill(robots, setup.targets if setup else [], lost)
+    filler = {r: (t, since) for t, (r, since) in fill.items()}
+    for r, (t, _) in filler.items():        # the final states say who holds which target
+        assign(r, t)
 
     first_plan = {pa.robot: pa for pa in setup.assignment} if setup else {}
     given: dict[int, int] = defaultdict(int)
@@ -252,6 +285,10 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
                 plan = next((p for p in rb.plans if p.target == target), None)
                 planned = polyline_length(plan.path) if plan else 0.0
         arrival_t, reported = _arrival_time(rb, target, order)
+        if r in filler:
+            arrival_t = filler[r][1]
+        elif target is not None and setup is not None:
+            arrival_t = None                  # its target is not filled by position at the end
         track = tracks.get(r)
         executed = reported if reported is not None else (track.length if track else 0.0)
         start_t = _start_time(rb, order)
@@ -269,8 +306,8 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
 
     assigned = [rm for rm in out if rm.target is not None]
     arrived = [rm for rm in assigned if rm.arrival_t is not None]
-    filled = {rm.target for rm in arrived}
-    unfilled = sorted((set(range(n_targets)) - filled) | set(unfilled_reported) - filled)
+    filled = set(fill) if setup is not None else {rm.target for rm in arrived}
+    unfilled = sorted(set(range(n_targets)) - filled)
     complete = bool(assigned) and len(arrived) == len(assigned) and not unfilled
     makespan = max(rm.arrival_t for rm in arrived) if arrived and len(arrived) == len(assigned) else None
     total = sum(rm.planned_length for rm in assigned)

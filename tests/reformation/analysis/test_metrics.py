@@ -104,6 +104,8 @@ def test_lost_robot_and_reassignment():
                           path=[(20.0, 0.0), (13.0, 5.0), (10.0, 5.0)]))
     msgs.append(Arrival(run=RUN, robot=0, target=0, t=5.0, x=0, y=5, distance=5.0))
     msgs.append(Arrival(run=RUN, robot=2, target=1, t=12.0, x=10, y=5, distance=11.0))
+    msgs.append(state(0, 5, 0, 5, RobotMode.ARRIVED, 0))
+    msgs.append(state(2, 12, 10, 5, RobotMode.ARRIVED, 1))
     m = run_metrics(msgs)
     t = m.totals
     assert t.robots_lost == (1,) and t.reassignments == 1
@@ -119,9 +121,26 @@ def test_unfinished_run_has_no_makespan_and_unfilled_targets():
     msgs = [setup_message([(0, 0, 5.0, [(0, 0), (0, 5)]), (1, 1, 5.0, [(10, 0), (10, 5)])],
                           [(0.0, 0.0), (10.0, 0.0)], [(0.0, 5.0), (10.0, 5.0)])]
     msgs.append(Arrival(run=RUN, robot=0, target=0, t=5.0, x=0, y=5, distance=5.0))
+    msgs.append(state(0, 5, 0, 5, RobotMode.ARRIVED, 0))
+    msgs.append(state(1, 5, 10, 4.5, RobotMode.WAITING, 1))      # 0.5 m short of its target
     t = run_metrics(msgs).totals
     assert t.makespan_s is None and not t.complete
     assert t.targets_unfilled == (1,)
+
+
+def test_completion_is_judged_by_position_in_the_final_states():
+    """An arrival event is not enough: the robot stepped off its target (1.4 m) and the run is incomplete;
+    a robot passing over a target does not fill it."""
+    msgs = [setup_message([(0, 0, 5.0, [(0, 0), (0, 5)])], [(0.0, 0.0)], [(0.0, 5.0)])]
+    msgs.append(Arrival(run=RUN, robot=0, target=0, t=5.0, x=0, y=5, distance=5.0))
+    msgs.append(state(0, 5, 0, 5, RobotMode.ARRIVED, 0))
+    msgs.append(state(0, 7, 1.4, 5, RobotMode.ARRIVED, 0))
+    t = run_metrics(msgs).totals
+    assert not t.complete and t.targets_unfilled == (0,)
+    msgs[-1] = state(0, 7, 0, 5, RobotMode.MOVING, 0)
+    assert not run_metrics(msgs).totals.complete
+    msgs[-1] = state(0, 7, 0.02, 5, RobotMode.ARRIVED, 0)
+    assert run_metrics(msgs).totals.complete
 
 
 def test_robot_that_left_its_target_arrives_when_it_is_back():
