@@ -145,8 +145,8 @@ class Coordinator:
     def unfilled(self) -> list[int]:
         """Targets without a living robot at rest within the arrival tolerance, judged by the reported states
         (a robot passing over a target on its way elsewhere does not fill it)."""
-        pos = [s.state for r, s in self.fleet.robots.items()
-               if s.state is not None and r not in self.lost_at and s.mode != RobotMode.MOVING and s.t > 0]
+        pos = [v.state for r, v in self.fleet.robots.items() if v.state is not None and r not in self.lost_at
+               and v.state.mode != RobotMode.MOVING and v.state.t > 0]
         out = []
         for t, (x, y) in enumerate(self.targets):
             if not any(float(np.hypot(st.x - x, st.y - y)) <= ARRIVAL_TOLERANCE_M for st in pos):
