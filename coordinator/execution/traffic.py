@@ -371,10 +371,12 @@ class Traffic:
             # the cell is free but legs keep the robot out; a parked robot standing beside a diagonal
             # step is in the way as if it stood in the cell (its side cell is as near the goal)
             side = [self.occupant.get(w) for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
-            side = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
-            if not side:
+            parked = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
+            if not parked:
+                if any(k is not None for k in side) and self._rotate(bot, out):
+                    return "retry", None
                 return "wait", geo
-            j = side[0]
+            j = parked[0]
         other = self.bots[j]
         if self.parked(other) and other.alive:
             self._swap(bot, other, Retarget.SWAP, out)
@@ -382,6 +384,18 @@ class Traffic:
         if self._rotate(bot, out):
             return "retry", None
         return "wait", j
+
+    def _in_way(self, bot: Bot) -> int | None:
+        """The robot on ``bot``'s next cell, or (a diagonal step) on one of its two side cells."""
+        desc = self.g.descending(bot.goal, bot.vertex) if bot.goal is not None else []
+        if not desc:
+            return None
+        u0, v = desc[0], bot.vertex
+        k = self.occupant.get(u0)
+        if k is None:
+            k = next((self.occupant[w] for w in ((u0[0], v[1]), (v[0], u0[1]))
+                      if w != v and w != u0 and w in self.occupant), None)
+        return k
 
     def _swap(self, a: Bot, b: Bot, why: Retarget, out: StepResult) -> None:
         out.goals.append(GoalChange(a.robot, a.goal, b.goal, why))
@@ -398,10 +412,7 @@ class Traffic:
             last = chain[-1]
             if last is not bot and self.parked(last):
                 return False
-            desc = self.g.descending(last.goal, last.vertex) if last.goal is not None else []
-            if not desc:
-                return False
-            k = self.occupant.get(desc[0])
+            k = self._in_way(last)
             if k is None:
                 return False
             if k == bot.robot:
