@@ -35,6 +35,7 @@ from coordinator.execution.graph import CellGraph
 from protocol.errors import PlanningError
 
 _EPS = 1e-9
+MIN_STEP = 0.2      # cells: a partial leg shorter than this is not worth a grant
 
 
 class Retarget(str, Enum):
@@ -70,6 +71,7 @@ class Bot:
     reached: int = 0                                    # last waypoint it reported passing
     pos: Point = (0.0, 0.0)                             # last reported position
     held: list[Leg] = field(default_factory=list)
+    pending: Leg | None = None                          # rest of a leg granted in part: reserved, not yet its
     alive: bool = True
     waiting_for: int | None = None
     version: int = 0                                    # bumped by every grant or goal change
@@ -179,13 +181,15 @@ class Traffic:
                 self.where.setdefault(c, set()).add(bot.robot)
 
     def _holdings(self, bot: Bot) -> list[Leg]:
+        """What others must keep clear of: the legs from where it reported itself on, and a reserved rest."""
+        rest = [bot.pending] if bot.pending is not None else []
         k = bot.reached
         if k >= len(bot.legs):
             p = bot.route[-1]
-            return [Leg(p, p, self._leg(p, p).cells)]
+            return [Leg(p, p, self._leg(p, p).cells), *rest]
         first = bot.legs[k]
         # it reported itself part way along leg k: only the rest is held (same cells: a superset)
-        return [Leg(bot.pos, first.b, first.cells), *bot.legs[k + 1:]]
+        return [Leg(bot.pos, first.b, first.cells), *bot.legs[k + 1:], *rest]
 
     def blocker(self, robot: int, a: Point, b: Point) -> tuple[Leg, int | None]:
         """The leg a -> b, and a robot one of whose held legs comes within 2 r of it (None if clear)."""
@@ -286,7 +290,7 @@ class Traffic:
         return bot.reached >= bot.granted - 1
 
     def _ahead_m(self, bot: Bot) -> float:
-        return sum(h.length for h in bot.held)
+        return sum(h.length for h in bot.held if h is not bot.pending)
 
     def step(self) -> StepResult:
         out = StepResult()
@@ -321,10 +325,28 @@ class Traffic:
         bot.version += 1              # the robot publishes the yield: it is told whom it waits for
 
     def _try(self, bot: Bot, a: Point, b: Point, vertex: Cell | None = None) -> int | None:
-        """Grant a -> b if clear (moving the TSWAP vertex to ``vertex``); else the robot in the way."""
+        """Grant a -> b if clear (moving the TSWAP vertex to ``vertex``); else the robot in the way.
+
+        When only robots that are moving on hold it up, the part of the leg that is clear already is
+        granted (it follows them closely instead of waiting a whole leg behind); the rest comes later.
+        """
         leg, j = self.blocker(bot.robot, a, b)
+        rest = None
         if j is not None:
-            return j
+            # only robots that will move out of the way for good: not a reserved rest, not where they stop
+            others = self._blockers(bot.robot, leg)
+            for k in others:
+                o = self.bots[k]
+                end = o.route[-1]
+                if o.pending is not None or segment_distance(a, b, end, end) < self.clear:
+                    return j
+            f = self._reach(leg, others)
+            q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]))
+            if f * leg.length < MIN_STEP * self.g.res:
+                return j
+            rest = Leg(q, b, leg.cells)
+            leg = Leg(a, q, leg.cells)          # the whole leg's cells: a superset, fine for the index
+        bot.pending = rest
         if vertex is not None and vertex != bot.vertex:
             if self.occupant.get(bot.vertex) == bot.robot:
                 del self.occupant[bot.vertex]
@@ -332,6 +354,31 @@ class Traffic:
             self.occupant[vertex] = bot.robot
         self._grant(bot, leg)
         return None
+
+    def _blockers(self, robot: int, leg: Leg) -> list[int]:
+        """Every robot holding a leg within 2 r of ``leg``."""
+        out = []
+        for c in leg.cells:
+            for j in self.where.get(c, ()):
+                if j != robot and j not in out and any(
+                        segment_distance(leg.a, leg.b, h.a, h.b) < self.clear for h in self.bots[j].held):
+                    out.append(j)
+        return out
+
+    def _reach(self, leg: Leg, others: list[int]) -> float:
+        """The largest fraction of ``leg`` (from its start) clear of the others' holdings (bisection:
+        a growing segment only comes nearer a fixed set)."""
+        held = [h for k in others for h in self.bots[k].held]
+        a, b = leg.a, leg.b
+        lo, hi = 0.0, 1.0
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            q = (a[0] + mid * (b[0] - a[0]), a[1] + mid * (b[1] - a[1]))
+            if all(segment_distance(a, q, h.a, h.b) >= self.clear for h in held):
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
     def _decide(self, bot: Bot, waited_on: bool, out: StepResult) -> tuple[str, int | None]:
         g = self.g
@@ -343,7 +390,7 @@ class Traffic:
             if p is not None and not off and not waited_on and (abs(p[0] - cv[0]) > _EPS or abs(p[1] - cv[1]) > _EPS):
                 j = self._try(bot, cv, p)                     # settle onto the exact target point
                 return ("granted", None) if j is None else ("done", None)
-            if off and (waited_on or (p is not None and last != p)):
+            if off and (waited_on or last != p):
                 j = self._try(bot, last, cv)                  # make room: back to the cell's centre
                 return ("granted", None) if j is None else ("wait", j)
             return "done", None
