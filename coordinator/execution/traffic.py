@@ -338,7 +338,9 @@ class Traffic:
             for k in others:
                 o = self.bots[k]
                 end = o.route[-1]
-                if o.pending is not None or segment_distance(a, b, end, end) < self.clear:
+                reserved = o.pending is not None and \
+                    segment_distance(a, b, o.pending.a, o.pending.b) < self.clear
+                if reserved or segment_distance(a, b, end, end) < self.clear:
                     return j
             f = self._reach(leg, others)
             q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]))
