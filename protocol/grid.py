@@ -1,8 +1,18 @@
 """Shared formats of the map and of paths: the RunSetup grid encoding, polyline length, arrival tolerance.
 
-Every process that reads a RunSetup's blocked grid or measures a path
-(coordinator, robots, dashboard, analysis) uses these, so there is one
-definition of each. numpy only.
+Every process that reads a RunSetup's blocked grid or measures a path uses
+these, so there is one definition of each:
+
+- ``encode_blocked``: coordinator.dispatch (the RunSetup it publishes).
+- ``decode_blocked`` (cells from ``grid_shape``): agents.robot, tui.model (the dashboard's map),
+  reformation.analysis.scene and .plot (a recorded run's map).
+- ``polyline_length``: coordinator.service, coordinator.planning (aco, validate,
+  optimal, paper), tui.model, tui.synthetic, tui.bench,
+  reformation.analysis.metrics and .tracks.
+- ``ARRIVAL_TOLERANCE_M``: coordinator.service, agents.pilot,
+  reformation.simulate, reformation.analysis.metrics.
+
+numpy only; imports nothing of the project.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ import threading
 import time
 
 from protocol import codec
+from protocol.grid import polyline_length
 from protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
 from protocol.kinds import RobotMode
 from protocol.messages import PlannedPath, RobotState, RunSetup
@@ -43,7 +44,7 @@ def fleet_setup(run: str, n: int) -> RunSetup:
                 (270.0, gap_y + (i % 5) - 2), (tx, ty)]
         robots.append((sx, sy))
         targets.append((tx, ty))
-        length = sum(math.dist(a, b) for a, b in zip(path, path[1:]))
+        length = polyline_length(path)
         paths.append(PlannedPath(robot=i, target=i, grid_length=length, length=length, path=path))
     return RunSetup(run=run, scenario_name=f"bench-{n}", size=SIZE, resolution=1.0, robot_radius=0.5,
                     obstacles=OBSTACLES, robots=robots, targets=targets, method="optimal",
@@ -53,7 +54,7 @@ def fleet_setup(run: str, n: int) -> RunSetup:
 
 def along(path, d: float) -> tuple[float, float, float]:
     """Point at ``d`` metres along ``path`` and the metres left."""
-    total = sum(math.dist(a, b) for a, b in zip(path, path[1:]))
+    total = polyline_length(path)
     d = min(max(d, 0.0), total)
     rest = d
     for a, b in zip(path, path[1:]):

@@ -16,6 +16,7 @@ from enum import Enum, unique
 
 import numpy as np
 
+from protocol.grid import decode_blocked, polyline_length
 from protocol.kinds import Phase, RightOfWayKind, RobotMode
 from protocol.messages import (
     Arrival,
@@ -109,16 +110,6 @@ class RobotView:
             return 1.0
         total = self.distance_done + self.distance_left
         return self.distance_done / total if total > 0 else 0.0
-
-
-def decode_blocked_rle(runs: list[int], shape: tuple[int, int]) -> np.ndarray | None:
-    """Row-major run lengths alternating free/blocked, starting with free; None if they don't fit."""
-    total = shape[0] * shape[1]
-    if not runs or sum(runs) != total:
-        return None
-    values = np.zeros(len(runs), dtype=bool)
-    values[1::2] = True
-    return np.repeat(values, np.asarray(runs, dtype=np.int64)).reshape(shape)
 
 
 class Model:
@@ -225,9 +216,7 @@ class Model:
         self.targets = [(float(x), float(y)) for x, y in setup.targets]
         self.start_positions = [(float(x), float(y)) for x, y in setup.robots]
         self.scenario_name = setup.scenario_name
-        shape = (max(1, math.ceil(self.size[1] / self.resolution - 1e-9)),
-                 max(1, math.ceil(self.size[0] / self.resolution - 1e-9)))
-        self.blocked = decode_blocked_rle(list(setup.blocked_rle), shape) if setup.blocked_rle else None
+        self.blocked = decode_blocked(list(setup.blocked_rle), self.size, self.resolution)
         if self.run is None:
             self.run = setup.run
         self.version += 1
@@ -311,7 +300,7 @@ class Model:
         if m.target is None:
             text = f"{m.robot} stays idle (plan {m.plan_id})"
         else:
-            text = f"{m.robot} to target {m.target} ({_polyline_m(r.path):.1f} m)"
+            text = f"{m.robot} to target {m.target} ({polyline_length(r.path):.1f} m)"
         self._event(self.t, recv_ns, EventKind.PLAN, text, (m.robot,))
 
     def _ack(self, m: PlanAck, recv_ns: int) -> None:
@@ -395,10 +384,6 @@ class Model:
     def _shutdown(self, m: Shutdown, recv_ns: int) -> None:
         self.shutdown = m.reason
         self._event(self.t, recv_ns, EventKind.SHUTDOWN, f"shutdown: {m.reason}")
-
-
-def _polyline_m(path: list[Point]) -> float:
-    return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(path, path[1:]))
 
 
 _HANDLERS = {

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.grid import polyline_length
 from protocol.keys import (
     COORD_SETUP,
     COORD_SHUTDOWN,
@@ -68,10 +69,6 @@ class Sample:
     recv_ns: int
 
 
-def _length(path: list[Point]) -> float:
-    return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(path, path[1:]))
-
-
 def _along(path: list[Point], d: float) -> Point:
     """The point at distance ``d`` metres along ``path`` (clamped)."""
     for a, b in zip(path, path[1:]):
@@ -114,7 +111,7 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
                           assigned=4, arrived=kw.pop("arrived", 0), **kw), wall)
     status(Phase.DISCOVERING, -2.0, detail="waiting for 5 robots")
     status(Phase.PLANNING, -1.5)
-    assignment = [PlannedPath(robot=r, target=r, grid_length=_length(p) * 1.02, length=_length(p), path=p)
+    assignment = [PlannedPath(robot=r, target=r, grid_length=polyline_length(p) * 1.02, length=polyline_length(p), path=p)
                   for r, p in PATHS.items()]
     setup = RunSetup(run=run, scenario_name="demo", size=SIZE, resolution=0.5, robot_radius=0.5,
                      obstacles=OBSTACLES, robots=ROBOTS, targets=TARGETS, method="optimal",
@@ -148,7 +145,7 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
                 x, y = path[-1]
                 target = 1 if r == 4 else r
                 c.put(robot_key(run, r, ROBOT_ARRIVAL), Arrival(run=run, robot=r, target=target, t=t, x=x, y=y,
-                                                             distance=_length(path)), wall + 0.003)
+                                                             distance=polyline_length(path)), wall + 0.003)
         for when, kind in ((YIELD_S[0], RightOfWayKind.YIELD), (YIELD_S[2], RightOfWayKind.RESUME)):
             if t - dt * speed < when <= t:
                 x, y = _pos(3, when)
@@ -193,7 +190,7 @@ def _distance(r: int, t: float) -> float:
 def _arrived(r: int, t: float) -> bool:
     if r == 1 or (r == 4 and t <= REASSIGN_AT_S):
         return False
-    return _distance(r, t) >= _length(_path_of(r))
+    return _distance(r, t) >= polyline_length(_path_of(r))
 
 
 def _pos(r: int, t: float) -> Point:
@@ -204,7 +201,7 @@ def _pos(r: int, t: float) -> Point:
 
 def _state(run: str, r: int, t: float, wall: float) -> RobotState:
     path = _path_of(r)
-    length = _length(path)
+    length = polyline_length(path)
     d = min(_distance(r, t), length)
     x, y = _pos(r, t)
     if wall < -0.8:

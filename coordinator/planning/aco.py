@@ -48,6 +48,7 @@ import numpy as np
 
 from coordinator.planning.grid import Grid
 from protocol.errors import PlanningError
+from protocol.grid import polyline_length
 
 # (dx, dy) of the 8 moves; diagonals need both orthogonal neighbours free.
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=np.int64)
@@ -475,9 +476,3 @@ def _dedupe(path: np.ndarray) -> np.ndarray:
     keep = np.ones(len(path), dtype=bool)
     keep[1:] = np.any(np.abs(np.diff(path, axis=0)) > 1e-12, axis=1)
     return path[keep]
-
-
-def polyline_length(path: np.ndarray) -> float:
-    """Sum of segment lengths of a (K, 2) path, metres."""
-    path = np.asarray(path, dtype=float)
-    return float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0

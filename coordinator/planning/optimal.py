@@ -20,8 +20,8 @@ from coordinator.planning.geodesic import Searcher
 from coordinator.planning.grid import Grid
 from coordinator.planning.smoothing import dedupe, smooth_path
 from coordinator.planning.types import PathAssignment, Problem
-from coordinator.planning.validate import polyline_length
 from protocol.errors import PlanningError
+from protocol.grid import polyline_length
 
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 

@@ -34,10 +34,11 @@ from dataclasses import fields
 
 import numpy as np
 
-from coordinator.planning.aco import ACOParams, AntPlanner, polyline_length
+from coordinator.planning.aco import ACOParams, AntPlanner
 from coordinator.planning.cost import cost_matrix
 from coordinator.planning.ga import GAParams, run_ga
 from coordinator.planning.types import PathAssignment, Problem
+from protocol.grid import polyline_length
 from protocol.errors import PlanningError
 
 Progress = Callable[[int, int], None]   # (pairs done, pairs in all)

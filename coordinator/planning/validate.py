@@ -21,6 +21,7 @@ import numpy as np
 from coordinator.planning.grid import Grid
 from coordinator.planning.types import Plan, Problem
 from protocol.errors import ValidationError
+from protocol.grid import polyline_length
 
 INSIDE = 1e-7       # cells: a segment must come this far into a cell to enter it
 POS_TOL = 1e-6      # metres: path endpoints vs robot / target positions
@@ -76,11 +77,6 @@ class BlockedIndex:
 def segment_is_free(grid: Grid, p, q) -> bool:
     """True when segment p-q (metres) crosses the open interior of no blocked cell."""
     return BlockedIndex(grid).entered(p, q) is None
-
-
-def polyline_length(path: np.ndarray) -> float:
-    pts = np.asarray(path, dtype=np.float64).reshape(-1, 2)
-    return float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
 
 
 def _fmt(p) -> str:

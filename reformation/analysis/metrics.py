@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from protocol.grid import ARRIVAL_TOLERANCE_M
+from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from protocol.kinds import RightOfWayKind, RobotMode
 from protocol.messages import (
     Arrival,
@@ -93,13 +93,6 @@ class RunMetrics:
     contacts: tuple[Contact, ...]
     setup: RunSetup | None          # the first run setup (map, plan), if recorded
     warnings: tuple[str, ...] = ()
-
-
-def polyline_length(points) -> float:
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    if len(pts) < 2:
-        return 0.0
-    return float(np.hypot(*np.diff(pts, axis=0).T).sum())
 
 
 @dataclass

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.errors import ReformError
+from protocol.grid import decode_blocked
 from protocol.messages import RobotState, RunSetup
 
 STRAIGHT = "magenta"     # paper: straight paths
@@ -32,9 +33,7 @@ def _pyplot():
 
 def blocked_from_rle(setup: RunSetup) -> np.ndarray | None:
     """The blocked grid [iy, ix] of a map given as run lengths (None for rectangle maps)."""
-    from reformation.analysis.scene import decode_rle, grid_shape
-
-    return decode_rle(setup.blocked_rle, grid_shape(setup)) if setup.blocked_rle else None
+    return decode_blocked(list(setup.blocked_rle), tuple(setup.size), float(setup.resolution))
 
 
 def plot_map(setup: RunSetup, out: str | Path, title: str = "") -> Path:

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.grid import polyline_length
+
 DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.md: at most 0.05)
 _SAME_POINT = 1e-6       # metres: two path points closer than this are the same point
 _ON_PATH = 1e-4          # metres: a position this close to an announced segment is on it
@@ -32,9 +34,7 @@ class Track:
     @property
     def length(self) -> float:
         """Polyline length through every point of the track, metres."""
-        if len(self.xy) < 2:
-            return 0.0
-        return float(np.hypot(*np.diff(self.xy, axis=0).T).sum())
+        return polyline_length(self.xy)
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,10 @@ from protocol.messages import (
     RightOfWay,
     RobotPlan,
     RobotState,
+    RunSetup,
     Shutdown,
 )
-from tui.model import EventKind, Liveness, Model, decode_blocked_rle
+from tui.model import EventKind, Liveness, Model
 
 RUN = "r1"
 
@@ -120,11 +121,22 @@ def test_reset_forgets_and_changes_epoch():
     assert m.robots == {} and m.events == [] and m.epoch == epoch + 1
 
 
-def test_blocked_rle_decodes_row_major_free_first():
-    grid = decode_blocked_rle([2, 1, 3], (2, 3))
-    assert grid.tolist() == [[False, False, True], [False, False, False]]
-    assert decode_blocked_rle([1, 1], (2, 3)) is None
-    assert np.asarray(decode_blocked_rle([0, 6], (2, 3))).all()
+def grid_setup(runs, size=(1.5, 1.0)) -> RunSetup:
+    return RunSetup(run=RUN, scenario_name="grid", size=size, resolution=0.5, robot_radius=0.25,
+                    obstacles=[], robots=[], targets=[], method="optimal", planning_seconds=0.0,
+                    plan_id=0, assignment=[], total_length=0.0, blocked_rle=runs)
+
+
+def test_setup_blocked_rle_decodes_row_major_free_first():
+    m = Model()
+    m.apply(grid_setup([2, 1, 3]), 1)                  # 1.5 m x 1 m at 0.5 m: 2 rows of 3 cells
+    assert np.asarray(m.blocked).tolist() == [[False, False, True], [False, False, False]]
+    m.apply(grid_setup([0, 6]), 2)
+    assert np.asarray(m.blocked).all()
+    m.apply(grid_setup([1, 1]), 3)                     # does not fit the map
+    assert m.blocked is None
+    m.apply(grid_setup([]), 4)                         # a rectangle map
+    assert m.blocked is None
 
 
 def test_robots_leaving_after_the_run_are_not_dropouts():

@@ -8,7 +8,8 @@ from coordinator.planning.geodesic import Searcher
 from coordinator.planning.grid import Grid
 from coordinator.planning.optimal import grid_polyline
 from coordinator.planning.smoothing import TOUCH, segment_clear, smooth_path
-from coordinator.planning.validate import BlockedIndex, polyline_length
+from coordinator.planning.validate import BlockedIndex
+from protocol.grid import polyline_length
 
 
 def test_segment_clear_by_hand():
