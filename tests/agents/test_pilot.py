@@ -1,0 +1,58 @@
+"""The robot's pure pilot: it glides along granted waypoints, never past them, and says whom it gives way to."""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.pilot import ARRIVAL, Pilot
+from protocol.kinds import RightOfWayKind, RobotMode
+
+
+def started(pos=(0.0, 0.0)) -> Pilot:
+    p = Pilot(0, pos, max_speed=1.0)
+    p.set_plan(0, 3, [pos, (2.0, 1.0)])
+    assert p.mode == RobotMode.READY
+    p.start(0.0)
+    return p
+
+
+def test_it_glides_through_waypoints_and_stops_where_the_grant_ends():
+    p = started()
+    assert p.grant(1, 1, [(1.0, 0.0), (1.0, 1.0)], 3, (2.0, 1.0))
+    p.tick(1.5)                                   # 1.5 m: through the corner without stopping
+    assert (p.x, p.y, p.reached) == pytest.approx((1.0, 0.5, 1))
+    assert p.mode == RobotMode.MOVING and p.speed == pytest.approx(1.0)
+    p.tick(5.0)
+    assert (p.x, p.y, p.reached) == (1.0, 1.0, 2)
+    assert p.mode == RobotMode.WAITING            # granted route ends short of the target
+    assert p.snapshot()["next"] == [] and p.snapshot()["granted"] == 3
+
+
+def test_stale_and_gapped_grants_change_nothing():
+    p = started()
+    assert p.grant(2, 1, [(1.0, 0.0)], 3, (2.0, 1.0))
+    assert not p.grant(1, 1, [(5.0, 5.0)], 3, (2.0, 1.0))        # older version
+    assert not p.grant(3, 4, [(5.0, 5.0)], 3, (2.0, 1.0))        # index 4 while it holds 0..1
+    assert p.route == [(0.0, 0.0), (1.0, 0.0)]
+    assert p.grant(4, 1, [(1.0, 0.0), (2.0, 0.0)], 3, (2.0, 1.0))   # overlapping resend: only the new part
+    assert p.route == [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]
+
+
+def test_arrival_once_and_yield_resume_events():
+    p = started()
+    p.grant(1, 1, [(1.0, 0.0)], 3, (2.0, 1.0), waiting_for=5)
+    ev = p.tick(0.5)
+    assert [(e.kind, e.other) for e in ev] == [(RightOfWayKind.YIELD, 5)] and p.yields == 1
+    p.grant(2, 2, [(2.0, 0.0), (2.0, 1.0)], 3, (2.0, 1.0))
+    ev = p.tick(1.0)
+    assert [(e.kind, e.other) for e in ev] == [(RightOfWayKind.RESUME, 5)]
+    ev = p.tick(10.0)
+    assert [(e.kind, e.target) for e in ev] == [(ARRIVAL, 3)] and p.mode == RobotMode.ARRIVED
+    assert p.tick(11.0) == []                     # arrived once
+    assert p.distance == pytest.approx(3.0)
+
+
+def test_a_robot_without_a_target_is_idle_and_never_arrives():
+    p = started()
+    p.grant(1, 1, [], None, None)
+    assert p.tick(1.0) == [] and p.mode == RobotMode.IDLE

@@ -1,0 +1,47 @@
+"""Plane geometry of swept discs: distances and the cells a leg touches."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from coordinator.execution.geometry import point_segment, segment_distance, swept_cells
+
+
+def test_distances_by_hand():
+    assert point_segment(0, 1, -1, 0, 1, 0) == 1.0
+    assert point_segment(3, 0, -1, 0, 1, 0) == 2.0
+    assert segment_distance((0, 0), (1, 1), (1, 0), (0, 1)) == 0.0            # crossing diagonals
+    assert segment_distance((0, 0), (1, 0), (0, 1), (1, 1)) == 1.0            # parallel lanes
+    assert segment_distance((0, 0), (2, 0), (1, 0), (3, 0)) == 0.0            # overlapping, head-on
+    assert math.isclose(segment_distance((0, 0), (1, 1), (1, 0), (1, 0)), math.sqrt(0.5))   # side cell
+
+
+def test_swept_cells_of_centre_moves():
+    # radius 0.5 on 1 m cells: a straight move touches its two cells, a diagonal one all four
+    assert sorted(swept_cells((0.5, 0.5), (1.5, 0.5), 0.5, 1.0)) == [(0, 0), (1, 0)]
+    assert sorted(swept_cells((0.5, 0.5), (1.5, 1.5), 0.5, 1.0)) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert swept_cells((0.5, 0.5), (0.5, 0.5), 0.4, 1.0) == ((0, 0),)
+    assert len(swept_cells((0.9, 0.5), (0.9, 0.5), 0.4, 1.0)) == 2              # off centre: spills over
+
+
+pts = st.tuples(st.floats(0, 6), st.floats(0, 6))
+
+
+@settings(max_examples=300, deadline=None)
+@given(pts, pts, pts, pts)
+def test_legs_closer_than_two_radii_share_a_cell(a, b, c, d):
+    """The spatial hash never misses a conflict: the index is safe to use for the 2 r check."""
+    r = 0.4
+    if segment_distance(a, b, c, d) < 2 * r - 1e-9:
+        assert set(swept_cells(a, b, r, 1.0)) & set(swept_cells(c, d, r, 1.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(pts, pts, pts, pts)
+def test_segment_distance_is_symmetric_and_bounded_by_endpoints(a, b, c, d):
+    d1 = segment_distance(a, b, c, d)
+    assert math.isclose(d1, segment_distance(c, d, a, b), abs_tol=1e-12)
+    assert d1 <= math.dist(a, c) + 1e-12

@@ -1,0 +1,138 @@
+"""The TSWAP grant controller: goal swaps, rotations, the lower number first, dead robots, and safety."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from agents.pilot import Pilot
+from coordinator.execution.geometry import segment_distance
+from coordinator.execution.graph import CellGraph
+from coordinator.execution.traffic import Retarget, Traffic
+from coordinator.planning.grid import build_grid
+from protocol.errors import PlanningError
+
+R = 0.4
+
+
+def corridor(length: int = 12):
+    """A one-lane corridor along y = 2.5 (cells y = 2), 1 m cells."""
+    return build_grid((float(length), 5.0), 1.0, [[0, 0, length, 1.6], [0, 3.4, length, 5]], R)
+
+
+def drive(traffic: Traffic, steps: int = 400, latency_steps: int = 2, rng=None, check=None):
+    """Robots follow their grants; reports and grants reach the other side ``latency_steps`` late."""
+    pilots = {r: Pilot(r, b.route[0]) for r, b in traffic.bots.items()}
+    for p in pilots.values():
+        p.start(0.0)
+    grants, reports, events = [], [], []
+    for k in range(steps):
+        t = 0.1 * (k + 1)
+        res = traffic.step()
+        events += res.goals
+        for r in res.orders:
+            b = traffic.bots[r]
+            tgt = b.goal
+            grants.append((k + latency_steps, r, (b.version, 0, list(b.route), tgt,
+                                                  None if tgt is None else traffic.g.targets[tgt], b.waiting_for)))
+        for due, r, g in [x for x in grants if x[0] <= k]:
+            pilots[r].grant(*g)
+        grants = [x for x in grants if x[0] > k]
+        for r, p in pilots.items():
+            if traffic.bots[r].alive:
+                p.tick(t)
+                reports.append((k + latency_steps, r, p.reached, (p.x, p.y)))
+        for due, r, reached, pos in [x for x in reports if x[0] <= k]:
+            traffic.report(r, reached, pos)
+        reports = [x for x in reports if x[0] > k]
+        if check is not None:
+            check(traffic, pilots)
+        if traffic.complete(0.05) and all(p.mode.value != "moving" for p in pilots.values()):
+            break
+    return pilots, events
+
+
+def held_apart(traffic: Traffic, pilots) -> None:
+    """The invariant: legs granted to different robots keep 2 r; each robot stands on a leg granted to it.
+
+    (A reserved rest of a leg granted in part is not granted yet: it may still overlap the trailing leg
+    of a robot moving away, never a stretch another robot was granted after it.)"""
+    bots = [b for b in traffic.bots.values() if b.alive]
+    granted = {b.robot: [h for h in b.held if h is not b.pending] for b in bots}
+    for a, b in itertools.combinations(bots, 2):
+        for h, g in itertools.product(granted[a.robot], granted[b.robot]):
+            assert segment_distance(h.a, h.b, g.a, g.b) >= 2 * R - 1e-6, (a.robot, b.robot)
+    for b in bots:
+        p = pilots[b.robot]
+        assert any(segment_distance((p.x, p.y), (p.x, p.y), h.a, h.b) < 1e-6 for h in granted[b.robot]), b.robot
+
+
+def test_a_robot_parked_in_the_way_swaps_goals_and_the_formation_completes():
+    grid = corridor()
+    graph = CellGraph(grid, np.array([[10.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (5.5, 2.5)}, {0: 0, 1: None})
+    pilots, events = drive(traffic, check=held_apart)
+    swaps = [(e.robot, e.old, e.new) for e in events if e.reason == Retarget.SWAP]
+    assert (0, 0, None) in swaps and (1, None, 0) in swaps        # the spare in the way takes the goal
+    assert (pilots[1].x, pilots[1].y) == pytest.approx((10.5, 2.5))
+    assert traffic.complete(0.05)
+
+
+def test_head_on_in_a_corridor_rotates_goals():
+    grid = corridor()
+    graph = CellGraph(grid, np.array([[9.5, 2.5], [2.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (10.5, 2.5)}, {0: 0, 1: 1})   # each must pass the other
+    pilots, events = drive(traffic, check=held_apart)
+    assert {e.robot for e in events if e.reason == Retarget.ROTATION} == {0, 1}
+    assert traffic.complete(0.05)
+
+
+def test_the_lower_number_gets_a_contested_cell_and_the_other_waits_for_it():
+    # a lane north from cell (3, 3); both robots want (3, 3) first, 1 from the west, 0 from the east
+    grid = build_grid((7.0, 7.0), 1.0, [[0, 4.4, 2.6, 7], [4.4, 4.4, 7, 7]], R)
+    graph = CellGraph(grid, np.array([[3.5, 6.5], [3.5, 5.5]]))
+    traffic = Traffic(graph, R, {1: (2.5, 3.5), 0: (4.5, 3.5)}, {1: 0, 0: 1}, ahead_m=0.5)
+    res = traffic.step()
+    assert traffic.bots[0].vertex == (3, 3)
+    assert traffic.bots[1].vertex == (2, 3) and traffic.bots[1].waiting_for == 0
+    assert any(w.robot == 1 and w.other == 0 and not w.resumed for w in res.waits)
+
+
+def test_a_dead_robot_closes_its_cells_cuts_targets_off_and_the_living_are_reassigned():
+    grid = corridor()
+    graph = CellGraph(grid, np.array([[10.5, 2.5], [3.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (6.5, 2.5), 2: (4.5, 2.5)}, {0: 0, 1: None, 2: 1})
+    changes = traffic.lose(1)                                    # it dies in the middle of the lane
+    assert 0 in traffic.unfillable                               # the east target is cut off
+    assert graph.closed[2, 6]
+    assert traffic.bots[0].goal in (None, 1) and traffic.bots[2].goal in (None, 1)
+    assert any(c.reason == Retarget.LOSS for c in changes) or traffic.bots[2].goal == 1
+
+
+def test_two_robots_starting_in_one_cell_are_refused():
+    grid = build_grid((5.0, 5.0), 1.0, [], R)
+    with pytest.raises(PlanningError, match="same cell"):
+        Traffic(CellGraph(grid, np.array([[4.5, 4.5]])), R, {0: (1.1, 1.1), 1: (1.9, 1.9)}, {0: 0, 1: None})
+
+
+def test_complete_is_judged_by_position():
+    grid = build_grid((5.0, 5.0), 1.0, [], R)
+    traffic = Traffic(CellGraph(grid, np.array([[4.5, 4.5]])), R, {0: (3.1, 4.5)}, {0: 0})
+    assert not traffic.complete(0.05) and traffic.unfilled(0.05) == [0]
+    pilots, _ = drive(traffic)
+    assert traffic.complete(0.05)
+
+
+def test_grants_never_bring_robots_within_two_radii_under_random_delays():
+    """A crowd through a one-lane door with reports and grants 0..5 steps late: the invariant holds each step."""
+    grid = build_grid((16.0, 10.0), 1.0, [[7, 0, 8, 3.6], [7, 5.4, 8, 10]], R)   # one free row, y = 4
+    rng = np.random.default_rng(3)
+    west = [(x + 0.5, y + 0.5) for x in range(1, 6) for y in range(1, 9)]
+    starts = [west[i] for i in rng.choice(len(west), 8, replace=False)]
+    targets = np.array([[x + 10.5, y + 2.5] for x in range(2) for y in range(4)])
+    graph = CellGraph(grid, targets)
+    traffic = Traffic(graph, R, dict(enumerate(starts)), {r: r for r in range(8)})
+    drive(traffic, steps=1500, latency_steps=5, check=held_apart)
+    assert traffic.complete(0.05)
