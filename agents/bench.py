@@ -1,8 +1,7 @@
 """Figures for the robot processes: ``python -m agents.bench --robots 50 --seconds 20``.
 
 Starts N real ``reform agent`` processes (clients of one listening test bus
-that plays a quiet coordinator: it publishes a fleet digest of all N robots at
-10 Hz, nothing else), lets them settle, then measures with psutil over
+that plays a quiet coordinator: it only listens), lets them settle, then measures with psutil over
 ``--seconds`` wall seconds: each agent's RSS and CPU, the machine CPU, and
 how many states arrived. Prints one line per figure; kills every child at the end.
 """
@@ -14,7 +13,6 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -32,14 +30,13 @@ def main(argv: list[str] | None = None) -> int:
     import psutil
 
     from protocol.bus import Bus, BusConfig
-    from protocol.keys import coordinator_key, robot_wild
-    from protocol.messages import FleetEntry, FleetState, RobotState
+    from protocol.keys import robot_wild
+    from protocol.messages import RobotState
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--settle", type=float, default=8.0, help="wall seconds to let them start")
-    ap.add_argument("--no-digest", action="store_true", help="do not publish a fleet digest")
     a = ap.parse_args(argv)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     run = f"agentbench{os.getpid()}"
@@ -53,18 +50,6 @@ def main(argv: list[str] | None = None) -> int:
                 got[msg.robot] += 1
 
         bus.subscribe(robot_wild(run, "state"), on_state)
-        stop = threading.Event()
-
-        def digest():
-            while not stop.wait(0.1):
-                if a.no_digest:
-                    continue
-                entries = [FleetEntry(robot=s.robot, x=s.x, y=s.y, mode=s.mode, next=s.next, t=s.t, claim=s.claim)
-                           for s in list(latest.values())]
-                bus.publish(coordinator_key(run, "fleet"), FleetState(run=run, t=0.0, robots=entries))
-
-        pub = threading.Thread(target=digest, daemon=True)
-        pub.start()
         try:
             for n in range(a.robots):
                 x, y = 5.0 + 8.0 * (n % 50), 5.0 + 8.0 * (n // 50)
@@ -87,13 +72,12 @@ def main(argv: list[str] | None = None) -> int:
             rss = sorted(p.memory_info().rss / 1e6 for p in ps)
             uss = sorted(p.memory_full_info().uss / 1e6 for p in ps)
         finally:
-            stop.set()
             for p in procs:
                 p.kill()
             for p in procs:
                 p.wait(timeout=10)
     n = len(procs)
-    print(f"agents                 {n} idle (STARTING), digest {'off' if a.no_digest else f'{n} entries at 10 Hz'}")
+    print(f"agents                 {n} idle (STARTING); each hears only its own keys")
     print(f"agent RSS              max {rss[-1]:.1f} MB, median {rss[n // 2]:.1f} MB (USS median {uss[n // 2]:.1f} MB)")
     print(f"agent CPU              mean {sum(cpu) / n:.2f} % of one core each, all agents {sum(cpu):.0f} %")
     print(f"machine CPU            {machine:.0f} % (of {psutil.cpu_count()} cores, everything running here)")
