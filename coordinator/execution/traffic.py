@@ -227,7 +227,10 @@ class Traffic:
                 pos = leg.a
         else:
             pos = bot.route[-1]
-        bot.reached, bot.pos = reached, (float(pos[0]), float(pos[1]))
+        pos = (float(pos[0]), float(pos[1]))
+        if reached == bot.reached and pos == bot.pos:
+            return                                    # nothing new (a robot standing still)
+        bot.reached, bot.pos = reached, pos
         self._hold(bot, self._holdings(bot))
 
     def lose(self, robot: int) -> list[GoalChange]:
