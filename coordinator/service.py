@@ -435,7 +435,7 @@ class Coordinator:
                 next_tick += TICK_S
                 if next_tick < now:
                     next_tick = now + TICK_S
-                if self.start_wall_ns is not None and time.time_ns() >= self.start_wall_ns:
+                if self.start_wall_ns is not None:     # from the start command on: grants are there at t = 0
                     self.apply(self.traffic.step())
                     self.regrant()
                 self.publish_setup()
