@@ -1,0 +1,192 @@
+"""End to end: the execution layer (cell grants, TSWAP swaps and rotations) with real ``reform run`` processes.
+
+The small cases of the execution families (``reformation/bench/execution_families.py``):
+a one-lane door, a tight lattice with spares, two rooms exchanging their robots
+through one-lane doors. Each run must end complete with no contact, judged by the
+run's summary and again from its MCAP file with ``reformation.analysis``. Then two
+deaths: a robot that never joins (killed during discovery) and a robot killed in the
+door's lane. Every wait is bounded, every child is killed in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from protocol.kinds import Phase
+from protocol.messages import CoordinatorStatus, RobotState, RunSetup
+from protocol.recording import read_recording_file
+from reformation.analysis.metrics import run_metrics
+from reformation.launcher import free_port, wait_port
+from tests.reformation.test_run_e2e import (
+    ROOT, _cleanup, _final_status, _find, _messages, _reform, _run_id, _Watcher,
+)
+
+FIXTURES = ROOT / "tests" / "fixtures"
+DOOR_8 = str(FIXTURES / "door-8.toml")
+LATTICE_16 = str(FIXTURES / "lattice-16.toml")
+EXCHANGE_8 = str(FIXTURES / "exchange-8.toml")
+EXCHANGE_8_ASSIGN = "0:6,1:5,2:4,3:7,4:2,5:1,6:3,7:0"     # room A (0..3) -> room B targets (4..7) and back
+DOOR_X = (6.0, 8.0)          # door-8: the lane's cells are columns 6 and 7 (x 6..8 m), row 4
+RUN_TIMEOUT_S = 150          # reform run --timeout (wall seconds)
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _finish(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S + 40) -> tuple[int, dict, str, float]:
+    """Wait (bounded) for ``reform run --json``: exit code, JSON summary, stderr, wall seconds waited."""
+    t0 = time.monotonic()
+    out, err = proc.communicate(timeout=timeout_s)
+    waited = time.monotonic() - t0
+    text = err.decode(errors="replace")
+    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
+    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
+    return proc.returncode, json.loads(lines[-1]), text, waited
+
+
+def _recheck(path: str):
+    """The recording re-judged by the analysis metrics: (totals, recording)."""
+    rec = read_recording_file(path)
+    metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None])
+    return metrics.totals, rec
+
+
+def _run(scenario: str, run_id: str, out: Path, *extra: str, speed: str = "10", port: int | None = None):
+    args = ["run", scenario, "--run", run_id, "--speed", speed, "--out", str(out), "--json",
+            "--timeout", str(RUN_TIMEOUT_S), *extra]
+    if port is not None:
+        args += ["--port", str(port)]
+    return _reform(*args)
+
+
+@pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
+                         ids=["door-8", "lattice-16", "exchange-8"])
+def test_family_completes_without_contact(tmp_path, scenario, assign):
+    """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no contact."""
+    run_id = _run_id("x")
+    proc = _run(scenario, run_id, tmp_path, *(["--assign", assign] if assign else []))
+    try:
+        code, summary, err, _ = _finish(proc)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["outcome"] == "complete"
+        assert summary["collisions"] == 0
+        totals, rec = _recheck(summary["mcap"])
+        assert not rec.truncated
+        assert totals.collisions == 0
+        assert totals.complete
+        assert totals.targets_unfilled == ()
+        assert _final_status(summary["mcap"]).phase == Phase.COMPLETE
+        if assign:        # the forced assignment is the first plan: each room's robots to the other room
+            forced = dict(tuple(map(int, kv.split(":"))) for kv in assign.split(","))
+            first = _messages(summary["mcap"], RunSetup)[0]
+            assert {a.robot: a.target for a in first.assignment} == forced
+    finally:
+        _cleanup([proc], [run_id])
+
+
+def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp_path):
+    """(a) lattice-16 has 18 robots for 16 targets: robot 17 is SIGKILLed as soon as its process exists, before it
+    can join. After --wait-timeout the coordinator goes on with the 17 present; the run completes, and the final
+    status and the recording name robot 17 as lost."""
+    victim_id, wait_s = 17, 8
+    run_id = _run_id("k")
+    proc = _run(LATTICE_16, run_id, tmp_path, f"--coordinator-arg=--wait-timeout={wait_s}")
+    try:
+        victim = None
+        deadline = time.monotonic() + 60.0
+        while victim is None and time.monotonic() < deadline and proc.poll() is None:
+            victim = _find(run_id, "agent", f"--id {victim_id}")
+            if victim is None:
+                time.sleep(0.01)
+        assert victim is not None, f"robot {victim_id}'s process (agent --id {victim_id}) never appeared"
+        try:
+            victim.kill()
+        except psutil.NoSuchProcess:
+            pytest.fail(f"robot {victim_id}'s process was gone before the kill")
+        code, summary, err, _ = _finish(proc)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["outcome"] == "complete"
+        assert summary["collisions"] == 0
+        assert victim_id in summary["robots_lost"]
+        path = summary["mcap"]
+        totals, rec = _recheck(path)
+        assert totals.collisions == 0 and totals.complete
+        final = _final_status(path)
+        assert final.phase == Phase.COMPLETE and victim_id in final.lost
+        # it never joined: no state of it was recorded, and a status said the coordinator went on without it
+        assert not [m for m in _messages(path, RobotState) if m.robot == victim_id]
+        details = [s.detail for s in _messages(path, CoordinatorStatus)]
+        assert any(f"[{victim_id}]" in d and "missing" in d for d in details), details[-5:]
+        # nothing was planned for it
+        assert all(a.robot != victim_id for s in _messages(path, RunSetup) for a in s.assignment)
+    finally:
+        _cleanup([proc], [run_id])
+
+
+def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
+    """(b) door-8 (8 robots, 8 targets, one lane): once two robots are through, a robot seen inside the lane is
+    SIGKILLed. Its cells stay held for good, so the lane closes for the robots still west of it, and with no
+    spare one target has no robot left anyway: the run must end by itself (before its time bound) with no
+    contact and a readable recording: complete (exit 0) if the others fill every target, else FAILED naming
+    the unfillable targets (exit 1), with the robots already through on targets.
+
+    At --speed 4 (not 10) so that a robot is seen in the 2 m lane for several state messages (10 per wall s).
+    """
+    run_id, port = _run_id("d"), free_port()
+    proc = _run(DOOR_8, run_id, tmp_path, speed="4", port=port)
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        # every robot's process, found once all have joined, so the kill itself is immediate
+        assert watcher.wait(lambda s: len(s) == 8, 60.0), "not every robot reported"
+        agents = {}
+        for r in range(8):
+            p = _find(run_id, "agent", f"--id {r}")
+            assert p is not None, f"robot {r}'s process not found"
+            agents[r] = p
+        in_lane = lambda s: [r for r, st in s.items() if DOOR_X[0] <= st.x <= DOOR_X[1]]  # noqa: E731
+        east = lambda s: [r for r, st in s.items() if st.x > DOOR_X[1] + 0.5]  # noqa: E731
+        # a robot in the lane once two others are through: some targets can still be filled, some cannot
+        assert watcher.wait(lambda s: bool(in_lane(s)) and len(east(s)) >= 2, 90.0), \
+            "no robot was seen in the door's lane after two had passed it"
+        states = dict(watcher.states)
+        victim, through = in_lane(states)[0], east(states)
+        agents[victim].kill()
+        killed_at = time.monotonic()
+        seen = states[victim]
+        code, summary, err, waited = _finish(proc)
+        assert summary["outcome"] in ("complete", "failed"), \
+            f"the run did not end by itself: {summary['outcome']}: {summary['detail']}"
+        assert time.monotonic() - killed_at < RUN_TIMEOUT_S
+        assert summary["collisions"] == 0
+        assert victim in summary["robots_lost"]
+        path = summary["mcap"]
+        totals, rec = _recheck(path)
+        assert not rec.truncated
+        assert totals.collisions == 0
+        final = _final_status(path)
+        assert victim in final.lost
+        if code == 0:
+            assert summary["outcome"] == "complete" and final.phase == Phase.COMPLETE and totals.complete
+        else:
+            assert code == 1, err[-3000:]
+            assert summary["outcome"] == "failed" and final.phase == Phase.FAILED
+            assert final.unfilled, "FAILED without naming the unfilled targets"
+            assert list(totals.targets_unfilled) == sorted(final.unfilled)
+            assert all(str(t) in final.detail for t in final.unfilled), final.detail
+            assert f"FAILED: {final.detail}" in err
+            # the robots already through the door still fill targets: only the rest are given up
+            assert len(final.unfilled) <= 8 - len(through), (through, final.unfilled, final.detail)
+        # where it died, it stayed: its last recorded state is in (or at the edge of) the lane
+        last = [m for m in _messages(path, RobotState) if m.robot == victim][-1]
+        assert DOOR_X[0] - 1.0 <= last.x <= DOOR_X[1] + 1.0, (seen.x, last.x)
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
