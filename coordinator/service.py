@@ -34,7 +34,7 @@ from protocol.messages import (
 
 log = logging.getLogger(__name__)
 
-TICK_S = 0.1            # decision period (wall)
+TICK_S = 0.05           # decision period (wall): each cell handed over waits for one
 STATUS_S = 0.5          # coordinator status period (wall)
 RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
@@ -445,7 +445,8 @@ class Coordinator:
                 self.detail = f"formation complete: {len(self.targets)} targets at t = {self.sim_t():.1f} s"
                 return True
             if set(unfilled) <= set(gone):
-                self.detail = f"targets {gone} cannot be filled (cut off by dead robots); the rest are filled"
+                self.detail = (f"targets {gone} cannot be filled (cut off by dead robots, or no robot left for "
+                               "them); the rest are filled")
                 return False
             if self.max_sim_s is not None and self.sim_t() > self.max_sim_s:
                 self.detail = (f"time bound {self.max_sim_s:.0f} simulated s exceeded; "

@@ -273,6 +273,8 @@ class Traffic:
         if cost.size:
             rows, cols = linear_sum_assignment(np.where(finite, cost, big))
             new = {alive[i].robot: targets[j] for i, j in zip(rows, cols) if finite[i, j]}
+        # what no living robot was given can never be filled now (cut off, or no robot left for it)
+        self.unfillable.update(t for t in targets if t not in set(new.values()))
         changes = []
         for b in alive:
             g = new.get(b.robot)
