@@ -57,6 +57,7 @@ class Pilot:
         self.waiting_for: int | None = None
         self.arrived_at: int | None = None   # target of the current arrival (None: not there)
         self._told: int | None = None        # the robot it last published giving way to
+        self.stop_t: float | None = None     # simulated s at which the last tick brought it to a stop
 
     # -- inputs -------------------------------------------------------------------
     def set_plan(self, plan_id: int, target: int | None, path) -> bool:
@@ -71,13 +72,19 @@ class Pilot:
         return True
 
     def grant(self, version: int, first: int, points, target: int | None, target_xy: Point | None,
-              waiting_for: int | None = None) -> bool:
-        """Waypoints ``first ...`` of the route, and the current goal; stale or gapped grants change nothing."""
+              waiting_for: int | None = None, now: float | None = None) -> bool:
+        """Waypoints ``first ...`` of the route, and the current goal; stale or gapped grants change nothing.
+
+        ``now`` (simulated s) is when the grant arrived: a robot that stood at the end of its route
+        starts on the new legs then, not at its previous tick.
+        """
         if version <= self.version:
             return False
         pts = [(float(a), float(b)) for a, b in points]
         if first > len(self.route):
             return False                   # a gap: the coordinator re-sends from what we report
+        if now is not None and self.started and self.reached >= len(self.route) - 1:
+            self.t = max(self.t, float(now))
         self.route.extend(pts[len(self.route) - first:])
         self.version = int(version)
         self.target = target
@@ -98,6 +105,7 @@ class Pilot:
             return []
         budget = dt * self.max_speed
         moved = 0.0
+        self.stop_t = None
         while budget > 1e-12 and self.reached < len(self.route) - 1:
             bx, by = self.route[self.reached + 1]
             d = math.hypot(bx - self.x, by - self.y)
@@ -112,6 +120,8 @@ class Pilot:
                 self.y += (by - self.y) * f
                 moved += budget
                 budget = 0.0
+        if moved > 0 and budget > 1e-9 and self.reached == len(self.route) - 1:
+            self.stop_t = self.t - budget / self.max_speed     # it came to the end of its route then
         self.distance += moved
         self.speed = moved / dt if dt > 0 else 0.0
         events = self._right_of_way()
@@ -150,6 +160,11 @@ class Pilot:
         if self.target is None:
             return RobotMode.IDLE
         return RobotMode.ARRIVED if self.at_target() else RobotMode.WAITING
+
+    @property
+    def standing(self) -> bool:
+        """Nothing granted ahead of it."""
+        return self.reached >= len(self.route) - 1
 
     def left_m(self) -> float:
         """Metres of granted route still ahead."""

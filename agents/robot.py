@@ -74,6 +74,7 @@ class RobotNode:
         self.start_cmd: StartCommand | None = None
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
         self.stop = threading.Event()
+        self.wake = threading.Event()           # a command arrived: apply it now, not at the next tick
         self.rejected = 0                       # grants refused (a point in a blocked cell)
         self.reason = ""
 
@@ -81,6 +82,7 @@ class RobotNode:
     def _on_command(self, key: str, msg) -> None:
         self.heard_wall = time.monotonic()
         self.inbox.put(msg)
+        self.wake.set()
 
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
@@ -111,7 +113,8 @@ class RobotNode:
                 self.rejected += 1
                 log.warning("robot %d: refused grant %d, a waypoint lies in a blocked cell", self.robot, msg.version)
                 return
-            p.grant(msg.version, msg.first, msg.points, msg.target, msg.target_xy, msg.waiting_for)
+            p.grant(msg.version, msg.first, msg.points, msg.target, msg.target_xy, msg.waiting_for,
+                    now=self.sim_time())
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg
@@ -122,19 +125,47 @@ class RobotNode:
         elif isinstance(msg, RunSetup) and self.map is None:
             self.map = map_from_setup(msg)
 
-    def step(self) -> None:
-        """One tick: commands, motion, then the state and events."""
+    def apply(self) -> list:
+        """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives)."""
+        self.wake.clear()
+        p = self.pilot
+        events = self.tick() if p.started else []
+        standing = p.standing
         while True:
             try:
                 self._handle(self.inbox.get_nowait())
             except queue.Empty:
                 break
+        if p.started and standing and not p.standing:
+            self.publish_state()                # it sets off now: a knot for whoever interpolates states
+        return events
+
+    def tick(self) -> list:
+        """Motion up to now; the instant it came to a stop, if it did, is published as a state of its own."""
+        p = self.pilot
+        events = p.tick(self.sim_time())
+        if p.stop_t is not None:
+            self.publish_state(t=p.stop_t)
+        return events
+
+    def publish_state(self, t: float | None = None) -> None:
+        fields = self.pilot.snapshot()
+        if t is not None:
+            fields["t"] = t
+        self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **fields))
+
+    def step(self) -> None:
+        """One tick: commands, motion, then the state and events."""
+        events = self.apply()
         p = self.pilot
         now = self.sim_time()
         if self.start_cmd is not None and not p.started and time.time_ns() >= self.start_cmd.start_wall_ns:
             p.start(now)
-        events = p.tick(now)
-        self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **p.snapshot()))
+        events += self.tick()
+        self.publish_state()
+        self.publish_events(events)
+
+    def publish_events(self, events: list) -> None:
         for e in events:
             if e.kind == ARRIVAL:
                 self.bus.publish(robot_key(self.run_id, self.robot, "arrival"), Arrival(
@@ -158,9 +189,10 @@ class RobotNode:
                 self.reason = f"no coordinator heard for {self.idle_exit_s:g} s"
                 break
             nxt += period
-            delay = nxt - time.monotonic()
-            if delay < 0:                       # late: do not try to catch up with a burst
-                nxt, delay = time.monotonic(), 0.0
-            self.stop.wait(delay)
+            if nxt < time.monotonic():          # late: do not try to catch up with a burst
+                nxt = time.monotonic()
+            while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:
+                if self.wake.wait(delay):
+                    self.publish_events(self.apply())
         log.info("robot %d: exiting (%s); %d grants refused", self.robot, self.reason or "stopped", self.rejected)
         return 0

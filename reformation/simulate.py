@@ -98,7 +98,7 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
         while queue and queue[0][0] <= t:
             _, _, kind, r, payload = heapq.heappop(queue)
             if kind == "grant":
-                pilots[r].grant(*payload)
+                pilots[r].grant(*payload, now=t)
             else:
                 reached, pos, granted = payload
                 traffic.report(r, reached, pos)

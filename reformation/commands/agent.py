@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         def on_signal(signum, _frame):
             node.reason = signal.Signals(signum).name
             node.stop.set()
+            node.wake.set()
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
