@@ -46,6 +46,16 @@ class Retarget(str, Enum):
     LOSS = "loss"            # a robot died: the living were reassigned
 
 
+class Verdict(Enum):
+    """What one decision for a robot came to."""
+
+    GRANTED = "granted"      # a leg was granted: decide again while there is room ahead
+    RETRY = "retry"          # its goal changed (swap, rotation): decide again with the new one
+    WAIT = "wait"            # something is in the way (the robot waited for is named)
+    DONE = "done"            # nothing to do: parked, settled
+    STUCK = "stuck"          # no way to its goal (cut off): left to the loss handling
+
+
 @dataclass(frozen=True)
 class Leg:
     """A straight stretch a robot's centre may travel (a == b: standing), with the cells it touches."""
@@ -310,9 +320,9 @@ class Traffic:
                 if self._ahead_m(bot) >= self.ahead_m:
                     break
                 verdict, who = self._decide(bot, r in waited, out)
-                if verdict == "wait":
+                if verdict == Verdict.WAIT:
                     blocked_by = who
-                if verdict not in ("granted", "retry"):
+                if verdict not in (Verdict.GRANTED, Verdict.RETRY):
                     break
             self._note_wait(bot, blocked_by, out)
             if bot.version != before:
@@ -387,7 +397,7 @@ class Traffic:
                 hi = mid
         return lo
 
-    def _decide(self, bot: Bot, waited_on: bool, out: StepResult) -> tuple[str, int | None]:
+    def _decide(self, bot: Bot, waited_on: bool, out: StepResult) -> tuple[Verdict, int | None]:
         g = self.g
         last, v = bot.route[-1], bot.vertex
         cv = g.centre(v)
@@ -396,17 +406,17 @@ class Traffic:
             p = None if bot.goal is None else g.targets[bot.goal]
             if p is not None and not off and not waited_on and (abs(p[0] - cv[0]) > _EPS or abs(p[1] - cv[1]) > _EPS):
                 j = self._try(bot, cv, p)                     # settle onto the exact target point
-                return ("granted", None) if j is None else ("done", None)
+                return (Verdict.GRANTED, None) if j is None else (Verdict.DONE, None)
             if off and (waited_on or last != p):
                 j = self._try(bot, last, cv)                  # make room: back to the cell's centre
-                return ("granted", None) if j is None else ("wait", j)
-            return "done", None
+                return (Verdict.GRANTED, None) if j is None else (Verdict.WAIT, j)
+            return Verdict.DONE, None
         if off:
             j = self._try(bot, last, cv)                      # leave the start point or target point
-            return ("granted", None) if j is None else ("wait", j)
+            return (Verdict.GRANTED, None) if j is None else (Verdict.WAIT, j)
         desc = g.descending(bot.goal, v)
         if not desc:
-            return "stuck", None                              # cut off: the coordinator's fallback
+            return Verdict.STUCK, None                              # cut off: the coordinator's fallback
         geo = None
         for u in desc:
             j = self.occupant.get(u)
@@ -416,7 +426,7 @@ class Traffic:
                 continue
             j = self._try(bot, cv, g.centre(u), u)
             if j is None:
-                return "granted", None
+                return Verdict.GRANTED, None
             if geo is None:
                 geo = j
         u0 = desc[0]
@@ -428,16 +438,16 @@ class Traffic:
             parked = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
             if not parked:
                 if any(k is not None for k in side) and self._rotate(bot, out):
-                    return "retry", None
-                return "wait", geo
+                    return Verdict.RETRY, None
+                return Verdict.WAIT, geo
             j = parked[0]
         other = self.bots[j]
         if self.parked(other) and other.alive:
             self._swap(bot, other, Retarget.SWAP, out)
-            return "retry", None
+            return Verdict.RETRY, None
         if self._rotate(bot, out):
-            return "retry", None
-        return "wait", j
+            return Verdict.RETRY, None
+        return Verdict.WAIT, j
 
     def _in_way(self, bot: Bot) -> int | None:
         """The robot on ``bot``'s next cell, or (a diagonal step) on one of its two side cells."""
