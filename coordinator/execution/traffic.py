@@ -46,6 +46,15 @@ class Retarget(str, Enum):
     LOSS = "loss"            # a robot died: the living were reassigned
 
 
+def _same(p: Point, q: Point) -> bool:
+    return abs(p[0] - q[0]) <= _EPS and abs(p[1] - q[1]) <= _EPS
+
+
+def _verdict(blocker: int | None) -> tuple["Verdict", int | None]:
+    """A grant tried: granted, or a wait for the robot in the way."""
+    return (Verdict.GRANTED, None) if blocker is None else (Verdict.WAIT, blocker)
+
+
 class Verdict(Enum):
     """What one decision for a robot came to."""
 
@@ -398,25 +407,32 @@ class Traffic:
         return lo
 
     def _decide(self, bot: Bot, waited_on: bool, out: StepResult) -> tuple[Verdict, int | None]:
-        g = self.g
         last, v = bot.route[-1], bot.vertex
-        cv = g.centre(v)
-        off = abs(last[0] - cv[0]) > _EPS or abs(last[1] - cv[1]) > _EPS
+        cv = self.g.centre(v)
         if self.parked(bot):
-            p = None if bot.goal is None else g.targets[bot.goal]
-            if p is not None and not off and not waited_on and (abs(p[0] - cv[0]) > _EPS or abs(p[1] - cv[1]) > _EPS):
-                j = self._try(bot, cv, p)                     # settle onto the exact target point
-                return (Verdict.GRANTED, None) if j is None else (Verdict.DONE, None)
-            if off and (waited_on or last != p):
-                j = self._try(bot, last, cv)                  # make room: back to the cell's centre
-                return (Verdict.GRANTED, None) if j is None else (Verdict.WAIT, j)
-            return Verdict.DONE, None
-        if off:
-            j = self._try(bot, last, cv)                      # leave the start point or target point
-            return (Verdict.GRANTED, None) if j is None else (Verdict.WAIT, j)
+            return self._settle(bot, last, cv, waited_on)
+        if not _same(last, cv):                               # leave a start point, target point or part-leg
+            return _verdict(self._try(bot, last, cv))
+        return self._advance(bot, v, cv, out)
+
+    def _settle(self, bot: Bot, last: Point, cv: Point, waited_on: bool) -> tuple[Verdict, int | None]:
+        """At its goal cell: onto the exact target point when nobody waits for it, back to the centre when
+        somebody does (or when it stands anywhere else off the centre)."""
+        p = None if bot.goal is None else self.g.targets[bot.goal]
+        if _same(last, cv):
+            if p is None or waited_on or _same(p, cv):
+                return Verdict.DONE, None
+            return (Verdict.GRANTED, None) if self._try(bot, cv, p) is None else (Verdict.DONE, None)
+        if waited_on or p is None or not _same(last, p):
+            return _verdict(self._try(bot, last, cv))
+        return Verdict.DONE, None
+
+    def _advance(self, bot: Bot, v: Cell, cv: Point, out: StepResult) -> tuple[Verdict, int | None]:
+        """TSWAP's step from the cell centre ``cv``: move on, swap goals, rotate them, or wait."""
+        g = self.g
         desc = g.descending(bot.goal, v)
         if not desc:
-            return Verdict.STUCK, None                              # cut off: the coordinator's fallback
+            return Verdict.STUCK, None                        # cut off: left to the loss handling
         geo = None
         for u in desc:
             j = self.occupant.get(u)
