@@ -258,7 +258,7 @@ class Coordinator:
             res.orders = {g.robot for g in res.goals if g.robot != robot}
             self.apply(res)
             if self.traffic.unfillable:
-                self.detail = f"targets {sorted(self.traffic.unfillable)} cut off by dead robots"
+                self.detail = f"given up: {self.traffic.why_unfillable()}"
         self.note_plan(robot, None)
 
     def on_back(self, robot: int) -> None:
@@ -366,7 +366,7 @@ class Coordinator:
         for r in sorted(self.lost_at):
             self.traffic.lose(r)
         if self.traffic.unfillable:
-            self.detail = f"targets {sorted(self.traffic.unfillable)} cut off by missing robots"
+            self.detail = f"given up: {self.traffic.why_unfillable()}"
 
     def resume_run(self) -> None:
         """Pick a run up from the robots' states: goals, granted routes, the common start."""
@@ -445,8 +445,7 @@ class Coordinator:
                 self.detail = f"formation complete: {len(self.targets)} targets at t = {self.sim_t():.1f} s"
                 return True
             if set(unfilled) <= set(gone):
-                self.detail = (f"targets {gone} cannot be filled (cut off by dead robots, or no robot left for "
-                               "them); the rest are filled")
+                self.detail = f"targets {gone} cannot be filled ({self.traffic.why_unfillable()}); the rest are filled"
                 return False
             if self.max_sim_s is not None and self.sim_t() > self.max_sim_s:
                 self.detail = (f"time bound {self.max_sim_s:.0f} simulated s exceeded; "

@@ -144,7 +144,7 @@ class Traffic:
         self.bots: dict[int, Bot] = {}
         self.where: dict[Cell, set[int]] = {}          # cell -> robots holding a leg touching it
         self.occupant: dict[Cell, int] = {}             # TSWAP vertex -> robot
-        self.unfillable: set[int] = set()
+        self.unfillable: dict[int, str] = {}          # target -> why it can never be filled
         self._leg_cache: dict[tuple[int, int], tuple[Cell, ...]] = {}
         for r in sorted(starts):
             p = (float(starts[r][0]), float(starts[r][1]))
@@ -271,7 +271,7 @@ class Traffic:
         self.g.close(shut)
         for t, p in enumerate(self.g.targets):
             if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
-                self.unfillable.add(t)
+                self.unfillable.setdefault(t, f"dead robot {robot} stands on it")
         changes = self.reassign()
         if old_goal is not None:
             changes.insert(0, GoalChange(robot, old_goal, None, Retarget.LOSS))
@@ -286,14 +286,17 @@ class Traffic:
         finite = np.isfinite(cost)
         for j, t in enumerate(targets):
             if not finite[:, j].any():
-                self.unfillable.add(t)
+                self.unfillable[t] = "cut off by dead robots"
         big = (np.nanmax(cost[finite]) + 1.0) * (cost.size + 1) if finite.any() else 1.0
         new: dict[int, int] = {}
         if cost.size:
             rows, cols = linear_sum_assignment(np.where(finite, cost, big))
             new = {alive[i].robot: targets[j] for i, j in zip(rows, cols) if finite[i, j]}
         # what no living robot was given can never be filled now (cut off, or no robot left for it)
-        self.unfillable.update(t for t in targets if t not in set(new.values()))
+        given = set(new.values())
+        for t in targets:
+            if t not in given:
+                self.unfillable.setdefault(t, "no living robot left for it")
         changes = []
         for b in alive:
             g = new.get(b.robot)
@@ -516,6 +519,10 @@ class Traffic:
     def complete(self, tolerance_m: float) -> bool:
         """Every fillable target has a living robot reported within ``tolerance_m`` of it."""
         return not self.unfilled(tolerance_m)
+
+    def why_unfillable(self) -> str:
+        """The targets given up, each with its reason, for a person to read."""
+        return "; ".join(f"target {t}: {why}" for t, why in sorted(self.unfillable.items()))
 
     def unfilled(self, tolerance_m: float) -> list[int]:
         out = []

@@ -190,3 +190,34 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         if watcher is not None:
             watcher.close()
         _cleanup([proc], [run_id])
+
+
+def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
+    """(c) small-crossing: the first robot to arrive is SIGKILLed while others still move. It stands on its
+    target for good, so nobody else can fill it: the run ends FAILED soon after (not at its time bound),
+    naming that target and why, with no contact."""
+    run_id, port = _run_id("t"), free_port()
+    proc = _run(str(ROOT / "scenarios" / "small-crossing.toml"), run_id, tmp_path, speed="4", port=port)
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
+        moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
+        assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
+        victim = arrived(dict(watcher.states))[0]
+        agent = _find(run_id, "agent", f"--id {victim}")
+        assert agent is not None
+        agent.kill()
+        killed_at = time.monotonic()
+        code, summary, err, _ = _finish(proc)
+        assert time.monotonic() - killed_at < 40.0, "the run waited for its time bound"
+        assert code == 1 and summary["outcome"] == "failed", summary
+        assert summary["collisions"] == 0 and victim in summary["robots_lost"]
+        final = _final_status(summary["mcap"])
+        assert final.phase == Phase.FAILED and len(final.unfilled) == 1
+        assert f"dead robot {victim} stands on it" in final.detail, final.detail
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
