@@ -10,8 +10,6 @@ door's lane. Every wait is bounded, every child is killed in ``finally``.
 
 from __future__ import annotations
 
-import json
-import subprocess
 import time
 from pathlib import Path
 
@@ -24,7 +22,7 @@ from protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
 from reformation.launcher import free_port, wait_port
 from tests.reformation.test_run_e2e import (
-    ROOT, _cleanup, _final_status, _find, _messages, _reform, _run_id, _Watcher,
+    ROOT, _cleanup, _final_status, _find, _finish, _messages, _reform, _run_id, _Watcher,
 )
 
 FIXTURES = ROOT / "tests" / "fixtures"
@@ -36,17 +34,6 @@ DOOR_X = (6.0, 8.0)          # door-8: the lane's cells are columns 6 and 7 (x 6
 RUN_TIMEOUT_S = 150          # reform run --timeout (wall seconds)
 
 pytestmark = pytest.mark.timeout(300)
-
-
-def _finish(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S + 40) -> tuple[int, dict, str, float]:
-    """Wait (bounded) for ``reform run --json``: exit code, JSON summary, stderr, wall seconds waited."""
-    t0 = time.monotonic()
-    out, err = proc.communicate(timeout=timeout_s)
-    waited = time.monotonic() - t0
-    text = err.decode(errors="replace")
-    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
-    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
-    return proc.returncode, json.loads(lines[-1]), text, waited
 
 
 def _recheck(path: str):
@@ -71,7 +58,7 @@ def test_family_completes_without_contact(tmp_path, scenario, assign):
     run_id = _run_id("x")
     proc = _run(scenario, run_id, tmp_path, *(["--assign", assign] if assign else []))
     try:
-        code, summary, err, _ = _finish(proc)
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["complete"] and summary["outcome"] == "complete"
         assert summary["collisions"] == 0
@@ -108,7 +95,7 @@ def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp
             victim.kill()
         except psutil.NoSuchProcess:
             pytest.fail(f"robot {victim_id}'s process was gone before the kill")
-        code, summary, err, _ = _finish(proc)
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["complete"] and summary["outcome"] == "complete"
         assert summary["collisions"] == 0
@@ -160,7 +147,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         agents[victim].kill()
         killed_at = time.monotonic()
         seen = states[victim]
-        code, summary, err, waited = _finish(proc)
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
         assert summary["outcome"] in ("complete", "failed"), \
             f"the run did not end by itself: {summary['outcome']}: {summary['detail']}"
         assert time.monotonic() - killed_at < RUN_TIMEOUT_S
@@ -210,7 +197,7 @@ def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
         assert agent is not None
         agent.kill()
         killed_at = time.monotonic()
-        code, summary, err, _ = _finish(proc)
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
         assert time.monotonic() - killed_at < 40.0, "the run waited for its time bound"
         assert code == 1 and summary["outcome"] == "failed", summary
         assert summary["collisions"] == 0 and victim in summary["robots_lost"]

@@ -89,9 +89,9 @@ def _cleanup(procs: list[subprocess.Popen], run_ids: list[str]) -> None:
                 pass
 
 
-def _finish(proc: subprocess.Popen) -> tuple[int, dict, str]:
+def _finish(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S) -> tuple[int, dict, str]:
     """Wait for ``reform run --json``; its exit code, JSON summary and stderr."""
-    out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    out, err = proc.communicate(timeout=timeout_s)
     text = err.decode(errors="replace")
     lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
     assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
