@@ -10,8 +10,8 @@ class RobotMode(str, Enum):
     STARTING = "starting"    # announced, no plan yet
     READY = "ready"          # plan received and acknowledged, waiting for start
     MOVING = "moving"
-    YIELDING = "yielding"    # stepping back to give way
-    WAITING = "waiting"      # holding until the way is clear
+    YIELDING = "yielding"    # stepping back to give way (older recordings; robots no longer step back)
+    WAITING = "waiting"      # at the end of its granted route, short of its target
     ARRIVED = "arrived"
     IDLE = "idle"            # redundant robot without a target
     LOST = "lost"            # declared dead by the coordinator (never self-published)
