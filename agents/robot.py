@@ -31,6 +31,7 @@ from protocol.messages import (
 log = logging.getLogger("agent")
 
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
+HEARTBEAT_S = 1.0          # wall s between states of a robot whose state does not change (parked, waiting)
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ class RobotNode:
         self.stop = threading.Event()
         self.wake = threading.Event()           # a command arrived: apply it now, not at the next tick
         self.rejected = 0                       # grants refused (a point in a blocked cell)
+        self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
+        self.last_state_wall = 0.0
         self.reason = ""
 
     # -- callbacks: store only -------------------------------------------------------
@@ -148,8 +151,16 @@ class RobotNode:
             self.publish_state(t=p.stop_t)
         return events
 
-    def publish_state(self, t: float | None = None) -> None:
+    def publish_state(self, t: float | None = None, *, if_changed: bool = False) -> None:
+        """The state now (or stamped ``t``); with ``if_changed``, a state that says nothing new waits for
+        the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot()
+        said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
+                                         "waiting_for"))
+        now = time.monotonic()
+        if if_changed and said == self.last_state and now - self.last_state_wall < HEARTBEAT_S:
+            return
+        self.last_state, self.last_state_wall = said, now
         if t is not None:
             fields["t"] = t
         self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **fields))
@@ -162,7 +173,7 @@ class RobotNode:
         if self.start_cmd is not None and not p.started and time.time_ns() >= self.start_cmd.start_wall_ns:
             p.start(now)
         events += self.tick()
-        self.publish_state()
+        self.publish_state(if_changed=True)
         self.publish_events(events)
 
     def publish_events(self, events: list) -> None:
