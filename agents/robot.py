@@ -190,8 +190,18 @@ class RobotNode:
     def finished(self) -> bool:
         return self.pilot.mode in PARKED
 
+    def period_s(self) -> float:
+        """Wall s to the next tick: the state rate while it moves, the heartbeat while it stands (a grant
+        wakes it at once), and never past the common start."""
+        p = self.pilot
+        if p.started and not p.standing:
+            return 1.0 / self.state_hz
+        wait = HEARTBEAT_S
+        if self.start_cmd is not None and not p.started:
+            wait = min(wait, max((self.start_cmd.start_wall_ns - time.time_ns()) / 1e9, 0.0))
+        return wait
+
     def run_loop(self) -> int:
-        period = 1.0 / self.state_hz
         self.subscribe()
         nxt = time.monotonic()
         while not self.stop.is_set():
@@ -199,11 +209,14 @@ class RobotNode:
             if self.finished() and time.monotonic() - self.heard_wall > self.idle_exit_s:
                 self.reason = f"no coordinator heard for {self.idle_exit_s:g} s"
                 break
-            nxt += period
-            if nxt < time.monotonic():          # late: do not try to catch up with a burst
-                nxt = time.monotonic()
+            now = time.monotonic()
+            if self.pilot.started and not self.pilot.standing:
+                nxt = max(nxt + 1.0 / self.state_hz, now)     # moving: a fixed rate, no burst when late
+            else:
+                nxt = now + self.period_s()
             while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:
                 if self.wake.wait(delay):
                     self.publish_events(self.apply())
+                    nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
         log.info("robot %d: exiting (%s); %d grants refused", self.robot, self.reason or "stopped", self.rejected)
         return 0
