@@ -69,7 +69,6 @@ class Coordinator:
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.phase = Phase.DISCOVERING
         self.detail = ""
-        self.owner: dict[int, int | None] = {t: None for t in range(len(self.targets))}  # target -> robot
         self.plan_of: dict[int, tuple[int, int | None, np.ndarray]] = {}   # robot -> (plan_id, target, path)
         self.pending: dict[int, float] = {}      # robot -> wall time its un-acked plan was last sent
         self.next_plan_id = 0
@@ -135,7 +134,8 @@ class Coordinator:
         self.bus.publish(coordinator_key(self.run_id, "status"), CoordinatorStatus(
             run=self.run_id, phase=self.phase, t=self.sim_t(),
             robots_known=len(self.fleet.ready(self.expected)[0]), robots_total=len(self.expected),
-            assigned=sum(1 for r in self.owner.values() if r is not None),
+            assigned=0 if self.traffic is None else sum(1 for b in self.traffic.bots.values()
+                                                          if b.alive and b.goal is not None),
             arrived=len(self.targets) - len(unfilled), lost=sorted(self.lost_at), unfilled=unfilled,
             detail=self.detail, dropped=int(sum(self.bus.dropped.values()))))
 
@@ -232,15 +232,13 @@ class Coordinator:
         if rotated:
             self.event(DeadlockResolution(run=self.run_id, resolution=ResolutionKind.ROTATE_TARGETS, robots=rotated,
                                           t=t, detail=f"wait cycle {rotated}: goals rotated one step along it"))
+        had = {g.old: g.robot for g in res.goals if g.old is not None}     # target -> who held it before
         for g in res.goals:
             if g.new is not None:
-                before = self.owner.get(g.new)
-                self.owner[g.new] = g.robot
-                self.event(Reassignment(run=self.run_id, target=g.new, old_robot=before, new_robot=g.robot, reason=f"{g.reason.value}: robot {g.robot} "
-                                        f"takes target {g.new} (had {g.old})", t=t))
+                self.event(Reassignment(run=self.run_id, target=g.new, old_robot=had.get(g.new), new_robot=g.robot,
+                                        reason=f"{g.reason.value}: robot {g.robot} takes target {g.new} (had {g.old})",
+                                        t=t))
             elif g.old is not None:
-                if self.owner.get(g.old) == g.robot:
-                    self.owner[g.old] = None
                 self.event(Reassignment(run=self.run_id, target=g.old, old_robot=g.robot, new_robot=None,
                                         reason=f"{g.reason.value}: robot {g.robot} gives target {g.old} up", t=t))
             self.note_plan(g.robot, g.new)
@@ -355,16 +353,23 @@ class Coordinator:
         for r in alive:
             a = next((a for a in result.assignment if a.robot == r), None)
             if a is not None:
-                self.owner[a.target] = r
                 self.send_plan(r, a.target, a.path, plan_id=0)
             else:
                 self.send_plan(r, None, [where[r]], plan_id=0)
 
-    def build_traffic(self, where: dict[int, tuple[float, float]], goals: dict[int, int | None]) -> None:
-        """The execution controller over every expected robot; robots already lost are obstacles from the start."""
-        self.traffic = Traffic(CellGraph(self.grid, self.targets), self.radius, where, goals, ahead_m=self.ahead_m())
+    def build_traffic(self, where: dict[int, tuple[float, float]], goals: dict[int, int | None],
+                      routes: dict | None = None) -> None:
+        """The execution controller over the robots in ``where``; robots already lost are obstacles from the
+        start (where last heard of), unless a living robot's route already ends in that cell."""
+        graph = CellGraph(self.grid, self.targets)
+        taken = {graph.cell_of(pts[-1]) for _, pts, _ in (routes or {}).values()}
+        taken |= {graph.cell_of(p) for r, p in where.items() if r not in self.lost_at}
+        where = {r: p for r, p in where.items()
+                 if r not in self.lost_at or (np.isfinite(p[0]) and graph.cell_of(p) not in taken)}
+        self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes)
         for r in sorted(self.lost_at):
-            self.traffic.lose(r)
+            if r in self.traffic.bots:
+                self.traffic.lose(r)
         if self.traffic.unfillable:
             self.detail = f"given up: {self.traffic.why_unfillable()}"
 
@@ -377,17 +382,10 @@ class Coordinator:
             s = max(running, key=lambda s: s.stamp_ns)
             self.start_wall_ns = int(s.stamp_ns - s.t / self.o.speed * 1e9)
         where = self.positions()
-        goals = {r: s.target for r, s in states.items()}
-        self.traffic = Traffic(CellGraph(self.grid, self.targets), self.radius,
-                               {r: where[r] for r in states}, goals, ahead_m=self.ahead_m(),
-                               routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
-        for r in sorted(self.lost_at):
-            if r in self.traffic.bots:
-                self.traffic.lose(r)
+        self.build_traffic({r: where[r] for r in [*states, *self.lost_at]}, {r: s.target for r, s in states.items()},
+                           routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
         for r, s in states.items():
             self.plan_of[r] = (s.plan_id, s.target, np.array([(s.x, s.y), *s.next]).reshape(-1, 2))
-            if s.target is not None:
-                self.owner[s.target] = r
         placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
         full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
         self.setup = dispatch.run_setup(self.run_id, self.sc, full, placeholder, self.next_plan_id,
@@ -475,7 +473,6 @@ class Coordinator:
             except (PlanningError, ValidationError) as exc:
                 # no plan, no run: say so on the bus (FAILED, every target unfilled) rather than vanish
                 self.detail = f"planning failed: {exc}"
-                self.owner = {t: None for t in self.owner}
                 ok = False
             ok = ok and self.await_acks(stop)
             if ok and self.start_wall_ns is None:
