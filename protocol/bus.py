@@ -71,17 +71,30 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
                    help="endpoint to listen on (repeatable; default loopback only)")
     g.add_argument("--mode", choices=MODES, default=None,
-                   help="zenoh mode (default: peer, or the config file's mode)")
+                   help="zenoh mode (default: client when --connect is given, else peer; "
+                        "or the config file's mode)")
     g.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="a Zenoh JSON5 config file; --connect/--listen/--mode given here override it")
+
+
+def default_mode(connect, listen=()) -> str:
+    """The mode of a process given no ``--mode``: ``client`` when it connects somewhere, else ``peer``.
+
+    A peer advertises the locators it listens on (loopback by default), which a
+    process on another host cannot reach; a client only uses the link it opened,
+    so ``--connect tcp/HUB:7447`` alone works across machines. A process that
+    also gives ``--listen`` means to be reachable: it stays a peer.
+    """
+    return "client" if connect and not listen else "peer"
 
 
 def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
     mode = args.mode
     if mode is None and args.zenoh_config:
         mode = config_value(_load_file(args.zenoh_config), "mode") or "peer"
-    return BusConfig(connect=tuple(args.connect or ()), listen=tuple(args.listen or ()),
-                     mode=mode or "peer", config_file=args.zenoh_config)
+    connect, listen = tuple(args.connect or ()), tuple(args.listen or ())
+    return BusConfig(connect=connect, listen=listen, mode=mode or default_mode(connect, listen),
+                     config_file=args.zenoh_config)
 
 
 def _load_file(path: str) -> zenoh.Config:

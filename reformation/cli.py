@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "run a whole formation change: recorder, coordinator and one process per robot"),
     "coordinator": ("coordinator", "the coordinator process alone"),
     "agent": ("agent", "one robot process"),
+    "fleet": ("fleet", "start and supervise a block of robot processes on this host (one per host)"),
     "record": ("record", "the MCAP recorder process alone"),
     "router": ("router", "a Zenoh router on this machine for robots on other machines"),
     "tui": ("tui", "the dashboard: a live run or an MCAP recording"),

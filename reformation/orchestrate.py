@@ -31,6 +31,49 @@ def default_state_hz(robots: int) -> float:
 
 
 @dataclass
+class RobotLauncher:
+    """How one run's robot processes are started: ``reform agent --id N ...`` each, own OS process.
+
+    ``reform run`` starts all of a scenario's robots with it, ``reform fleet`` a
+    block of them on one host. With ``positions`` (metres, by robot id) a robot
+    gets ``--at X,Y`` and learns the map from the coordinator's RunSetup, so it
+    never loads the scenario itself (which pulls scipy into every robot process:
+    +25 MB RSS, ~0.5 s CPU each); without, it gets ``--scenario``.
+    """
+
+    run_id: str
+    bus_args: list[str]                           # e.g. ["--mode", "client", "--connect", ENDPOINT]
+    state_hz: float
+    positions: list[tuple[float, float]] | None = None
+    scenario: str | None = None                   # used only when positions is None
+    agent_args: list[str] = field(default_factory=list)
+
+    @staticmethod
+    def child_name(n: int) -> str:
+        return f"robot-{n}"
+
+    def argv(self, n: int) -> list[str]:
+        if self.positions is not None:
+            x, y = self.positions[n]
+            where = ["--at", f"{float(x)!r},{float(y)!r}"]
+        elif self.scenario is not None:
+            where = ["--scenario", self.scenario]
+        else:
+            raise LaunchError(f"robot {n}: neither a start position nor a scenario to take it from")
+        return ["agent", "--id", str(n), "--run", self.run_id, *where, *self.bus_args,
+                "--state-hz", f"{self.state_hz:g}", *self.agent_args]
+
+    def start(self, procs: Processes, ids, stop: threading.Event | None = None) -> list:
+        """Start robots ``ids`` in order (until ``stop`` is set); their :class:`Child` records."""
+        started = []
+        for n in ids:
+            if stop is not None and stop.is_set():
+                break
+            started.append(procs.start(self.child_name(n), self.argv(n)))
+        return started
+
+
+@dataclass
 class RunConfig:
     scenario: str
     run_id: str
@@ -110,13 +153,8 @@ class RunSession:
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
         p.start("coordinator", coord)
-        for n in range(cfg.robots):
-            if cfg.robot_positions is not None:
-                x, y = cfg.robot_positions[n]
-                where = ["--run", cfg.run_id, "--at", f"{float(x)!r},{float(y)!r}", *self.client_args()]
-            else:
-                where = common
-            p.start(f"robot-{n}", ["agent", "--id", str(n), *where, "--state-hz", f"{hz:g}", *cfg.agent_args])
+        RobotLauncher(cfg.run_id, self.client_args(), hz, positions=cfg.robot_positions,
+                      scenario=cfg.scenario, agent_args=cfg.agent_args).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
         from protocol.bus import Bus, BusConfig

@@ -1,0 +1,204 @@
+"""``reform fleet --ids A-B``: start and supervise a block of robot processes on this host.
+
+One ``reform agent --id N --at X,Y`` per robot (each its own OS process, started
+by the same code as ``reform run`` starts its robots), all joining the run's
+router with ``--connect`` (as Zenoh clients unless ``--mode`` says otherwise).
+Several hosts each run one ``reform fleet`` with their own id block, plus one
+coordinator somewhere: together they make one run.
+
+A robot that dies is reported on stderr (its number, exit status and log tail)
+and not restarted: the coordinator reassigns its target. The fleet exits once
+every robot has exited (they leave on the coordinator's Shutdown): status 0
+when all exited 0, else 1. Ctrl-C (SIGINT) or SIGTERM stops every robot
+(SIGINT, then SIGTERM, then SIGKILL, each after a few seconds) and exits 130
+(SIGINT) or 0 (SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+MAX_IDS = 100_000
+_ITEM = re.compile(r"(\d+)(?:-(\d+))?")
+
+
+def parse_ids(text: str) -> list[int]:
+    """``"3"``, ``"0-9"``, ``"0-9,20-29"`` -> the robot numbers, in order; ArgumentTypeError if malformed."""
+    ids: list[int] = []
+    seen: set[int] = set()
+    for part in text.split(","):
+        item = part.strip()
+        m = _ITEM.fullmatch(item)
+        if not m:
+            raise argparse.ArgumentTypeError(
+                f"{item!r} in {text!r}: expected a robot number N, a range A-B or a comma list like 0-9,20-29")
+        lo = int(m[1])
+        hi = int(m[2]) if m[2] is not None else lo
+        if hi < lo:
+            raise argparse.ArgumentTypeError(f"{item!r}: empty range ({hi} is below {lo})")
+        if len(ids) + hi - lo + 1 > MAX_IDS:
+            raise argparse.ArgumentTypeError(f"{text!r}: more than {MAX_IDS} robots")
+        for n in range(lo, hi + 1):
+            if n in seen:
+                raise argparse.ArgumentTypeError(f"{text!r}: robot {n} is given twice")
+            seen.add(n)
+            ids.append(n)
+    return ids
+
+
+def _run_id(text: str) -> str:
+    from protocol.errors import ProtocolError
+    from protocol.keys import check_run
+
+    try:
+        return check_run(text)
+    except ProtocolError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be above 0")
+    return value
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ids", type=parse_ids, required=True, metavar="A-B[,C-D...]",
+                        help="robots to start on this host: N, A-B (inclusive) or a comma list, e.g. 0-9,20-29")
+    parser.add_argument("--run", type=_run_id, required=True, help="run id (letters, digits, _ and -)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario the robots' start positions come from (default: the built-in default, "
+                             "as for reform coordinator)")
+    parser.add_argument("--state-hz", type=_positive, default=10.0, metavar="HZ",
+                        help="robot state messages per wall second (default 10; give the coordinator the same)")
+    parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                        help="extra argument for every robot process (repeatable), e.g. --agent-arg=--idle-exit=60")
+    parser.add_argument("--logs", default=None, metavar="DIR",
+                        help="directory of the robots' logs (default recordings/logs/RUN/)")
+    parser.add_argument("--no-logs", action="store_true", help="keep no robot logs")
+    g = parser.add_argument_group("bus (Zenoh), passed to every robot")
+    g.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+                   help="the run's router, e.g. tcp/HUB:7447 (repeatable; required unless --zenoh-config)")
+    g.add_argument("--mode", choices=["client", "peer"], default=None,
+                   help="zenoh mode of the robots (default: client, as every process given --connect)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None, help="a Zenoh JSON5 config file for the robots")
+    parser.epilog = ("Example, one per host with its own block: "
+                     "reform fleet --ids 0-28 --run R --scenario paper-1 --connect tcp/HUB:7447")
+
+
+def _status(code: int) -> str:
+    import signal
+
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"status {code}"
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+    import threading
+    import time
+    from pathlib import Path
+
+    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from protocol.errors import ScenarioError
+    from reformation.launcher import Processes, tail
+    from reformation.orchestrate import RobotLauncher
+
+    if not args.connect and not args.zenoh_config:
+        raise ScenarioError("reform fleet", "--connect", "give the run's router, e.g. --connect tcp/HUB:7447")
+    spec = args.scenario or DEFAULT_SCENARIO
+    scenario = load_scenario(spec)
+    count = len(scenario.robots)
+    outside = [n for n in args.ids if n >= count]
+    if outside:
+        raise ScenarioError("--ids", f"robot {outside[0]}",
+                            f"scenario {scenario.name} has robots 0..{count - 1} ({count} robots)")
+    bus_args = [a for ep in args.connect for a in ("--connect", ep)]
+    if args.mode is not None:
+        bus_args += ["--mode", args.mode]
+    if args.zenoh_config is not None:
+        bus_args += ["--zenoh-config", args.zenoh_config]
+    log_dir = None
+    if not args.no_logs:
+        log_dir = Path(args.logs) if args.logs else Path("recordings") / "logs" / args.run
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    launcher = RobotLauncher(args.run, bus_args, args.state_hz,
+                             positions=[(float(x), float(y)) for x, y in scenario.robots],
+                             agent_args=list(args.agent_arg))
+    procs = Processes(log_dir)
+    stop = threading.Event()
+    got: list[int] = []
+
+    def on_signal(signum, _frame):
+        got.append(signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    name = f"reform fleet {args.run}"
+    print(f"{name}: starting {len(args.ids)} robots ({_ranges(args.ids)}) of {scenario.name} on "
+          f"{', '.join(args.connect) or args.zenoh_config}"
+          + (f"; logs in {log_dir}" if log_dir is not None else ""), file=sys.stderr, flush=True)
+    reported: set[str] = set()
+    failed = 0
+    try:
+        t0 = time.monotonic()
+        children = launcher.start(procs, args.ids, stop)
+        if not stop.is_set():
+            print(f"{name}: {len(children)} robot processes started in {time.monotonic() - t0:.1f} s",
+                  file=sys.stderr, flush=True)
+        while not stop.is_set():
+            for c in children:
+                code = c.proc.poll()
+                if code is None or c.name in reported:
+                    continue
+                reported.add(c.name)
+                if code != 0:
+                    failed += 1
+                    log_tail = tail(c.log_path, 10)
+                    print(f"{name}: {c.name} exited with {_status(code)} (not restarted)"
+                          + (f"; last lines of {c.log_path}:\n{log_tail}" if log_tail else ""),
+                          file=sys.stderr, flush=True)
+            if len(reported) == len(children):
+                break
+            stop.wait(0.2)
+        if stop.is_set():
+            live = [c for c in procs.children if c.alive]
+            print(f"{name}: stopping {len(live)} robot processes", file=sys.stderr, flush=True)
+    finally:
+        procs.stop(procs.children)   # a no-op when all exited; SIGINT, SIGTERM, SIGKILL otherwise
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if got:
+        return 130 if got[0] == signal.SIGINT else 0
+    if failed:
+        print(f"{name}: {failed} of {len(children)} robots exited with an error", file=sys.stderr)
+        return 1
+    print(f"{name}: all {len(children)} robots exited (status 0)", file=sys.stderr)
+    return 0
+
+
+def _ranges(ids: list[int]) -> str:
+    """[0, 1, 2, 5] -> "0-2,5"."""
+    out: list[str] = []
+    start = prev = None
+    for n in ids:
+        if prev is not None and n == prev + 1:
+            prev = n
+            continue
+        if start is not None:
+            out.append(f"{start}-{prev}" if prev != start else f"{start}")
+        start = prev = n
+    if start is not None:
+        out.append(f"{start}-{prev}" if prev != start else f"{start}")
+    return ",".join(out)
