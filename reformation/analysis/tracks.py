@@ -76,18 +76,19 @@ def passed_corners(start, announced: list, end, tol: float = _ON_PATH) -> list:
     """The announced path points a robot passed between two states.
 
     ``start`` is its position at the first state and ``announced`` the ``next``
-    points it gave there (its committed motion, with or without its own
-    position first); ``end`` is its position at the second state. When ``end``
-    lies on that polyline, the vertices before its segment were passed; when it
-    does not (a new plan, a step back), nothing is put in.
+    points it gave there (the rest of its granted route, with or without its own
+    position first); ``end`` is its position at the second state. A robot only
+    ever extends its route, so when ``end`` lies on that polyline the vertices
+    before its segment were passed, and when it does not, the robot went through
+    all of them and on along legs granted later.
     """
     pts = [start] + [p for k, p in enumerate(announced) if not (k == 0 and _same(p, start))]
-    if len(pts) < 3:
+    if len(pts) < 2:
         return []
     for j in range(len(pts) - 1):
         if _on_segment(end, pts[j], pts[j + 1], tol):
             return [tuple(p) for p in pts[1:j + 1]]
-    return []
+    return [tuple(p) for p in pts[1:] if not _same(p, end)]
 
 
 def build_track(robot: int, t, x, y, nexts=None) -> Track:
@@ -114,15 +115,12 @@ def build_track(robot: int, t, x, y, nexts=None) -> Track:
     ins_xy: list = []
     for k in range(len(lt) - 1):
         a = nx[k]
-        if not a or len(a) < 2:
+        if not a:
             continue
-        start = (lx[k], ly[k])
-        if len(a) == 2 and _same(a[0], start):
-            continue                   # own position and one point ahead: a straight move
-        corners = passed_corners(start, a, (lx[k + 1], ly[k + 1]))
+        corners = passed_corners((lx[k], ly[k]), a, (lx[k + 1], ly[k + 1]))
         if not corners:
             continue
-        pts = np.array([start, *corners, (lx[k + 1], ly[k + 1])], dtype=float)
+        pts = np.array([(lx[k], ly[k]), *corners, (lx[k + 1], ly[k + 1])], dtype=float)
         seg = np.hypot(*np.diff(pts, axis=0).T)
         total = float(seg.sum())
         if total > 0.0:

@@ -87,7 +87,8 @@ def test_passed_corners():
     assert passed_corners((0, 0), path, (2, 1)) == [(1, 0), (2, 0)]
     assert passed_corners((0, 0), path[1:], (2, 1)) == [(1, 0), (2, 0)]     # without its own position
     assert passed_corners((0, 0), path, (0.5, 0)) == []                       # still on the first segment
-    assert passed_corners((0, 0), path, (7, 7)) == []                         # off the announced path
+    assert passed_corners((0, 0), path, (7, 7)) == [tuple(p) for p in path[1:]]   # all of it, then on
+    assert passed_corners((0, 0), [(1, 0)], (1, 2)) == [(1, 0)]              # its grant ended at a corner
     assert passed_corners((0, 0), [(0, 0), (3, 0)], (2, 0)) == []             # straight: no corner
 
 
