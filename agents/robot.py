@@ -133,7 +133,7 @@ class RobotNode:
         self.wake.clear()
         p = self.pilot
         events = self.tick() if p.started else []
-        standing = p.standing
+        standing, version = p.standing, p.version
         while True:
             try:
                 self._handle(self.inbox.get_nowait())
@@ -141,6 +141,8 @@ class RobotNode:
                 break
         if p.started and standing and not p.standing:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
+        elif p.standing and p.version != version:
+            self.publish_state()                # a new goal or wait while it stands: confirm it now
         return events
 
     def tick(self) -> list:
