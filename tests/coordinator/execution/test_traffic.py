@@ -126,7 +126,7 @@ def test_complete_is_judged_by_position():
 
 
 def test_grants_never_bring_robots_within_two_radii_under_random_delays():
-    """A crowd through a one-lane door with reports and grants 0..5 steps late: the invariant holds each step."""
+    """A crowd through a one-lane door with reports and grants 5 steps late: the invariant holds each step."""
     grid = build_grid((16.0, 10.0), 1.0, [[7, 0, 8, 3.6], [7, 5.4, 8, 10]], R)   # one free row, y = 4
     rng = np.random.default_rng(3)
     west = [(x + 0.5, y + 0.5) for x in range(1, 6) for y in range(1, 9)]
