@@ -51,6 +51,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="only this family (repeatable)")
     parser.add_argument("--case", action="append", default=[], metavar="FAMILY:SIZE:SEED",
                         help="run one instance and print its figures, e.g. door:32:7 or movingai:random:50:3")
+    d = parser.add_argument_group("disturbances (default: the simulator's)")
+    d.add_argument("--latency", type=_non_negative, default=None, metavar="S",
+                   help="messages arrive after U(0, S) simulated s (default 0.3)")
+    d.add_argument("--jitter", type=_non_negative, default=None, metavar="P",
+                   help="chance that a robot misses a tick (default 0.2)")
+    d.add_argument("--stall-rate", type=_non_negative, default=None, metavar="R",
+                   help="stalls of up to 5 simulated s per robot per simulated s (default 0.01; 0: none)")
+
+
+def _non_negative(text: str) -> float:
+    v = float(text)
+    if not (v >= 0.0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number >= 0")
+    return v
+
+
+def disturbances(args: argparse.Namespace) -> dict:
+    """SimConfig fields the command line changed."""
+    pairs = (("latency_s", args.latency), ("jitter", args.jitter), ("stall_rate", args.stall_rate))
+    return {k: v for k, v in pairs if v is not None}
 
 
 # ----------------------------------------------------------------------------- one instance
@@ -64,15 +84,16 @@ def _sim_rng(family: str, size, seed: int):
     return np.random.default_rng([zlib.crc32(f"{family}:{size}".encode()), int(seed)])
 
 
-def run_instance(family: str, size, seed: int) -> dict:
-    """Generate, plan and simulate one instance; its figures (wall seconds include planning)."""
+def run_instance(family: str, size, seed: int, config: dict | None = None) -> dict:
+    """Generate, plan and simulate one instance; its figures (wall seconds include planning).
+    ``config``: SimConfig fields to change (the disturbances)."""
     from reformation.bench.execution_families import generate
     from reformation.simulate import SimConfig, simulate
 
     t0 = time.perf_counter()
     inst = generate(family, size, seed)
     t1 = time.perf_counter()
-    res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(),
+    res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(**(config or {})),
                    _sim_rng(family, size, seed), inst.lower_bound_s)
     t2 = time.perf_counter()
     return {
@@ -188,11 +209,11 @@ def _case_text(r: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.case:
         for text in args.case:
-            r = run_instance(*_parse_case(text))
+            r = run_instance(*_parse_case(text), disturbances(args))
             print(json.dumps(r, default=str) if args.json else
                   "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
         return 0
-    todo = tasks(args.quick, args.seed, args.family or None)
+    todo = [(*t, disturbances(args)) for t in tasks(args.quick, args.seed, args.family or None)]
     todo.sort(key=lambda t: -_COST.get(t[0], 1.0) * (1 + (t[1] if isinstance(t[1], int) else 50) / 50))
     load0 = os.getloadavg()
     t0 = time.perf_counter()
@@ -231,6 +252,11 @@ def run(args: argparse.Namespace) -> int:
     print(_fmt(total))
     print(f"\n{len(results)} instances in {wall:.1f} s wall ({workers} workers); "
           f"load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end")
+    from reformation.simulate import SimConfig
+
+    cfg = SimConfig(**disturbances(args))
+    print(f"disturbances: delays U(0, {cfg.latency_s:g}) s, {cfg.jitter:.0%} ticks missed, "
+          f"{cfg.stall_rate:g} stalls of up to {cfg.stall_max_s:g} s per robot per s")
     print("targets: complete, 0 contacts, ms/LB <= 2.0 (paper <= 1.2); '>tgt' counts completed instances "
           "over the ratio target; ms/LB over completed instances")
     if flagged:
