@@ -133,7 +133,7 @@ class RobotNode:
         self.wake.clear()
         p = self.pilot
         events = self.tick() if p.started else []
-        standing, version = p.standing, p.version
+        standing = p.standing
         while True:
             try:
                 self._handle(self.inbox.get_nowait())
@@ -141,8 +141,8 @@ class RobotNode:
                 break
         if p.started and standing and not p.standing:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
-        elif p.standing and p.version != version:
-            self.publish_state()                # a new goal or wait while it stands: confirm it now
+        elif p.standing:
+            self.publish_state(if_changed=True)  # a plan, goal or wait while it stands: say so now
         return events
 
     def tick(self) -> list:

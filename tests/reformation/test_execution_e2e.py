@@ -208,3 +208,35 @@ def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
         if watcher is not None:
             watcher.close()
         _cleanup([proc], [run_id])
+
+
+def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
+    """(d) small-crossing (6 robots, 5 targets): robot 0 is SIGKILLed once it has its plan and waits for the
+    common start. The coordinator notices within seconds, the living are reassigned (the spare takes a target),
+    and the run completes without contact."""
+    run_id, port = _run_id("p"), free_port()
+    proc = _run(str(ROOT / "scenarios" / "small-crossing.toml"), run_id, tmp_path, speed="4", port=port)
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        agent = None
+        deadline = time.monotonic() + 60.0
+        while agent is None and time.monotonic() < deadline:
+            agent = _find(run_id, "agent", "--id 0")
+            time.sleep(0.05)
+        assert agent is not None, "robot 0's process never appeared"
+        assert watcher.wait(lambda s: 0 in s and s[0].mode.value == "ready", 60.0), "robot 0 never got its plan"
+        assert watcher.states[0].t == 0.0                 # not started yet
+        agent.kill()
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["collisions"] == 0
+        assert 0 in summary["robots_lost"]
+        totals, _ = _recheck(summary["mcap"])
+        assert totals.complete and totals.collisions == 0
+        assert not [m for m in _messages(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
