@@ -11,6 +11,7 @@ door's lane. Every wait is bounded, every child is killed in ``finally``.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import psutil
@@ -49,6 +50,22 @@ def _run(scenario: str, run_id: str, out: Path, *extra: str, speed: str = "10", 
     if port is not None:
         args += ["--port", str(port)]
     return _reform(*args)
+
+
+@contextmanager
+def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str):
+    """A ``reform run`` on its own port with a watcher of the robots' states: (proc, run id, watcher)."""
+    run_id, port = _run_id(tag), free_port()
+    proc = _run(scenario, run_id, tmp_path, speed=speed, port=port)
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        yield proc, run_id, watcher
+    finally:
+        if watcher is not None:
+            watcher.close()
+        _cleanup([proc], [run_id])
 
 
 @pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
@@ -124,12 +141,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
 
     At --speed 4 (not 10) so that a robot is seen in the 2 m lane for several state messages (10 per wall s).
     """
-    run_id, port = _run_id("d"), free_port()
-    proc = _run(DOOR_8, run_id, tmp_path, speed="4", port=port)
-    watcher = None
-    try:
-        assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+    with _watched_run(tmp_path, "d", DOOR_8, "4") as (proc, run_id, watcher):
         # every robot's process, found once all have joined, so the kill itself is immediate
         assert watcher.wait(lambda s: len(s) == 8, 60.0), "not every robot reported"
         agents = {}
@@ -173,22 +185,14 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         # where it died, it stayed: its last recorded state is in (or at the edge of) the lane
         last = [m for m in _messages(path, RobotState) if m.robot == victim][-1]
         assert DOOR_X[0] - 1.0 <= last.x <= DOOR_X[1] + 1.0, (seen.x, last.x)
-    finally:
-        if watcher is not None:
-            watcher.close()
-        _cleanup([proc], [run_id])
+
 
 
 def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
     """(c) small-crossing: the first robot to arrive is SIGKILLed while others still move. It stands on its
     target for good, so nobody else can fill it: the run ends FAILED soon after (not at its time bound),
     naming that target and why, with no contact."""
-    run_id, port = _run_id("t"), free_port()
-    proc = _run(str(ROOT / "scenarios" / "small-crossing.toml"), run_id, tmp_path, speed="4", port=port)
-    watcher = None
-    try:
-        assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+    with _watched_run(tmp_path, "t", str(ROOT / "scenarios" / "small-crossing.toml"), "4") as (proc, run_id, watcher):
         arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
         moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
         assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
@@ -204,22 +208,14 @@ def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
         final = _final_status(summary["mcap"])
         assert final.phase == Phase.FAILED and len(final.unfilled) == 1
         assert f"dead robot {victim} stands on it" in final.detail, final.detail
-    finally:
-        if watcher is not None:
-            watcher.close()
-        _cleanup([proc], [run_id])
+
 
 
 def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
     """(d) small-crossing (6 robots, 5 targets): robot 0 is SIGKILLed once it has its plan and waits for the
     common start. The coordinator notices within seconds, the living are reassigned (the spare takes a target),
     and the run completes without contact."""
-    run_id, port = _run_id("p"), free_port()
-    proc = _run(str(ROOT / "scenarios" / "small-crossing.toml"), run_id, tmp_path, speed="4", port=port)
-    watcher = None
-    try:
-        assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+    with _watched_run(tmp_path, "p", str(ROOT / "scenarios" / "small-crossing.toml"), "4") as (proc, run_id, watcher):
         agent = None
         deadline = time.monotonic() + 60.0
         while agent is None and time.monotonic() < deadline:
@@ -236,7 +232,3 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         totals, _ = _recheck(summary["mcap"])
         assert totals.complete and totals.collisions == 0
         assert not [m for m in _messages(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
-    finally:
-        if watcher is not None:
-            watcher.close()
-        _cleanup([proc], [run_id])
