@@ -17,6 +17,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
     parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
+                        help="what the optimal method minimises: total length (default), longest path, sum of squares")
     parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second (default 10)")
     parser.add_argument("--out", default="recordings", help="directory of the MCAP file (default recordings/)")
     parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
@@ -93,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     coord_args = list(args.coordinator_arg)
     if args.assign:
         coord_args += ["--assign", args.assign]
+    if args.objective != "sum":
+        coord_args += ["--objective", args.objective]
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
