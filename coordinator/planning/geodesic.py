@@ -6,14 +6,13 @@ Every distance here is in CELLS; multiply by ``Grid.resolution`` for metres.
 
 Two implementations of the same definition:
 
-* :class:`Searcher`: a grid-specialised Dijkstra compiled with numba. Steps cost
-  1 or sqrt(2) (>= 1), so a node whose tentative distance lies in the 1-wide bucket
-  ``[k, k+1)`` is final once buckets ``< k`` are done: buckets settle without
-  ordering, and only three buckets are ever live. Allowed moves are precomputed
-  per cell as a bit mask. Searches can stop once given goal cells are settled
-  (and a minimum radius is reached) or once a distance bound is exceeded; the
-  workspace is reset only where a search touched it, so short searches stay cheap
-  on big grids.
+* :class:`Searcher`: a grid-specialised exact Dijkstra compiled with numba. Steps
+  cost only 1 or sqrt(2), so two FIFO queues (one per step cost) replace the heap
+  and cells are settled in exact distance order at O(1) per cell. Allowed moves
+  are precomputed per cell as a bit mask. Searches can stop once given goal cells
+  are settled (and a minimum radius is reached) or once a distance bound is
+  exceeded; the workspace is reset only where a search wrote, so short searches
+  stay cheap on big grids.
 * :func:`distances_scipy`: ``scipy.sparse.csgraph.dijkstra`` on the same graph,
   the slow reference the tests compare against.
 """
@@ -119,19 +118,39 @@ from numba import njit  # noqa: E402  (kept below the pure-numpy reference on pu
 GOAL_BIT = np.uint16(1 << 8)
 
 
+@njit(inline="always")
+def _relax(dist, row, tail, v, nd):  # pragma: no cover - compiled
+    """Lower ``dist[v]`` to ``nd`` and append v to the FIFO ``row`` if that improves it."""
+    if nd < dist[v]:
+        dist[v] = nd
+        row[tail] = v
+        return tail + 1
+    return tail
+
+
 @njit(cache=True, nogil=True)
-def _search(mask, nx, src, goals, min_radius, max_radius,
-            dist, buckets, touched):  # pragma: no cover - compiled
-    """Bucket Dijkstra from ``src``; returns (cells touched, radius in cells).
+def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragma: no cover - compiled
+    """Exact two-queue Dijkstra from ``src``; returns (orthogonal pushes, diagonal pushes, radius).
 
-    ``mask`` bits 0-7 allow moves, bit 8 marks a goal (set and cleared here).
-    A settled cell stores its distance negated (the source -0.0), a queued cell
-    its tentative distance, an untouched one inf; a settled cell thus never
-    passes ``nd < dist[v]`` again, and one array carries both facts.
+    Every step costs 1 or sqrt(2), so cells are settled in distance order with two
+    FIFO queues instead of a heap: ``queue[0]`` takes cells reached by an orthogonal
+    step, ``queue[1]`` by a diagonal one. Settled cells leave in nondecreasing order,
+    so the distances pushed into each queue are nondecreasing, and the smaller of
+    the two fronts is the global minimum. A queued cell's key is ``dist`` itself:
+    a front whose cell was lowered since by the other queue still reads the lowered
+    value, which is then the minimum (its better entry is at or behind the other
+    front, whose key cannot be smaller). Each cell enters each queue at most once
+    (a second push into the same queue would need a parent settled earlier), so
+    the rows need ``n`` slots each and, together, list every touched cell.
 
-    Stops when every goal is settled and the radius reached ``min_radius``, when
-    the radius exceeds ``max_radius``, or when the queue is empty (radius inf).
-    On return every cell with distance < radius is settled (final) and every
+    ``mask`` bits 0-7 allow moves, bit 8 marks a goal (set and cleared here). A
+    settled cell stores its distance negated (the source -0.0), a queued cell its
+    tentative distance, an untouched one inf.
+
+    Stops before settling the next cell when every goal is settled and its
+    distance reached ``min_radius``, or when that distance exceeds ``max_radius``,
+    or when the queues are empty (radius inf). The radius returned is that next
+    distance: every cell with distance < radius is settled (final) and every
     unsettled cell is at distance >= radius.
     """
     remaining = 0
@@ -139,110 +158,78 @@ def _search(mask, nx, src, goals, min_radius, max_radius,
         if not mask[g] & GOAL_BIT:
             remaining += 1
             mask[g] |= GOAL_BIT
-    n0 = 0
-    n1 = 0
-    n2 = 0
-    nt = 0
+    orth = queue[0]
+    diag = queue[1]
+    unx = np.uint64(nx)   # unsigned indices: no negative-index wraparound test per access
+    one = np.uint64(1)
     dist[src] = 0.0
-    touched[nt] = src
-    nt += 1
-    buckets[0, 0] = src
-    n0 = 1
-    k = 0
+    orth[0] = src
+    to = 1
+    td = 0
+    ho = 0
+    hd = 0
     radius = np.inf
     while True:
-        slot = k % 3
-        nb = n0 if slot == 0 else (n1 if slot == 1 else n2)
-        if nb == 0:
-            if n0 + n1 + n2 == 0:
-                radius = np.inf
-                break
-        else:
-            row = buckets[slot]
-            for i in range(nb):
-                u = row[i]
-                du = dist[u]
-                if du < 0.0:          # settled in an earlier bucket (pushed twice)
-                    continue
-                dist[u] = -du
-                m = mask[u]
-                if m & GOAL_BIT:
-                    remaining -= 1
-                for j in range(8):
-                    if (m >> j) & 1:
-                        # an if-chain over the (unrolled) j: constant offsets and costs
-                        if j == 0:
-                            v = u + 1
-                            nd = du + 1.0
-                        elif j == 1:
-                            v = u + nx
-                            nd = du + 1.0
-                        elif j == 2:
-                            v = u - 1
-                            nd = du + 1.0
-                        elif j == 3:
-                            v = u - nx
-                            nd = du + 1.0
-                        elif j == 4:
-                            v = u + nx + 1
-                            nd = du + SQRT2
-                        elif j == 5:
-                            v = u + nx - 1
-                            nd = du + SQRT2
-                        elif j == 6:
-                            v = u - nx - 1
-                            nd = du + SQRT2
-                        else:
-                            v = u - nx + 1
-                            nd = du + SQRT2
-                        dv = dist[v]
-                        if nd < dv:
-                            b = int(nd)
-                            if dv == np.inf:
-                                touched[nt] = v
-                                nt += 1
-                            elif int(dv) == b:   # already queued in bucket b
-                                dist[v] = nd
-                                continue
-                            dist[v] = nd
-                            sb = slot + (b - k)  # b is k + 1 or k + 2
-                            if sb >= 3:
-                                sb -= 3
-                            if sb == 0:
-                                buckets[0, n0] = v
-                                n0 += 1
-                            elif sb == 1:
-                                buckets[1, n1] = v
-                                n1 += 1
-                            else:
-                                buckets[2, n2] = v
-                                n2 += 1
-            if slot == 0:
-                n0 = 0
-            elif slot == 1:
-                n1 = 0
+        while ho < to and dist[orth[ho]] < 0.0:   # settled since it was queued
+            ho += 1
+        while hd < td and dist[diag[hd]] < 0.0:
+            hd += 1
+        if ho < to:
+            if hd < td and dist[diag[hd]] < dist[orth[ho]]:
+                u = np.uint64(diag[hd])
+                hd += 1
             else:
-                n2 = 0
-        radius = k + 1.0
-        if remaining <= 0 and radius >= min_radius:
+                u = np.uint64(orth[ho])
+                ho += 1
+        elif hd < td:
+            u = np.uint64(diag[hd])
+            hd += 1
+        else:
+            radius = np.inf
             break
-        if radius > max_radius:
+        du = dist[u]
+        if (remaining <= 0 and du >= min_radius) or du > max_radius:
+            radius = du
             break
-        k += 1
+        dist[u] = -du
+        m = mask[u]
+        if m & GOAL_BIT:
+            remaining -= 1
+        d1 = du + 1.0
+        d2 = du + SQRT2
+        if m & 1:
+            to = _relax(dist, orth, to, u + one, d1)
+        if m & 2:
+            to = _relax(dist, orth, to, u + unx, d1)
+        if m & 4:
+            to = _relax(dist, orth, to, u - one, d1)
+        if m & 8:
+            to = _relax(dist, orth, to, u - unx, d1)
+        if m & 16:
+            td = _relax(dist, diag, td, u + unx + one, d2)
+        if m & 32:
+            td = _relax(dist, diag, td, u + unx - one, d2)
+        if m & 64:
+            td = _relax(dist, diag, td, u - unx - one, d2)
+        if m & 128:
+            td = _relax(dist, diag, td, u - unx + one, d2)
     for g in goals:
         mask[g] &= ~GOAL_BIT
-    return nt, radius
+    return to, td, radius
 
 
 @njit(cache=True, nogil=True)
-def _reset(nt, dist, touched):  # pragma: no cover - compiled
-    for i in range(nt):
-        dist[touched[i]] = np.inf
+def _reset(to, td, dist, queue):  # pragma: no cover - compiled
+    """Back to inf wherever the last search wrote: the cells its two queues list."""
+    for i in range(to):
+        dist[queue[0, i]] = np.inf
+    for i in range(td):
+        dist[queue[1, i]] = np.inf
 
 
 @njit(cache=True, nogil=True)
 def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
-          dist, buckets, touched):  # pragma: no cover - compiled
+          dist, queue):  # pragma: no cover - compiled
     """For each source s: search (goal cell ``goal_of[s]`` unless < 0), then write
     ``out[s, :]`` at ``cells`` (``goal_of[s] == -2``: every one of ``cells`` is a goal):
     the exact distance where settled (``exact`` True), else the radius reached (a
@@ -259,7 +246,7 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
         else:
             g = nogoal
         src = srcs[s]
-        nt, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, buckets, touched)
+        to, td, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, queue)
         radius_out[s] = radius
         for r in range(cells.size):
             c = cells[r]
@@ -273,8 +260,8 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
             else:
                 out[s, r] = radius
                 exact[s, r] = False
-        _reset(nt, dist, touched)
-        work += nt
+        _reset(to, td, dist, queue)
+        work += to + td
     return work
 
 
@@ -318,7 +305,7 @@ def _descend(mask, nx, start, dist):  # pragma: no cover - compiled
 class Searcher:
     """Reusable numba workspace over one grid (cells units).
 
-    Memory: about 30 bytes per cell, independent of the number of searches.
+    Memory: about 18 bytes per cell, independent of the number of searches.
     """
 
     def __init__(self, blocked: np.ndarray):
@@ -328,18 +315,17 @@ class Searcher:
         self.blocked = blocked
         self.mask = np.ascontiguousarray(move_masks(blocked).astype(np.uint16))
         self.dist = np.full(n, np.inf)
-        self.buckets = np.empty((3, n), np.int32)
-        self.touched = np.empty(n, np.int32)
-        self.work = 0  # cells touched by all searches so far: a machine-independent cost
+        self.queue = np.empty((2, n), np.int32)
+        self.work = 0  # cells queued by all searches so far: a machine-independent cost
         self.threads = 1
         self._clones: list[Searcher] = []
 
     def _ws(self):
-        return (self.dist, self.buckets, self.touched)
+        return (self.dist, self.queue)
 
-    def _clear(self, nt: int) -> None:
-        self.work += nt
-        _reset(nt, self.dist, self.touched)
+    def _clear(self, to: int, td: int) -> None:
+        self.work += to + td
+        _reset(to, td, self.dist, self.queue)
 
     def _settled(self, src: int) -> np.ndarray:
         done = self.dist < 0.0
@@ -358,10 +344,10 @@ class Searcher:
         g = flat_cells(goals, self.nx) if goals is not None else np.empty(0, np.int64)
         if goals is None:
             min_radius = max_radius  # no goals: run to the bound (inf: to exhaustion)
-        nt, radius = _search(self.mask, self.nx, src, g, float(min_radius), float(max_radius),
-                             *self._ws())
+        to, td, radius = _search(self.mask, self.nx, src, g, float(min_radius), float(max_radius),
+                                 *self._ws())
         out = np.where(self._settled(src), -self.dist, np.inf).reshape(self.ny, self.nx)
-        self._clear(nt)
+        self._clear(to, td)
         return out, float(radius)
 
     def clone(self) -> "Searcher":
@@ -371,8 +357,7 @@ class Searcher:
         other.mask = self.mask.copy()  # searches set goal bits: never share
         n = self.ny * self.nx
         other.dist = np.full(n, np.inf)
-        other.buckets = np.empty((3, n), np.int32)
-        other.touched = np.empty(n, np.int32)
+        other.queue = np.empty((2, n), np.int32)
         other.work = 0
         other.threads = 1
         other._clones = []
@@ -429,13 +414,13 @@ class Searcher:
         """Shortest cell path (K, 2) (ix, iy) from ``start`` to ``source``; empty if unreachable."""
         src = int(source[1]) * self.nx + int(source[0])
         st = np.array([int(start[1]) * self.nx + int(start[0])], np.int64)
-        nt, _ = _search(self.mask, self.nx, src, st, 0.0, np.inf, *self._ws())
+        to, td, _ = _search(self.mask, self.nx, src, st, 0.0, np.inf, *self._ws())
         try:
             if not (self.dist[st[0]] < 0.0 or st[0] == src):
                 return np.empty((0, 2), np.int64)
             flat = _descend(self.mask, self.nx, st[0], self.dist)
         finally:
-            self._clear(nt)
+            self._clear(to, td)
         return np.stack([flat % self.nx, flat // self.nx], axis=1)
 
 
