@@ -19,6 +19,7 @@ Two implementations of the same definition:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -302,6 +303,15 @@ def _descend(mask, nx, start, dist):  # pragma: no cover - compiled
 # ----------------------------------------------------------------------------- workspace API
 
 
+@functools.cache
+def worker_pool(size: int):
+    """Threads for batches of searches, started on first use and kept: starting
+    threads per batch cost more than a small batch's searches."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(max_workers=size, thread_name_prefix="geodesic")
+
+
 class Searcher:
     """Reusable numba workspace over one grid (cells units).
 
@@ -390,8 +400,6 @@ class Searcher:
             self.work += _rows(self.mask, self.nx, srcs, goal_flat, rad, cflat, out, exact, radius,
                                *self._ws())
             return out, exact, radius
-        from concurrent.futures import ThreadPoolExecutor
-
         while len(self._clones) < k - 1:
             self._clones.append(self.clone())
         workers = [self, *self._clones[: k - 1]]
@@ -404,10 +412,11 @@ class Searcher:
             done = _rows(w.mask, w.nx, srcs[idx], goal_flat[idx], rad[idx], cflat, o, e, r, *w._ws())
             return idx, o, e, r, done
 
-        with ThreadPoolExecutor(max_workers=k) as pool:
-            for idx, o, e, r, done in pool.map(job, workers, parts):
-                out[idx], exact[idx], radius[idx] = o, e, r
-                self.work += done
+        # the calling thread takes the first part; pooled threads (started once) the others
+        futures = [worker_pool(k - 1).submit(job, w, idx) for w, idx in zip(workers[1:], parts[1:])]
+        for idx, o, e, r, done in [job(self, parts[0]), *(f.result() for f in futures)]:
+            out[idx], exact[idx], radius[idx] = o, e, r
+            self.work += done
         return out, exact, radius
 
     def path(self, source: tuple[int, int], start: tuple[int, int]) -> np.ndarray:

@@ -42,36 +42,55 @@ class BlockedIndex:
 
         The default (a small negative ``grow``) asks which cells' open interiors it crosses.
         """
+        hit, ix, iy = self.entered_many(np.asarray([p], float), np.asarray([q], float), grow)
+        return (int(ix[0]), int(iy[0])) if hit[0] else None
+
+    def entered_many(self, p: np.ndarray, q: np.ndarray, grow: float = -INSIDE):
+        """:meth:`entered` for S segments at once (``p``, ``q`` (S, 2) metres): (hit (S,), ix (S,), iy (S,)).
+
+        One numpy pass over every (segment, column) pair: a plan's segments cost
+        a few array operations, not a few per segment.
+        """
         g = self.grid
         r = g.resolution
-        x0, y0, x1, y1 = p[0] / r, p[1] / r, q[0] / r, q[1] / r
-        if x1 < x0:
-            x0, y0, x1, y1 = x1, y1, x0, y0
-        lo = max(math.ceil(x0 - 1.0 - grow), 0)
-        hi = min(math.floor(x1 + grow), g.nx - 1)
-        if hi < lo:
-            return None
-        ix = np.arange(lo, hi + 1)
-        xa = np.maximum(x0, ix - grow)
-        xb = np.minimum(x1, ix + 1.0 + grow)
-        if x1 > x0:
-            slope = (y1 - y0) / (x1 - x0)
-            ya, yb = y0 + (xa - x0) * slope, y0 + (xb - x0) * slope
-        else:
-            ya, yb = np.full(ix.shape, y0), np.full(ix.shape, y1)
+        p = np.asarray(p, np.float64).reshape(-1, 2) / r
+        q = np.asarray(q, np.float64).reshape(-1, 2) / r
+        swap = q[:, 0] < p[:, 0]
+        a = np.where(swap[:, None], q, p)
+        b = np.where(swap[:, None], p, q)
+        x0, y0, x1, y1 = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
+        lo = np.maximum(np.ceil(x0 - 1.0 - grow), 0).astype(np.int64)
+        hi = np.minimum(np.floor(x1 + grow), g.nx - 1).astype(np.int64)
+        count = np.maximum(hi - lo + 1, 0)
+        seg = np.repeat(np.arange(len(p)), count)           # one row per (segment, column)
+        starts = np.cumsum(count) - count
+        ix = lo[seg] + np.arange(seg.size) - starts[seg]
+        sx0, sy0, sx1, sy1 = x0[seg], y0[seg], x1[seg], y1[seg]
+        xa = np.maximum(sx0, ix - grow)
+        xb = np.minimum(sx1, ix + 1.0 + grow)
+        dx = sx1 - sx0
+        sloped = dx > 0.0
+        slope = np.divide(sy1 - sy0, dx, out=np.zeros_like(dx), where=sloped)
+        ya = np.where(sloped, sy0 + (xa - sx0) * slope, sy0)
+        yb = np.where(sloped, sy0 + (xb - sx0) * slope, sy1)
         ylo, yhi = np.minimum(ya, yb), np.maximum(ya, yb)
         iy_lo = np.maximum(np.ceil(ylo - 1.0 - grow), 0).astype(np.int64)
         iy_hi = np.minimum(np.floor(yhi + grow), g.ny - 1).astype(np.int64)
         ok = (xa <= xb) & (iy_lo <= iy_hi)
         upper = np.clip(iy_hi + 1, 0, g.ny)
         lower = np.clip(iy_lo, 0, g.ny)
-        count = np.where(ok, self.prefix[upper, ix] - self.prefix[lower, ix], 0)
-        hit = np.flatnonzero(count > 0)
-        if hit.size == 0:
-            return None
-        c = int(hit[0])
-        col = g.blocked[iy_lo[c] : iy_hi[c] + 1, ix[c]]
-        return int(ix[c]), int(iy_lo[c] + np.flatnonzero(col)[0])
+        blocked_in = ok & (self.prefix[upper, ix] - self.prefix[lower, ix] > 0)
+        hit = np.zeros(len(p), bool)
+        cell_x = np.zeros(len(p), np.int64)
+        cell_y = np.zeros(len(p), np.int64)
+        rows = np.flatnonzero(blocked_in)
+        if rows.size:
+            first = rows[np.unique(seg[rows], return_index=True)[1]]   # lowest column per segment
+            for k in first.tolist():
+                col = g.blocked[iy_lo[k] : iy_hi[k] + 1, ix[k]]
+                s = seg[k]
+                hit[s], cell_x[s], cell_y[s] = True, ix[k], iy_lo[k] + np.flatnonzero(col)[0]
+        return hit, cell_x, cell_y
 
 
 def segment_is_free(grid: Grid, p, q) -> bool:
@@ -83,6 +102,27 @@ def _fmt(p) -> str:
     return f"({float(p[0]):.6g}, {float(p[1]):.6g})"
 
 
+def _first_blocked_segments(plan: Plan, index: BlockedIndex) -> dict[int, tuple[int, tuple[int, int]]]:
+    """id(assignment) -> (first segment entering a blocked cell, that cell), over every
+    well-formed path of the plan in one :meth:`BlockedIndex.entered_many` call."""
+    owners, starts, ends, numbers = [], [], [], []
+    for a in plan.assignment:
+        path = np.asarray(a.path, dtype=np.float64)
+        if path.ndim == 2 and path.shape[1] == 2 and len(path) >= 2 and np.isfinite(path).all():
+            owners += [a] * (len(path) - 1)
+            starts.append(path[:-1])
+            ends.append(path[1:])
+            numbers.append(np.arange(len(path) - 1))
+    if not owners:
+        return {}
+    hit, ix, iy = index.entered_many(np.vstack(starts), np.vstack(ends))
+    numbers = np.concatenate(numbers)
+    out: dict[int, tuple[int, tuple[int, int]]] = {}
+    for k in np.flatnonzero(hit).tolist():
+        out.setdefault(id(owners[k]), (int(numbers[k]), (int(ix[k]), int(iy[k]))))
+    return out
+
+
 def validate_plan(plan: Plan, problem: Problem, *, index: BlockedIndex | None = None) -> None:
     """Raise ValidationError on the first broken invariant; return None for a valid plan."""
     robots = np.asarray(problem.robots, dtype=np.float64).reshape(-1, 2)
@@ -91,6 +131,7 @@ def validate_plan(plan: Plan, problem: Problem, *, index: BlockedIndex | None = 
     grid = problem.grid
     width, height = grid.nx * grid.resolution, grid.ny * grid.resolution
     index = index or BlockedIndex(grid)
+    first_hit = _first_blocked_segments(plan, index)
     seen_robot: dict[int, int] = {}
     seen_target: dict[int, int] = {}
     previous = -1
@@ -122,13 +163,10 @@ def validate_plan(plan: Plan, problem: Problem, *, index: BlockedIndex | None = 
                                  | (path[:, 1] < -POS_TOL) | (path[:, 1] > height + POS_TOL))
         if outside.size:
             raise ValidationError(f"{who}: path point {int(outside[0])} {_fmt(path[outside[0]])} is off the map")
-        for i in range(len(path) - 1):
-            cell = index.entered(path[i], path[i + 1])
-            if cell is not None:
-                raise ValidationError(
-                    f"{who}: segment {i} from {_fmt(path[i])} to {_fmt(path[i + 1])} "
-                    f"enters blocked cell {cell}"
-                )
+        if id(a) in first_hit:
+            i, cell = first_hit[id(a)]
+            raise ValidationError(f"{who}: segment {i} from {_fmt(path[i])} to {_fmt(path[i + 1])} "
+                                  f"enters blocked cell {cell}")
         if len(path) == 1 and index.entered(path[0], path[0]) is not None:
             raise ValidationError(f"{who}: robot stands in a blocked cell at {_fmt(path[0])}")
         length = polyline_length(path)

@@ -57,3 +57,24 @@ def test_segment_is_free(problem):
     assert segment_is_free(problem.grid, (1.0, 5.0), (9.0, 5.0))
     assert segment_is_free(problem.grid, (4.0, 4.0), (6.0, 4.0))   # along the wall's top edge
     assert not segment_is_free(problem.grid, (4.0, 3.9), (6.0, 4.1))
+
+
+def test_segments_in_one_batch_agree_with_the_compiled_cell_walk():
+    from coordinator.planning.grid import Grid
+    from coordinator.planning.smoothing import _segment_clear
+    from coordinator.planning.validate import INSIDE, BlockedIndex
+
+    rng = np.random.default_rng(4)
+    grid = Grid(rng.random((30, 40)) < 0.2, 0.5)
+    idx = BlockedIndex(grid)
+    p = rng.uniform(0, [20.0, 15.0], (300, 2))
+    q = np.where(rng.random((300, 1)) < 0.2, p + rng.uniform(-0.3, 0.3, (300, 2)), rng.uniform(0, [20.0, 15.0], (300, 2)))
+    q[:20, 0] = p[:20, 0]  # vertical segments
+    hit, ix, iy = idx.entered_many(p, q)
+    for k in range(300):
+        a, b = p[k] / 0.5, q[k] / 0.5   # the smoother's independent walk, asked about open interiors
+        assert hit[k] == (not _segment_clear(grid.blocked, a[0], a[1], b[0], b[1], -INSIDE))
+        if hit[k]:
+            assert grid.blocked[iy[k], ix[k]]
+            assert idx.entered(p[k], q[k]) == (ix[k], iy[k])
+    assert 20 < hit.sum() < 280   # both kinds occur
