@@ -21,17 +21,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.pilot import ARRIVAL, Pilot
+from protocol.clock import Segment, SimClock
 from protocol.grid import decode_blocked
-from protocol.keys import ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
+from protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
 from protocol.kinds import RobotMode
 from protocol.messages import (
-    Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
+    Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger("agent")
 
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
 HEARTBEAT_S = 1.0          # wall s between states of a robot whose state does not change (parked, waiting)
+MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,8 @@ class RobotNode:
         self.pilot = Pilot(self.robot, (float(position[0]), float(position[1])))
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.start_cmd: StartCommand | None = None
+        self.clock: SimClock | None = None      # from the StartCommand, re-paced by ClockChange
+        self.late_s = 0.0                       # how late the current tick ran (wall s)
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
         self.stop = threading.Event()
         self.wake = threading.Event()           # a command arrived: apply it now, not at the next tick
@@ -92,15 +96,18 @@ class RobotNode:
         b.liveliness_token(robot_key(run, n, "alive"))
         b.subscribe(robot_key(run, n, ROBOT_PLAN), self._on_command)
         b.subscribe(robot_key(run, n, ROBOT_GRANT), self._on_command)
-        for leaf in ("start", "shutdown", "setup"):
+        for leaf in ("start", "shutdown", "setup", COORD_CLOCK):
             b.subscribe(coordinator_key(run, leaf), self._on_command)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
-        s = self.start_cmd
-        if s is None:
-            return 0.0
-        return max((time.time_ns() - s.start_wall_ns) / 1e9 * s.speed, 0.0)
+        return 0.0 if self.clock is None else self.clock.at(time.time_ns())
+
+    def moving_hz(self) -> float:
+        """State rate while moving (wall): ``state_hz`` scaled by the real-time factor, so a slowed run
+        reports as often per simulated second and costs less per wall second."""
+        factor = 1.0 if self.clock is None else self.clock.factor(time.time_ns())
+        return max(self.state_hz * factor, MIN_STATE_HZ)
 
     def _handle(self, msg) -> None:
         p = self.pilot
@@ -121,7 +128,16 @@ class RobotNode:
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg
+                if self.clock is None:
+                    self.clock = SimClock.starting(msg.start_wall_ns, msg.speed)
                 log.info("robot %d: start at x%g", self.robot, msg.speed)
+        elif isinstance(msg, ClockChange):
+            seg = Segment(msg.anchor_wall_ns, msg.t_anchor, msg.speed, msg.factor)
+            if self.clock is None:
+                self.clock = SimClock([seg])
+            else:
+                self.clock.add(seg)
+            log.info("robot %d: real-time factor %.2f from t=%.1f", self.robot, msg.factor, msg.t_anchor)
         elif isinstance(msg, Shutdown):
             self.reason = f"shutdown: {msg.reason}"
             self.stop.set()
@@ -165,6 +181,7 @@ class RobotNode:
         self.last_state, self.last_state_wall = said, now
         if t is not None:
             fields["t"] = t
+        fields["late_ms"] = round(self.late_s * 1e3, 1)
         self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **fields))
 
     def step(self) -> None:
@@ -172,7 +189,7 @@ class RobotNode:
         events = self.apply()
         p = self.pilot
         now = self.sim_time()
-        if self.start_cmd is not None and not p.started and time.time_ns() >= self.start_cmd.start_wall_ns:
+        if self.clock is not None and not p.started and time.time_ns() >= self.clock.start_wall_ns:
             p.start(now)
         events += self.tick()
         self.publish_state(if_changed=True)
@@ -197,23 +214,24 @@ class RobotNode:
         wakes it at once), and never past the common start."""
         p = self.pilot
         if p.started and not p.standing:
-            return 1.0 / self.state_hz
+            return 1.0 / self.moving_hz()
         wait = HEARTBEAT_S
-        if self.start_cmd is not None and not p.started:
-            wait = min(wait, max((self.start_cmd.start_wall_ns - time.time_ns()) / 1e9, 0.0))
+        if self.clock is not None and not p.started:
+            wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
         return wait
 
     def run_loop(self) -> int:
         self.subscribe()
         nxt = time.monotonic()
         while not self.stop.is_set():
+            self.late_s = max(0.0, time.monotonic() - nxt)
             self.step()
             if self.finished() and time.monotonic() - self.heard_wall > self.idle_exit_s:
                 self.reason = f"no coordinator heard for {self.idle_exit_s:g} s"
                 break
             now = time.monotonic()
             if self.pilot.started and not self.pilot.standing:
-                nxt = max(nxt + 1.0 / self.state_hz, now)     # moving: a fixed rate, no burst when late
+                nxt = max(nxt + 1.0 / self.moving_hz(), now)   # moving: a fixed rate, no burst when late
             else:
                 nxt = now + self.period_s()
             while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:

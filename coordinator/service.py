@@ -22,14 +22,16 @@ from coordinator import dispatch
 from coordinator.execution.graph import CellGraph
 from coordinator.execution.traffic import Retarget, StepResult, Traffic
 from coordinator.monitor import Fleet
+from coordinator.pace import Pace
 from coordinator.planning.types import Method, PathAssignment, Plan
 from protocol.errors import PlanningError, ValidationError
+from protocol.clock import SimClock
 from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
-from protocol.keys import ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
+from protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, ResolutionKind, RobotMode
 from protocol.messages import (
-    Arrival, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment, RobotState,
-    RunSetup, Shutdown, StartCommand,
+    Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment,
+    RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger(__name__)
@@ -38,6 +40,7 @@ TICK_S = 0.05           # decision period (wall): each cell handed over waits fo
 STATUS_S = 0.5          # coordinator status period (wall)
 RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
+CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of the instant it holds from (wall)
 RESUME_GRACE_S = 3.0    # on resume, robots not back after this (wall) are lost
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 MAX_DRAIN = 20000       # bus items applied per loop turn, so a backlog cannot starve the loop
@@ -55,6 +58,7 @@ class Options:
     max_speed: float = 1.0           # metres per simulated second, sent in each plan
     resume: bool = False
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
+    pace: bool = True                # slow the simulated clock when the machine cannot keep up (coordinator/pace.py)
 
 
 class Coordinator:
@@ -72,7 +76,8 @@ class Coordinator:
         self.plan_of: dict[int, tuple[int, int | None, np.ndarray]] = {}   # robot -> (plan_id, target, path)
         self.pending: dict[int, float] = {}      # robot -> wall time its un-acked plan was last sent
         self.next_plan_id = 0
-        self.start_wall_ns: int | None = None
+        self.clock: SimClock | None = None       # simulated time, from the common start (protocol/clock.py)
+        self.pace = Pace(enabled=opts.pace)
         self.lost_at: dict[int, tuple[float, float]] = {}
         self.setup: RunSetup | None = None
         self.planned: dict[int, PlannedPath] = {}   # robot -> its current path, for the setup
@@ -112,6 +117,9 @@ class Coordinator:
                     self.on_back(robot)
             elif isinstance(value, RobotState):
                 self.fleet.on_state(value, time.monotonic())
+                self.pace.delivery(value.robot, time.time_ns(), value.stamp_ns)
+                if value.late_ms:
+                    self.pace.lag(value.late_ms / 1e3)
                 if self.traffic is not None and value.robot not in self.lost_at:
                     self.traffic.report(value.robot, value.reached, (value.x, value.y))
                 if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
@@ -125,9 +133,19 @@ class Coordinator:
 
     # -- time and publishing -----------------------------------------------
     def sim_t(self) -> float:
-        if self.start_wall_ns is None:
-            return 0.0
-        return max(0.0, (time.time_ns() - self.start_wall_ns) / 1e9 * self.o.speed)
+        return 0.0 if self.clock is None else self.clock.at(time.time_ns())
+
+    def real_time_factor(self) -> float:
+        return 1.0 if self.clock is None else self.clock.factor(time.time_ns())
+
+    def repace(self, factor: float) -> None:
+        """Announce a new real-time factor, holding from a moment ahead so everyone switches together."""
+        seg = self.clock.change(time.time_ns() + int(CLOCK_LEAD_S * 1e9), factor)
+        self.bus.publish(coordinator_key(self.run_id, COORD_CLOCK), ClockChange(
+            run=self.run_id, anchor_wall_ns=seg.anchor_wall_ns, t_anchor=seg.t_anchor, speed=seg.speed,
+            factor=seg.factor))
+        log.info("real-time factor %.2f from t = %.1f s (lag p90 %.0f ms)", factor, seg.t_anchor,
+                 self.pace.last_lag_p90_s * 1e3)
 
     def status(self) -> None:
         unfilled = self.unfilled()
@@ -137,7 +155,8 @@ class Coordinator:
             assigned=0 if self.traffic is None else sum(1 for b in self.traffic.bots.values()
                                                           if b.alive and b.goal is not None),
             arrived=len(self.targets) - len(unfilled), lost=sorted(self.lost_at), unfilled=unfilled,
-            detail=self.detail, dropped=int(sum(self.bus.dropped.values()))))
+            detail=self.detail, dropped=int(sum(self.bus.dropped.values())),
+            real_time_factor=self.real_time_factor()))
 
     def event(self, msg) -> None:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)
@@ -380,7 +399,9 @@ class Coordinator:
         running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
         if running:
             s = max(running, key=lambda s: s.stamp_ns)
-            self.start_wall_ns = int(s.stamp_ns - s.t / self.o.speed * 1e9)
+            # the freshest state dates the clock; everyone then goes on at factor 1 from a common instant
+            self.clock = SimClock.starting(int(s.stamp_ns - s.t / self.o.speed * 1e9), self.o.speed)
+            self.repace(1.0)
         where = self.positions()
         self.build_traffic({r: where[r] for r in [*states, *self.lost_at]}, {r: s.target for r, s in states.items()},
                            routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
@@ -417,25 +438,31 @@ class Coordinator:
         return not stop.is_set()
 
     def start(self) -> None:
-        self.start_wall_ns = time.time_ns() + int(START_DELAY_S * 1e9)
+        start_wall_ns = time.time_ns() + int(START_DELAY_S * 1e9)
+        self.clock = SimClock.starting(start_wall_ns, self.o.speed)
         self.bus.publish(coordinator_key(self.run_id, "start"), StartCommand(
-            run=self.run_id, plan_id=0, start_wall_ns=self.start_wall_ns, speed=self.o.speed))
+            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed))
 
     # -- the run -------------------------------------------------------------
     def execute(self, stop: threading.Event) -> bool:
         self.phase = Phase.EXECUTING
         next_tick = next_status = time.monotonic()
+        self.pace.reset()
         while not stop.is_set():
             self.drain()
             self.resend()
             now = time.monotonic()
             if now >= next_tick:
+                self.pace.lag(now - next_tick)
                 next_tick += TICK_S
                 if next_tick < now:
                     next_tick = now + TICK_S
-                if self.start_wall_ns is not None:     # from the start command on: grants are there at t = 0
+                if self.clock is not None:     # from the start command on: grants are there at t = 0
                     self.apply(self.traffic.step())
                     self.regrant()
+                    factor = self.pace.decide(now)
+                    if factor is not None:
+                        self.repace(factor)
                 self.publish_setup()
             unfilled = self.unfilled()
             gone = sorted(self.traffic.unfillable) if self.traffic is not None else []
@@ -475,7 +502,7 @@ class Coordinator:
                 self.detail = f"planning failed: {exc}"
                 ok = False
             ok = ok and self.await_acks(stop)
-            if ok and self.start_wall_ns is None:
+            if ok and self.clock is None:
                 self.start()
             ok = ok and self.execute(stop)
         if stop.is_set():

@@ -49,6 +49,7 @@ class RobotState(Message, tag="robot_state"):
     reached: int = 0                   # index of the last waypoint of its granted route it has passed
     granted: int = 0                   # waypoints of its route it holds a grant for (indices 0 .. granted - 1)
     version: int = -1                  # newest MoveGrant applied
+    late_ms: float = 0.0               # how late (wall ms) the robot's tick that sent this ran: a starved process
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -92,6 +93,21 @@ class StartCommand(Message, tag="start"):
     plan_id: int
     start_wall_ns: int
     speed: float
+
+
+class ClockChange(Message, tag="clock"):
+    """The simulated clock from wall time ``anchor_wall_ns`` on: ``t_anchor + (wall - anchor) x speed x factor``.
+
+    ``factor`` is the real-time factor: the coordinator lowers it when the
+    machine cannot keep up and raises it back to 1 when it can. Announced a
+    moment ahead of its anchor, so every process switches at the same instant
+    (``protocol/clock.py``).
+    """
+
+    anchor_wall_ns: int
+    t_anchor: float
+    speed: float
+    factor: float
 
 
 class Arrival(Message, tag="arrival"):
@@ -152,6 +168,7 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     unfilled: list[int] = []
     detail: str = ""
     dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
+    real_time_factor: float = 1.0      # the simulated clock's pace now, as a share of --speed (protocol/clock.py)
 
 
 class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):
@@ -197,6 +214,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     MoveGrant,
     PlanAck,
     StartCommand,
+    ClockChange,
     Arrival,
     RightOfWay,
     RunSetup,
@@ -208,6 +226,6 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 )
 
 AnyMessage = (
-    RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | Arrival | RightOfWay | RunSetup
+    RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | Shutdown
 )

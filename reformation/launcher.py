@@ -70,7 +70,7 @@ def _die_with_parent() -> None:
 @dataclass
 class Child:
     name: str
-    proc: subprocess.Popen
+    proc: subprocess.Popen      # or a reformation.forkserver.ForkedProcess
     log_path: Path | None
 
     @property
@@ -85,16 +85,21 @@ class Processes:
     log_dir: Path | None
     children: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, argv: list[str], *, foreground: bool = False) -> Child:
+    def start(self, name: str, argv: list[str], *, foreground: bool = False, forked: bool = False) -> Child:
+        """``reform <argv>`` as a child; ``forked``: from the fork server (robots: no interpreter start each)."""
         cmd = [sys.executable, "-m", "reformation", *argv]
-        log_path = None
+        log_path = None if self.log_dir is None else self.log_dir / f"{name}.log"
+        if forked:
+            from reformation.forkserver import fork
+
+            child = Child(name, fork(name, argv, log_path), log_path)
+            self.children.append(child)
+            return child
         if foreground:
+            log_path = None
             proc = subprocess.Popen(cmd)
         else:
-            out = subprocess.DEVNULL
-            if self.log_dir is not None:
-                log_path = self.log_dir / f"{name}.log"
-                out = open(log_path, "wb")
+            out = subprocess.DEVNULL if log_path is None else open(log_path, "wb")
             try:
                 proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                         start_new_session=True, preexec_fn=_die_with_parent)

@@ -47,6 +47,7 @@ class RobotLauncher:
     positions: list[tuple[float, float]] | None = None
     scenario: str | None = None                   # used only when positions is None
     agent_args: list[str] = field(default_factory=list)
+    forked: bool = True                           # from the fork server (see reformation/forkserver.py)
 
     @staticmethod
     def child_name(n: int) -> str:
@@ -69,7 +70,7 @@ class RobotLauncher:
         for n in ids:
             if stop is not None and stop.is_set():
                 break
-            started.append(procs.start(self.child_name(n), self.argv(n)))
+            started.append(procs.start(self.child_name(n), self.argv(n), forked=self.forked))
         return started
 
 

@@ -10,11 +10,13 @@ def summarize(mcap_path: Path | str) -> dict:
     """Planning seconds, makespan, lengths, yields, collisions, bus figures of one recording."""
     from protocol.recording import read_recording_file
     from reformation.analysis.metrics import bus_metrics, run_metrics
+    from reformation.analysis.pace import pace_figures
 
     rec = read_recording_file(str(mcap_path))
     metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None])
     _, bus = bus_metrics(rec.messages)
     tot = metrics.totals
+    pace = pace_figures(rec.messages)
     return {
         "run": tot.run,
         "scenario": tot.scenario,
@@ -38,6 +40,8 @@ def summarize(mcap_path: Path | str) -> dict:
         "messages_missing": bus.lost,
         "latency_p50_ms": bus.latency_p50_ms,
         "latency_p99_ms": bus.latency_p99_ms,
+        "real_time_factor": pace.effective,
+        "real_time_factor_min": pace.lowest,
         "recording_truncated": bool(rec.truncated),
         "mcap": str(mcap_path),
     }
@@ -65,6 +69,9 @@ def format_summary(s: dict) -> str:
         ("collisions", _fmt(s["collisions"])),
         ("deadlocks resolved", _fmt(s["deadlock_resolutions"])),
         ("reassignments", _fmt(s["reassignments"])),
+        ("real-time factor", f"{_fmt(s['real_time_factor'])} effective, lowest set {_fmt(s['real_time_factor_min'])}"
+                             + (" (the machine could not keep up: the run was slowed)"
+                                if s["real_time_factor_min"] < 1.0 else "")),
         ("robots lost", ", ".join(map(str, s["robots_lost"])) or "none"),
         ("messages recorded", f"{s['messages_recorded']} ({s['messages_missing']} missing, "
                               f"latency p99 {_fmt(s['latency_p99_ms'], ' ms', 1)})"),

@@ -99,7 +99,7 @@ class _Sampler:
                     t = p.cpu_times()
                     self.proc_cpu[p.pid] = t.user + t.system
                     self.hist.setdefault(p.pid, []).append((now, t.user + t.system))
-                    if p.pid not in self.role:
+                    if self.role.get(p.pid, "forkserver") == "forkserver":   # a forked robot names itself late
                         self.role[p.pid] = _role(p.cmdline())
                     if self.role[p.pid] == "agent":
                         mb = p.memory_info().rss / 2**20
@@ -134,8 +134,11 @@ class _Sampler:
         return 100.0 * (cb - ca) / ((tb - ta) * self.ps.cpu_count())
 
 
-def _role(cmd: list[str]) -> str:
+def _role(cmdline: list[str]) -> str:
     """The reform sub-command of a process (``launcher`` for ``run``), from its command line."""
+    cmd = " ".join(cmdline).split()        # a forked robot's title is one string (reformation/forkserver.py)
+    if "multiprocessing.forkserver" in " ".join(cmd):
+        return "forkserver"
     if "reformation" in cmd:
         i = cmd.index("reformation")
         sub = cmd[i + 1] if i + 1 < len(cmd) else ""

@@ -30,6 +30,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="simulated-time bound of the run (default: from the plan)")
     parser.add_argument("--max-speed", type=float, default=1.0, help="robot speed, metres per simulated second")
     parser.add_argument("--resume", action="store_true", help="pick up a running run from the robots' states")
+    parser.add_argument("--fixed-pace", action="store_true",
+                        help="keep the simulated clock at --speed even when the machine cannot keep up "
+                             "(default: slow it down, reported as the real-time factor)")
     parser.add_argument("--assign", default=None, metavar="R:T,...",
                         help="force the initial assignment (tests and demos), e.g. 0:1,1:0")
     add_bus_arguments(parser)
@@ -51,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     opts = Options(
         method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
         wait_timeout_s=args.wait_timeout, state_hz=args.state_hz, max_sim_s=args.max_sim_time,
-        max_speed=args.max_speed, resume=args.resume,
+        max_speed=args.max_speed, resume=args.resume, pace=not args.fixed_pace,
         assign=parse_assign(args.assign) if args.assign else None,
     )
     stop = threading.Event()

@@ -58,6 +58,8 @@ class _Progress:
             return
         now = time.monotonic()
         lost = f"  lost {st.lost}" if st.lost else ""
+        if st.real_time_factor < 1.0:
+            lost += f"  real-time factor {st.real_time_factor:.2f} (machine behind)"
         line = (f"[{st.phase.value:<11}] t = {st.t:7.1f} s  arrived {st.arrived}/{self.total}  "
                 f"assigned {st.assigned}  robots {st.robots_known}/{st.robots_total}{lost}")
         if st.detail and st.phase.value not in ("executing",):

@@ -63,8 +63,9 @@ def _robots(fleet: subprocess.Popen) -> list[psutil.Process]:
 
 
 def _cmdline(p: psutil.Process) -> list[str]:
+    """Its command line as words (a robot forked by the fork server sets its title as one string)."""
     try:
-        return p.cmdline()
+        return " ".join(p.cmdline()).split()
     except (psutil.NoSuchProcess, psutil.ZombieProcess, psutil.AccessDenied):
         return []
 

@@ -49,15 +49,20 @@ def _reform(*args: str, **kw) -> subprocess.Popen:
 def _procs_of(run_id: str) -> list[psutil.Process]:
     out = []
     for p in psutil.process_iter(["cmdline"]):
-        cmd = p.info.get("cmdline") or []
-        if run_id in cmd or any(run_id in c for c in cmd):
+        cmd = _words(p.info.get("cmdline"))
+        if any(run_id in c for c in cmd):
             out.append(p)
     return out
 
 
+def _words(cmdline: list[str] | None) -> list[str]:
+    """A command line as words: a robot forked by the fork server sets its title as one string."""
+    return " ".join(cmdline or []).split()
+
+
 def _find(run_id: str, *words: str) -> psutil.Process | None:
     for p in _procs_of(run_id):
-        cmd = p.info.get("cmdline") or []
+        cmd = _words(p.info.get("cmdline"))
         if all(_has(cmd, w) for w in words):
             return p
     return None
