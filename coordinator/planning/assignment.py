@@ -1,16 +1,27 @@
-"""Exact rectangular min-sum assignment of targets to robots over geodesic distances.
+"""Exact rectangular assignment of targets to robots over geodesic distances, for three objectives.
+
+Objectives (:class:`~types.Objective`) over the assigned geodesics d:
+``sum`` (least total), ``squares`` (least sum of d**2) and ``makespan``
+(lexicographic bottleneck: the least possible max d, then the least total among
+assignments that reach it).
 
 Two ways to the same optimum:
 
 * :func:`assign_matrix`: ``scipy.optimize.linear_sum_assignment`` on a full cost
-  matrix (M targets x N robots, M <= N).
+  matrix (M targets x N robots, M <= N); the bottleneck by bisection over the
+  matrix's values with a maximum bipartite matching.
 * :func:`assign_lazy`: never computes the full matrix. The octile distance is a
-  lower bound of the geodesic, so solve the assignment on bounds; for chosen pairs
-  still on bounds run goal-limited searches from their targets, which make every
-  robot the search settled exact and raise every other robot's bound to the radius
-  reached; re-solve; stop when every chosen pair is exact. Then the assignment is
-  optimal: its cost is exact, and every other assignment costs at least its bounds,
-  which the solver already found no cheaper.
+  lower bound of the geodesic, so solve on bounds; for chosen pairs still on
+  bounds run goal-limited searches from their targets, which make every robot the
+  search settled exact and raise every other robot's bound to the radius reached;
+  re-solve; stop when every chosen pair is exact. Then the assignment is optimal:
+  its cost is exact, and every other assignment costs at least its bounds, which
+  the solver already found no cheaper. The same holds for any cost that does not
+  decrease with d (d, d**2, d-or-infinity above a threshold), which is how
+  ``squares`` and the second stage of ``makespan`` reuse the loop. The first stage
+  of ``makespan`` is the same argument for the bottleneck: the bottleneck T on
+  bounds is a lower bound of the true one, and T is the true one once a matching
+  within T uses only exact pairs.
 
 Distances are in cells; :func:`assign_lazy` works on a :class:`~geodesic.Searcher`.
 """
@@ -24,6 +35,7 @@ import numpy as np
 from numba import njit
 
 from coordinator.planning.geodesic import Searcher, octile_cells
+from coordinator.planning.types import Objective
 from protocol.errors import PlanningError
 
 BIG = 1e12  # stands for "unreachable" inside the solver (inf makes scipy refuse)
@@ -81,15 +93,72 @@ class TargetNames:
         return f" at ({x:g}, {y:g}) {self.unit}"
 
 
-def assign_matrix(cost: np.ndarray, names: TargetNames | None = None) -> Assignment:
-    """Exact assignment on a full (M, N) cost matrix (inf = unreachable)."""
+def objective_cost(d: np.ndarray, objective: Objective, threshold: float = np.inf) -> np.ndarray:
+    """What the min-sum solver minimises for ``objective``: d, d**2, or d with pairs above the
+    (bottleneck) ``threshold`` made unusable (inf). Never decreases with d."""
+    d = np.asarray(d, dtype=np.float64)
+    if objective is Objective.SQUARES:
+        return d * d
+    if objective is Objective.MAKESPAN:
+        return np.where(d <= threshold * (1.0 + 1e-12), d, np.inf)
+    return d
+
+
+def perfect_matching(allowed: np.ndarray) -> np.ndarray | None:
+    """A matching of every row (target) to a distinct column (robot) over ``allowed`` pairs, or None.
+
+    Hopcroft-Karp (scipy's ``maximum_bipartite_matching``): ``robot_of[t]`` per target.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    if not allowed.any(axis=1).all():
+        return None
+    robot_of = maximum_bipartite_matching(csr_matrix(allowed), perm_type="column")
+    return None if (robot_of < 0).any() else robot_of.astype(np.int64)
+
+
+def bottleneck_value(cost: np.ndarray, at_least: float = -np.inf) -> float:
+    """The least T (one of ``cost``'s values) at which every target can be matched to a
+    distinct robot with cost <= T; inf when no matching uses only finite pairs.
+
+    ``at_least``: a known lower bound of T, where the bisection starts (the lazy loop
+    calls this again with T only rising, and usually T holds). Values a few ulps
+    below it still count: an exact distance summed step by step may round below
+    the octile bound that preceded it.
+    """
+    values = np.unique(cost[np.isfinite(cost)])
+    if values.size == 0 or perfect_matching(cost <= values[-1]) is None:
+        return np.inf
+    lo = int(np.searchsorted(values, at_least - 1e-9 * (1.0 + abs(at_least)))) if np.isfinite(at_least) else 0
+    lo = min(lo, values.size - 1)
+    if perfect_matching(cost <= values[lo]) is not None:
+        return float(values[lo])
+    hi = values.size - 1                 # infeasible at lo, feasible at hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if perfect_matching(cost <= values[mid]) is not None:
+            hi = mid
+        else:
+            lo = mid
+    return float(values[hi])
+
+
+def assign_matrix(cost: np.ndarray, names: TargetNames | None = None,
+                  objective: Objective | str = Objective.SUM) -> Assignment:
+    """Exact assignment on a full (M, N) geodesic matrix (inf = unreachable) for ``objective``."""
+    objective = Objective(objective)
     cost = np.asarray(cost, dtype=np.float64)
     if cost.shape[0] > cost.shape[1]:
         raise PlanningError(f"{cost.shape[0]} targets but only {cost.shape[1]} robots")
     if cost.shape[0] == 0:
         return Assignment(np.empty(0, np.int64), np.empty(0), 0, 0)
-    robot_of = _solve(cost)
-    _check_feasible(cost, robot_of, names or TargetNames())
+    threshold = bottleneck_value(cost) if objective is Objective.MAKESPAN else np.inf
+    if not np.isfinite(threshold):
+        threshold = np.inf   # infeasible: the min-sum pass below names the target
+    solved = objective_cost(cost, objective, threshold)
+    robot_of = _solve(solved)
+    _check_feasible(np.where(np.isfinite(solved), cost, np.inf), robot_of, names or TargetNames())
     return Assignment(robot_of, cost[np.arange(cost.shape[0]), robot_of], 1, 0)
 
 
@@ -201,11 +270,70 @@ class WarmAssignment:
             self._augment()
 
 
+class Bounds:
+    """What the searches from the targets have shown so far, per (target, robot) pair:
+    a lower bound of the geodesic (cells), exact where ``exact``."""
+
+    def __init__(self, searcher: Searcher, robot_cells: np.ndarray, target_cells: np.ndarray,
+                 growth: float):
+        self.searcher, self.rc, self.tc, self.growth = searcher, robot_cells, target_cells, growth
+        self.value = octile_cells(target_cells, robot_cells)
+        self.exact = np.zeros(self.value.shape, dtype=bool)
+        self.radius = np.zeros(len(target_cells))   # how far each target's searches have reached
+        self.searches = 0
+
+    def refine(self, targets: np.ndarray, goal_robots: np.ndarray, min_radius: float = 0.0) -> None:
+        """Search from ``targets`` until each one's goal robot is exact and the search reached at
+        least ``growth`` times its previous radius (and ``min_radius``)."""
+        reach = np.maximum(self.radius[targets] * self.growth, min_radius)
+        values, ex, reached = self.searcher.rows(self.tc[targets], self.rc, goal_of=goal_robots,
+                                                 min_radius=reach)
+        self.searches += targets.size
+        self.value[targets] = np.where(ex, values, np.maximum(self.value[targets], values))
+        self.exact[targets] |= ex
+        self.radius[targets] = reached
+
+
+def _lazy_min_sum(bounds: Bounds, objective: Objective, threshold: float, big: float,
+                  max_iterations: int) -> tuple[np.ndarray, int]:
+    """Refine bounds until the min-sum assignment of ``objective_cost`` uses exact pairs only."""
+    m = bounds.value.shape[0]
+    everything = np.arange(m)
+    solver = WarmAssignment(objective_cost(bounds.value, objective, threshold), big)
+    for iteration in range(1, max_iterations + 1):
+        robot_of = solver.robot_of
+        pending = np.flatnonzero(~bounds.exact[everything, robot_of])
+        if pending.size == 0:
+            return robot_of, iteration
+        bounds.refine(pending, robot_of[pending])
+        solver.raise_rows(pending, objective_cost(bounds.value[pending], objective, threshold))
+    raise PlanningError(f"exact assignment did not converge in {max_iterations} iterations")
+
+
+def _lazy_bottleneck(bounds: Bounds, max_iterations: int) -> tuple[float, int]:
+    """The least possible longest geodesic (cells): refine until a matching within the
+    bottleneck of the bounds uses exact pairs only; inf when no matching exists."""
+    threshold = -np.inf
+    for iteration in range(1, max_iterations + 1):
+        threshold = bottleneck_value(bounds.value, threshold)
+        if not np.isfinite(threshold):
+            return threshold, iteration
+        within = bounds.value <= threshold * (1.0 + 1e-12)
+        if perfect_matching(within & bounds.exact) is not None:
+            return threshold, iteration
+        robot_of = perfect_matching(within)
+        pending = np.flatnonzero(~bounds.exact[np.arange(len(robot_of)), robot_of])
+        # reach the threshold: every robot within it of these targets becomes exact
+        bounds.refine(pending, robot_of[pending], min_radius=threshold)
+    raise PlanningError(f"bottleneck assignment did not converge in {max_iterations} iterations")
+
+
 def assign_lazy(
     searcher: Searcher,
     robot_cells: np.ndarray,
     target_cells: np.ndarray,
     *,
+    objective: Objective | str = Objective.SUM,
     growth: float = 1.5,
     names: TargetNames | None = None,
     max_iterations: int = 100_000,
@@ -215,6 +343,7 @@ def assign_lazy(
     ``growth``: a target searched again searches at least ``growth`` times its
     previous radius, so no target is re-searched more than O(log size) times.
     """
+    objective = Objective(objective)
     names = names or TargetNames()
     rc = np.asarray(robot_cells, dtype=np.int64).reshape(-1, 2)
     tc = np.asarray(target_cells, dtype=np.int64).reshape(-1, 2)
@@ -223,26 +352,15 @@ def assign_lazy(
         raise PlanningError(f"{m} targets but only {n} robots")
     if m == 0:
         return Assignment(np.empty(0, np.int64), np.empty(0), 0, 0)
-    bound = octile_cells(tc, rc)
-    exact = np.zeros((m, n), dtype=bool)
-    radius = np.zeros(m)
-    searches = 0
+    bounds = Bounds(searcher, rc, tc, growth)
     # "unreachable" must cost more than any assignment of reachable pairs
-    big = 2.0 * math.sqrt(2.0) * searcher.nx * searcher.ny * m + 1e6
-    solver = WarmAssignment(bound, big)
-    everything = np.arange(m)
-    for iteration in range(1, max_iterations + 1):
-        robot_of = solver.robot_of
-        pending = np.flatnonzero(~exact[everything, robot_of])
-        if pending.size == 0:
-            _check_feasible(bound, robot_of, names)
-            return Assignment(robot_of, bound[everything, robot_of], iteration, searches)
-        values, ex, reached = searcher.rows(
-            tc[pending], rc, goal_of=robot_of[pending], min_radius=radius[pending] * growth
-        )
-        searches += pending.size
-        bound[pending] = np.where(ex, values, np.maximum(bound[pending], values))
-        exact[pending] |= ex
-        radius[pending] = reached
-        solver.raise_rows(pending, bound[pending])
-    raise PlanningError(f"exact assignment did not converge in {max_iterations} iterations")
+    longest = math.sqrt(2.0) * searcher.nx * searcher.ny
+    big = 2.0 * m * float(objective_cost(np.array(longest), objective)) + 1e6
+    threshold, solves = np.inf, 0
+    if objective is Objective.MAKESPAN:
+        threshold, solves = _lazy_bottleneck(bounds, max_iterations)
+    robot_of, iterations = _lazy_min_sum(bounds, objective, threshold, big, max_iterations)
+    cost = bounds.value[np.arange(m), robot_of]
+    usable = np.where(np.isfinite(objective_cost(bounds.value, objective, threshold)), bounds.value, np.inf)
+    _check_feasible(usable, robot_of, names)
+    return Assignment(robot_of, cost, solves + iterations, bounds.searches)

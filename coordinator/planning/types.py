@@ -1,4 +1,4 @@
-"""Domain types of the planning core, named once: Problem, PathAssignment, Plan, Method."""
+"""Domain types of the planning core, named once: Problem, PathAssignment, Plan, Method, Objective."""
 
 from __future__ import annotations
 
@@ -17,6 +17,15 @@ class Method(str, Enum):
     CONTROL = "control"   # ant colony for every pair, then the GA (paper section 5.2)
 
 
+@unique
+class Objective(str, Enum):
+    """What the optimal method's assignment minimises over the geodesic lengths d."""
+
+    SUM = "sum"             # sum of d: the least total travel (the paper's)
+    MAKESPAN = "makespan"   # max d first, then sum of d among assignments reaching it
+    SQUARES = "squares"     # sum of d**2: spreads the work (crossing-free in open space, CAPT)
+
+
 @dataclass(frozen=True, eq=False)
 class Problem:
     """A loaded planning problem: the grid and the robots' and targets' positions (metres)."""
@@ -25,6 +34,7 @@ class Problem:
     robots: np.ndarray    # (N, 2) float metres
     targets: np.ndarray   # (M, 2) float metres, M <= N
     robot_radius: float   # metres
+    objective: Objective = Objective.SUM   # what the optimal method minimises
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +59,21 @@ class Plan:
         return float(sum(a.length for a in self.assignment))
 
     @property
+    def objective(self) -> Objective:
+        """Kept in ``params`` so a Plan rebuilt from another's params keeps it."""
+        return Objective(self.params.get("objective", Objective.SUM.value))
+
+    @property
+    def longest_grid_length(self) -> float:
+        """The largest ``grid_length``, metres: what ``makespan`` minimises first."""
+        return max((float(a.grid_length) for a in self.assignment), default=0.0)
+
+    @property
+    def longest_length(self) -> float:
+        """The longest path, metres."""
+        return max((float(a.length) for a in self.assignment), default=0.0)
+
+    @property
     def mean_length(self) -> float:
         return self.total_length / len(self.assignment) if self.assignment else 0.0
 
@@ -60,9 +85,12 @@ class Plan:
         """The JSON contract of ``reform plan --json`` (DESIGN.md)."""
         return {
             "method": self.method.value,
+            "objective": self.objective.value,
             "planning_seconds": self.planning_seconds,
             "total_length": self.total_length,
             "mean_length": self.mean_length,
+            "longest_length": self.longest_length,
+            "longest_grid_length": self.longest_grid_length,
             "params": self.params,
             "assignment": [
                 {
