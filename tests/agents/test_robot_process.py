@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,7 +12,6 @@ from pathlib import Path
 
 import pytest
 
-from protocol.bus import Bus, BusConfig
 from protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
 from protocol.kinds import RightOfWayKind, RobotMode
 from protocol.messages import (
@@ -22,12 +20,6 @@ from protocol.messages import (
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(180)   # generous: the machine is shared and can be very loaded
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def spawn_agent(run: str, robot: int, at: str, endpoint: str) -> subprocess.Popen:
@@ -69,12 +61,10 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 @pytest.fixture
-def coordinator_bus():
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    run = f"t{port}"
-    with Bus(BusConfig(listen=(endpoint,)), run, "test-coordinator") as bus:
-        yield bus, endpoint
+def coordinator_bus(buses):
+    """The test's minimal coordinator: a listening bus on a fresh endpoint, its run named after the port."""
+    run = "t" + buses.endpoint.rsplit(":", 1)[1]
+    return buses.hub(run, "test-coordinator"), buses.endpoint
 
 
 def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_bus):

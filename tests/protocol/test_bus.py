@@ -15,123 +15,141 @@ from protocol import codec, keys
 from protocol.bus import Bus, BusConfig, add_bus_arguments, bus_config_from_args, config_value, zenoh_config
 from protocol.errors import BusError
 from protocol.messages import PlanAck
+from tests.waiting import handshake, is_probe, wait_until
 
 RUN = "t1"
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(120)
+WAIT_S = 30.0        # bounds every wait; generous, since the machine is shared and can be very loaded
 
 
-def wait_for(cond, timeout_s=5.0):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
+class Inbox:
+    """A subscriber callback that keeps what it receives, and counts the readiness probes apart."""
+
+    def __init__(self, item=lambda key, value: (key, value)):
+        self.items: list = []
+        self.probes = 0
+        self._item = item
+        self._lock = threading.Lock()
+
+    def __call__(self, key, value) -> None:
+        with self._lock:
+            if is_probe(key):
+                self.probes += 1
+            else:
+                self.items.append(self._item(key, value))
+
+    def ready(self) -> bool:
+        return self.probes > 0
+
+    def snapshot(self) -> list:
+        with self._lock:
+            return list(self.items)
 
 
-@pytest.fixture
-def pair(endpoint):
-    hub = Bus(BusConfig(listen=(endpoint,)), RUN, "hub")
-    client = Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "client")
-    try:
-        yield hub, client
-    finally:
-        client.close()
-        hub.close()
-
-
-def test_publish_fills_run_seq_stamp_and_is_received(pair):
-    hub, client = pair
-    got = []
-    hub.subscribe(keys.robot_wild(RUN, keys.ROBOT_ACK), lambda k, m: got.append((k, m)))
-    time.sleep(0.2)
+def test_publish_fills_run_seq_stamp_and_is_received(hub_and_client):
+    hub, client = hub_and_client
+    inbox = Inbox()
+    hub.subscribe(keys.robot_wild(RUN, keys.ROBOT_ACK), inbox)
+    handshake(client, RUN, inbox.ready, "hub subscribed to acks")
+    got = inbox.items
     key = keys.robot_key(RUN, 4, keys.ROBOT_ACK)
     before = time.time_ns()
     sent = [client.publish(key, PlanAck(run="", robot=4, plan_id=i)) for i in range(20)]
-    assert wait_for(lambda: len(got) == 20)
+    wait_until(lambda: len(got) >= 20, WAIT_S, "20 acks")
+    assert len(inbox.snapshot()) == 20
     assert [m.seq for _, m in got] == list(range(20))
     assert all(k == key and m.run == RUN and m.stamp_ns >= before for k, m in got)
     assert [m for _, m in got] == sent
     assert client.published[key] == 20 and hub.received[key] == 20
 
 
-def test_garbage_foreign_run_and_new_version_are_counted_and_dropped(pair):
-    hub, client = pair
-    got = []
-    hub.subscribe(keys.run_all(RUN), lambda k, m: got.append(m))
-    time.sleep(0.2)
+def test_garbage_foreign_run_and_new_version_are_counted_and_dropped(hub_and_client):
+    hub, client = hub_and_client
+    inbox = Inbox(lambda k, m: m)
+    hub.subscribe(keys.run_all(RUN), inbox)
+    handshake(client, RUN, inbox.ready, "hub subscribed to the run")
     key = keys.robot_key(RUN, 1, keys.ROBOT_ACK)
     client.put_raw(key, b"\x00garbage")
     client.put_raw(key, codec.encode(PlanAck(run="another-run", robot=1, plan_id=0)))
     client.put_raw(key, codec.encode(PlanAck(run=RUN, robot=1, plan_id=0, v=99)))
     client.publish(key, PlanAck(run="", robot=1, plan_id=5))
-    assert wait_for(lambda: len(got) == 1)
-    assert got[0].plan_id == 5
+    got = wait_until(inbox.snapshot, WAIT_S, "the one good message")
+    assert [m.plan_id for m in got] == [5]
     assert hub.dropped == {"malformed": 1, "run": 1, "version": 1}
 
 
-def test_a_raising_callback_is_counted_and_the_subscriber_keeps_working(pair):
-    hub, client = pair
+def test_a_raising_callback_is_counted_and_the_subscriber_keeps_working(hub_and_client):
+    hub, client = hub_and_client
     seen = []
+    probes = []
 
     def flaky(key, msg):
+        if is_probe(key):
+            probes.append(msg)
+            return
         seen.append(msg.plan_id)
         if msg.plan_id == 0:
             raise RuntimeError("boom")
 
     hub.subscribe(keys.run_all(RUN), flaky)
-    time.sleep(0.2)
+    handshake(client, RUN, lambda: probes, "hub subscribed to the run")
     for i in range(3):
         client.publish(keys.robot_key(RUN, 2, keys.ROBOT_ACK), PlanAck(run="", robot=2, plan_id=i))
-    assert wait_for(lambda: len(seen) == 3)
+    wait_until(lambda: len(seen) >= 3, WAIT_S, "3 acks")
+    assert seen == [0, 1, 2]
     assert hub.dropped["callback"] == 1
 
 
-def test_subscribe_raw_sees_undecodable_bytes(pair):
-    hub, client = pair
-    got = []
-    hub.subscribe_raw(keys.run_all(RUN), lambda k, p: got.append((k, p)))
-    time.sleep(0.2)
+def test_subscribe_raw_sees_undecodable_bytes(hub_and_client):
+    hub, client = hub_and_client
+    inbox = Inbox()
+    hub.subscribe_raw(keys.run_all(RUN), inbox)
+    handshake(client, RUN, inbox.ready, "hub subscribed (raw) to the run")
     client.put_raw(keys.coordinator_key(RUN, keys.COORD_EVENT), b"raw bytes")
-    assert wait_for(lambda: got == [(keys.coordinator_key(RUN, keys.COORD_EVENT), b"raw bytes")])
+    got = wait_until(inbox.snapshot, WAIT_S, "the raw sample")
+    assert got == [(keys.coordinator_key(RUN, keys.COORD_EVENT), b"raw bytes")]
 
 
-def test_liveliness_reports_tokens_already_alive_and_their_end(pair):
-    hub, client = pair
+def test_liveliness_reports_tokens_already_alive_and_their_end(hub_and_client):
+    hub, client = hub_and_client
     key = keys.robot_key(RUN, 3, keys.ROBOT_ALIVE)
     token = client.liveliness_token(key)
-    time.sleep(0.2)
+    wild = keys.robot_wild(RUN, keys.ROBOT_ALIVE)
+    wait_until(lambda: hub.alive(wild) == [key], WAIT_S, "the client's token at the hub")
     events = []
-    hub.watch_liveliness(keys.robot_wild(RUN, keys.ROBOT_ALIVE), lambda k, a: events.append((k, a)))
-    assert wait_for(lambda: events == [(key, True)])
-    assert hub.alive(keys.robot_wild(RUN, keys.ROBOT_ALIVE)) == [key]
+    hub.watch_liveliness(wild, lambda k, a: events.append((k, a)))
+    wait_until(lambda: events, WAIT_S, "the token already alive")
+    assert events == [(key, True)]
     token.undeclare()
-    assert wait_for(lambda: events == [(key, True), (key, False)])
+    wait_until(lambda: len(events) >= 2, WAIT_S, "the token's end")
+    assert events == [(key, True), (key, False)]
 
 
-def test_queryable_answers_get(pair):
-    hub, client = pair
+def test_queryable_answers_get(hub_and_client):
+    hub, client = hub_and_client
     key = keys.coordinator_key(RUN, keys.COORD_SETUP)
     hub.queryable(key, lambda: PlanAck(run="", robot=0, plan_id=42))
     hub.queryable(keys.coordinator_key(RUN, keys.COORD_STATUS), lambda: None)
-    time.sleep(0.2)
-    replies = client.get(key, timeout_s=2.0)
+    replies = wait_until(lambda: client.get(key, timeout_s=2.0), WAIT_S, "a reply from the queryable")
     assert [(r.plan_id, r.run) for r in replies] == [(42, RUN)]
     assert client.get(keys.coordinator_key(RUN, keys.COORD_STATUS), timeout_s=1.0) == []
 
 
 def test_close_is_idempotent_and_flushes_a_burst(endpoint):
-    got = []
+    inbox = Inbox(lambda k, m: m.seq)
     with Bus(BusConfig(listen=(endpoint,)), RUN, "hub") as hub:
-        hub.subscribe(keys.run_all(RUN), lambda k, m: got.append(m.seq))
+        hub.subscribe(keys.run_all(RUN), inbox)
         client = Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "client")
-        time.sleep(0.2)
-        for i in range(2000):
-            client.publish(keys.robot_key(RUN, 0, keys.ROBOT_STATE), PlanAck(run="", robot=0, plan_id=i))
-        client.close()
+        try:
+            handshake(client, RUN, inbox.ready, "hub subscribed to the run")
+            for i in range(2000):
+                client.publish(keys.robot_key(RUN, 0, keys.ROBOT_STATE), PlanAck(run="", robot=0, plan_id=i))
+        finally:
+            client.close()
         client.close()
         assert client.closed
-        assert wait_for(lambda: len(got) == 2000)
+        wait_until(lambda: len(inbox.items) >= 2000, WAIT_S, "the whole burst of 2000")
+        assert inbox.snapshot() == list(range(2000))
     with pytest.raises(BusError):
         client.publish(keys.robot_key(RUN, 0, keys.ROBOT_STATE), PlanAck(run="", robot=0, plan_id=0))
 
@@ -162,10 +180,12 @@ def test_a_dead_or_frozen_process_is_noticed_within_two_seconds(endpoint, how):
         child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, RUN], stdout=subprocess.PIPE, text=True)
         try:
             assert child.stdout.readline().strip() == "ready"
-            assert wait_for(lambda: [a for _, a in events] == [True], 10)
+            wait_until(lambda: events, WAIT_S, "the child's token")
+            assert [a for _, a in events] == [True]
             t0 = time.monotonic()
             child.send_signal(signal.SIGKILL if how == "kill" else signal.SIGSTOP)
-            assert wait_for(lambda: [a for _, a in events] == [True, False], 4)
+            wait_until(lambda: len(events) >= 2, WAIT_S, "the child's token to vanish")
+            assert [a for _, a in events] == [True, False]
             assert events[-1][0] - t0 < 2.0
         finally:
             child.kill()
@@ -228,20 +248,33 @@ def test_a_process_that_forgets_to_close_still_exits(endpoint):
 
 
 def test_a_client_started_before_its_router_waits_for_it(endpoint):
-    got = []
+    """The client's open blocks until the router, started a second later, is up; then it talks to it."""
+    inbox = Inbox(lambda k, m: m.plan_id)
+    router_up = threading.Event()
+    done = threading.Event()
+    failed = []
 
     def late_router():
-        time.sleep(1.0)
-        with Bus(BusConfig(mode="router", listen=(endpoint,)), RUN, "router") as router:
-            router.subscribe(keys.run_all(RUN), lambda k, m: got.append(m.plan_id))
-            wait_for(lambda: got, 5)
+        try:
+            time.sleep(1.0)                   # the point of the test: the router comes after the client
+            with Bus(BusConfig(mode="router", listen=(endpoint,)), RUN, "router") as router:
+                router.subscribe(keys.run_all(RUN), inbox)
+                router_up.set()
+                done.wait(WAIT_S)
+        except Exception as exc:  # noqa: BLE001 - reported by the test thread below
+            failed.append(exc)
+            router_up.set()
 
     thread = threading.Thread(target=late_router)
     thread.start()
     try:
         with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "early") as client:
-            time.sleep(0.3)
+            assert router_up.wait(WAIT_S) and not failed, failed
+            handshake(client, RUN, inbox.ready, "the late router subscribed to the run")
             client.publish(keys.robot_key(RUN, 1, keys.ROBOT_ACK), PlanAck(run="", robot=1, plan_id=3))
-            assert wait_for(lambda: got == [3], 5)
+            wait_until(inbox.snapshot, WAIT_S, "the ack at the router")
+            assert inbox.snapshot() == [3]
     finally:
-        thread.join(15)
+        done.set()
+        thread.join(WAIT_S)
+    assert not thread.is_alive()

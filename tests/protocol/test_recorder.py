@@ -1,4 +1,11 @@
-"""The real ``reform record`` process against a publisher on loopback."""
+"""The real ``reform record`` process against a publisher on loopback.
+
+The recorder is another process, so the readiness handshake reads its output:
+the publisher sends probes until one is in the file (the recorder flushes a
+chunk twice a second), and a last probe after the data is the fence that says
+everything before it was received. Probes are recorded too; the counts below
+add them back.
+"""
 
 import json
 import os
@@ -7,44 +14,75 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
 from protocol import keys
 from protocol.bus import Bus, BusConfig
+from protocol.errors import RecordingError
 from protocol.kinds import RobotMode
-from protocol.messages import RobotState
+from protocol.messages import PlanAck, RobotState
 from protocol.recording import read_recording_file
 from tests.protocol.mcapjs import read_with_mcap_core
+from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_until
 
 RUN = "rec-test"
-pytestmark = pytest.mark.timeout(90)
+PROBE = probe_key(RUN)
+pytestmark = pytest.mark.timeout(180)
+WAIT_S = 30.0
 
 
 def start_recorder(endpoint, out, *extra):
     cmd = [sys.executable, "-m", "reformation", "record", "--run", RUN, "--out", str(out),
            "--listen", endpoint, "--param", "speed=10", *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ready, _, _ = select.select([proc.stdout], [], [], 20)
-    assert ready, "recorder did not start within 20 s"
+    ready, _, _ = select.select([proc.stdout], [], [], WAIT_S)
+    if not ready:
+        stop(proc)
+        raise AssertionError(f"recorder did not start within {WAIT_S:g} s")
     line = proc.stdout.readline()
     assert "recording reform/rec-test/**" in line, line + proc.stderr.read()
     return proc
 
 
-def publish_states(endpoint, robots, rounds, period_s=0.0, foreign=False):
-    with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "pub") as bus:
-        time.sleep(0.3)   # let the subscription reach us
-        for i in range(rounds):
-            for r in range(robots):
-                bus.publish(keys.robot_key(RUN, r, keys.ROBOT_STATE),
-                            RobotState(run="", robot=r, t=0.1 * i, x=float(i), y=float(r), mode=RobotMode.MOVING))
-            if period_s:
-                time.sleep(period_s)
-        if foreign:
-            bus.put_raw(keys.robot_key(RUN, 0, keys.ROBOT_STATE), b"garbage")
-        return dict(bus.published)
+def on_disk(out):
+    """What a reader finds in the recorder's file now (None before its first bytes)."""
+    try:
+        return read_recording_file(str(out))
+    except RecordingError:
+        return None
+
+
+def probes_on_disk(out, plan_id: int | None = None) -> int:
+    rec = on_disk(out)
+    if rec is None:
+        return 0
+    return sum(1 for m in rec.on(PROBE) if m.msg is not None and (plan_id is None or m.msg.plan_id == plan_id))
+
+
+def until_recording(bus, out) -> None:
+    """The handshake: probes until the recorder has written one (its subscription reached us)."""
+    publish_until(lambda: bus.publish(PROBE, PlanAck(run="", robot=PROBE_ROBOT, plan_id=0)),
+                  lambda: probes_on_disk(out) > 0, "a probe in the recorder's file", timeout_s=WAIT_S)
+
+
+def fence(bus, out) -> None:
+    """One last probe after the data; once it is on disk, so is everything sent before it."""
+    bus.publish(PROBE, PlanAck(run="", robot=PROBE_ROBOT, plan_id=1))
+    wait_until(lambda: probes_on_disk(out, plan_id=1), WAIT_S, "the fence probe in the recorder's file",
+               every_s=0.1)
+
+
+def publish_states(bus, robots, rounds, *, period_s=0.0, foreign=False, stop_event=None) -> dict:
+    for i in range(rounds):
+        for r in range(robots):
+            bus.publish(keys.robot_key(RUN, r, keys.ROBOT_STATE),
+                        RobotState(run="", robot=r, t=0.1 * i, x=float(i), y=float(r), mode=RobotMode.MOVING))
+        if stop_event is not None and stop_event.wait(period_s):
+            break
+    if foreign:
+        bus.put_raw(keys.robot_key(RUN, 0, keys.ROBOT_STATE), b"garbage")
+    return {k: n for k, n in bus.published.items() if k != PROBE}
 
 
 def stop(proc):
@@ -60,17 +98,22 @@ def test_a_stop_signal_finishes_a_complete_file_with_every_message(endpoint, tmp
     out = tmp_path / "run.mcap"
     proc = start_recorder(endpoint, out, "--scenario", "paper-1", "--json")
     try:
-        published = publish_states(endpoint, robots=10, rounds=50, foreign=True)
-        time.sleep(0.5)
+        with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "pub") as bus:
+            until_recording(bus, out)
+            published = publish_states(bus, robots=10, rounds=50, foreign=True)
+            fence(bus, out)
         proc.send_signal(sig)
-        stdout, _ = proc.communicate(timeout=20)
+        stdout, _ = proc.communicate(timeout=WAIT_S)
         assert proc.returncode == 0
-        counts = json.loads(stdout.strip().splitlines()[-1])
-        assert counts["received"] == 501 and counts["undecodable"] == 1 and counts["seq_gaps"] == 0
     finally:
         stop(proc)
     rec = read_recording_file(str(out))
     assert not rec.truncated
+    probes = len(rec.on(PROBE))
+    assert probes >= 2                                  # the handshake's first and the fence
+    counts = json.loads(stdout.strip().splitlines()[-1])
+    assert counts["received"] == 501 + probes and counts["undecodable"] == 1 and counts["seq_gaps"] == 0
+    assert sum(published.values()) == 500
     for key, n in published.items():
         msgs = rec.on(key)
         decoded = [m for m in msgs if m.msg is not None]
@@ -80,32 +123,44 @@ def test_a_stop_signal_finishes_a_complete_file_with_every_message(endpoint, tmp
     assert rec.metadata["parameters"] == {"speed": "10"}
     assert rec.metadata["versions"]["eclipse-zenoh"] == "1.10.2"
     assert rec.metadata["scenario"]["source"] == "paper-1"
-    assert rec.metadata["recorder"]["received"] == "501"
+    assert rec.metadata["recorder"]["received"] == str(501 + probes)
     assert b"[map]" in rec.attachments["scenario.toml"]
-    assert read_with_mcap_core(out)["messages"] == 501
+    assert read_with_mcap_core(out)["messages"] == 501 + probes
 
 
 def test_sigkill_mid_run_leaves_a_file_with_the_complete_chunks(endpoint, tmp_path):
-    """Kill the recorder while a 10 Hz publisher runs: what was flushed (>= 1 s before) is read back."""
+    """Kill the recorder while a 10 Hz publisher runs: what was flushed before the kill is read back."""
     out = tmp_path / "killed.mcap"
     proc = start_recorder(endpoint, out)
-    publisher = threading.Thread(target=publish_states, args=(endpoint, 5, 30, 0.1))
+    stop_publishing = threading.Event()
     try:
-        publisher.start()
-        time.sleep(2.3)      # about 2 s of 10 Hz states
-        proc.kill()
-        proc.wait(10)
+        with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "pub") as bus:
+            until_recording(bus, out)
+            publisher = threading.Thread(target=publish_states, args=(bus, 5, 3000),
+                                         kwargs={"period_s": 0.1, "stop_event": stop_publishing})
+            publisher.start()
+            try:
+                def flushed():          # at least 8 states of every robot on disk (about a second)
+                    rec = on_disk(out)
+                    return rec is not None and all(
+                        len(rec.on(keys.robot_key(RUN, r, keys.ROBOT_STATE))) >= 8 for r in range(5))
+
+                wait_until(flushed, WAIT_S, "8 states of every robot in the file", every_s=0.1)
+                proc.kill()
+                proc.wait(10)
+            finally:
+                stop_publishing.set()
+                publisher.join(WAIT_S)
+            assert not publisher.is_alive()
+            sent = bus.published[keys.robot_key(RUN, 0, keys.ROBOT_STATE)]
     finally:
         stop(proc)
-        publisher.join(20)
     rec = read_recording_file(str(out))
     assert rec.truncated and 0 < rec.bytes_read <= rec.bytes_total == os.path.getsize(out)
     assert rec.metadata["run"]["id"] == RUN
-    lengths = []
     for r in range(5):
         seqs = [m.sequence for m in rec.on(keys.robot_key(RUN, r, keys.ROBOT_STATE))]
         assert seqs == list(range(len(seqs)))   # a clean prefix: nothing garbled, nothing skipped
-        lengths.append(len(seqs))
-    assert min(lengths) >= 8 and max(lengths) < 30      # ~1 s or more was on disk, the tail was lost
+        assert 8 <= len(seqs) <= sent           # what was on disk before the kill is still read
     js = read_with_mcap_core(out, stream=True)
     assert not js["done"] and js["messages"] == len(rec.messages)

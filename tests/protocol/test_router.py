@@ -4,36 +4,37 @@ import select
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from protocol import keys
 from protocol.bus import Bus, BusConfig
 from protocol.messages import PlanAck
+from tests.waiting import handshake, is_probe, wait_until
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(120)
+WAIT_S = 30.0
 
 
 def test_clients_talk_through_the_router_which_stops_on_sigterm(endpoint):
     router = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        ready, _, _ = select.select([router.stdout], [], [], 20)
-        assert ready and "listening on" in router.stdout.readline()
-        got = []
+        ready, _, _ = select.select([router.stdout], [], [], WAIT_S)
+        assert ready, f"the router did not say it listens within {WAIT_S:g} s"
+        assert "listening on" in router.stdout.readline()
+        got, probes = [], []
         client = BusConfig(mode="client", connect=(endpoint,))
         with Bus(client, "rt", "a") as a, Bus(client, "rt", "b") as b:
-            b.subscribe(keys.robot_wild("rt", keys.ROBOT_ACK), lambda k, m: got.append(m.plan_id))
-            time.sleep(0.3)
+            b.subscribe(keys.robot_wild("rt", keys.ROBOT_ACK),
+                        lambda k, m: probes.append(m) if is_probe(k) else got.append(m.plan_id))
+            handshake(a, "rt", lambda: probes, "b's subscription, through the router, at a")
             for i in range(5):
                 a.publish(keys.robot_key("rt", 1, keys.ROBOT_ACK), PlanAck(run="", robot=1, plan_id=i))
-            end = time.monotonic() + 5
-            while len(got) < 5 and time.monotonic() < end:
-                time.sleep(0.02)
+            wait_until(lambda: len(got) >= 5, WAIT_S, "5 acks through the router")
             assert got == [0, 1, 2, 3, 4]
         router.send_signal(signal.SIGTERM)
-        assert router.wait(10) == 0
+        assert router.wait(WAIT_S) == 0
     finally:
         router.kill()
         router.wait(10)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import socket
 import threading
 import time
 
@@ -17,12 +16,6 @@ from reformation.analysis.synth import write_synthetic
 from reformation.cli import main
 from reformation.commands.replay import rewrite_key, schedule
 from tests.reformation.analysis.cases import crossing_run, write_messages
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_rewrite_key_changes_only_the_run():
@@ -46,11 +39,10 @@ def test_schedule_scales_pacing_and_moves_the_start():
 
 
 @pytest.mark.timeout(60)
-def test_replay_onto_zenoh_under_a_new_run(tmp_path, capsys):
+def test_replay_onto_zenoh_under_a_new_run(tmp_path, capsys, endpoint):
     path = tmp_path / "run.mcap"
     with open(path, "wb") as f:
         info = write_synthetic(f, robots=3, duration_s=2.0, rate_hz=10.0, run="orig")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     got: list[tuple[str, object]] = []
     lock = threading.Lock()
 
