@@ -1,8 +1,8 @@
-"""The optimal method: exact geodesics, exact min-sum assignment, smoothed paths.
+"""The optimal method: exact geodesics, exact assignment for the problem's objective, smoothed paths.
 
 ``grid_length`` is the exact 8-connected, no-corner-cutting geodesic between the
-robot's cell and the target's cell (metres): the quantity whose sum the
-assignment minimises. ``path`` runs from the robot's exact position through the
+robot's cell and the target's cell (metres): the quantity whose sum (or longest,
+then sum; or sum of squares: ``Problem.objective``) the assignment minimises. ``path`` runs from the robot's exact position through the
 cell centres of one shortest grid path to the target's exact position, then is
 shortened by line of sight (never entering a blocked cell).
 """
@@ -19,7 +19,7 @@ from coordinator.planning.astar import PairSearcher
 from coordinator.planning.geodesic import Searcher
 from coordinator.planning.grid import Grid
 from coordinator.planning.smoothing import dedupe, smooth_path
-from coordinator.planning.types import PathAssignment, Problem
+from coordinator.planning.types import Objective, PathAssignment, Problem
 from protocol.errors import PlanningError
 from protocol.grid import polyline_length
 
@@ -27,12 +27,17 @@ DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(
 
 
 @functools.cache
-def warm_up() -> None:
-    """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem.
+def warm_up(objective: Objective = Objective.SUM) -> None:
+    """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem,
+    and for ``makespan`` the matching code it imports (scipy.sparse).
 
     The pipeline calls this before starting its clock: loading compiled code is
     part of loading the program, not of planning a problem.
     """
+    if objective is Objective.MAKESPAN:
+        from coordinator.planning.assignment import perfect_matching
+
+        perfect_matching(np.ones((1, 1), dtype=bool))
     from coordinator.planning.assignment import WarmAssignment
 
     blocked = np.zeros((3, 3), dtype=bool)
@@ -67,7 +72,7 @@ def grid_polyline(grid: Grid, start: np.ndarray, cells: np.ndarray, end: np.ndar
 
 
 def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssignment]:
-    """Exact minimum total geodesic length assignment with smoothed paths.
+    """Exact assignment for ``problem.objective`` over geodesic lengths, with smoothed paths.
 
     params: ``smooth`` (default True), ``full_matrix`` (compute every distance
     first instead of refining octile bounds lazily; same optimum, slower),
@@ -86,9 +91,10 @@ def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssig
     searcher.threads = int(p["threads"])
     names = TargetNames(targets)
     if p["full_matrix"]:
-        result = assign_matrix(searcher.rows(tc, rc, -2, 0.0)[0], names)
+        result = assign_matrix(searcher.rows(tc, rc, -2, 0.0)[0], names, problem.objective)
     else:
-        result = assign_lazy(searcher, rc, tc, growth=float(p["growth"]), names=names)
+        result = assign_lazy(searcher, rc, tc, objective=problem.objective, growth=float(p["growth"]),
+                             names=names)
     pairs = PairSearcher(searcher)
     out = []
     for t, r in enumerate(result.robot_of.tolist()):

@@ -1,5 +1,9 @@
 """One planning interface over the three methods: optimal, paper, control.
 
+The optimal method minimises ``problem.objective`` (``params["objective"]``
+overrides it); the paper's methods minimise the sum of their own cost and take
+``sum`` only.
+
 :func:`plan` times wall seconds from a loaded problem to a complete plan
 (``time.perf_counter``), then validates the plan (not timed) so no caller ever
 gets a plan that breaks an invariant. Loading the optimal method's compiled
@@ -8,12 +12,14 @@ kernels (numba, cached on disk) happens before the clock starts.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
 from coordinator.planning.grid import Grid
-from coordinator.planning.types import Method, PathAssignment, Plan, Problem
+from coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
+from protocol.errors import PlanningError
 from coordinator.planning.validate import validate_plan
 
 
@@ -59,8 +65,7 @@ def with_blocked(problem: Problem, blocked_extra) -> Problem:
         cells = grid.cells_of(points)
         added[cells[:, 1], cells[:, 0]] = False
     blocked = grid.blocked | added
-    return Problem(grid=Grid(blocked=blocked, resolution=grid.resolution), robots=problem.robots,
-                   targets=problem.targets, robot_radius=problem.robot_radius)
+    return dataclasses.replace(problem, grid=Grid(blocked=blocked, resolution=grid.resolution))
 
 
 def plan(
@@ -74,13 +79,22 @@ def plan(
     """Plan ``problem`` with ``method``; raises PlanningError or ValidationError, never returns a bad plan."""
     method = Method(method)
     params = dict(params or {})
+    objective = Objective(params.pop("objective", problem.objective))
+    if objective is not Objective.SUM and method is not Method.OPTIMAL:
+        raise PlanningError(f"objective {objective.value!r} applies to the optimal method only "
+                            f"({method.value} minimises the sum of its own cost)")
+    if objective is not problem.objective:
+        problem = dataclasses.replace(problem, objective=objective)
     # Load compiled kernels before the clock starts: a one-time cost (cached on
     # disk), not part of "a loaded problem to a complete plan".
     if method is Method.OPTIMAL:
         from coordinator.planning.optimal import warm_up
+
+        warm_up(objective)
     else:
         from coordinator.planning.paper import warm_up
-    warm_up()
+
+        warm_up()
     started = time.perf_counter()
     if blocked_extra is not None:
         problem = with_blocked(problem, blocked_extra)
@@ -99,6 +113,7 @@ def plan(
     assignment: tuple[PathAssignment, ...] = tuple(sorted(result, key=lambda a: a.robot))
     seconds = time.perf_counter() - started
     recorded = dict(params) if method is Method.OPTIMAL else paper.resolve_params(params)
+    recorded["objective"] = objective.value
     if seed is not None:
         recorded["seed"] = seed
     done = Plan(method=method, assignment=assignment, planning_seconds=seconds, params=recorded)

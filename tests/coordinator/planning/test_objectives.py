@@ -140,3 +140,40 @@ def test_lazy_objectives_equal_full_matrix_on_a_300x300_map():
     assert scores[Objective.SUM].sum() <= scores[Objective.MAKESPAN].sum() + 1e-9
     assert scores[Objective.SUM].sum() <= scores[Objective.SQUARES].sum() + 1e-9
     assert (scores[Objective.SQUARES] ** 2).sum() <= (scores[Objective.SUM] ** 2).sum() + 1e-9
+
+
+def paper_problem():
+    from coordinator.scenario import load_scenario
+
+    return load_scenario("paper-1:46x50").problem()
+
+
+def test_plan_records_and_applies_the_objective():
+    import dataclasses
+
+    from coordinator.planning.pipeline import plan
+
+    problem = paper_problem()
+    plans = {o: plan(problem, params={"objective": o.value}) for o in OBJECTIVES}
+    for o, p in plans.items():
+        assert p.objective is o and p.params["objective"] == o.value
+        doc = p.to_json()
+        assert doc["objective"] == o.value
+        assert doc["longest_grid_length"] == max(a["grid_length"] for a in doc["assignment"])
+    longest = {o: p.longest_grid_length for o, p in plans.items()}
+    total = {o: sum(a.grid_length for a in p.assignment) for o, p in plans.items()}
+    assert longest[Objective.MAKESPAN] < longest[Objective.SUM]          # on this map they differ
+    assert longest[Objective.MAKESPAN] <= longest[Objective.SQUARES] + 1e-9
+    assert total[Objective.SUM] < total[Objective.MAKESPAN]
+    assert total[Objective.SUM] <= total[Objective.SQUARES] + 1e-9
+    # the objective as a field of the problem, and kept by extra obstacles
+    same = plan(dataclasses.replace(problem, objective=Objective.MAKESPAN), blocked_extra=np.zeros((0, 2)))
+    assert same.objective is Objective.MAKESPAN
+    assert same.longest_grid_length == pytest.approx(longest[Objective.MAKESPAN])
+
+
+def test_paper_methods_refuse_another_objective():
+    from coordinator.planning.pipeline import plan
+
+    with pytest.raises(PlanningError, match="optimal method only"):
+        plan(paper_problem(), "paper", seed=1, params={"objective": "makespan"})

@@ -59,7 +59,7 @@ def test_lazy_and_full_matrix_agree():
     full = plan(problem, params={"full_matrix": True})
     assert sum(a.grid_length for a in lazy.assignment) == pytest.approx(
         sum(a.grid_length for a in full.assignment), rel=1e-12)
-    assert lazy.planning_seconds > 0 and lazy.params == {}
+    assert lazy.planning_seconds > 0 and lazy.params == {"objective": "sum"}
 
 
 def test_straight_segment_when_nothing_is_in_the_way():
