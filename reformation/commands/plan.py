@@ -11,6 +11,7 @@ import os
 import sys
 
 METHODS = ("optimal", "paper", "control")
+OBJECTIVES = ("sum", "makespan", "squares")   # mirrors coordinator.planning.types.Objective (kept import-free)
 DEFAULT_SCENARIO = "paper-1"   # mirrors coordinator.scenarios.model.DEFAULT_SCENARIO (kept import-free)
 
 
@@ -20,6 +21,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              f"(default {DEFAULT_SCENARIO})")
     parser.add_argument("--method", choices=METHODS, default="optimal",
                         help="optimal (default): exact; paper: GA + ant colony; control: the paper's control group")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="sum",
+                        help="optimal method: sum (default) = least total length; makespan = least longest "
+                             "path, then least total; squares = least sum of squared lengths")
     parser.add_argument("--seed", type=int, default=None, help="seed for the stochastic methods")
     parser.add_argument("--json", action="store_true", help="print the JSON contract instead of a summary")
     parser.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
@@ -68,10 +72,12 @@ def summary(doc: dict) -> str:
     lines = [
         f"scenario  {doc['scenario']}  ({doc['size'][0]:g} m x {doc['size'][1]:g} m, "
         f"{doc['resolution']:g} m cells, robot radius {doc['robot_radius']:g} m)",
-        f"method    {doc['method']}" + (f"  seed {doc['seed']}" if doc["seed"] is not None else ""),
+        f"method    {doc['method']}  objective {doc['objective']}"
+        + (f"  seed {doc['seed']}" if doc["seed"] is not None else ""),
         f"robots    {doc['n_robots']}  targets {doc['n_targets']}  spare {spare}",
         f"planning  {doc['planning_seconds']:.4f} s",
-        f"length    total {doc['total_length']:.2f} m  mean {doc['mean_length']:.2f} m",
+        f"length    total {doc['total_length']:.2f} m  mean {doc['mean_length']:.2f} m  "
+        f"longest {doc['longest_length']:.2f} m",
         f"paths     {doc['straight_paths']} straight  {doc['curved_paths']} curved",
     ]
     return "\n".join(lines)
@@ -80,14 +86,20 @@ def summary(doc: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from coordinator.scenario import load_scenario
 
+    if args.objective != "sum" and args.method != "optimal":
+        print(f"reform: error: --objective {args.objective} applies to --method optimal only "
+              f"({args.method} minimises the sum of its own cost)", file=sys.stderr)
+        return 2
     params = parse_params(args.param)
+    if args.objective != "sum" or "objective" not in params:
+        params["objective"] = args.objective
     scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
 
     from coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
     from coordinator.planning.types import Method
 
     problem = scn.problem()
-    result = make_plan(problem, Method(args.method), seed=args.seed, params=params or None)
+    result = make_plan(problem, Method(args.method), seed=args.seed, params=params)
     doc = plan_document(scn, result, args.seed)
     text = json.dumps(doc)
     if args.out:

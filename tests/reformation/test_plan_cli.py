@@ -128,3 +128,29 @@ def test_plan_movingai_spec():
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["n_targets"] == 6 and doc["n_robots"] == 8 and len(doc["assignment"]) == 6
+
+
+def test_plan_objectives_in_the_json():
+    from coordinator.scenario import load_scenario
+
+    scn = load_scenario("paper-1:46x50")
+    docs = {}
+    for objective in ("sum", "makespan", "squares"):
+        proc = reform("plan", "paper-1:46x50", "--objective", objective, "--json")
+        assert proc.returncode == 0, proc.stderr
+        doc = docs[objective] = json.loads(proc.stdout)
+        assert doc["objective"] == objective and doc["params"]["objective"] == objective
+        check_contract(doc, 50, 46, scn.robots.tolist(), scn.targets.tolist())
+        assert doc["longest_grid_length"] == max(r["grid_length"] for r in doc["assignment"])
+    grid_total = {o: sum(r["grid_length"] for r in d["assignment"]) for o, d in docs.items()}
+    assert docs["makespan"]["longest_grid_length"] < docs["sum"]["longest_grid_length"]
+    assert grid_total["sum"] < grid_total["makespan"] and grid_total["sum"] <= grid_total["squares"]
+    summary = reform("plan", "paper-1:46x50", "--objective", "makespan")
+    assert "objective makespan" in summary.stdout and "longest" in summary.stdout
+    default = json.loads(reform("plan", "paper-1:46x50", "--json").stdout)
+    assert default["objective"] == "sum"
+
+
+def test_objective_needs_the_optimal_method():
+    proc = reform("plan", "small-crossing", "--method", "paper", "--objective", "makespan")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "optimal" in proc.stderr
