@@ -6,6 +6,7 @@ protocol messages.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -13,10 +14,34 @@ from collections.abc import Mapping
 import numpy as np
 
 from coordinator.planning.grid import Grid
-from coordinator.planning.types import Method, PathAssignment, Plan, Problem
+from coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
+from coordinator.scenarios.model import Scenario
 from protocol.errors import PlanningError, ValidationError
 from protocol.grid import encode_blocked
 from protocol.messages import PlannedPath, RobotPlan, RunSetup
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ObjectiveScenario(Scenario):
+    """A scenario whose planning problems carry an objective (see :func:`with_objective`)."""
+
+    objective: Objective = Objective.SUM
+
+    def problem(self, robots: np.ndarray | None = None) -> Problem:
+        return dataclasses.replace(super().problem(robots), objective=self.objective)
+
+
+def with_objective(scenario: Scenario, objective: Objective | str) -> Scenario:
+    """``scenario`` whose ``problem()`` asks the optimal method for ``objective``.
+
+    The coordinator plans ``scenario.problem(robots=...)``; this is how ``reform
+    coordinator --objective`` reaches the planner without a planner option there.
+    """
+    objective = Objective(objective)
+    if objective is Objective.SUM:
+        return scenario
+    fields = {f.name: getattr(scenario, f.name) for f in dataclasses.fields(Scenario)}
+    return ObjectiveScenario(**fields, objective=objective)
 
 
 def plan_pair(
@@ -98,6 +123,7 @@ def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, 
             for a in plan.assignment
         ],
         total_length=float(plan.total_length), speed=float(speed), blocked_rle=rle,
+        objective=plan.objective.value,
     )
 
 

@@ -155,6 +155,7 @@ class RunSetup(Message, tag="run_setup"):
     total_length: float
     speed: float = 1.0
     blocked_rle: list[int] = []        # optional run-length encoded blocked grid (row-major), for maps without rectangles
+    objective: str = "sum"             # what the optimal assignment minimised: sum, makespan or squares
 
 
 class CoordinatorStatus(Message, tag="coordinator_status"):

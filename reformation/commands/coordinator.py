@@ -20,6 +20,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
     parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
     parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")
+    parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
+                        help="what the optimal method minimises: total length (default), longest path, sum of squares")
     parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
     parser.add_argument("--expect", type=int, default=None, help="robots to wait for (default: all of the scenario)")
     parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
@@ -43,14 +45,14 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from coordinator.dispatch import parse_assign
+    from coordinator.dispatch import parse_assign, with_objective
     from coordinator.planning.types import Method
     from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from coordinator.service import Coordinator, Options
     from protocol.bus import Bus, bus_config_from_args
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")
-    scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    scenario = with_objective(load_scenario(args.scenario or DEFAULT_SCENARIO), args.objective)
     opts = Options(
         method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
         wait_timeout_s=args.wait_timeout, state_hz=args.state_hz, max_sim_s=args.max_sim_time,
