@@ -83,6 +83,8 @@ class Totals:
     method: str = ""
     scenario: str = ""
     run: str = ""
+    objective: str = ""             # what the first plan's assignment minimised (sum, makespan, squares)
+    longest_length: float = 0.0     # metres, the longest planned path of the final assignment
 
 
 @dataclass(frozen=True)
@@ -319,6 +321,8 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
         sim_duration_s=float(max(all_t) - min(all_t)) if all_t else 0.0,
         robot_radius=float(radius), method=setup.method if setup else "",
         scenario=setup.scenario_name if setup else "", run=setup.run if setup else "",
+        objective=setup.objective if setup else "",
+        longest_length=float(max((rm.planned_length for rm in assigned), default=0.0)),
     )
     if not robots or not any(rb.t for rb in robots.values()):
         warnings.append("no robot states recorded: no tracks, collisions or separations")

@@ -51,6 +51,7 @@ def totals_rows(r: Report) -> list[list]:
         ["makespan (sim s)", fmt(t.makespan_s, 2)],
         ["total length (m, planned)", fmt(t.total_length)],
         ["mean length (m, planned)", fmt(t.mean_length)],
+        ["longest path (m, planned)", fmt(t.longest_length)],
         ["total length (m, executed)", fmt(t.total_executed_length)],
         ["mean length (m, executed)", fmt(t.mean_executed_length)],
         ["collisions (contact episodes)", str(t.collisions)],
@@ -117,6 +118,7 @@ def render_one(r: Report, markdown: bool = False) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: s)
     out = [("# " if markdown else "") + f"reform analyze: {r.source or '(stream)'}",
            f"run {t.run or '-'}  scenario {t.scenario or '-'}  method {t.method or '-'}  "
+           f"objective {t.objective or '-'}  "
            f"robot radius {fmt(t.robot_radius, 2)} m"]
     if r.truncated:
         out.append(("**" if markdown else "") + truncation_note(r) + ("**" if markdown else ""))
@@ -144,15 +146,15 @@ def render_one(r: Report, markdown: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
-COMPARE_HEADERS = ["recording", "run", "method", "robots", "targets", "complete", "makespan s", "total m",
-                   "mean m", "collisions", "yields", "deadlocks", "reassign", "lost", "unfilled", "planning s",
+COMPARE_HEADERS = ["recording", "run", "method", "objective", "robots", "targets", "complete", "makespan s",
+                   "total m", "longest m", "mean m", "collisions", "yields", "deadlocks", "reassign", "lost", "unfilled", "planning s",
                    "messages", "bus lost", "p99 ms", "truncated"]
 
 
 def compare_row(r: Report) -> list:
     t = r.totals
-    return [r.source, t.run, t.method, t.robots, t.targets, t.complete, t.makespan_s, t.total_length,
-            t.mean_length, t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
+    return [r.source, t.run, t.method, t.objective, t.robots, t.targets, t.complete, t.makespan_s,
+            t.total_length, t.longest_length, t.mean_length, t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
             len(t.targets_unfilled), t.planning_seconds, r.bus.messages, r.bus.lost, r.bus.latency_p99_ms,
             f"{100 * r.read_fraction:.0f}% read" if r.truncated else False]
 
