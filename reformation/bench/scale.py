@@ -16,9 +16,12 @@ import sys
 import time
 
 TARGETS = {
-    "paper46": 0.03,      # s planning wall time, optimal, paper-1:46x50
-    "cold": 1.5,          # s, a cold `reform plan` process
-    "big_wall": 2.0,      # s, 1000 robots / 1000 targets on 1000 m x 1000 m
+    "ratio": 10.0,        # scipy csgraph / our Dijkstra, per target, on each map
+    "paper46": 0.015,     # s planning wall time, optimal, paper-1:46x50
+    "validate": 0.005,    # s, validating that 46-path plan
+    "cold": 1.0,          # s, a cold `reform plan` process
+    "big_wall": 1.5,      # s, 1000 robots / 1000 targets on 1000 m x 1000 m
+    "big_hardest": 2.5,   # s, the hardest of the seeds of that instance
     "big_rss": 1024.0,    # MB peak RSS, same
     "full": 15.0,         # s, full 1000 x 1000 distance matrix
 }
@@ -30,6 +33,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--full-matrix", action="store_true",
                         help="also time the full 1000 x 1000 distance matrix (and check the lazy optimum against it)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random 1000 x 1000 instance")
+    parser.add_argument("--seeds", type=int, default=6,
+                        help="plan the big instance for this many seeds from --seed and report the hardest "
+                             "(default 6; 1 with --quick)")
     parser.add_argument("--size", type=int, default=1000, help="side of the big map, metres (1 m cells)")
     parser.add_argument("--robots", type=int, default=1000, help="robots (= targets) on the big map")
     parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
@@ -72,7 +78,7 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
 
 
 def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
-    """Full single-source searches: numba bucket Dijkstra vs scipy csgraph, ms per target."""
+    """Full single-source searches: our two-queue Dijkstra (numba) vs scipy csgraph, ms per target."""
     import numpy as np
     from scipy.sparse.csgraph import dijkstra
 
@@ -98,18 +104,23 @@ def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
 
 def paper46(repeats: int) -> dict:
     from coordinator.planning.pipeline import plan
+    from coordinator.planning.validate import validate_plan
     from coordinator.scenario import load_scenario
 
     problem = load_scenario("paper-1:46x50").problem()
     plan(problem)  # first plan: loads the kernels
-    walls, planning = [], []
+    walls, planning, checks = [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
         p = plan(problem)
         walls.append(time.perf_counter() - t)
         planning.append(p.planning_seconds)
+        t = time.perf_counter()
+        validate_plan(p, problem)
+        checks.append(time.perf_counter() - t)
     return {"planning_s": statistics.median(planning), "planning_min_s": min(planning),
-            "plan_call_s": statistics.median(walls), "total_length_m": p.total_length}
+            "plan_call_s": statistics.median(walls), "validate_s": statistics.median(checks),
+            "paths": len(p.assignment), "total_length_m": p.total_length}
 
 
 def cold_plan(repeats: int) -> dict:
@@ -225,15 +236,17 @@ def run(args: argparse.Namespace) -> int:
     small = load_scenario("paper-1").grid().blocked
     f = figures["dijkstra_400x100"] = per_target_ms(small, 20 if q else 200, 5 if q else 40)
     show(f"dijkstra per target, 400x100 (paper-1): numba {f['numba_ms']:.2f} ms, "
-         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x")
+         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x; target >= {TARGETS['ratio']:g}x")
     big_problem, fill = random_rect_problem(args.seed, args.size, 10, 10)
     f = figures["dijkstra_big"] = per_target_ms(big_problem.grid.blocked, 3 if q else 10, 1 if q else 3)
     show(f"dijkstra per target, {args.size}x{args.size} ({fill:.1%} blocked): numba {f['numba_ms']:.1f} ms, "
-         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x")
+         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x; target >= {TARGETS['ratio']:g}x")
     f = figures["paper46"] = paper46(5 if q else 30)
     show(f"optimal paper-1:46x50: planning {f['planning_s'] * 1e3:.1f} ms median "
          f"({f['planning_min_s'] * 1e3:.1f} min; plan() call incl. validation {f['plan_call_s'] * 1e3:.1f} ms); "
          f"target <= {TARGETS['paper46'] * 1e3:.0f} ms")
+    show(f"validation of that {f['paths']}-path plan: {f['validate_s'] * 1e3:.2f} ms median; "
+         f"target <= {TARGETS['validate'] * 1e3:.0f} ms")
     f = figures["cold_plan"] = cold_plan(2 if q else 5)
     show(f"cold `reform plan paper-1:46x50` process: {f['median_s']:.2f} s median ({f['min_s']:.2f} min); "
          f"target <= {TARGETS['cold']} s")
@@ -245,6 +258,15 @@ def run(args: argparse.Namespace) -> int:
          f"{f['plan_cpu_s']:.2f} s CPU), "
          f"peak RSS {f['peak_rss_mb']:.0f} MB (process); targets <= {TARGETS['big_wall']} s, "
          f"<= {TARGETS['big_rss']:.0f} MB")
+    seeds = 1 if q else max(1, args.seeds)
+    if seeds > 1:
+        runs = [f] + [run_child(args.seed + k, size, n, False) for k in range(1, seeds)]
+        hardest = max(range(seeds), key=lambda k: runs[k]["planning_s"])
+        figures["big_seeds"] = [{"seed": args.seed + k, **r} for k, r in enumerate(runs)]
+        show(f"  {seeds} seeds ({args.seed}..{args.seed + seeds - 1}): planning "
+             + ", ".join(f"{r['planning_s']:.2f}" for r in runs)
+             + f" s; hardest {runs[hardest]['planning_s']:.2f} s (seed {args.seed + hardest}), "
+             f"peak RSS <= {max(r['peak_rss_mb'] for r in runs):.0f} MB; target hardest <= {TARGETS['big_hardest']} s")
     show(f"  lazy exact assignment alone {f['assign_s']:.2f} s ({f['threads']} threads): {f['iterations']} solves, "
          f"{f['searches']} searches ({f['searches'] / n:.2f} per target, {f['work_cells'] / 1e6:.1f} M cells "
          f"touched = {f['work_cells'] / size ** 2:.0f} full maps); total {f['grid_total_m']:.1f} m grid, "
