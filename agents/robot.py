@@ -32,7 +32,8 @@ from protocol.messages import (
 log = logging.getLogger("agent")
 
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
-HEARTBEAT_S = 1.0          # wall s between states of a robot whose state does not change (parked, waiting)
+HEARTBEAT_S = 1.0          # wall s between states of a waiting robot whose state does not change
+PARKED_HEARTBEAT_S = 5.0   # the same for a parked one (arrived, idle, spare): its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 
 
@@ -84,6 +85,7 @@ class RobotNode:
         self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
         self.last_state_wall = 0.0
         self.reason = ""
+        self.setup_sub = None                   # heard only until the map is known
 
     # -- callbacks: store only -------------------------------------------------------
     def _on_command(self, key: str, msg) -> None:
@@ -96,8 +98,10 @@ class RobotNode:
         b.liveliness_token(robot_key(run, n, "alive"))
         b.subscribe(robot_key(run, n, ROBOT_PLAN), self._on_command)
         b.subscribe(robot_key(run, n, ROBOT_GRANT), self._on_command)
-        for leaf in ("start", "shutdown", "setup", COORD_CLOCK):
+        for leaf in ("start", "shutdown", COORD_CLOCK):
             b.subscribe(coordinator_key(run, leaf), self._on_command)
+        if self.map is None:    # the setup is large and re-sent as goals change: hear it only for the map
+            self.setup_sub = b.subscribe(coordinator_key(run, "setup"), self._on_command)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
@@ -143,6 +147,9 @@ class RobotNode:
             self.stop.set()
         elif isinstance(msg, RunSetup) and self.map is None:
             self.map = map_from_setup(msg)
+            if self.setup_sub is not None:
+                self.bus.undeclare(self.setup_sub)
+                self.setup_sub = None
 
     def apply(self) -> list:
         """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives)."""
@@ -176,7 +183,7 @@ class RobotNode:
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
                                          "waiting_for"))
         now = time.monotonic()
-        if if_changed and said == self.last_state and now - self.last_state_wall < HEARTBEAT_S:
+        if if_changed and said == self.last_state and now - self.last_state_wall < self.heartbeat_s():
             return
         self.last_state, self.last_state_wall = said, now
         if t is not None:
@@ -209,13 +216,17 @@ class RobotNode:
     def finished(self) -> bool:
         return self.pilot.mode in PARKED
 
+    def heartbeat_s(self) -> float:
+        """Wall s between states that say nothing new: rarer for a parked robot than for a waiting one."""
+        return PARKED_HEARTBEAT_S if self.pilot.mode in PARKED else HEARTBEAT_S
+
     def period_s(self) -> float:
         """Wall s to the next tick: the state rate while it moves, the heartbeat while it stands (a grant
         wakes it at once), and never past the common start."""
         p = self.pilot
         if p.started and not p.standing:
             return 1.0 / self.moving_hz()
-        wait = HEARTBEAT_S
+        wait = self.heartbeat_s()
         if self.clock is not None and not p.started:
             wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
         return wait
@@ -238,5 +249,6 @@ class RobotNode:
                 if self.wake.wait(delay):
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
-        log.info("robot %d: exiting (%s); %d grants refused", self.robot, self.reason or "stopped", self.rejected)
+        log.info("robot %d: exiting (%s); %d grants refused; sent %d messages", self.robot,
+                 self.reason or "stopped", self.rejected, sum(self.bus.published.values()))
         return 0

@@ -24,6 +24,7 @@ class RobotView:
     arrived_target: int | None = None    # target of the last Arrival (cleared on a new plan)
     ever_alive: bool = False
     last_wall_s: float = 0.0             # monotonic wall s of its last state
+    gone_wall_s: float | None = None     # monotonic wall s its liveliness token went (None while it has one)
 
 
 @dataclass
@@ -38,18 +39,22 @@ class Fleet:
             v = self.robots[robot] = RobotView(robot)
         return v
 
-    def on_alive(self, robot: int, alive: bool) -> bool:
-        """Record a liveliness change; True when a known-alive robot just died (a loss to handle)."""
+    def on_alive(self, robot: int, alive: bool, wall_s: float | None = None) -> bool:
+        """Record a liveliness change (``wall_s``: when, monotonic); True when a known-alive robot just died."""
         v = self.view(robot)
         was = v.alive
         v.alive = alive
         v.ever_alive |= alive
+        v.gone_wall_s = None if alive else (v.gone_wall_s if not was else wall_s)
         return was and not alive and not v.lost
 
     def dead(self, now_s: float, confirm_s: float, stall_s: float | None = None) -> list[int]:
-        """Robots to declare lost: token gone and silent for ``confirm_s`` wall seconds.
+        """Robots to declare lost: token gone and silent for ``confirm_s`` wall seconds since it went.
 
-        A token can vanish while the robot still talks (a starved process
+        Silence counts from the later of its last state and the loss of its
+        token, so a parked robot (which reports rarely) is not taken for lost
+        the instant its token blinks, nor kept for a heartbeat period when it
+        died. A token can vanish while the robot still talks (a starved process
         missing its lease on a loaded machine); its states keep it alive.
         Silence is measured against the freshest state heard from any other
         robot: when the whole bus stalls (router or coordinator starved),
@@ -63,7 +68,8 @@ class Fleet:
                 continue
             others = [w for w, q in heard if q != r]
             ref = min(now_s, max(others)) if others else now_s
-            if ref - v.last_wall_s >= confirm_s or now_s - v.last_wall_s >= stall_s:
+            silent_since = max(v.last_wall_s, v.gone_wall_s if v.gone_wall_s is not None else v.last_wall_s)
+            if ref - silent_since >= confirm_s or now_s - silent_since >= stall_s:
                 out.append(r)
         return sorted(out)
 

@@ -112,7 +112,7 @@ class Coordinator:
                 robot = parse_key(key).robot
                 if robot is None:
                     continue
-                self.fleet.on_alive(robot, value)
+                self.fleet.on_alive(robot, value, time.monotonic())
                 if value and robot in self.lost_at:
                     self.on_back(robot)
             elif isinstance(value, RobotState):

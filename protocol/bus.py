@@ -347,6 +347,17 @@ class Bus:
                 self.drops.drop_error(exc, key)
         return out
 
+    def undeclare(self, entity) -> None:
+        """Drop one subscriber, token or queryable this bus declared (e.g. a key heard only once)."""
+        with self._lock:
+            if entity not in self._entities or self._closed:
+                return
+            self._entities.remove(entity)
+        try:
+            entity.undeclare()
+        except zenoh.ZError as exc:
+            log.debug("%s: undeclare failed: %s", self.sender, exc)
+
     # -- closing -----------------------------------------------------------
     def close(self, flush: bool = True) -> None:
         """Undeclare everything and close the session; safe to call twice.

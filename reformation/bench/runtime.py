@@ -2,9 +2,12 @@
 
 Runs ``reform run paper-1:TxR --speed 10`` as a child, samples the machine's
 CPU and every process of the run (CPU time, RSS) while it runs, then reads the
-recording: completion, collisions, bus latency p99, messages missing (gaps in
-each sender's sequence numbers). With ``--robots 50,100,200`` it runs each in
-turn and reports the largest that completed with 0 collisions.
+recording: completion, collisions, the real-time factor the run reached, bus
+latency, messages sent (each process logs its count at exit) against recorded,
+start-up time (launch until every robot has been heard), and each robot's CPU
+split by what it was doing (moving, waiting, parked: from its recorded modes).
+With ``--robots 50,100,200`` it runs each in turn and reports the largest that
+completed with 0 collisions and nobody lost.
 
 Also ``python -m reformation.bench.runtime``.
 """
@@ -20,7 +23,12 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-TARGETS = {"cpu_pct": 40.0, "latency_p99_ms": 20.0, "robot_rss_mb": 60.0}
+import re
+
+# issue 9's targets on this 2-core machine: CPU and latency at 50 robots, cost per robot, RSS and start-up at any size
+TARGETS = {"cpu_pct": 25.0, "latency_p99_ms": 10.0, "robot_rss_mb": 50.0, "moving_pct": 0.4, "parked_pct": 0.1,
+           "startup_s": 30.0}
+_SENT = re.compile(r"sent (\d+) messages")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -51,8 +59,14 @@ class Figures:
     run_cpu_pct_exec: float | None
     latency_p50_ms: float | None
     latency_p99_ms: float | None
-    messages: int | None
-    missing: int | None
+    messages: int | None          # recorded
+    missing: int | None           # gaps in the recorded sequence numbers
+    sent: int | None              # what the run's processes say they published (their exit logs)
+    startup_s: float | None       # launch until the last robot's first state was recorded (wall)
+    real_time_factor: float | None        # simulated s of the execution / (its wall s x --speed)
+    real_time_factor_min: float | None    # the least factor the coordinator set
+    robots_lost: list
+    robot_cpu_pct: dict           # % of one core per robot, by activity: moving / waiting / parked
     robot_rss_max_mb: float
     robot_rss_mean_mb: float
     cpu_s_by_role: dict           # CPU seconds per process role, whole run
@@ -83,6 +97,7 @@ class _Sampler:
         self.cpu_at: list[tuple[float, float]] = []       # (wall s, run cpu seconds so far)
         self.rss: dict[int, float] = {}                   # robot pid -> max RSS MB
         self.role: dict[int, str] = {}                    # pid -> router / record / coordinator / agent / ...
+        self.robot_of: dict[int, int] = {}                # agent pid -> robot number
         self.hist: dict[int, list[tuple[float, float]]] = {}   # pid -> (wall s, cpu s) samples
         psutil.cpu_percent(None)
 
@@ -100,7 +115,11 @@ class _Sampler:
                     self.proc_cpu[p.pid] = t.user + t.system
                     self.hist.setdefault(p.pid, []).append((now, t.user + t.system))
                     if self.role.get(p.pid, "forkserver") == "forkserver":   # a forked robot names itself late
-                        self.role[p.pid] = _role(p.cmdline())
+                        cmd = p.cmdline()
+                        self.role[p.pid] = _role(cmd)
+                        robot = _robot_id(cmd)
+                        if robot is not None:
+                            self.robot_of[p.pid] = robot
                     if self.role[p.pid] == "agent":
                         mb = p.memory_info().rss / 2**20
                         self.rss[p.pid] = max(self.rss.get(p.pid, 0.0), mb)
@@ -144,6 +163,66 @@ def _role(cmdline: list[str]) -> str:
         sub = cmd[i + 1] if i + 1 < len(cmd) else ""
         return "launcher" if sub == "run" else sub
     return "probe" if "-c" in cmd else "other"
+
+
+def _robot_id(cmdline: list[str]) -> int | None:
+    words = " ".join(cmdline).split()
+    if "agent" in words and "--id" in words[:-1]:
+        try:
+            return int(words[words.index("--id") + 1])
+        except ValueError:
+            return None
+    return None
+
+
+def _modes(rec) -> dict[int, list[tuple[float, str]]]:
+    """Each robot's recorded modes: (wall s of the state, activity), in time order."""
+    from protocol.kinds import RobotMode
+    from protocol.messages import RobotState
+
+    parked = {RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED}
+    out: dict[int, list[tuple[float, str]]] = {}
+    for m in rec.messages:
+        st = m.msg
+        if isinstance(st, RobotState):
+            what = "moving" if st.mode == RobotMode.MOVING else "parked" if st.mode in parked else "waiting"
+            out.setdefault(st.robot, []).append((st.stamp_ns / 1e9, what))
+    return out
+
+
+def _robot_cpu(sampler: "_Sampler", modes: dict[int, list[tuple[float, str]]]) -> dict[str, float]:
+    """% of one core per robot process, by what the robot was doing between two CPU samples (its latest
+    recorded mode at the middle of the interval)."""
+    import bisect
+
+    cpu = {"moving": 0.0, "waiting": 0.0, "parked": 0.0}
+    wall = dict.fromkeys(cpu, 0.0)
+    for pid, robot in sampler.robot_of.items():
+        timeline = modes.get(robot)
+        hist = sampler.hist.get(pid, [])
+        if not timeline:
+            continue
+        times = [t for t, _ in timeline]
+        for (ta, ca), (tb, cb) in zip(hist, hist[1:]):
+            i = bisect.bisect_right(times, (ta + tb) / 2) - 1
+            if i < 0:
+                continue
+            what = timeline[i][1]
+            cpu[what] += cb - ca
+            wall[what] += tb - ta
+    return {k: round(100.0 * cpu[k] / wall[k], 3) for k in cpu if wall[k] > 0}
+
+
+def _sent(log_dir: Path) -> int | None:
+    """Messages the run's processes published, from the counts they log at exit (None without logs)."""
+    if not log_dir.is_dir():
+        return None
+    total, seen = 0, 0
+    for f in log_dir.glob("*.log"):
+        for m in _SENT.finditer(f.read_text(errors="replace")):
+            total += int(m[1])
+            seen += 1
+    return total if seen else None
 
 
 def _exec_window(mcap: str) -> tuple[float, float] | None:
@@ -194,7 +273,16 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     if not s:
         sys.stderr.write(stderr.decode(errors="replace")[-3000:])
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
-    window = _exec_window(mcap) if Path(mcap).exists() else None
+    window, startup, robot_cpu = None, None, {}
+    if Path(mcap).exists():
+        from protocol.recording import read_recording_file
+
+        window = _exec_window(mcap)
+        rec = read_recording_file(mcap)
+        modes = _modes(rec)
+        if len(modes) >= robots:
+            startup = max(tl[0][0] for tl in modes.values()) - t0
+        robot_cpu = _robot_cpu(sampler, modes)
     rss = list(sampler.rss.values()) or [0.0]
     return Figures(
         scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
@@ -206,6 +294,9 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         run_cpu_pct_exec=None if window is None else sampler.run_share(*window),
         latency_p50_ms=s.get("latency_p50_ms"), latency_p99_ms=s.get("latency_p99_ms"),
         messages=s.get("messages_recorded"), missing=s.get("messages_missing"),
+        sent=_sent(out / "logs" / run_id), startup_s=startup,
+        real_time_factor=s.get("real_time_factor"), real_time_factor_min=s.get("real_time_factor_min"),
+        robots_lost=s.get("robots_lost", []), robot_cpu_pct=robot_cpu,
         robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss),
         cpu_s_by_role=sampler.cpu_by_role(), cpu_s_by_role_exec=sampler.cpu_by_role(*window) if window else {},
         mcap=mcap,
@@ -218,23 +309,34 @@ def _fmt(v, spec: str = ".1f") -> str:
 
 def _print(f: Figures) -> None:
     ok = lambda good: "ok" if good else "MISSED"  # noqa: E731
+    at50 = lambda good: ok(good) if f.robots == 50 else "a target at 50 robots"  # noqa: E731
     print(f"runtime: {f.scenario} ({f.robots} robot processes)")
     print(f"  completion          {'complete' if f.complete else 'INCOMPLETE'} (exit {f.exit_code}), "
           f"makespan {_fmt(f.makespan_s)} simulated s, {f.wall_s:.1f} s wall "
           f"({_fmt(f.exec_wall_s)} s executing)")
-    print(f"  collisions          {f.collisions}   yields {f.yields}")
+    print(f"  collisions          {f.collisions}   yields {f.yields}   robots lost {f.robots_lost or 'none'}")
+    print(f"  real-time factor    {_fmt(f.real_time_factor, '.2f')} effective, lowest set "
+          f"{_fmt(f.real_time_factor_min, '.2f')}")
+    print(f"  start-up            {_fmt(f.startup_s)} s wall from launch until every robot was heard "
+          f"(target <= {TARGETS['startup_s']:g} s: {ok(f.startup_s is not None and f.startup_s <= TARGETS['startup_s'])})")
     print(f"  machine CPU         {f.machine_cpu_pct:.1f} % while executing, {f.machine_cpu_pct_all:.1f} % "
           f"with start-up (shared machine; target <= {TARGETS['cpu_pct']:g} %: "
-          f"{ok(f.machine_cpu_pct <= TARGETS['cpu_pct'])})")
+          f"{at50(f.machine_cpu_pct <= TARGETS['cpu_pct'])})")
     print(f"  run's own CPU       {_fmt(f.run_cpu_pct_exec)} % while executing, {f.run_cpu_pct:.1f} % with start-up")
     print(f"  CPU s by role       {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role.items())}")
     print(f"  ... while executing {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role_exec.items())}")
     print(f"  bus latency         p50 {_fmt(f.latency_p50_ms, '.2f')} ms, p99 {_fmt(f.latency_p99_ms, '.2f')} ms "
           f"(target <= {TARGETS['latency_p99_ms']:g} ms: "
-          f"{ok(f.latency_p99_ms is not None and f.latency_p99_ms <= TARGETS['latency_p99_ms'])})")
+          f"{at50(f.latency_p99_ms is not None and f.latency_p99_ms <= TARGETS['latency_p99_ms'])})")
+    rc = f.robot_cpu_pct
+    print(f"  CPU per robot       moving {_fmt(rc.get('moving'), '.3f')} %, waiting {_fmt(rc.get('waiting'), '.3f')} %, "
+          f"parked {_fmt(rc.get('parked'), '.3f')} % of one core (targets <= {TARGETS['moving_pct']:g} moving: "
+          f"{ok((rc.get('moving') or 0) <= TARGETS['moving_pct'])}, <= {TARGETS['parked_pct']:g} parked: "
+          f"{ok((rc.get('parked') or 0) <= TARGETS['parked_pct'])})")
     print(f"  robot RSS           max {f.robot_rss_max_mb:.1f} MB, mean {f.robot_rss_mean_mb:.1f} MB "
           f"(target <= {TARGETS['robot_rss_mb']:g} MB: {ok(f.robot_rss_max_mb <= TARGETS['robot_rss_mb'])})")
-    print(f"  recorder            {f.messages} messages, {f.missing} missing")
+    print(f"  recorder            {f.messages} recorded of {_fmt(f.sent, 'd')} sent "
+          f"({f.missing} missing by sequence numbers)")
     print(f"  recording           {f.mcap}")
 
 
@@ -250,12 +352,12 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print(f)
             sys.stdout.flush()
-        if f.complete and f.collisions == 0:
+        if f.complete and f.collisions == 0 and not f.robots_lost:
             largest = n
         else:
             break
     if len(counts) > 1:
-        print(f"largest robot count completed with 0 collisions: {largest}")
+        print(f"largest robot count completed with 0 collisions and nobody lost: {largest}")
     return 0 if largest is not None else 1
 
 

@@ -67,4 +67,6 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
     with Bus(bus_config_from_args(args), args.run, "coordinator") as bus:
-        return Coordinator(bus, scenario, opts).run(stop)
+        code = Coordinator(bus, scenario, opts).run(stop)
+        logging.getLogger("coordinator").info("exiting with %d; sent %d messages", code, sum(bus.published.values()))
+        return code

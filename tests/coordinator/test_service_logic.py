@@ -44,6 +44,21 @@ def test_a_robot_is_dead_once_its_token_is_gone_and_it_fell_silent():
     assert f.dead(105.0, 0.5) == []                # declared once
 
 
+def test_a_parked_robot_is_lost_only_once_silent_for_the_confirmation_after_its_token_went():
+    """A parked robot reports every few seconds: silence counts from the loss of its token, not its last state."""
+    f = Fleet()
+    for r in (0, 1):
+        f.on_alive(r, True, 90.0)
+    f.on_state(RobotState(run="r", robot=0, t=1.0, x=1, y=1, mode=A, target=0, plan_id=0), wall_s=100.0)
+    f.on_alive(0, False, 104.0)                   # killed 4 s after its last heartbeat
+    f.on_state(RobotState(run="r", robot=1, t=2.0, x=2, y=1, mode=M, target=1, plan_id=0), wall_s=104.5)
+    assert f.dead(104.5, 1.0) == []               # 4.5 s silent, but its token went only 0.5 s ago
+    f.on_state(RobotState(run="r", robot=1, t=2.1, x=2, y=1, mode=M, target=1, plan_id=0), wall_s=105.1)
+    assert f.dead(105.1, 1.0) == [0]
+    f.on_alive(0, True, 105.2)                    # a token that comes back clears the clock
+    assert f.view(0).gone_wall_s is None
+
+
 def test_nobody_is_lost_when_the_whole_bus_stalls():
     f = Fleet()
     for r in (0, 1):

@@ -232,3 +232,43 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         totals, _ = _recheck(summary["mcap"])
         assert totals.complete and totals.collisions == 0
         assert not [m for m in _messages(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
+
+
+def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_path):
+    """Graceful overload: the coordinator is frozen (SIGSTOP) for 0.8 s mid-run, as a starved process would be.
+    The states that queued up meanwhile reach it late, so it lowers the real-time factor (a ClockChange) instead
+    of letting robots run ahead of their grants; every robot adopts the new clock at the announced instant; the
+    run completes with nobody lost, and the summary reports the factor."""
+    from protocol.clock import Segment, SimClock
+    from protocol.messages import ClockChange, StartCommand
+
+    with _watched_run(tmp_path, "p", LATTICE_16, "5") as (proc, run_id, watcher):
+        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
+        coordinator = _find(run_id, "coordinator")
+        assert coordinator is not None
+        coordinator.suspend()
+        try:
+            time.sleep(0.8)
+        finally:
+            coordinator.resume()
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["robots_lost"] == [] and summary["collisions"] == 0
+        assert summary["real_time_factor_min"] < 1.0, summary
+        rec = read_recording_file(summary["mcap"])
+        msgs = [m.msg for m in rec.messages if m.msg is not None]
+        start = next(m for m in msgs if isinstance(m, StartCommand))
+        changes = [m for m in msgs if isinstance(m, ClockChange)]
+        assert changes and min(c.factor for c in changes) < 1.0
+        clock = SimClock.starting(start.start_wall_ns, start.speed)
+        for c in changes:
+            clock.add(Segment(c.anchor_wall_ns, c.t_anchor, c.speed, c.factor))
+        # each robot's own clock, seen in its states after the first change, agrees with the coordinator's
+        after = [m for m in msgs if isinstance(m, RobotState) and m.stamp_ns > changes[0].anchor_wall_ns + 50_000_000
+                 and m.mode.value == "moving"]
+        assert after, "no robot moved after the clock changed"
+        off = sorted(abs(m.t - clock.at(m.stamp_ns)) for m in after)
+        assert off[len(off) // 2] < 0.1, f"median |robot t - coordinator t| {off[len(off) // 2]:.2f} simulated s"
+        statuses = [m for m in msgs if isinstance(m, CoordinatorStatus)]
+        assert any(s.real_time_factor < 1.0 for s in statuses)
