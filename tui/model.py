@@ -98,6 +98,7 @@ class RobotView:
     acked: bool = False
     waiting_for: int | None = None
     trail: deque = field(default_factory=lambda: deque(maxlen=TRAIL_POINTS))
+    trail_total: int = 0            # points ever added to the trail (it keeps the last TRAIL_POINTS)
 
     @property
     def known(self) -> bool:
@@ -274,6 +275,7 @@ class Model:
     def _move(r: RobotView, x: float, y: float) -> None:
         if not r.trail or math.hypot(x - r.trail[-1][0], y - r.trail[-1][1]) >= TRAIL_STEP_M:
             r.trail.append((x, y))
+            r.trail_total += 1
         r.x, r.y = x, y
 
     def _fleet(self, m: FleetState, recv_ns: int) -> None:

@@ -82,8 +82,10 @@ class EventLog(Vertical):
             self.update_from(self._model)
 
     def update_from(self, model: Model) -> None:
-        """Write the events not shown yet (all again after a filter change or a rewind)."""
+        """Write the events not shown yet (all again after a filter change or a rewind); cheap when none."""
         self._model = model
+        if self._epoch == model.epoch and self._written == len(model.events):
+            return
         log = self.query_one(RichLog)
         if self._epoch != model.epoch or self._written > len(model.events):
             log.clear()
@@ -94,4 +96,6 @@ class EventLog(Vertical):
                 self._shown += 1
         self._written = len(model.events)
         what = f"{self._shown} of {self._written}" if self.words else f"{self._written}"
-        self.border_title = f"events ({what})"
+        title = f"events ({what})"
+        if title != self.border_title:      # setting a border title repaints the whole widget
+            self.border_title = title

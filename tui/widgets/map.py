@@ -4,6 +4,10 @@ Each terminal cell shows two square "pixels" (upper half block, foreground =
 top pixel, background = bottom pixel), so a 400 m x 100 m map at 118 columns
 is about 3.4 m per pixel. Layers are rasterised with numpy; the static map is
 cached per viewport. Robot numbers and target marks are drawn as text on top.
+
+Each frame is compared with the last one row by row: only the rows whose
+pixels or marks differ are rebuilt and repainted (a robot crossing a pixel
+costs a row or two, not the whole map).
 """
 
 from __future__ import annotations
@@ -14,12 +18,14 @@ import numpy as np
 from rich.segment import Segment
 from rich.style import Style
 from textual import events
+from textual.geometry import Region
 from textual.strip import Strip
 from textual.widget import Widget
 
 from protocol.kinds import RobotMode
 from tui.messages import RobotSelected
 from tui.model import Model
+from tui.widgets.trails import TrailRaster
 
 # Pixel palette (indices < 16).
 OUTSIDE, FREE, OBSTACLE, PATH, TRAIL, SELECTED, SELECTED_TRAIL = range(7)
@@ -47,6 +53,19 @@ LEGEND_MODES = (RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMo
                 RobotMode.IDLE, RobotMode.LOST)
 ZOOM_STEP = 1.5
 MAX_ZOOM = 64.0
+
+
+_TARGET_STYLE = Style(color=TARGET_COLOUR, bgcolor=PALETTE[FREE], bold=True)
+_SELECTED_STYLE = Style(color="#000000", bgcolor="#ffffff", bold=True, underline=True)
+_DOT_STYLES: dict[str, Style] = {}
+
+
+def _dot_style(colour: str) -> Style:
+    """A robot's cell in its mode colour (one Style per colour, built once)."""
+    style = _DOT_STYLES.get(colour)
+    if style is None:
+        style = _DOT_STYLES[colour] = Style(color="#000000", bgcolor=colour, bold=True)
+    return style
 
 
 def legend_markup() -> str:
@@ -77,6 +96,14 @@ class Viewport:
 
     def py(self, y):
         return np.floor((self.top - np.asarray(y, dtype=float)) / self.scale).astype(np.int64)
+
+    def col(self, x: float) -> int:
+        """:meth:`px` of one coordinate (the same arithmetic, without numpy's per-call cost)."""
+        return math.floor((float(x) - self.left) / self.scale)
+
+    def row(self, y: float) -> int:
+        """:meth:`py` of one coordinate."""
+        return math.floor((self.top - float(y)) / self.scale)
 
     def fill_rect(self, pix: np.ndarray, x0: float, y0: float, x1: float, y1: float, value: int) -> None:
         """Every pixel that overlaps the rectangle (at least one pixel, however small)."""
@@ -135,20 +162,31 @@ class MapView(Widget, can_focus=True):
         self.selected: int | None = None
         self.show_trails = True
         self._strips: list[Strip] = []
+        self._rows: list[tuple] | None = None       # per row: (pixel codes, marks) as last drawn
         self._drawn: tuple | None = None
         self._static_key: tuple | None = None
         self._static: np.ndarray | None = None
         self._paths_key: tuple | None = None
         self._paths: np.ndarray | None = None
+        self._trails = TrailRaster()
         self._styles: dict[tuple[int, int], Style] = {}
+        self._width = 0
         self.frames = 0
         self.border_subtitle = legend_markup()
 
     # -- controls ----------------------------------------------------------
     def changed(self) -> None:
-        """The model moved on: redraw on the next refresh."""
-        self._drawn = None
-        self.refresh()
+        """The model or the view moved on: draw now, repaint only the rows that differ."""
+        if not self.is_mounted or not self.size.width or not self.size.height:
+            self._drawn = None
+            self.refresh()
+            return
+        dirty = self._redraw()
+        if dirty is None:
+            self.refresh()
+        elif dirty:
+            width = self.size.width
+            self.refresh(*(Region(0, y, width, 1) for y in dirty))
 
     def zoom_by(self, steps: int) -> None:
         self.zoom = min(MAX_ZOOM, max(1.0, self.zoom * ZOOM_STEP ** steps))
@@ -198,8 +236,8 @@ class MapView(Widget, can_focus=True):
         for r in self.model.robots.values():
             if not r.known:
                 continue
-            dc = int(vp.px(r.x)) - col
-            dr = int(vp.py(r.y)) // 2 - row
+            dc = vp.col(r.x) - col
+            dr = vp.row(r.y) // 2 - row
             d = dc * dc + 4 * dr * dr
             if abs(dc) <= reach and abs(dr) <= reach // 2 + 1 and (best_d is None or d < best_d):
                 best, best_d = r.robot, d
@@ -230,20 +268,52 @@ class MapView(Widget, can_focus=True):
         w, h = max(1, self.size.width), max(1, self.size.height)
         return Viewport(extent, w, 2 * h, self.zoom, self.center)
 
+    def _frame_key(self) -> tuple:
+        return (self.model.version, self.size.width, self.size.height, self.zoom, self.center, self.selected,
+                self.show_trails)
+
     def render_line(self, y: int) -> Strip:
-        key = (self.model.version, self.size.width, self.size.height, self.zoom, self.center, self.selected)
-        if key != self._drawn:
-            self._strips = self._draw()
-            self._drawn = key
-            self.frames += 1
+        if self._frame_key() != self._drawn:
+            dirty = self._redraw()          # first paint, a resize, or a model change not yet drawn
+            if dirty:
+                self.refresh(*(Region(0, row, self.size.width, 1) for row in dirty))
         if y < len(self._strips):
             return self._strips[y]
         return Strip.blank(self.size.width)
 
+    def _redraw(self) -> list[int] | None:
+        """Draw the current frame into the row strips; the rows that changed (None: all of them)."""
+        key = self._frame_key()
+        if key == self._drawn:
+            return []
+        self._drawn = key
+        self.frames += 1
+        width, height = self.size.width, self.size.height
+        drawn = self._draw()
+        if drawn is None:
+            self._strips = self._placeholder(width, height)
+            self._rows = None
+            return None
+        codes, overlays = drawn
+        old = self._rows if self._rows is not None and len(self._rows) == height and \
+            len(self._strips) == height and self._width == width else None
+        rows, strips, dirty = [], self._strips if old is not None else [None] * height, []
+        for y in range(height):
+            overlay = overlays.get(y, {})
+            row = (codes[y].tobytes(), overlay)
+            rows.append(row)
+            if old is None or old[y] != row:
+                strips[y] = self._row(codes[y], overlay)
+                dirty.append(y)
+        self._rows, self._strips, self._width = rows, strips, width
+        return None if old is None else dirty
+
     def _style(self, top: int, bottom: int) -> Style:
         s = self._styles.get((top, bottom))
         if s is None:
-            s = self._styles[(top, bottom)] = Style(color=PALETTE[top], bgcolor=PALETTE[bottom])
+            # a cell of one colour is a space on that background; two colours are an upper half block
+            s = self._styles[(top, bottom)] = Style(bgcolor=PALETTE[bottom]) if top == bottom else \
+                Style(color=PALETTE[top], bgcolor=PALETTE[bottom])
         return s
 
     def _static_layer(self, vp: Viewport) -> np.ndarray:
@@ -296,18 +366,19 @@ class MapView(Widget, can_focus=True):
                 hit |= sub
         pix[hit] = OBSTACLE
 
-    def _draw(self) -> list[Strip]:
+    def _draw(self) -> tuple[np.ndarray, dict] | None:
+        """Pixel codes (top * 16 + bottom, one row per terminal row) and text marks; None: no map yet."""
         width, height = self.size.width, self.size.height
         extent = self.extent()
         if extent is None or width < 2 or height < 1:
-            return self._placeholder(width, height)
+            return None
         m = self.model
         vp = self._viewport(extent)
         pix = self._paths_layer(vp).copy()
         robots = sorted(m.robots.values(), key=lambda r: (r.robot == self.selected, r.robot))
         if self.show_trails:
-            vp.polylines(pix, [list(r.trail) for r in robots if len(r.trail) > 1 and r.robot != self.selected],
-                         TRAIL)
+            # every trail, the selected one too: its own colour is drawn over it just below
+            pix[self._trails.mask(vp, m)] = TRAIL
             sel = m.robots.get(self.selected) if self.selected is not None else None
             if sel is not None and len(sel.trail) > 1:
                 vp.polyline(pix, list(sel.trail), SELECTED_TRAIL)
@@ -316,19 +387,15 @@ class MapView(Widget, can_focus=True):
         top, bottom = pix[0::2], pix[1::2]
         if bottom.shape[0] < top.shape[0]:
             bottom = np.vstack([bottom, np.full((1, width), OUTSIDE, dtype=np.uint8)])
-        codes = top.astype(np.int32) * 16 + bottom
-        strips = []
-        for row in range(height):
-            strips.append(self._row(codes[row], overlays.get(row, {})))
-        return strips
+        return top.astype(np.int32) * 16 + bottom, overlays
 
     def _overlays(self, vp: Viewport, robots) -> dict[int, dict[int, tuple[str, Style]]]:
         """Target marks, then robot numbers (selected last, so on top): row -> col -> (char, style)."""
         out: dict[int, dict[int, tuple[str, Style]]] = {}
         m = self.model
-        target_style = Style(color=TARGET_COLOUR, bgcolor=PALETTE[FREE], bold=True)
+        target_style = _TARGET_STYLE
         for x, y in m.targets:
-            c, r = int(vp.px(x)), int(vp.py(y)) // 2
+            c, r = vp.col(x), vp.row(y) // 2
             if 0 <= c < vp.cols and 0 <= r < vp.px_rows // 2:
                 out.setdefault(r, {})[c] = ("+", target_style)
         # Robots: a coloured cell at the exact position; the number beside it where there is room
@@ -340,25 +407,27 @@ class MapView(Widget, can_focus=True):
         rows = vp.px_rows // 2
         order = sorted((r for r in robots if r.known), key=lambda r: (r.robot != self.selected, r.robot))
         for rob in order:
-            c, r = int(vp.px(rob.x)), int(vp.py(rob.y)) // 2
+            c, r = vp.col(rob.x), vp.row(rob.y) // 2
             if not (0 <= r < rows and 0 <= c < vp.cols):
                 continue
-            colour = MODE_COLOURS.get(rob.mode, "#d0d0d0")
             if rob.robot == self.selected:
-                style = Style(color="#000000", bgcolor="#ffffff", bold=True, underline=True)
+                style = _SELECTED_STYLE
             else:
-                style = Style(color="#000000", bgcolor=colour, bold=True)
+                style = _dot_style(MODE_COLOURS.get(rob.mode, "#d0d0d0"))
             cells.append((r, c, style, str(rob.robot)))
             placed.add((r, c))
+        cols = vp.cols
         for r, c, style, label in cells:
-            for dc, dr in ((0, 0), (1, 0), (-len(label), 0), (0, -1), (0, 1)):
+            n = len(label)
+            for dc, dr in ((0, 0), (1, 0), (-n, 0), (0, -1), (0, 1)):
                 rr, c0 = r + dr, c + dc
-                span = [(rr, c0 + k) for k in range(len(label))]
-                if not all(0 <= cc < vp.cols for _, cc in span) or not 0 <= rr < rows:
+                if c0 < 0 or c0 + n > cols or not 0 <= rr < rows:
                     continue
                 # a free span (its own dot aside), with a gap to any other number so two never run together
-                if any(cell in placed and cell != (r, c) for cell in span) or (rr, c0 - 1) in text \
-                        or (rr, c0 + len(label)) in text:
+                if (rr, c0 - 1) in text or (rr, c0 + n) in text:
+                    continue
+                span = [(rr, c0 + k) for k in range(n)]
+                if any(cell in placed for cell in span if cell != (r, c)):
                     continue
                 placed.update(span)
                 text.update(span)
@@ -387,7 +456,7 @@ class MapView(Widget, can_focus=True):
             code = int(codes[a])
             top, bottom = code >> 4, code & 15
             if top == bottom:
-                segs.append(Segment(" " * (b - a), Style(bgcolor=PALETTE[bottom])))
+                segs.append(Segment(" " * (b - a), self._style(bottom, bottom)))
             else:
                 segs.append(Segment("▀" * (b - a), self._style(top, bottom)))
         return Strip(segs, n)

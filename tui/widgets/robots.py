@@ -1,4 +1,9 @@
-"""The robot table: one row per robot, sortable; the cursor row is highlighted on the map."""
+"""The robot table: one row per robot, sortable; the cursor row is highlighted on the map.
+
+An update touches only the cells that changed in the rows on screen (and a
+few beyond); rows out of view are brought up to date when scrolled into view,
+since every cell update makes the table render its visible rows again.
+"""
 
 from __future__ import annotations
 
@@ -43,8 +48,10 @@ class RobotTable(DataTable):
         self.sort_by = "robot"
         self.sort_reverse = False
         self._order: list[int] = []
-        self._cells: dict[int, tuple] = {}
-        self.border_title = "robots"
+        self._cells: dict[int, tuple] = {}      # robot -> what its row shows (row key)
+        self._latest: dict[int, tuple] = {}     # robot -> what it should show (row key, cell inputs)
+        self._title = "robots"
+        self.border_title = self._title
 
     def on_mount(self) -> None:
         for key, label in COLUMNS:
@@ -85,32 +92,58 @@ class RobotTable(DataTable):
         return (r.robot,)
 
     def update_from(self, model: Model, now_ns: int) -> None:
-        """Bring rows up to date; only changed cells are touched unless the order changed."""
+        """Bring rows up to date; only changed cells of rows in view are touched unless the order changed."""
         robots = sorted(model.robots.values(), key=lambda r: self._sort_key(r, model, now_ns),
                         reverse=self.sort_reverse)
         order = [r.robot for r in robots]
-        rows = {r.robot: self._row(r, model, now_ns) for r in robots}
+        self._latest = latest = {r.robot: self._row_input(r, model, now_ns) for r in robots}
         arrow = "▼" if self.sort_reverse else "▲"
-        self.border_title = f"robots ({len(order)}) · sorted by {self.sort_by} {arrow} · s: sort"
+        title = f"robots ({len(order)}) · sorted by {self.sort_by} {arrow} · s: sort"
+        if title != self._title:              # setting a border title repaints the whole table
+            self._title = self.border_title = title
         if order != self._order:
             selected = self._selected_robot()
             self.clear()
             for robot in order:
-                self.add_row(*rows[robot][1], key=str(robot))
+                self.add_row(*_cells(latest[robot]), key=str(robot))
             self._order = order
-            self._cells = {robot: rows[robot][0] for robot in order}
+            self._cells = {robot: latest[robot][0] for robot in order}
             if selected in order:
                 self.move_cursor(row=order.index(selected), animate=False)
             return
-        for robot in order:
-            plain, cells = rows[robot]
-            old = self._cells.get(robot)
-            if old == plain:
+        self._catch_up()
+
+    def _rows_in_view(self) -> range:
+        """Indices of the rows on screen, with a margin of a few rows either side."""
+        first = int(self.scroll_y)
+        return range(max(0, first - 2), min(len(self._order), first + self.size.height + 2))
+
+    def _catch_up(self) -> None:
+        """Update the cells of rows in view whose content differs from what they show."""
+        order, latest, shown = self._order, self._latest, self._cells
+        for i in self._rows_in_view():
+            robot = order[i]
+            new = latest.get(robot)
+            if new is None:
                 continue
-            for i, (key, _) in enumerate(COLUMNS):
-                if old is None or old[i] != plain[i]:
-                    self.update_cell(str(robot), key, cells[i])
-            self._cells[robot] = plain
+            key, _ = new
+            old = shown.get(robot)
+            if old == key:
+                continue
+            cells = _cells(new)
+            for c, (column, _) in enumerate(COLUMNS):
+                if old is None or old[c] != key[c]:
+                    self.update_cell(str(robot), column, cells[c])
+            shown[robot] = key
+
+    def watch_scroll_y(self, old_value: float, new_value: float) -> None:
+        super().watch_scroll_y(old_value, new_value)
+        if self._order:
+            self._catch_up()
+
+    def on_resize(self) -> None:
+        if self._order:
+            self._catch_up()
 
     def show_robot(self, robot: int) -> None:
         """Move the cursor to ``robot``'s row (a pick on the map)."""
@@ -124,16 +157,25 @@ class RobotTable(DataTable):
         return self._order[row] if 0 <= row < len(self._order) else None
 
     @staticmethod
-    def _row(r: RobotView, model: Model, now_ns: int) -> tuple[tuple, list]:
+    def _row_input(r: RobotView, model: Model, now_ns: int) -> tuple[tuple, tuple]:
+        """What ``r``'s row shows: a key to compare (plain values) and what its cells are drawn from."""
         colour = MODE_COLOURS.get(r.mode, "#d0d0d0")
         age = model.age_s(r.robot, now_ns)
         heard = "-" if age is None else f"{age:.1f}"
         target = "-" if r.target is None else str(r.target)
-        pct = int(round(r.progress * 100))
-        plain = (r.robot, r.mode.value, target, pct, f"{r.distance_done:.1f}", f"{r.distance_left:.1f}",
-                 r.yields, heard)
-        cells = [Text(str(r.robot), style="bold", justify="right"), Text(r.mode.value, style=colour),
-                 Text(target, justify="right"), progress_bar(r.progress, colour),
-                 Text(plain[4], justify="right"), Text(plain[5], justify="right"),
-                 Text(str(r.yields), justify="right"), Text(heard, justify="right")]
-        return plain, cells
+        progress = r.progress
+        fraction = min(1.0, max(0.0, progress))
+        bar = (int(round(progress * 100)), int(round(fraction * BAR)))      # the figure and the filled blocks
+        key = (r.robot, r.mode.value, target, bar, f"{r.distance_done:.1f}", f"{r.distance_left:.1f}",
+               r.yields, heard)
+        return key, (colour, progress)
+
+
+def _cells(row_input: tuple[tuple, tuple]) -> list[Text]:
+    """The cells of one row, from :meth:`RobotTable._row_input`."""
+    key, (colour, progress) = row_input
+    robot, mode, target, _, done, left, yields, heard = key
+    return [Text(str(robot), style="bold", justify="right"), Text(mode, style=colour),
+            Text(target, justify="right"), progress_bar(progress, colour),
+            Text(done, justify="right"), Text(left, justify="right"),
+            Text(str(yields), justify="right"), Text(heard, justify="right")]

@@ -1,0 +1,109 @@
+"""The map's incremental drawing gives the same pixels and screen as drawing everything anew."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import math
+
+import numpy as np
+
+from protocol.kinds import RobotMode
+from protocol.messages import RobotState
+from tui.app import make_app
+from tui.bench import fleet_setup, fleet_state
+from tui.model import TRAIL_POINTS, Model
+from tui.sources import QueueSource
+from tui.widgets.map import TRAIL, Viewport
+from tui.widgets.robots import RobotTable
+from tui.widgets.trails import TrailRaster
+
+SIZE = (120, 40)
+
+
+def pilot_test(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kw):
+        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=60))
+    return wrapper
+
+
+def every_trail_anew(vp: Viewport, model: Model) -> np.ndarray:
+    pix = np.zeros((vp.px_rows, vp.cols), dtype=np.uint8)
+    vp.polylines(pix, [list(r.trail) for r in model.robots.values() if len(r.trail) > 1], TRAIL)
+    return pix == TRAIL
+
+
+def test_the_trail_raster_matches_drawing_every_trail_anew():
+    """Robots that move a little, a lot (a burst longer than the trail), stand still, and wrap their trail."""
+    model = Model()
+    vp = Viewport((0.0, 0.0, 100.0, 40.0), 90, 36, 1.0, None)
+    raster = TrailRaster()
+    t = 0.0
+    for step in range(450):
+        for robot in range(6):
+            if robot == 5 and step % 50:                 # robot 5 moves only every 50th step
+                continue
+            burst = 200 if robot == 4 and step == 300 else 1    # robot 4 jumps a whole trail ahead
+            for _ in range(burst):
+                t += 0.05
+                x = 50 + 40 * math.cos(0.02 * t * (robot + 1)) + 0.3 * robot
+                y = 20 + 15 * math.sin(0.03 * t * (robot + 1))
+                model.apply(RobotState(run="r", robot=robot, t=t, x=x, y=y, mode=RobotMode.MOVING), step)
+        if step % 7 == 0 or step in (299, 300, 301):
+            assert np.array_equal(raster.mask(vp, model), every_trail_anew(vp, model)), f"step {step}"
+    assert all(len(r.trail) == TRAIL_POINTS for r in model.robots.values() if r.robot != 5)
+    zoomed = Viewport((0.0, 0.0, 100.0, 40.0), 90, 36, 2.25, (60.0, 25.0))   # another view: drawn anew
+    assert np.array_equal(raster.mask(zoomed, model), every_trail_anew(zoomed, model))
+
+
+def map_rows(app) -> list:
+    """The map's lines as they are on screen (header, table and clock-dependent figures left out)."""
+    region = app._map.region
+    return app.screen._compositor.render_strips()[region.y:region.bottom]
+
+
+@pilot_test
+async def test_repainting_only_changed_rows_leaves_the_screen_a_full_redraw_would_show():
+    setup = fleet_setup("inc", 50)
+    src = QueueSource()
+    src.push(setup)
+    app = make_app(src)
+    async with app.run_test(size=SIZE) as pilot:
+        for frame in range(30):
+            for r in range(50):
+                src.push(fleet_state(setup, r, frame * 1.5))
+            await pilot.pause()
+            app.frame()
+            await pilot.pause()
+        view = app._map
+        assert view.frames >= 30
+        incremental = map_rows(app)
+        view._rows = view._drawn = None          # forget everything drawn: the next frame is drawn anew
+        view._trails = TrailRaster()
+        app.frame(force=True)
+        await pilot.pause()
+        assert map_rows(app) == incremental
+
+
+@pilot_test
+async def test_rows_scrolled_into_view_show_current_values():
+    """The table updates only the rows in view; the others catch up when scrolled to."""
+    setup = fleet_setup("tbl", 50)
+    src = QueueSource()
+    src.push(setup)
+    app = make_app(src)
+    async with app.run_test(size=SIZE) as pilot:
+        for t in (0.0, 30.0):
+            for r in range(50):
+                src.push(fleet_state(setup, r, t))
+            await pilot.pause()
+            app.frame(force=True)
+            await pilot.pause()
+        table = app.query_one(RobotTable)
+        last = table.get_row("49")
+        table.scroll_end(animate=False)
+        await pilot.pause()
+        now = table.get_row("49")
+        want = f"{app.model.robots[49].distance_done:.1f}"
+        assert now[4].plain == want and last[4].plain != want     # stale while hidden, current once shown
