@@ -8,8 +8,8 @@ assignments that reach it).
 Two ways to the same optimum:
 
 * :func:`assign_matrix`: ``scipy.optimize.linear_sum_assignment`` on a full cost
-  matrix (M targets x N robots, M <= N); the bottleneck by bisection over the
-  matrix's values with a maximum bipartite matching.
+  matrix (M targets x N robots, M <= N); the bottleneck by minimax augmenting
+  paths (:class:`BottleneckAssignment`).
 * :func:`assign_lazy`: never computes the full matrix. The octile distance is a
   lower bound of the geodesic, so solve on bounds; for chosen pairs still on
   bounds run goal-limited searches from their targets, which make every robot the
@@ -19,9 +19,9 @@ Two ways to the same optimum:
   the solver already found no cheaper. The same holds for any cost that does not
   decrease with d (d, d**2, d-or-infinity above a threshold), which is how
   ``squares`` and the second stage of ``makespan`` reuse the loop. The first stage
-  of ``makespan`` is the same argument for the bottleneck: the bottleneck T on
-  bounds is a lower bound of the true one, and T is the true one once a matching
-  within T uses only exact pairs.
+  of ``makespan`` is the same argument for the bottleneck: the bottleneck T of
+  the bounds is a lower bound of the true one, and T is the true one once the
+  bottleneck matching of the bounds uses only exact pairs.
 
 Distances are in cells; :func:`assign_lazy` works on a :class:`~geodesic.Searcher`.
 """
@@ -104,44 +104,11 @@ def objective_cost(d: np.ndarray, objective: Objective, threshold: float = np.in
     return d
 
 
-def perfect_matching(allowed: np.ndarray) -> np.ndarray | None:
-    """A matching of every row (target) to a distinct column (robot) over ``allowed`` pairs, or None.
-
-    Hopcroft-Karp (scipy's ``maximum_bipartite_matching``): ``robot_of[t]`` per target.
-    """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import maximum_bipartite_matching
-
-    if not allowed.any(axis=1).all():
-        return None
-    robot_of = maximum_bipartite_matching(csr_matrix(allowed), perm_type="column")
-    return None if (robot_of < 0).any() else robot_of.astype(np.int64)
-
-
-def bottleneck_value(cost: np.ndarray, at_least: float = -np.inf) -> float:
-    """The least T (one of ``cost``'s values) at which every target can be matched to a
-    distinct robot with cost <= T; inf when no matching uses only finite pairs.
-
-    ``at_least``: a known lower bound of T, where the bisection starts (the lazy loop
-    calls this again with T only rising, and usually T holds). Values a few ulps
-    below it still count: an exact distance summed step by step may round below
-    the octile bound that preceded it.
-    """
-    values = np.unique(cost[np.isfinite(cost)])
-    if values.size == 0 or perfect_matching(cost <= values[-1]) is None:
-        return np.inf
-    lo = int(np.searchsorted(values, at_least - 1e-9 * (1.0 + abs(at_least)))) if np.isfinite(at_least) else 0
-    lo = min(lo, values.size - 1)
-    if perfect_matching(cost <= values[lo]) is not None:
-        return float(values[lo])
-    hi = values.size - 1                 # infeasible at lo, feasible at hi
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if perfect_matching(cost <= values[mid]) is not None:
-            hi = mid
-        else:
-            lo = mid
-    return float(values[hi])
+def bottleneck_value(cost: np.ndarray) -> float:
+    """The least T at which every target can be matched to a distinct robot with cost <= T
+    (inf when no matching uses only finite pairs)."""
+    solver = BottleneckAssignment(cost)
+    return solver.threshold if solver.complete else np.inf
 
 
 def assign_matrix(cost: np.ndarray, names: TargetNames | None = None,
@@ -270,6 +237,103 @@ class WarmAssignment:
             self._augment()
 
 
+@njit(cache=True, nogil=True)
+def _minimax_augment(cost, col4row, row4col, threshold):  # pragma: no cover - compiled
+    """Match every free row along a minimax augmenting path; returns (all matched, threshold).
+
+    The value of an alternating path is the largest cost on it, floored at
+    ``threshold`` (pairs within it are as good as free). Dijkstra over the
+    columns with max in place of + finds the path of least value; the threshold
+    rises to it. A free row without a path of value < v proves that no matching
+    of all rows stays below v (the symmetric difference with such a matching
+    would hold one), so the final threshold is the bottleneck optimum, and it
+    stays a lower bound when costs rise, which makes warm re-solves exact.
+    """
+    m, n = cost.shape
+    best = np.empty(n)
+    prev = np.empty(n, np.int64)
+    done = np.zeros(n, np.bool_)
+    for start in range(m):
+        if col4row[start] != -1:
+            continue
+        for j in range(n):
+            best[j] = np.inf
+            done[j] = False
+        i = start
+        value = threshold
+        sink = -1
+        while sink == -1:
+            pick = -1
+            lowest = np.inf
+            for j in range(n):
+                if done[j]:
+                    continue
+                c = cost[i, j]
+                cand = value if c <= value else c
+                if cand < best[j]:
+                    best[j] = cand
+                    prev[j] = i
+                b = best[j]
+                if b < lowest or (b == lowest and pick >= 0 and row4col[j] == -1 and row4col[pick] != -1):
+                    lowest = b
+                    pick = j
+            if pick < 0 or lowest == np.inf:
+                return False, threshold
+            done[pick] = True
+            if row4col[pick] == -1:
+                sink = pick
+            else:
+                i = row4col[pick]
+                value = lowest
+        if best[sink] > threshold:
+            threshold = best[sink]
+        j = sink
+        while True:
+            i = prev[j]
+            row4col[j] = i
+            nxt = col4row[i]
+            col4row[i] = j
+            j = nxt
+            if i == start:
+                break
+    return True, threshold
+
+
+class BottleneckAssignment:
+    """A bottleneck (least possible max cost) matching of every row to a distinct column,
+    kept optimal while costs only increase (rows M <= columns N; inf = forbidden)."""
+
+    def __init__(self, cost: np.ndarray):
+        self.cost = np.array(cost, dtype=np.float64)
+        m, n = self.cost.shape
+        self.col4row = np.full(m, -1, np.int64)
+        self.row4col = np.full(n, -1, np.int64)
+        # every row needs one of its pairs: the largest row minimum is a lower bound
+        self.threshold = float(self.cost.min(axis=1).max()) if m and n else 0.0
+        self.complete = True
+        self._augment()
+
+    def _augment(self) -> None:
+        ok, threshold = _minimax_augment(self.cost, self.col4row, self.row4col, self.threshold)
+        self.complete, self.threshold = bool(ok), float(threshold)
+
+    @property
+    def robot_of(self) -> np.ndarray:
+        return self.col4row.copy()
+
+    def raise_rows(self, rows: np.ndarray, new_costs: np.ndarray) -> None:
+        """Set rows to (elementwise not lower) costs; free those matched above the threshold; re-match."""
+        self.cost[rows] = new_costs
+        cols = self.col4row[rows]
+        matched = cols >= 0
+        over = np.zeros(rows.shape, bool)
+        over[matched] = self.cost[rows[matched], cols[matched]] > self.threshold
+        self.row4col[cols[over]] = -1
+        self.col4row[rows[over]] = -1
+        if over.any() or not matched.all():
+            self._augment()
+
+
 class Bounds:
     """What the searches from the targets have shown so far, per (target, robot) pair:
     a lower bound of the geodesic (cells), exact where ``exact``."""
@@ -311,20 +375,20 @@ def _lazy_min_sum(bounds: Bounds, objective: Objective, threshold: float, big: f
 
 
 def _lazy_bottleneck(bounds: Bounds, max_iterations: int) -> tuple[float, int]:
-    """The least possible longest geodesic (cells): refine until a matching within the
-    bottleneck of the bounds uses exact pairs only; inf when no matching exists."""
-    threshold = -np.inf
+    """The least possible longest geodesic (cells): refine until the bottleneck matching of
+    the bounds uses exact pairs only; inf when no matching exists."""
+    m = bounds.value.shape[0]
+    solver = BottleneckAssignment(bounds.value)
     for iteration in range(1, max_iterations + 1):
-        threshold = bottleneck_value(bounds.value, threshold)
-        if not np.isfinite(threshold):
-            return threshold, iteration
-        within = bounds.value <= threshold * (1.0 + 1e-12)
-        if perfect_matching(within & bounds.exact) is not None:
-            return threshold, iteration
-        robot_of = perfect_matching(within)
-        pending = np.flatnonzero(~bounds.exact[np.arange(len(robot_of)), robot_of])
+        if not solver.complete:
+            return np.inf, iteration
+        robot_of = solver.robot_of
+        pending = np.flatnonzero(~bounds.exact[np.arange(m), robot_of])
+        if pending.size == 0:   # exact and within a lower bound: the optimum (its max, exactly summed)
+            return float(bounds.value[np.arange(m), robot_of].max()), iteration
         # reach the threshold: every robot within it of these targets becomes exact
-        bounds.refine(pending, robot_of[pending], min_radius=threshold)
+        bounds.refine(pending, robot_of[pending], min_radius=solver.threshold)
+        solver.raise_rows(pending, bounds.value[pending])
     raise PlanningError(f"bottleneck assignment did not converge in {max_iterations} iterations")
 
 

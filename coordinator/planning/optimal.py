@@ -29,15 +29,15 @@ DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(
 @functools.cache
 def warm_up(objective: Objective = Objective.SUM) -> None:
     """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem,
-    and for ``makespan`` the matching code it imports (scipy.sparse).
+    the bottleneck matcher too for ``makespan``.
 
     The pipeline calls this before starting its clock: loading compiled code is
     part of loading the program, not of planning a problem.
     """
     if objective is Objective.MAKESPAN:
-        from coordinator.planning.assignment import perfect_matching
+        from coordinator.planning.assignment import BottleneckAssignment
 
-        perfect_matching(np.ones((1, 1), dtype=bool))
+        BottleneckAssignment(np.ones((2, 2)))
     from coordinator.planning.assignment import WarmAssignment
 
     blocked = np.zeros((3, 3), dtype=bool)

@@ -111,7 +111,24 @@ def test_bottleneck_value_by_hand():
     cost = np.array([[1.0, 7.0], [2.0, 3.0]])
     assert bottleneck_value(cost) == 3.0          # 1 + 3, not 7 + 2
     assert bottleneck_value(np.array([[np.inf, 1.0], [np.inf, 2.0]])) == np.inf
-    assert bottleneck_value(cost, at_least=5.0) == 7.0
+    assert bottleneck_value(np.array([[5.0, 1.0, 9.0], [1.0, 8.0, 9.0]])) == 1.0
+    assert bottleneck_value(np.array([[1.0, 1.0, 1.0], [2.0, 9.0, 9.0]])) == 2.0   # 2 rows, 3 columns
+
+
+def test_warm_bottleneck_stays_optimal_under_increases():
+    from coordinator.planning.assignment import BottleneckAssignment
+
+    rng = np.random.default_rng(8)
+    cost = rng.random((7, 8)) * 10
+    warm = BottleneckAssignment(cost)
+    for _ in range(25):
+        rows = rng.choice(7, rng.integers(1, 4), replace=False)
+        cost[rows] += rng.random((len(rows), 8)) * rng.integers(0, 2, (len(rows), 8)) * 4
+        warm.raise_rows(rows, cost[rows])
+        best = brute_force(cost, Objective.MAKESPAN)[0]
+        assert warm.complete and warm.threshold == pytest.approx(best, abs=1e-12)
+        assert cost[np.arange(7), warm.robot_of].max() <= best + 1e-12
+        assert len(set(warm.robot_of.tolist())) == 7
 
 
 def test_lazy_objectives_equal_full_matrix_on_a_300x300_map():
