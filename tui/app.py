@@ -2,8 +2,9 @@
 
 Data flow: the source queues messages and posts one coalesced ``DataPending``;
 its handler applies every queued message to the model at once. A frame timer
-(<= 20 fps) redraws only views whose inputs changed; the robot table, the
-costliest view, is refreshed at most 4 times a second.
+(<= 20 fps) redraws only views whose inputs changed, and the map repaints only
+the rows that differ. The robot table, the costliest view (Textual's DataTable
+renders every visible cell again on any change), is refreshed once a second.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from tui.widgets.robots import RobotTable
 from tui.widgets.status import HeaderBar, Timeline
 
 MAX_FPS = 20.0
-TABLE_PERIOD_S = 0.5
+TABLE_PERIOD_S = 1.0        # wall seconds between robot table refreshes (about 25 ms each here)
 REPLAY_ACTIONS = {"toggle_play", "faster", "slower", "seek", "next_event", "prev_event"}
 
 
