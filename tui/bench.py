@@ -5,9 +5,10 @@
 live source's path (thread -> queue -> one coalesced app message) and applied
 to the model, while a headless app at 120 x 40 renders at ``--fps``. Prints
 the process CPU (percent of one core; it includes the feeding thread, so it
-is an upper bound for the dashboard alone), frames drawn and messages applied.
-With ``--bus`` the states come from a child process over Zenoh on loopback,
-and only the dashboard process is measured.
+is an upper bound for the dashboard alone), frames drawn and messages applied,
+and checks that every message sent was applied. With ``--bus`` the states come
+from a child process over Zenoh on loopback, and only the dashboard process is
+measured.
 """
 
 from __future__ import annotations
@@ -111,7 +112,8 @@ def _publisher(args) -> int:
     return 0
 
 
-async def _measure(app, seconds: float):
+async def _measure(app, seconds: float, finish=None):
+    """CPU %, messages/s, frames/s over ``seconds``; then ``finish()`` stops the feed and the rest is applied."""
     import psutil
 
     proc = psutil.Process()
@@ -122,6 +124,9 @@ async def _measure(app, seconds: float):
         await asyncio.sleep(seconds)
         c1, w1 = proc.cpu_times(), time.monotonic()
         m1, f1 = app.model.messages, app.query_one("MapView").frames
+        if finish is not None:
+            finish()
+            app.source.pump(app.model)               # what was still queued when the feed stopped
     cpu = (c1.user + c1.system - c0.user - c0.system) / (w1 - w0) * 100
     return cpu, (m1 - m0) / (w1 - w0), (f1 - f0) / (w1 - w0), app.model
 
@@ -147,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     setup = fleet_setup(args.run, args.robots)
     stop = threading.Event()
     child = None
+    sent: list[int] = []
+    feeder = None
     if args.bus:
         from protocol.bus import BusConfig
 
@@ -158,11 +165,19 @@ def main(argv: list[str] | None = None) -> int:
     else:
         source = QueueSource()
         source.push(setup)
-        threading.Thread(target=_feed, args=(source.push, setup, args.robots, args.rate, args.sim_speed, stop),
-                         daemon=True).start()
+        feeder = threading.Thread(
+            target=lambda: sent.append(_feed(source.push, setup, args.robots, args.rate, args.sim_speed, stop)),
+            daemon=True)
+        feeder.start()
+
+    def finish() -> None:
+        stop.set()
+        if feeder is not None:
+            feeder.join(10)
+
     try:
         app = make_app(source, fps=args.fps)
-        cpu, msgs, fps, model = asyncio.run(_measure(app, args.seconds))
+        cpu, msgs, fps, model = asyncio.run(_measure(app, args.seconds, finish))
     finally:
         stop.set()
         source.stop()
@@ -178,6 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  messages applied  {msgs:8.1f} /s   (model total {model.messages}, robots {len(model.robots)})")
     print(f"  frames drawn      {fps:8.1f} /s")
     print(f"  process CPU       {cpu:8.1f} % of one core")
+    if sent:
+        applied = model.messages - 1                 # less the setup
+        verdict = "every one applied" if applied == sent[0] else f"MISSING {sent[0] - applied}"
+        print(f"  states sent       {sent[0]:8d}     applied {applied}: {verdict}")
+        return 0 if applied == sent[0] else 1
     return 0
 
 
