@@ -112,23 +112,35 @@ def _publisher(args) -> int:
     return 0
 
 
-async def _measure(app, seconds: float, finish=None):
-    """CPU %, messages/s, frames/s over ``seconds``; then ``finish()`` stops the feed and the rest is applied."""
+def _thread_cpu_s(proc, native_id: int | None) -> float:
+    """CPU seconds of one thread of ``proc`` (0 if it is not there)."""
+    for t in proc.threads() if native_id is not None else ():
+        if t.id == native_id:
+            return t.user_time + t.system_time
+    return 0.0
+
+
+async def _measure(app, seconds: float, finish=None, feeder_id=lambda: None):
+    """CPU % (process, and the feeder thread's part), messages/s, frames/s over ``seconds``.
+
+    Then ``finish()`` stops the feed, and what is still queued is applied.
+    """
     import psutil
 
     proc = psutil.Process()
     async with app.run_test(headless=True, size=(120, 40)) as pilot:
         await pilot.pause(1.0)                       # warm up: first frames, late join
-        c0, w0 = proc.cpu_times(), time.monotonic()
+        c0, w0, t0 = proc.cpu_times(), time.monotonic(), _thread_cpu_s(proc, feeder_id())
         m0, f0 = app.model.messages, app.query_one("MapView").frames
         await asyncio.sleep(seconds)
-        c1, w1 = proc.cpu_times(), time.monotonic()
+        c1, w1, t1 = proc.cpu_times(), time.monotonic(), _thread_cpu_s(proc, feeder_id())
         m1, f1 = app.model.messages, app.query_one("MapView").frames
         if finish is not None:
             finish()
             app.source.pump(app.model)               # what was still queued when the feed stopped
-    cpu = (c1.user + c1.system - c0.user - c0.system) / (w1 - w0) * 100
-    return cpu, (m1 - m0) / (w1 - w0), (f1 - f0) / (w1 - w0), app.model
+    wall = w1 - w0
+    cpu = (c1.user + c1.system - c0.user - c0.system) / wall * 100
+    return cpu, (t1 - t0) / wall * 100, (m1 - m0) / wall, (f1 - f0) / wall, app.model
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -153,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     child = None
     sent: list[int] = []
+    feeder_ids: list[int] = []
     feeder = None
     if args.bus:
         from protocol.bus import BusConfig
@@ -165,9 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         source = QueueSource()
         source.push(setup)
-        feeder = threading.Thread(
-            target=lambda: sent.append(_feed(source.push, setup, args.robots, args.rate, args.sim_speed, stop)),
-            daemon=True)
+        def feed() -> None:
+            feeder_ids.append(threading.get_native_id())
+            sent.append(_feed(source.push, setup, args.robots, args.rate, args.sim_speed, stop))
+
+        feeder = threading.Thread(target=feed, daemon=True)
         feeder.start()
 
     def finish() -> None:
@@ -177,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         app = make_app(source, fps=args.fps)
-        cpu, msgs, fps, model = asyncio.run(_measure(app, args.seconds, finish))
+        cpu, feed_cpu, msgs, fps, model = asyncio.run(
+            _measure(app, args.seconds, finish, lambda: feeder_ids[0] if feeder_ids else None))
     finally:
         stop.set()
         source.stop()
@@ -193,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  messages applied  {msgs:8.1f} /s   (model total {model.messages}, robots {len(model.robots)})")
     print(f"  frames drawn      {fps:8.1f} /s")
     print(f"  process CPU       {cpu:8.1f} % of one core")
+    if feeder_ids:
+        print(f"    of which feeder {feed_cpu:8.1f} %   (making, encoding and decoding the states)")
     if sent:
         applied = model.messages - 1                 # less the setup
         verdict = "every one applied" if applied == sent[0] else f"MISSING {sent[0] - applied}"

@@ -400,34 +400,37 @@ class MapView(Widget, can_focus=True):
                 out.setdefault(r, {})[c] = ("+", target_style)
         # Robots: a coloured cell at the exact position; the number beside it where there is room
         # (selected first, so its label always shows), nothing more where robots crowd together.
-        placed: set[tuple[int, int]] = set()      # cells taken by a dot or a number
-        text: set[tuple[int, int]] = set()        # cells taken by a number
+        # A cell (row, col) is the number row * stride + col + 1 (col -1 and cols stay distinct).
+        cols, rows = vp.cols, vp.px_rows // 2
+        stride = cols + 2
+        placed: set[int] = set()      # cells taken by a dot or a number
+        text: set[int] = set()        # cells taken by a number
         cells: list[tuple[int, int, Style, str]] = []
         labels: list[tuple[int, int, str, Style]] = []
-        rows = vp.px_rows // 2
         order = sorted((r for r in robots if r.known), key=lambda r: (r.robot != self.selected, r.robot))
         for rob in order:
             c, r = vp.col(rob.x), vp.row(rob.y) // 2
-            if not (0 <= r < rows and 0 <= c < vp.cols):
+            if not (0 <= r < rows and 0 <= c < cols):
                 continue
             if rob.robot == self.selected:
                 style = _SELECTED_STYLE
             else:
                 style = _dot_style(MODE_COLOURS.get(rob.mode, "#d0d0d0"))
             cells.append((r, c, style, str(rob.robot)))
-            placed.add((r, c))
-        cols = vp.cols
+            placed.add(r * stride + c + 1)
         for r, c, style, label in cells:
             n = len(label)
+            own = r * stride + c + 1
             for dc, dr in ((0, 0), (1, 0), (-n, 0), (0, -1), (0, 1)):
                 rr, c0 = r + dr, c + dc
                 if c0 < 0 or c0 + n > cols or not 0 <= rr < rows:
                     continue
+                first = rr * stride + c0 + 1
                 # a free span (its own dot aside), with a gap to any other number so two never run together
-                if (rr, c0 - 1) in text or (rr, c0 + n) in text:
+                if first - 1 in text or first + n in text:
                     continue
-                span = [(rr, c0 + k) for k in range(n)]
-                if any(cell in placed for cell in span if cell != (r, c)):
+                span = range(first, first + n)
+                if any(cell in placed for cell in span if cell != own):
                     continue
                 placed.update(span)
                 text.update(span)
