@@ -108,7 +108,10 @@ def run_once(objective: str, speed: float, out_dir: str) -> dict:
         from reformation.analysis.report import analyze_file
 
         report, _ = analyze_file(summary["mcap"])     # what the recording says was planned and run
-        summary.update(longest_length=report.totals.longest_length, objective_recorded=report.totals.objective)
+        setup = report.metrics.setup
+        summary.update(objective_recorded=report.totals.objective,
+                       plan_total_length=setup.total_length if setup else None,
+                       plan_longest_length=max((a.length for a in setup.assignment), default=0.0) if setup else None)
     if proc.returncode != 0:
         summary["stderr_tail"] = proc.stderr.strip().splitlines()[-5:]
     return summary
@@ -136,9 +139,10 @@ def length_table(rows: list[dict]) -> list[str]:
 def run_table(runs: dict[str, dict]) -> list[str]:
     lines = [f"| objective (recorded) | complete | executed makespan s | planned total m | planned longest m | "
              f"executed total m | collisions | yields | wall s |", "|" + "---|" * 9]
+    # planned: the first plan, as the recording's RunSetup has it; executed: the robots' tracks
     for o, s in runs.items():
         lines.append(f"| {o} ({s.get('objective_recorded', '-')}) | {s.get('complete', False)} | {fmt(s.get('makespan_s'))} | "
-                     f"{fmt(s.get('total_length'))} | {fmt(s.get('longest_length'))} | "
+                     f"{fmt(s.get('plan_total_length'))} | {fmt(s.get('plan_longest_length'))} | "
                      f"{fmt(s.get('total_executed_length'))} | {s.get('collisions', '-')} | "
                      f"{s.get('yields', '-')} | {fmt(s.get('wall_s'))} |")
     return lines
