@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+import select
+import socket
 import subprocess
 import sys
 import threading
@@ -28,6 +30,7 @@ from protocol.kinds import RobotMode
 from protocol.messages import PlannedPath, RobotState, RunSetup
 
 SIZE = (400.0, 100.0)
+CHILD_START_S = 30.0        # the --bus publisher is given this long to come up (a loaded machine is slow)
 OBSTACLES = [(120.0, 20.0, 150.0, 80.0), (240.0, 0.0, 260.0, 45.0), (240.0, 60.0, 260.0, 100.0),
              (310.0, 0.0, 325.0, 12.0)]
 
@@ -96,6 +99,12 @@ def _feed(push, setup: RunSetup, n: int, rate_hz: float, sim_speed: float, stop:
     return sent
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def _publisher(args) -> int:
     """Child process for ``--bus``: publish the fleet's states on loopback until killed."""
     from protocol.bus import Bus, BusConfig
@@ -103,6 +112,7 @@ def _publisher(args) -> int:
     setup = fleet_setup(args.run, args.robots)
     with Bus(BusConfig(listen=(args.endpoint,)), args.run, "bench-fleet") as bus:
         bus.queryable(coordinator_key(args.run, COORD_SETUP), lambda: setup)
+        print("ready", flush=True)
         stop = threading.Event()
         try:
             _feed(lambda m: bus.publish(robot_key(args.run, m.robot, ROBOT_STATE), m), setup, args.robots,
@@ -152,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sim-speed", type=float, default=2.0, help="simulated seconds per wall second")
     p.add_argument("--bus", action="store_true", help="states over Zenoh from a child process")
     p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--endpoint", default="tcp/127.0.0.1:7461", help=argparse.SUPPRESS)
+    p.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
     p.add_argument("--run", default="bench", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.publish:
@@ -170,14 +180,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.bus:
         from protocol.bus import BusConfig
 
+        endpoint = args.endpoint or f"tcp/127.0.0.1:{_free_port()}"
         child = subprocess.Popen([sys.executable, "-m", "tui.bench", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
-                                  "--endpoint", args.endpoint, "--run", args.run])
-        time.sleep(1.0)
-        source = LiveSource(BusConfig(connect=(args.endpoint,), mode="client"), args.run)
+                                  "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)
+        ready, _, _ = select.select([child.stdout], [], [], CHILD_START_S)
+        if not ready or child.stdout.readline().strip() != "ready":
+            child.kill()
+            child.wait(10)
+            print(f"tui bench: the publishing child did not start within {CHILD_START_S:g} s", file=sys.stderr)
+            return 1
+        source = LiveSource(BusConfig(connect=(endpoint,), mode="client"), args.run)
     else:
         source = QueueSource()
         source.push(setup)
+
         def feed() -> None:
             feeder_ids.append(threading.get_native_id())
             sent.append(_feed(source.push, setup, args.robots, args.rate, args.sim_speed, stop))
@@ -203,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
                 child.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 child.kill()
+                child.wait(10)
+            child.stdout.close()
     feed = "zenoh from a child process" if args.bus else "in-process feeder thread (counted)"
     print(f"tui bench: {args.robots} robots x {args.rate:g} Hz state, {args.seconds:g} s, 120x40 headless, "
           f"fps cap {args.fps:g}, feed: {feed}")

@@ -273,8 +273,9 @@ class MapView(Widget, can_focus=True):
                 self.show_trails)
 
     def render_line(self, y: int) -> Strip:
-        if self._frame_key() != self._drawn:
-            dirty = self._redraw()          # first paint, a resize, or a model change not yet drawn
+        # Draw here only for a first paint or a new size: the model is drawn once per frame, by changed()
+        if self._drawn is None or self._drawn[1:] != self._frame_key()[1:]:
+            dirty = self._redraw()
             if dirty:
                 self.refresh(*(Region(0, row, self.size.width, 1) for row in dirty))
         if y < len(self._strips):
