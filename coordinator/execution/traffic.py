@@ -415,7 +415,14 @@ class Traffic:
         if self.parked(bot):
             return self._settle(bot, last, cv, waited_on)
         if not _same(last, cv):                               # leave a start point, target point or part-leg
-            return _verdict(self._try(bot, last, cv))
+            j = self._try(bot, last, cv)
+            if j is not None and self.g.cell_of(last) == v and bot.goal is not None:
+                # Going back to the centre is barred (a robot stands just 2 r from it): from a point in its
+                # own cell it may head straight for a free cell of its descent instead, both cells free.
+                for u in self.g.descending(bot.goal, v):
+                    if self.occupant.get(u) is None and self._try(bot, last, self.g.centre(u), u) is None:
+                        return Verdict.GRANTED, None
+            return _verdict(j)
         return self._advance(bot, v, cv, out)
 
     def _settle(self, bot: Bot, last: Point, cv: Point, waited_on: bool) -> tuple[Verdict, int | None]:

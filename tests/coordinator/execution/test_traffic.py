@@ -136,3 +136,20 @@ def test_grants_never_bring_robots_within_two_radii_under_random_delays():
     traffic = Traffic(graph, R, dict(enumerate(starts)), {r: r for r in range(8)})
     drive(traffic, steps=1500, latency_steps=5, check=held_apart)
     assert traffic.complete(0.05)
+
+
+def test_a_robot_barred_from_recentring_heads_straight_for_its_next_cell():
+    """Found at 300 robots on paper-1: robot 0 stands on an off-centre target point; robot 1, one cell west,
+    wants robot 0's cell. Going back to its cell's centre would bring robot 0 within 2 r of robot 1, and robot 1
+    cannot move before robot 0 leaves: a deadlock, unless robot 0 heads straight from where it stands for the
+    next cell east (which keeps it 2 r clear), as it now does."""
+    r = 0.5
+    grid = build_grid((12.0, 5.0), 1.0, [[0, 0, 12, 1.4], [0, 3.6, 12, 5]], r)
+    off = (5.47, 2.75)                                   # in cell (5, 2), off its centre
+    graph = CellGraph(grid, np.array([[10.5, 2.5], off]))
+    traffic = Traffic(graph, r, {0: off, 1: (4.5, 2.5)}, {0: 0, 1: 1})
+    assert segment_distance(off, graph.centre((5, 2)), (4.5, 2.5), (4.5, 2.5)) < traffic.clear  # it would bow in
+    pilots, _ = drive(traffic, check=held_apart)
+    assert traffic.complete(0.05)
+    assert (pilots[0].x, pilots[0].y) == pytest.approx((10.5, 2.5))
+    assert (pilots[1].x, pilots[1].y) == pytest.approx(off)
