@@ -164,13 +164,13 @@ class Coordinator:
     def unfilled(self) -> list[int]:
         """Targets without a living robot at rest within the arrival tolerance, judged by the reported states
         (a robot passing over a target on its way elsewhere does not fill it)."""
-        pos = [v.state for r, v in self.fleet.robots.items() if v.state is not None and r not in self.lost_at
-               and v.state.mode != RobotMode.MOVING and v.state.t > 0]
-        out = []
-        for t, (x, y) in enumerate(self.targets):
-            if not any(float(np.hypot(st.x - x, st.y - y)) <= ARRIVAL_TOLERANCE_M for st in pos):
-                out.append(t)
-        return out
+        rest = np.array([(v.state.x, v.state.y) for r, v in self.fleet.robots.items()
+                         if v.state is not None and r not in self.lost_at
+                         and v.state.mode != RobotMode.MOVING and v.state.t > 0], dtype=float).reshape(-1, 2)
+        if not len(rest):
+            return list(range(len(self.targets)))
+        d = np.hypot(self.targets[:, None, 0] - rest[None, :, 0], self.targets[:, None, 1] - rest[None, :, 1])
+        return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
 
     def send_plan(self, robot: int, target: int | None, path, plan_id: int | None = None) -> None:
         """Send ``robot`` a plan (its target and planned path); without ``plan_id`` a fresh, higher one."""

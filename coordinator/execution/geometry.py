@@ -50,6 +50,14 @@ def segment_distance(a: Point, b: Point, c: Point, d: Point) -> float:
                point_segment(d[0], d[1], a[0], a[1], b[0], b[1]))
 
 
+def near(a: Point, b: Point, c: Point, d: Point, clear: float) -> bool:
+    """``segment_distance(a, b, c, d) < clear``, with a bounding-box test first: most pairs are far apart."""
+    if (min(a[0], b[0]) - max(c[0], d[0]) >= clear or min(c[0], d[0]) - max(a[0], b[0]) >= clear
+            or min(a[1], b[1]) - max(c[1], d[1]) >= clear or min(c[1], d[1]) - max(a[1], b[1]) >= clear):
+        return False
+    return segment_distance(a, b, c, d) < clear
+
+
 def _segment_square(a: Point, b: Point, x0: float, y0: float, s: float) -> float:
     """Distance from segment ab to the closed square [x0, x0 + s] x [y0, y0 + s]."""
     x1, y1 = x0 + s, y0 + s

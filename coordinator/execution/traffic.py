@@ -30,7 +30,7 @@ from enum import Enum
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from coordinator.execution.geometry import Cell, Point, point_segment, segment_distance, swept_cells
+from coordinator.execution.geometry import Cell, Point, near, point_segment, swept_cells
 from coordinator.execution.graph import CellGraph
 from protocol.errors import PlanningError
 
@@ -220,7 +220,7 @@ class Traffic:
                     continue
                 seen.add(j)
                 for h in self.bots[j].held:
-                    if segment_distance(a, b, h.a, h.b) < self.clear:
+                    if near(a, b, h.a, h.b, self.clear):
                         return leg, j
         return leg, None
 
@@ -366,8 +366,8 @@ class Traffic:
                 o = self.bots[k]
                 end = o.route[-1]
                 reserved = o.pending is not None and \
-                    segment_distance(a, b, o.pending.a, o.pending.b) < self.clear
-                if reserved or segment_distance(a, b, end, end) < self.clear:
+                    near(a, b, o.pending.a, o.pending.b, self.clear)
+                if reserved or near(a, b, end, end, self.clear):
                     return j
             f = self._reach(leg, others)
             q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]))
@@ -390,7 +390,7 @@ class Traffic:
         for c in leg.cells:
             for j in self.where.get(c, ()):
                 if j != robot and j not in out and any(
-                        segment_distance(leg.a, leg.b, h.a, h.b) < self.clear for h in self.bots[j].held):
+                        near(leg.a, leg.b, h.a, h.b, self.clear) for h in self.bots[j].held):
                     out.append(j)
         return out
 
@@ -403,7 +403,7 @@ class Traffic:
         for _ in range(10):
             mid = 0.5 * (lo + hi)
             q = (a[0] + mid * (b[0] - a[0]), a[1] + mid * (b[1] - a[1]))
-            if all(segment_distance(a, q, h.a, h.b) >= self.clear for h in held):
+            if not any(near(a, q, h.a, h.b, self.clear) for h in held):
                 lo = mid
             else:
                 hi = mid

@@ -45,3 +45,18 @@ def test_segment_distance_is_symmetric_and_bounded_by_endpoints(a, b, c, d):
     d1 = segment_distance(a, b, c, d)
     assert math.isclose(d1, segment_distance(c, d, a, b), abs_tol=1e-12)
     assert d1 <= math.dist(a, c) + 1e-12
+
+
+def test_near_is_segment_distance_below_clear_with_its_shortcut():
+    """The bounding-box shortcut never changes the answer (random segments, points, clearances)."""
+    import random
+
+    from coordinator.execution.geometry import near, segment_distance
+
+    rng = random.Random(7)
+    for _ in range(20000):
+        pts = [(rng.uniform(0, 6), rng.uniform(0, 6)) for _ in range(4)]
+        if rng.random() < 0.3:
+            pts[1] = pts[0]                          # a robot standing still
+        clear = rng.uniform(0.1, 2.0)
+        assert near(*pts, clear) == (segment_distance(*pts) < clear)
