@@ -162,6 +162,8 @@ class RobotNode:
                 self._handle(self.inbox.get_nowait())
             except queue.Empty:
                 break
+        if self.stop.is_set():
+            return events                       # shutting down: nothing more to say (it would race the close)
         if p.started and standing and not p.standing:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
         elif p.standing:
