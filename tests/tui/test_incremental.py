@@ -1,4 +1,4 @@
-"""The map's incremental drawing gives the same pixels and screen as drawing everything anew."""
+"""Incremental drawing (map rows, trail raster, table rows in view) shows what drawing everything anew would."""
 
 from __future__ import annotations
 
@@ -107,3 +107,28 @@ async def test_rows_scrolled_into_view_show_current_values():
         now = table.get_row("49")
         want = f"{app.model.robots[49].distance_done:.1f}"
         assert now[4].plain == want and last[4].plain != want     # stale while hidden, current once shown
+
+
+@pilot_test
+async def test_a_new_order_moves_rows_and_keeps_the_selected_robot():
+    """Sorted by metres left, the order changes as robots move; rows follow, the cursor stays on its robot."""
+    setup = fleet_setup("ord", 12)
+    src = QueueSource()
+    src.push(setup)
+    app = make_app(src)
+    async with app.run_test(size=SIZE) as pilot:
+        table = app.query_one(RobotTable)
+        table.sort_by = "left"
+        for t in (0.0, 20.0, 60.0):
+            for r in range(12):
+                src.push(fleet_state(setup, r, t if r % 3 else t / 4))      # every third robot lags behind
+            await pilot.pause()
+            app.frame(force=True)
+            await pilot.pause()
+            if t == 20.0:
+                table.move_cursor(row=table._order.index(3), animate=False)
+                await pilot.pause()
+        want = sorted(app.model.robots.values(), key=lambda r: (r.distance_left, r.robot))
+        assert [int(table.get_row_at(i)[0].plain) for i in range(12)] == [r.robot for r in want]
+        assert [table.get_row_at(i)[5].plain for i in range(12)] == [f"{r.distance_left:.1f}" for r in want]
+        assert table._selected_robot() == 3

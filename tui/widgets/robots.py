@@ -103,12 +103,19 @@ class RobotTable(DataTable):
             self._title = self.border_title = title
         if order != self._order:
             selected = self._selected_robot()
-            self.clear()
-            for robot in order:
-                self.add_row(*_cells(latest[robot]), key=str(robot))
-            self._order = order
-            self._cells = {robot: latest[robot][0] for robot in order}
-            if selected in order:
+            if len(order) == len(self._order) and set(order) == set(self._order):
+                # the same robots in a new order: move the rows, then update the cells in view
+                position = {robot: i for i, robot in enumerate(order)}
+                self.sort("robot", key=lambda cell: position[int(cell.plain)])
+                self._order = order
+                self._catch_up()
+            else:
+                self.clear()
+                for robot in order:
+                    self.add_row(*_cells(latest[robot]), key=str(robot))
+                self._order = order
+                self._cells = {robot: latest[robot][0] for robot in order}
+            if selected in order and self.cursor_row != order.index(selected):
                 self.move_cursor(row=order.index(selected), animate=False)
             return
         self._catch_up()
