@@ -3,6 +3,7 @@
 import argparse
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -179,7 +180,8 @@ def test_a_dead_or_frozen_process_is_noticed_within_two_seconds(endpoint, how):
         hub.watch_liveliness(keys.robot_wild(RUN, keys.ROBOT_ALIVE), on_change)
         child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, RUN], stdout=subprocess.PIPE, text=True)
         try:
-            assert child.stdout.readline().strip() == "ready"
+            ready, _, _ = select.select([child.stdout], [], [], WAIT_S)
+            assert ready and child.stdout.readline().strip() == "ready", f"the child did not start within {WAIT_S:g} s"
             wait_until(lambda: events, WAIT_S, "the child's token")
             assert [a for _, a in events] == [True]
             t0 = time.monotonic()
