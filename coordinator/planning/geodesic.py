@@ -171,24 +171,31 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
     hd = 0
     radius = np.inf
     while True:
-        while ho < to and dist[orth[ho]] < 0.0:   # settled since it was queued
+        ko = np.inf               # the fronts' keys, skipping cells settled since they were queued
+        while ho < to:
+            ko = dist[orth[ho]]
+            if ko >= 0.0:
+                break
             ho += 1
-        while hd < td and dist[diag[hd]] < 0.0:
+            ko = np.inf
+        kd = np.inf
+        while hd < td:
+            kd = dist[diag[hd]]
+            if kd >= 0.0:
+                break
             hd += 1
-        if ho < to:
-            if hd < td and dist[diag[hd]] < dist[orth[ho]]:
-                u = np.uint64(diag[hd])
-                hd += 1
-            else:
-                u = np.uint64(orth[ho])
-                ho += 1
-        elif hd < td:
+            kd = np.inf
+        if kd < ko:
             u = np.uint64(diag[hd])
             hd += 1
+            du = kd
+        elif ko < np.inf:
+            u = np.uint64(orth[ho])
+            ho += 1
+            du = ko
         else:
             radius = np.inf
             break
-        du = dist[u]
         if (remaining <= 0 and du >= min_radius) or du > max_radius:
             radius = du
             break
@@ -198,6 +205,16 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
             remaining -= 1
         d1 = du + 1.0
         d2 = du + SQRT2
+        if m & 255 == 255:    # open cell: all eight moves, no bit tests
+            to = _relax(dist, orth, to, u + one, d1)
+            to = _relax(dist, orth, to, u + unx, d1)
+            to = _relax(dist, orth, to, u - one, d1)
+            to = _relax(dist, orth, to, u - unx, d1)
+            td = _relax(dist, diag, td, u + unx + one, d2)
+            td = _relax(dist, diag, td, u + unx - one, d2)
+            td = _relax(dist, diag, td, u - unx - one, d2)
+            td = _relax(dist, diag, td, u - unx + one, d2)
+            continue
         if m & 1:
             to = _relax(dist, orth, to, u + one, d1)
         if m & 2:

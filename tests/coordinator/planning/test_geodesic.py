@@ -1,4 +1,4 @@
-"""The numba bucket Dijkstra against scipy's csgraph on the same graph, and hand-checked cases."""
+"""The numba two-queue Dijkstra against scipy's csgraph on the same graph, and hand-checked cases."""
 
 import math
 
@@ -172,3 +172,24 @@ def test_threaded_rows_equal_single_thread():
     two = s.rows(src, cells, goal, 5.0)
     for x, y in zip(one, two):
         np.testing.assert_array_equal(x, y)
+
+
+def test_two_queue_dijkstra_equals_scipy_on_many_maps():
+    """Random cells and random rectangles, 1..40 cells a side: fields equal scipy's everywhere."""
+    for seed in range(150):
+        rng = np.random.default_rng(1000 + seed)
+        ny, nx = (int(v) for v in rng.integers(1, 41, 2))
+        if seed % 2:
+            blocked = rng.random((ny, nx)) < rng.uniform(0.0, 0.6)
+        else:
+            blocked = np.zeros((ny, nx), dtype=bool)
+            for _ in range(int(rng.integers(0, 9))):
+                x, y = rng.integers(0, nx), rng.integers(0, ny)
+                blocked[y : y + rng.integers(1, 9), x : x + rng.integers(1, 9)] = True
+        src = np.array([[rng.integers(nx), rng.integers(ny)]])
+        ref = distances_scipy(blocked, src)[0]
+        ours, radius = Searcher(blocked).field(tuple(src[0]))
+        assert radius == math.inf
+        assert np.array_equal(np.isinf(ours), np.isinf(ref)), seed
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(ours[fin], ref[fin], rtol=1e-12, atol=1e-12)
