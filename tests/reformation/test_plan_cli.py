@@ -154,3 +154,10 @@ def test_plan_objectives_in_the_json():
 def test_objective_needs_the_optimal_method():
     proc = reform("plan", "small-crossing", "--method", "paper", "--objective", "makespan")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "optimal" in proc.stderr
+
+
+def test_objective_choices_match_the_planner():
+    from coordinator.planning.types import Objective
+    from reformation.commands import plan
+
+    assert plan.OBJECTIVES == tuple(o.value for o in Objective)
