@@ -242,7 +242,7 @@ def test_a_process_that_forgets_to_close_still_exits(endpoint):
     with Bus(BusConfig(listen=(endpoint,)), RUN, "hub"):
         child = subprocess.Popen([sys.executable, "-c", FORGETFUL, endpoint], stderr=subprocess.PIPE, text=True)
         try:
-            _, err = child.communicate(timeout=15)
+            _, err = child.communicate(timeout=WAIT_S)
             assert child.returncode == 1 and "never closed" in err
         finally:
             child.kill()

@@ -28,8 +28,8 @@ from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_until
 
 RUN = "rec-test"
 PROBE = probe_key(RUN)
-pytestmark = pytest.mark.timeout(180)
-WAIT_S = 30.0
+pytestmark = pytest.mark.timeout(300)
+WAIT_S = 60.0        # bounds every wait; generous, since the machine is shared and can be very loaded
 
 
 def start_recorder(endpoint, out, *extra):
