@@ -26,14 +26,15 @@ from protocol.grid import decode_blocked
 from protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
 from protocol.kinds import RobotMode
 from protocol.messages import (
-    Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
+    PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan,
+    RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger("agent")
 
 PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED})
-HEARTBEAT_S = 1.0          # wall s between states of a waiting robot whose state does not change
-PARKED_HEARTBEAT_S = 5.0   # the same for a parked one (arrived, idle, spare): its liveliness token says it is alive
+HEARTBEAT_S = WAITING_STATE_PERIOD_S          # wall s between states of a waiting robot that say nothing new
+PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 
 

@@ -55,8 +55,9 @@ class Pace:
         """A lag measured directly (a tick that ran late, a queue that waited), in wall s."""
         self._lags.append(max(0.0, float(seconds)))
 
-    def decide(self, now_s: float) -> float | None:
-        """At most once a window: the new factor if it changes, else None. ``now_s``: wall s, any origin."""
+    def decide(self, now_s: float, adjust: bool = True) -> float | None:
+        """At most once a window: the new factor if it changes, else None. ``now_s``: wall s, any origin.
+        Without ``adjust`` only the lag is measured (``last_lag_p90_s``)."""
         if self._window_start is None:
             self._window_start = now_s
             return None
@@ -67,6 +68,8 @@ class Pace:
             return None
         p90 = lags[min(len(lags) - 1, int(0.9 * len(lags)))]
         self.last_lag_p90_s = p90
+        if not adjust:
+            return None
         new = self.factor
         if p90 > LAG_HIGH_S:
             new, self._calm = max(self.floor, self.factor * SLOW_DOWN), 0

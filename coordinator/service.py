@@ -30,7 +30,7 @@ from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, ResolutionKind, RobotMode
 from protocol.messages import (
-    Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment,
+    PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment,
     RobotState, RunSetup, Shutdown, StartCommand,
 )
 
@@ -38,10 +38,11 @@ log = logging.getLogger(__name__)
 
 TICK_S = 0.05           # decision period (wall): each cell handed over waits for one
 STATUS_S = 0.5          # coordinator status period (wall)
-RESEND_S = 0.5          # re-send an un-acked plan after this (wall)
+RESEND_S = 0.5          # re-send an un-acked plan (or unconfirmed grant) after this (wall), doubling each time
+RESEND_MAX_S = 4.0      # ... up to this: a loaded machine is not flooded with copies
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of the instant it holds from (wall)
-RESUME_GRACE_S = 3.0    # on resume, robots not back after this (wall) are lost
+RESUME_GRACE_S = PARKED_STATE_PERIOD_S + 3.0   # on resume, robots not heard again after this (wall) are lost
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 MAX_DRAIN = 20000       # bus items applied per loop turn, so a backlog cannot starve the loop
 
@@ -85,6 +86,7 @@ class Coordinator:
         self.max_sim_s = opts.max_sim_s
         self.traffic: Traffic | None = None
         self.grant_sent: dict[int, float] = {}   # robot -> wall time of its last MoveGrant
+        self.resent: dict[tuple[str, int], int] = {}   # ("plan" | "grant", robot) -> copies sent since confirmed
         self.missing: list[int] = []             # robots never heard of by the end of discovery
 
     # -- bus plumbing (callbacks only queue) -------------------------------
@@ -99,8 +101,9 @@ class Coordinator:
         """Apply what the bus brought; then declare lost the robots whose token went and who fell silent."""
         self._drain_inbox()
         if self.phase != Phase.DISCOVERING:
-            for r in self.fleet.dead(time.monotonic(), LOSS_CONFIRM_S):
-                self.on_lost(r)
+            dead = self.fleet.dead(time.monotonic(), self.loss_confirm_s())
+            if dead:
+                self.on_lost(dead)
 
     def _drain_inbox(self) -> None:
         for _ in range(MAX_DRAIN):
@@ -182,6 +185,15 @@ class Coordinator:
         self.bus.publish(robot_key(self.run_id, robot, "plan"), dispatch.robot_plan(
             self.run_id, robot, plan_id, target, path, max_speed=self.o.max_speed, robot_radius=self.radius))
         self.pending[robot] = time.monotonic()
+        self.resent.pop(("plan", robot), None)
+
+    def resend_due(self, what: str, robot: int, sent: float, now: float) -> bool:
+        """True when an unconfirmed plan or grant sent at ``sent`` should go again (backing off)."""
+        n = self.resent.get((what, robot), 0)
+        if now - sent < min(RESEND_S * 2 ** n, RESEND_MAX_S):
+            return False
+        self.resent[(what, robot)] = n + 1
+        return True
 
     def note_plan(self, robot: int, target: int | None) -> None:
         """Keep the current goals for late joiners: the setup is republished (once per tick) with them."""
@@ -210,7 +222,7 @@ class Coordinator:
         for r, sent in list(self.pending.items()):
             if r in self.lost_at:
                 self.pending.pop(r)
-            elif now - sent >= RESEND_S:
+            elif self.resend_due("plan", r, sent, now):
                 pid, tgt, path = self.plan_of[r]
                 self.bus.publish(robot_key(self.run_id, r, "plan"), dispatch.robot_plan(
                     self.run_id, r, pid, tgt, path, max_speed=self.o.max_speed, robot_radius=self.radius))
@@ -241,7 +253,9 @@ class Coordinator:
                 continue
             st = self.fleet.robots[r].state if r in self.fleet.robots else None
             behind = st is None or st.version < b.version or st.granted < b.granted
-            if behind and now - self.grant_sent.get(r, 0.0) >= RESEND_S:
+            if not behind:
+                self.resent.pop(("grant", r), None)
+            elif self.resend_due("grant", r, self.grant_sent.get(r, 0.0), now):
                 self.grant(r)
 
     def apply(self, res: StepResult) -> None:
@@ -262,21 +276,29 @@ class Coordinator:
                                         reason=f"{g.reason.value}: robot {g.robot} gives target {g.old} up", t=t))
             self.note_plan(g.robot, g.new)
         for r in sorted(res.orders):
+            self.resent.pop(("grant", r), None)
             self.grant(r)
 
-    def on_lost(self, robot: int) -> None:
-        pos = self.fleet.position(robot)
-        self.fleet.view(robot).lost = True
-        self.pending.pop(robot, None)
-        self.lost_at[robot] = pos if pos is not None else (float("nan"), float("nan"))
-        log.warning("robot %d lost at %s", robot, pos)
+    def loss_confirm_s(self) -> float:
+        """Wall s a robot without its token must stay silent to be lost: longer while the run lags, so a
+        starved machine does not turn late robots into lost ones."""
+        return max(LOSS_CONFIRM_S, 3.0 * self.pace.last_lag_p90_s)
+
+    def on_lost(self, robots: list[int]) -> None:
+        for robot in robots:
+            pos = self.fleet.position(robot)
+            self.fleet.view(robot).lost = True
+            self.pending.pop(robot, None)
+            self.lost_at[robot] = pos if pos is not None else (float("nan"), float("nan"))
+            log.warning("robot %d lost at %s", robot, pos)
         if self.traffic is not None:
-            res = StepResult(goals=self.traffic.lose(robot))
-            res.orders = {g.robot for g in res.goals if g.robot != robot}
+            res = StepResult(goals=self.traffic.lose_many(robots))
+            res.orders = {g.robot for g in res.goals if g.robot not in robots}
             self.apply(res)
             if self.traffic.unfillable:
                 self.detail = f"given up: {self.traffic.why_unfillable()}"
-        self.note_plan(robot, None)
+        for robot in robots:
+            self.note_plan(robot, None)
 
     def on_back(self, robot: int) -> None:
         """A robot declared lost is alive again: what it held stays closed, so it stays where it is."""
@@ -386,9 +408,7 @@ class Coordinator:
         where = {r: p for r, p in where.items()
                  if r not in self.lost_at or (np.isfinite(p[0]) and graph.cell_of(p) not in taken)}
         self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes)
-        for r in sorted(self.lost_at):
-            if r in self.traffic.bots:
-                self.traffic.lose(r)
+        self.traffic.lose_many([r for r in sorted(self.lost_at) if r in self.traffic.bots])
         if self.traffic.unfillable:
             self.detail = f"given up: {self.traffic.why_unfillable()}"
 
@@ -427,6 +447,7 @@ class Coordinator:
         while self.pending and not stop.is_set():
             self.drain()
             self.resend()
+            self.pace.decide(time.monotonic(), adjust=False)   # the lag, for the loss rule; no clock yet
             if time.monotonic() >= deadline:
                 self.detail = f"no plan acknowledgement from robots {sorted(self.pending)}"
                 return False

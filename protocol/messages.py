@@ -26,6 +26,12 @@ class Message(msgspec.Struct, kw_only=True, tag_field="kind", forbid_unknown_fie
     stamp_ns: int = 0
 
 
+# A robot whose state says nothing new publishes it again after this many wall seconds when parked (arrived,
+# idle, spare, not started; its liveliness token says it is alive meanwhile), and after 1 s when waiting.
+PARKED_STATE_PERIOD_S = 5.0
+WAITING_STATE_PERIOD_S = 1.0
+
+
 class RobotState(Message, tag="robot_state"):
     """A robot's pose and intent, published at a fixed wall rate.
 

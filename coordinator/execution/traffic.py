@@ -254,35 +254,44 @@ class Traffic:
 
     def lose(self, robot: int) -> list[GoalChange]:
         """``robot`` died: what it holds stays an obstacle, the cells it can touch close, goals are reassigned."""
-        bot = self.bots.get(robot)
-        if bot is None or not bot.alive:
-            return []
-        bot.alive = False
-        old_goal, bot.goal = bot.goal, None
-        if self.occupant.get(bot.vertex) == robot:
-            del self.occupant[bot.vertex]
+        return self.lose_many([robot])
+
+    def lose_many(self, robots) -> list[GoalChange]:
+        """Several robots died at once: their cells close and the distance fields are rebuilt once."""
         res = self.g.res
-        shut = set()
-        for leg in bot.held:
-            for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
-                cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
-                if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
-                    shut.add((ix, iy))
+        shut: set[Cell] = set()
+        gone: list[tuple[int, int | None]] = []
+        for robot in robots:
+            bot = self.bots.get(robot)
+            if bot is None or not bot.alive:
+                continue
+            bot.alive = False
+            gone.append((robot, bot.goal))
+            bot.goal = None
+            if self.occupant.get(bot.vertex) == robot:
+                del self.occupant[bot.vertex]
+            for leg in bot.held:
+                for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
+                    cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
+                    if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
+                        shut.add((ix, iy))
+            for t, p in enumerate(self.g.targets):
+                if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
+                    self.unfillable.setdefault(t, f"dead robot {robot} stands on it")
+        if not gone:
+            return []
         self.g.close(shut)
-        for t, p in enumerate(self.g.targets):
-            if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
-                self.unfillable.setdefault(t, f"dead robot {robot} stands on it")
         changes = self.reassign()
-        if old_goal is not None:
-            changes.insert(0, GoalChange(robot, old_goal, None, Retarget.LOSS))
-        return changes
+        return [GoalChange(r, g, None, Retarget.LOSS) for r, g in gone if g is not None] + changes
 
     def reassign(self) -> list[GoalChange]:
         """Least-total assignment of the living robots (from their vertices) to the targets still fillable."""
         alive = [b for b in self.bots.values() if b.alive]
         targets = [t for t in range(len(self.g.targets)) if t not in self.unfillable]
-        cost = np.array([[self.g.dist(t, b.vertex) for t in targets] for b in alive], dtype=float).reshape(
-            len(alive), len(targets))
+        xs = np.array([b.vertex[0] for b in alive], dtype=int)
+        ys = np.array([b.vertex[1] for b in alive], dtype=int)
+        cost = np.array([self.g.fields[t][ys, xs] for t in targets], dtype=float).reshape(
+            len(targets), len(alive)).T
         finite = np.isfinite(cost)
         for j, t in enumerate(targets):
             if not finite[:, j].any():

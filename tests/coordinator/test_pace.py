@@ -64,3 +64,13 @@ def test_disabled_keeps_factor_one():
     p = Pace(enabled=False)
     p.decide(0.0)
     assert _window(p, 1.0, [5.0] * 10) is None and p.factor == 1.0
+
+
+def test_measuring_only_reports_the_lag_and_keeps_the_factor():
+    p = Pace()
+    p.decide(0.0, adjust=False)
+    assert _window(p, 1.0, []) is None
+    for lag in [2.0] * 10:
+        p.lag(lag)
+    assert p.decide(2.0, adjust=False) is None
+    assert p.factor == 1.0 and p.last_lag_p90_s == 2.0

@@ -153,3 +153,20 @@ def test_a_robot_barred_from_recentring_heads_straight_for_its_next_cell():
     assert traffic.complete(0.05)
     assert (pilots[0].x, pilots[0].y) == pytest.approx((10.5, 2.5))
     assert (pilots[1].x, pilots[1].y) == pytest.approx(off)
+
+
+def test_robots_lost_together_close_the_same_cells_and_leave_the_same_goals_as_one_by_one():
+    def fresh():
+        grid = corridor(16)
+        graph = CellGraph(grid, np.array([[14.5, 2.5], [3.5, 2.5], [9.5, 2.5]]))
+        starts = {0: (1.5, 2.5), 1: (6.5, 2.5), 2: (4.5, 2.5), 3: (11.5, 2.5), 4: (8.5, 2.5)}
+        return Traffic(graph, R, starts, {0: 0, 1: None, 2: 1, 3: 2, 4: None})
+
+    one, both = fresh(), fresh()
+    one.lose(1)
+    one.lose(3)
+    changes = both.lose_many([1, 3])
+    assert (one.g.closed == both.g.closed).all() and both.g.closed[2, 6] and both.g.closed[2, 11]
+    assert one.unfillable == both.unfillable and 0 in both.unfillable
+    assert {r: b.goal for r, b in one.bots.items()} == {r: b.goal for r, b in both.bots.items()}
+    assert {(c.robot, c.old) for c in changes if c.new is None and c.robot in (1, 3)} == {(3, 2)}
