@@ -146,6 +146,23 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 
 _open_buses: "weakref.WeakSet[Bus]" = weakref.WeakSet()
+_zenoh_logging = False
+
+
+def _zenoh_log() -> None:
+    """Zenoh's own warnings (a link closed on a missed lease, a congested queue) to stderr when that is a log
+    file (the children of ``reform run``, ``reform fleet``), never over a terminal (the dashboard draws there);
+    RUST_LOG sets the level and turns it on anywhere."""
+    import os
+    import sys
+
+    global _zenoh_logging
+    if not _zenoh_logging and (os.environ.get("RUST_LOG") or not sys.stderr.isatty()):
+        _zenoh_logging = True
+        try:
+            zenoh.init_log_from_env_or("warn")
+        except Exception as exc:   # noqa: BLE001 - a logger already installed by the host program
+            log.debug("zenoh logging not set up: %s", exc)
 
 
 def _close_all() -> None:
@@ -185,6 +202,7 @@ class Bus:
         self._closed = False
         self._failed_callbacks: set[str] = set()
         self._last_put = 0.0
+        _zenoh_log()
         try:
             self._session = zenoh.open(zenoh_config(cfg))
         except zenoh.ZError as exc:
