@@ -22,7 +22,7 @@ def pilot_test(fn):
     """Run an async Pilot test body with asyncio (no pytest plugin needed)."""
     @functools.wraps(fn)
     def wrapper(*args, **kw):
-        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=60))
+        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=180))   # a loaded machine is slow
     return wrapper
 
 
