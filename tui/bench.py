@@ -105,6 +105,21 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _wait_ready(child: subprocess.Popen, timeout_s: float) -> bool:
+    """True once the child prints ``ready`` (Zenoh may log lines before it); False at EOF or the deadline."""
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        readable, _, _ = select.select([child.stdout], [], [], left)
+        if not readable:
+            return False
+        line = child.stdout.readline()
+        if not line:
+            return False
+        if line.strip() == "ready":
+            return True
+    return False
+
+
 def _publisher(args) -> int:
     """Child process for ``--bus``: publish the fleet's states on loopback until killed."""
     from protocol.bus import Bus, BusConfig
@@ -176,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     child = None
     sent: list[int] = []
     feeder_ids: list[int] = []
-    feeder = None
+    feeder = drain = None
     if args.bus:
         from protocol.bus import BusConfig
 
@@ -184,12 +199,15 @@ def main(argv: list[str] | None = None) -> int:
         child = subprocess.Popen([sys.executable, "-m", "tui.bench", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)
-        ready, _, _ = select.select([child.stdout], [], [], CHILD_START_S)
-        if not ready or child.stdout.readline().strip() != "ready":
+        if not _wait_ready(child, CHILD_START_S):
             child.kill()
             child.wait(10)
+            child.stdout.close()
             print(f"tui bench: the publishing child did not start within {CHILD_START_S:g} s", file=sys.stderr)
             return 1
+        # keep reading what it prints (Zenoh's log), so a full pipe never stops it
+        drain = threading.Thread(target=child.stdout.read, daemon=True)
+        drain.start()
         source = LiveSource(BusConfig(connect=(endpoint,), mode="client"), args.run)
     else:
         source = QueueSource()
@@ -221,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait(10)
+            if drain is not None:
+                drain.join(5)            # EOF once the child is gone
             child.stdout.close()
     feed = "zenoh from a child process" if args.bus else "in-process feeder thread (counted)"
     print(f"tui bench: {args.robots} robots x {args.rate:g} Hz state, {args.seconds:g} s, 120x40 headless, "
