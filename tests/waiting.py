@@ -81,3 +81,21 @@ def handshake(publisher, run: str, arrived: Callable[[], object], what: str, *,
     """Publish probes on ``publisher`` (a Bus) until ``arrived()``; returns the number sent."""
     key = probe_key(run, leaf)
     return publish_until(lambda: publisher.publish(key, probe_message()), arrived, what, timeout_s=timeout_s)
+
+
+def wait_for_line(stream, text: str, timeout_s: float, what: str) -> list[str]:
+    """Read ``stream`` (a child's stdout) until a line containing ``text``; the lines read.
+
+    Other lines (Zenoh may log one first) are skipped. AssertionError naming
+    ``what`` and quoting the lines seen if none comes within ``timeout_s`` or the stream ends.
+    """
+    import select
+
+    deadline, lines = time.monotonic() + timeout_s, []
+    while not lines or text not in lines[-1]:
+        ready, _, _ = select.select([stream], [], [], max(0.0, deadline - time.monotonic()))
+        line = stream.readline() if ready else ""
+        if not line:
+            raise AssertionError(f"{what}: no line with {text!r} within {timeout_s:g} s; read {lines}")
+        lines.append(line)
+    return lines

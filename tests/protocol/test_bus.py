@@ -3,7 +3,6 @@
 import argparse
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -16,7 +15,7 @@ from protocol import codec, keys
 from protocol.bus import Bus, BusConfig, add_bus_arguments, bus_config_from_args, config_value, zenoh_config
 from protocol.errors import BusError
 from protocol.messages import PlanAck
-from tests.waiting import handshake, is_probe, wait_until
+from tests.waiting import handshake, is_probe, wait_for_line, wait_until
 
 RUN = "t1"
 pytestmark = pytest.mark.timeout(120)
@@ -180,8 +179,7 @@ def test_a_dead_or_frozen_process_is_noticed_within_two_seconds(endpoint, how):
         hub.watch_liveliness(keys.robot_wild(RUN, keys.ROBOT_ALIVE), on_change)
         child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, RUN], stdout=subprocess.PIPE, text=True)
         try:
-            ready, _, _ = select.select([child.stdout], [], [], WAIT_S)
-            assert ready and child.stdout.readline().strip() == "ready", f"the child did not start within {WAIT_S:g} s"
+            wait_for_line(child.stdout, "ready", WAIT_S, "the child's start")
             wait_until(lambda: events, WAIT_S, "the child's token")
             assert [a for _, a in events] == [True]
             t0 = time.monotonic()

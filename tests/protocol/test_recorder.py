@@ -9,7 +9,6 @@ add them back.
 
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -24,7 +23,7 @@ from protocol.kinds import RobotMode
 from protocol.messages import PlanAck, RobotState
 from protocol.recording import read_recording_file
 from tests.protocol.mcapjs import read_with_mcap_core
-from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_until
+from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_for_line, wait_until
 
 RUN = "rec-test"
 PROBE = probe_key(RUN)
@@ -36,12 +35,11 @@ def start_recorder(endpoint, out, *extra):
     cmd = [sys.executable, "-m", "reformation", "record", "--run", RUN, "--out", str(out),
            "--listen", endpoint, "--param", "speed=10", *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    ready, _, _ = select.select([proc.stdout], [], [], WAIT_S)
-    if not ready:
+    try:
+        wait_for_line(proc.stdout, "recording reform/rec-test/**", WAIT_S, "the recorder's start")
+    except AssertionError:
         stop(proc)
-        raise AssertionError(f"recorder did not start within {WAIT_S:g} s")
-    line = proc.stdout.readline()
-    assert "recording reform/rec-test/**" in line, line + proc.stderr.read()
+        raise
     return proc
 
 

@@ -1,6 +1,5 @@
 """``reform router`` as the hub of a star: two clients talk through it."""
 
-import select
 import signal
 import subprocess
 import sys
@@ -10,7 +9,7 @@ import pytest
 from protocol import keys
 from protocol.bus import Bus, BusConfig
 from protocol.messages import PlanAck
-from tests.waiting import handshake, is_probe, wait_until
+from tests.waiting import handshake, is_probe, wait_for_line, wait_until
 
 pytestmark = pytest.mark.timeout(120)
 WAIT_S = 30.0
@@ -20,9 +19,7 @@ def test_clients_talk_through_the_router_which_stops_on_sigterm(endpoint):
     router = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", endpoint],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        ready, _, _ = select.select([router.stdout], [], [], WAIT_S)
-        assert ready, f"the router did not say it listens within {WAIT_S:g} s"
-        assert "listening on" in router.stdout.readline()
+        wait_for_line(router.stdout, "listening on", WAIT_S, "the router's start")
         got, probes = [], []
         client = BusConfig(mode="client", connect=(endpoint,))
         with Bus(client, "rt", "a") as a, Bus(client, "rt", "b") as b:
