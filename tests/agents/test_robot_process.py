@@ -17,6 +17,7 @@ from protocol.kinds import RightOfWayKind, RobotMode
 from protocol.messages import (
     Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, Shutdown, StartCommand,
 )
+from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(180)   # generous: the machine is shared and can be very loaded
@@ -73,6 +74,8 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     alive: queue.SimpleQueue = queue.SimpleQueue()
     bus.subscribe(f"reform/{run}/robot/3/*", lambda k, m: inbox.put((k, m)))
+    modes: list[RobotMode] = []      # every state's mode, whatever the waits below skip
+    bus.subscribe(robot_key(run, 3, "state"), lambda k, m: modes.append(m.mode))
     bus.watch_liveliness(robot_key(run, 3, "alive"), lambda k, a: alive.put((k, a)))
     proc = spawn_agent(run, 3, "1,1", endpoint)
     try:
@@ -86,7 +89,8 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         assert ack.plan_id == 0
         bus.publish(robot_key(run, 3, "plan"), plan)          # a duplicate is acknowledged again
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
-        wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.READY, 10)
+        # READY may have come while the acks were awaited (a parked robot repeats itself only every 5 s)
+        wait_until(lambda: RobotMode.READY in modes, 30, "robot 3 ready after its plan")
 
         # the route is granted in two parts; it stops at the end of the first until the second comes
         start = time.time_ns() + 200_000_000
