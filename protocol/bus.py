@@ -150,14 +150,12 @@ _zenoh_logging = False
 
 
 def _zenoh_log() -> None:
-    """Zenoh's own warnings (a link closed on a missed lease, a congested queue) to stderr when that is a log
-    file (the children of ``reform run``, ``reform fleet``), never over a terminal (the dashboard draws there);
-    RUST_LOG sets the level and turns it on anywhere."""
+    """Zenoh's own log (a link closed on a missed lease, a congested queue) to stderr, when RUST_LOG asks for it
+    (e.g. RUST_LOG=warn): off by default, since its filter costs a robot process about a fifth more CPU."""
     import os
-    import sys
 
     global _zenoh_logging
-    if not _zenoh_logging and (os.environ.get("RUST_LOG") or not sys.stderr.isatty()):
+    if not _zenoh_logging and os.environ.get("RUST_LOG"):
         _zenoh_logging = True
         try:
             zenoh.init_log_from_env_or("warn")
