@@ -59,6 +59,8 @@ class Figures:
     run_cpu_pct_exec: float | None
     latency_p50_ms: float | None
     latency_p99_ms: float | None
+    latency_exec_p50_ms: float | None     # the same over the execution only (start-up's burst of plans left out)
+    latency_exec_p99_ms: float | None
     messages: int | None          # recorded
     missing: int | None           # gaps in the recorded sequence numbers
     sent: int | None              # what the run's processes say they published (their exit logs)
@@ -213,6 +215,18 @@ def _robot_cpu(sampler: "_Sampler", modes: dict[int, list[tuple[float, str]]]) -
     return {k: round(100.0 * cpu[k] / wall[k], 3) for k in cpu if wall[k] > 0}
 
 
+def _latency_ms(rec, t0_s: float, t1_s: float) -> tuple[float | None, float | None]:
+    """p50 and p99 of receipt minus stamp (ms) of the messages recorded between t0_s and t1_s (epoch s)."""
+    import numpy as np
+
+    lat = [(m.log_time_ns - m.msg.stamp_ns) / 1e6 for m in rec.messages
+           if m.msg is not None and m.msg.stamp_ns and t0_s <= m.log_time_ns / 1e9 <= t1_s]
+    if not lat:
+        return None, None
+    p50, p99 = np.percentile(lat, [50, 99])
+    return float(p50), float(p99)
+
+
 def _sent(log_dir: Path) -> int | None:
     """Messages the run's processes published, from the counts they log at exit (None without logs)."""
     if not log_dir.is_dir():
@@ -273,7 +287,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     if not s:
         sys.stderr.write(stderr.decode(errors="replace")[-3000:])
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
-    window, startup, robot_cpu = None, None, {}
+    window, startup, robot_cpu, exec_lat = None, None, {}, (None, None)
     if Path(mcap).exists():
         from protocol.recording import read_recording_file
 
@@ -283,6 +297,8 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         if len(modes) >= robots:
             startup = max(tl[0][0] for tl in modes.values()) - t0
         robot_cpu = _robot_cpu(sampler, modes)
+        if window is not None:
+            exec_lat = _latency_ms(rec, *window)
     rss = list(sampler.rss.values()) or [0.0]
     return Figures(
         scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
@@ -293,6 +309,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         run_cpu_pct=sampler.run_share(t0, t1) or 0.0,
         run_cpu_pct_exec=None if window is None else sampler.run_share(*window),
         latency_p50_ms=s.get("latency_p50_ms"), latency_p99_ms=s.get("latency_p99_ms"),
+        latency_exec_p50_ms=exec_lat[0], latency_exec_p99_ms=exec_lat[1],
         messages=s.get("messages_recorded"), missing=s.get("messages_missing"),
         sent=_sent(out / "logs" / run_id), startup_s=startup,
         real_time_factor=s.get("real_time_factor"), real_time_factor_min=s.get("real_time_factor_min"),
@@ -326,8 +343,9 @@ def _print(f: Figures) -> None:
     print(f"  CPU s by role       {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role.items())}")
     print(f"  ... while executing {', '.join(f'{k} {v:.1f}' for k, v in f.cpu_s_by_role_exec.items())}")
     print(f"  bus latency         p50 {_fmt(f.latency_p50_ms, '.2f')} ms, p99 {_fmt(f.latency_p99_ms, '.2f')} ms "
-          f"(target <= {TARGETS['latency_p99_ms']:g} ms: "
-          f"{at50(f.latency_p99_ms is not None and f.latency_p99_ms <= TARGETS['latency_p99_ms'])})")
+          f"over the whole run; while executing p50 {_fmt(f.latency_exec_p50_ms, '.2f')} ms, "
+          f"p99 {_fmt(f.latency_exec_p99_ms, '.2f')} ms (target <= {TARGETS['latency_p99_ms']:g} ms: "
+          f"{at50(f.latency_exec_p99_ms is not None and f.latency_exec_p99_ms <= TARGETS['latency_p99_ms'])})")
     rc = f.robot_cpu_pct
     print(f"  CPU per robot       moving {_fmt(rc.get('moving'), '.3f')} %, waiting {_fmt(rc.get('waiting'), '.3f')} %, "
           f"parked {_fmt(rc.get('parked'), '.3f')} % of one core (targets <= {TARGETS['moving_pct']:g} moving: "
