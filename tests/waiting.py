@@ -94,8 +94,10 @@ def wait_for_line(stream, text: str, timeout_s: float, what: str) -> list[str]:
     deadline, lines = time.monotonic() + timeout_s, []
     while not lines or text not in lines[-1]:
         ready, _, _ = select.select([stream], [], [], max(0.0, deadline - time.monotonic()))
-        line = stream.readline() if ready else ""
-        if not line:
+        if not ready:
             raise AssertionError(f"{what}: no line with {text!r} within {timeout_s:g} s; read {lines}")
+        line = stream.readline()
+        if not line:
+            raise AssertionError(f"{what}: the output ended before a line with {text!r}; read {lines}")
         lines.append(line)
     return lines

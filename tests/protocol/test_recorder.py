@@ -29,6 +29,7 @@ RUN = "rec-test"
 PROBE = probe_key(RUN)
 pytestmark = pytest.mark.timeout(300)
 WAIT_S = 60.0        # bounds every wait; generous, since the machine is shared and can be very loaded
+START_S = 120.0      # the recorder's start (it loads the scenario's code) on such a machine
 
 
 def start_recorder(endpoint, out, *extra):
@@ -36,10 +37,12 @@ def start_recorder(endpoint, out, *extra):
            "--listen", endpoint, "--param", "speed=10", *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for_line(proc.stdout, "recording reform/rec-test/**", WAIT_S, "the recorder's start")
-    except AssertionError:
-        stop(proc)
-        raise
+        wait_for_line(proc.stdout, "recording reform/rec-test/**", START_S, "the recorder's start")
+    except AssertionError as exc:
+        if proc.poll() is None:
+            proc.kill()
+        _, err = proc.communicate(timeout=10)
+        raise AssertionError(f"{exc}\nrecorder exit status {proc.returncode}, stderr:\n{err[-3000:]}") from None
     return proc
 
 
