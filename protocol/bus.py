@@ -50,7 +50,8 @@ class BusConfig:
     listen: tuple[str, ...] = ()
     mode: str = "peer"
     config_file: str | None = None
-    lease_ms: int = 1000
+    lease_ms: int = 4000    # a link silent this long is closed: a frozen process is noticed then, a killed one at
+                            # once (its socket closes); shorter leases cut starved processes off a loaded machine
     gossip: bool = False
     connect_timeout_ms: int = 10000    # a client waits this long at open for its router to be up
 
@@ -150,7 +151,7 @@ _zenoh_logging = False
 
 
 def _zenoh_log() -> None:
-    """Zenoh's own log (a link closed on a missed lease, a congested queue) to stderr, when RUST_LOG asks for it
+    """Zenoh's own log (a link closed on a missed lease, a congested queue; Zenoh writes it to stdout), when RUST_LOG asks for it
     (e.g. RUST_LOG=warn): off by default, since its filter costs a robot process about a fifth more CPU."""
     import os
 

@@ -24,6 +24,7 @@ from protocol.messages import (
     DeadlockResolution,
     FleetState,
     Message,
+    MoveGrant,
     Reassignment,
     RightOfWay,
     RobotPlan,
@@ -106,6 +107,8 @@ class _Robot:
     y: list[float] = field(default_factory=list)
     mode: list[RobotMode] = field(default_factory=list)
     nexts: list[list] = field(default_factory=list)
+    reached: list[int] = field(default_factory=list)
+    route: list = field(default_factory=list)          # its granted route, rebuilt from the MoveGrants
     plans: list[RobotPlan] = field(default_factory=list)
     arrivals: list[Arrival] = field(default_factory=list)
 
@@ -207,6 +210,11 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
             rb.y.append(m.y)
             rb.mode.append(m.mode)
             rb.nexts.append(m.next)
+            rb.reached.append(m.reached)
+        elif isinstance(m, MoveGrant):
+            rb = robots[m.robot]
+            if m.first <= len(rb.route):        # append-only, as the robot applies it
+                rb.route.extend(tuple(p) for p in m.points[len(rb.route) - m.first:])
         elif isinstance(m, RightOfWay):
             if m.event == RightOfWayKind.YIELD:
                 yields.append(YieldEvent(float(m.t), int(m.robot), int(m.other)))
@@ -251,7 +259,7 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     tracks = {}
     for r, rb in robots.items():
         if rb.t:
-            tracks[r] = build_track(r, rb.t, rb.x, rb.y, rb.nexts)
+            tracks[r] = build_track(r, rb.t, rb.x, rb.y, rb.nexts, route=rb.route, reached=rb.reached)
     prox = proximity(list(tracks.values()), 2.0 * radius, dt)
 
     fill = final_fill(robots, setup.targets if setup else [], lost)

@@ -91,10 +91,13 @@ def passed_corners(start, announced: list, end, tol: float = _ON_PATH) -> list:
     return [tuple(p) for p in pts[1:] if not _same(p, end)]
 
 
-def build_track(robot: int, t, x, y, nexts=None) -> Track:
+def build_track(robot: int, t, x, y, nexts=None, route=None, reached=None) -> Track:
     """A robot's track from its states (any order); equal times keep the last state.
 
-    ``nexts[k]`` is the ``next`` list of state k (or None to skip corner insertion).
+    ``nexts[k]`` is the ``next`` list of state k (or None to skip corner insertion). With its granted
+    ``route`` (rebuilt from the MoveGrants) and each state's ``reached`` index, the corners between two
+    states are exactly the waypoints it passed, ``route[reached[k] + 1 .. reached[k + 1]]``: states far
+    apart (a large fleet reports slowly) then still follow the cells it went through, not a chord.
     """
     t = np.asarray(t, dtype=float)
     order = np.argsort(t, kind="stable")
@@ -109,15 +112,20 @@ def build_track(robot: int, t, x, y, nexts=None) -> Track:
     if nexts is None or len(t) < 2:
         return Track(robot, t, np.stack([xs, ys], axis=1).reshape(-1, 2))
     nx = [nexts[order[k]] for k in idx]
+    rk = [reached[order[k]] for k in idx] if route and reached is not None else None
     lx, ly, lt = xs.tolist(), ys.tolist(), t.tolist()
     at: list[int] = []                 # insert before this state index ...
     ins_t: list[float] = []            # ... at these times and positions
     ins_xy: list = []
     for k in range(len(lt) - 1):
         a = nx[k]
-        if not a:
+        if rk is not None and rk[k] <= rk[k + 1] < len(route):
+            start, end = (lx[k], ly[k]), (lx[k + 1], ly[k + 1])
+            corners = [p for p in route[rk[k] + 1:rk[k + 1] + 1] if not (_same(p, start) or _same(p, end))]
+        elif not a:
             continue
-        corners = passed_corners((lx[k], ly[k]), a, (lx[k + 1], ly[k + 1]))
+        else:
+            corners = passed_corners((lx[k], ly[k]), a, (lx[k + 1], ly[k + 1]))
         if not corners:
             continue
         pts = np.array([(lx[k], ly[k]), *corners, (lx[k + 1], ly[k + 1])], dtype=float)

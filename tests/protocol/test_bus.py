@@ -166,8 +166,8 @@ time.sleep(60)
 
 
 @pytest.mark.parametrize("how", ["kill", "stop"])
-def test_a_dead_or_frozen_process_is_noticed_within_two_seconds(endpoint, how):
-    """SIGKILL closes the socket; SIGSTOP leaves it open, so only the 1 s lease can notice."""
+def test_a_dead_process_is_noticed_at_once_and_a_frozen_one_within_its_lease(endpoint, how):
+    """SIGKILL closes the socket (noticed within 2 s); SIGSTOP leaves it open, so only the lease can notice."""
     events = []
     lock = threading.Lock()
 
@@ -186,7 +186,8 @@ def test_a_dead_or_frozen_process_is_noticed_within_two_seconds(endpoint, how):
             child.send_signal(signal.SIGKILL if how == "kill" else signal.SIGSTOP)
             wait_until(lambda: len(events) >= 2, WAIT_S, "the child's token to vanish")
             assert [a for _, a in events] == [True, False]
-            assert events[-1][0] - t0 < 2.0
+            bound_s = 2.0 if how == "kill" else BusConfig().lease_ms / 1000 + 2.0
+            assert events[-1][0] - t0 < bound_s
         finally:
             child.kill()
             child.wait(10)
@@ -204,7 +205,7 @@ def test_bus_arguments_and_defaults(tmp_path):
     conf = zenoh_config(BusConfig())
     assert config_value(conf, "scouting/multicast/enabled") is False
     assert config_value(conf, "scouting/gossip/enabled") is False
-    assert config_value(conf, "transport/link/tx/lease") == 1000
+    assert config_value(conf, "transport/link/tx/lease") == BusConfig().lease_ms == 4000
     assert all("127.0.0.1" in e for e in config_value(conf, "listen/endpoints"))
 
     path = tmp_path / "z.json5"

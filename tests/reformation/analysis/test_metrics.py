@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import msgspec
 import pytest
 
 from protocol.kinds import Phase, RobotMode
-from protocol.messages import Arrival, CoordinatorStatus, Reassignment, RobotPlan, RobotState
+from protocol.messages import Arrival, CoordinatorStatus, MoveGrant, Reassignment, RobotPlan, RobotState
 from reformation.analysis.metrics import bus_metrics, run_metrics, sequence_gaps
 from reformation.analysis.tracks import build_track, passed_corners, proximity
 from tests.reformation.analysis.cases import RUN, crossing_run, setup_message, state
@@ -239,3 +240,29 @@ def test_proximity_pruning_matches_brute_force(seed):
     for r, (d, other) in mins.items():
         assert prox.min_separation[r] == pytest.approx(d, abs=1e-9)
         assert prox.nearest[r] == other
+
+
+def test_corners_granted_after_a_state_come_from_the_grants():
+    """States far apart (a big fleet reports slowly): the first state announced only (1, 0) ahead, the corner
+    (2, 0) was granted later. With the route rebuilt from the MoveGrants and the states' ``reached``, the track
+    goes through both corners instead of the chord that would pass robot B."""
+    route = [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (2.0, 1.0)]
+    t, x, y = [0.0, 3.0], [0.0, 2.0], [0.0, 1.0]
+    a = build_track(0, t, x, y, [[(1.0, 0.0)], []], route=route, reached=[0, 3])
+    assert a.xy.tolist() == [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0]]
+    b = build_track(1, [0.0, 3.0], [1.5, 1.5], [0.75, 0.75])          # 0.75 m off the route, 0.2 m off the chord
+    assert len(proximity([a, b], 0.5).contacts) == 0
+    from_next = build_track(0, t, x, y, [[(1.0, 0.0)], []])
+    assert len(proximity([from_next, b], 0.5).contacts) == 1
+
+
+def test_run_metrics_rebuild_each_route_from_the_grants():
+    """The same through run_metrics (radius 0.5 m): B stands on the chord, 1.5 m off the route A was granted."""
+    msgs = [MoveGrant(run=RUN, robot=0, version=1, first=0, points=[(0.0, 0.0), (3.0, 0.0)], target=None),
+            MoveGrant(run=RUN, robot=0, version=2, first=1, points=[(3.0, 0.0), (6.0, 0.0), (6.0, 3.0)], target=None),
+            state(0, 0.0, 0.0, 0.0, RobotMode.MOVING),
+            msgspec.structs.replace(state(0, 3.0, 6.0, 3.0, RobotMode.IDLE), reached=3),
+            state(1, 0.0, 4.5, 2.25, RobotMode.IDLE), state(1, 3.0, 4.5, 2.25, RobotMode.IDLE)]
+    assert run_metrics(msgs).totals.collisions == 0
+    no_grants = [m for m in msgs if not isinstance(m, MoveGrant)]
+    assert run_metrics(no_grants).totals.collisions == 1
