@@ -151,8 +151,8 @@ _zenoh_logging = False
 
 
 def _zenoh_log() -> None:
-    """Zenoh's own log (a link closed on a missed lease, a congested queue; Zenoh writes it to stdout), when RUST_LOG asks for it
-    (e.g. RUST_LOG=warn): off by default, since its filter costs a robot process about a fifth more CPU."""
+    """Zenoh's own log (a link closed on a missed lease, a congested queue), written by Zenoh to stdout, when
+    RUST_LOG asks for it (e.g. RUST_LOG=warn): off by default, since its filter costs a robot about a fifth more CPU."""
     import os
 
     global _zenoh_logging
