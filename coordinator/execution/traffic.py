@@ -55,6 +55,9 @@ def _verdict(blocker: int | None) -> tuple["Verdict", int | None]:
     return (Verdict.GRANTED, None) if blocker is None else (Verdict.WAIT, blocker)
 
 
+REFILL_CELLS = 2.0   # with a long reach, a robot is granted more only once this many cells of it are used up
+
+
 class Verdict(Enum):
     """What one decision for a robot came to."""
 
@@ -331,10 +334,13 @@ class Traffic:
     def step(self) -> StepResult:
         out = StepResult()
         waited = {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
+        refill = self.ahead_m - REFILL_CELLS * self.g.res
         for r in sorted(self.bots):
             bot = self.bots[r]
             if not bot.alive:
                 continue
+            if refill >= REFILL_CELLS * self.g.res and bot.waiting_for is None and self._ahead_m(bot) > refill:
+                continue      # enough granted ahead: it is extended a few cells at a time, not one grant per cell
             before = bot.version
             blocked_by = None
             for _ in range(12):

@@ -170,3 +170,22 @@ def test_robots_lost_together_close_the_same_cells_and_leave_the_same_goals_as_o
     assert one.unfillable == both.unfillable and 0 in both.unfillable
     assert {r: b.goal for r, b in one.bots.items()} == {r: b.goal for r, b in both.bots.items()}
     assert {(c.robot, c.old) for c in changes if c.new is None and c.robot in (1, 3)} == {(3, 2)}
+
+
+def test_a_long_reach_is_extended_a_few_cells_at_a_time():
+    """With 4.5 m of reach a robot crossing 25 cells is sent a grant every two cells or so, not every cell."""
+    grid = corridor(30)
+    graph = CellGraph(grid, np.array([[27.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5)}, {0: 0}, ahead_m=4.5)
+    orders = []
+    real_step = traffic.step
+
+    def counting_step():
+        res = real_step()
+        orders.extend(res.orders)
+        return res
+
+    traffic.step = counting_step
+    pilots, _ = drive(traffic, steps=600, check=held_apart)
+    assert (pilots[0].x, pilots[0].y) == pytest.approx((27.5, 2.5))
+    assert 3 <= orders.count(0) <= 26 * 0.6, orders.count(0)
