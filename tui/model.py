@@ -20,6 +20,7 @@ from protocol.grid import decode_blocked, polyline_length
 from protocol.kinds import Phase, RightOfWayKind, RobotMode
 from protocol.messages import (
     Arrival,
+    ClockChange,
     CoordinatorStatus,
     DeadlockResolution,
     FleetState,
@@ -55,6 +56,7 @@ class EventKind(str, Enum):
     REASSIGN = "reassign"
     DEADLOCK = "deadlock"
     PHASE = "phase"
+    PACE = "pace"
     SHUTDOWN = "shutdown"
 
 
@@ -137,6 +139,7 @@ class Model:
         self.planned_length: float | None = None
         self.plan_id = -1
         self.speed: float | None = None
+        self.real_time_factor = 1.0         # the run's clock pace as a share of its speed (ClockChange, status)
         self.started = False
         self.robots: dict[int, RobotView] = {}
         self.events: list[Event] = []
@@ -338,7 +341,14 @@ class Model:
         else:
             self._event(m.t, recv_ns, EventKind.RESUME, f"{m.robot} goes on after {m.other}", (m.robot, m.other))
 
+    def _clock(self, m: ClockChange, recv_ns: int) -> None:
+        self.real_time_factor = float(m.factor)
+        why = "the machine is behind" if m.factor < 1.0 else "back to full pace"
+        self._event(m.t_anchor, recv_ns, EventKind.PACE, f"real-time factor {m.factor:.2f} from t = {m.t_anchor:.1f} s "
+                                                       f"({why})")
+
     def _status(self, m: CoordinatorStatus, recv_ns: int) -> None:
+        self.real_time_factor = float(m.real_time_factor)
         if m.phase is not self.phase:
             self.phase = m.phase
             detail = f" ({m.detail})" if m.detail else ""
@@ -395,6 +405,7 @@ _HANDLERS = {
     RobotPlan: Model._plan,
     PlanAck: Model._ack,
     StartCommand: Model._start,
+    ClockChange: Model._clock,
     Arrival: Model._arrival,
     RightOfWay: Model._rightofway,
     CoordinatorStatus: Model._status,
@@ -403,6 +414,6 @@ _HANDLERS = {
     Shutdown: Model._shutdown,
 }
 
-NOTABLE = (RunSetup, RobotPlan, PlanAck, StartCommand, Arrival, RightOfWay, Reassignment,
+NOTABLE = (RunSetup, RobotPlan, PlanAck, StartCommand, ClockChange, Arrival, RightOfWay, Reassignment,
            DeadlockResolution, Shutdown)
 """Message types that make an event (replay's next/previous event; timeline marks)."""

@@ -137,8 +137,8 @@ def length_table(rows: list[dict]) -> list[str]:
 
 
 def run_table(runs: dict[str, dict]) -> list[str]:
-    lines = [f"| objective (recorded) | complete | executed makespan s | planned total m | planned longest m | "
-             f"executed total m | collisions | yields | wall s |", "|" + "---|" * 9]
+    lines = ["| objective (recorded) | complete | executed makespan s | planned total m | planned longest m | "
+             "executed total m | collisions | yields | wall s |", "|" + "---|" * 9]
     # planned: the first plan, as the recording's RunSetup has it; executed: the robots' tracks
     for o, s in runs.items():
         lines.append(f"| {o} ({s.get('objective_recorded', '-')}) | {s.get('complete', False)} | {fmt(s.get('makespan_s'))} | "

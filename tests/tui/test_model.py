@@ -145,3 +145,23 @@ def test_robots_leaving_after_the_run_are_not_dropouts():
     m.apply(Shutdown(run=RUN, reason="formation complete"), 2)
     m.apply(Liveness(4, False), 3)
     assert m.robots[4].mode is RobotMode.ARRIVED and not m.lost
+
+
+def test_a_slowed_clock_shows_as_an_event_and_in_the_header():
+    from protocol.messages import ClockChange, CoordinatorStatus
+    from protocol.kinds import Phase
+    from tui.model import EventKind, Model
+    from tui.widgets.status import header_text
+
+    class _Live:
+        replay = False
+
+    m = Model()
+    m.apply(ClockChange(run="r", anchor_wall_ns=10, t_anchor=12.5, speed=10.0, factor=0.7), 20)
+    assert m.real_time_factor == 0.7
+    ev = [e for e in m.events if e.kind == EventKind.PACE]
+    assert ev and "0.70" in ev[-1].text and ev[-1].t == 12.5
+    assert "pace x0.70" in header_text(m, _Live(), 30).plain
+    m.apply(CoordinatorStatus(run="r", phase=Phase.EXECUTING, t=20.0, robots_known=1, robots_total=1, assigned=1,
+                              arrived=0, real_time_factor=1.0), 40)
+    assert "pace" not in header_text(m, _Live(), 50).plain

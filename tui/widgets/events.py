@@ -25,6 +25,7 @@ KIND_COLOURS = {
     EventKind.REASSIGN: "#ff7eb6",
     EventKind.DEADLOCK: "#ff5d5d",
     EventKind.PHASE: "#bb9af7",
+    EventKind.PACE: "#ffd166",
     EventKind.SHUTDOWN: "#bb9af7",
 }
 MAX_LINES = 5000

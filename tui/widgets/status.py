@@ -41,6 +41,8 @@ def header_text(model: Model, source, now_ns: int, width: int = 120) -> Text:
     parts.append((f"arrived {model.arrived}/{model.total}", "bold"))
     parts.append((f"{model.total_distance:.1f} m travelled", ""))
     parts.append((f"{model.rate(now_ns):.0f} msg/s", ""))
+    if model.real_time_factor < 1.0:
+        parts.append((f"pace x{model.real_time_factor:.2f}", "bold #ffd166"))
     if model.lost:
         parts.append((f"lost {','.join(map(str, sorted(model.lost)))}", "bold #ef476f"))
     if source.replay:
