@@ -24,14 +24,14 @@ from coordinator.execution.traffic import Retarget, StepResult, Traffic
 from coordinator.monitor import Fleet
 from coordinator.pace import Pace
 from coordinator.planning.types import Method, PathAssignment, Plan
-from protocol.errors import PlanningError, ValidationError
 from protocol.clock import SimClock
+from protocol.errors import PlanningError, ValidationError
 from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
 from protocol.kinds import Phase, ResolutionKind, RobotMode
 from protocol.messages import (
-    PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck, PlannedPath, Reassignment,
-    RobotState, RunSetup, Shutdown, StartCommand,
+    PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck,
+    PlannedPath, Reassignment, RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger(__name__)

@@ -335,7 +335,8 @@ def _print(f: Figures) -> None:
     print(f"  real-time factor    {_fmt(f.real_time_factor, '.2f')} effective, lowest set "
           f"{_fmt(f.real_time_factor_min, '.2f')}")
     print(f"  start-up            {_fmt(f.startup_s)} s wall from launch until every robot was heard "
-          f"(target <= {TARGETS['startup_s']:g} s: {ok(f.startup_s is not None and f.startup_s <= TARGETS['startup_s'])})")
+          f"(target <= {TARGETS['startup_s']:g} s: "
+          f"{ok(f.startup_s is not None and f.startup_s <= TARGETS['startup_s'])})")
     print(f"  machine CPU         {f.machine_cpu_pct:.1f} % while executing, {f.machine_cpu_pct_all:.1f} % "
           f"with start-up (shared machine; target <= {TARGETS['cpu_pct']:g} %: "
           f"{at50(f.machine_cpu_pct <= TARGETS['cpu_pct'])})")
@@ -347,7 +348,8 @@ def _print(f: Figures) -> None:
           f"p99 {_fmt(f.latency_exec_p99_ms, '.2f')} ms (target <= {TARGETS['latency_p99_ms']:g} ms: "
           f"{at50(f.latency_exec_p99_ms is not None and f.latency_exec_p99_ms <= TARGETS['latency_p99_ms'])})")
     rc = f.robot_cpu_pct
-    print(f"  CPU per robot       moving {_fmt(rc.get('moving'), '.3f')} %, waiting {_fmt(rc.get('waiting'), '.3f')} %, "
+    print(f"  CPU per robot       moving {_fmt(rc.get('moving'), '.3f')} %, "
+          f"waiting {_fmt(rc.get('waiting'), '.3f')} %, "
           f"parked {_fmt(rc.get('parked'), '.3f')} % of one core (targets <= {TARGETS['moving_pct']:g} moving: "
           f"{ok((rc.get('moving') or 0) <= TARGETS['moving_pct'])}, <= {TARGETS['parked_pct']:g} parked: "
           f"{ok((rc.get('parked') or 0) <= TARGETS['parked_pct'])})")

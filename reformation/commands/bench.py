@@ -1,4 +1,7 @@
-"""``reform bench table4|scale|objectives|runtime|recorder|execution|multihost``: benchmarks that print figures (never timed assertions)."""
+"""``reform bench table4|scale|objectives|runtime|recorder|execution|multihost``.
+
+Benchmarks that print figures (never timed assertions).
+"""
 
 from __future__ import annotations
 
