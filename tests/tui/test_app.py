@@ -2,28 +2,17 @@
 
 from __future__ import annotations
 
-import asyncio
-import functools
 import threading
 
 from protocol.kinds import RobotMode
 from protocol.messages import RobotState
 from reformation.cli import main
+from tests.tui.pilot import SIZE, pilot_test
 from tui.app import make_app
 from tui.sources import QueueSource, open_recording
 from tui.widgets.events import EventLog
 from tui.widgets.map import MapView
 from tui.widgets.robots import RobotTable
-
-SIZE = (120, 40)
-
-
-def pilot_test(fn):
-    """Run an async Pilot test body with asyncio (no pytest plugin needed)."""
-    @functools.wraps(fn)
-    def wrapper(*args, **kw):
-        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=180))   # a loaded machine is slow
-    return wrapper
 
 
 def screen_text(app) -> str:

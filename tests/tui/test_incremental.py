@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import asyncio
-import functools
 import math
 
 import numpy as np
 
 from protocol.kinds import RobotMode
 from protocol.messages import RobotState
+from tests.tui.pilot import SIZE, pilot_test
 from tui.app import make_app
 from tui.bench import fleet_setup, fleet_state
 from tui.model import TRAIL_POINTS, Model
@@ -17,15 +16,6 @@ from tui.sources import QueueSource
 from tui.widgets.map import TRAIL, Viewport
 from tui.widgets.robots import RobotTable
 from tui.widgets.trails import TrailRaster
-
-SIZE = (120, 40)
-
-
-def pilot_test(fn):
-    @functools.wraps(fn)
-    def wrapper(*args, **kw):
-        asyncio.run(asyncio.wait_for(fn(*args, **kw), timeout=180))   # a loaded machine is slow
-    return wrapper
 
 
 def every_trail_anew(vp: Viewport, model: Model) -> np.ndarray:
