@@ -1,9 +1,12 @@
 """The robot process: a thin adapter between the bus and the pure pilot.
 
-Zenoh callbacks only queue what arrives (its plan, its grants, the start,
-shutdown, the run setup); one loop on a fixed wall tick does everything else:
-acknowledge plans, apply grants, follow the start, move on the simulated clock,
-publish the state and the events. A robot hears nobody but the coordinator:
+Zenoh callbacks only queue what arrives (its plan, its grants, the start, a
+change of the clock's pace, shutdown, the run setup until it has the map); one
+loop does everything else: acknowledge plans, apply grants, follow the start,
+move on the shared simulated clock (``protocol/clock.py``), publish the state
+and the events. It ticks at the state rate (scaled by the real-time factor)
+while moving, and sleeps to a heartbeat while standing (1 s waiting, 5 s
+parked), woken at once by anything that arrives. A robot hears nobody but the coordinator:
 right-of-way is granted to it leg by leg (``coordinator/execution``), so its
 cost does not grow with the fleet. Bounded in time: it exits on Shutdown, on
 SIGTERM/SIGINT, or when it has nothing left to do and no coordinator has been
