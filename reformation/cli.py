@@ -31,6 +31,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def package_version(dist: str = "reformation") -> str:
+    """The installed distribution's version; "unknown" when it is not installed (e.g. run from a checkout)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _load(name: str):
     module, _ = COMMANDS[name]
     return importlib.import_module(f"reformation.commands.{module}")
@@ -38,7 +48,7 @@ def _load(name: str):
 
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="reform", description="Re-form a group of robots.")
-    parser.add_argument("--version", action="version", version="reformation 0.1.0")
+    parser.add_argument("--version", action="version", version=f"reformation {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     # Only import the module of the command being run (plus all for --help).
     wanted = next((a for a in argv if not a.startswith("-")), None)
