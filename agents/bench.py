@@ -1,9 +1,13 @@
-"""Figures for the robot processes: ``python -m agents.bench --robots 50 --seconds 20``.
+"""Figures for the robot processes: ``python -m agents.bench --robots 50 --seconds 20 [--moving]``.
 
 Starts N real ``reform agent`` processes (clients of one listening test bus
-that plays a quiet coordinator: it only listens), lets them settle, then measures with psutil over
+that plays a quiet coordinator), lets them settle, then measures with psutil over
 ``--seconds`` wall seconds: each agent's RSS and CPU, the machine CPU, and
-how many states arrived. Prints one line per figure; kills every child at the end.
+how many states arrived. Idle by default (parked, not started: one state per
+5 s); with ``--moving`` each robot gets one long grant (7 waypoints 100 m
+apart) and a start, so it moves the whole time at ``--state-hz`` with no
+grant traffic: the cost of moving and reporting alone. Prints one line per
+figure; kills every child at the end.
 """
 
 from __future__ import annotations
@@ -30,13 +34,15 @@ def main(argv: list[str] | None = None) -> int:
     import psutil
 
     from protocol.bus import Bus, BusConfig
-    from protocol.keys import robot_wild
-    from protocol.messages import RobotState
+    from protocol.keys import coordinator_key, robot_key, robot_wild
+    from protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--settle", type=float, default=8.0, help="wall seconds to let them start")
+    ap.add_argument("--moving", action="store_true", help="measure robots moving on one long grant")
+    ap.add_argument("--state-hz", type=float, default=10.0, help="the robots' state rate while moving (wall)")
     a = ap.parse_args(argv)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     run = f"agentbench{os.getpid()}"
@@ -56,10 +62,21 @@ def main(argv: list[str] | None = None) -> int:
                 procs.append(subprocess.Popen(
                     [sys.executable, "-m", "reformation", "agent", "--id", str(n), "--run", run,
                      "--at", f"{x},{y}", "--mode", "client", "--connect", endpoint, "--idle-exit", "60",
-                     "--log-level", "WARNING"],
+                     "--log-level", "WARNING", "--state-hz", f"{a.state_hz:g}"],
                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                     env={**os.environ, "PYTHONPATH": str(ROOT)}))
             time.sleep(a.settle)
+            if a.moving:
+                for n in range(a.robots):
+                    x, y = 5.0 + 8.0 * (n % 50), 5.0 + 8.0 * (n // 50)
+                    pts = [(x + 100.0 * k, y) for k in range(7)]
+                    bus.publish(robot_key(run, n, "plan"), RobotPlan(run=run, robot=n, plan_id=0, target=0,
+                                                                     path=[pts[0], pts[-1]]))
+                    bus.publish(robot_key(run, n, "grant"), MoveGrant(run=run, robot=n, version=1, first=0,
+                                                                      points=pts, target=0, target_xy=pts[-1]))
+                bus.publish(coordinator_key(run, "start"), StartCommand(
+                    run=run, plan_id=0, start_wall_ns=time.time_ns() + 500_000_000, speed=10.0))
+                time.sleep(2.0)
             ps = [psutil.Process(p.pid) for p in procs]
             c0 = [sum(p.cpu_times()[:2]) for p in ps]
             got.clear()
@@ -77,11 +94,13 @@ def main(argv: list[str] | None = None) -> int:
             for p in procs:
                 p.wait(timeout=10)
     n = len(procs)
-    print(f"agents                 {n} idle (STARTING); each hears only its own keys")
+    what = f"moving at {a.state_hz:g} Hz on one long grant" if a.moving else "idle (STARTING)"
+    print(f"agents                 {n} {what}; each hears only its own keys")
     print(f"agent RSS              max {rss[-1]:.1f} MB, median {rss[n // 2]:.1f} MB (USS median {uss[n // 2]:.1f} MB)")
     print(f"agent CPU              mean {sum(cpu) / n:.2f} % of one core each, all agents {sum(cpu):.0f} %")
     print(f"machine CPU            {machine:.0f} % (of {psutil.cpu_count()} cores, everything running here)")
-    print(f"states received        {sum(got.values()) / dt:.0f} per s (expected {10 * n})")
+    expected = a.state_hz * n if a.moving else n / 5.0
+    print(f"states received        {sum(got.values()) / dt:.0f} per s (expected about {expected:.0f})")
     return 0
 
 
