@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import tomllib
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,28 @@ from protocol.errors import ScenarioError
 MOVINGAI_PREFIX = "movingai:"
 MOVINGAI_DEFAULT_SIZE = (20, 24)       # targets x robots generated on an imported map
 _SIZE_SUFFIX = re.compile(r":(\d+)x(\d+)$")
-# scenarios/ at the repository root, for bare names such as "small-crossing"
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+# The shipped scenario files, package data of coordinator.scenarios (the repository's
+# scenarios/ is a link to this folder), for bare names such as "small-crossing".
+SHIPPED_DIR = "shipped"
+
+
+def _shipped_root():
+    return resources.files("coordinator.scenarios") / SHIPPED_DIR
+
+
+def shipped_names() -> list[str]:
+    """Names of the scenario files shipped with the package (``small-crossing``, ...)."""
+    return sorted(entry.name.removesuffix(".toml") for entry in _shipped_root().iterdir()
+                  if entry.name.endswith(".toml") and entry.is_file())
+
+
+def load_shipped(name: str) -> Scenario | None:
+    """The shipped scenario ``name`` (with or without ``.toml``), or None if there is none."""
+    resource = _shipped_root() / (name if name.endswith(".toml") else f"{name}.toml")
+    if not resource.is_file():
+        return None
+    with resources.as_file(resource) as path:
+        return load_file(str(path))
 
 
 def scenario_from_text(text: str, source: str = "<text>", *, base_dir: str = ".") -> Scenario:
@@ -81,9 +102,9 @@ def load_scenario(spec: str) -> Scenario:
     if os.path.exists(spec):
         return load_file(spec)
     if os.sep not in spec and "/" not in spec:
-        shipped = SCENARIO_DIR / (spec if spec.endswith(".toml") else f"{spec}.toml")
-        if shipped.is_file():
-            return load_file(str(shipped))
+        shipped = load_shipped(spec)
+        if shipped is not None:
+            return shipped
     if spec.endswith(".toml"):
         raise ScenarioError(spec, "file", "no such file")
     raise ScenarioError(spec, "scenario", "not a file, a built-in (paper-1, paper-2, paper-3 with optional "
