@@ -134,6 +134,13 @@ class Viewport:
         a, b = np.concatenate(starts), np.concatenate(ends)
         if len(a) == 0:
             return
+        _, c, r = self.samples(a, b)
+        ok = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.px_rows)
+        pix[r[ok], c[ok]] = value
+
+    def samples(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points along each segment a[i] -> b[i], about two per pixel of length: each segment's first sample
+        index, and the samples' pixel columns and rows (may lie outside the view)."""
         n = np.ceil(np.hypot(*(b - a).T) / self.scale * 2).astype(np.int64) + 1
         n = np.minimum(n, 4 * (self.cols + self.px_rows))
         seg = np.repeat(np.arange(len(a)), n)
@@ -141,9 +148,7 @@ class Viewport:
         f = (np.arange(seg.size) - offsets[seg]) / np.maximum(n - 1, 1)[seg]
         xs = a[seg, 0] + f * (b[seg, 0] - a[seg, 0])
         ys = a[seg, 1] + f * (b[seg, 1] - a[seg, 1])
-        c, r = self.px(xs), self.py(ys)
-        ok = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.px_rows)
-        pix[r[ok], c[ok]] = value
+        return offsets, self.px(xs), self.py(ys)
 
 
 class MapView(Widget, can_focus=True):

@@ -83,13 +83,6 @@ class TrailRaster:
 
 def _segment_pixels(vp, a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
     """Flat pixel indices (in view only) of each segment a[i] -> b[i], sampled as Viewport.polylines does."""
-    n = np.ceil(np.hypot(*(b - a).T) / vp.scale * 2).astype(np.int64) + 1
-    n = np.minimum(n, 4 * (vp.cols + vp.px_rows))
-    seg = np.repeat(np.arange(len(a)), n)
-    offsets = np.concatenate([[0], np.cumsum(n)[:-1]])
-    f = (np.arange(seg.size) - offsets[seg]) / np.maximum(n - 1, 1)[seg]
-    xs = a[seg, 0] + f * (b[seg, 0] - a[seg, 0])
-    ys = a[seg, 1] + f * (b[seg, 1] - a[seg, 1])
-    c, r = vp.px(xs), vp.py(ys)
+    offsets, c, r = vp.samples(a, b)
     flat = np.where((c >= 0) & (c < vp.cols) & (r >= 0) & (r < vp.px_rows), r * vp.cols + c, -1)
     return [p[p >= 0] for p in np.split(flat, offsets[1:])]
