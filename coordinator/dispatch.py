@@ -90,9 +90,16 @@ def parse_assign(text: str) -> dict[int, int]:
     for item in filter(None, (p.strip() for p in text.split(","))):
         r, _, t = item.partition(":")
         try:
-            pairs[int(r)] = int(t)
+            robot, target = int(r), int(t)
         except ValueError:
             raise PlanningError(f"--assign {text!r}: expected robot:target pairs like 0:1,1:0") from None
+        if robot < 0 or target < 0:
+            raise PlanningError(f"--assign {text!r}: robot and target numbers are 0 or more")
+        if robot in pairs:
+            raise PlanningError(f"--assign {text!r}: robot {robot} is given twice")
+        pairs[robot] = target
+    if not pairs:
+        raise PlanningError(f"--assign {text!r}: expected robot:target pairs like 0:1,1:0")
     if len(set(pairs.values())) != len(pairs):
         raise PlanningError(f"--assign {text!r}: a target is given twice")
     return pairs

@@ -15,6 +15,7 @@ import subprocess
 import sys
 
 from protocol.errors import ScenarioError
+from reformation.commands.argtypes import non_negative_int, positive
 
 _PROBE = """
 import json, sys
@@ -31,13 +32,13 @@ print(json.dumps({"at": [float(v) for v in s.robots[n]], "size": [float(v) for v
 def configure(parser: argparse.ArgumentParser) -> None:
     from protocol.bus import add_bus_arguments
 
-    parser.add_argument("--id", type=int, required=True, help="robot number (0-based; lower numbers pass first)")
+    parser.add_argument("--id", type=non_negative_int, required=True, help="robot number (0-based; lower numbers pass first)")
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scenario", default=None, help="scenario to take this robot's start position and map from")
     where.add_argument("--at", default=None, metavar="X,Y", help="start position in metres")
-    parser.add_argument("--state-hz", type=float, default=10.0, help="state messages per wall second")
-    parser.add_argument("--idle-exit", type=float, default=120.0, metavar="S",
+    parser.add_argument("--state-hz", type=positive, default=10.0, help="state messages per wall second")
+    parser.add_argument("--idle-exit", type=positive, default=120.0, metavar="S",
                         help="exit after S wall seconds with nothing to do and no coordinator heard")
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     add_bus_arguments(parser)

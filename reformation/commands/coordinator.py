@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from reformation.commands.argtypes import assignment, non_negative_int, positive
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     from protocol.bus import add_bus_arguments
@@ -22,20 +24,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")
     parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
                         help="what the optimal method minimises: total length (default), longest path, sum of squares")
-    parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
-    parser.add_argument("--expect", type=int, default=None, help="robots to wait for (default: all of the scenario)")
-    parser.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second")
+    parser.add_argument("--expect", type=non_negative_int, default=None, help="robots to wait for (default: all of the scenario)")
+    parser.add_argument("--wait-timeout", type=positive, default=30.0, metavar="S",
                         help="wall seconds to wait for every robot before failing")
-    parser.add_argument("--state-hz", type=float, default=10.0, metavar="HZ",
+    parser.add_argument("--state-hz", type=positive, default=10.0, metavar="HZ",
                         help="the robots' state rate (wall); grants reach as far ahead as a round trip takes")
-    parser.add_argument("--max-sim-time", type=float, default=None, metavar="S",
+    parser.add_argument("--max-sim-time", type=positive, default=None, metavar="S",
                         help="simulated-time bound of the run (default: from the plan)")
-    parser.add_argument("--max-speed", type=float, default=1.0, help="robot speed, metres per simulated second")
+    parser.add_argument("--max-speed", type=positive, default=1.0, help="robot speed, metres per simulated second")
     parser.add_argument("--resume", action="store_true", help="pick up a running run from the robots' states")
     parser.add_argument("--fixed-pace", action="store_true",
                         help="keep the simulated clock at --speed even when the machine cannot keep up "
                              "(default: slow it down, reported as the real-time factor)")
-    parser.add_argument("--assign", default=None, metavar="R:T,...",
+    parser.add_argument("--assign", type=assignment, default=None, metavar="R:T,...",
                         help="force the initial assignment (tests and demos), e.g. 0:1,1:0")
     add_bus_arguments(parser)
 
@@ -45,11 +47,12 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from coordinator.dispatch import parse_assign, with_objective
+    from coordinator.dispatch import with_objective
     from coordinator.planning.types import Method
     from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from coordinator.service import Coordinator, Options
     from protocol.bus import Bus, bus_config_from_args
+    from reformation.commands.argtypes import check_assignment
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")
     scenario = with_objective(load_scenario(args.scenario or DEFAULT_SCENARIO), args.objective)
@@ -57,8 +60,10 @@ def run(args: argparse.Namespace) -> int:
         method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
         wait_timeout_s=args.wait_timeout, state_hz=args.state_hz, max_sim_s=args.max_sim_time,
         max_speed=args.max_speed, resume=args.resume, pace=not args.fixed_pace,
-        assign=parse_assign(args.assign) if args.assign else None,
+        assign=args.assign or None,
     )
+    if opts.assign:
+        check_assignment(opts.assign, scenario)
     stop = threading.Event()
 
     def on_signal(signum, _frame):

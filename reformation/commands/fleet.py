@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import re
 
+from reformation.commands.argtypes import positive, run_id
+
 MAX_IDS = 100_000
 _ITEM = re.compile(r"(\d+)(?:-(\d+))?")
 
@@ -47,34 +49,14 @@ def parse_ids(text: str) -> list[int]:
     return ids
 
 
-def _run_id(text: str) -> str:
-    from protocol.errors import ProtocolError
-    from protocol.keys import check_run
-
-    try:
-        return check_run(text)
-    except ProtocolError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be above 0")
-    return value
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ids", type=parse_ids, required=True, metavar="A-B[,C-D...]",
                         help="robots to start on this host: N, A-B (inclusive) or a comma list, e.g. 0-9,20-29")
-    parser.add_argument("--run", type=_run_id, required=True, help="run id (letters, digits, _ and -)")
+    parser.add_argument("--run", type=run_id, required=True, help="run id (letters, digits, _ and -)")
     parser.add_argument("--scenario", default=None,
                         help="scenario the robots' start positions come from (default: the built-in default, "
                              "as for reform coordinator)")
-    parser.add_argument("--state-hz", type=_positive, default=10.0, metavar="HZ",
+    parser.add_argument("--state-hz", type=positive, default=10.0, metavar="HZ",
                         help="robot state messages per wall second (default 10; give the coordinator the same)")
     parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for every robot process (repeatable), e.g. --agent-arg=--idle-exit=60")

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from reformation.commands.argtypes import assignment, positive
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
@@ -19,12 +21,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
                         help="what the optimal method minimises: total length (default), longest path, sum of squares")
-    parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second (default 10)")
+    parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
     parser.add_argument("--out", default="recordings", help="directory of the MCAP file (default recordings/)")
     parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
-    parser.add_argument("--timeout", type=float, default=None, metavar="S", help="wall-seconds bound of the run")
+    parser.add_argument("--timeout", type=positive, default=None, metavar="S", help="wall-seconds bound of the run")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
-    parser.add_argument("--state-hz", type=float, default=None, metavar="HZ",
+    parser.add_argument("--state-hz", type=positive, default=None, metavar="HZ",
                         help="robot state messages per wall second (default 10, lower above 60 robots)")
     parser.add_argument("--tui", action="store_true", help="show the live dashboard while the run proceeds")
     parser.add_argument("--port", type=int, default=None,
@@ -33,7 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="join this Zenoh router (e.g. tcp/127.0.0.1:7447) instead of starting one")
     parser.add_argument("--no-logs", action="store_true", help="do not keep the children's logs under OUT/logs/RUN/")
     g = parser.add_argument_group("experiments and tests")
-    g.add_argument("--assign", default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
+    g.add_argument("--assign", type=assignment, default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
     g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                    help="extra argument for every robot process (repeatable), e.g. --agent-arg=--state-hz=5")
     g.add_argument("--coordinator-arg", action="append", default=[], metavar="ARG",
@@ -87,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
     from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from protocol.keys import check_run
+    from reformation.commands.argtypes import check_assignment
     from reformation.launcher import run_id_default
     from reformation.orchestrate import RunConfig, RunSession
     from reformation.summary import format_summary, summarize
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     run_id = check_run(args.run or run_id_default(scenario.name))
     coord_args = list(args.coordinator_arg)
     if args.assign:
-        coord_args += ["--assign", args.assign]
+        check_assignment(args.assign, scenario)
+        coord_args += ["--assign", ",".join(f"{r}:{t}" for r, t in args.assign.items())]
     if args.objective != "sum":
         coord_args += ["--objective", args.objective]
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,

@@ -1,0 +1,64 @@
+"""Argument types shared by the commands: a bad value is refused at parse time (exit 2, one line naming the option).
+
+argparse turns the ``ArgumentTypeError`` these raise into ``reform CMD: error: argument --OPTION: MESSAGE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def positive(text: str) -> float:
+    """A number above 0 (speeds, rates, time bounds)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number above 0")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """A whole number >= 0 (robot numbers, counts)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be 0 or more")
+    return value
+
+
+def run_id(text: str) -> str:
+    """A run id as ``protocol.keys`` accepts it (letters, digits, _ and -)."""
+    from protocol.errors import ProtocolError
+    from protocol.keys import check_run
+
+    try:
+        return check_run(text)
+    except ProtocolError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def assignment(text: str) -> dict[int, int]:
+    """``R:T,...`` robot:target pairs, each robot and each target at most once (range is checked with the scenario)."""
+    from coordinator.dispatch import parse_assign
+    from protocol.errors import PlanningError
+
+    try:
+        return parse_assign(text)
+    except PlanningError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def check_assignment(pairs: dict[int, int], scenario) -> None:
+    """ScenarioError (exit 2) when ``--assign`` names a robot or target the scenario does not have."""
+    from protocol.errors import ScenarioError
+
+    robots, targets = len(scenario.robots), len(scenario.targets)
+    for r, t in pairs.items():
+        if not 0 <= r < robots:
+            raise ScenarioError("--assign", f"robot {r}", f"scenario {scenario.name} has robots 0..{robots - 1}")
+        if not 0 <= t < targets:
+            raise ScenarioError("--assign", f"target {t}", f"scenario {scenario.name} has targets 0..{targets - 1}")

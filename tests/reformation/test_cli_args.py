@@ -1,0 +1,47 @@
+"""Bad arguments are refused at parse time: exit 2, one line naming the option, no traceback, nothing started."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.reformation.test_run_e2e import ROOT
+
+SMALL = str(ROOT / "scenarios" / "small-crossing.toml")      # 6 robots, 5 targets
+
+CASES = [
+    (["run", SMALL, "--speed", "0"], "--speed"),
+    (["run", SMALL, "--speed", "-1"], "--speed"),
+    (["run", SMALL, "--state-hz", "0"], "--state-hz"),
+    (["run", SMALL, "--timeout", "nan"], "--timeout"),
+    (["run", SMALL, "--assign", "9:9"], "--assign"),
+    (["run", SMALL, "--assign", "0:7"], "--assign"),
+    (["run", SMALL, "--assign", "0:1,0:2"], "--assign"),
+    (["run", SMALL, "--assign", "0:1,1:1"], "--assign"),
+    (["run", SMALL, "--assign", "zero:1"], "--assign"),
+    (["coordinator", "--run", "r", "--scenario", SMALL, "--speed", "0"], "--speed"),
+    (["coordinator", "--run", "r", "--scenario", SMALL, "--max-speed", "-2"], "--max-speed"),
+    (["coordinator", "--run", "r", "--scenario", SMALL, "--expect", "-1"], "--expect"),
+    (["coordinator", "--run", "r", "--scenario", SMALL, "--assign", "6:0"], "--assign"),
+    (["agent", "--id", "-1", "--run", "r", "--at", "1,1"], "--id"),
+    (["agent", "--id", "0", "--run", "r", "--at", "1,1", "--state-hz", "0"], "--state-hz"),
+    (["fleet", "--ids", "0-3", "--run", "r", "--state-hz", "inf", "--connect", "tcp/127.0.0.1:1"], "--state-hz"),
+]
+
+
+@pytest.mark.parametrize("argv, option", CASES, ids=[" ".join(a[:1] + a[-2:]) for a, _ in CASES])
+def test_bad_argument_exits_2_naming_the_option(argv, option):
+    done = subprocess.run([sys.executable, "-m", "reformation", *argv], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2, (done.returncode, done.stdout[-500:], done.stderr[-1500:])
+    assert "Traceback" not in done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert option in last and "error" in last, done.stderr
+
+
+def test_good_assignment_is_accepted_and_passed_on():
+    from reformation.commands.argtypes import assignment
+
+    assert assignment("0:1, 1:0") == {0: 1, 1: 0}
