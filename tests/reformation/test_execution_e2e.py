@@ -17,7 +17,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from protocol.kinds import Phase
+from protocol.kinds import Phase, RobotMode
 from protocol.messages import CoordinatorStatus, RobotState, RunSetup
 from protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
@@ -94,8 +94,8 @@ def test_family_completes_without_contact(tmp_path, scenario, assign):
 
 
 def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp_path):
-    """(a) lattice-16 has 18 robots for 16 targets: robot 17 is SIGKILLed as soon as its process exists, before it
-    can join. After --wait-timeout the coordinator goes on with the 17 present; the run completes, and the final
+    """(a) lattice-16 has 18 robots for 16 targets: robot 17 is SIGKILLed as soon as its process exists, before
+    discovery ends. After --wait-timeout the coordinator goes on with the 17 present; the run completes, and the final
     status and the recording name robot 17 as lost."""
     victim_id, wait_s = 17, 8
     run_id = _run_id("k")
@@ -122,8 +122,10 @@ def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp
         assert totals.collisions == 0 and totals.complete
         final = _final_status(path)
         assert final.phase == Phase.COMPLETE and victim_id in final.lost
-        # it never joined: no state of it was recorded, and a status said the coordinator went on without it
-        assert not [m for m in _messages(path, RobotState) if m.robot == victim_id]
+        # A forked robot can join within milliseconds of its process appearing, so it may have said one state
+        # before the kill; either way it was gone before discovery ended: a status said the coordinator went on
+        # without it, and it was never planned for.
+        assert all(m.mode == RobotMode.STARTING for m in _messages(path, RobotState) if m.robot == victim_id)
         details = [s.detail for s in _messages(path, CoordinatorStatus)]
         assert any(f"[{victim_id}]" in d and "missing" in d for d in details), details[-5:]
         # nothing was planned for it
