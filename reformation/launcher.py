@@ -85,9 +85,11 @@ class Processes:
     log_dir: Path | None
     children: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, argv: list[str], *, foreground: bool = False, forked: bool = False) -> Child:
-        """``reform <argv>`` as a child; ``forked``: from the fork server (robots: no interpreter start each)."""
-        cmd = [sys.executable, "-m", "reformation", *argv]
+    def start(self, name: str, argv: list[str], *, foreground: bool = False, forked: bool = False,
+              prefix: tuple[str, ...] = ()) -> Child:
+        """``reform <argv>`` as a child; ``forked``: from the fork server (robots: no interpreter start each);
+        ``prefix``: a command that execs it, e.g. ``("ip", "netns", "exec", NS)``."""
+        cmd = [*prefix, sys.executable, "-m", "reformation", *argv]
         log_path = None if self.log_dir is None else self.log_dir / f"{name}.log"
         if forked:
             from reformation.forkserver import fork

@@ -125,40 +125,13 @@ def make_hosts(delay_ms: float) -> Hosts:
     return h
 
 
-def _start(ns: str, argv: list[str], log: Path) -> subprocess.Popen:
-    """``ip netns exec NS python -m reformation ARGV`` (exec'd, so signals reach reform itself)."""
-    from reformation.launcher import _die_with_parent
-
-    with open(log, "wb") as out:
-        return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "reformation", *argv],
-                                stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                start_new_session=True, preexec_fn=_die_with_parent)
-
-
-def _stop(procs: list[subprocess.Popen], grace_s: float = 5.0) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        live = [p for p in procs if p.poll() is None]
-        if not live:
-            return
-        for p in live:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + grace_s
-        for p in live:
-            try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-
-
 def _recorded(mcap: Path) -> bool:
     return mcap.exists() and mcap.stat().st_size > 0
 
 
 def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
     from coordinator.scenario import load_scenario
+    from reformation.launcher import Processes
 
     robots = len(load_scenario(args.scenario).robots)
     half = robots // 2
@@ -179,42 +152,34 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
         "coordinator": ("coord", ["coordinator", "--run", run_id, "--scenario", args.scenario, "--connect", hub,
                                   "--speed", f"{args.speed:g}"]),
     }
-    procs: dict[str, subprocess.Popen] = {}
+    procs = Processes(logs)        # its orderly stop: the others, then the recorder, then the router
     t0 = time.monotonic()
     outcome = "timeout"
     try:
         for name in ("router", "recorder", "fleet-a", "fleet-b", "coordinator"):
             role, argv = commands[name]
-            procs[name] = _start(hosts.ns(role), argv, logs / f"{name}.log")
+            child = procs.start(name, argv, prefix=("ip", "netns", "exec", hosts.ns(role)))  # exec'd: signals reach it
             if name == "router":
                 time.sleep(1.0)
             elif name == "recorder":
                 deadline = time.monotonic() + 20
-                while not _recorded(mcap) and time.monotonic() < deadline and procs[name].poll() is None:
+                while not _recorded(mcap) and time.monotonic() < deadline and child.alive:
                     time.sleep(0.1)
-        coord = procs["coordinator"]
-        try:
-            code = coord.wait(timeout=args.timeout)
+        coord = procs.by_name("coordinator")
+        if procs.wait_exit([coord], args.timeout):
+            code = coord.proc.returncode
             outcome = "complete" if code == 0 else f"failed (coordinator exit {code})"
-        except subprocess.TimeoutExpired:
+        else:
             outcome = f"timeout after {args.timeout:g} s"
-        for name in ("fleet-a", "fleet-b"):
-            try:
-                procs[name].wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                pass
-        try:
-            procs["recorder"].wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
+        procs.wait_exit([procs.by_name("fleet-a"), procs.by_name("fleet-b")], 15.0)
+        procs.wait_exit([procs.by_name("recorder")], 10.0)
     finally:
-        _stop([p for n, p in procs.items() if n != "router"])
-        _stop([p for n, p in procs.items() if n == "router"])
+        procs.stop_all()
     wall = time.monotonic() - t0
     figures = {"scenario": args.scenario, "robots": robots, "outcome": outcome, "wall_s": round(wall, 1),
                "link_delay": hosts.delay, "hosts": {r: f"{hosts.ns(r)} {hosts.ips[r]}" for r in hosts.names},
                "commands": {n: f"[{hosts.ns(r)}] reform {' '.join(a)}" for n, (r, a) in commands.items()},
-               "fleet_exit": {n: procs[n].returncode for n in ("fleet-a", "fleet-b") if n in procs},
+               "fleet_exit": {c.name: c.proc.returncode for c in procs.children if c.name.startswith("fleet")},
                "mcap": str(mcap), "logs": str(logs)}
     if _recorded(mcap):
         from reformation.summary import summarize
@@ -226,13 +191,17 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
     return figures
 
 
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt     # SIGTERM stops the bench as Ctrl-C does: processes stopped, namespaces removed
+
+
 def run(args: argparse.Namespace) -> int:
     why = unavailable()
     if why is not None:
         print(f"bench multihost: not run: {why}. No result is claimed.")
         return 0
     hosts = make_hosts(args.delay_ms)
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         f = run_bench(args, hosts)
     finally:
