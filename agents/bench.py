@@ -1,4 +1,4 @@
-"""Figures for the robot processes: ``python -m agents.bench --robots 50 --seconds 20 [--moving]``.
+"""Figures for the robot processes: ``python -m reformation.agents.bench --robots 50 --seconds 20 [--moving]``.
 
 Starts N real ``reform agent`` processes (clients of one listening test bus
 that plays a quiet coordinator), lets them settle, then measures with psutil over
@@ -33,9 +33,9 @@ def _free_port() -> int:
 def main(argv: list[str] | None = None) -> int:
     import psutil
 
-    from protocol.bus import Bus, BusConfig
-    from protocol.keys import coordinator_key, robot_key, robot_wild
-    from protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
+    from reformation.protocol.bus import Bus, BusConfig
+    from reformation.protocol.keys import coordinator_key, robot_key, robot_wild
+    from reformation.protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=50)

@@ -23,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.pilot import ARRIVAL, Pilot
-from protocol.clock import Segment, SimClock
-from protocol.grid import decode_blocked
-from protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
-from protocol.kinds import RobotMode
-from protocol.messages import (
+from reformation.agents.pilot import ARRIVAL, Pilot
+from reformation.protocol.clock import Segment, SimClock
+from reformation.protocol.grid import decode_blocked
+from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import (
     PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan,
     RobotState, RunSetup, Shutdown, StartCommand,
 )

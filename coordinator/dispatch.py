@@ -13,12 +13,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from coordinator.planning.grid import Grid
-from coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
-from coordinator.scenarios.model import Scenario
-from protocol.errors import PlanningError, ValidationError
-from protocol.grid import encode_blocked
-from protocol.messages import PlannedPath, RobotPlan, RunSetup
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
+from reformation.coordinator.scenarios.model import Scenario
+from reformation.protocol.errors import PlanningError, ValidationError
+from reformation.protocol.grid import encode_blocked
+from reformation.protocol.messages import PlannedPath, RobotPlan, RunSetup
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -53,7 +53,7 @@ def plan_pair(
     With extra obstacles that make it unreachable, the path without them is
     tried next (a blocker may move away; better a long wait than no plan).
     """
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.pipeline import plan
 
     problem = Problem(grid=grid, robots=np.array([start], dtype=float),
                       targets=np.array([goal], dtype=float), robot_radius=robot_radius)

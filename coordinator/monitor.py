@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from protocol.kinds import RobotMode
-from protocol.messages import Arrival, RobotState
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import Arrival, RobotState
 
 # modes a robot reports only once it runs a plan (a coordinator seeing these resumes the run)
 BEYOND_READY = frozenset({RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.ARRIVED})

@@ -5,7 +5,7 @@
 raises ``ScenarioError(source, field, reason)``.
 """
 
-from coordinator.scenarios import (
+from reformation.coordinator.scenarios import (
     DEFAULT_SCENARIO,
     TABLE1_SIZES,
     Scenario,
@@ -14,7 +14,7 @@ from coordinator.scenarios import (
     scenario_from_text,
     write_scenario,
 )
-from protocol.errors import ScenarioError
+from reformation.protocol.errors import ScenarioError
 
 __all__ = [
     "DEFAULT_SCENARIO",

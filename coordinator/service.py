@@ -18,18 +18,18 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
-from coordinator import dispatch
-from coordinator.execution.graph import CellGraph
-from coordinator.execution.traffic import Retarget, StepResult, Traffic
-from coordinator.monitor import Fleet
-from coordinator.pace import Pace
-from coordinator.planning.types import Method, PathAssignment, Plan
-from protocol.clock import SimClock
-from protocol.errors import PlanningError, ValidationError
-from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
-from protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
-from protocol.kinds import Phase, ResolutionKind, RobotMode
-from protocol.messages import (
+from reformation.coordinator import dispatch
+from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.execution.traffic import Retarget, StepResult, Traffic
+from reformation.coordinator.monitor import Fleet
+from reformation.coordinator.pace import Pace
+from reformation.coordinator.planning.types import Method, PathAssignment, Plan
+from reformation.protocol.clock import SimClock
+from reformation.protocol.errors import PlanningError, ValidationError
+from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
+from reformation.protocol.kinds import Phase, ResolutionKind, RobotMode
+from reformation.protocol.messages import (
     PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck,
     PlannedPath, Reassignment, RobotState, RunSetup, Shutdown, StartCommand,
 )
@@ -359,7 +359,7 @@ class Coordinator:
                 for r in self.expected}
 
     def plan_and_dispatch(self) -> None:
-        from coordinator.planning.pipeline import plan
+        from reformation.coordinator.planning.pipeline import plan
 
         self.phase = Phase.PLANNING
         self.status()

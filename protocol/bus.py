@@ -25,9 +25,9 @@ from typing import Callable
 import msgspec
 import zenoh
 
-from protocol import codec
-from protocol.errors import BusError, ProtocolError
-from protocol.messages import Message
+from reformation.protocol import codec
+from reformation.protocol.errors import BusError, ProtocolError
+from reformation.protocol.messages import Message
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +185,7 @@ class Bus:
     """One Zenoh session bound to one run and one sender name (e.g. ``robot-3``)."""
 
     def __init__(self, cfg: BusConfig, run: str, sender: str):
-        from protocol.keys import check_run
+        from reformation.protocol.keys import check_run
 
         self.cfg = cfg
         self.run = check_run(run)

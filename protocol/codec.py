@@ -12,8 +12,8 @@ from typing import Any
 
 import msgspec
 
-from protocol.errors import ProtocolError
-from protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, AnyMessage, Message
+from reformation.protocol.errors import ProtocolError
+from reformation.protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, AnyMessage, Message
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from protocol.errors import ProtocolError
+from reformation.protocol.errors import ProtocolError
 
 ROOT = "reform"
 _RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")

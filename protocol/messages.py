@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import msgspec
 
-from protocol.kinds import Phase, ResolutionKind, RightOfWayKind, RobotMode
+from reformation.protocol.kinds import Phase, ResolutionKind, RightOfWayKind, RobotMode
 
 SCHEMA_VERSION = 1
 

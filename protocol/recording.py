@@ -32,9 +32,9 @@ from mcap.records import Attachment, Channel, Chunk, Message as McapMessage, Met
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from protocol import codec
-from protocol.errors import ProtocolError, RecordingError
-from protocol.messages import Message
+from reformation.protocol import codec
+from reformation.protocol.errors import ProtocolError, RecordingError
+from reformation.protocol.messages import Message
 
 MAGIC = b"\x89MCAP0\r\n"
 PROFILE = ""                   # plain JSON, no ROS profile

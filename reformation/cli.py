@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from protocol.errors import ReformError, ScenarioError
+from reformation.protocol.errors import ReformError, ScenarioError
 
 # command name -> (module under reformation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocol.errors import ReformError
+from reformation.protocol.errors import ReformError
 
 STOP_GRACE_S = 3.0      # wall seconds a child gets after SIGINT, and again after SIGTERM, before SIGKILL
 

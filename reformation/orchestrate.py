@@ -111,7 +111,7 @@ class Outcome:
 class RunSession:
     def __init__(self, cfg: RunConfig, progress=None):
         self.cfg = cfg
-        from protocol.bus import DEFAULT_PORT
+        from reformation.protocol.bus import DEFAULT_PORT
 
         # The well-known port when free, so `reform tui` finds the run without --connect.
         self.port = cfg.port or (DEFAULT_PORT if cfg.connect is None and port_is_free(DEFAULT_PORT) else free_port())
@@ -158,8 +158,8 @@ class RunSession:
                       scenario=cfg.scenario, agent_args=cfg.agent_args).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
-        from protocol.bus import Bus, BusConfig
-        from protocol.keys import coordinator_key
+        from reformation.protocol.bus import Bus, BusConfig
+        from reformation.protocol.keys import coordinator_key
 
         self.bus = Bus(BusConfig(mode="client", connect=(self.endpoint,)), self.cfg.run_id, "launcher")
         for leaf in ("status", "shutdown"):
@@ -183,8 +183,8 @@ class RunSession:
 
     # -- follow --------------------------------------------------------------
     def follow(self) -> Outcome:
-        from protocol.kinds import Phase
-        from protocol.messages import CoordinatorStatus, Shutdown
+        from reformation.protocol.kinds import Phase
+        from reformation.protocol.messages import CoordinatorStatus, Shutdown
 
         cfg = self.cfg
         deadline = None if cfg.timeout_s is None else time.monotonic() + cfg.timeout_s

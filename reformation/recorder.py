@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 from importlib import metadata as pkg_metadata
 from typing import IO
 
-from protocol import codec, keys
-from protocol.bus import Bus
-from protocol.errors import ProtocolError
-from protocol.messages import Shutdown
-from protocol.recording import RecordingWriter
+from reformation.protocol import codec, keys
+from reformation.protocol.bus import Bus
+from reformation.protocol.errors import ProtocolError
+from reformation.protocol.messages import Shutdown
+from reformation.protocol.recording import RecordingWriter
 
 log = logging.getLogger(__name__)
 

@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.pilot import Pilot
-from coordinator.execution.graph import CellGraph
-from coordinator.execution.traffic import Traffic
-from coordinator.planning.grid import Grid
-from protocol.grid import ARRIVAL_TOLERANCE_M
-from protocol.kinds import RobotMode
+from reformation.agents.pilot import Pilot
+from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.execution.traffic import Traffic
+from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.grid import ARRIVAL_TOLERANCE_M
+from reformation.protocol.kinds import RobotMode
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 def summarize(mcap_path: Path | str) -> dict:
     """Planning seconds, makespan, lengths, yields, collisions, bus figures of one recording."""
-    from protocol.recording import read_recording_file
+    from reformation.protocol.recording import read_recording_file
     from reformation.analysis.metrics import bus_metrics, run_metrics
     from reformation.analysis.pace import pace_figures
 

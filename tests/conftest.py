@@ -45,13 +45,13 @@ class Buses:
 
     def hub(self, run: str, sender: str = "hub", *, mode: str = "peer"):
         """A bus listening on the test's endpoint (a peer, or a router with ``mode="router"``)."""
-        from protocol.bus import Bus, BusConfig
+        from reformation.protocol.bus import Bus, BusConfig
 
         return self._keep(Bus(BusConfig(mode=mode, listen=(self.endpoint,)), run, sender))
 
     def client(self, run: str, sender: str = "client"):
         """A client of the hub."""
-        from protocol.bus import Bus, BusConfig
+        from reformation.protocol.bus import Bus, BusConfig
 
         return self._keep(Bus(BusConfig(mode="client", connect=(self.endpoint,)), run, sender))
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from protocol import keys
-from protocol.errors import ProtocolError
-from protocol.messages import PlanAck
+from reformation.protocol import keys
+from reformation.protocol.errors import ProtocolError
+from reformation.protocol.messages import PlanAck
 
 PROBE_ROBOT = 9999
 READY_TIMEOUT_S = 30.0     # generous: the machine is shared and can be very loaded

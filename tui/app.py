@@ -16,13 +16,13 @@ from textual.binding import Binding
 from textual.containers import Horizontal
 from textual.widgets import DataTable, Footer, Input
 
-from tui.messages import DataPending, RobotSelected, SeekRequested
-from tui.model import Model
-from tui.sources import Source
-from tui.widgets.events import EventLog
-from tui.widgets.map import MapView
-from tui.widgets.robots import RobotTable
-from tui.widgets.status import HeaderBar, Timeline
+from reformation.tui.messages import DataPending, RobotSelected, SeekRequested
+from reformation.tui.model import Model
+from reformation.tui.sources import Source
+from reformation.tui.widgets.events import EventLog
+from reformation.tui.widgets.map import MapView
+from reformation.tui.widgets.robots import RobotTable
+from reformation.tui.widgets.status import HeaderBar, Timeline
 
 MAX_FPS = 20.0
 TABLE_PERIOD_S = 1.0        # wall seconds between robot table refreshes (about 25 ms each here)

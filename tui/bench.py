@@ -1,4 +1,4 @@
-"""``python -m tui.bench``: the dashboard's cost with a fleet publishing state.
+"""``python -m reformation.tui.bench``: the dashboard's cost with a fleet publishing state.
 
 50 robots (``--robots``) on a 400 m x 100 m map publish state at 10 Hz
 (``--rate``); each sample is encoded and decoded as on the bus, queued by the
@@ -23,11 +23,11 @@ import sys
 import threading
 import time
 
-from protocol import codec
-from protocol.grid import polyline_length
-from protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
-from protocol.kinds import RobotMode
-from protocol.messages import PlannedPath, RobotState, RunSetup
+from reformation.protocol import codec
+from reformation.protocol.grid import polyline_length
+from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import PlannedPath, RobotState, RunSetup
 
 SIZE = (400.0, 100.0)
 CHILD_START_S = 30.0        # the --bus publisher is given this long to come up (a loaded machine is slow)
@@ -122,7 +122,7 @@ def _wait_ready(child: subprocess.Popen, timeout_s: float) -> bool:
 
 def _publisher(args) -> int:
     """Child process for ``--bus``: publish the fleet's states on loopback until killed."""
-    from protocol.bus import Bus, BusConfig
+    from reformation.protocol.bus import Bus, BusConfig
 
     setup = fleet_setup(args.run, args.robots)
     with Bus(BusConfig(listen=(args.endpoint,)), args.run, "bench-fleet") as bus:
@@ -169,7 +169,7 @@ async def _measure(app, seconds: float, finish=None, feeder_id=lambda: None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tui.bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m reformation.tui.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--robots", type=int, default=50)
     p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per second")
     p.add_argument("--seconds", type=float, default=10.0, help="measured wall seconds")
@@ -183,8 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.publish:
         return _publisher(args)
 
-    from tui.app import make_app
-    from tui.sources import LiveSource, QueueSource
+    from reformation.tui.app import make_app
+    from reformation.tui.sources import LiveSource, QueueSource
 
     setup = fleet_setup(args.run, args.robots)
     stop = threading.Event()
@@ -193,10 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     feeder_ids: list[int] = []
     feeder = drain = None
     if args.bus:
-        from protocol.bus import BusConfig
+        from reformation.protocol.bus import BusConfig
 
         endpoint = args.endpoint or f"tcp/127.0.0.1:{_free_port()}"
-        child = subprocess.Popen([sys.executable, "-m", "tui.bench", "--publish", "--robots", str(args.robots),
+        child = subprocess.Popen([sys.executable, "-m", "reformation.tui.bench", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)
         if not _wait_ready(child, CHILD_START_S):

@@ -16,9 +16,9 @@ from enum import Enum, unique
 
 import numpy as np
 
-from protocol.grid import decode_blocked, polyline_length
-from protocol.kinds import Phase, RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.grid import decode_blocked, polyline_length
+from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     ClockChange,
     CoordinatorStatus,

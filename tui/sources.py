@@ -14,8 +14,8 @@ import time
 from collections import deque
 from typing import Callable, Iterable
 
-from protocol.errors import ProtocolError, RecordingError
-from protocol.keys import (
+from reformation.protocol.errors import ProtocolError, RecordingError
+from reformation.protocol.keys import (
     COORD_SETUP,
     ROBOT_ALIVE,
     coordinator_key,
@@ -23,8 +23,8 @@ from protocol.keys import (
     robot_wild,
     run_all,
 )
-from protocol.messages import Message, RunSetup
-from tui.model import NOTABLE, Liveness, Model
+from reformation.protocol.messages import Message, RunSetup
+from reformation.tui.model import NOTABLE, Liveness, Model
 
 Notify = Callable[[], None]
 
@@ -98,7 +98,7 @@ class LiveSource(QueueSource):
 
     def open(self) -> None:
         """Open the Zenoh session now, so a bad config fails before the screen is taken."""
-        from protocol.bus import Bus
+        from reformation.protocol.bus import Bus
 
         if self._bus is None:
             self._bus = Bus(self.cfg, self.run, self.sender)
@@ -139,9 +139,9 @@ class LiveSource(QueueSource):
 
 def discover_runs(cfg, wait_s: float = 2.0) -> list[str]:
     """Run ids seen on the bus within ``wait_s`` (alive tokens and any traffic)."""
-    from protocol.bus import Bus
+    from reformation.protocol.bus import Bus
 
-    from protocol.keys import all_runs
+    from reformation.protocol.keys import all_runs
 
     runs: set[str] = set()
     lock = threading.Lock()
@@ -305,8 +305,8 @@ class ReplaySource(Source):
 
 def open_recording(stream, *, name: str = "recording", run: str | None = None, **kw) -> ReplaySource:
     """A ReplaySource over an MCAP stream; RecordingError if it is not MCAP or has no reform channels."""
-    from protocol.keys import ROOT
-    from protocol.recording import read_recording
+    from reformation.protocol.keys import ROOT
+    from reformation.protocol.recording import read_recording
 
     rec = read_recording(stream)
     items = []

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from protocol.grid import polyline_length
-from protocol.keys import (
+from reformation.protocol.grid import polyline_length
+from reformation.protocol.keys import (
     COORD_SETUP,
     COORD_SHUTDOWN,
     COORD_START,
@@ -26,8 +26,8 @@ from protocol.keys import (
     coordinator_key,
     robot_key,
 )
-from protocol.kinds import Phase, RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     Message,
@@ -233,7 +233,7 @@ def write_recording(stream, samples: list[Sample], *, chunk_size: int = 1024 * 1
 
     ``flush_every`` > 0 ends a chunk every that many messages (small chunks for truncation tests).
     """
-    from protocol.recording import RecordingWriter
+    from reformation.protocol.recording import RecordingWriter
 
     run = samples[0].msg.run if samples else "demo"
     with RecordingWriter(stream, metadata={"run": {"id": run}}, chunk_size=chunk_size) as w:
@@ -245,7 +245,7 @@ def write_recording(stream, samples: list[Sample], *, chunk_size: int = 1024 * 1
 
 
 def main() -> None:
-    """``python -m tui.synthetic OUT.mcap``: write the demo run as a recording."""
+    """``python -m reformation.tui.synthetic OUT.mcap``: write the demo run as a recording."""
     import sys
 
     out = sys.argv[1] if len(sys.argv) > 1 else "demo.mcap"

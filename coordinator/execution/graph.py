@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from coordinator.planning.geodesic import MOVES, Searcher
-from coordinator.planning.grid import Grid
+from reformation.coordinator.planning.geodesic import MOVES, Searcher
+from reformation.coordinator.planning.grid import Grid
 
 Cell = tuple[int, int]
 Point = tuple[float, float]

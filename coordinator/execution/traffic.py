@@ -30,9 +30,9 @@ from enum import Enum
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from coordinator.execution.geometry import Cell, Point, near, point_segment, swept_cells
-from coordinator.execution.graph import CellGraph
-from protocol.errors import PlanningError
+from reformation.coordinator.execution.geometry import Cell, Point, near, point_segment, swept_cells
+from reformation.coordinator.execution.graph import CellGraph
+from reformation.protocol.errors import PlanningError
 
 _EPS = 1e-9
 MIN_STEP = 0.2      # cells: a partial leg shorter than this is not worth a grant

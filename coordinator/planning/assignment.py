@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from coordinator.planning.geodesic import Searcher, octile_cells
-from coordinator.planning.types import Objective
-from protocol.errors import PlanningError
+from reformation.coordinator.planning.geodesic import Searcher, octile_cells
+from reformation.coordinator.planning.types import Objective
+from reformation.protocol.errors import PlanningError
 
 BIG = 1e12  # stands for "unreachable" inside the solver (inf makes scipy refuse)
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from coordinator.planning.geodesic import MOVE_COST, MOVES, Searcher
+from reformation.coordinator.planning.geodesic import MOVE_COST, MOVES, Searcher
 
 SQRT2M1 = float(np.sqrt(2.0) - 1.0)
 TIE = 1e-12

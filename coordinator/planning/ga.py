@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from protocol.errors import PlanningError
+from reformation.protocol.errors import PlanningError
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.errors import ScenarioError
+from reformation.protocol.errors import ScenarioError
 
 PASSABLE = frozenset(".GS")      # ground, ground, swamp (passable in the MovingAI definition)
 BLOCKED = frozenset("@OTW")      # out of bounds, out of bounds, trees, water

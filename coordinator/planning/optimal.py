@@ -14,14 +14,14 @@ import os
 
 import numpy as np
 
-from coordinator.planning.assignment import TargetNames, assign_lazy, assign_matrix
-from coordinator.planning.astar import PairSearcher
-from coordinator.planning.geodesic import Searcher
-from coordinator.planning.grid import Grid
-from coordinator.planning.smoothing import dedupe, smooth_path
-from coordinator.planning.types import Objective, PathAssignment, Problem
-from protocol.errors import PlanningError
-from protocol.grid import polyline_length
+from reformation.coordinator.planning.assignment import TargetNames, assign_lazy, assign_matrix
+from reformation.coordinator.planning.astar import PairSearcher
+from reformation.coordinator.planning.geodesic import Searcher
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.smoothing import dedupe, smooth_path
+from reformation.coordinator.planning.types import Objective, PathAssignment, Problem
+from reformation.protocol.errors import PlanningError
+from reformation.protocol.grid import polyline_length
 
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 
@@ -35,10 +35,10 @@ def warm_up(objective: Objective = Objective.SUM) -> None:
     part of loading the program, not of planning a problem.
     """
     if objective is Objective.MAKESPAN:
-        from coordinator.planning.assignment import BottleneckAssignment
+        from reformation.coordinator.planning.assignment import BottleneckAssignment
 
         BottleneckAssignment(np.ones((2, 2)))
-    from coordinator.planning.assignment import WarmAssignment
+    from reformation.coordinator.planning.assignment import WarmAssignment
 
     blocked = np.zeros((3, 3), dtype=bool)
     blocked[1, 1] = True

@@ -34,12 +34,12 @@ from dataclasses import fields
 
 import numpy as np
 
-from coordinator.planning.aco import ACOParams, AntPlanner
-from coordinator.planning.cost import cost_matrix
-from coordinator.planning.ga import GAParams, run_ga
-from coordinator.planning.types import PathAssignment, Problem
-from protocol.grid import polyline_length
-from protocol.errors import PlanningError
+from reformation.coordinator.planning.aco import ACOParams, AntPlanner
+from reformation.coordinator.planning.cost import cost_matrix
+from reformation.coordinator.planning.ga import GAParams, run_ga
+from reformation.coordinator.planning.types import PathAssignment, Problem
+from reformation.protocol.grid import polyline_length
+from reformation.protocol.errors import PlanningError
 
 Progress = Callable[[int, int], None]   # (pairs done, pairs in all)
 
@@ -108,8 +108,8 @@ def warm_up() -> None:
 
     Call before timing so the first plan does not pay for it.
     """
-    from coordinator.planning.aco import AntGrid, run_colony
-    from coordinator.planning.grid import Grid
+    from reformation.coordinator.planning.aco import AntGrid, run_colony
+    from reformation.coordinator.planning.grid import Grid
 
     run_ga(np.array([[1.0, 2.0], [2.0, 1.0]]), np.random.default_rng(0),
            GAParams(populations=1, individuals=2, generations=1))

@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from coordinator.planning.grid import Grid
-from coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
-from protocol.errors import PlanningError
-from coordinator.planning.validate import validate_plan
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
+from reformation.protocol.errors import PlanningError
+from reformation.coordinator.planning.validate import validate_plan
 
 
 def blocked_around(grid: Grid, points: np.ndarray, radius: float) -> np.ndarray:
@@ -88,22 +88,22 @@ def plan(
     # Load compiled kernels before the clock starts: a one-time cost (cached on
     # disk), not part of "a loaded problem to a complete plan".
     if method is Method.OPTIMAL:
-        from coordinator.planning.optimal import warm_up
+        from reformation.coordinator.planning.optimal import warm_up
 
         warm_up(objective)
     else:
-        from coordinator.planning.paper import warm_up
+        from reformation.coordinator.planning.paper import warm_up
 
         warm_up()
     started = time.perf_counter()
     if blocked_extra is not None:
         problem = with_blocked(problem, blocked_extra)
     if method is Method.OPTIMAL:
-        from coordinator.planning.optimal import plan_optimal
+        from reformation.coordinator.planning.optimal import plan_optimal
 
         result = plan_optimal(problem, params)
     else:
-        from coordinator.planning import paper
+        from reformation.coordinator.planning import paper
 
         rng = np.random.default_rng(seed)
         planner = paper.plan_paper if method is Method.PAPER else paper.plan_control

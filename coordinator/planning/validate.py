@@ -18,10 +18,10 @@ import math
 
 import numpy as np
 
-from coordinator.planning.grid import Grid
-from coordinator.planning.types import Plan, Problem
-from protocol.errors import ValidationError
-from protocol.grid import polyline_length
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.types import Plan, Problem
+from reformation.protocol.errors import ValidationError
+from reformation.protocol.grid import polyline_length
 
 INSIDE = 1e-7       # cells: a segment must come this far into a cell to enter it
 POS_TOL = 1e-6      # metres: path endpoints vs robot / target positions

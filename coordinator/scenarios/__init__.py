@@ -1,8 +1,8 @@
 """Scenarios: TOML files, generators, built-ins and MovingAI imports (see docs/scenarios.md)."""
 
-from coordinator.scenarios.builtins import TABLE1_SIZES, builtin_names
-from coordinator.scenarios.load import load_scenario, scenario_from_text, write_scenario
-from coordinator.scenarios.model import DEFAULT_SCENARIO, Scenario
+from reformation.coordinator.scenarios.builtins import TABLE1_SIZES, builtin_names
+from reformation.coordinator.scenarios.load import load_scenario, scenario_from_text, write_scenario
+from reformation.coordinator.scenarios.model import DEFAULT_SCENARIO, Scenario
 
 __all__ = [
     "DEFAULT_SCENARIO",

@@ -15,10 +15,10 @@ import re
 
 import numpy as np
 
-from coordinator.scenarios import generators
-from coordinator.scenarios.regions import largest_free_region
-from coordinator.scenarios.model import expanded_grid
-from protocol.errors import ScenarioError
+from reformation.coordinator.scenarios import generators
+from reformation.coordinator.scenarios.regions import largest_free_region
+from reformation.coordinator.scenarios.model import expanded_grid
+from reformation.protocol.errors import ScenarioError
 
 SIZE_M = (400.0, 100.0)
 RESOLUTION_M = 1.0
@@ -74,7 +74,7 @@ def builtin_seed(layout: int, targets: int, robots: int) -> int:
 
 def load_builtin(spec: str):
     """``paper-K[:TxR]`` -> validated Scenario."""
-    from coordinator.scenarios.parse import build_checked
+    from reformation.coordinator.scenarios.parse import build_checked
 
     source = spec.strip()
     match = _NAME.match(source)

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from coordinator.planning.grid import Grid
-from protocol.errors import ReformError
+from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.errors import ReformError
 
 ROUND_DECIMALS = 2
 

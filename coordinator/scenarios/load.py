@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.scenarios import builtins
-from coordinator.scenarios.model import Scenario
-from coordinator.scenarios.parse import scenario_from_data
-from protocol.errors import ScenarioError
+from reformation.coordinator.scenarios import builtins
+from reformation.coordinator.scenarios.model import Scenario
+from reformation.coordinator.scenarios.parse import scenario_from_data
+from reformation.protocol.errors import ScenarioError
 
 MOVINGAI_PREFIX = "movingai:"
 MOVINGAI_DEFAULT_SIZE = (20, 24)       # targets x robots generated on an imported map
@@ -24,7 +24,7 @@ SHIPPED_DIR = "shipped"
 
 
 def _shipped_root():
-    return resources.files("coordinator.scenarios") / SHIPPED_DIR
+    return resources.files("reformation.coordinator.scenarios") / SHIPPED_DIR
 
 
 def shipped_names() -> list[str]:

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coordinator.planning.grid import Grid, build_grid
-from coordinator.planning.types import Problem
+from reformation.coordinator.planning.grid import Grid, build_grid
+from reformation.coordinator.planning.types import Problem
 
 DEFAULT_SCENARIO = "paper-1"
 
@@ -128,6 +128,6 @@ class Scenario:
         )
 
     def to_toml(self) -> str:
-        from coordinator.scenarios.tomlio import scenario_to_toml
+        from reformation.coordinator.scenarios.tomlio import scenario_to_toml
 
         return scenario_to_toml(self)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.errors import ScenarioError
+from reformation.protocol.errors import ScenarioError
 
 FREE = frozenset(".GS")
 BLOCKED = frozenset("@OTW")

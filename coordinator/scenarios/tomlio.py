@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from coordinator.scenarios.model import Scenario
+    from reformation.coordinator.scenarios.model import Scenario
 
 FREE_CHAR = "."
 BLOCKED_CHAR = "@"

@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     args = p.parse_args(argv)
 
-    from protocol.recording import read_recording
+    from reformation.protocol.recording import read_recording
     from reformation.analysis.report import analyze
     from reformation.analysis.synth import write_synthetic
 

@@ -15,9 +15,9 @@ from typing import IO, Iterator
 import msgspec
 from mcap.writer import CompressionType, Writer
 
-from protocol import codec
-from protocol.messages import CoordinatorStatus, RobotPlan, RobotState, RunSetup
-from protocol.recording import RAW_ENCODING
+from reformation.protocol import codec
+from reformation.protocol.messages import CoordinatorStatus, RobotPlan, RobotState, RunSetup
+from reformation.protocol.recording import RAW_ENCODING
 from reformation.analysis import foxglove as fx
 
 MAP_TOPIC = "/foxglove/map"

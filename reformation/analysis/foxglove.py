@@ -14,8 +14,8 @@ import base64
 
 import numpy as np
 
-from protocol.kinds import RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     DeadlockResolution,

@@ -16,9 +16,9 @@ from typing import Protocol
 
 import numpy as np
 
-from protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
-from protocol.kinds import RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     DeadlockResolution,

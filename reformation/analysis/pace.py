@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.kinds import Phase
-from protocol.messages import ClockChange, CoordinatorStatus, StartCommand
+from reformation.protocol.kinds import Phase
+from reformation.protocol.messages import ClockChange, CoordinatorStatus, StartCommand
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.errors import ReformError
-from protocol.grid import decode_blocked
-from protocol.messages import RobotState, RunSetup
+from reformation.protocol.errors import ReformError
+from reformation.protocol.grid import decode_blocked
+from reformation.protocol.messages import RobotState, RunSetup
 
 STRAIGHT = "magenta"     # paper: straight paths
 CURVED = "blue"          # paper: curved (obstacle-avoiding) paths

@@ -12,9 +12,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from protocol.errors import RecordingError, ReformError
-from protocol.keys import ROOT
-from protocol.messages import RunSetup
+from reformation.protocol.errors import RecordingError, ReformError
+from reformation.protocol.keys import ROOT
+from reformation.protocol.messages import RunSetup
 from reformation.analysis.metrics import BusTotals, ChannelStats, RunMetrics, bus_metrics, run_metrics
 from reformation.analysis.tracks import DEFAULT_DT
 
@@ -76,8 +76,8 @@ def jsonable(value):
 def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
     """(problems, why not checked) of the recorded plan per the shared validator."""
     try:
-        from coordinator.planning.types import Method, PathAssignment, Plan, Problem
-        from coordinator.planning.validate import validate_plan
+        from reformation.coordinator.planning.types import Method, PathAssignment, Plan, Problem
+        from reformation.coordinator.planning.validate import validate_plan
     except ImportError as exc:
         return [], f"plan not checked: validator unavailable ({exc.name})"
     from reformation.analysis.scene import setup_grid
@@ -141,7 +141,7 @@ def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
 
 def analyze_file(path: str, *, dt: float = DEFAULT_DT) -> tuple[Report, object]:
     """(report, recording) of an MCAP file; RecordingError when unreadable."""
-    from protocol.recording import read_recording_file
+    from reformation.protocol.recording import read_recording_file
 
     recording = read_recording_file(path)
     return analyze(recording, source=path, dt=dt), recording

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coordinator.planning.grid import Grid, build_grid
-from protocol.grid import decode_blocked
-from protocol.messages import RunSetup
+from reformation.coordinator.planning.grid import Grid, build_grid
+from reformation.protocol.grid import decode_blocked
+from reformation.protocol.messages import RunSetup
 
 
 def setup_grid(setup: RunSetup) -> Grid:

@@ -16,9 +16,9 @@ from typing import IO
 import msgspec
 import numpy as np
 
-from protocol import keys
-from protocol.kinds import Phase, RobotMode
-from protocol.messages import (
+from reformation.protocol import keys
+from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     FleetEntry,
@@ -30,7 +30,7 @@ from protocol.messages import (
     RunSetup,
     StartCommand,
 )
-from protocol.recording import RecordingWriter
+from reformation.protocol.recording import RecordingWriter
 
 T0_NS = 1_700_000_000_000_000_000   # wall clock of the first message
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.planning.grid import Grid, build_grid
+from reformation.coordinator.planning.grid import Grid, build_grid
 
 RADIUS = 0.4            # metres
 RES = 1.0               # metres per cell
@@ -81,8 +81,8 @@ def _pick(cells: np.ndarray, k: int, rng: np.random.Generator, exclude=()) -> np
 
 def _plan(grid: Grid, starts: np.ndarray, targets: np.ndarray, radius: float):
     """The optimal planner: (robot -> target, robot -> grid_length metres)."""
-    from coordinator.planning.pipeline import plan
-    from coordinator.planning.types import Problem
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.types import Problem
 
     p = plan(Problem(grid=grid, robots=np.asarray(starts, float), targets=np.asarray(targets, float),
                      robot_radius=radius))
@@ -96,7 +96,7 @@ def _lb(lengths: dict[int, float]) -> float:
 
 def _field(grid: Grid, cell) -> np.ndarray:
     """Geodesic distance (cells) from ``cell`` to every cell (8-connected, no corner cutting)."""
-    from coordinator.planning.geodesic import Searcher
+    from reformation.coordinator.planning.geodesic import Searcher
 
     return Searcher(grid.blocked).field((int(cell[0]), int(cell[1])))[0]
 
@@ -262,7 +262,7 @@ def _movingai_grid(map_key: str) -> tuple[Grid, np.ndarray]:
     cell) and the free cells of its largest connected region."""
     from scipy import ndimage
 
-    from coordinator.scenarios.movingai import read_map
+    from reformation.coordinator.scenarios.movingai import read_map
 
     blocked = read_map(str(movingai_dir() / MOVINGAI_MAPS[map_key]))
     grid = Grid(blocked=blocked, resolution=1.0)
@@ -288,7 +288,7 @@ def movingai(size: str, seed: int) -> Instance:
 
 @functools.lru_cache(maxsize=8)
 def _paper(layout: str):
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     scn = load_scenario(f"{layout}:46x50")
     grid = scn.grid()

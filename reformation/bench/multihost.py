@@ -130,7 +130,7 @@ def _recorded(mcap: Path) -> bool:
 
 
 def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
     from reformation.launcher import Processes
 
     robots = len(load_scenario(args.scenario).robots)

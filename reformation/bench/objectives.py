@@ -38,7 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def plan_figures(problem, objective: str) -> dict:
     """One optimal plan under ``objective``: lengths in metres, planning wall seconds."""
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.pipeline import plan
 
     p = plan(problem, params={"objective": objective})
     return {"total_m": p.total_length, "longest_m": p.longest_length,
@@ -47,7 +47,7 @@ def plan_figures(problem, objective: str) -> dict:
 
 
 def table4_rows(quick: bool) -> list[dict]:
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
     from reformation.bench.table4 import row_names
 
     rows = []
@@ -67,7 +67,7 @@ print(json.dumps(big_child(*json.loads(sys.argv[1]))))
 
 def big_child(seed: int, size: int, n: int) -> dict:
     """The big instance under each objective, in this (fresh) process; its peak RSS."""
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.pipeline import plan
     from reformation.bench.scale import peak_rss_mb, random_rect_problem
 
     problem, fill = random_rect_problem(seed, size, n, n)

@@ -29,11 +29,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import psutil
 
-    from protocol import keys
-    from protocol.bus import Bus, BusConfig, default_endpoint
-    from protocol.kinds import RobotMode
-    from protocol.messages import FleetEntry, FleetState, RobotState
-    from protocol.recording import read_recording_file
+    from reformation.protocol import keys
+    from reformation.protocol.bus import Bus, BusConfig, default_endpoint
+    from reformation.protocol.kinds import RobotMode
+    from reformation.protocol.messages import FleetEntry, FleetState, RobotState
+    from reformation.protocol.recording import read_recording_file
     from reformation.launcher import free_port
 
     run_id = "bench-recorder"

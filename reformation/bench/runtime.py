@@ -179,8 +179,8 @@ def _robot_id(cmdline: list[str]) -> int | None:
 
 def _modes(rec) -> dict[int, list[tuple[float, str]]]:
     """Each robot's recorded modes: (wall s of the state, activity), in time order."""
-    from protocol.kinds import RobotMode
-    from protocol.messages import RobotState
+    from reformation.protocol.kinds import RobotMode
+    from reformation.protocol.messages import RobotState
 
     parked = {RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMode.ARRIVED}
     out: dict[int, list[tuple[float, str]]] = {}
@@ -241,9 +241,9 @@ def _sent(log_dir: Path) -> int | None:
 
 def _exec_window(mcap: str) -> tuple[float, float] | None:
     """Wall seconds (epoch) of the common start and of the final coordinator status."""
-    from protocol.kinds import Phase
-    from protocol.messages import CoordinatorStatus, StartCommand
-    from protocol.recording import read_recording_file
+    from reformation.protocol.kinds import Phase
+    from reformation.protocol.messages import CoordinatorStatus, StartCommand
+    from reformation.protocol.recording import read_recording_file
 
     rec = read_recording_file(mcap)
     start = next((m.msg.start_wall_ns for m in rec.messages if isinstance(m.msg, StartCommand)), None)
@@ -289,7 +289,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
     window, startup, robot_cpu, exec_lat = None, None, {}, (None, None)
     if Path(mcap).exists():
-        from protocol.recording import read_recording_file
+        from reformation.protocol.recording import read_recording_file
 
         window = _exec_window(mcap)
         rec = read_recording_file(mcap)

@@ -51,8 +51,8 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
     import numpy as np
     from scipy import ndimage
 
-    from coordinator.planning.grid import build_grid
-    from coordinator.planning.types import Problem
+    from reformation.coordinator.planning.grid import build_grid
+    from reformation.coordinator.planning.types import Problem
 
     rng = np.random.default_rng(seed)
     n = int(round(size / resolution))
@@ -82,7 +82,7 @@ def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
     import numpy as np
     from scipy.sparse.csgraph import dijkstra
 
-    from coordinator.planning.geodesic import Searcher, grid_graph
+    from reformation.coordinator.planning.geodesic import Searcher, grid_graph
 
     rng = np.random.default_rng(seed)
     free = np.argwhere(~blocked)[:, ::-1]
@@ -103,9 +103,9 @@ def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
 
 
 def paper46(repeats: int) -> dict:
-    from coordinator.planning.pipeline import plan
-    from coordinator.planning.validate import validate_plan
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.validate import validate_plan
+    from reformation.coordinator.scenario import load_scenario
 
     problem = load_scenario("paper-1:46x50").problem()
     plan(problem)  # first plan: loads the kernels
@@ -144,10 +144,10 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
     """One optimal plan of the big instance in this (fresh) process; peak RSS of the process."""
     import numpy as np
 
-    from coordinator.planning.assignment import TargetNames, assign_lazy
-    from coordinator.planning.geodesic import Searcher
-    from coordinator.planning.optimal import DEFAULTS
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.assignment import TargetNames, assign_lazy
+    from reformation.coordinator.planning.geodesic import Searcher
+    from reformation.coordinator.planning.optimal import DEFAULTS
+    from reformation.coordinator.planning.pipeline import plan
 
     t = time.perf_counter()
     problem, fill = random_rect_problem(seed, size, n, n)
@@ -170,7 +170,7 @@ def big_child(seed: int, size: int, n: int, full: bool) -> dict:
     out.update(assign_s=time.perf_counter() - t, iterations=lazy.iterations, searches=lazy.searches,
                threads=searcher.threads, work_cells=searcher.work)
     if full:
-        from coordinator.planning.assignment import assign_matrix
+        from reformation.coordinator.planning.assignment import assign_matrix
 
         t, cpu = time.perf_counter(), time.process_time()
         matrix = searcher.rows(tc, rc, -2, 0.0)[0]
@@ -210,8 +210,8 @@ def run_child(seed: int, size: int, n: int, full: bool) -> dict:
 
 def exactness(seed: int, size: int, n: int) -> dict:
     """Lazy optimum vs the full distance matrix on a smaller instance."""
-    from coordinator.planning.assignment import assign_lazy, assign_matrix
-    from coordinator.planning.geodesic import Searcher
+    from reformation.coordinator.planning.assignment import assign_lazy, assign_matrix
+    from reformation.coordinator.planning.geodesic import Searcher
 
     problem, _ = random_rect_problem(seed, size, n, n)
     g = problem.grid
@@ -231,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
 
     q = args.quick
     show(f"# reform bench scale{' --quick' if q else ''}{' --full-matrix' if args.full_matrix else ''}")
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     small = load_scenario("paper-1").grid().blocked
     f = figures["dijkstra_400x100"] = per_target_ms(small, 20 if q else 200, 5 if q else 40)

@@ -58,7 +58,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def row_names(only: list[str]) -> list[tuple[int, int, int, str]]:
-    from protocol.errors import ScenarioError
+    from reformation.protocol.errors import ScenarioError
 
     rows = [(k, t, r, f"paper-{k}:{t}x{r}") for k in LAYOUTS for t, r in SIZES]
     if not only:
@@ -73,9 +73,9 @@ def row_names(only: list[str]) -> list[tuple[int, int, int, str]]:
 
 def measure_row(layout: int, n_z: int, n_d: int, name: str, seed: int, params: dict | None, step) -> dict:
     """Plan one row with the three methods; ``step(label)`` is called before each."""
-    from coordinator.planning.pipeline import plan
-    from coordinator.planning.types import Method
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.types import Method
+    from reformation.coordinator.scenario import load_scenario
 
     problem = load_scenario(name).problem()
     step(f"{name} paper")
@@ -173,7 +173,7 @@ def _write_csv(path: str, rows: list[dict]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from coordinator.planning.paper import resolve_params, warm_up
+    from reformation.coordinator.planning.paper import resolve_params, warm_up
 
     rows_wanted = row_names(args.only)
     warm_up()        # numba kernels load before the clock starts (compiled once, cached on disk)

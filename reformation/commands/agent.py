@@ -14,12 +14,12 @@ import json
 import subprocess
 import sys
 
-from protocol.errors import ScenarioError
+from reformation.protocol.errors import ScenarioError
 from reformation.commands.argtypes import non_negative_int, positive
 
 _PROBE = """
 import json, sys
-from coordinator.scenario import load_scenario
+from reformation.coordinator.scenario import load_scenario
 s = load_scenario(sys.argv[1]); n = int(sys.argv[2])
 if not 0 <= n < len(s.robots):
     print(json.dumps({"error": f"robot {n}: the scenario has robots 0..{len(s.robots) - 1}"})); sys.exit(0)
@@ -30,7 +30,7 @@ print(json.dumps({"at": [float(v) for v in s.robots[n]], "size": [float(v) for v
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("--id", type=non_negative_int, required=True, help="robot number (0-based; lower numbers pass first)")
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
@@ -71,8 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from agents.robot import MapInfo, RobotNode
-    from protocol.bus import Bus, bus_config_from_args
+    from reformation.agents.robot import MapInfo, RobotNode
+    from reformation.protocol.bus import Bus, bus_config_from_args
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
                         format=f"%(asctime)s robot-{args.id} %(levelname)s %(message)s")

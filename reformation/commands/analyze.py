@@ -21,7 +21,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.errors import ReformError
+    from reformation.protocol.errors import ReformError
     from reformation.analysis.render import render
     from reformation.analysis.report import analyze_file
 

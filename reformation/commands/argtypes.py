@@ -32,8 +32,8 @@ def non_negative_int(text: str) -> int:
 
 def run_id(text: str) -> str:
     """A run id as ``protocol.keys`` accepts it (letters, digits, _ and -)."""
-    from protocol.errors import ProtocolError
-    from protocol.keys import check_run
+    from reformation.protocol.errors import ProtocolError
+    from reformation.protocol.keys import check_run
 
     try:
         return check_run(text)
@@ -43,8 +43,8 @@ def run_id(text: str) -> str:
 
 def assignment(text: str) -> dict[int, int]:
     """``R:T,...`` robot:target pairs, each robot and each target at most once (range is checked with the scenario)."""
-    from coordinator.dispatch import parse_assign
-    from protocol.errors import PlanningError
+    from reformation.coordinator.dispatch import parse_assign
+    from reformation.protocol.errors import PlanningError
 
     try:
         return parse_assign(text)
@@ -54,7 +54,7 @@ def assignment(text: str) -> dict[int, int]:
 
 def check_assignment(pairs: dict[int, int], scenario) -> None:
     """ScenarioError (exit 2) when ``--assign`` names a robot or target the scenario does not have."""
-    from protocol.errors import ScenarioError
+    from reformation.protocol.errors import ScenarioError
 
     robots, targets = len(scenario.robots), len(scenario.targets)
     for r, t in pairs.items():

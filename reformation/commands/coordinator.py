@@ -15,7 +15,7 @@ from reformation.commands.argtypes import assignment, non_negative_int, positive
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     parser.add_argument("--scenario", default=None,
@@ -47,11 +47,11 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from coordinator.dispatch import with_objective
-    from coordinator.planning.types import Method
-    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
-    from coordinator.service import Coordinator, Options
-    from protocol.bus import Bus, bus_config_from_args
+    from reformation.coordinator.dispatch import with_objective
+    from reformation.coordinator.planning.types import Method
+    from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from reformation.coordinator.service import Coordinator, Options
+    from reformation.protocol.bus import Bus, bus_config_from_args
     from reformation.commands.argtypes import check_assignment
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")

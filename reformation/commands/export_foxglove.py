@@ -13,8 +13,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.errors import RecordingError
-    from protocol.recording import read_recording_file
+    from reformation.protocol.errors import RecordingError
+    from reformation.protocol.recording import read_recording_file
     from reformation.analysis.export import FOXGLOVE_TOPICS, export
 
     if os.path.abspath(args.recording) == os.path.abspath(args.out):

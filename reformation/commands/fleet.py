@@ -91,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
-    from protocol.errors import ScenarioError
+    from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from reformation.protocol.errors import ScenarioError
     from reformation.launcher import Processes, tail
     from reformation.orchestrate import RobotLauncher
 

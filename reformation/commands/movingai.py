@@ -25,9 +25,9 @@ def check(map_text: str, scen_text: str, *, rtol: float = 1e-6, atol: float = 1e
     """(lines checked, mismatches [(line, ours)]) for a map and its scenario (every ``stride``-th line)."""
     import numpy as np
 
-    from coordinator.planning.geodesic import Searcher
-    from coordinator.planning.movingai import parse_map, parse_scen
-    from protocol.errors import ScenarioError
+    from reformation.coordinator.planning.geodesic import Searcher
+    from reformation.coordinator.planning.movingai import parse_map, parse_scen
+    from reformation.protocol.errors import ScenarioError
 
     blocked = parse_map(map_text, map_source)
     lines = parse_scen(scen_text, scen_source)[::stride]
@@ -54,7 +54,7 @@ def check(map_text: str, scen_text: str, *, rtol: float = 1e-6, atol: float = 1e
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.errors import ScenarioError
+    from reformation.protocol.errors import ScenarioError
 
     started = time.perf_counter()
     try:

@@ -33,7 +33,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def parse_params(items: list[str]) -> dict:
     """``KEY=VALUE`` strings -> dict; VALUE is read as JSON (numbers, true/false) or kept as text."""
-    from protocol.errors import ScenarioError
+    from reformation.protocol.errors import ScenarioError
 
     params: dict = {}
     for item in items:
@@ -84,7 +84,7 @@ def summary(doc: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     if args.objective != "sum" and args.method != "optimal":
         print(f"reform: error: --objective {args.objective} applies to --method optimal only "
@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
         params["objective"] = args.objective
     scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
 
-    from coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
-    from coordinator.planning.types import Method
+    from reformation.coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
+    from reformation.coordinator.planning.types import Method
 
     problem = scn.problem()
     result = make_plan(problem, Method(args.method), seed=args.seed, params=params)

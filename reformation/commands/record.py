@@ -12,7 +12,7 @@ import argparse
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("--run", required=True, help="run id to record (the key segment after reform/)")
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
@@ -29,7 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _parameters(items: list[str]) -> dict[str, str]:
-    from protocol.errors import ScenarioError
+    from reformation.protocol.errors import ScenarioError
 
     out = {}
     for item in items:
@@ -44,7 +44,7 @@ def _load(spec: str | None):
     if not spec:
         return None
     try:
-        from coordinator.scenario import load_scenario
+        from reformation.coordinator.scenario import load_scenario
     except ImportError:
         return None   # scenario support not installed: the spec alone goes into the metadata
     return load_scenario(spec)
@@ -58,12 +58,12 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from protocol.bus import Bus, bus_config_from_args
-    from protocol.errors import RecordingError
+    from reformation.protocol.bus import Bus, bus_config_from_args
+    from reformation.protocol.errors import RecordingError
     from reformation.recorder import record
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s record %(levelname)s %(message)s")
-    from protocol.keys import check_run
+    from reformation.protocol.keys import check_run
 
     check_run(args.run)
     cfg = bus_config_from_args(args)          # bad options fail before the file is created

@@ -20,13 +20,13 @@ from dataclasses import dataclass
 
 import msgspec
 
-from protocol import keys
-from protocol.errors import ProtocolError, RecordingError
-from protocol.messages import Message, RunSetup, StartCommand
+from reformation.protocol import keys
+from reformation.protocol.errors import ProtocolError, RecordingError
+from reformation.protocol.messages import Message, RunSetup, StartCommand
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("recording", metavar="REC.mcap", help="the recording to replay")
     parser.add_argument("--speed", type=float, default=1.0, metavar="X", help="pacing factor (2 = twice as fast)")
@@ -106,8 +106,8 @@ def replay(items: list[Item], bus, *, max_seconds: float | None = None,
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.bus import Bus, bus_config_from_args
-    from protocol.recording import read_recording_file
+    from reformation.protocol.bus import Bus, bus_config_from_args
+    from reformation.protocol.recording import read_recording_file
 
     if not args.speed > 0:
         raise RecordingError(f"--speed {args.speed}: must be > 0")

@@ -11,7 +11,7 @@ import argparse
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     add_bus_arguments(parser)
     parser.set_defaults(mode="router")
@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from protocol.bus import Bus, bus_config_from_args
+    from reformation.protocol.bus import Bus, bus_config_from_args
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     stop = threading.Event()

@@ -87,8 +87,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from coordinator.scenario import DEFAULT_SCENARIO, load_scenario
-    from protocol.keys import check_run
+    from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
+    from reformation.protocol.keys import check_run
     from reformation.commands.argtypes import check_assignment
     from reformation.launcher import run_id_default
     from reformation.orchestrate import RunConfig, RunSession

@@ -14,17 +14,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second, at most 20 (default 10)")
     parser.add_argument("--discover-s", type=float, default=3.0, metavar="S",
                         help="how long to look for a run on the bus without --run (default 3 s)")
-    from protocol.bus import add_bus_arguments
+    from reformation.protocol.bus import add_bus_arguments
 
     add_bus_arguments(parser)
 
 
 def build_source(args: argparse.Namespace):
     """The source the arguments ask for; ReformError (RecordingError, BusError) if it cannot be had."""
-    from protocol.errors import BusError, RecordingError
+    from reformation.protocol.errors import BusError, RecordingError
 
     if args.recording:
-        from tui.sources import open_recording
+        from reformation.tui.sources import open_recording
 
         try:
             f = open(args.recording, "rb")
@@ -33,7 +33,7 @@ def build_source(args: argparse.Namespace):
         with f:
             return open_recording(f, name=args.recording, run=args.run, speed=args.speed,
                                   playing=not args.paused)
-    from protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
     from reformation.launcher import port_is_free
 
     cfg = bus_config_from_args(args)
@@ -48,8 +48,8 @@ def build_source(args: argparse.Namespace):
 
 def _attach(cfg, args: argparse.Namespace):
     """The live source of ``args.run``, or of the only run seen on the bus."""
-    from protocol.errors import BusError
-    from tui.sources import LiveSource, discover_runs
+    from reformation.protocol.errors import BusError
+    from reformation.tui.sources import LiveSource, discover_runs
 
     run = args.run
     if run is None:
@@ -68,7 +68,7 @@ def _attach(cfg, args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     source = build_source(args)
-    from tui.app import make_app
+    from reformation.tui.app import make_app
 
     try:
         make_app(source, fps=args.fps).run()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from agents.pilot import ARRIVAL, Pilot
-from protocol.kinds import RightOfWayKind, RobotMode
+from reformation.agents.pilot import ARRIVAL, Pilot
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
 
 
 def started(pos=(0.0, 0.0)) -> Pilot:

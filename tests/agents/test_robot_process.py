@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
-from protocol.kinds import RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, Shutdown, StartCommand,
 )
 from tests.waiting import wait_until

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from coordinator import dispatch
-from coordinator.planning.pipeline import plan
-from coordinator.planning.types import Objective
-from coordinator.scenario import load_scenario
-from protocol.codec import decode, encode
+from reformation.coordinator import dispatch
+from reformation.coordinator.planning.pipeline import plan
+from reformation.coordinator.planning.types import Objective
+from reformation.coordinator.scenario import load_scenario
+from reformation.protocol.codec import decode, encode
 
 
 def test_scenario_with_objective_plans_it_and_the_setup_records_it():

@@ -1,7 +1,7 @@
 """The real-time factor: down when the run lags, back up after calm windows, offsets between clocks ignored."""
 
-from coordinator import pace
-from coordinator.pace import Pace
+from reformation.coordinator import pace
+from reformation.coordinator.pace import Pace
 
 MS = 1_000_000
 

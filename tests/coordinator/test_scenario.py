@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 
-from coordinator.scenario import (
+from reformation.coordinator.scenario import (
     DEFAULT_SCENARIO,
     Scenario,
     builtin_names,
@@ -17,10 +17,10 @@ from coordinator.scenario import (
     scenario_from_text,
     write_scenario,
 )
-from coordinator.scenarios.generators import lattice_layout
-from coordinator.scenarios.load import positions_equal
-from coordinator.scenarios.model import dilate
-from protocol.errors import ScenarioError
+from reformation.coordinator.scenarios.generators import lattice_layout
+from reformation.coordinator.scenarios.load import positions_equal
+from reformation.coordinator.scenarios.model import dilate
+from reformation.protocol.errors import ScenarioError
 from tests.shared_data import MOVINGAI
 
 REPO = Path(__file__).resolve().parents[2]
@@ -378,7 +378,7 @@ def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:
 def test_region_labels_match_ndimage():
     from scipy import ndimage
 
-    from coordinator.scenarios.regions import label_free, largest_free_region
+    from reformation.coordinator.scenarios.regions import label_free, largest_free_region
 
     rng = np.random.default_rng(5)
     for _ in range(200):
@@ -388,7 +388,7 @@ def test_region_labels_match_ndimage():
         ref, n_ref = ndimage.label(~blocked)
         assert n_ours == n_ref and _same_partition(ours, ref)
     maze = MOVINGAI / "den520d.map"
-    from coordinator.scenarios.movingai import read_map
+    from reformation.coordinator.scenarios.movingai import read_map
 
     blocked = read_map(str(maze))
     ours, n = label_free(blocked)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator.dispatch import parse_assign
-from coordinator.monitor import Fleet
-from protocol.errors import PlanningError
-from protocol.grid import decode_blocked, encode_blocked
-from protocol.kinds import RobotMode
-from protocol.messages import Arrival, RobotState
+from reformation.coordinator.dispatch import parse_assign
+from reformation.coordinator.monitor import Fleet
+from reformation.protocol.errors import PlanningError
+from reformation.protocol.grid import decode_blocked, encode_blocked
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import Arrival, RobotState
 
 W, Y, M, A = RobotMode.WAITING, RobotMode.YIELDING, RobotMode.MOVING, RobotMode.ARRIVED
 
@@ -88,9 +88,9 @@ def test_parse_assign():
 
 
 def test_forced_plan_keeps_the_given_pairs():
-    from coordinator.dispatch import forced_plan
-    from coordinator.planning.grid import build_grid
-    from coordinator.planning.types import Method
+    from reformation.coordinator.dispatch import forced_plan
+    from reformation.coordinator.planning.grid import build_grid
+    from reformation.coordinator.planning.types import Method
 
     grid = build_grid((10.0, 4.0), 1.0, [], 0.5)
     robots = np.array([[1.5, 1.5], [8.5, 1.5]])

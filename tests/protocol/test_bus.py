@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from protocol import codec, keys
-from protocol.bus import Bus, BusConfig, add_bus_arguments, bus_config_from_args, config_value, zenoh_config
-from protocol.errors import BusError
-from protocol.messages import PlanAck
+from reformation.protocol import codec, keys
+from reformation.protocol.bus import Bus, BusConfig, add_bus_arguments, bus_config_from_args, config_value, zenoh_config
+from reformation.protocol.errors import BusError
+from reformation.protocol.messages import PlanAck
 from tests.waiting import handshake, is_probe, wait_for_line, wait_until
 
 RUN = "t1"
@@ -156,8 +156,8 @@ def test_close_is_idempotent_and_flushes_a_burst(endpoint):
 
 CHILD = """
 import sys, time
-from protocol.bus import Bus, BusConfig
-from protocol import keys
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol import keys
 bus = Bus(BusConfig(mode="client", connect=(sys.argv[1],)), sys.argv[2], "child")
 bus.liveliness_token(keys.robot_key(sys.argv[2], 7, keys.ROBOT_ALIVE))
 print("ready", flush=True)
@@ -227,7 +227,7 @@ def test_bad_configs_raise_bus_error(tmp_path):
 
 FORGETFUL = """
 import sys
-from protocol.bus import Bus, BusConfig
+from reformation.protocol.bus import Bus, BusConfig
 bus = Bus(BusConfig(mode="client", connect=(sys.argv[1],)), "t1", "forgetful")
 bus.subscribe("reform/t1/**", lambda k, m: None)
 bus.watch_liveliness("reform/t1/**", lambda k, a: None)

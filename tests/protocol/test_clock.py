@@ -1,6 +1,6 @@
 """The shared simulated clock: continuous at a change of pace, never backwards, same answer everywhere."""
 
-from protocol.clock import Segment, SimClock
+from reformation.protocol.clock import Segment, SimClock
 
 S = 1_000_000_000   # ns per s
 

@@ -3,10 +3,10 @@ import logging
 import msgspec
 import pytest
 
-from protocol import codec
-from protocol.errors import ProtocolError
-from protocol.kinds import RobotMode
-from protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, FleetEntry, FleetState, PlanAck, RobotState
+from reformation.protocol import codec
+from reformation.protocol.errors import ProtocolError
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, FleetEntry, FleetState, PlanAck, RobotState
 
 
 def _state(**kw):
@@ -88,7 +88,7 @@ def test_peek_kind():
 
 def test_drop_counter_counts_all_and_logs_once_per_sender(caplog):
     drops = codec.DropCounter()
-    with caplog.at_level(logging.WARNING, logger="protocol.codec"):
+    with caplog.at_level(logging.WARNING, logger="reformation.protocol.codec"):
         for _ in range(3):
             drops.drop("malformed", "reform/r/robot/1/state", "bad")
         drops.drop("run", "reform/r/robot/2/state", "foreign")

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from protocol.grid import decode_blocked, encode_blocked, grid_shape, polyline_length
+from reformation.protocol.grid import decode_blocked, encode_blocked, grid_shape, polyline_length
 
 
 def test_grid_shape_rounds_partial_cells_up_but_not_float_noise():

@@ -1,7 +1,7 @@
 import pytest
 
-from protocol import keys
-from protocol.errors import ProtocolError
+from reformation.protocol import keys
+from reformation.protocol.errors import ProtocolError
 
 
 def test_robot_key_round_trip():

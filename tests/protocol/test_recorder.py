@@ -16,12 +16,12 @@ import threading
 
 import pytest
 
-from protocol import keys
-from protocol.bus import Bus, BusConfig
-from protocol.errors import RecordingError
-from protocol.kinds import RobotMode
-from protocol.messages import PlanAck, RobotState
-from protocol.recording import read_recording_file
+from reformation.protocol import keys
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.errors import RecordingError
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import PlanAck, RobotState
+from reformation.protocol.recording import read_recording_file
 from tests.protocol.mcapjs import read_with_mcap_core
 from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_for_line, wait_until
 

@@ -3,11 +3,11 @@ import io
 import msgspec
 import pytest
 
-from protocol import codec
-from protocol.errors import RecordingError
-from protocol.kinds import RobotMode
-from protocol.messages import PlanAck, RobotState
-from protocol.recording import RecordingWriter, iter_recording, read_recording, read_recording_file
+from reformation.protocol import codec
+from reformation.protocol.errors import RecordingError
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import PlanAck, RobotState
+from reformation.protocol.recording import RecordingWriter, iter_recording, read_recording, read_recording_file
 from tests.protocol.mcapjs import read_with_mcap_core
 
 STATE = "reform/r1/robot/{}/state"

@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
-from protocol import keys
-from protocol.bus import Bus, BusConfig
-from protocol.messages import PlanAck
+from reformation.protocol import keys
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.messages import PlanAck
 from tests.waiting import handshake, is_probe, wait_for_line, wait_until
 
 pytestmark = pytest.mark.timeout(120)

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from protocol.errors import ScenarioError
+from reformation.protocol.errors import ScenarioError
 from reformation.bench import table4
 
 

@@ -17,7 +17,7 @@ def test_port_is_free_sees_a_listener():
 
 
 def test_tui_without_endpoint_and_without_a_run_says_so():
-    from protocol.bus import DEFAULT_PORT
+    from reformation.protocol.bus import DEFAULT_PORT
 
     assert port_is_free(DEFAULT_PORT), "this test needs nothing listening on the default port"
     proc = subprocess.run([sys.executable, "-m", "reformation", "tui", "--discover-s", "1"],

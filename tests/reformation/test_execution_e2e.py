@@ -17,9 +17,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from protocol.kinds import Phase, RobotMode
-from protocol.messages import CoordinatorStatus, RobotState, RunSetup
-from protocol.recording import read_recording_file
+from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetup
+from reformation.protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
 from reformation.launcher import free_port, wait_port
 from tests.reformation.test_run_e2e import (
@@ -241,8 +241,8 @@ def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_pa
     The states that queued up meanwhile reach it late, so it lowers the real-time factor (a ClockChange) instead
     of letting robots run ahead of their grants; every robot adopts the new clock at the announced instant; the
     run completes with nobody lost, and the summary reports the factor."""
-    from protocol.clock import Segment, SimClock
-    from protocol.messages import ClockChange, StartCommand
+    from reformation.protocol.clock import Segment, SimClock
+    from reformation.protocol.messages import ClockChange, StartCommand
 
     with _watched_run(tmp_path, "p", LATTICE_16, "5") as (proc, run_id, watcher):
         moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731

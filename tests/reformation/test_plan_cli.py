@@ -47,7 +47,7 @@ def check_contract(doc: dict, n_robots: int, n_targets: int, robots, targets) ->
 
 
 def test_plan_json_contract_on_the_default_scenario(tmp_path):
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     out = tmp_path / "plan.json"
     proc = reform("plan", "--json", "--out", str(out))
@@ -61,7 +61,7 @@ def test_plan_json_contract_on_the_default_scenario(tmp_path):
 
 
 def test_plan_summary_and_small_crossing():
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     proc = reform("plan", "scenarios/small-crossing.toml")
     assert proc.returncode == 0, proc.stderr
@@ -117,7 +117,7 @@ def test_bad_spec_exits_2():
 
 
 def test_default_scenario_constant_matches():
-    from coordinator.scenario import DEFAULT_SCENARIO
+    from reformation.coordinator.scenario import DEFAULT_SCENARIO
     from reformation.commands import plan
 
     assert plan.DEFAULT_SCENARIO == DEFAULT_SCENARIO
@@ -131,7 +131,7 @@ def test_plan_movingai_spec():
 
 
 def test_plan_objectives_in_the_json():
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     scn = load_scenario("paper-1:46x50")
     docs = {}
@@ -157,7 +157,7 @@ def test_objective_needs_the_optimal_method():
 
 
 def test_objective_choices_match_the_planner():
-    from coordinator.planning.types import Objective
+    from reformation.coordinator.planning.types import Objective
     from reformation.commands import plan
 
     assert plan.OBJECTIVES == tuple(o.value for o in Objective)

@@ -18,14 +18,14 @@ from pathlib import Path
 import psutil
 import pytest
 
-from protocol import codec
-from protocol.bus import Bus, BusConfig
-from protocol.keys import coordinator_key, robot_key
-from protocol.kinds import Phase, RobotMode
-from protocol.messages import (
+from reformation.protocol import codec
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.messages import (
     CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
 )
-from protocol.recording import read_recording_file
+from reformation.protocol.recording import read_recording_file
 from reformation.launcher import free_port, wait_port
 
 ROOT = Path(__file__).resolve().parents[2]

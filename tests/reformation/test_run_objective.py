@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from protocol.messages import RunSetup
-from protocol.recording import read_recording_file
+from reformation.protocol.messages import RunSetup
+from reformation.protocol.recording import read_recording_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -19,8 +19,8 @@ pytestmark = pytest.mark.timeout(240)
 
 
 def test_run_records_the_objective_it_planned_with(tmp_path):
-    from coordinator.planning.pipeline import plan
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.scenario import load_scenario
 
     run_id = f"tobj-{uuid.uuid4().hex[:8]}"
     proc = subprocess.run([sys.executable, "-m", "reformation", "run", "small-crossing", "--objective", "makespan",

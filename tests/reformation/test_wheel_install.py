@@ -1,5 +1,6 @@
 """A non-editable install (a built wheel, outside the repository) plans every built-in and
-shipped scenario: the shipped TOML files travel as package data."""
+shipped scenario: the shipped TOML files travel as package data, and the distribution claims
+only the import name ``reformation``."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from coordinator.scenarios import builtin_names
+from reformation.coordinator.scenarios import builtin_names
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
@@ -28,7 +29,9 @@ def test_a_wheel_installed_elsewhere_plans_every_builtin_and_shipped_scenario(tm
     (wheel,) = wheels.glob("reformation-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for stem in SHIPPED:
-        assert f"coordinator/scenarios/shipped/{stem}.toml" in names
+        assert f"reformation/coordinator/scenarios/shipped/{stem}.toml" in names
+    top = {n.split("/")[0] for n in names if ".dist-info/" not in n}
+    assert top == {"reformation"}, top
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names), names
 
     target = tmp_path / "site"
@@ -37,8 +40,11 @@ def test_a_wheel_installed_elsewhere_plans_every_builtin_and_shipped_scenario(tm
     work.mkdir()
     env = dict(os.environ, PYTHONPATH=str(target))
     where = _run([sys.executable, "-c", (
-        "import agents, coordinator, protocol, tui, reformation\n"
-        "from coordinator.scenarios.load import shipped_names\n"
+        "import importlib.util\n"
+        "from reformation import agents, coordinator, protocol, tui\n"
+        "import reformation\n"
+        "from reformation.coordinator.scenarios.load import shipped_names\n"
+        "assert not any(importlib.util.find_spec(n) for n in ('agents', 'coordinator', 'protocol', 'tui'))\n"
         "print(*[m.__file__ for m in (agents, coordinator, protocol, tui, reformation)], sep='\\n')\n"
         "print(' '.join(shipped_names()))")], cwd=work, env=env).stdout.splitlines()
     for module_file in where[:-1]:

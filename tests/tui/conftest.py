@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from tui.sources import QueueSource, ReplaySource
-from tui.synthetic import T0_NS, Sample, synthetic_run, write_recording
+from reformation.tui.sources import QueueSource, ReplaySource
+from reformation.tui.synthetic import T0_NS, Sample, synthetic_run, write_recording
 
 
 class FakeSource(QueueSource):

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import threading
 
-from protocol.kinds import RobotMode
-from protocol.messages import RobotState
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import RobotState
 from reformation.cli import main
 from tests.tui.pilot import SIZE, pilot_test
-from tui.app import make_app
-from tui.sources import QueueSource, open_recording
-from tui.widgets.events import EventLog
-from tui.widgets.map import MapView
-from tui.widgets.robots import RobotTable
+from reformation.tui.app import make_app
+from reformation.tui.sources import QueueSource, open_recording
+from reformation.tui.widgets.events import EventLog
+from reformation.tui.widgets.map import MapView
+from reformation.tui.widgets.robots import RobotTable
 
 
 def screen_text(app) -> str:
@@ -162,11 +162,11 @@ async def test_a_blocked_grid_map_is_drawn():
     """Maps imported from a grid (MovingAI) come as a run-length grid, not rectangles."""
     import numpy as np
 
-    from protocol.grid import encode_blocked as blocked_rle
-    from protocol.messages import RunSetup
+    from reformation.protocol.grid import encode_blocked as blocked_rle
+    from reformation.protocol.messages import RunSetup
     from tests.tui.conftest import FakeSource
-    from tui.synthetic import Sample
-    from tui.widgets.map import OBSTACLE
+    from reformation.tui.synthetic import Sample
+    from reformation.tui.widgets.map import OBSTACLE
 
     blocked = np.zeros((20, 80), dtype=bool)
     blocked[5:15, 30:34] = True

@@ -1,10 +1,10 @@
-"""``python -m tui.bench`` runs and checks that every state sent was applied (figures are printed, not asserted)."""
+"""``python -m reformation.tui.bench`` runs and checks that every state sent was applied (figures are printed, not asserted)."""
 
 from __future__ import annotations
 
 import pytest
 
-from tui.bench import main
+from reformation.tui.bench import main
 
 pytestmark = pytest.mark.timeout(180)
 

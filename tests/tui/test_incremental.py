@@ -6,16 +6,16 @@ import math
 
 import numpy as np
 
-from protocol.kinds import RobotMode
-from protocol.messages import RobotState
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import RobotState
 from tests.tui.pilot import SIZE, pilot_test
-from tui.app import make_app
-from tui.bench import fleet_setup, fleet_state
-from tui.model import TRAIL_POINTS, Model
-from tui.sources import QueueSource
-from tui.widgets.map import TRAIL, Viewport
-from tui.widgets.robots import RobotTable
-from tui.widgets.trails import TrailRaster
+from reformation.tui.app import make_app
+from reformation.tui.bench import fleet_setup, fleet_state
+from reformation.tui.model import TRAIL_POINTS, Model
+from reformation.tui.sources import QueueSource
+from reformation.tui.widgets.map import TRAIL, Viewport
+from reformation.tui.widgets.robots import RobotTable
+from reformation.tui.widgets.trails import TrailRaster
 
 
 def every_trail_anew(vp: Viewport, model: Model) -> np.ndarray:

@@ -6,13 +6,13 @@ import time
 
 import pytest
 
-from protocol.keys import COORD_SETUP, ROBOT_ALIVE, ROBOT_STATE, coordinator_key, robot_key
-from protocol.kinds import RobotMode
-from protocol.messages import RobotState, RunSetup
+from reformation.protocol.keys import COORD_SETUP, ROBOT_ALIVE, ROBOT_STATE, coordinator_key, robot_key
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import RobotState, RunSetup
 from tests.waiting import publish_until, wait_until
-from tui.model import Model
-from tui.sources import LiveSource, discover_runs
-from tui.synthetic import synthetic_run
+from reformation.tui.model import Model
+from reformation.tui.sources import LiveSource, discover_runs
+from reformation.tui.synthetic import synthetic_run
 
 RUN = "tui-live"
 WAIT_S = 30.0      # bounds every wait; generous, since the machine is shared and can be very loaded

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.kinds import Phase, RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     CoordinatorStatus,
     FleetEntry,
     FleetState,
@@ -15,7 +15,7 @@ from protocol.messages import (
     RunSetup,
     Shutdown,
 )
-from tui.model import EventKind, Liveness, Model
+from reformation.tui.model import EventKind, Liveness, Model
 
 RUN = "r1"
 
@@ -148,10 +148,10 @@ def test_robots_leaving_after_the_run_are_not_dropouts():
 
 
 def test_a_slowed_clock_shows_as_an_event_and_in_the_header():
-    from protocol.messages import ClockChange, CoordinatorStatus
-    from protocol.kinds import Phase
-    from tui.model import EventKind, Model
-    from tui.widgets.status import header_text
+    from reformation.protocol.messages import ClockChange, CoordinatorStatus
+    from reformation.protocol.kinds import Phase
+    from reformation.tui.model import EventKind, Model
+    from reformation.tui.widgets.status import header_text
 
     class _Live:
         replay = False

@@ -6,9 +6,9 @@ Regenerate with ``pytest tests/tui/test_snapshots.py --snapshot-update`` and loo
 from __future__ import annotations
 
 from tests.tui.conftest import FakeSource, replay_of, samples_until
-from tui.app import make_app
-from tui.bench import fleet_setup, fleet_state
-from tui.synthetic import T0_NS, Sample, synthetic_run
+from reformation.tui.app import make_app
+from reformation.tui.bench import fleet_setup, fleet_state
+from reformation.tui.synthetic import T0_NS, Sample, synthetic_run
 
 SIZE = (120, 40)
 

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from protocol.errors import RecordingError
-from protocol.kinds import RobotMode
-from protocol.messages import RobotState
-from protocol.recording import RecordingWriter
-from tui.model import Model
-from tui.sources import QueueSource, open_recording
-from tui.synthetic import synthetic_run, write_recording
+from reformation.protocol.errors import RecordingError
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import RobotState
+from reformation.protocol.recording import RecordingWriter
+from reformation.tui.model import Model
+from reformation.tui.sources import QueueSource, open_recording
+from reformation.tui.synthetic import synthetic_run, write_recording
 
 from tests.tui.conftest import replay_of
 

@@ -12,7 +12,7 @@ from textual.app import ComposeResult
 from textual.containers import Vertical
 from textual.widgets import Input, RichLog
 
-from tui.model import Event, EventKind, Model
+from reformation.tui.model import Event, EventKind, Model
 
 KIND_COLOURS = {
     EventKind.PLAN: "#7aa2f7",

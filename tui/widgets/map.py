@@ -22,10 +22,10 @@ from textual.geometry import Region
 from textual.strip import Strip
 from textual.widget import Widget
 
-from protocol.kinds import RobotMode
-from tui.messages import RobotSelected
-from tui.model import Model
-from tui.widgets.trails import TrailRaster
+from reformation.protocol.kinds import RobotMode
+from reformation.tui.messages import RobotSelected
+from reformation.tui.model import Model
+from reformation.tui.widgets.trails import TrailRaster
 
 # Pixel palette (indices < 16).
 OUTSIDE, FREE, OBSTACLE, PATH, TRAIL, SELECTED, SELECTED_TRAIL = range(7)

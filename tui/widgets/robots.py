@@ -10,10 +10,10 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import DataTable
 
-from protocol.kinds import RobotMode
-from tui.messages import RobotSelected
-from tui.model import Model, RobotView
-from tui.widgets.map import MODE_COLOURS
+from reformation.protocol.kinds import RobotMode
+from reformation.tui.messages import RobotSelected
+from reformation.tui.model import Model, RobotView
+from reformation.tui.widgets.map import MODE_COLOURS
 
 COLUMNS = (("robot", "id"), ("mode", "mode"), ("target", "tgt"), ("progress", "progress"),
            ("done", "done m"), ("left", "left m"), ("yields", "yields"), ("heard", "heard"))

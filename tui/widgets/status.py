@@ -8,8 +8,8 @@ from rich.text import Text
 from textual import events
 from textual.widget import Widget
 
-from protocol.kinds import Phase
-from protocol.messages import (
+from reformation.protocol.kinds import Phase
+from reformation.protocol.messages import (
     Arrival,
     DeadlockResolution,
     Reassignment,
@@ -19,8 +19,8 @@ from protocol.messages import (
     Shutdown,
     StartCommand,
 )
-from tui.messages import SeekRequested
-from tui.model import NOTABLE, Model
+from reformation.tui.messages import SeekRequested
+from reformation.tui.model import NOTABLE, Model
 
 PHASE_COLOURS = {
     Phase.DISCOVERING: "#9aa5b1",

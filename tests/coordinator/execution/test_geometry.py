@@ -7,7 +7,7 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coordinator.execution.geometry import point_segment, segment_distance, swept_cells
+from reformation.coordinator.execution.geometry import point_segment, segment_distance, swept_cells
 
 
 def test_distances_by_hand():
@@ -51,7 +51,7 @@ def test_near_is_segment_distance_below_clear_with_its_shortcut():
     """The bounding-box shortcut never changes the answer (random segments, points, clearances)."""
     import random
 
-    from coordinator.execution.geometry import near, segment_distance
+    from reformation.coordinator.execution.geometry import near, segment_distance
 
     rng = random.Random(7)
     for _ in range(20000):

@@ -7,12 +7,12 @@ import itertools
 import numpy as np
 import pytest
 
-from agents.pilot import Pilot
-from coordinator.execution.geometry import segment_distance
-from coordinator.execution.graph import CellGraph
-from coordinator.execution.traffic import Retarget, Traffic
-from coordinator.planning.grid import build_grid
-from protocol.errors import PlanningError
+from reformation.agents.pilot import Pilot
+from reformation.coordinator.execution.geometry import segment_distance
+from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.execution.traffic import Retarget, Traffic
+from reformation.coordinator.planning.grid import build_grid
+from reformation.protocol.errors import PlanningError
 
 R = 0.4
 

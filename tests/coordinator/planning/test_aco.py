@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator.planning.aco import ACOParams, AntGrid, AntPlanner, run_colony
-from coordinator.planning.cost import supercover_cells
-from coordinator.planning.grid import Grid, build_grid
-from coordinator.planning.validate import segment_is_free
+from reformation.coordinator.planning.aco import ACOParams, AntGrid, AntPlanner, run_colony
+from reformation.coordinator.planning.cost import supercover_cells
+from reformation.coordinator.planning.grid import Grid, build_grid
+from reformation.coordinator.planning.validate import segment_is_free
 
 SMALL = ACOParams(iterations=8, ants=20)
 

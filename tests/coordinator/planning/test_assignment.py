@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coordinator.planning.assignment import WarmAssignment, assign_lazy, assign_matrix
-from coordinator.planning.geodesic import Searcher, distances_scipy
-from protocol.errors import PlanningError
+from reformation.coordinator.planning.assignment import WarmAssignment, assign_lazy, assign_matrix
+from reformation.coordinator.planning.geodesic import Searcher, distances_scipy
+from reformation.protocol.errors import PlanningError
 
 
 def brute_force(cost):

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from coordinator.planning import ga
-from coordinator.planning.ga import GAParams, run_ga
-from protocol.errors import PlanningError
+from reformation.coordinator.planning import ga
+from reformation.coordinator.planning.ga import GAParams, run_ga
+from reformation.protocol.errors import PlanningError
 
 
 def injective(rows: np.ndarray, n: int) -> bool:

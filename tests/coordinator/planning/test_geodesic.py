@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coordinator.planning.geodesic import (
+from reformation.coordinator.planning.geodesic import (
     MOVE_COST,
     MOVES,
     Searcher,
@@ -138,7 +138,7 @@ def test_path_descends_the_field():
 
 
 def test_astar_pairs_equal_dijkstra():
-    from coordinator.planning.astar import PairSearcher
+    from reformation.coordinator.planning.astar import PairSearcher
 
     rng = np.random.default_rng(5)
     for p in (0.0, 0.2, 0.4):

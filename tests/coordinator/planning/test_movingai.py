@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 
-from coordinator.planning.movingai import parse_map, parse_scen
-from protocol.errors import ScenarioError
+from reformation.coordinator.planning.movingai import parse_map, parse_scen
+from reformation.protocol.errors import ScenarioError
 from reformation.commands.movingai import check
 from tests.shared_data import MOVINGAI
 
@@ -69,7 +69,7 @@ def test_corner_cutting_would_be_caught():
     """The oracle can fail: allowing corner cutting gives shorter lengths on real maps."""
     from scipy.sparse.csgraph import dijkstra
 
-    from coordinator.planning.geodesic import grid_graph
+    from reformation.coordinator.planning.geodesic import grid_graph
 
     blocked = parse_map((DATA / "random-32-32-10.map").read_text())
     lines = parse_scen((DATA / "random-32-32-10-random-1.scen").read_text())

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from coordinator.planning.assignment import assign_lazy, assign_matrix, bottleneck_value
-from coordinator.planning.geodesic import Searcher, distances_scipy
-from coordinator.planning.types import Objective
-from protocol.errors import PlanningError
+from reformation.coordinator.planning.assignment import assign_lazy, assign_matrix, bottleneck_value
+from reformation.coordinator.planning.geodesic import Searcher, distances_scipy
+from reformation.coordinator.planning.types import Objective
+from reformation.protocol.errors import PlanningError
 
 OBJECTIVES = list(Objective)
 
@@ -116,7 +116,7 @@ def test_bottleneck_value_by_hand():
 
 
 def test_warm_bottleneck_stays_optimal_under_increases():
-    from coordinator.planning.assignment import BottleneckAssignment
+    from reformation.coordinator.planning.assignment import BottleneckAssignment
 
     rng = np.random.default_rng(8)
     cost = rng.random((7, 8)) * 10
@@ -160,7 +160,7 @@ def test_lazy_objectives_equal_full_matrix_on_a_300x300_map():
 
 
 def paper_problem():
-    from coordinator.scenario import load_scenario
+    from reformation.coordinator.scenario import load_scenario
 
     return load_scenario("paper-1:46x50").problem()
 
@@ -168,7 +168,7 @@ def paper_problem():
 def test_plan_records_and_applies_the_objective():
     import dataclasses
 
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.pipeline import plan
 
     problem = paper_problem()
     plans = {o: plan(problem, params={"objective": o.value}) for o in OBJECTIVES}
@@ -190,7 +190,7 @@ def test_plan_records_and_applies_the_objective():
 
 
 def test_paper_methods_refuse_another_objective():
-    from coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.pipeline import plan
 
     with pytest.raises(PlanningError, match="optimal method only"):
         plan(paper_problem(), "paper", seed=1, params={"objective": "makespan"})

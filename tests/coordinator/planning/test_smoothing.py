@@ -4,12 +4,12 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coordinator.planning.geodesic import Searcher
-from coordinator.planning.grid import Grid
-from coordinator.planning.optimal import grid_polyline
-from coordinator.planning.smoothing import TOUCH, segment_clear, smooth_path
-from coordinator.planning.validate import BlockedIndex
-from protocol.grid import polyline_length
+from reformation.coordinator.planning.geodesic import Searcher
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.optimal import grid_polyline
+from reformation.coordinator.planning.smoothing import TOUCH, segment_clear, smooth_path
+from reformation.coordinator.planning.validate import BlockedIndex
+from reformation.protocol.grid import polyline_length
 
 
 def test_segment_clear_by_hand():
@@ -81,7 +81,7 @@ def test_straight_when_line_of_sight():
 @given(seed=st.integers(0, 100_000))
 def test_agrees_with_the_loss_coefficient_supercover(seed):
     """The compiled check says 'clear' exactly when cost.supercover_cells holds no blocked cell."""
-    from coordinator.planning.cost import supercover_cells
+    from reformation.coordinator.planning.cost import supercover_cells
 
     rng = np.random.default_rng(seed)
     blocked = rng.random((10, 13)) < 0.15

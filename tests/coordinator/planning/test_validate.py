@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from coordinator.planning.grid import build_grid
-from coordinator.planning.types import Method, PathAssignment, Plan, Problem
-from coordinator.planning.validate import segment_is_free, validate_plan
-from protocol.errors import ValidationError
+from reformation.coordinator.planning.grid import build_grid
+from reformation.coordinator.planning.types import Method, PathAssignment, Plan, Problem
+from reformation.coordinator.planning.validate import segment_is_free, validate_plan
+from reformation.protocol.errors import ValidationError
 
 
 @pytest.fixture
@@ -60,9 +60,9 @@ def test_segment_is_free(problem):
 
 
 def test_segments_in_one_batch_agree_with_the_compiled_cell_walk():
-    from coordinator.planning.grid import Grid
-    from coordinator.planning.smoothing import _segment_clear
-    from coordinator.planning.validate import INSIDE, BlockedIndex
+    from reformation.coordinator.planning.grid import Grid
+    from reformation.coordinator.planning.smoothing import _segment_clear
+    from reformation.coordinator.planning.validate import INSIDE, BlockedIndex
 
     rng = np.random.default_rng(4)
     grid = Grid(rng.random((30, 40)) < 0.2, 0.5)

@@ -14,8 +14,8 @@
 
 from __future__ import annotations
 
-from protocol.kinds import Phase, RightOfWayKind, RobotMode
-from protocol.messages import (
+from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     PlannedPath,
@@ -87,8 +87,8 @@ def crossing_run() -> list:
 
 def topic_for(msg, run: str = RUN) -> str:
     """The key a message travels on (the MCAP topic)."""
-    from protocol import keys
-    from protocol.messages import DeadlockResolution, PlanAck, Reassignment
+    from reformation.protocol import keys
+    from reformation.protocol.messages import DeadlockResolution, PlanAck, Reassignment
 
     robot_leaf = {RobotState: keys.ROBOT_STATE, RobotPlan: keys.ROBOT_PLAN, PlanAck: keys.ROBOT_ACK,
                   Arrival: keys.ROBOT_ARRIVAL, RightOfWay: keys.ROBOT_RIGHTOFWAY}
@@ -106,7 +106,7 @@ def write_messages(stream, msgs, *, step_ns: int = 10_000_000, flush_every: int 
     """Record ``msgs`` in order, 10 ms apart, each key with its own sequence from 0; returns bytes written."""
     import msgspec
 
-    from protocol.recording import RecordingWriter
+    from reformation.protocol.recording import RecordingWriter
 
     seqs: dict[str, int] = {}
     with RecordingWriter(stream, metadata={"run": {"id": RUN}}) as w:

@@ -10,9 +10,9 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from protocol.kinds import ResolutionKind
-from protocol.messages import DeadlockResolution, Reassignment
-from protocol.recording import read_recording
+from reformation.protocol.kinds import ResolutionKind
+from reformation.protocol.messages import DeadlockResolution, Reassignment
+from reformation.protocol.recording import read_recording
 from reformation.analysis import foxglove as fx
 from reformation.analysis.export import FOXGLOVE_TOPICS, LOG_TOPIC, MAP_TOPIC, PLAN_TOPIC, ROBOTS_TOPIC, export
 from reformation.analysis.report import analyze

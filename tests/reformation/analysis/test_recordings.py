@@ -10,8 +10,8 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from protocol.errors import RecordingError
-from protocol.recording import RecordingWriter, read_recording
+from reformation.protocol.errors import RecordingError
+from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.analysis.render import render
 from reformation.analysis.report import analyze
 from reformation.analysis.synth import write_synthetic
@@ -171,7 +171,7 @@ def test_run_length_map_decodes_as_the_coordinator_encodes_it():
     import msgspec
     import numpy as np
 
-    from protocol.grid import encode_blocked as blocked_rle
+    from reformation.protocol.grid import encode_blocked as blocked_rle
     from reformation.analysis.scene import setup_grid
     from tests.reformation.analysis.cases import setup_message
 

@@ -8,10 +8,10 @@ import time
 
 import pytest
 
-from protocol import keys
-from protocol.bus import Bus, BusConfig
-from protocol.messages import RobotState, StartCommand
-from protocol.recording import read_recording
+from reformation.protocol import keys
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.messages import RobotState, StartCommand
+from reformation.protocol.recording import read_recording
 from reformation.analysis.synth import write_synthetic
 from reformation.cli import main
 from reformation.commands.replay import rewrite_key, schedule
