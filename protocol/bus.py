@@ -67,14 +67,14 @@ class BusConfig:
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """The bus options every process shares."""
     g = parser.add_argument_group("bus (Zenoh)")
-    g.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+    g.add_argument("-e", "--connect", metavar="ENDPOINT", action="append", default=[],
                    help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
+    g.add_argument("-l", "--listen", metavar="ENDPOINT", action="append", default=[],
                    help="endpoint to listen on (repeatable; default loopback only)")
-    g.add_argument("--mode", choices=MODES, default=None,
+    g.add_argument("-m", "--mode", choices=MODES, default=None,
                    help="zenoh mode (default: client when --connect is given, else peer; "
                         "or the config file's mode)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+    g.add_argument("-c", "--zenoh-config", metavar="FILE", default=None,
                    help="a Zenoh JSON5 config file; --connect/--listen/--mode given here override it")
 
 

@@ -89,7 +89,7 @@ class RunConfig:
     tui: bool = False
     keep_logs: bool = True
     port: int | None = None            # loopback port of the run's router (default: a free one)
-    connect: str | None = None         # join this router instead of starting one
+    connect: tuple[str, ...] = ()      # join this router (its endpoints) instead of starting one
     # start positions (metres) of the robots: agents get ``--at X,Y`` instead of loading the
     # scenario themselves (which pulls scipy into every robot process: +25 MB RSS, ~0.5 s CPU each)
     robot_positions: list[tuple[float, float]] | None = None
@@ -114,8 +114,9 @@ class RunSession:
         from reformation.protocol.bus import DEFAULT_PORT
 
         # The well-known port when free, so `reform tui` finds the run without --connect.
-        self.port = cfg.port or (DEFAULT_PORT if cfg.connect is None and port_is_free(DEFAULT_PORT) else free_port())
-        self.endpoint = cfg.connect or f"tcp/127.0.0.1:{self.port}"
+        self.port = cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port())
+        self.endpoints = tuple(cfg.connect) or (f"tcp/127.0.0.1:{self.port}",)
+        self.endpoint = self.endpoints[0]
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -128,13 +129,13 @@ class RunSession:
         self.restarts = 0
 
     def client_args(self) -> list[str]:
-        return ["--mode", "client", "--connect", self.endpoint]
+        return ["--mode", "client", *[a for e in self.endpoints for a in ("--connect", e)]]
 
     # -- start ---------------------------------------------------------------
     def start(self) -> None:
         cfg, p = self.cfg, self.procs
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
-        if cfg.connect is None:
+        if not cfg.connect:
             router = p.start("router", ["router", "--listen", self.endpoint])
             if not wait_port("127.0.0.1", self.port, 15.0, router.proc):
                 raise LaunchError(f"the router did not listen on {self.endpoint}\n{tail(router.log_path)}")
@@ -161,7 +162,7 @@ class RunSession:
         from reformation.protocol.bus import Bus, BusConfig
         from reformation.protocol.keys import coordinator_key
 
-        self.bus = Bus(BusConfig(mode="client", connect=(self.endpoint,)), self.cfg.run_id, "launcher")
+        self.bus = Bus(BusConfig(mode="client", connect=self.endpoints), self.cfg.run_id, "launcher")
         for leaf in ("status", "shutdown"):
             self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m))
 

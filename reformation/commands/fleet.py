@@ -64,11 +64,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="directory of the robots' logs (default recordings/logs/RUN/)")
     parser.add_argument("--no-logs", action="store_true", help="keep no robot logs")
     g = parser.add_argument_group("bus (Zenoh), passed to every robot")
-    g.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+    g.add_argument("-e", "--connect", metavar="ENDPOINT", action="append", default=[],
                    help="the run's router, e.g. tcp/HUB:7447 (repeatable; required unless --zenoh-config)")
-    g.add_argument("--mode", choices=["client", "peer"], default=None,
+    g.add_argument("-m", "--mode", choices=["client", "peer"], default=None,
                    help="zenoh mode of the robots (default: client, as every process given --connect)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None, help="a Zenoh JSON5 config file for the robots")
+    g.add_argument("-c", "--zenoh-config", metavar="FILE", default=None, help="a Zenoh JSON5 config file for the robots")
     parser.epilog = ("Example, one per host with its own block: "
                      "reform fleet --ids 0-28 --run R --scenario paper-1 --connect tcp/HUB:7447")
 

@@ -31,8 +31,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tui", action="store_true", help="show the live dashboard while the run proceeds")
     parser.add_argument("--port", type=int, default=None,
                         help="loopback port of the run's Zenoh router (default: a free one)")
-    parser.add_argument("--connect", default=None, metavar="ENDPOINT",
-                        help="join this Zenoh router (e.g. tcp/127.0.0.1:7447) instead of starting one")
+    parser.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
+                        help="join this Zenoh router (e.g. tcp/127.0.0.1:7447) instead of starting one (repeatable)")
     parser.add_argument("--no-logs", action="store_true", help="do not keep the children's logs under OUT/logs/RUN/")
     g = parser.add_argument_group("experiments and tests")
     g.add_argument("--assign", type=assignment, default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
-                    keep_logs=not args.no_logs, port=args.port, connect=args.connect,
+                    keep_logs=not args.no_logs, port=args.port, connect=tuple(args.connect),
                     robot_positions=[(float(x), float(y)) for x, y in scenario.robots],
                     state_hz=args.state_hz)
     progress = _Progress(sys.stderr, len(scenario.targets))
