@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("analyze", "report on one or more MCAP recordings"),
     "replay": ("replay", "re-publish a recording onto the bus under a new run id"),
     "export-foxglove": ("export_foxglove", "derive Foxglove channels from a recording"),
+    "foxglove": ("foxglove", "serve a live run over Foxglove's WebSocket protocol"),
 }
 
 

@@ -1,10 +1,18 @@
-"""A recording with Foxglove channels added: the reform channels copied as they are, plus
+"""A recording with Foxglove channels added: the reform channels copied as they are, plus the
+channels of :mod:`reformation.analysis.foxglove` (the same the live bridge serves):
 
-- ``/foxglove/map``            foxglove.Grid         the planner's blocked grid, at each new plan
-- ``/foxglove/scene/plan``     foxglove.SceneUpdate  obstacles, targets, starts, planned paths
-- ``/foxglove/scene/robots``   foxglove.SceneUpdate  robots (disc coloured by mode, number), every 0.1 s
-- ``/foxglove/log``            foxglove.Log          right-of-way, arrivals, reassignments, deadlocks, phases
+- ``/foxglove/map``            foxglove.Grid            the planner's blocked grid, at each new plan
+- ``/foxglove/scene/plan``     foxglove.SceneUpdate     obstacles, targets, starts, planned paths
+- ``/foxglove/scene/robots``   foxglove.SceneUpdate     robots (disc coloured by mode, number), every 0.1 s
+- ``/foxglove/scene/trails``   foxglove.SceneUpdate     the tracks driven so far, every 0.5 s
+- ``/foxglove/tf``             foxglove.FrameTransform  frame ``robot-<n>`` in ``map``, with each robot update
+- ``/foxglove/log``            foxglove.Log             right-of-way, arrivals, reassignments, deadlocks, phases
+- ``/reform/robots``           reform.RobotTable (JSON) every robot, one row each, every 0.5 s
+- ``/reform/status``           coordinator_status (JSON) the coordinator's status, under a run-independent name
 
+Foxglove's types are the SDK's (``foxglove.messages``): protobuf messages with the
+SDK's own schemas (FileDescriptorSets). The copy goes through the ``mcap`` writer,
+which keeps publish times and sequence numbers (the SDK's writer sets neither).
 Reads and writes streams; the recorder itself does not write these channels.
 """
 
@@ -16,58 +24,26 @@ import msgspec
 from mcap.writer import CompressionType, Writer
 
 from reformation.protocol import codec
-from reformation.protocol.messages import CoordinatorStatus, RobotPlan, RobotState, RunSetup
 from reformation.protocol.recording import RAW_ENCODING
 from reformation.analysis import foxglove as fx
 
-MAP_TOPIC = "/foxglove/map"
-PLAN_TOPIC = "/foxglove/scene/plan"
-ROBOTS_TOPIC = "/foxglove/scene/robots"
-LOG_TOPIC = "/foxglove/log"
-FOXGLOVE_TOPICS = {MAP_TOPIC: fx.GRID, PLAN_TOPIC: fx.SCENE_UPDATE, ROBOTS_TOPIC: fx.SCENE_UPDATE, LOG_TOPIC: fx.LOG}
-SCENE_PERIOD_NS = 100_000_000      # robots' scene at most every 0.1 wall s
+FOXGLOVE_TOPICS = fx.TOPICS          # topic -> schema name
+MAP_TOPIC, PLAN_TOPIC, ROBOTS_TOPIC, LOG_TOPIC = fx.MAP_TOPIC, fx.PLAN_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC
+TRAILS_TOPIC, TF_TOPIC = fx.TRAILS_TOPIC, fx.TF_TOPIC
 
 
-def derive(recorded) -> Iterator[tuple[str, int, dict]]:
-    """(topic, log_time_ns, message dict) of the Foxglove channels, in log-time order."""
-    radius = 0.5
-    plans_seen: set[int] = set()
-    pending: dict[int, RobotState] = {}
-    bucket_end = None
-    last_status = None
+def derive(recorded) -> Iterator[tuple[str, int, object]]:
+    """(topic, log_time_ns, message) of the Foxglove channels, from recorded messages in log-time order."""
+    tr = fx.Translator()
     for e in recorded:
-        m = e.msg
-        if m is None:
-            continue
-        ts = e.log_time_ns
-        if bucket_end is not None and ts >= bucket_end and pending:
-            yield ROBOTS_TOPIC, bucket_end - 1, fx.robots_scene(pending, radius, bucket_end - 1)
-            pending = {}
-        if isinstance(m, RobotState):
-            if not pending:
-                bucket_end = ts + SCENE_PERIOD_NS
-            pending[m.robot] = m
-            continue
-        if isinstance(m, RunSetup):
-            radius = float(m.robot_radius)
-            if m.plan_id not in plans_seen:
-                plans_seen.add(m.plan_id)
-                yield MAP_TOPIC, ts, fx.grid_message(m, ts)
-                yield PLAN_TOPIC, ts, fx.plan_scene(m, ts)
-            continue
-        if isinstance(m, RobotPlan):
-            radius = float(m.robot_radius)
-            continue
-        if isinstance(m, CoordinatorStatus):
-            key = (m.phase, tuple(m.lost), tuple(m.unfilled))
-            if key == last_status:
-                continue
-            last_status = key
-        log = fx.log_message(m, ts)
-        if log is not None:
-            yield LOG_TOPIC, ts, log
-    if pending and bucket_end is not None:
-        yield ROBOTS_TOPIC, bucket_end - 1, fx.robots_scene(pending, radius, bucket_end - 1)
+        if e.msg is not None:
+            yield from tr.feed(e.msg, e.log_time_ns)
+    yield from tr.finish()
+
+
+def encode(message) -> bytes:
+    """An SDK message as protobuf, a dict as JSON."""
+    return msgspec.json.encode(message) if isinstance(message, dict) else message.encode()
 
 
 class _Channels:
@@ -78,19 +54,26 @@ class _Channels:
         self.schemas: dict[str, int] = {}
         self.channels: dict[tuple[str, str], int] = {}
 
-    def schema(self, name: str) -> int:
+    def schema(self, name: str, topic: str) -> tuple[int, str]:
+        """(schema id, message encoding) of ``name``; a derived topic's schema comes from fx."""
         if not name:
-            return 0
+            return 0, RAW_ENCODING
+        cls = fx.TYPED_TOPICS.get(topic)
         if name not in self.schemas:
-            body = fx.SCHEMAS.get(name) or codec.SCHEMAS.get(name) or codec.RAW_SCHEMA
-            self.schemas[name] = self.w.register_schema(name, "jsonschema", msgspec.json.encode(body))
-        return self.schemas[name]
+            if cls is not None:
+                s = cls.get_schema()
+                self.schemas[name] = self.w.register_schema(s.name, s.encoding, s.data)
+            else:
+                body = fx.JSON_TOPICS[topic][1] if topic in fx.JSON_TOPICS else \
+                    codec.SCHEMAS.get(name, codec.RAW_SCHEMA)
+                self.schemas[name] = self.w.register_schema(name, "jsonschema", msgspec.json.encode(body))
+        return self.schemas[name], "protobuf" if cls is not None else "json"
 
     def channel(self, topic: str, schema_name: str) -> int:
         key = (topic, schema_name)
         if key not in self.channels:
-            sid = self.schema(schema_name)
-            self.channels[key] = self.w.register_channel(topic, "json" if sid else RAW_ENCODING, sid)
+            sid, encoding = self.schema(schema_name, topic)
+            self.channels[key] = self.w.register_channel(topic, encoding, sid)
         return self.channels[key]
 
 
@@ -103,12 +86,10 @@ def _media_type(name: str) -> str:
 
 def export(recording, out: IO[bytes]) -> dict[str, int]:
     """Write ``recording`` plus its Foxglove channels to ``out``; returns messages written per topic kind."""
-    derived = list(derive(recording.messages))
     rows = [(e.log_time_ns, 0, e.topic, e.schema, e.payload, e.publish_time_ns, e.sequence)
             for e in recording.messages if e.topic not in FOXGLOVE_TOPICS]     # an exported file: derive anew
-    enc = msgspec.json.Encoder()
-    rows += [(ts, 1, topic, FOXGLOVE_TOPICS[topic], enc.encode(body), ts, k)
-             for k, (topic, ts, body) in enumerate(derived)]
+    rows += [(ts, 1, topic, FOXGLOVE_TOPICS[topic], encode(body), ts, k)
+             for k, (topic, ts, body) in enumerate(derive(recording.messages))]
     rows.sort(key=lambda r: (r[0], r[1]))
     w = Writer(out, compression=CompressionType.ZSTD)
     w.start(profile="", library="reformation export-foxglove")

@@ -1,19 +1,50 @@
-"""Foxglove well-known JSON schemas and the messages a run becomes in them.
+"""Reform messages as Foxglove's well-known messages (``foxglove.messages`` of foxglove-sdk).
 
-Schema names are exactly Foxglove's (``foxglove.Grid``, ``foxglove.SceneUpdate``,
-``foxglove.Log``); the JSON Schemas below describe the same fields as
-Foxglove's published ``schemas/jsonschema/*.json`` (enums are integers, times
-``{sec, nsec}``, byte fields base64). Coordinates are metres in frame ``map``
-(the run's map frame, origin at the lower-left corner). Message times are the
-MCAP log times (wall clock), so Foxglove plays the run back as recorded.
+Pure: no bus, no server, no files. :class:`Translator` turns a stream of reform
+messages, each with its time in ns, into ``(topic, log_time_ns, message)``
+items; the live bridge (``reform foxglove``) feeds it what it hears and the
+export (``reform export-foxglove``) what a recording holds, so both show the
+same channels. A message is an SDK object (protobuf on the wire, schema from
+the SDK) or, for the run-independent JSON topics, a plain dict.
+
+Coordinates are metres in frame ``map`` (origin at the map's lower-left corner,
+x along its length); each robot also has its frame ``robot-<n>``.
 """
 
 from __future__ import annotations
 
-import base64
+import math
+from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    CylinderPrimitive,
+    FrameTransform,
+    Grid,
+    KeyValuePair,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    TextPrimitive,
+    Timestamp,
+    Vector2,
+    Vector3,
+)
 
+from reformation.protocol import codec
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     Arrival,
@@ -21,287 +52,200 @@ from reformation.protocol.messages import (
     DeadlockResolution,
     Reassignment,
     RightOfWay,
+    RobotPlan,
     RobotState,
     RunSetup,
     Shutdown,
 )
 
 FRAME = "map"
-GRID, SCENE_UPDATE, LOG = "foxglove.Grid", "foxglove.SceneUpdate", "foxglove.Log"
 
-# ------------------------------------------------------------------------------------ schema parts
+MAP_TOPIC = "/foxglove/map"
+PLAN_TOPIC = "/foxglove/scene/plan"
+ROBOTS_TOPIC = "/foxglove/scene/robots"
+TRAILS_TOPIC = "/foxglove/scene/trails"
+TF_TOPIC = "/foxglove/tf"
+LOG_TOPIC = "/foxglove/log"
+ROBOT_TABLE_TOPIC = "/reform/robots"
+STATUS_TOPIC = "/reform/status"
 
-
-def _obj(title: str | None, description: str, properties: dict) -> dict:
-    out = {"title": title} if title else {}
-    return {**out, "description": description, "type": "object", "properties": properties}
-
-
-def _num(description: str) -> dict:
-    return {"type": "number", "description": description}
-
-
-def _time(description: str) -> dict:
-    return {"type": "object", "title": "time", "description": description, "properties": {
-        "sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-
-
-def _duration(description: str) -> dict:
-    return {"type": "object", "title": "duration", "description": description, "properties": {
-        "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-
-
-def _vector3(description: str) -> dict:
-    return _obj("foxglove.Vector3", description, {a: _num(f"{a} coordinate length") for a in "xyz"})
-
-
-def _point3(description: str = "A point representing a position in 3D space") -> dict:
-    return _obj("foxglove.Point3", description, {a: _num(f"{a} coordinate position") for a in "xyz"})
-
-
-def _pose(description: str) -> dict:
-    return _obj("foxglove.Pose", description, {
-        "position": _vector3("Point denoting position in 3D space"),
-        "orientation": _obj("foxglove.Quaternion", "Quaternion denoting orientation in 3D space",
-                            {a: _num(f"{a} value") for a in "xyzw"}),
-    })
-
-
-def _color(description: str) -> dict:
-    names = {"r": "Red", "g": "Green", "b": "Blue", "a": "Alpha"}
-    return _obj("foxglove.Color", description, {k: _num(f"{v} value between 0 and 1") for k, v in names.items()})
-
-
-def _enum(title: str, description: str, values: list[str]) -> dict:
-    return {"title": title, "description": description,
-            "oneOf": [{"title": name, "const": i} for i, name in enumerate(values)]}
-
-
-def _array(items: dict, description: str) -> dict:
-    return {"type": "array", "items": items, "description": description}
-
-
-def _indices(description: str) -> dict:
-    return _array({"type": "integer", "minimum": 0}, description)
-
-
-def _primitive(title: str, description: str, properties: dict) -> dict:
-    return _obj(title, description, properties)
-
-
-_SHAPES = {
-    "arrows": _primitive("foxglove.ArrowPrimitive", "A primitive representing an arrow", {
-        "pose": _pose("Position of the arrow's tail and orientation of the arrow"),
-        "shaft_length": _num("Length of the arrow shaft"), "shaft_diameter": _num("Diameter of the arrow shaft"),
-        "head_length": _num("Length of the arrow head"), "head_diameter": _num("Diameter of the arrow head"),
-        "color": _color("Color of the arrow")}),
-    "cubes": _primitive("foxglove.CubePrimitive", "A primitive representing a cube or rectangular prism", {
-        "pose": _pose("Position of the center of the cube and orientation of the cube"),
-        "size": _vector3("Size of the cube along each axis"), "color": _color("Color of the cube")}),
-    "spheres": _primitive("foxglove.SpherePrimitive", "A primitive representing a sphere or ellipsoid", {
-        "pose": _pose("Position of the center of the sphere and orientation of the sphere"),
-        "size": _vector3("Size (diameter) of the sphere along each axis"), "color": _color("Color of the sphere")}),
-    "cylinders": _primitive("foxglove.CylinderPrimitive",
-                            "A primitive representing a cylinder, elliptic cylinder, or truncated cone", {
-        "pose": _pose("Position of the center of the cylinder and orientation of the cylinder"),
-        "size": _vector3("Size of the cylinder's bounding box"),
-        "bottom_scale": _num("0-1, ratio of the diameter of the cylinder's bottom face (min z)"),
-        "top_scale": _num("0-1, ratio of the diameter of the cylinder's top face (max z)"),
-        "color": _color("Color of the cylinder")}),
-    "lines": _primitive("foxglove.LinePrimitive", "A primitive representing a series of points connected by lines", {
-        "type": _enum("foxglove.LineType", "Drawing primitive to use for lines",
-                      ["LINE_STRIP", "LINE_LOOP", "LINE_LIST"]),
-        "pose": _pose("Origin of lines relative to reference frame"),
-        "thickness": _num("Line thickness"),
-        "scale_invariant": {"type": "boolean", "description": "Whether `thickness` is in screen pixels"},
-        "points": _array(_point3(), "Points along the line"),
-        "color": _color("Solid color to use for the whole line"),
-        "colors": _array(_color("A color in RGBA format"), "Per-point colors"),
-        "indices": _indices("Indices into the `points` and `colors` attribute arrays")}),
-    "triangles": _primitive("foxglove.TriangleListPrimitive",
-                            "A primitive representing a set of triangles or a surface tiled by triangles", {
-        "pose": _pose("Origin of triangles relative to reference frame"),
-        "points": _array(_point3(), "Vertices to use for triangles, interpreted as a list of triples"),
-        "color": _color("Solid color to use for the whole shape"),
-        "colors": _array(_color("A color in RGBA format"), "Per-vertex colors"),
-        "indices": _indices("Indices into the `points` and `colors` attribute arrays")}),
-    "texts": _primitive("foxglove.TextPrimitive", "A primitive representing a text label", {
-        "pose": _pose("Position of the center of the text box and orientation of the text"),
-        "billboard": {"type": "boolean", "description": "Whether the text should always face the camera"},
-        "font_size": _num("Font size (height of one line of text)"),
-        "scale_invariant": {"type": "boolean", "description": "Whether `font_size` is in screen pixels"},
-        "color": _color("Color of the text"), "text": {"type": "string", "description": "Text"}}),
-    "models": _primitive("foxglove.ModelPrimitive", "A primitive representing a 3D model file", {
-        "pose": _pose("Origin of model relative to reference frame"),
-        "scale": _vector3("Scale factor to apply to the model along each axis"),
-        "color": _color("Solid color to use for the whole model if `override_color` is true."),
-        "override_color": {"type": "boolean", "description": "Whether to use `color` instead of the materials"},
-        "url": {"type": "string", "description": "URL pointing to model file"},
-        "media_type": {"type": "string", "description": "Media type of embedded model"},
-        "data": {"type": "string", "contentEncoding": "base64", "description": "Embedded model"}}),
+# Foxglove's well-known types, by topic: the SDK class gives the schema and the encoding.
+TYPED_TOPICS: dict[str, type] = {
+    MAP_TOPIC: Grid, PLAN_TOPIC: SceneUpdate, ROBOTS_TOPIC: SceneUpdate, TRAILS_TOPIC: SceneUpdate,
+    TF_TOPIC: FrameTransform, LOG_TOPIC: Log,
 }
 
-_ENTITY = _obj("foxglove.SceneEntity", "A visual element in a 3D scene", {
-    "timestamp": _time("Timestamp of the entity"),
-    "frame_id": {"type": "string", "description": "Frame of reference"},
-    "id": {"type": "string", "description": "Identifier for the entity"},
-    "lifetime": _duration("Length of time (relative to `timestamp`) after which the entity is removed; 0 = never"),
-    "frame_locked": {"type": "boolean", "description": "Whether the entity follows the frame in `frame_id`"},
-    "metadata": _array(_obj("foxglove.KeyValuePair", "A key with its associated value", {
-        "key": {"type": "string", "description": "Key"}, "value": {"type": "string", "description": "Value"}}),
-        "Additional user-provided metadata associated with the entity"),
-    **{name: _array(item, f"{name.capitalize()} primitives") for name, item in _SHAPES.items()},
-})
-
-_DELETION = _obj("foxglove.SceneEntityDeletion", "Command to remove previously published entities", {
-    "timestamp": _time("Timestamp of the deletion"),
-    "type": _enum("foxglove.SceneEntityDeletionType", "Type of deletion action to perform", ["MATCHING_ID", "ALL"]),
-    "id": {"type": "string", "description": "Identifier which must match if `type` is `MATCHING_ID`."},
-})
-
-LOG_LEVELS = ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]
-INFO, WARNING = LOG_LEVELS.index("INFO"), LOG_LEVELS.index("WARNING")
-NUMERIC_TYPES = ["UNKNOWN", "UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "FLOAT32", "FLOAT64"]
-
-SCHEMAS: dict[str, dict] = {
-    GRID: _obj(GRID, "A 2D grid of data", {
-        "timestamp": _time("Timestamp of grid"),
-        "frame_id": {"type": "string", "description": "Frame of reference"},
-        "pose": _pose("Origin of grid's corner relative to frame of reference"),
-        "column_count": {"type": "integer", "minimum": 0, "description": "Number of grid columns"},
-        "cell_size": _obj("foxglove.Vector2", "Size of single grid cell along x and y axes, relative to `pose`",
-                          {"x": _num("x coordinate length"), "y": _num("y coordinate length")}),
-        "row_stride": {"type": "integer", "minimum": 0, "description": "Number of bytes between rows in `data`"},
-        "cell_stride": {"type": "integer", "minimum": 0, "description": "Number of bytes between cells in a row"},
-        "fields": _array(_obj("foxglove.PackedElementField", "A field present within each element", {
-            "name": {"type": "string", "description": "Name of the field"},
-            "offset": {"type": "integer", "minimum": 0, "description": "Byte offset from start of data buffer"},
-            "type": _enum("foxglove.NumericType", "Type of data in the field", NUMERIC_TYPES)}), "Fields in `data`"),
-        "data": {"type": "string", "contentEncoding": "base64",
-                 "description": "Grid cell data, interpreted using `fields`, in row-major (y-major) order"},
-    }),
-    SCENE_UPDATE: _obj(SCENE_UPDATE, "An update to the entities displayed in a 3D scene", {
-        "deletions": _array(_DELETION, "Scene entities to delete"),
-        "entities": _array(_ENTITY, "Scene entities to add or replace"),
-    }),
-    LOG: _obj(LOG, "A log message", {
-        "timestamp": _time("Timestamp of log message"),
-        "level": _enum("foxglove.LogLevel", "Log level", LOG_LEVELS),
-        "message": {"type": "string", "description": "Log message"},
-        "name": {"type": "string", "description": "Process or node name"},
-        "file": {"type": "string", "description": "Filename"},
-        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
-    }),
+ROBOT_TABLE_SCHEMA: dict = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "reform.RobotTable", "type": "object",
+    "description": "Every robot heard so far, one row each (for Foxglove's Table panel).",
+    "properties": {
+        "t": {"type": "number", "description": "simulated seconds of the newest state"},
+        "robots": {"type": "array", "items": {"type": "object", "properties": {
+            "robot": {"type": "integer"}, "mode": {"type": "string"},
+            "target": {"type": ["integer", "null"]}, "x": {"type": "number"}, "y": {"type": "number"},
+            "speed": {"type": "number"}, "distance_done": {"type": "number"},
+            "distance_left": {"type": "number"}, "yields": {"type": "integer"},
+            "waiting_for": {"type": ["integer", "null"]}, "t": {"type": "number"}}}},
+    },
 }
-for _name, _schema in SCHEMAS.items():
-    _schema["$comment"] = "Same fields as Foxglove's schemas/jsonschema (github.com/foxglove/schemas)"
+# The run-independent JSON topics (so a saved layout works for any run): name and JSON Schema.
+JSON_TOPICS: dict[str, tuple[str, dict]] = {
+    ROBOT_TABLE_TOPIC: ("reform.RobotTable", ROBOT_TABLE_SCHEMA),
+    # its own name: a reader that decodes coordinator_status must not count the copy twice
+    STATUS_TOPIC: ("reform.Status", {**codec.SCHEMAS["coordinator_status"], "title": "reform.Status"}),
+}
+TOPICS = {**{t: c.__name__ for t, c in TYPED_TOPICS.items()}, **{t: n for t, (n, _) in JSON_TOPICS.items()}}
 
-# ---------------------------------------------------------------------------------------- messages
+
+def schema_name(topic: str) -> str:
+    """The schema name a derived topic is written under (``foxglove.Grid``, ..., ``reform.RobotTable``)."""
+    cls = TYPED_TOPICS.get(topic)
+    return cls.get_schema().name if cls is not None else JSON_TOPICS[topic][0]
 
 
-def stamp(ns: int) -> dict:
-    """Wall nanoseconds as Foxglove's ``{sec, nsec}``."""
+# ------------------------------------------------------------------------------------------ pieces
+
+def stamp(ns: int) -> Timestamp:
+    """Wall nanoseconds as a Foxglove Timestamp."""
     ns = max(0, int(ns))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
-def _v3(x=0.0, y=0.0, z=0.0) -> dict:
-    return {"x": float(x), "y": float(y), "z": float(z)}
+def _rgba(r, g, b, a=1.0) -> Color:
+    return Color(r=float(r), g=float(g), b=float(b), a=float(a))
 
 
-def _pose_at(x=0.0, y=0.0, z=0.0) -> dict:
-    return {"position": _v3(x, y, z), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 
-def _rgba(r, g, b, a=1.0) -> dict:
-    return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
+def _quat(yaw: float = 0.0) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def _pose(x=0.0, y=0.0, z=0.0, yaw=0.0) -> Pose:
+    return Pose(position=Vector3(x=float(x), y=float(y), z=float(z)), orientation=_quat(yaw))
 
 
 MODE_COLORS = {
-    RobotMode.MOVING: _rgba(0.1, 0.5, 1.0), RobotMode.YIELDING: _rgba(1.0, 0.6, 0.0),
-    RobotMode.WAITING: _rgba(1.0, 0.85, 0.0), RobotMode.ARRIVED: _rgba(0.1, 0.75, 0.2),
-    RobotMode.IDLE: _rgba(0.6, 0.6, 0.6), RobotMode.LOST: _rgba(0.9, 0.1, 0.1),
+    RobotMode.MOVING: (0.1, 0.5, 1.0), RobotMode.YIELDING: (1.0, 0.6, 0.0),
+    RobotMode.WAITING: (1.0, 0.85, 0.0), RobotMode.ARRIVED: (0.1, 0.75, 0.2),
+    RobotMode.IDLE: (0.6, 0.6, 0.6), RobotMode.LOST: (0.9, 0.1, 0.1),
 }
-_DEFAULT_COLOR = _rgba(0.4, 0.4, 0.9)
-STRAIGHT, CURVED, TARGET = _rgba(1.0, 0.0, 1.0), _rgba(0.0, 0.0, 1.0), _rgba(1.0, 0.0, 0.0, 0.8)
+_DEFAULT_COLOR = (0.4, 0.4, 0.9)
+STRAIGHT, CURVED, TARGET = (1.0, 0.0, 1.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)
 
 
-def entity(entity_id: str, ts_ns: int, **shapes) -> dict:
-    """A SceneEntity with every field Foxglove defines (empty lists for unused primitive kinds)."""
-    out = {"timestamp": stamp(ts_ns), "frame_id": FRAME, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
-           "frame_locked": False, "metadata": shapes.pop("metadata", [])}
-    for name in _SHAPES:
-        out[name] = shapes.pop(name, [])
-    if shapes:
-        raise TypeError(f"unknown primitive kinds {sorted(shapes)}")
-    return out
+def robot_color(robot: int) -> tuple[float, float, float]:
+    """One colour per robot number (golden-angle hues), for its trail."""
+    h = (robot * 0.618033988749895) % 1.0
+    i, f = int(h * 6), h * 6 - int(h * 6)
+    q, t = 1 - f, f
+    return [(1, t, 0), (q, 1, 0), (0, 1, t), (0, q, 1), (t, 0, 1), (1, 0, q)][i % 6]
 
 
-def _cylinder(x, y, diameter, height, color) -> dict:
-    return {"pose": _pose_at(x, y, height / 2), "size": _v3(diameter, diameter, height),
-            "bottom_scale": 1.0, "top_scale": 1.0, "color": color}
+def _cylinder(x, y, diameter, height, color, alpha=1.0) -> CylinderPrimitive:
+    return CylinderPrimitive(pose=_pose(x, y, height / 2), size=Vector3(x=diameter, y=diameter, z=height),
+                             bottom_scale=1.0, top_scale=1.0, color=_rgba(*color, alpha))
 
 
-def _text(x, y, z, text, size=0.5) -> dict:
-    return {"pose": _pose_at(x, y, z), "billboard": True, "font_size": float(size), "scale_invariant": False,
-            "color": _rgba(1, 1, 1), "text": str(text)}
+def _text(x, y, z, text, size=0.5) -> TextPrimitive:
+    return TextPrimitive(pose=_pose(x, y, z), billboard=True, font_size=float(size), color=_rgba(1, 1, 1),
+                         text=str(text))
 
 
-def _line(points, color, thickness=0.08) -> dict:
-    return {"type": 0, "pose": _pose_at(), "thickness": float(thickness), "scale_invariant": False,
-            "points": [_v3(x, y, 0.02) for x, y in points], "color": color, "colors": [], "indices": []}
+def _line(points, color, thickness=0.08, z=0.02, alpha=1.0) -> LinePrimitive:
+    return LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_pose(), thickness=float(thickness),
+                         points=[Point3(x=float(x), y=float(y), z=z) for x, y in points], color=_rgba(*color, alpha))
 
 
-def grid_message(setup: RunSetup, ts_ns: int) -> dict:
-    """The planner's blocked grid as a foxglove.Grid: one UINT8 field ``blocked`` (0 free, 100 blocked)."""
+def _meta(**values) -> list[KeyValuePair]:
+    return [KeyValuePair(key=k, value=str(v)) for k, v in values.items()]
+
+
+def _value(x) -> str:
+    return str(getattr(x, "value", x))
+
+
+# ---------------------------------------------------------------------------------------- messages
+
+def grid_message(setup: RunSetup, ts_ns: int) -> Grid:
+    """The planner's blocked grid: one UINT8 field ``blocked`` (0 free, 100 blocked), row 0 the lowest y."""
     from reformation.analysis.scene import setup_grid
 
     blocked = setup_grid(setup).blocked
     ny, nx = blocked.shape
-    data = (blocked.astype(np.uint8) * 100).tobytes(order="C")      # row 0 = lowest y: y-major like Foxglove
-    return {"timestamp": stamp(ts_ns), "frame_id": FRAME, "pose": _pose_at(),
-            "column_count": int(nx), "cell_size": {"x": float(setup.resolution), "y": float(setup.resolution)},
-            "row_stride": int(nx), "cell_stride": 1,
-            "fields": [{"name": "blocked", "offset": 0, "type": NUMERIC_TYPES.index("UINT8")}],
-            "data": base64.b64encode(data).decode("ascii")}
+    return Grid(timestamp=stamp(ts_ns), frame_id=FRAME, pose=_pose(), column_count=int(nx),
+                cell_size=Vector2(x=float(setup.resolution), y=float(setup.resolution)),
+                row_stride=int(nx), cell_stride=1,
+                fields=[PackedElementField(name="blocked", offset=0, type=PackedElementFieldNumericType.Uint8)],
+                data=(blocked.astype(np.uint8) * 100).tobytes(order="C"))
 
 
-def plan_scene(setup: RunSetup, ts_ns: int) -> dict:
-    """Obstacles (cubes), targets (red discs), starts and the planned paths (magenta straight, blue curved)."""
-    cubes = [{"pose": _pose_at((x0 + x1) / 2, (y0 + y1) / 2, 0.25),
-              "size": _v3(abs(x1 - x0), abs(y1 - y0), 0.5), "color": _rgba(0.35, 0.35, 0.35)}
+def plan_scene(setup: RunSetup, ts_ns: int) -> SceneUpdate:
+    """Obstacles (cubes), targets (red discs, ``T<i>``), starts, planned paths (magenta straight, blue curved)."""
+    ts = stamp(ts_ns)
+    cubes = [CubePrimitive(pose=_pose((x0 + x1) / 2, (y0 + y1) / 2, 0.25),
+                           size=Vector3(x=abs(x1 - x0), y=abs(y1 - y0), z=0.5), color=_rgba(0.35, 0.35, 0.35))
              for x0, y0, x1, y1 in setup.obstacles]
-    d = 2 * setup.robot_radius
-    targets = [_cylinder(x, y, d, 0.02, TARGET) for x, y in setup.targets]
+    d = 2 * float(setup.robot_radius)
+    targets = [_cylinder(x, y, d, 0.02, TARGET, 0.8) for x, y in setup.targets]
     labels = [_text(x, y, 0.3, f"T{i}", 0.4) for i, (x, y) in enumerate(setup.targets)]
-    starts = [_cylinder(x, y, d * 0.4, 0.02, _rgba(0.0, 0.8, 0.0)) for x, y in setup.robots]
+    starts = [_cylinder(x, y, d * 0.4, 0.02, (0.0, 0.8, 0.0)) for x, y in setup.robots]
     lines = [_line(pa.path, CURVED if len(pa.path) > 2 else STRAIGHT) for pa in setup.assignment if len(pa.path) >= 2]
-    meta = [{"key": "plan_id", "value": str(setup.plan_id)}, {"key": "method", "value": setup.method}]
-    return {"deletions": [{"timestamp": stamp(ts_ns), "type": 1, "id": ""}], "entities": [
-        entity("obstacles", ts_ns, cubes=cubes),
-        entity("targets", ts_ns, cylinders=targets, texts=labels),
-        entity("starts", ts_ns, cylinders=starts),
-        entity("paths", ts_ns, lines=lines, metadata=meta),
-    ]}
+
+    def ent(eid, **shapes):
+        return SceneEntity(timestamp=ts, frame_id=FRAME, id=eid, **shapes)
+
+    return SceneUpdate(
+        deletions=[SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.All)],
+        entities=[ent("obstacles", cubes=cubes), ent("targets", cylinders=targets, texts=labels),
+                  ent("starts", cylinders=starts),
+                  ent("paths", lines=lines, metadata=_meta(plan_id=setup.plan_id, method=setup.method))])
 
 
-def robots_scene(states: dict[int, RobotState], radius: float, ts_ns: int) -> dict:
-    """One entity per robot: a disc coloured by mode, its number above it, its ``next`` points as a line."""
-    ents = []
-    for robot, s in sorted(states.items()):
-        color = MODE_COLORS.get(s.mode, _DEFAULT_COLOR)
-        meta = [{"key": "mode", "value": str(getattr(s.mode, "value", s.mode))},
-                {"key": "target", "value": "-" if s.target is None else str(s.target)},
-                {"key": "t", "value": f"{s.t:.2f}"}]
-        intent = [_line(s.next, color, 0.04)] if len(s.next) >= 2 else []     # its committed motion
-        ents.append(entity(f"robot/{robot}", ts_ns, cylinders=[_cylinder(s.x, s.y, 2 * radius, 0.3, color)],
-                           texts=[_text(s.x, s.y, 0.7, robot)], lines=intent, metadata=meta))
-    return {"deletions": [], "entities": ents}
+def robot_entity(s: RobotState, radius: float, ts_ns: int) -> SceneEntity:
+    """A robot: a disc coloured by mode, its number, its committed motion (``next``) as a thin line."""
+    color = MODE_COLORS.get(s.mode, _DEFAULT_COLOR)
+    intent = [_line([(s.x, s.y), *s.next], color, 0.04)] if s.next else []
+    return SceneEntity(timestamp=stamp(ts_ns), frame_id=FRAME, id=f"robot/{s.robot}",
+                       cylinders=[_cylinder(s.x, s.y, 2 * radius, 0.3, color)],
+                       texts=[_text(s.x, s.y, 0.7, s.robot)], lines=intent,
+                       metadata=_meta(mode=_value(s.mode), target="-" if s.target is None else s.target,
+                                      t=f"{s.t:.2f}"))
 
 
-def log_message(msg, ts_ns: int) -> dict | None:
-    """An event as a foxglove.Log (None for messages that are not events)."""
-    level, name = INFO, "coordinator"
+def robots_scene(states, radius: float, ts_ns: int) -> SceneUpdate:
+    """One entity ``robot/<n>`` per robot state given."""
+    return SceneUpdate(entities=[robot_entity(s, radius, ts_ns) for s in sorted(states, key=lambda s: s.robot)])
+
+
+def trail_entity(robot: int, points, ts_ns: int) -> SceneEntity:
+    """The track a robot has driven so far, in its own colour."""
+    return SceneEntity(timestamp=stamp(ts_ns), frame_id=FRAME, id=f"trail/{robot}",
+                       lines=[_line(points, robot_color(robot), 0.06, z=0.01, alpha=0.8)] if len(points) >= 2 else [])
+
+
+def robot_frame(robot: int) -> str:
+    return f"robot-{int(robot)}"
+
+
+def robot_transform(s: RobotState, yaw: float, ts_ns: int) -> FrameTransform:
+    """Frame ``robot-<n>`` in ``map``: at the robot, x along its heading."""
+    return FrameTransform(timestamp=stamp(ts_ns), parent_frame_id=FRAME, child_frame_id=robot_frame(s.robot),
+                          translation=Vector3(x=float(s.x), y=float(s.y), z=0.0), rotation=_quat(yaw))
+
+
+def robot_row(s: RobotState) -> dict:
+    return {"robot": s.robot, "mode": _value(s.mode), "target": s.target, "x": round(s.x, 3), "y": round(s.y, 3),
+            "speed": round(s.speed, 3), "distance_done": round(s.distance_done, 3),
+            "distance_left": round(s.distance_left, 3), "yields": s.yields, "waiting_for": s.waiting_for,
+            "t": round(s.t, 3)}
+
+
+def log_message(msg, ts_ns: int) -> Log | None:
+    """An event as a Log (None for messages that are not events)."""
+    level, name = LogLevel.Info, "coordinator"
     if isinstance(msg, RightOfWay):
         name = f"robot/{msg.robot}"
         verb = "gives way to" if msg.event == RightOfWayKind.YIELD else "goes on after"
@@ -310,20 +254,166 @@ def log_message(msg, ts_ns: int) -> dict | None:
         name = f"robot/{msg.robot}"
         text = f"t={msg.t:.2f} s: robot {msg.robot} at target {msg.target} after {msg.distance:.2f} m"
     elif isinstance(msg, Reassignment):
-        level = WARNING
+        level = LogLevel.Warning
         text = (f"t={msg.t:.2f} s: target {msg.target} from robot {msg.old_robot} to robot {msg.new_robot}"
                 f" ({msg.reason})")
     elif isinstance(msg, DeadlockResolution):
-        level = WARNING
-        text = (f"t={msg.t:.2f} s: deadlock of robots {msg.robots} resolved by "
-                f"{getattr(msg.resolution, 'value', msg.resolution)} {msg.detail}").rstrip()
+        level = LogLevel.Warning
+        text = f"t={msg.t:.2f} s: deadlock of robots {msg.robots} resolved by {_value(msg.resolution)} {msg.detail}"
     elif isinstance(msg, CoordinatorStatus):
         lost = f", lost {msg.lost}" if msg.lost else ""
-        level = WARNING if msg.lost or msg.unfilled else INFO
-        text = (f"t={msg.t:.2f} s: {getattr(msg.phase, 'value', msg.phase)}: {msg.arrived}/{msg.assigned} arrived"
-                f"{lost}{', unfilled ' + str(msg.unfilled) if msg.unfilled else ''} {msg.detail}").rstrip()
+        unfilled = f", unfilled {msg.unfilled}" if msg.unfilled else ""
+        level = LogLevel.Warning if msg.lost or msg.unfilled else LogLevel.Info
+        text = f"t={msg.t:.2f} s: {_value(msg.phase)}: {msg.arrived}/{msg.assigned} arrived{lost}{unfilled} {msg.detail}"
     elif isinstance(msg, Shutdown):
         text = f"shutdown: {msg.reason}"
     else:
         return None
-    return {"timestamp": stamp(ts_ns), "level": level, "message": text, "name": name, "file": "", "line": 0}
+    return Log(timestamp=stamp(ts_ns), level=level, message=text.rstrip(), name=name)
+
+
+# -------------------------------------------------------------------------------------- the stream
+
+@dataclass
+class _Robot:
+    state: RobotState
+    yaw: float = 0.0
+    trail: list = field(default_factory=list)
+    trail_dirty: bool = True
+
+
+@dataclass
+class Translator:
+    """Reform messages in, Foxglove items ``(topic, log_time_ns, message)`` out, in time order.
+
+    Robot states are coalesced: the scene, the transforms and the table go out
+    at most every ``period_ns`` (for the robots heard since), trails every
+    ``trail_period_ns``. Call :meth:`tick` when time passes without messages and
+    :meth:`finish` at the end. :meth:`latched` is what a late viewer needs to
+    see the present (map, plan, every robot, trails).
+    """
+
+    period_ns: int = 100_000_000
+    table_period_ns: int = 500_000_000
+    trail_period_ns: int = 500_000_000
+    trail_step_m: float = 0.1
+    trail_max_points: int = 2000
+    radius: float = 0.5
+    robots: dict[int, _Robot] = field(default_factory=dict)
+    _pending: dict[int, RobotState] = field(default_factory=dict)
+    _plans: set = field(default_factory=set)
+    _last: dict = field(default_factory=dict)         # topic -> last item, for latched()
+    _next_ns: int | None = None
+    _next_table_ns: int = 0
+    _next_trail_ns: int = 0
+    _last_status: tuple | None = None
+
+    def feed(self, msg, ts_ns: int) -> list[tuple]:
+        """The items ``msg`` (heard at ``ts_ns``) gives, after any coalesced output that fell due."""
+        out = self.tick(ts_ns)
+        if isinstance(msg, RobotState):
+            self._state(msg, ts_ns)
+            return out
+        if isinstance(msg, RunSetup):
+            self.radius = float(msg.robot_radius)
+            if msg.plan_id not in self._plans:
+                self._plans.add(msg.plan_id)
+                out += [self._keep((MAP_TOPIC, ts_ns, grid_message(msg, ts_ns))),
+                        self._keep((PLAN_TOPIC, ts_ns, plan_scene(msg, ts_ns)))]
+            return out
+        if isinstance(msg, RobotPlan):
+            self.radius = float(msg.robot_radius)
+            return out
+        if isinstance(msg, CoordinatorStatus):
+            out.append(self._keep((STATUS_TOPIC, ts_ns, msgspec.to_builtins(msg))))
+            key = (msg.phase, tuple(msg.lost), tuple(msg.unfilled))
+            if key == self._last_status:
+                return out
+            self._last_status = key
+        log = log_message(msg, ts_ns)
+        if log is not None:
+            out.append((LOG_TOPIC, ts_ns, log))
+        return out
+
+    def tick(self, now_ns: int) -> list[tuple]:
+        """The coalesced robot output due by ``now_ns`` (stamped at the end of its period)."""
+        if self._next_ns is None or now_ns < self._next_ns:
+            return []
+        return self._emit(self._next_ns - 1)
+
+    def finish(self, now_ns: int | None = None) -> list[tuple]:
+        """Everything still pending (end of a recording)."""
+        if self._next_ns is None:
+            return []
+        ts = self._next_ns - 1 if now_ns is None else min(now_ns, self._next_ns - 1)
+        return self._emit(ts, force=True)
+
+    def latched(self, now_ns: int) -> list[tuple]:
+        """Map, plan, every robot (scene, transform, table) and every trail, as of now."""
+        out = [self._last[t] for t in (MAP_TOPIC, PLAN_TOPIC, STATUS_TOPIC) if t in self._last]
+        if self.robots:
+            states = [r.state for r in self.robots.values()]
+            out += self._robot_items(states, now_ns, table=True)
+            out += [(TRAILS_TOPIC, now_ns, SceneUpdate(
+                entities=[trail_entity(n, r.trail, now_ns) for n, r in sorted(self.robots.items())]))]
+        return out
+
+    # -- internals -----------------------------------------------------
+    def _keep(self, item: tuple) -> tuple:
+        self._last[item[0]] = item
+        return item
+
+    def _state(self, s: RobotState, ts_ns: int) -> None:
+        r = self.robots.get(s.robot)
+        if r is None:
+            r = self.robots[s.robot] = _Robot(s, _heading(s, None, 0.0))
+        else:
+            r.yaw = _heading(s, r.state, r.yaw)
+            r.state = s
+        if not r.trail or math.hypot(s.x - r.trail[-1][0], s.y - r.trail[-1][1]) >= self.trail_step_m:
+            r.trail.append((float(s.x), float(s.y)))
+            if len(r.trail) > self.trail_max_points:     # keep the whole track, at half the density
+                r.trail = r.trail[::2] + ([r.trail[-1]] if len(r.trail) % 2 == 0 else [])
+            r.trail_dirty = True
+        self._pending[s.robot] = s
+        if self._next_ns is None:
+            self._next_ns = ts_ns + self.period_ns
+
+    def _robot_items(self, states, ts_ns: int, *, table: bool) -> list[tuple]:
+        out = [(ROBOTS_TOPIC, ts_ns, robots_scene(states, self.radius, ts_ns))]
+        out += [(TF_TOPIC, ts_ns, robot_transform(s, self.robots[s.robot].yaw, ts_ns))
+                for s in sorted(states, key=lambda s: s.robot)]
+        if table:
+            rows = [robot_row(r.state) for _, r in sorted(self.robots.items())]
+            out.append((ROBOT_TABLE_TOPIC, ts_ns, {"t": max(row["t"] for row in rows), "robots": rows}))
+        return out
+
+    def _emit(self, ts_ns: int, *, force: bool = False) -> list[tuple]:
+        out: list[tuple] = []
+        if self._pending:
+            table = force or ts_ns >= self._next_table_ns
+            out += self._robot_items(list(self._pending.values()), ts_ns, table=table)
+            if table:
+                self._next_table_ns = ts_ns + self.table_period_ns
+            self._pending = {}
+        if force or ts_ns >= self._next_trail_ns:
+            dirty = [(n, r) for n, r in sorted(self.robots.items()) if r.trail_dirty]
+            if dirty:
+                out.append((TRAILS_TOPIC, ts_ns, SceneUpdate(
+                    entities=[trail_entity(n, r.trail, ts_ns) for n, r in dirty])))
+                for _, r in dirty:
+                    r.trail_dirty = False
+            self._next_trail_ns = ts_ns + self.trail_period_ns
+        self._next_ns = None
+        return out
+
+
+def _heading(s: RobotState, before: RobotState | None, yaw: float) -> float:
+    """Yaw from the last motion, else towards the next committed point, else unchanged."""
+    if before is not None and math.hypot(s.x - before.x, s.y - before.y) > 1e-3:
+        return math.atan2(s.y - before.y, s.x - before.x)
+    if s.next:
+        nx, ny = s.next[0]
+        if math.hypot(nx - s.x, ny - s.y) > 1e-3:
+            return math.atan2(ny - s.y, nx - s.x)
+    return yaw

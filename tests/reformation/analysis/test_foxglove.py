@@ -1,38 +1,29 @@
-"""Foxglove channels derived from a recording validate against the JSON schemas stored with them."""
+"""Foxglove channels derived from a recording: the SDK's well-known types, decoded independently.
+
+The exported file is read with the ``mcap`` reader and every protobuf message is
+decoded with Google's protobuf from the schema stored in the file (not with the SDK).
+"""
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 
-import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from reformation.protocol.kinds import ResolutionKind
+from reformation.protocol.kinds import ResolutionKind, RobotMode
 from reformation.protocol.messages import DeadlockResolution, Reassignment
 from reformation.protocol.recording import read_recording
 from reformation.analysis import foxglove as fx
-from reformation.analysis.export import FOXGLOVE_TOPICS, LOG_TOPIC, MAP_TOPIC, PLAN_TOPIC, ROBOTS_TOPIC, export
+from reformation.analysis.export import FOXGLOVE_TOPICS, export
 from reformation.analysis.report import analyze
 from reformation.analysis.scene import setup_grid
 from reformation.cli import main
-from tests.reformation.analysis.cases import crossing_run, write_messages
+from tests.reformation.analysis.cases import crossing_run, state, write_messages
+from tests.reformation.foxglove_ws import protobuf_class
 
-
-def strict(schema):
-    """The schema with every property required and no others allowed (all fields present, none invented)."""
-    if isinstance(schema, dict):
-        out = {k: strict(v) for k, v in schema.items()}
-        if "properties" in schema:
-            out["required"] = sorted(schema["properties"])
-            out["additionalProperties"] = False
-            out["properties"] = {k: strict(v) for k, v in schema["properties"].items()}
-        return out
-    if isinstance(schema, list):
-        return [strict(v) for v in schema]
-    return schema
+WELL_KNOWN = {"foxglove.Grid", "foxglove.SceneUpdate", "foxglove.FrameTransform", "foxglove.Log"}
 
 
 @pytest.fixture(scope="module")
@@ -48,83 +39,123 @@ def exported() -> bytes:
     return out.getvalue()
 
 
-def foxglove_messages(data: bytes):
+def derived(data: bytes) -> list[tuple[str, int, object]]:
+    """(topic, log_time, decoded message) of the derived channels: protobuf via the stored schema, JSON."""
+    classes = {}
+    out = []
     for schema, channel, message in make_reader(io.BytesIO(data)).iter_messages():
-        if channel.topic in FOXGLOVE_TOPICS:
-            yield schema, channel, json.loads(message.data)
+        if channel.topic not in FOXGLOVE_TOPICS:
+            continue
+        if channel.message_encoding == "protobuf":
+            assert schema.encoding == "protobuf"
+            if schema.id not in classes:
+                import base64
+
+                classes[schema.id] = protobuf_class(schema.name, base64.b64encode(schema.data).decode())
+            out.append((channel.topic, message.log_time, classes[schema.id].FromString(message.data)))
+        else:
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            out.append((channel.topic, message.log_time, json.loads(message.data)))
+    return out
 
 
-def test_schemas_are_valid_json_schemas_named_as_foxglove():
-    assert sorted(fx.SCHEMAS) == ["foxglove.Grid", "foxglove.Log", "foxglove.SceneUpdate"]
-    for name, schema in fx.SCHEMAS.items():
-        jsonschema.Draft7Validator.check_schema(schema)
-        assert schema["title"] == name
+def decode_sdk(msg):
+    """An SDK message decoded by Google's protobuf from the SDK's schema (SDK objects hide their fields)."""
+    import base64
+
+    schema = type(msg).get_schema()
+    return protobuf_class(schema.name, base64.b64encode(schema.data).decode()).FromString(msg.encode())
 
 
-def test_every_foxglove_message_validates_against_its_stored_schema(exported):
+def on(data: bytes, topic: str) -> list:
+    return [m for t, _, m in derived(data) if t == topic]
+
+
+def test_channels_use_the_sdk_schemas(exported):
     seen = {}
-    validators = {}
-    for schema, channel, body in foxglove_messages(exported):
-        assert schema.name == FOXGLOVE_TOPICS[channel.topic]
-        assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
-        if schema.name not in validators:
-            stored = json.loads(schema.data)
-            assert stored == fx.SCHEMAS[schema.name]
-            validators[schema.name] = (jsonschema.Draft7Validator(stored), jsonschema.Draft7Validator(strict(stored)))
-        for v in validators[schema.name]:
-            v.validate(body)
-        seen[channel.topic] = seen.get(channel.topic, 0) + 1
+    for schema, channel, _ in make_reader(io.BytesIO(exported)).iter_messages():
+        if channel.topic in FOXGLOVE_TOPICS:
+            seen[channel.topic] = (schema.name, schema.encoding, channel.message_encoding, schema.data)
     assert set(seen) == set(FOXGLOVE_TOPICS)
-    assert seen[MAP_TOPIC] == 1 and seen[PLAN_TOPIC] == 1
-
-
-def test_a_wrong_message_fails_validation():
-    bad = {"timestamp": {"sec": 1, "nsec": 2}, "level": "INFO", "message": "x", "name": "n", "file": "", "line": 0}
-    with pytest.raises(jsonschema.ValidationError):
-        jsonschema.validate(bad, fx.SCHEMAS[fx.LOG])          # enums are integers
-    bad = dict(bad, level=2, timestamp={"sec": 1, "nsec": 10**9})
-    with pytest.raises(jsonschema.ValidationError):
-        jsonschema.validate(bad, fx.SCHEMAS[fx.LOG])          # nsec < 1e9
+    for topic, cls in fx.TYPED_TOPICS.items():
+        name, encoding, msg_encoding, data = seen[topic]
+        sdk = cls.get_schema()
+        assert (name, encoding, msg_encoding) == (sdk.name, "protobuf", "protobuf") and name in WELL_KNOWN
+        assert data == sdk.data                       # the SDK's FileDescriptorSet, not one of ours
+    for topic, (name, schema) in fx.JSON_TOPICS.items():
+        assert seen[topic][:3] == (name, "jsonschema", "json")
+        assert json.loads(seen[topic][3]) == schema
 
 
 def test_log_events_and_levels(exported):
-    logs = [body for _, ch, body in foxglove_messages(exported) if ch.topic == LOG_TOPIC]
-    texts = [b["message"] for b in logs]
+    logs = on(exported, fx.LOG_TOPIC)
+    texts = [m.message for m in logs]
     assert sum("gives way to" in t for t in texts) == 2
     assert sum("goes on after" in t for t in texts) == 1
     assert sum(" at target " in t for t in texts) == 3
-    levels = {b["level"] for b in logs if "deadlock" in b["message"] or "from robot" in b["message"]}
-    assert levels == {3}                                       # WARNING
-    assert all(isinstance(b["timestamp"]["sec"], int) for b in logs)
+    warning = logs[0].DESCRIPTOR.fields_by_name["level"].enum_type.values_by_name["WARNING"].number
+    levels = {m.level for m in logs if "deadlock" in m.message or "from robot" in m.message}
+    assert levels == {warning}
+    assert all(m.timestamp.seconds > 0 for m in logs)
 
 
 def test_grid_cells_match_the_planner_grid(exported):
-    grids = [body for _, ch, body in foxglove_messages(exported) if ch.topic == MAP_TOPIC]
-    (g,) = grids
-    data = base64.b64decode(g["data"])
+    (g,) = on(exported, fx.MAP_TOPIC)
     setup = analyze(read_recording(io.BytesIO(exported)), "x").metrics.setup
     blocked = setup_grid(setup).blocked
-    assert g["column_count"] == blocked.shape[1] and g["row_stride"] == blocked.shape[1]
-    assert len(data) == blocked.size
-    assert sum(b == 100 for b in data) == int(blocked.sum()) > 0
-    # y-major: the first row is the lowest y
-    assert [b == 100 for b in data[: blocked.shape[1]]] == blocked[0].tolist()
+    assert g.frame_id == fx.FRAME and g.column_count == blocked.shape[1] == g.row_stride and g.cell_stride == 1
+    assert [f.name for f in g.fields] == ["blocked"] and g.fields[0].type == 1          # UINT8
+    assert len(g.data) == blocked.size
+    assert sum(b == 100 for b in g.data) == int(blocked.sum()) > 0
+    assert [b == 100 for b in g.data[: blocked.shape[1]]] == blocked[0].tolist()      # row 0 = lowest y
 
 
-def test_robot_scene_has_every_robot_and_the_plan_scene_its_paths(exported):
-    scenes = [body for _, ch, body in foxglove_messages(exported) if ch.topic == ROBOTS_TOPIC]
-    ids = {e["id"] for s in scenes for e in s["entities"]}
+def test_robots_scene_transforms_and_table(exported):
+    scenes = on(exported, fx.ROBOTS_TOPIC)
+    ids = {e.id for s in scenes for e in s.entities}
     assert ids == {"robot/0", "robot/1", "robot/2", "robot/3"}
-    (plan,) = [body for _, ch, body in foxglove_messages(exported) if ch.topic == PLAN_TOPIC]
-    paths = next(e for e in plan["entities"] if e["id"] == "paths")
-    assert len(paths["lines"]) == 3 and all(line["type"] == 0 for line in paths["lines"])
-    assert paths["lines"][0]["color"] == fx.STRAIGHT
+    for s in scenes:
+        assert len({e.id for e in s.entities}) == len(s.entities)                       # one entity per robot
+        for e in s.entities:
+            (disc,) = e.cylinders
+            assert e.frame_id == fx.FRAME and disc.size.x == pytest.approx(1.0)       # 2 * robot_radius
+    tfs = on(exported, fx.TF_TOPIC)
+    assert {t.child_frame_id for t in tfs} == {"robot-0", "robot-1", "robot-2", "robot-3"}
+    assert {t.parent_frame_id for t in tfs} == {"map"}
+    last = {t.child_frame_id: t for t in tfs}
+    table = on(exported, fx.ROBOT_TABLE_TOPIC)[-1]
+    for row in table["robots"]:
+        tf = last[f"robot-{row['robot']}"]
+        assert (tf.translation.x, tf.translation.y) == pytest.approx((row["x"], row["y"]), abs=1e-3)
+    (plan,) = on(exported, fx.PLAN_TOPIC)
+    paths = next(e for e in plan.entities if e.id == "paths")
+    assert len(paths.lines) == 3 and paths.lines[0].color.r == 1.0 and paths.lines[0].color.b == 1.0  # magenta
+    trails = on(exported, fx.TRAILS_TOPIC)
+    assert {e.id for s in trails for e in s.entities} == {"trail/0", "trail/1", "trail/2", "trail/3"}
 
 
-def test_exported_file_keeps_the_run(exported):
+def test_status_copy_is_not_counted_twice(exported):
     r = analyze(read_recording(io.BytesIO(exported)), "x")
     assert (r.totals.collisions, r.totals.yields, r.totals.makespan_s) == (3, 2, 10.0)
     assert not r.truncated and not any("did not decode" in w for w in r.warnings)
+    assert on(exported, fx.STATUS_TOPIC)                      # the run-independent copy is there
+
+
+def test_heading_follows_motion():
+    tr = fx.Translator(period_ns=1)
+    tr.feed(state(0, 0.0, 1.0, 1.0, RobotMode.MOVING), 10)
+    items = tr.feed(state(0, 0.1, 1.0, 2.0, RobotMode.MOVING), 20)    # moved +y: yaw 90 degrees
+    items += tr.finish()
+    (tf,) = [decode_sdk(m) for t, _, m in items if t == fx.TF_TOPIC][-1:]
+    assert tf.rotation.z == pytest.approx(2 ** -0.5) and tf.rotation.w == pytest.approx(2 ** -0.5)
+
+
+def test_trails_stay_bounded():
+    tr = fx.Translator(trail_step_m=0.01, trail_max_points=50)
+    for i in range(500):
+        tr.feed(state(0, i * 0.1, i * 0.1, 0.0, RobotMode.MOVING), i * 10_000_000)
+    trail = tr.robots[0].trail
+    assert len(trail) <= 50 and trail[0] == (0.0, 0.0) and trail[-1][0] == pytest.approx(49.9)
 
 
 def test_cli_export(tmp_path, capsys):
@@ -134,7 +165,7 @@ def test_cli_export(tmp_path, capsys):
     out = tmp_path / "run-foxglove.mcap"
     assert main(["export-foxglove", str(src), str(out)]) == 0
     assert "Foxglove messages" in capsys.readouterr().out
-    assert sum(1 for _ in foxglove_messages(out.read_bytes())) > 0
+    assert derived(out.read_bytes())
     assert main(["export-foxglove", str(src), str(src)]) == 1
     assert "must not be the recording itself" in capsys.readouterr().err
 
@@ -142,6 +173,31 @@ def test_cli_export(tmp_path, capsys):
 def test_exporting_an_exported_file_derives_the_channels_once(exported):
     again = io.BytesIO()
     export(read_recording(io.BytesIO(exported)), again)
-    first = [ch.topic for _, ch, _ in foxglove_messages(exported)]
-    second = [ch.topic for _, ch, _ in foxglove_messages(again.getvalue())]
+    first = [t for t, _, _ in derived(exported)]
+    second = [t for t, _, _ in derived(again.getvalue())]
     assert sorted(first) == sorted(second)
+
+
+def test_the_shipped_layout_shows_the_served_topics():
+    """docs/foxglove-layout.json: every panel of the tree is configured, and every topic it names is one we serve."""
+    from pathlib import Path
+
+    layout = json.loads((Path(__file__).resolve().parents[3] / "docs" / "foxglove-layout.json").read_text())
+    assert set(layout) >= {"configById", "globalVariables", "userNodes", "layout"}
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    ids = panels(layout["layout"])
+    assert sorted(ids) == sorted(layout["configById"])
+    assert {i.split("!")[0] for i in ids} >= {"3D", "Table", "RosOut", "Plot"}
+    three_d = layout["configById"]["3D!reform-map"]
+    assert three_d["followTf"] == fx.FRAME
+    named = set(three_d["topics"])
+    for cfg in layout["configById"].values():
+        named |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
+        for key in ("topicPath", "topicToRender"):
+            if key in cfg:
+                named.add(cfg[key].split(".")[0])
+    assert named <= set(fx.TOPICS), named - set(fx.TOPICS)
+    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
