@@ -37,35 +37,57 @@ class ScenLine:
                      self.gx, self.gy, self.optimal_length))
 
 
+def grid_rows(source: str, field: str, rows: list[str]) -> np.ndarray:
+    """Text rows of terrain characters -> ``blocked[row, col]`` (bool), rows as given.
+
+    Every row must have the first row's width; ``field`` names a row in errors, with ``{}``
+    for its index (``"map.rows[{}]"``).
+    """
+    if not rows:
+        raise ScenarioError(source, field.format("").rstrip(" []"), "no map rows")
+    width = len(rows[0])
+    if width == 0:
+        raise ScenarioError(source, field.format(0), "empty map row")
+    blocked_codes = np.frombuffer("".join(sorted(BLOCKED)).encode(), dtype=np.uint8)
+    out = np.zeros((len(rows), width), dtype=bool)
+    for r, row in enumerate(rows):
+        if len(row) != width:
+            raise ScenarioError(source, field.format(r), f"{len(row)} characters, the first row has {width}")
+        unknown = set(row) - PASSABLE - BLOCKED
+        if unknown:
+            raise ScenarioError(source, field.format(r), f"unknown terrain {''.join(sorted(unknown))!r}: "
+                                "use . G S (passable) or @ O T W (blocked)")
+        out[r] = np.isin(np.frombuffer(row.encode("ascii"), dtype=np.uint8), blocked_codes)
+    return out
+
+
 def parse_map(text: str, source: str = "<map>") -> np.ndarray:
-    """``blocked[y, x]`` (bool, rows as in the file) from a MovingAI ``.map`` text."""
+    """``blocked[y, x]`` (bool, rows as in the file) from a MovingAI ``.map`` text.
+
+    The one MovingAI parser: the scenario loader flips its result to put y = 0 at the bottom.
+    """
     lines = text.splitlines()
     header: dict[str, str] = {}
     i = 0
     while i < len(lines) and lines[i].strip().lower() != "map":
         parts = lines[i].split()
-        if parts:
-            header[parts[0].lower()] = " ".join(parts[1:])
+        if len(parts) == 2:
+            header[parts[0].lower()] = parts[1]
+        elif parts:
+            raise ScenarioError(source, f"line {i + 1}", f"unexpected header line {lines[i].strip()!r}")
         i += 1
     if i == len(lines):
-        raise ScenarioError(source, "map", "no 'map' line before the grid")
+        raise ScenarioError(source, "map", "not a MovingAI map: no 'map' line before the grid")
     try:
         height, width = int(header["height"]), int(header["width"])
-    except (KeyError, ValueError) as exc:
-        raise ScenarioError(source, "height/width", f"missing or not an integer ({exc})") from None
-    rows = lines[i + 1 : i + 1 + height]
+    except (KeyError, ValueError):
+        raise ScenarioError(source, "height/width", "the header needs integer 'height' and 'width'") from None
+    rows = [row.rstrip("\r\n") for row in lines[i + 1 : i + 1 + height]]
     if len(rows) != height:
         raise ScenarioError(source, "map", f"{len(rows)} grid rows, header says height {height}")
-    blocked = np.zeros((height, width), dtype=bool)
-    for y, row in enumerate(rows):
-        row = row.rstrip("\r\n")
-        if len(row) < width:
-            raise ScenarioError(source, f"map row {y}", f"{len(row)} characters, header says width {width}")
-        chars = np.frombuffer(row[:width].encode("ascii", "replace"), dtype=np.uint8)
-        unknown = set(row[:width]) - PASSABLE - BLOCKED
-        if unknown:
-            raise ScenarioError(source, f"map row {y}", f"unknown terrain {sorted(unknown)!r}")
-        blocked[y] = np.isin(chars, np.frombuffer("".join(sorted(BLOCKED)).encode(), dtype=np.uint8))
+    blocked = grid_rows(source, "map row {}", rows)
+    if blocked.shape[1] != width:
+        raise ScenarioError(source, "map row 0", f"{blocked.shape[1]} characters, header says width {width}")
     return blocked
 
 

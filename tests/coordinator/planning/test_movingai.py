@@ -96,3 +96,15 @@ def test_corner_cutting_would_be_caught():
         d = dijkstra(cut, indices=idx[ln.sy, ln.sx])[idx[ln.gy, ln.gx]]
         shorter += d < ln.optimal_length - 1e-6
     assert shorter > 10
+
+
+def test_the_scenario_loader_reads_a_map_with_the_same_parser_flipped(tmp_path):
+    from reformation.coordinator.scenarios.movingai import read_map, rows_to_blocked
+
+    path = DATA / "random-32-32-10.map"
+    assert (read_map(str(path)) == parse_map(path.read_text())[::-1]).all()
+    assert (rows_to_blocked("s", "map.rows", [".@", ".."]) == [[False, False], [False, True]]).all()
+    bad = tmp_path / "bad.map"
+    bad.write_text(TINY_MAP.replace("G..S", "G..SS"))
+    with pytest.raises(ScenarioError, match="map row 2"):
+        read_map(str(bad))
