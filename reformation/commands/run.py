@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from reformation.commands.argtypes import assignment, positive
+from reformation.commands.foxglove import add_run_option, start_in_run
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--state-hz", type=positive, default=None, metavar="HZ",
                         help="robot state messages per wall second (default 10, lower above 60 robots)")
     parser.add_argument("--tui", action="store_true", help="show the live dashboard while the run proceeds")
+    add_run_option(parser)
     parser.add_argument("--port", type=int, default=None,
                         help="loopback port of the run's Zenoh router (default: a free one)")
     parser.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
@@ -133,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
         if args.tui:
             tui = _start_tui(session)
             progress.quiet = tui is not None
+        if args.foxglove is not None:
+            start_in_run(session, args.foxglove)
         outcome = session.follow()
         failed = session.failed_children() if outcome.exit_code not in (0, 130) else []
     finally:
