@@ -8,27 +8,57 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from enum import StrEnum
 
 from reformation.protocol.errors import ProtocolError
 
 ROOT = "reform"
 _RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 
-# Leaf names, one place.
-ROBOT_STATE = "state"
-ROBOT_PLAN = "plan"
-ROBOT_GRANT = "grant"
-ROBOT_ACK = "ack"
-ROBOT_ARRIVAL = "arrival"
-ROBOT_RIGHTOFWAY = "rightofway"
-ROBOT_ALIVE = "alive"
-COORD_STATUS = "status"
-COORD_START = "start"
-COORD_CLOCK = "clock"
-COORD_SETUP = "setup"
-COORD_EVENT = "event"
-COORD_FLEET = "fleet"
-COORD_SHUTDOWN = "shutdown"
+
+
+class RobotLeaf(StrEnum):
+    """The leaves under ``reform/<run>/robot/<id>/``: what a robot says, and what it is told."""
+
+    STATE = "state"
+    PLAN = "plan"
+    GRANT = "grant"
+    ACK = "ack"
+    ARRIVAL = "arrival"
+    RIGHTOFWAY = "rightofway"
+    ALIVE = "alive"          # the robot's liveliness token
+
+
+class CoordinatorLeaf(StrEnum):
+    """The leaves under ``reform/<run>/coordinator/``."""
+
+    STATUS = "status"
+    START = "start"
+    CLOCK = "clock"
+    SETUP = "setup"
+    EVENT = "event"
+    FLEET = "fleet"
+    SHUTDOWN = "shutdown"
+
+
+_ROBOT_LEAVES = frozenset(RobotLeaf)
+_COORDINATOR_LEAVES = frozenset(CoordinatorLeaf)
+
+# The names the code has used since the start, kept as the enum's members.
+ROBOT_STATE = RobotLeaf.STATE
+ROBOT_PLAN = RobotLeaf.PLAN
+ROBOT_GRANT = RobotLeaf.GRANT
+ROBOT_ACK = RobotLeaf.ACK
+ROBOT_ARRIVAL = RobotLeaf.ARRIVAL
+ROBOT_RIGHTOFWAY = RobotLeaf.RIGHTOFWAY
+ROBOT_ALIVE = RobotLeaf.ALIVE
+COORD_STATUS = CoordinatorLeaf.STATUS
+COORD_START = CoordinatorLeaf.START
+COORD_CLOCK = CoordinatorLeaf.CLOCK
+COORD_SETUP = CoordinatorLeaf.SETUP
+COORD_EVENT = CoordinatorLeaf.EVENT
+COORD_FLEET = CoordinatorLeaf.FLEET
+COORD_SHUTDOWN = CoordinatorLeaf.SHUTDOWN
 
 
 def check_run(run: str) -> str:
@@ -51,17 +81,25 @@ def all_runs() -> str:
     return f"{ROOT}/**"
 
 
+def _leaf(leaf: str, known: frozenset, role: str) -> str:
+    if leaf not in known:
+        raise ProtocolError(f"key leaf {leaf!r}: not a {role} leaf (one of {', '.join(sorted(known))})")
+    return str(leaf)
+
+
 def robot_key(run: str, robot: int, leaf: str) -> str:
-    return f"{run_prefix(run)}/robot/{int(robot)}/{leaf}"
+    if int(robot) < 0:
+        raise ProtocolError(f"robot id {robot}: must be >= 0")
+    return f"{run_prefix(run)}/robot/{int(robot)}/{_leaf(leaf, _ROBOT_LEAVES, 'robot')}"
 
 
 def robot_wild(run: str, leaf: str) -> str:
     """One leaf of every robot, e.g. all states."""
-    return f"{run_prefix(run)}/robot/*/{leaf}"
+    return f"{run_prefix(run)}/robot/*/{_leaf(leaf, _ROBOT_LEAVES, 'robot')}"
 
 
 def coordinator_key(run: str, leaf: str) -> str:
-    return f"{run_prefix(run)}/coordinator/{leaf}"
+    return f"{run_prefix(run)}/coordinator/{_leaf(leaf, _COORDINATOR_LEAVES, 'coordinator')}"
 
 
 @dataclass(frozen=True)

@@ -25,3 +25,15 @@ def test_parse_rejects_foreign_keys(bad):
 def test_run_id_is_checked():
     with pytest.raises(ProtocolError):
         keys.run_prefix("bad/run")
+
+
+def test_leaves_are_the_enums_and_nothing_else():
+    assert keys.robot_key("r", 0, "state") == keys.robot_key("r", 0, keys.RobotLeaf.STATE)
+    with pytest.raises(ProtocolError, match="'stat'"):
+        keys.robot_key("r", 0, "stat")
+    with pytest.raises(ProtocolError, match="not a coordinator leaf"):
+        keys.coordinator_key("r", keys.RobotLeaf.PLAN)
+    with pytest.raises(ProtocolError, match="not a robot leaf"):
+        keys.robot_wild("r", keys.CoordinatorLeaf.SHUTDOWN)
+    with pytest.raises(ProtocolError, match="robot id -1"):
+        keys.robot_key("r", -1, "state")
