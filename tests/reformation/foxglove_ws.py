@@ -92,6 +92,13 @@ class Client:
             subs.append({"id": sid, "channelId": ch["id"]})
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
+    def subscribe_new(self) -> None:
+        """Subscribe to every advertised channel not subscribed yet (channels appear as data does)."""
+        done = set(self._subs.values())
+        new = [ch for cid, ch in self.channels.items() if cid not in done]
+        if new:
+            self.subscribe(new)
+
     def decode(self, channel: dict, payload: bytes):
         """A protobuf message object, or the JSON value."""
         if channel["encoding"] == "protobuf":

@@ -106,19 +106,16 @@ def _serve_and_check(client: Client, run_id: str) -> dict:
     return {"got": got, **seen}
 
 
-def test_bridge_serves_a_live_run(tmp_path):
+def test_run_with_foxglove_serves_the_run_live(tmp_path):
+    """``reform run --foxglove PORT``: the bridge is a child of the run, on the run's own (secured) bus."""
     run_id = f"tfox-{uuid.uuid4().hex[:8]}"
-    bus_port, ws_port = free_port(), free_port()
+    ws_port = free_port()
     procs = []
     try:
-        run = _reform("run", SMALL, "--speed", "2", "--run", run_id, "--port", str(bus_port),
+        run = _reform("run", SMALL, "--foxglove", str(ws_port), "--speed", "2", "--run", run_id,
                       "--out", str(tmp_path), "--no-logs")
         procs.append(run)
-        assert wait_port("127.0.0.1", bus_port, 60, run), "the run's router never listened"
-        bridge = _reform("foxglove", "--run", run_id, "--connect", f"tcp/127.0.0.1:{bus_port}",
-                         "--port", str(ws_port))
-        procs.append(bridge)
-        assert wait_port("127.0.0.1", ws_port, 60, bridge), "the bridge never listened"
+        assert wait_port("127.0.0.1", ws_port, 90, run), "the run's bridge never listened"
         with Client(f"ws://127.0.0.1:{ws_port}") as client:
             out = _serve_and_check(client, run_id)
         got = out["got"]
@@ -132,15 +129,56 @@ def test_bridge_serves_a_live_run(tmp_path):
         assert [r["robot"] for r in rows] == list(range(ROBOTS))
         state = got[f"reform/{run_id}/robot/0/state"][-1]
         assert state["kind"] == "robot_state" and state["robot"] == 0 and {"x", "y", "t", "mode"} <= set(state)
+        _, err = run.communicate(timeout=RUN_TIMEOUT_S)
+        assert run.returncode == 0, err[-3000:]
+        assert f"Foxglove on ws://127.0.0.1:{ws_port}" in err
+        assert not wait_port("127.0.0.1", ws_port, 0.5), "the bridge outlived its run"
+    finally:
+        _kill_all(procs, run_id)
 
+
+def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
+    """``reform foxglove --run R --connect EP``: the plan asked for at start, states served, SIGTERM ends it."""
+    from reformation.protocol.keys import COORD_SETUP, coordinator_key, robot_key
+    from reformation.protocol.messages import RobotState
+    from tests.reformation.analysis.cases import RUN, crossing_run
+
+    msgs = crossing_run()
+    setup = msgs[0]
+    states = [m for m in msgs if isinstance(m, RobotState)]
+    hub = buses.hub(RUN)
+    hub.queryable(coordinator_key(RUN, COORD_SETUP), lambda: setup)      # published before the bridge joined
+    ws_port = free_port()
+    bridge = _reform("foxglove", "--run", RUN, "--connect", buses.endpoint, "--port", str(ws_port))
+    try:
+        assert wait_port("127.0.0.1", ws_port, 60, bridge), "the bridge never listened"
+        with Client(f"ws://127.0.0.1:{ws_port}") as client:
+            client.wait_for(lambda: {fx.MAP_TOPIC, fx.PLAN_TOPIC} <= {c["topic"] for c in client.channels.values()},
+                            30, "the plan, asked for at start")
+            frames = set()
+            import time
+
+            deadline = time.monotonic() + 30
+            i = 0
+            while not {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.TF_TOPIC} <= frames:
+                assert time.monotonic() < deadline, f"served only {sorted(frames)}"
+                s = states[i % len(states)]
+                hub.publish(robot_key(RUN, s.robot, "state"), s)
+                i += 1
+                client.subscribe_new()
+                frame = client.recv(0.05)
+                if isinstance(frame, tuple):
+                    frames.add(frame[0]["topic"])
+                    if frame[0]["topic"] == fx.MAP_TOPIC:
+                        assert client.decode(frame[0], frame[2]).column_count == 30
         bridge.send_signal(signal.SIGTERM)
         _, err = bridge.communicate(timeout=20)
         assert bridge.returncode == 0, err
-        assert "stopped" in err and "Traceback" not in err
-        _, err = run.communicate(timeout=RUN_TIMEOUT_S)
-        assert run.returncode == 0, err[-3000:]
+        assert "stopped;" in err and "Traceback" not in err
     finally:
-        _kill_all(procs, run_id)
+        if bridge.poll() is None:
+            bridge.kill()
+            bridge.wait(10)
 
 
 def test_bad_options_exit_2_in_one_line():
