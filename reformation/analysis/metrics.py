@@ -1,4 +1,8 @@
-"""The run's figures from its messages: per robot, totals and bus statistics (DESIGN.md "Metrics").
+"""The run's figures from its messages: per robot, totals and bus statistics (docs/design.md "Metrics").
+
+A run is read in three steps: :func:`replay` gathers what the messages say in
+one pass (states per robot, plans, events), :func:`robot_figures` gives each
+robot's row and :func:`run_totals` the run's totals; :func:`run_metrics` chains them.
 
 PURE: plain functions over lists of protocol messages (and, for the bus, of
 recorded entries carrying topic, times, sequence and payload); no MCAP, no
@@ -30,8 +34,9 @@ from reformation.protocol.messages import (
     RobotPlan,
     RobotState,
     RunSetup,
+    StartCommand,
 )
-from reformation.analysis.tracks import DEFAULT_DT, Contact, build_track, proximity
+from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 
 DEFAULT_RADIUS = 0.5     # metres, when the recording names none
 
@@ -46,7 +51,8 @@ class RobotMetrics:
     arrival_t: float | None     # simulated s it was (finally) at its target
     yields_given: int
     yields_received: int
-    waiting_s: float            # simulated s spent in mode "waiting"
+    waiting_s: float            # simulated s standing still while assigned and not arrived, whatever its mode
+    yield_s: float              # simulated s giving way: mode "yielding", or "waiting" for a named robot
     min_separation: float       # metres, closest approach to any other robot (inf if alone)
     nearest: int | None
     lost: bool = False
@@ -66,7 +72,7 @@ class Totals:
     assigned: int
     arrived: int
     complete: bool                  # every target filled by a robot at rest on it in the final states
-    makespan_s: float | None        # simulated s until the last assigned robot is at its target
+    makespan_s: float | None        # simulated s from the common start until the last assigned robot is at its target
     total_length: float             # metres, planned, over the final assignment
     mean_length: float              # total_length / assigned
     total_executed_length: float
@@ -86,6 +92,11 @@ class Totals:
     run: str = ""
     objective: str = ""             # what the first plan's assignment minimised (sum, makespan, squares)
     longest_length: float = 0.0     # metres, the longest planned path of the final assignment
+    start_delay_wall_s: float | None = None   # wall s from the first run setup (else first state) to the common start
+    start_delay_sim_s: float | None = None    # the same in simulated s at the run's --speed
+    common_start_t: float = 0.0     # simulated s on the states' clock at the common start (0 by protocol/clock.py)
+    waiting_s: float = 0.0          # sum over robots of their waiting_s
+    yield_s: float = 0.0            # sum over robots of their yield_s
 
 
 @dataclass(frozen=True)
@@ -96,6 +107,10 @@ class RunMetrics:
     contacts: tuple[Contact, ...]
     setup: RunSetup | None          # the first run setup (map, plan), if recorded
     warnings: tuple[str, ...] = ()
+    tracks: dict = field(default_factory=dict)     # robot -> Track, its executed motion (tracks.build_track)
+
+
+# ------------------------------------------------------------------------------------------ replay
 
 
 @dataclass
@@ -106,11 +121,177 @@ class _Robot:
     x: list[float] = field(default_factory=list)
     y: list[float] = field(default_factory=list)
     mode: list[RobotMode] = field(default_factory=list)
+    target: list[int | None] = field(default_factory=list)
+    waiting_for: list[int | None] = field(default_factory=list)
+    stamp_ns: list[int] = field(default_factory=list)
     nexts: list[list] = field(default_factory=list)
     reached: list[int] = field(default_factory=list)
     route: list = field(default_factory=list)          # its granted route, rebuilt from the MoveGrants
     plans: list[RobotPlan] = field(default_factory=list)
     arrivals: list[Arrival] = field(default_factory=list)
+    sent: dict = field(default_factory=dict)           # target -> metres of the plan that last sent it there
+    sent_target: object = "none"                       # the target of the last plan heard (sentinel: none yet)
+
+    def order(self) -> np.ndarray:
+        """Indices of its states by simulated time (stable)."""
+        return np.argsort(np.asarray(self.t, dtype=float), kind="stable")
+
+    def was_sent(self, target: int | None, length: float) -> None:
+        """A plan (robot plan or run setup) for this robot: its length counts when it changes the target."""
+        if target != self.sent_target:
+            self.sent[target] = float(length)
+            self.sent_target = target
+
+
+class AssignmentBook:
+    """Who holds which target, replayed in message order (one robot per target, one target per robot)."""
+
+    def __init__(self) -> None:
+        self.holder: dict[int, int] = {}                 # target -> robot
+        self.target_of: dict[int, int | None] = {}       # robot -> target
+
+    def assign(self, robot: int, target: int | None) -> None:
+        old = self.target_of.get(robot)
+        if old is not None and self.holder.get(old) == robot:
+            del self.holder[old]
+        self.target_of[robot] = target
+        if target is not None:
+            prev = self.holder.get(target)
+            if prev is not None and prev != robot and self.target_of.get(prev) == target:
+                self.target_of[prev] = None
+            self.holder[target] = robot
+
+    def clear(self) -> None:
+        for robot in list(self.target_of):
+            self.assign(robot, None)
+
+
+@dataclass
+class Replay:
+    """A run's messages, replayed once in recorded order: states per robot, plans, events."""
+
+    robots: dict[int, _Robot] = field(default_factory=lambda: defaultdict(_Robot))
+    book: AssignmentBook = field(default_factory=AssignmentBook)
+    setup: RunSetup | None = None                  # the first run setup
+    plan_ids: set[int] = field(default_factory=set)
+    yields: list[YieldEvent] = field(default_factory=list)
+    resolutions: int = 0
+    reassignments: int = 0
+    lost: set[int] = field(default_factory=set)
+    radius: float | None = None
+    start: StartCommand | None = None              # the first start command: the common start
+    first_setup_ns: int | None = None              # publish stamp of the first run setup
+
+    def feed(self, m: Message) -> None:
+        if isinstance(m, RobotState):
+            rb = self.robots[m.robot]
+            rb.t.append(m.t)
+            rb.x.append(m.x)
+            rb.y.append(m.y)
+            rb.mode.append(m.mode)
+            rb.target.append(m.target)
+            rb.waiting_for.append(m.waiting_for)
+            rb.stamp_ns.append(m.stamp_ns)
+            rb.nexts.append(m.next)
+            rb.reached.append(m.reached)
+        elif isinstance(m, MoveGrant):
+            rb = self.robots[m.robot]
+            if m.first <= len(rb.route):        # append-only, as the robot applies it
+                rb.route.extend(tuple(p) for p in m.points[len(rb.route) - m.first:])
+        elif isinstance(m, RightOfWay):
+            if m.event == RightOfWayKind.YIELD:
+                self.yields.append(YieldEvent(float(m.t), int(m.robot), int(m.other)))
+        elif isinstance(m, RobotPlan):
+            rb = self.robots[m.robot]
+            rb.plans.append(m)
+            rb.was_sent(m.target, polyline_length(m.path) if m.target is not None else 0.0)
+            self.book.assign(m.robot, m.target)
+            self.radius = self.radius if self.radius is not None else float(m.robot_radius)
+        elif isinstance(m, Arrival):
+            self.robots[m.robot].arrivals.append(m)
+        elif isinstance(m, RunSetup):
+            self._setup(m)
+        elif isinstance(m, StartCommand):
+            if self.start is None:
+                self.start = m
+        elif isinstance(m, Reassignment):
+            self.reassignments += 1
+            if m.new_robot is not None:
+                self.book.assign(m.new_robot, m.target)
+            elif m.old_robot is not None and self.book.target_of.get(m.old_robot) == m.target:
+                self.book.assign(m.old_robot, None)
+        elif isinstance(m, DeadlockResolution):
+            self.resolutions += 1
+        elif isinstance(m, CoordinatorStatus):
+            self.lost.update(m.lost)
+        elif isinstance(m, FleetState):
+            self.lost.update(e.robot for e in m.robots if e.mode == RobotMode.LOST)
+
+    def _setup(self, m: RunSetup) -> None:
+        if m.plan_id in self.plan_ids:
+            return
+        self.plan_ids.add(m.plan_id)
+        if self.setup is None:
+            self.setup = m
+            self.radius = float(m.robot_radius)
+            self.first_setup_ns = int(m.stamp_ns) or None
+        self.book.clear()
+        for pa in m.assignment:
+            self.robots[pa.robot].was_sent(pa.target, pa.length)
+            self.book.assign(pa.robot, pa.target)
+
+
+def replay(messages: Iterable[Message]) -> Replay:
+    """One pass over a run's messages in recorded order."""
+    rp = Replay()
+    for m in messages:
+        rp.feed(m)
+    return rp
+
+
+def robot_tracks(rp: Replay) -> dict[int, Track]:
+    """robot -> its executed track: recorded states with the corners of its granted route put back in."""
+    return {r: build_track(r, rb.t, rb.x, rb.y, rb.nexts, route=rb.route, reached=rb.reached)
+            for r, rb in rp.robots.items() if rb.t}
+
+
+# ------------------------------------------------------------------------------- the common start
+
+
+@dataclass(frozen=True)
+class CommonStart:
+    """When every robot set off together (the start command), and how long after the plan that was."""
+
+    t: float                        # simulated s on the states' clock at the common start
+    delay_wall_s: float | None      # wall s from the first run setup (else the first state) to it
+    delay_sim_s: float | None       # delay_wall_s at the run's --speed
+
+
+def common_start(rp: Replay) -> CommonStart:
+    """The common start of the first start command (simulated time 0 by ``protocol/clock.py``).
+
+    Should a recording's clock have run before the start, its states published
+    before the start's wall instant give the simulated time the start came at.
+    """
+    st = rp.start
+    if st is None or not st.start_wall_ns:
+        return CommonStart(0.0, None, None)
+    t0 = 0.0
+    for rb in rp.robots.values():
+        before = [t for t, ns in zip(rb.t, rb.stamp_ns) if 0 < ns < st.start_wall_ns]
+        if before:
+            t0 = max(t0, max(before))
+    ref = rp.first_setup_ns
+    if ref is None:
+        stamps = [ns for rb in rp.robots.values() for ns in rb.stamp_ns if ns > 0]
+        ref = min(stamps) if stamps else None
+    if ref is None:
+        return CommonStart(t0, None, None)
+    delay = max(0.0, (st.start_wall_ns - ref) / 1e9)
+    return CommonStart(t0, delay, delay * float(st.speed))
+
+
+# ------------------------------------------------------------------------------ per-robot figures
 
 
 def _arrival_time(rb: _Robot, target: int | None, order: np.ndarray) -> tuple[float | None, float | None]:
@@ -149,7 +330,7 @@ def final_fill(robots: dict, targets, lost: set[int]) -> dict[int, tuple[int, fl
     for r, rb in robots.items():
         if r in lost or not rb.t:
             continue
-        order = np.argsort(np.asarray(rb.t, dtype=float), kind="stable")
+        order = rb.order()
         k = int(order[-1])
         if rb.mode[k] == RobotMode.MOVING:
             continue
@@ -178,163 +359,150 @@ def _start_time(rb: _Robot, order: np.ndarray) -> float | None:
     return float(rb.t[order[moved[0] - 1]])
 
 
-def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:
-    """Per-robot figures and totals from a run's messages in recorded order."""
-    robots: dict[int, _Robot] = defaultdict(_Robot)
-    setup: RunSetup | None = None
-    plan_ids: set[int] = set()
-    holder: dict[int, int] = {}          # target -> robot, replayed in order
-    target_of: dict[int, int | None] = {}
-    yields: list[YieldEvent] = []
-    resolutions = reassignments = 0
-    lost: set[int] = set()
-    radius: float | None = None
-    warnings: list[str] = []
+def _intervals(rb: _Robot, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(first state index, duration s, stood still) of each interval between consecutive states."""
+    if len(order) < 2:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=bool)
+    a, b = order[:-1], order[1:]
+    t = np.asarray(rb.t, dtype=float)
+    x = np.asarray(rb.x, dtype=float)
+    y = np.asarray(rb.y, dtype=float)
+    still = np.hypot(x[b] - x[a], y[b] - y[a]) <= _MOVED
+    return a, t[b] - t[a], still
 
-    def assign(robot: int, target: int | None) -> None:
-        old = target_of.get(robot)
-        if old is not None and holder.get(old) == robot:
-            del holder[old]
-        target_of[robot] = target
-        if target is not None:
-            prev = holder.get(target)
-            if prev is not None and prev != robot and target_of.get(prev) == target:
-                target_of[prev] = None
-            holder[target] = robot
 
-    for m in messages:
-        if isinstance(m, RobotState):
-            rb = robots[m.robot]
-            rb.t.append(m.t)
-            rb.x.append(m.x)
-            rb.y.append(m.y)
-            rb.mode.append(m.mode)
-            rb.nexts.append(m.next)
-            rb.reached.append(m.reached)
-        elif isinstance(m, MoveGrant):
-            rb = robots[m.robot]
-            if m.first <= len(rb.route):        # append-only, as the robot applies it
-                rb.route.extend(tuple(p) for p in m.points[len(rb.route) - m.first:])
-        elif isinstance(m, RightOfWay):
-            if m.event == RightOfWayKind.YIELD:
-                yields.append(YieldEvent(float(m.t), int(m.robot), int(m.other)))
-        elif isinstance(m, RobotPlan):
-            robots[m.robot].plans.append(m)
-            assign(m.robot, m.target)
-            radius = radius if radius is not None else float(m.robot_radius)
-        elif isinstance(m, Arrival):
-            robots[m.robot].arrivals.append(m)
-        elif isinstance(m, RunSetup):
-            if m.plan_id in plan_ids:
-                continue
-            plan_ids.add(m.plan_id)
-            if setup is None:
-                setup = m
-                radius = float(m.robot_radius)
-            for robot in list(target_of):
-                assign(robot, None)
-            for pa in m.assignment:
-                assign(pa.robot, pa.target)
-        elif isinstance(m, Reassignment):
-            reassignments += 1
-            if m.new_robot is not None:
-                assign(m.new_robot, m.target)
-            elif m.old_robot is not None and target_of.get(m.old_robot) == m.target:
-                assign(m.old_robot, None)
-        elif isinstance(m, DeadlockResolution):
-            resolutions += 1
-        elif isinstance(m, CoordinatorStatus):
-            lost.update(m.lost)
-        elif isinstance(m, FleetState):
-            lost.update(e.robot for e in m.robots if e.mode == RobotMode.LOST)
+def standing_time(rb: _Robot, order: np.ndarray) -> float:
+    """Simulated s it stood still while assigned (its state names a target) and not arrived, any mode.
 
-    if radius is None:
-        radius = DEFAULT_RADIUS
-        warnings.append(f"no robot radius recorded: collisions judged with {DEFAULT_RADIUS} m")
-    n_robots = len(setup.robots) if setup else 0
-    n_robots = max([n_robots, *(r + 1 for r in robots)]) if robots else n_robots
-    n_targets = len(setup.targets) if setup else 0
-    n_targets = max([n_targets, *(t + 1 for t in holder)]) if holder else n_targets
+    Judged between consecutive recorded states: an interval counts when the
+    position did not change over it and the first state has a target and is
+    not ``arrived``. Before the common start the clock stands at 0, so waiting
+    for the start counts nothing.
+    """
+    a, dur, still = _intervals(rb, order)
+    if not len(a):
+        return 0.0
+    pending = np.array([rb.target[k] is not None and rb.mode[k] != RobotMode.ARRIVED for k in a], dtype=bool)
+    return float(dur[still & pending].sum())
 
-    tracks = {}
-    for r, rb in robots.items():
-        if rb.t:
-            tracks[r] = build_track(r, rb.t, rb.x, rb.y, rb.nexts, route=rb.route, reached=rb.reached)
-    prox = proximity(list(tracks.values()), 2.0 * radius, dt)
 
-    fill = final_fill(robots, setup.targets if setup else [], lost)
-    filler = {r: (t, since) for t, (r, since) in fill.items()}
-    for r, (t, _) in filler.items():        # the final states say who holds which target
-        assign(r, t)
+def yield_time(rb: _Robot, order: np.ndarray) -> float:
+    """Simulated s giving way: in mode ``yielding``, or ``waiting`` while its state names the robot it waits for."""
+    a, dur, _ = _intervals(rb, order)
+    if not len(a):
+        return 0.0
+    giving = np.array([rb.mode[k] == RobotMode.YIELDING
+                       or (rb.mode[k] == RobotMode.WAITING and rb.waiting_for[k] is not None) for k in a],
+                      dtype=bool)
+    return float(dur[giving].sum())
 
-    first_plan = {pa.robot: pa for pa in setup.assignment} if setup else {}
+
+def planned_length(rb: _Robot, target: int | None) -> float:
+    """Metres of the plan that sent it to ``target`` (the last one that changed its target to it)."""
+    if target is None:
+        return 0.0
+    return float(rb.sent.get(target, 0.0))
+
+
+def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
+                  fill: dict[int, tuple[int, float]]) -> tuple[RobotMetrics, ...]:
+    """One row per robot seen, assigned or numbered up to the fleet size (by robot number)."""
+    filler = {r: since for _, (r, since) in fill.items()}
     given: dict[int, int] = defaultdict(int)
     received: dict[int, int] = defaultdict(int)
-    for ev in yields:
+    for ev in rp.yields:
         given[ev.robot] += 1
         received[ev.other] += 1
-
     out: list[RobotMetrics] = []
-    for r in sorted(set(robots) | set(target_of) | set(range(n_robots))):
-        rb = robots[r]
-        target = None if r in lost else target_of.get(r)
-        order = np.argsort(np.asarray(rb.t, dtype=float), kind="stable")
-        planned = 0.0
-        if target is not None:
-            pa = first_plan.get(r)
-            if pa is not None and pa.target == target:
-                planned = float(pa.length)
-            else:
-                plan = next((p for p in rb.plans if p.target == target), None)
-                planned = polyline_length(plan.path) if plan else 0.0
+    for r in sorted(set(rp.robots) | set(rp.book.target_of) | set(range(fleet_size(rp)))):
+        rb = rp.robots[r]
+        target = None if r in rp.lost else rp.book.target_of.get(r)
+        order = rb.order()
         arrival_t, reported = _arrival_time(rb, target, order)
         if r in filler:
-            arrival_t = filler[r][1]
-        elif target is not None and setup is not None:
+            arrival_t = filler[r]
+        elif target is not None and rp.setup is not None:
             arrival_t = None                  # its target is not filled by position at the end
         track = tracks.get(r)
         executed = reported if reported is not None else (track.length if track else 0.0)
         start_t = _start_time(rb, order)
-        waiting = 0.0
-        for a, b in zip(order[:-1], order[1:]):
-            if rb.mode[a] == RobotMode.WAITING:
-                waiting += rb.t[b] - rb.t[a]
         out.append(RobotMetrics(
-            robot=r, target=target, planned_length=planned, executed_length=float(executed),
+            robot=r, target=target, planned_length=planned_length(rb, target), executed_length=float(executed),
             start_t=None if start_t is None else float(start_t), arrival_t=arrival_t,
-            yields_given=given[r], yields_received=received[r], waiting_s=float(waiting),
+            yields_given=given[r], yields_received=received[r],
+            waiting_s=standing_time(rb, order), yield_s=yield_time(rb, order),
             min_separation=prox.min_separation.get(r, math.inf), nearest=prox.nearest.get(r),
-            lost=r in lost,
+            lost=r in rp.lost,
         ))
+    return tuple(out)
 
-    assigned = [rm for rm in out if rm.target is not None]
+
+# ----------------------------------------------------------------------------------------- totals
+
+
+def fleet_size(rp: Replay) -> int:
+    n = len(rp.setup.robots) if rp.setup else 0
+    return max([n, *(r + 1 for r in rp.robots)]) if rp.robots else n
+
+
+def target_count(rp: Replay) -> int:
+    n = len(rp.setup.targets) if rp.setup else 0
+    return max([n, *(t + 1 for t in rp.book.holder)]) if rp.book.holder else n
+
+
+def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
+               fill: dict[int, tuple[int, float]], start: CommonStart, radius: float) -> Totals:
+    """The run's totals from its per-robot figures."""
+    setup = rp.setup
+    assigned = [rm for rm in robots if rm.target is not None]
     arrived = [rm for rm in assigned if rm.arrival_t is not None]
     filled = set(fill) if setup is not None else {rm.target for rm in arrived}
-    unfilled = sorted(set(range(n_targets)) - filled)
+    unfilled = sorted(set(range(target_count(rp))) - filled)
     complete = bool(assigned) and len(arrived) == len(assigned) and not unfilled
-    makespan = max(rm.arrival_t for rm in arrived) if arrived and len(arrived) == len(assigned) else None
+    makespan = None
+    if arrived and len(arrived) == len(assigned):
+        makespan = max(rm.arrival_t for rm in arrived) - start.t
     total = sum(rm.planned_length for rm in assigned)
     total_exec = sum(rm.executed_length for rm in assigned)
-    all_t = [t for rb in robots.values() for t in rb.t]
-    totals = Totals(
-        robots=n_robots, targets=n_targets, assigned=len(assigned), arrived=len(arrived),
+    all_t = [t for rb in rp.robots.values() for t in rb.t]
+    return Totals(
+        robots=fleet_size(rp), targets=target_count(rp), assigned=len(assigned), arrived=len(arrived),
         complete=complete, makespan_s=None if makespan is None else float(makespan),
         total_length=float(total), mean_length=float(total / len(assigned)) if assigned else 0.0,
         total_executed_length=float(total_exec),
         mean_executed_length=float(total_exec / len(assigned)) if assigned else 0.0,
-        collisions=len(prox.contacts), yields=len(yields), deadlock_resolutions=resolutions,
-        reassignments=reassignments, robots_lost=tuple(sorted(lost)), targets_unfilled=tuple(unfilled),
+        collisions=len(prox.contacts), yields=len(rp.yields), deadlock_resolutions=rp.resolutions,
+        reassignments=rp.reassignments, robots_lost=tuple(sorted(rp.lost)), targets_unfilled=tuple(unfilled),
         planning_seconds=None if setup is None else float(setup.planning_seconds),
-        replans=max(0, len(plan_ids) - 1),
+        replans=max(0, len(rp.plan_ids) - 1),
         sim_duration_s=float(max(all_t) - min(all_t)) if all_t else 0.0,
         robot_radius=float(radius), method=setup.method if setup else "",
         scenario=setup.scenario_name if setup else "", run=setup.run if setup else "",
         objective=setup.objective if setup else "",
         longest_length=float(max((rm.planned_length for rm in assigned), default=0.0)),
+        start_delay_wall_s=start.delay_wall_s, start_delay_sim_s=start.delay_sim_s, common_start_t=float(start.t),
+        waiting_s=float(sum(rm.waiting_s for rm in robots)), yield_s=float(sum(rm.yield_s for rm in robots)),
     )
-    if not robots or not any(rb.t for rb in robots.values()):
+
+
+def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:
+    """Per-robot figures and totals from a run's messages in recorded order."""
+    rp = replay(messages)
+    warnings: list[str] = []
+    radius = rp.radius
+    if radius is None:
+        radius = DEFAULT_RADIUS
+        warnings.append(f"no robot radius recorded: collisions judged with {DEFAULT_RADIUS} m")
+    tracks = robot_tracks(rp)
+    prox = proximity(list(tracks.values()), 2.0 * radius, dt)
+    fill = final_fill(rp.robots, rp.setup.targets if rp.setup else [], rp.lost)
+    for t, (r, _) in fill.items():        # the final states say who holds which target
+        rp.book.assign(r, t)
+    robots = robot_figures(rp, tracks, prox, fill)
+    totals = run_totals(rp, robots, prox, fill, common_start(rp), radius)
+    if not tracks:
         warnings.append("no robot states recorded: no tracks, collisions or separations")
-    return RunMetrics(tuple(out), totals, tuple(yields), prox.contacts, setup, tuple(warnings))
+    return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks)
 
 
 # --------------------------------------------------------------------------------------------- bus

@@ -53,7 +53,8 @@ def test_crossing_per_robot_exact():
     assert (r0.start_t, r1.start_t, r2.start_t, r3.start_t) == (0.0, 0.0, None, 0.0)
     assert (r0.yields_given, r1.yields_given, r2.yields_given, r3.yields_given) == (0, 1, 0, 1)
     assert (r0.yields_received, r1.yields_received, r2.yields_received, r3.yields_received) == (1, 0, 1, 0)
-    assert r3.waiting_s == 2.0 and r0.waiting_s == 0.0
+    # robot 3 stands still in mode waiting t 21..23, but idle (no target): not waiting; robot 2 has arrived
+    assert (r0.waiting_s, r1.waiting_s, r2.waiting_s, r3.waiting_s) == (0.0, 0.0, 0.0, 0.0)
     assert r3.executed_length == 20.0            # idle: its recorded track
     assert r2.min_separation == pytest.approx(0.5) and r2.nearest == 3
     assert r0.min_separation == pytest.approx(0.0, abs=1e-9) and r0.nearest == 1
