@@ -114,27 +114,34 @@ def _json(value) -> str:
     return msgspec.json.encode(value).decode()
 
 
+def _defaults(cfg: BusConfig) -> dict[str, object]:
+    """Our safe defaults, by Zenoh config path: what a process without a config file gets."""
+    out: dict[str, object] = {
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": bool(cfg.gossip),
+        "transport/link/tx/lease": int(cfg.lease_ms),
+        "transport/link/tx/keep_alive": 4,
+        # Shared memory maps the sender's 16 MB pool into every receiver of a payload > 3 KB
+        # (the fleet digest): +16 MB RSS per robot process. Loopback TCP is fast enough here.
+        "transport/shared_memory/enabled": False,
+        "connect/timeout_ms": int(cfg.connect_timeout_ms),
+        "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
+    }
+    if not cfg.listen:
+        # Zenoh's defaults listen on every interface; stay on loopback unless told otherwise.
+        out["listen/endpoints"] = [default_endpoint(DEFAULT_PORT)] if cfg.mode == "router" else (
+            [default_endpoint(0)] if cfg.mode == "peer" else [])
+    return out
+
+
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:
-    """Build the Zenoh config: file (if any), then our safe defaults, then explicit endpoints."""
+    """Build the Zenoh config: file (if any), else our safe defaults; then explicit mode and endpoints."""
     if cfg.config_file:
         conf = _load_file(cfg.config_file)
     else:
         conf = zenoh.Config()
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("scouting/gossip/enabled", _json(cfg.gossip))
-        conf.insert_json5("transport/link/tx/lease", _json(int(cfg.lease_ms)))
-        conf.insert_json5("transport/link/tx/keep_alive", "4")
-        # Shared memory maps the sender's 16 MB pool into every receiver of a payload > 3 KB
-        # (the fleet digest): +16 MB RSS per robot process. Loopback TCP is fast enough here.
-        conf.insert_json5("transport/shared_memory/enabled", "false")
-        conf.insert_json5("connect/timeout_ms", _json(int(cfg.connect_timeout_ms)))
-        conf.insert_json5("connect/retry", _json({"period_init_ms": 100, "period_max_ms": 1000,
-                                                 "period_increase_factor": 2}))
-        if not cfg.listen:
-            # Zenoh's defaults listen on every interface; stay on loopback unless told otherwise.
-            default = [default_endpoint(DEFAULT_PORT)] if cfg.mode == "router" else (
-                [default_endpoint(0)] if cfg.mode == "peer" else [])
-            conf.insert_json5("listen/endpoints", _json(default))
+        for key, value in _defaults(cfg).items():
+            conf.insert_json5(key, _json(value))
     conf.insert_json5("mode", _json(cfg.mode))
     try:
         if cfg.connect:
@@ -144,6 +151,74 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     except (zenoh.ZError, ValueError) as exc:
         raise BusError(f"bad endpoint in {cfg.connect + cfg.listen}: {exc}") from None
     return conf
+
+
+def config_document(cfg: BusConfig) -> dict:
+    """The config :func:`zenoh_config` builds, as a JSON document (nested dicts) to lay more over and write.
+
+    Without a file: our defaults, mode and endpoints only. With one: the whole
+    file as Zenoh read it (every default spelled out), then mode and endpoints.
+    """
+    if cfg.config_file:
+        doc = msgspec.json.decode(str(zenoh_config(cfg)))
+    else:
+        doc = {}
+        settings = dict(_defaults(cfg), mode=cfg.mode)
+        if cfg.connect:
+            settings["connect/endpoints"] = list(cfg.connect)
+        if cfg.listen:
+            settings["listen/endpoints"] = list(cfg.listen)
+        for path, value in settings.items():
+            *parents, leaf = path.split("/")
+            node = doc
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = value
+    return doc
+
+
+def listen_endpoints(cfg: BusConfig) -> list[str]:
+    """The endpoints a process with this config listens on (a file may give them per mode)."""
+    value = config_value(zenoh_config(cfg), "listen/endpoints")
+    if isinstance(value, dict):
+        value = value.get(cfg.mode) or []
+    return [str(v) for v in value or []]
+
+
+_ENCRYPTED_LINKS = ("tls", "quic")
+_NETWORK_LINKS = ("tcp", "udp", "ws")
+
+
+def exposed_plaintext(endpoints) -> list[str]:
+    """The endpoints among ``endpoints`` that others on the network can reach and that do not encrypt.
+
+    ``tcp``, ``udp`` and ``ws`` on any address but loopback; ``tls``, ``quic`` and
+    local links (unix sockets, pipes, serial, vsock) are never listed.
+    """
+    import ipaddress
+
+    out = []
+    for ep in endpoints:
+        proto, _, rest = str(ep).partition("/")
+        if proto not in _NETWORK_LINKS:
+            continue
+        host = rest.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
+        try:
+            loopback = host == "localhost" or ipaddress.ip_address(host.split("%", 1)[0]).is_loopback
+        except ValueError:
+            loopback = False     # a host name: it resolves to something reachable
+        if not loopback:
+            out.append(str(ep))
+    return out
+
+
+def plaintext_warning(who: str, endpoints) -> str | None:
+    """One line warning that ``who`` listens beyond loopback without TLS, or None."""
+    exposed = exposed_plaintext(endpoints)
+    if not exposed:
+        return None
+    return (f"{who}: warning: listening on {', '.join(exposed)} beyond loopback without TLS: anyone who reaches "
+            "it can read the traffic and, without Zenoh authentication, join (README: Securing a multi-host run)")
 
 
 _open_buses: "weakref.WeakSet[Bus]" = weakref.WeakSet()

@@ -46,6 +46,32 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
+_WILDCARDS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
+
+
+def local_endpoint(listen: str) -> str:
+    """Where a process on this host connects to reach a listener: ``tcp/0.0.0.0:7447`` -> ``tcp/127.0.0.1:7447``.
+
+    A TLS or QUIC listener on a wildcard address is reached as ``localhost``,
+    the name a certificate is most likely to carry.
+    """
+    proto, _, rest = listen.partition("/")
+    addr, sep, tail_ = rest.partition("#")
+    host, colon, port = addr.rpartition(":")
+    if host in _WILDCARDS:
+        host = "localhost" if proto in ("tls", "quic") else _WILDCARDS[host]
+    return f"{proto}/{host}{colon}{port}{sep}{tail_}"
+
+
+def endpoint_port(endpoint: str) -> int:
+    """The port of ``proto/host:port``; LaunchError if it has none."""
+    addr = endpoint.partition("/")[2].split("#", 1)[0].split("?", 1)[0]
+    try:
+        return int(addr.rsplit(":", 1)[1])
+    except (IndexError, ValueError):
+        raise LaunchError(f"endpoint {endpoint!r}: no port (expected e.g. tcp/0.0.0.0:7447)") from None
+
+
 def wait_port(host: str, port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -13,7 +13,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reformation.launcher import LaunchError, Processes, free_port, port_is_free, tail, wait_port
+from reformation.launcher import (
+    LaunchError, Processes, endpoint_port, free_port, local_endpoint, port_is_free, tail, wait_port,
+)
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +44,7 @@ class RobotLauncher:
     """
 
     run_id: str
-    bus_args: list[str]                           # e.g. ["--mode", "client", "--connect", ENDPOINT]
+    bus_args: list[str]                           # e.g. ["--mode", "client", "--connect", ENDPOINT]; "{id}" -> N
     state_hz: float
     positions: list[tuple[float, float]] | None = None
     scenario: str | None = None                   # used only when positions is None
@@ -61,7 +63,8 @@ class RobotLauncher:
             where = ["--scenario", self.scenario]
         else:
             raise LaunchError(f"robot {n}: neither a start position nor a scenario to take it from")
-        return ["agent", "--id", str(n), "--run", self.run_id, *where, *self.bus_args,
+        bus = [a.replace("{id}", str(n)) for a in self.bus_args]    # e.g. --zenoh-config DIR/robot-{id}.json5
+        return ["agent", "--id", str(n), "--run", self.run_id, *where, *bus,
                 "--state-hz", f"{self.state_hz:g}", *self.agent_args]
 
     def start(self, procs: Processes, ids, stop: threading.Event | None = None) -> list:
@@ -94,6 +97,10 @@ class RunConfig:
     # scenario themselves (which pulls scipy into every robot process: +25 MB RSS, ~0.5 s CPU each)
     robot_positions: list[tuple[float, float]] | None = None
     state_hz: float | None = None      # robot state rate, per wall second (default: default_state_hz)
+    listen: tuple[str, ...] = ()       # where the run's router listens (default: loopback, ``port``)
+    mode: str = "client"               # Zenoh mode of the children
+    zenoh_config: str | None = None    # a Zenoh config file: the router's and the base of every child's
+    secure: bool = True                # per-run credentials, access control, closed admin space (own router only)
 
     @property
     def mcap_path(self) -> Path:
@@ -114,9 +121,16 @@ class RunSession:
         from reformation.protocol.bus import DEFAULT_PORT
 
         # The well-known port when free, so `reform tui` finds the run without --connect.
-        self.port = cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port())
-        self.endpoints = tuple(cfg.connect) or (f"tcp/127.0.0.1:{self.port}",)
+        if cfg.listen and not cfg.connect:
+            self.listen = tuple(cfg.listen)
+            self.endpoints = (local_endpoint(cfg.listen[0]),)
+            self.port = endpoint_port(self.endpoints[0])
+        else:
+            self.port = cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port())
+            self.endpoints = tuple(cfg.connect) or (f"tcp/127.0.0.1:{self.port}",)
+            self.listen = self.endpoints[:1]
         self.endpoint = self.endpoints[0]
+        self.security = None                # reformation.security.RunSecurity once start() wrote it
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -128,24 +142,55 @@ class RunSession:
         self.coordinator_argv: list[str] = []
         self.restarts = 0
 
-    def client_args(self) -> list[str]:
-        return ["--mode", "client", *[a for e in self.endpoints for a in ("--connect", e)]]
+    @property
+    def secured(self) -> bool:
+        """Only a router this run starts itself can be given its credentials and rules."""
+        return self.cfg.secure and not self.cfg.connect
+
+    def client_args(self, identity: str = "observer") -> list[str]:
+        """The bus arguments of a child acting as ``identity`` (``robot-{id}`` for every robot)."""
+        if self.security is not None:
+            path = self.security.robot_template() if identity == "robot-{id}" else self.security.config(identity)
+            return ["--zenoh-config", str(path)]
+        base = ["--zenoh-config", self.cfg.zenoh_config] if self.cfg.zenoh_config else []
+        return [*base, "--mode", self.cfg.mode, *[a for e in self.endpoints for a in ("--connect", e)]]
+
+    def write_security(self) -> None:
+        """This run's credential set: in OUT/logs/RUN/zenoh/ (or a temp folder), removed by finish()."""
+        import tempfile
+
+        from reformation.protocol.bus import BusConfig, config_document
+        from reformation.security import write_run_security
+
+        cfg = self.cfg
+        where = (self.procs.log_dir / "zenoh") if self.procs.log_dir is not None else \
+            Path(tempfile.mkdtemp(prefix=f"reform-{cfg.run_id}-"))
+        router = config_document(BusConfig(mode="router", listen=self.listen, config_file=cfg.zenoh_config))
+        client = config_document(BusConfig(mode=cfg.mode, connect=self.endpoints, config_file=cfg.zenoh_config))
+        self.security = write_run_security(where, cfg.run_id, range(cfg.robots), router_base=router,
+                                           client_base=client)
 
     # -- start ---------------------------------------------------------------
     def start(self) -> None:
         cfg, p = self.cfg, self.procs
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
         if not cfg.connect:
-            router = p.start("router", ["router", "--listen", self.endpoint])
-            if not wait_port("127.0.0.1", self.port, 15.0, router.proc):
+            if self.secured:
+                self.write_security()
+                router_args = ["--zenoh-config", str(self.security.router)]
+            else:
+                router_args = [*(["--zenoh-config", cfg.zenoh_config] if cfg.zenoh_config else []),
+                               *[a for e in self.listen for a in ("--listen", e)]]
+            router = p.start("router", ["router", *router_args])
+            if not wait_port(_host(self.endpoint), self.port, 15.0, router.proc):
                 raise LaunchError(f"the router did not listen on {self.endpoint}\n{tail(router.log_path)}")
         self.join_bus()
         params = [f"method={cfg.method}", f"speed={cfg.speed:g}", f"seed={cfg.seed}", f"robots={cfg.robots}"]
         recorder = p.start("recorder", ["record", "--run", cfg.run_id, "--out", str(cfg.mcap_path),
-                                        "--scenario", cfg.scenario, *self.client_args(),
+                                        "--scenario", cfg.scenario, *self.client_args("recorder"),
                                         *[a for kv in params for a in ("--param", kv)]])
         self.wait_recorder(recorder)
-        common = ["--run", cfg.run_id, "--scenario", cfg.scenario, *self.client_args()]
+        common = ["--run", cfg.run_id, "--scenario", cfg.scenario, *self.client_args("coordinator")]
         wait = max(30.0, 0.6 * cfg.robots)
         coord = ["coordinator", *common, "--method", cfg.method, "--speed", f"{cfg.speed:g}",
                  "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
@@ -155,14 +200,18 @@ class RunSession:
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
         p.start("coordinator", coord)
-        RobotLauncher(cfg.run_id, self.client_args(), hz, positions=cfg.robot_positions,
+        RobotLauncher(cfg.run_id, self.client_args("robot-{id}"), hz, positions=cfg.robot_positions,
                       scenario=cfg.scenario, agent_args=cfg.agent_args).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
         from reformation.protocol.bus import Bus, BusConfig
         from reformation.protocol.keys import coordinator_key
 
-        self.bus = Bus(BusConfig(mode="client", connect=self.endpoints), self.cfg.run_id, "launcher")
+        if self.security is not None:
+            conf = BusConfig(mode=self.cfg.mode, config_file=str(self.security.config("launcher")))
+        else:
+            conf = BusConfig(mode=self.cfg.mode, connect=self.endpoints, config_file=self.cfg.zenoh_config)
+        self.bus = Bus(conf, self.cfg.run_id, "launcher")
         for leaf in ("status", "shutdown"):
             self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m))
 
@@ -270,3 +319,16 @@ class RunSession:
                 bus.close()
         finally:
             self.procs.stop_all()
+            self.remove_security()
+
+    def remove_security(self) -> None:
+        """The credentials are worthless once the router is gone; leave none behind."""
+        import shutil
+
+        if self.security is not None:
+            shutil.rmtree(self.security.directory, ignore_errors=True)
+
+
+def _host(endpoint: str) -> str:
+    """``tcp/127.0.0.1:7447`` -> ``127.0.0.1`` (brackets of an IPv6 address removed)."""
+    return endpoint.partition("/")[2].split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")

@@ -36,6 +36,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
                         help="join this Zenoh router (e.g. tcp/127.0.0.1:7447) instead of starting one (repeatable)")
     parser.add_argument("--no-logs", action="store_true", help="do not keep the children's logs under OUT/logs/RUN/")
+    b = parser.add_argument_group("bus (Zenoh) security and reach")
+    b.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="where the run's router listens, e.g. tls/0.0.0.0:7447 (repeatable; default loopback, --port)")
+    b.add_argument("-m", "--mode", choices=["client", "peer"], default="client",
+                   help="Zenoh mode of the run's processes (default client: each joins through the router)")
+    b.add_argument("-c", "--zenoh-config", metavar="FILE", default=None,
+                   help="a Zenoh JSON5 config (e.g. TLS certificates, configs/zenoh/): the router's, and the base "
+                        "of every child's")
+    b.add_argument("--insecure", action="store_true",
+                   help="no per-run credentials or access control: any local process may join and publish "
+                        "(debugging only)")
     g = parser.add_argument_group("experiments and tests")
     g.add_argument("--assign", type=assignment, default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
     g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
@@ -105,12 +116,14 @@ def run(args: argparse.Namespace) -> int:
         coord_args += ["--assign", ",".join(f"{r}:{t}" for r, t in args.assign.items())]
     if args.objective != "sum":
         coord_args += ["--objective", args.objective]
+    _check_bus_args(args)
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
                     seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
                     keep_logs=not args.no_logs, port=args.port, connect=tuple(args.connect),
                     robot_positions=[(float(x), float(y)) for x, y in scenario.robots],
-                    state_hz=args.state_hz)
+                    state_hz=args.state_hz, listen=tuple(args.listen), mode=args.mode,
+                    zenoh_config=args.zenoh_config, secure=not args.insecure)
     progress = _Progress(sys.stderr, len(scenario.targets))
     session = RunSession(cfg, progress)
     interrupts = 0
@@ -132,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
     tui = None
     try:
         session.start()
+        _say_how_to_attach(session)
         if args.tui:
             tui = _start_tui(session)
             progress.quiet = tui is not None
@@ -166,6 +180,47 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"reform run {run_id}: {outcome.phase}\n{format_summary(summary)}")
     return outcome.exit_code
+
+
+def _check_bus_args(args) -> None:
+    """Bus options that cannot work together, and a config Zenoh refuses: exit 2 naming the option."""
+    import sys
+
+    from reformation.launcher import endpoint_port
+    from reformation.protocol.bus import BusConfig, plaintext_warning, zenoh_config
+    from reformation.protocol.errors import BusError, ReformError, ScenarioError
+
+    if args.listen and args.connect:
+        raise ScenarioError("reform run", "--listen", "with --connect the run joins that router and starts none")
+    if args.listen and args.port is not None:
+        raise ScenarioError("reform run", "--port", "give the port in --listen instead")
+    for ep in args.listen:
+        try:
+            port = endpoint_port(ep)
+        except ReformError as exc:
+            raise ScenarioError("reform run", "--listen", str(exc)) from None
+        if port == 0:
+            raise ScenarioError("reform run", "--listen", f"{ep}: give a fixed port (the children connect to it)")
+    if args.zenoh_config is not None:
+        try:
+            zenoh_config(BusConfig(mode="router", listen=tuple(args.listen), config_file=args.zenoh_config))
+        except BusError as exc:
+            raise ScenarioError("reform run", "--zenoh-config", str(exc)) from None
+    warning = plaintext_warning("reform run", args.listen)
+    if warning:
+        print(warning, file=sys.stderr)
+
+
+def _say_how_to_attach(session) -> None:
+    """Where the dashboard's credentials are, when the bus is secured."""
+    import sys
+
+    run_id = session.cfg.run_id
+    if session.security is not None:
+        print(f"reform run {run_id}: bus secured (per-run passwords, access control); dashboard: "
+              f"reform tui --zenoh-config {session.security.config('observer')}", file=sys.stderr)
+    elif not session.cfg.connect:
+        print(f"reform run {run_id}: bus NOT secured (--insecure): any local process may join", file=sys.stderr)
 
 
 def _start_tui(session):

@@ -114,10 +114,14 @@ def _final_status(path: str) -> CoordinatorStatus:
 
 
 class _Watcher:
-    """A test client on the run's bus: remembers the latest state of every robot."""
+    """A test client on the run's (secured) bus, as the run's observer: remembers the latest state of every robot."""
 
-    def __init__(self, endpoint: str, run_id: str):
-        self.bus = Bus(BusConfig(mode="client", connect=(endpoint,)), run_id, "test")
+    def __init__(self, out_dir: Path, run_id: str):
+        config = out_dir / "logs" / run_id / "zenoh" / "observer.json5"
+        deadline = time.monotonic() + 30.0
+        while not config.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        self.bus = Bus(BusConfig(mode="client", config_file=str(config)), run_id, "test")
         self.states: dict[int, RobotState] = {}
         self.bus.subscribe(f"reform/{run_id}/robot/*/state", self._on)
 
@@ -155,8 +159,9 @@ def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None
 def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_garbage(tmp_path):
     """(a) 6 robots, 5 targets, a curved path and a door crossing; (d) junk on the bus is dropped and counted."""
     run_id, port = _run_id("a"), free_port()
+    # --insecure: the junk must reach the coordinator, robots and recorder (a secured run's router drops it)
     proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "10", "--out", str(tmp_path),
-                   "--json", "--timeout", "80")
+                   "--json", "--timeout", "80", "--insecure")
     bus = None
     stop = threading.Event()
     counts: dict = {}
@@ -202,7 +207,7 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        watcher = _Watcher(tmp_path, run_id)
         moving = lambda s: 0 in s and s[0].mode == RobotMode.MOVING and s[0].t >= 1.0  # noqa: E731
         assert watcher.wait(moving, 60.0), "robot 0 never moved"
         victim = _find(run_id, "agent", "--id 0")
@@ -286,7 +291,7 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        watcher = _Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 3.0 for st in s.values()), 60.0), "the run never started"
         recorder = _find(run_id, "record")
         assert recorder is not None
@@ -315,7 +320,7 @@ def test_killed_coordinator_is_restarted_and_picks_the_run_up(tmp_path):
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        watcher = _Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 2.0 for st in s.values()), 60.0), "the run never started"
         coordinator = _find(run_id, "coordinator")
         assert coordinator is not None
@@ -342,7 +347,7 @@ def test_ctrl_c_stops_every_child_and_leaves_a_readable_recording(tmp_path):
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        watcher = _Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 1.0 for st in s.values()), 60.0), "the run never started"
         watcher.close()
         watcher = None

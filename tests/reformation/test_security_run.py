@@ -1,0 +1,218 @@
+"""A secured ``reform run`` (the default) with real processes: who may join its bus and what they may publish.
+
+The router that ``reform run`` starts checks per-run passwords and access rules
+(``reformation/security.py``). These tests attack a live run from outside and
+check, from the run's own recording, that the router dropped what it must and
+that the run completed regardless. Every wait is bounded; every session is
+closed and every child killed in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import stat
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import psutil
+import pytest
+import zenoh
+
+from reformation.launcher import free_port, wait_port
+from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.errors import BusError
+from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import (
+    CoordinatorStatus, MoveGrant, PlanAck, RobotPlan, RobotState, Shutdown,
+)
+from reformation.protocol.recording import read_recording_file
+from tests.waiting import wait_until
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
+RUN_TIMEOUT_S = 90.0
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def _start(tmp_path: Path, tag: str, *extra: str) -> tuple[subprocess.Popen, str, int]:
+    run_id, port = f"s{tag}-{uuid.uuid4().hex[:8]}", free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "reformation", "run", SMALL, "--run", run_id, "--port", str(port),
+                             "--speed", "5", "--out", str(tmp_path), "--json", "--timeout", "80", *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return proc, run_id, port
+
+
+def _zenoh_dir(tmp_path: Path, run_id: str, proc: subprocess.Popen) -> Path:
+    """The run's private credential folder, once the files every process needs are in it."""
+    where = tmp_path / "logs" / run_id / "zenoh"
+    wait_until(lambda: (where / "observer.json5").exists() or proc.poll() is not None, 30.0,
+               "the run's credentials")
+    assert proc.poll() is None, proc.communicate(timeout=10)[1].decode(errors="replace")[-3000:]
+    return where
+
+
+def _finish(proc: subprocess.Popen) -> tuple[int, dict, str]:
+    out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    text = err.decode(errors="replace")
+    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
+    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
+    return proc.returncode, json.loads(lines[-1]), text
+
+
+def _cleanup(proc: subprocess.Popen, run_id: str, buses: list) -> None:
+    for bus in buses:
+        bus.close()
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+    for p in psutil.process_iter(["cmdline"]):
+        if any(run_id in c for c in (p.info.get("cmdline") or [])):
+            try:
+                p.kill()
+            except psutil.NoSuchProcess:
+                pass
+
+
+class _Heard:
+    """Every message a bus hears on the run, in order (thread-safe)."""
+
+    def __init__(self, bus: Bus, run_id: str):
+        self.lock = threading.Lock()
+        self.items: list[tuple[str, object]] = []
+        bus.subscribe(f"reform/{run_id}/**", self._on)
+
+    def _on(self, key, msg) -> None:
+        with self.lock:
+            self.items.append((key, msg))
+
+    def any(self, pred) -> bool:
+        with self.lock:
+            return any(pred(k, m) for k, m in self.items)
+
+
+def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
+    """No password, a wrong one, or a made-up user: the session cannot open, so it can neither hear nor say anything."""
+    proc, run_id, port = _start(tmp_path, "a")
+    ep = f"tcp/127.0.0.1:{port}"
+    buses: list = []
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        zdir = _zenoh_dir(tmp_path, run_id, proc)
+        # private: the folder 0700, every file in it 0600
+        assert stat.S_IMODE(zdir.stat().st_mode) == 0o700
+        files = sorted(zdir.iterdir())
+        assert {f.name for f in files} >= {"router.json5", "passwords.txt", "coordinator.json5", "recorder.json5",
+                                           "observer.json5", "launcher.json5", *(f"robot-{n}.json5" for n in range(6))}
+        assert all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
+
+        with pytest.raises(BusError):
+            Bus(BusConfig(mode="client", connect=(ep,), connect_timeout_ms=1500), run_id, "stranger")
+        observer = json.loads((zdir / "observer.json5").read_text())
+        for user, password in (("observer", "not-the-password"), ("intruder", "whatever")):
+            doc = dict(observer, transport={"auth": {"usrpwd": {"user": user, "password": password}}},
+                       connect={"endpoints": [ep], "timeout_ms": 1500})
+            path = tmp_path / f"{user}.json5"
+            path.write_text(json.dumps(doc))
+            with pytest.raises(BusError):
+                Bus(BusConfig(mode="client", config_file=str(path)), run_id, user)
+
+        # the control: the run's own observer credentials join and hear the coordinator
+        watcher = Bus(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), run_id, "watcher")
+        buses.append(watcher)
+        heard = _Heard(watcher, run_id)
+        wait_until(lambda: heard.any(lambda k, m: isinstance(m, CoordinatorStatus)), 30.0,
+                   "a coordinator status heard with the observer's credentials")
+
+        # the router's admin space is closed: only this session's own local admin space answers @/**
+        session = zenoh.open(zenoh.Config.from_file(str(zdir / "observer.json5")))
+        try:
+            own = str(session.zid())
+            keys = [str(r.ok.key_expr) for r in session.get("@/**", timeout=1.0) if r.ok is not None]
+        finally:
+            session.close()
+        assert all(k.startswith(f"@/{own}/") for k in keys), keys
+
+        code, summary, err = _finish(proc)
+        assert code == 0 and summary["complete"], err[-3000:]
+        assert "bus secured" in err and "reform tui --zenoh-config" in err
+        assert not zdir.exists(), "the run left its credentials behind"
+    finally:
+        _cleanup(proc, run_id, buses)
+
+
+def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tmp_path):
+    """Logged in as robot 0: its own ack goes through; robot 1's state, any plan or grant and a Shutdown do not."""
+    proc, run_id, port = _start(tmp_path, "b")
+    buses: list = []
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        zdir = _zenoh_dir(tmp_path, run_id, proc)
+        watcher = Bus(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), run_id, "watcher")
+        buses.append(watcher)
+        heard = _Heard(watcher, run_id)
+        attacker = Bus(BusConfig(mode="client", config_file=str(zdir / "robot-0.json5")), run_id, "attacker")
+        buses.append(attacker)
+        wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.MOVING), 40.0,
+                   "a robot moving")
+
+        forged = [
+            (robot_key(run_id, 1, "state"), RobotState(run="", robot=1, t=1.0, x=7.77, y=7.77, mode=RobotMode.ARRIVED)),
+            (robot_key(run_id, 1, "plan"), RobotPlan(run="", robot=1, plan_id=999_999, target=0,
+                                                     path=[(0.5, 0.5), (9.5, 9.5)], max_speed=3.0)),
+            (robot_key(run_id, 0, "plan"), RobotPlan(run="", robot=0, plan_id=999_998, target=0,
+                                                     path=[(0.5, 0.5), (9.5, 9.5)], max_speed=3.0)),
+            (robot_key(run_id, 1, "grant"), MoveGrant(run="", robot=1, version=999_999, first=0,
+                                                      points=[(9.5, 9.5)], target=0)),
+            (coordinator_key(run_id, "shutdown"), Shutdown(run="", reason="forged by robot-0")),
+        ]
+        control = (robot_key(run_id, 0, "ack"), PlanAck(run="", robot=0, plan_id=-77))
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            for key, msg in [*forged, control]:
+                attacker.publish(key, msg)
+            time.sleep(0.1)
+        wait_until(lambda: heard.any(lambda k, m: isinstance(m, PlanAck) and m.plan_id == -77), 15.0,
+                   "robot 0's own ack (the control) heard by the observer")
+
+        def is_forged(key, msg) -> bool:
+            return ((isinstance(msg, RobotState) and msg.x == 7.77)
+                    or (isinstance(msg, RobotPlan) and msg.plan_id >= 999_998)
+                    or (isinstance(msg, MoveGrant) and msg.version == 999_999)
+                    or (isinstance(msg, Shutdown) and "forged" in msg.reason))
+
+        assert not heard.any(is_forged)
+        code, summary, err = _finish(proc)
+        assert code == 0 and summary["complete"] and summary["outcome"] == "complete", err[-3000:]
+        rec = read_recording_file(summary["mcap"])
+        assert not [m for m in rec.messages if m.msg is not None and is_forged(m.topic, m.msg)]
+        assert any(isinstance(m.msg, PlanAck) and m.msg.plan_id == -77 for m in rec.messages)
+        shutdowns = [m.msg for m in rec.messages if isinstance(m.msg, Shutdown)]
+        assert shutdowns and all("forged" not in s.reason for s in shutdowns)
+    finally:
+        _cleanup(proc, run_id, buses)
+
+
+def test_insecure_run_lets_a_plain_client_join(tmp_path):
+    """``--insecure`` (debugging): no credentials asked, so the same plain client that is refused above joins."""
+    proc, run_id, port = _start(tmp_path, "c", "--insecure")
+    buses: list = []
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        bus = Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_ms=5000),
+                  run_id, "plain")
+        buses.append(bus)
+        heard = _Heard(bus, run_id)
+        wait_until(lambda: heard.any(lambda k, m: isinstance(m, CoordinatorStatus)), 30.0,
+                   "a coordinator status heard by a plain client")
+        code, summary, err = _finish(proc)
+        assert code == 0 and summary["complete"], err[-3000:]
+        assert "NOT secured" in err
+        assert not (tmp_path / "logs" / run_id / "zenoh").exists()
+    finally:
+        _cleanup(proc, run_id, buses)
