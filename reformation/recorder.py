@@ -10,7 +10,9 @@ bus, and the reader counts them in its warnings.
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 import platform
 import queue
 import threading
@@ -149,32 +151,89 @@ class Recorder:
         return self.stats
 
 
+def metadata_text(value) -> str:
+    """One metadata value as MCAP stores it (text): strings as they are, anything else as JSON.
+
+    The analysis reads them back typed (``reformation.analysis.report.typed_metadata``):
+    numbers, booleans, null and lists of numbers; old recordings' ``None``/``True``/``False`` too.
+    """
+    if isinstance(value, str):
+        return value
+    if isinstance(value, tuple):
+        value = list(value)
+    return json.dumps(value)
+
+
+def portable_source(source: str, spec: str | None = None) -> str:
+    """The scenario's source as a recording keeps it: no absolute path.
+
+    A built-in name or a relative path stays as given; an absolute path becomes the
+    spec it was given as (when that is not absolute itself, e.g. a shipped name),
+    else its path relative to the working directory when it lies below it, else its
+    file name.
+    """
+    source = str(source)
+    if not os.path.isabs(source) and not source.startswith("movingai:/"):
+        return source
+    if spec and not os.path.isabs(spec) and not spec.startswith("movingai:/"):
+        return spec
+    prefix = "movingai:" if source.startswith("movingai:") else ""
+    path = source[len(prefix):]
+    rest = ""
+    if prefix and not os.path.exists(path) and ":" in os.path.basename(path):
+        path, _, rest = path.rpartition(":")
+        rest = ":" + rest
+    try:
+        rel = os.path.relpath(path)
+    except ValueError:
+        rel = os.path.basename(path)
+    if rel.startswith(".."):
+        rel = os.path.basename(path)
+    return prefix + rel + rest
+
+
 def run_metadata(run: str, scenario=None, spec: str | None = None,
-                 parameters: dict[str, str] | None = None) -> dict[str, dict[str, str]]:
-    """The metadata records a recording starts with: run, versions, scenario, parameters."""
+                 parameters: dict[str, str] | None = None, *, with_host: bool = False) -> dict[str, dict[str, str]]:
+    """The metadata records a recording starts with: run, versions, scenario, parameters.
+
+    No host name and no absolute scenario path unless ``with_host`` (then ``run.host`` and
+    ``scenario.path``, the file as opened).
+    """
     meta: dict[str, dict[str, str]] = {
-        "run": {"id": run, "started_ns": str(time.time_ns()), "host": platform.node()},
+        "run": {"id": run, "started_ns": str(time.time_ns())},
         "versions": versions(),
     }
+    if with_host:
+        meta["run"]["host"] = platform.node()
     if scenario is not None:
+        source = str(scenario.source)
         meta["scenario"] = {
-            "name": str(scenario.name), "source": str(scenario.source), "spec": spec or str(scenario.source),
-            "size": f"{scenario.size[0]} {scenario.size[1]}", "resolution": str(scenario.resolution),
-            "robot_radius": str(scenario.robot_radius), "robots": str(len(scenario.robots)),
-            "targets": str(len(scenario.targets)), "obstacles": str(len(scenario.obstacles)),
+            "name": str(scenario.name), "source": portable_source(source, spec),
+            "spec": portable_source(spec or source, spec),
+            "size": metadata_text([float(v) for v in scenario.size]),
+            "resolution": metadata_text(float(scenario.resolution)),
+            "robot_radius": metadata_text(float(scenario.robot_radius)),
+            "robots": str(len(scenario.robots)), "targets": str(len(scenario.targets)),
+            "obstacles": str(len(scenario.obstacles)),
         }
+        if with_host:
+            meta["scenario"]["path"] = source
     elif spec:
-        meta["scenario"] = {"spec": spec}
+        meta["scenario"] = {"spec": portable_source(spec, None)}
     if parameters:
-        meta["parameters"] = {str(k): str(v) for k, v in parameters.items()}
+        meta["parameters"] = {str(k): metadata_text(v) for k, v in parameters.items()}
     return meta
 
 
 def record(bus: Bus, out: IO[bytes], *, stop: threading.Event, scenario=None, spec: str | None = None,
            parameters: dict[str, str] | None = None, duration_s: float | None = None,
-           until_shutdown: bool = False, on_ready=None) -> RecorderStats:
-    """Record ``bus``'s run into ``out`` until ``stop`` is set (or ``duration_s``, or a Shutdown)."""
-    with RecordingWriter(out, metadata=run_metadata(bus.run, scenario, spec, parameters)) as writer:
+           until_shutdown: bool = False, on_ready=None, with_host: bool = False) -> RecorderStats:
+    """Record ``bus``'s run into ``out`` until ``stop`` is set (or ``duration_s``, or a Shutdown).
+
+    ``with_host``: also store the host name and the scenario's absolute path (see :func:`run_metadata`).
+    """
+    with RecordingWriter(out, metadata=run_metadata(bus.run, scenario, spec, parameters,
+                                                    with_host=with_host)) as writer:
         text = getattr(scenario, "text", None)
         if text:
             writer.add_attachment("scenario.toml", text.encode(), "application/toml")

@@ -6,6 +6,7 @@ text, Markdown, CSV and JSON lives in :mod:`reformation.analysis.render`.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -30,7 +31,7 @@ class Report:
     bytes_total: int = 0
     warnings: list[str] = field(default_factory=list)
     invalid_plans: list[str] = field(default_factory=list)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    metadata: dict[str, dict] = field(default_factory=dict)      # typed (see typed_metadata)
 
     @property
     def totals(self):
@@ -71,6 +72,48 @@ def jsonable(value):
     if hasattr(value, "value") and isinstance(getattr(value, "value"), str):   # str enums
         return value.value
     return value
+
+
+# Metadata values that are text whatever they look like (a run id "538", a version "1.10").
+_TEXT_RECORDS = {"versions"}
+_TEXT_KEYS = {("run", "id"), ("run", "host"), ("scenario", "name"), ("scenario", "source"),
+              ("scenario", "spec"), ("scenario", "path")}
+_LEGACY = {"None": None, "True": True, "False": False}     # str() of Python values, in older recordings
+
+
+def _no_constant(name: str):
+    raise ValueError(name)
+
+
+def metadata_value(record: str, key: str, text):
+    """A metadata value (MCAP keeps text) as what it means: number, bool, null, list of numbers or text.
+
+    The recorder writes non-text values as JSON (``reformation.recorder.metadata_text``);
+    older recordings wrote ``str()`` of Python values (``"None"``, ``"True"``, ``"15.0 10.0"``).
+    """
+    if not isinstance(text, str) or record in _TEXT_RECORDS or (record, key) in _TEXT_KEYS:
+        return text
+    if text in _LEGACY:
+        return _LEGACY[text]
+    if record == "scenario" and key == "size" and len(text.split()) == 2:
+        try:
+            return [float(v) for v in text.split()]
+        except ValueError:
+            return text
+    try:
+        value = json.loads(text, parse_constant=_no_constant)
+    except ValueError:
+        return text
+    if value is None or isinstance(value, (bool, int, float)):
+        return value
+    if isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        return value
+    return text
+
+
+def typed_metadata(metadata: dict[str, dict[str, str]]) -> dict[str, dict]:
+    """Every metadata record with its values typed (:func:`metadata_value`)."""
+    return {name: {k: metadata_value(name, k, v) for k, v in record.items()} for name, record in metadata.items()}
 
 
 def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
@@ -136,7 +179,7 @@ def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
     return Report(source=source, metrics=metrics, channels=channels, bus=bus,
                   truncated=bool(recording.truncated), bytes_read=int(recording.bytes_read),
                   bytes_total=int(recording.bytes_total), warnings=warnings, invalid_plans=invalid,
-                  metadata=dict(recording.metadata))
+                  metadata=typed_metadata(dict(recording.metadata)))
 
 
 def analyze_file(path: str, *, dt: float = DEFAULT_DT) -> tuple[Report, object]:
