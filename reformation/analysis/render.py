@@ -1,17 +1,18 @@
-"""Reports as text tables, Markdown, CSV or JSON; several reports as one comparison table."""
+"""Reports as text tables, Markdown or JSON on stdout; several reports as one comparison table.
+
+CSV files for data tools are :mod:`reformation.analysis.tables`."""
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections import defaultdict
 
 from reformation.analysis.metrics import ChannelStats
 from reformation.analysis.report import Report, jsonable
+from reformation.analysis.tables import TOTALS_COLUMNS, totals_row
 
-FORMATS = ("text", "md", "csv", "json")
+FORMATS = ("text", "md", "json")
 MAX_CHANNEL_ROWS = 40       # above this, text and Markdown group channels by key pattern
 MAX_EVENT_ROWS = 30         # yields listed in text and Markdown (all of them in JSON and CSV)
 
@@ -48,7 +49,9 @@ def totals_rows(r: Report) -> list[list]:
     return [
         ["robots / targets", f"{t.robots} / {t.targets}"],
         ["assigned / arrived", f"{t.assigned} / {t.arrived}" + (" (complete)" if t.complete else " (incomplete)")],
-        ["makespan (sim s)", fmt(t.makespan_s, 2)],
+        ["makespan (sim s from the common start)", fmt(t.makespan_s, 2)],
+        ["start delay (wall s / sim s, plan to start)",
+         f"{fmt(t.start_delay_wall_s, 2)} / {fmt(t.start_delay_sim_s, 2)}"],
         ["total length (m, planned)", fmt(t.total_length)],
         ["mean length (m, planned)", fmt(t.mean_length)],
         ["longest path (m, planned)", fmt(t.longest_length)],
@@ -56,6 +59,8 @@ def totals_rows(r: Report) -> list[list]:
         ["mean length (m, executed)", fmt(t.mean_executed_length)],
         ["collisions (contact episodes)", str(t.collisions)],
         ["yields", str(t.yields)],
+        ["waiting (sim s, all robots)", fmt(t.waiting_s, 2)],
+        ["giving way (sim s, all robots)", fmt(t.yield_s, 2)],
         ["deadlock resolutions", str(t.deadlock_resolutions)],
         ["reassignments", str(t.reassignments)],
         ["robots lost", fmt(t.robots_lost)],
@@ -71,13 +76,13 @@ def totals_rows(r: Report) -> list[list]:
 
 
 ROBOT_HEADERS = ["robot", "target", "planned m", "executed m", "start s", "arrival s", "yields given",
-                 "yields recv", "waiting s", "min sep m", "nearest", "lost"]
+                 "yields recv", "waiting s", "yield s", "min sep m", "nearest", "lost"]
 
 
 def robot_rows(r: Report) -> list[list]:
     return [[rm.robot, rm.target, rm.planned_length, rm.executed_length, fmt(rm.start_t, 2),
              fmt(rm.arrival_t, 2), rm.yields_given, rm.yields_received, fmt(rm.waiting_s, 2),
-             rm.min_separation, rm.nearest, rm.lost] for rm in r.metrics.robots]
+             fmt(rm.yield_s, 2), rm.min_separation, rm.nearest, rm.lost] for rm in r.metrics.robots]
 
 
 CHANNEL_HEADERS = ["topic", "kind", "count", "rate Hz", "lat p50 ms", "lat p99 ms", "lost", "bytes"]
@@ -135,9 +140,9 @@ def render_one(r: Report, markdown: bool = False) -> str:
         out += ["", h("Yields (robot gave way to other)"), table(
             ["t s", "robot", "other"], [[fmt(y.t, 2), y.robot, y.other] for y in shown], markdown)]
         if len(ys) > len(shown):
-            out.append(f"... {len(ys) - len(shown)} more (--json or --csv for all)")
+            out.append(f"... {len(ys) - len(shown)} more (--json or --csv DIR for all)")
     group = len(r.channels) > MAX_CHANNEL_ROWS
-    out += ["", h("Bus" + (" (robot channels grouped; --json or --csv for each)" if group else "")),
+    out += ["", h("Bus" + (" (robot channels grouped; --json or --csv DIR for each)" if group else "")),
             table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
     if r.invalid_plans:
         out += ["", h("Invalid plans")] + [f"- {p}" for p in r.invalid_plans]
@@ -169,46 +174,13 @@ def render_compare(reports: list[Report], markdown: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
-def _csv(blocks: list[tuple[str, list[str], list[list]]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    for i, (name, headers, rows) in enumerate(blocks):
-        if i:
-            buf.write("\n")
-        if name:
-            buf.write(f"# {name}\n")
-        w.writerow(headers)
-        for row in rows:
-            w.writerow(["" if c is None else (c if not isinstance(c, float) or math.isfinite(c) else "")
-                        for c in row])
-    return buf.getvalue()
-
-
-def render_csv(reports: list[Report]) -> str:
-    if len(reports) > 1:
-        return _csv([("", COMPARE_HEADERS, [compare_row(r) for r in reports])])
-    r = reports[0]
-    robots = [[rm.robot, rm.target, rm.planned_length, rm.executed_length, rm.start_t, rm.arrival_t,
-               rm.yields_given, rm.yields_received, rm.waiting_s, rm.min_separation, rm.nearest, rm.lost]
-              for rm in r.metrics.robots]
-    channels = [[c.topic, c.kind, c.count, c.rate_hz, c.latency_p50_ms, c.latency_p99_ms, c.lost, c.bytes]
-                for c in r.channels]
-    yields = [[y.t, y.robot, y.other] for y in r.metrics.yields]
-    contacts = [[c.a, c.b, c.t_start, c.t_end, c.min_distance] for c in r.metrics.contacts]
-    return _csv([("totals", COMPARE_HEADERS, [compare_row(r)]), ("robots", ROBOT_HEADERS, robots),
-                 ("channels", CHANNEL_HEADERS, channels), ("yields", ["t s", "robot", "other"], yields),
-                 ("collisions", ["a", "b", "from s", "to s", "closest m"], contacts)])
-
-
 def render(reports: list[Report], form: str = "text") -> str:
     """All reports in one format; several reports give one comparison table."""
     if form == "json":
         if len(reports) == 1:
             return json.dumps(reports[0].to_dict(), indent=2) + "\n"
-        return json.dumps(jsonable({"comparison": [dict(zip(COMPARE_HEADERS, compare_row(r))) for r in reports],
+        return json.dumps(jsonable({"comparison": [dict(zip(TOTALS_COLUMNS, totals_row(r))) for r in reports],
                                   "reports": [r.to_dict() for r in reports]}), indent=2) + "\n"
-    if form == "csv":
-        return render_csv(reports)
     markdown = form == "md"
     if len(reports) == 1:
         return render_one(reports[0], markdown)

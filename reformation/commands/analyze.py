@@ -1,4 +1,4 @@
-"""``reform analyze REC.mcap [REC2.mcap ...] [--json | --csv | --md] [--plot OUT.png]``."""
+"""``reform analyze REC.mcap [REC2.mcap ...] [--json | --md] [--csv DIR] [--plot OUT.png]``."""
 
 from __future__ import annotations
 
@@ -9,10 +9,12 @@ import sys
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recordings", nargs="+", metavar="REC.mcap", help="MCAP recording(s) of runs")
     form = parser.add_mutually_exclusive_group()
-    form.add_argument("--json", dest="form", action="store_const", const="json", help="JSON output")
-    form.add_argument("--csv", dest="form", action="store_const", const="csv", help="CSV output")
-    form.add_argument("--md", dest="form", action="store_const", const="md", help="Markdown output")
+    form.add_argument("--json", dest="form", action="store_const", const="json", help="JSON on stdout")
+    form.add_argument("--md", dest="form", action="store_const", const="md", help="Markdown on stdout")
     parser.set_defaults(form="text")
+    parser.add_argument("--csv", metavar="DIR", default=None,
+                        help="also write totals.csv, robots.csv, channels.csv, yields.csv and collisions.csv "
+                             "into DIR (created if missing; one row per recording, robot, channel, ...)")
     parser.add_argument("--plot", metavar="OUT.png", default=None,
                         help="write the paper-style map figure to OUT.png and progress over time to "
                              "OUT-progress.png (needs matplotlib: pip install 'reformation[plot]')")
@@ -30,6 +32,14 @@ def run(args: argparse.Namespace) -> int:
     pairs = [analyze_file(path, dt=args.dt) for path in args.recordings]
     reports = [rep for rep, _ in pairs]
     sys.stdout.write(render(reports, args.form))
+    if args.csv:
+        from reformation.analysis.tables import write_csv_dir
+
+        try:
+            paths = write_csv_dir(reports, args.csv)
+        except OSError as exc:
+            raise ReformError(f"--csv {args.csv}: cannot write: {exc.strerror or exc}") from None
+        print(f"wrote {', '.join(p.name for p in paths)} in {args.csv}", file=sys.stderr)
     if args.plot:
         from reformation.analysis.plot import plot_outputs
 
