@@ -98,11 +98,18 @@ def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
                      config_file=args.zenoh_config)
 
 
+def _reason(exc: Exception) -> str:
+    """A Zenoh error without the Rust source location it ends with (``... at /root/.cargo/.../x.rs:86.``)."""
+    import re
+
+    return re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(exc))
+
+
 def _load_file(path: str) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(path)
     except (zenoh.ZError, OSError, ValueError) as exc:
-        raise BusError(f"{path}: not a usable Zenoh config: {exc}") from None
+        raise BusError(f"{path}: not a usable Zenoh config: {_reason(exc)}") from None
 
 
 def config_value(conf: zenoh.Config, key: str):
@@ -149,7 +156,7 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         if cfg.listen:
             conf.insert_json5("listen/endpoints", _json(list(cfg.listen)))
     except (zenoh.ZError, ValueError) as exc:
-        raise BusError(f"bad endpoint in {cfg.connect + cfg.listen}: {exc}") from None
+        raise BusError(f"bad endpoint in {cfg.connect + cfg.listen}: {_reason(exc)}") from None
     return conf
 
 
@@ -280,7 +287,7 @@ class Bus:
         try:
             self._session = zenoh.open(zenoh_config(cfg))
         except zenoh.ZError as exc:
-            raise BusError(f"cannot open a Zenoh session ({cfg}): {exc}") from None
+            raise BusError(f"cannot open a Zenoh session ({cfg}): {_reason(exc)}") from None
         _open_buses.add(self)
 
     # -- context manager -------------------------------------------------

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fleet": ("fleet", "start and supervise a block of robot processes on this host (one per host)"),
     "record": ("record", "the MCAP recorder process alone"),
     "router": ("router", "a Zenoh router on this machine for robots on other machines"),
+    "credentials": ("credentials", "a credential set (passwords, access rules) for a multi-host run's router and processes"),
     "tui": ("tui", "the dashboard: a live run or an MCAP recording"),
     "analyze": ("analyze", "report on one or more MCAP recordings"),
     "replay": ("replay", "re-publish a recording onto the bus under a new run id"),

@@ -66,11 +66,36 @@ def configure(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("bus (Zenoh), passed to every robot")
     g.add_argument("-e", "--connect", metavar="ENDPOINT", action="append", default=[],
                    help="the run's router, e.g. tcp/HUB:7447 (repeatable; required unless --zenoh-config)")
+    g.add_argument("-l", "--listen", metavar="ENDPOINT", action="append", default=[],
+                   help="endpoint every robot listens on (peers only; repeatable)")
     g.add_argument("-m", "--mode", choices=["client", "peer"], default=None,
                    help="zenoh mode of the robots (default: client, as every process given --connect)")
-    g.add_argument("-c", "--zenoh-config", metavar="FILE", default=None, help="a Zenoh JSON5 config file for the robots")
+    g.add_argument("-c", "--zenoh-config", metavar="FILE", default=None,
+                   help="a Zenoh JSON5 config file for the robots; {id} in it is each robot's number, so every robot "
+                        "logs in as itself, e.g. creds/robot-{id}.json5")
     parser.epilog = ("Example, one per host with its own block: "
                      "reform fleet --ids 0-28 --run R --scenario paper-1 --connect tcp/HUB:7447")
+
+
+def _check_bus_args(args) -> None:
+    """Every robot's config file exists and Zenoh takes it, else exit 2 naming it; warn of a plaintext listener."""
+    import sys
+
+    from reformation.protocol.bus import BusConfig, plaintext_warning, zenoh_config
+    from reformation.protocol.errors import BusError, ScenarioError
+
+    if args.listen and args.mode != "peer":
+        raise ScenarioError("reform fleet", "--listen", "only peers listen: give --mode peer too")
+    if args.zenoh_config is not None:
+        files = dict.fromkeys(args.zenoh_config.replace("{id}", str(n)) for n in args.ids)
+        for path in files:
+            try:
+                zenoh_config(BusConfig(mode=args.mode or "client", connect=tuple(args.connect), config_file=path))
+            except BusError as exc:
+                raise ScenarioError("reform fleet", "--zenoh-config", str(exc)) from None
+    warning = plaintext_warning("reform fleet", args.listen)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
 
 
 def _status(code: int) -> str:
@@ -105,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
     if outside:
         raise ScenarioError("--ids", f"robot {outside[0]}",
                             f"scenario {scenario.name} has robots 0..{count - 1} ({count} robots)")
+    _check_bus_args(args)
     bus_args = [a for ep in args.connect for a in ("--connect", ep)]
+    bus_args += [a for ep in args.listen for a in ("--listen", ep)]
     if args.mode is not None:
         bus_args += ["--mode", args.mode]
     if args.zenoh_config is not None:

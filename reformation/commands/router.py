@@ -15,8 +15,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     add_bus_arguments(parser)
     parser.set_defaults(mode="router")
-    parser.epilog = ("Default: listen on tcp/127.0.0.1:7447 only. To serve other machines, "
-                     "give --listen tcp/0.0.0.0:7447 (or a specific interface address).")
+    parser.epilog = ("Default: listen on tcp/127.0.0.1:7447 only. To serve other machines, give --listen "
+                     "tls/0.0.0.0:7447 with a TLS config (configs/zenoh/, README: Securing a multi-host run); "
+                     "a listener beyond loopback without TLS is warned about.")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,7 +25,10 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from reformation.protocol.bus import Bus, bus_config_from_args
+    import sys
+
+    from reformation.protocol.bus import Bus, bus_config_from_args, listen_endpoints, plaintext_warning
+    from reformation.protocol.errors import BusError, ScenarioError
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     stop = threading.Event()
@@ -34,10 +38,17 @@ def run(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    cfg = bus_config_from_args(args)
+    try:
+        cfg = bus_config_from_args(args)
+        where = listen_endpoints(cfg)
+    except BusError as exc:
+        raise ScenarioError("reform router", "--zenoh-config" if args.zenoh_config else "--listen", str(exc)) from None
+    warning = plaintext_warning("reform router", where)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     # The run id only namespaces what this process itself publishes; a router publishes nothing.
     with Bus(cfg, "router", "router"):
-        where = ", ".join(cfg.listen) or "tcp/127.0.0.1:7447"
+        where = ", ".join(where)
         print(f"reform router ({cfg.mode}) listening on {where}; Ctrl-C to stop", flush=True)
         while not stop.wait(0.5):
             pass
