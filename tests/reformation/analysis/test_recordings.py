@@ -15,6 +15,7 @@ from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.analysis.render import render
 from reformation.analysis.report import analyze
 from reformation.analysis.synth import write_synthetic
+from reformation.analysis.tables import write_csv_dir
 from reformation.cli import main
 from tests.reformation.analysis.cases import crossing_run, write_messages
 
@@ -75,31 +76,40 @@ def test_crossing_recording_exact(crossing_bytes):
     assert r.bus.lost == 0 and not r.truncated
 
 
-def test_json_csv_md_outputs(crossing_bytes):
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_json_csv_md_outputs(crossing_bytes, tmp_path):
     r = report_of(crossing_bytes, "crossing.mcap")
     d = json.loads(render([r], "json"))
     assert d["totals"]["collisions"] == 3 and d["totals"]["makespan_s"] == 10.0
     assert [row["robot"] for row in d["robots"]] == [0, 1, 2, 3]
     assert d["robots"][3]["arrival_t"] is None
-    blocks = render([r], "csv").split("\n\n")
-    assert [b.splitlines()[0] for b in blocks] == ["# totals", "# robots", "# channels", "# yields", "# collisions"]
-    assert blocks[3].splitlines()[2:] == ["4.0,1,0", "9.0,3,2"]
-    assert len(blocks[4].splitlines()) == 2 + 3
-    robots = list(csv.DictReader(io.StringIO(blocks[1].split("\n", 1)[1])))
-    assert [row["yields given"] for row in robots] == ["0", "1", "0", "1"]
+    write_csv_dir([r], tmp_path)
+    yields = read_csv(tmp_path / "yields.csv")
+    assert [(y["t_s"], y["robot"], y["other"]) for y in yields] == [("4.0", "1", "0"), ("9.0", "3", "2")]
+    assert len(read_csv(tmp_path / "collisions.csv")) == 3
+    robots = read_csv(tmp_path / "robots.csv")
+    assert [row["yields_given"] for row in robots] == ["0", "1", "0", "1"]
+    assert robots[3]["arrival_t_s"] == ""                  # never arrived: an empty cell
     md = render([r], "md")
     assert "| collisions (contact episodes) | 3 |" in md
 
 
-def test_several_recordings_give_one_comparison_table(synthetic_bytes, crossing_bytes):
+def test_several_recordings_give_one_comparison_table(synthetic_bytes, crossing_bytes, tmp_path):
     reports = [report_of(synthetic_bytes[0], "a.mcap"), report_of(crossing_bytes, "b.mcap")]
-    rows = list(csv.DictReader(io.StringIO(render(reports, "csv"))))
+    write_csv_dir(reports, tmp_path)
+    rows = read_csv(tmp_path / "totals.csv")
     assert [(row["recording"], row["collisions"], row["yields"]) for row in rows] == [
         ("a.mcap", "0", "0"), ("b.mcap", "3", "2")]
+    assert len(read_csv(tmp_path / "robots.csv")) == 6 + 4
     text = render(reports)
     assert text.count("a.mcap") >= 1 and "b.mcap" in text
     d = json.loads(render(reports, "json"))
     assert [c["collisions"] for c in d["comparison"]] == [0, 3]
+    assert [c["makespan_s"] for c in d["comparison"]] == [8.0, 10.0]
 
 
 def test_not_mcap_is_a_clear_error(tmp_path, capsys):
