@@ -19,17 +19,15 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import dataclass
-
-import numpy as np
-
 from reformation.agents.pilot import ARRIVAL, Pilot
+from reformation.agents.vetting import MapInfo, vet_grant, vet_plan
+from reformation.coordinator.planning.grid import build_grid
 from reformation.protocol.clock import Segment, SimClock
 from reformation.protocol.grid import decode_blocked
 from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import (
-    PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan,
+    MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan,
     RobotState, RunSetup, Shutdown, StartCommand,
 )
 
@@ -41,38 +39,21 @@ PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its l
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 
 
-@dataclass(frozen=True)
-class MapInfo:
-    """What the robot knows of the map: size (metres) and the expanded grid, to refuse legs into obstacles."""
-
-    width: float
-    height: float
-    blocked: np.ndarray | None = None     # bool [iy, ix]
-    resolution: float = 1.0
-
-    def blocked_at(self, x: float, y: float) -> bool:
-        if not (0.0 <= x <= self.width and 0.0 <= y <= self.height):
-            return True
-        if self.blocked is None:
-            return False
-        ny, nx = self.blocked.shape
-        ix = min(max(int(x // self.resolution), 0), nx - 1)
-        iy = min(max(int(y // self.resolution), 0), ny - 1)
-        return bool(self.blocked[iy, ix])
-
-
-def map_from_setup(setup: RunSetup) -> MapInfo | None:
-    """The expanded grid of a RunSetup, when it carries one."""
+def map_from_setup(setup: RunSetup) -> MapInfo:
+    """The expanded grid of a RunSetup: its blocked cells when it carries them, else its rectangles grown by
+    the robot radius (the planner's grid, ``build_grid``)."""
     w, h = float(setup.size[0]), float(setup.size[1])
     blocked = decode_blocked(list(setup.blocked_rle), (w, h), float(setup.resolution))
-    return None if blocked is None else MapInfo(w, h, blocked, float(setup.resolution))
+    if blocked is None:
+        blocked = build_grid((w, h), float(setup.resolution), list(setup.obstacles), float(setup.robot_radius)).blocked
+    return MapInfo(w, h, blocked, float(setup.resolution))
 
 
 class RobotNode:
     """One robot on the bus. ``run_loop`` returns the exit code."""
 
     def __init__(self, bus, robot: int, position: tuple[float, float], *, state_hz: float = 10.0,
-                 map_info: MapInfo | None = None, idle_exit_s: float = 120.0):
+                 map_info: MapInfo | None = None, idle_exit_s: float = 120.0, speed_limit: float = MAX_SPEED_MPS):
         self.bus, self.run_id, self.robot = bus, bus.run, int(robot)
         self.state_hz = float(state_hz)
         self.map = map_info
@@ -85,7 +66,9 @@ class RobotNode:
         self.heard_wall = time.monotonic()      # last time anything came from the coordinator
         self.stop = threading.Event()
         self.wake = threading.Event()           # a command arrived: apply it now, not at the next tick
-        self.rejected = 0                       # grants refused (a point in a blocked cell)
+        self.speed_limit = float(speed_limit)   # metres per simulated second: a faster plan is refused
+        self.refused = 0                        # plans and grants refused (agents/vetting.py)
+        self.refused_why = ""                   # the last refusal's kind
         self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
         self.last_state_wall = 0.0
         self.reason = ""
@@ -117,9 +100,18 @@ class RobotNode:
         factor = 1.0 if self.clock is None else self.clock.factor(time.time_ns())
         return max(self.state_hz * factor, MIN_STATE_HZ)
 
+    def refuse(self, what: str, refusal) -> None:
+        kind, why = refusal
+        self.refused += 1
+        self.refused_why = kind.value
+        log.warning("robot %d: refused %s (%s): %s", self.robot, what, kind.value, why)
+
     def _handle(self, msg) -> None:
         p = self.pilot
         if isinstance(msg, RobotPlan) and msg.robot == self.robot:
+            if msg.plan_id > p.plan_id and (no := vet_plan(self.map, msg.path, msg.max_speed, self.speed_limit)):
+                self.refuse(f"plan {msg.plan_id}", no)
+                return
             if p.set_plan(msg.plan_id, msg.target, msg.path):
                 p.max_speed = float(msg.max_speed)
                 log.info("robot %d: plan %d, target %s", self.robot, msg.plan_id, msg.target)
@@ -127,9 +119,8 @@ class RobotNode:
                 self.bus.publish(robot_key(self.run_id, self.robot, "ack"),
                                  PlanAck(run=self.run_id, robot=self.robot, plan_id=msg.plan_id))
         elif isinstance(msg, MoveGrant) and msg.robot == self.robot:
-            if self.map is not None and any(self.map.blocked_at(x, y) for x, y in msg.points):
-                self.rejected += 1
-                log.warning("robot %d: refused grant %d, a waypoint lies in a blocked cell", self.robot, msg.version)
+            if msg.version > p.version and (no := vet_grant(self.map, p.route, msg.first, msg.points)):
+                self.refuse(f"grant {msg.version}", no)
                 return
             p.grant(msg.version, msg.first, msg.points, msg.target, msg.target_xy, msg.waiting_for,
                     now=self.sim_time())
@@ -154,6 +145,7 @@ class RobotNode:
             if self.setup_sub is not None:
                 self.bus.undeclare(self.setup_sub)
                 self.setup_sub = None
+
 
     def apply(self) -> list:
         """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives)."""
@@ -187,7 +179,7 @@ class RobotNode:
         the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot()
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
-                                         "waiting_for"))
+                                         "waiting_for")) + (self.refused,)
         now = time.monotonic()
         if if_changed and said == self.last_state and now - self.last_state_wall < self.heartbeat_s():
             return
@@ -195,6 +187,8 @@ class RobotNode:
         if t is not None:
             fields["t"] = t
         fields["late_ms"] = round(self.late_s * 1e3, 1)
+        if self.refused:
+            fields["refused"], fields["refused_why"] = self.refused, self.refused_why
         self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **fields))
 
     def step(self) -> None:
@@ -255,6 +249,6 @@ class RobotNode:
                 if self.wake.wait(delay):
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
-        log.info("robot %d: exiting (%s); %d grants refused; sent %d messages", self.robot,
-                 self.reason or "stopped", self.rejected, sum(self.bus.published.values()))
+        log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
+                 self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0

@@ -30,8 +30,8 @@ from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, coordinator_key, parse_key, robot_key, robot_wild
 from reformation.protocol.kinds import Phase, ResolutionKind, RobotMode
 from reformation.protocol.messages import (
-    PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant, PlanAck,
-    PlannedPath, Reassignment, RobotState, RunSetup, Shutdown, StartCommand,
+    MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, MoveGrant,
+    PlanAck, PlanMismatch, PlannedPath, Reassignment, RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger(__name__)
@@ -56,7 +56,7 @@ class Options:
     wait_timeout_s: float = 30.0     # wall seconds to wait for every robot (and their acks)
     state_hz: float = 10.0           # the robots' state rate (wall), which sets how far ahead grants reach
     max_sim_s: float | None = None   # simulated-time bound of the run (default from the plan)
-    max_speed: float = 1.0           # metres per simulated second, sent in each plan
+    max_speed: float = MAX_SPEED_MPS  # metres per simulated second, sent in each plan
     resume: bool = False
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
     pace: bool = True                # slow the simulated clock when the machine cannot keep up (coordinator/pace.py)
@@ -88,6 +88,7 @@ class Coordinator:
         self.grant_sent: dict[int, float] = {}   # robot -> wall time of its last MoveGrant
         self.resent: dict[tuple[str, int], int] = {}   # ("plan" | "grant", robot) -> copies sent since confirmed
         self.missing: list[int] = []             # robots never heard of by the end of discovery
+        self.mismatches: set[tuple[int, str, int | None]] = set()   # (robot, what, reported) flagged so far
 
     # -- bus plumbing (callbacks only queue) -------------------------------
     def attach(self) -> None:
@@ -125,6 +126,7 @@ class Coordinator:
                     self.pace.lag(value.late_ms / 1e3)
                 if self.traffic is not None and value.robot not in self.lost_at:
                     self.traffic.report(value.robot, value.reached, (value.x, value.y))
+                    self.check_consistent(value)
                 if value.plan_id >= self.plan_of.get(value.robot, (0,))[0] and value.robot in self.pending \
                         and value.mode != RobotMode.STARTING:
                     self.pending.pop(value.robot, None)
@@ -133,6 +135,33 @@ class Coordinator:
                     self.pending.pop(value.robot, None)
             elif isinstance(value, Arrival):
                 self.fleet.on_arrival(value)
+
+    def check_consistent(self, st: RobotState) -> None:
+        """Flag a robot that reports a plan, grant or goal newer than (or other than) what was sent to it,
+        and send it ours again above the forged one. A state behind what was sent is only late."""
+        sent = self.plan_of.get(st.robot)
+        bot = self.traffic.bots.get(st.robot)
+        found = []
+        if sent is not None and st.plan_id > sent[0]:
+            found.append(("plan_id", sent[0], st.plan_id))
+        if bot is not None and st.version > bot.version:
+            found.append(("version", bot.version, st.version))
+        elif bot is not None and st.version == bot.version and st.version >= 0 and st.target != bot.goal:
+            found.append(("target", bot.goal, st.target))
+        for what, ours, theirs in found:
+            if (st.robot, what, theirs) in self.mismatches:
+                continue
+            self.mismatches.add((st.robot, what, theirs))
+            log.warning("robot %d reports %s %s, but was sent %s: a command not from this coordinator",
+                        st.robot, what, theirs, ours)
+            self.event(PlanMismatch(run=self.run_id, robot=st.robot, what=what, sent=ours, reported=theirs,
+                                    t=self.sim_t()))
+            if what == "plan_id":
+                self.next_plan_id = max(self.next_plan_id, st.plan_id)
+                self.send_plan(st.robot, sent[1], sent[2])
+            else:
+                bot.version = max(bot.version, st.version) + 1
+                self.grant(st.robot)
 
     # -- time and publishing -----------------------------------------------
     def sim_t(self) -> float:
@@ -159,7 +188,7 @@ class Coordinator:
                                                           if b.alive and b.goal is not None),
             arrived=len(self.targets) - len(unfilled), lost=sorted(self.lost_at), unfilled=unfilled,
             detail=self.detail, dropped=int(sum(self.bus.dropped.values())),
-            real_time_factor=self.real_time_factor()))
+            real_time_factor=self.real_time_factor(), mismatches=len(self.mismatches)))
 
     def event(self, msg) -> None:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)

@@ -42,3 +42,12 @@ class ResolutionKind(str, Enum):
     """How the coordinator broke a wait that would not resolve by itself."""
 
     ROTATE_TARGETS = "rotate_targets"   # TSWAP: a cycle of robots each waiting on the next passes goals along it
+
+
+@unique
+class Refusal(str, Enum):
+    """Why a robot refused a command (counted in its state): defence in depth behind the bus's access control."""
+
+    BLOCKED = "blocked"          # a path or granted leg enters a blocked cell, or leaves the map
+    TOO_FAST = "too_fast"        # a plan's max_speed is above the robot's speed limit
+    NOT_COORDINATOR = "not_coordinator"   # a plan or command not signed by the run's coordinator

@@ -26,6 +26,10 @@ class Message(msgspec.Struct, kw_only=True, tag_field="kind", forbid_unknown_fie
     stamp_ns: int = 0
 
 
+# The robots' top speed (metres per simulated second) unless told otherwise: what the coordinator sends in
+# each plan, and the limit above which a robot refuses one.
+MAX_SPEED_MPS = 1.0
+
 # A robot whose state says nothing new publishes it again after this many wall seconds when parked (arrived,
 # idle, spare, not started; its liveliness token says it is alive meanwhile), and after 1 s when waiting.
 PARKED_STATE_PERIOD_S = 5.0
@@ -56,6 +60,8 @@ class RobotState(Message, tag="robot_state"):
     granted: int = 0                   # waypoints of its route it holds a grant for (indices 0 .. granted - 1)
     version: int = -1                  # newest MoveGrant applied
     late_ms: float = 0.0               # how late (wall ms) the robot's tick that sent this ran: a starved process
+    refused: int = 0                   # plans and grants it refused so far (agents/vetting.py)
+    refused_why: str = ""              # the kind of the last refusal (protocol.kinds.Refusal)
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -65,7 +71,7 @@ class RobotPlan(Message, tag="robot_plan"):
     plan_id: int
     target: int | None
     path: list[Point]
-    max_speed: float = 1.0             # metres per simulated second
+    max_speed: float = MAX_SPEED_MPS   # metres per simulated second
     robot_radius: float = 0.5          # metres
 
 
@@ -176,6 +182,7 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     detail: str = ""
     dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
     real_time_factor: float = 1.0      # the simulated clock's pace now, as a share of --speed (protocol/clock.py)
+    mismatches: int = 0                # robots' reports of plans or grants it never sent (PlanMismatch events)
 
 
 class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):
@@ -211,6 +218,20 @@ class DeadlockResolution(Message, tag="deadlock_resolution"):
     detail: str = ""
 
 
+class PlanMismatch(Message, tag="plan_mismatch"):
+    """A robot reported a plan, grant or goal its coordinator never sent it: a forged command got through.
+
+    ``what`` is ``plan_id``, ``version`` (of its grants) or ``target``; the coordinator re-sends its own
+    above the forged one, so the robot follows the coordinator again.
+    """
+
+    robot: int
+    what: str
+    sent: int | None
+    reported: int | None
+    t: float
+
+
 class Shutdown(Message, tag="shutdown"):
     reason: str
 
@@ -229,10 +250,11 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     FleetState,
     Reassignment,
     DeadlockResolution,
+    PlanMismatch,
     Shutdown,
 )
 
 AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
-    | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | Shutdown
+    | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
 )

@@ -26,6 +26,7 @@ from reformation.protocol.messages import (
     FleetState,
     Message,
     PlanAck,
+    PlanMismatch,
     Reassignment,
     RightOfWay,
     RobotPlan,
@@ -57,6 +58,7 @@ class EventKind(str, Enum):
     DEADLOCK = "deadlock"
     PHASE = "phase"
     PACE = "pace"
+    MISMATCH = "mismatch"      # a robot followed a command its coordinator never sent
     SHUTDOWN = "shutdown"
 
 
@@ -393,6 +395,11 @@ class Model:
                     f"deadlock of {names} resolved by {m.resolution.value.replace('_', ' ')}{detail}",
                     tuple(m.robots))
 
+    def _mismatch(self, m: PlanMismatch, recv_ns: int) -> None:
+        self.t = max(self.t, m.t)
+        self._event(m.t, recv_ns, EventKind.MISMATCH,
+                    f"robot {m.robot} reports {m.what} {m.reported}, sent {m.sent}: not from its coordinator", (m.robot,))
+
     def _shutdown(self, m: Shutdown, recv_ns: int) -> None:
         self.shutdown = m.reason
         self._event(self.t, recv_ns, EventKind.SHUTDOWN, f"shutdown: {m.reason}")
@@ -411,9 +418,10 @@ _HANDLERS = {
     CoordinatorStatus: Model._status,
     Reassignment: Model._reassign,
     DeadlockResolution: Model._deadlock,
+    PlanMismatch: Model._mismatch,
     Shutdown: Model._shutdown,
 }
 
 NOTABLE = (RunSetup, RobotPlan, PlanAck, StartCommand, ClockChange, Arrival, RightOfWay, Reassignment,
-           DeadlockResolution, Shutdown)
+           DeadlockResolution, PlanMismatch, Shutdown)
 """Message types that make an event (replay's next/previous event; timeline marks)."""

@@ -15,6 +15,7 @@ import subprocess
 import sys
 
 from reformation.protocol.errors import ScenarioError
+from reformation.protocol.messages import MAX_SPEED_MPS
 from reformation.commands.argtypes import non_negative_int, positive
 
 _PROBE = """
@@ -40,6 +41,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--state-hz", type=positive, default=10.0, help="state messages per wall second")
     parser.add_argument("--idle-exit", type=positive, default=120.0, metavar="S",
                         help="exit after S wall seconds with nothing to do and no coordinator heard")
+    parser.add_argument("--max-speed", type=positive, default=MAX_SPEED_MPS, metavar="M_PER_S",
+                        help=f"speed limit, metres per simulated second: a faster plan is refused "
+                             f"(default {MAX_SPEED_MPS:g}, the coordinator's default)")
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     add_bus_arguments(parser)
 
@@ -71,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from reformation.agents.robot import MapInfo, RobotNode
+    from reformation.agents.robot import RobotNode
+    from reformation.agents.vetting import MapInfo
     from reformation.protocol.bus import Bus, bus_config_from_args
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
@@ -87,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         raise ScenarioError("reform agent", "--at", "give --at X,Y or --scenario SPEC")
     with Bus(bus_config_from_args(args), args.run, f"robot-{args.id}") as bus:
-        node = RobotNode(bus, args.id, at, state_hz=args.state_hz, map_info=map_info, idle_exit_s=args.idle_exit)
+        node = RobotNode(bus, args.id, at, state_hz=args.state_hz, map_info=map_info, idle_exit_s=args.idle_exit,
+                         speed_limit=args.max_speed)
 
         def on_signal(signum, _frame):
             node.reason = signal.Signals(signum).name

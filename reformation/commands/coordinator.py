@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from reformation.commands.argtypes import assignment, non_negative_int, positive
+from reformation.protocol.messages import MAX_SPEED_MPS
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +33,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the robots' state rate (wall); grants reach as far ahead as a round trip takes")
     parser.add_argument("--max-sim-time", type=positive, default=None, metavar="S",
                         help="simulated-time bound of the run (default: from the plan)")
-    parser.add_argument("--max-speed", type=positive, default=1.0, help="robot speed, metres per simulated second")
+    parser.add_argument("--max-speed", type=positive, default=MAX_SPEED_MPS, metavar="M_PER_S",
+                        help=f"robot speed, metres per simulated second (default {MAX_SPEED_MPS:g}; robots refuse "
+                             "plans above their own --max-speed)")
     parser.add_argument("--resume", action="store_true", help="pick up a running run from the robots' states")
     parser.add_argument("--fixed-pace", action="store_true",
                         help="keep the simulated clock at --speed even when the machine cannot keep up "

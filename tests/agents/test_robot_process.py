@@ -15,7 +15,7 @@ import pytest
 from reformation.protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
-    Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, Shutdown, StartCommand,
+    Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
 )
 from tests.waiting import wait_until
 
@@ -184,3 +184,51 @@ def test_agent_exits_cleanly_on_sigterm_and_when_nobody_is_there(coordinator_bus
         out_term, out_lonely = stop(term), stop(lonely)
     assert "exiting (SIGTERM)" in out_term
     assert "no coordinator heard for 2 s" in out_lonely
+
+
+def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_own_keys(coordinator_bus):
+    """Defence in depth: whatever reaches its keys, a robot that knows the map (from the RunSetup) never
+    takes a leg through a blocked cell or a plan above its speed limit, and says so in its state."""
+    bus, endpoint = coordinator_bus
+    run = bus.run
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    bus.subscribe(f"reform/{run}/robot/2/*", lambda k, m: inbox.put((k, m)))
+    states: list[RobotState] = []
+    bus.subscribe(robot_key(run, 2, "state"), lambda k, m: states.append(m))
+    proc = spawn_agent(run, 2, "1.5,2.5", endpoint)
+    plan_key, grant = robot_key(run, 2, "plan"), robot_key(run, 2, ROBOT_GRANT)
+    try:
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
+        # 10 m x 6 m, a wall at x in [4, 5] from y = 0 to 5: the only way past is the top row
+        bus.publish(coordinator_key(run, "setup"), RunSetup(
+            run=run, scenario_name="wall", size=(10.0, 6.0), resolution=1.0, robot_radius=0.0,
+            obstacles=[(4.0, 0.0, 5.0, 5.0)], robots=[(1.5, 2.5)] * 3, targets=[(5.5, 5.5)], method="optimal",
+            planning_seconds=0.0, plan_id=0, assignment=[], total_length=0.0))
+        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=5, target=0, max_speed=3.0,
+                                        path=[(1.5, 2.5), (3.5, 5.5), (5.5, 5.5)]))
+        fast = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 1, 20)
+        assert (fast.refused_why, fast.plan_id) == ("too_fast", -1)
+        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=6, target=0, path=[(1.5, 2.5), (5.5, 2.5)]))
+        wall = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 2, 20)
+        assert (wall.refused_why, wall.plan_id) == ("blocked", -1)
+
+        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=0, target=0,
+                                        path=[(1.5, 2.5), (3.5, 4.5), (3.5, 5.5), (5.5, 5.5)]))
+        assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
+        start = time.time_ns() + 200_000_000
+        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        # two free waypoints either side of the wall: the leg between them crosses it
+        bus.publish(grant, MoveGrant(run=run, robot=2, version=1, first=1, points=[(3.5, 2.5), (5.5, 2.5)],
+                                     target=0, target_xy=(5.5, 5.5)))
+        through = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 3, 20)
+        assert (through.refused_why, through.version, through.x, through.y) == ("blocked", -1, 1.5, 2.5)
+        bus.publish(grant, MoveGrant(run=run, robot=2, version=2, first=1,
+                                     points=[(3.5, 4.5), (3.5, 5.5), (5.5, 5.5)], target=0, target_xy=(5.5, 5.5)))
+        arrival = wait_for(inbox, lambda k, m: isinstance(m, Arrival), 40)
+        assert (arrival.x, arrival.y) == pytest.approx((5.5, 5.5))
+        assert not any(4.0 < s.x < 5.0 and s.y < 5.0 for s in states)       # never inside the wall
+        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
+        assert proc.wait(timeout=30) == 0
+    finally:
+        out = stop(proc)
+    assert out.count("refused") >= 3 and "enters blocked cell (4, 2)" in out

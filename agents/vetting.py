@@ -1,0 +1,87 @@
+"""What a robot refuses to act on: a plan or grant that would take it into an obstacle or off the map, and
+a plan faster than its speed limit.
+
+The bus's access control should keep forged commands away; these checks hold even when it does not (a
+misconfigured router, a compromised coordinator host). The segment test is the plan oracle's
+(``coordinator/planning/validate.py``), on the same expanded grid the planner used. Until a robot knows
+the map (from its scenario or the RunSetup) only the speed can be checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.validate import BlockedIndex
+from reformation.protocol.kinds import Refusal
+
+SPEED_TOL = 1e-9        # relative: a plan's max_speed may exceed the limit by rounding only
+
+
+@dataclass(frozen=True)
+class MapInfo:
+    """What the robot knows of the map: size (metres) and the expanded grid ``blocked[iy, ix]``."""
+
+    width: float
+    height: float
+    blocked: np.ndarray | None = None
+    resolution: float = 1.0
+    _index: list = field(default_factory=list, repr=False, compare=False)   # the BlockedIndex, built once
+
+    def index(self) -> BlockedIndex | None:
+        if self.blocked is None:
+            return None
+        if not self._index:
+            self._index.append(BlockedIndex(Grid(np.asarray(self.blocked, dtype=bool), float(self.resolution))))
+        return self._index[0]
+
+    def blocked_at(self, x: float, y: float) -> bool:
+        if not (0.0 <= x <= self.width and 0.0 <= y <= self.height):
+            return True
+        if self.blocked is None:
+            return False
+        ny, nx = self.blocked.shape
+        ix = min(max(int(x // self.resolution), 0), nx - 1)
+        iy = min(max(int(y // self.resolution), 0), ny - 1)
+        return bool(self.blocked[iy, ix])
+
+
+def path_problem(map_info: MapInfo, points) -> str | None:
+    """Why the polyline ``points`` (metres) may not be travelled, or None: a point off the map or in a
+    blocked cell, or a leg crossing a blocked cell's interior."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    for x, y in pts:
+        if map_info.blocked_at(float(x), float(y)):
+            return f"point ({x:.2f}, {y:.2f}) is off the map or in a blocked cell"
+    index = map_info.index()
+    if index is None or len(pts) < 2:
+        return None
+    hit, ix, iy = index.entered_many(pts[:-1], pts[1:])
+    if hit.any():
+        k = int(np.flatnonzero(hit)[0])
+        return (f"leg {k} ({pts[k][0]:.2f}, {pts[k][1]:.2f}) -> ({pts[k + 1][0]:.2f}, {pts[k + 1][1]:.2f}) "
+                f"enters blocked cell ({int(ix[k])}, {int(iy[k])})")
+    return None
+
+
+def vet_plan(map_info: MapInfo | None, path, max_speed: float, speed_limit: float) -> tuple[Refusal, str] | None:
+    """The refusal of a plan (its path and speed), or None when the robot may take it."""
+    if max_speed > speed_limit * (1.0 + SPEED_TOL):
+        return Refusal.TOO_FAST, f"max_speed {max_speed:g} m/s is above the limit {speed_limit:g} m/s"
+    why = None if map_info is None else path_problem(map_info, path)
+    return None if why is None else (Refusal.BLOCKED, why)
+
+
+def vet_grant(map_info: MapInfo | None, route, first: int, points) -> tuple[Refusal, str] | None:
+    """The refusal of a grant of waypoints ``first ..`` extending ``route``, or None.
+
+    The leg from the route's last point before ``first`` to the new points is checked too: two free
+    waypoints on either side of a wall make a leg through it.
+    """
+    if map_info is None:
+        return None
+    before = [route[first - 1]] if 0 < first <= len(route) else []
+    why = path_problem(map_info, [*before, *points])
+    return None if why is None else (Refusal.BLOCKED, why)
