@@ -97,20 +97,22 @@ class Bridge:
 
     # -- start and stop ------------------------------------------------
     def open(self) -> None:
-        """Join the bus and start the server; BusError/ReformError if either cannot be had."""
+        """Start the server, then join the bus. A port or host that cannot be served is bad input
+        (ScenarioError: exit 2, one line), found before any wait on the bus; BusError if the bus cannot be had."""
         import foxglove
 
         from reformation.protocol.bus import Bus
-        from reformation.protocol.errors import ReformError
+        from reformation.protocol.errors import ScenarioError
         from reformation.protocol.keys import run_all
 
-        self._bus = Bus(self.cfg, self.run, "foxglove")
         try:
             self.server = foxglove.start_server(name=self.name, host=self.host, port=self.requested_port,
                                                 context=self._context, server_listener=_listener(self._resend))
-        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types (port taken, bad host)
-            self._bus.close(flush=False)
-            raise ReformError(f"cannot serve Foxglove on {self.host}:{self.requested_port}: {exc}") from None
+        except RuntimeError as exc:  # the SDK's FoxgloveError: port taken, unknown host
+            reason = str(exc).removeprefix("FoxgloveError: ")
+            raise ScenarioError("reform foxglove", f"--host {self.host} --port {self.requested_port}",
+                                reason) from None
+        self._bus = Bus(self.cfg, self.run, "foxglove")
         self._bus.subscribe_raw(run_all(self.run), self._on_sample)
 
     @property

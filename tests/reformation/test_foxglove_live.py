@@ -139,7 +139,7 @@ def test_run_with_foxglove_serves_the_run_live(tmp_path):
 
 def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
     """``reform foxglove --run R --connect EP``: the plan asked for at start, states served, SIGTERM ends it."""
-    from reformation.protocol.keys import COORD_SETUP, coordinator_key, robot_key
+    from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
     from reformation.protocol.messages import RobotState
     from tests.reformation.analysis.cases import RUN, crossing_run
 
@@ -163,7 +163,7 @@ def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
             while not {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.TF_TOPIC} <= frames:
                 assert time.monotonic() < deadline, f"served only {sorted(frames)}"
                 s = states[i % len(states)]
-                hub.publish(robot_key(RUN, s.robot, "state"), s)
+                hub.publish(robot_key(RUN, s.robot, ROBOT_STATE), s)
                 i += 1
                 client.subscribe_new()
                 frame = client.recv(0.05)
@@ -197,3 +197,18 @@ def test_no_router_is_one_line_not_a_traceback():
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "Traceback" not in done.stderr
     assert done.stderr.strip().startswith("reform: error: cannot open a Zenoh session")
+
+
+def test_a_port_in_use_is_one_line_and_exit_2():
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = subprocess.run([sys.executable, "-m", "reformation", "foxglove", "--run", "r1",
+                               "--connect", f"tcp/127.0.0.1:{free_port()}", "--port", str(port)],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"reform: error: reform foxglove: --host 127.0.0.1 --port {port}: ") and "in use" in line
