@@ -1,7 +1,7 @@
 """A recording with Foxglove channels added: the reform channels copied as they are, plus the
 channels of :mod:`reformation.analysis.foxglove` (the same the live bridge serves):
 
-- ``/foxglove/map``            foxglove.Grid            the planner's blocked grid, at each new plan
+- ``/foxglove/map``            foxglove.Grid            the planner's blocked grid, when the map changes
 - ``/foxglove/scene/plan``     foxglove.SceneUpdate     obstacles, targets, starts, planned paths
 - ``/foxglove/scene/robots``   foxglove.SceneUpdate     robots (disc coloured by mode, number), every 0.1 s
 - ``/foxglove/scene/trails``   foxglove.SceneUpdate     the tracks driven so far, every 0.5 s

@@ -307,6 +307,7 @@ class Translator:
     _next_table_ns: int = 0
     _next_trail_ns: int = 0
     _last_status: tuple | None = None
+    _grid_key: tuple | None = None
 
     def feed(self, msg, ts_ns: int) -> list[tuple]:
         """The items ``msg`` (heard at ``ts_ns``) gives, after any coalesced output that fell due."""
@@ -318,8 +319,12 @@ class Translator:
             self.radius = float(msg.robot_radius)
             if msg.plan_id not in self._plans:
                 self._plans.add(msg.plan_id)
-                out += [self._keep((MAP_TOPIC, ts_ns, grid_message(msg, ts_ns))),
-                        self._keep((PLAN_TOPIC, ts_ns, plan_scene(msg, ts_ns)))]
+                grid_key = (tuple(msg.size), msg.resolution, msg.robot_radius, tuple(map(tuple, msg.obstacles)),
+                            tuple(msg.blocked_rle))
+                if grid_key != self._grid_key:          # a replan keeps the map: send the grid once
+                    self._grid_key = grid_key
+                    out.append(self._keep((MAP_TOPIC, ts_ns, grid_message(msg, ts_ns))))
+                out.append(self._keep((PLAN_TOPIC, ts_ns, plan_scene(msg, ts_ns))))
             return out
         if isinstance(msg, RobotPlan):
             self.radius = float(msg.robot_radius)

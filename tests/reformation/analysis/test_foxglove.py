@@ -201,3 +201,14 @@ def test_the_shipped_layout_shows_the_served_topics():
                 named.add(cfg[key].split(".")[0])
     assert named <= set(fx.TOPICS), named - set(fx.TOPICS)
     assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
+
+
+def test_a_replan_sends_a_new_plan_but_the_grid_only_when_the_map_changes():
+    import msgspec
+
+    setup = crossing_run()[0]
+    tr = fx.Translator()
+    topics = [t for m in (setup, msgspec.structs.replace(setup, plan_id=1),
+                          msgspec.structs.replace(setup, plan_id=2, obstacles=[(1.0, 1.0, 2.0, 2.0)]))
+              for t, _, _ in tr.feed(m, 10)]
+    assert topics.count(fx.PLAN_TOPIC) == 3 and topics.count(fx.MAP_TOPIC) == 2
