@@ -95,7 +95,7 @@ def metadata_value(record: str, key: str, text):
         return text
     if text in _LEGACY:
         return _LEGACY[text]
-    if record == "scenario" and key == "size" and len(text.split()) == 2:
+    if record == "scenario" and key == "size" and len(text.split()) == 2 and not text.startswith("["):
         try:
             return [float(v) for v in text.split()]
         except ValueError:
