@@ -137,11 +137,11 @@ STRAIGHT, CURVED, TARGET = (1.0, 0.0, 1.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)
 
 
 def robot_color(robot: int) -> tuple[float, float, float]:
-    """One colour per robot number (golden-angle hues), for its trail."""
-    h = (robot * 0.618033988749895) % 1.0
-    i, f = int(h * 6), h * 6 - int(h * 6)
-    q, t = 1 - f, f
-    return [(1, t, 0), (q, 1, 0), (0, 1, t), (0, q, 1), (t, 0, 1), (1, 0, q)][i % 6]
+    """The robot's colour in every figure of ``reform analyze --plot`` (``plot.robot_color``), as RGB 0..1."""
+    from reformation.analysis.plot import robot_color as hex_color
+
+    h = hex_color(robot).lstrip("#")
+    return tuple(int(h[i:i + 2], 16) / 255 for i in (0, 2, 4))
 
 
 def _cylinder(x, y, diameter, height, color, alpha=1.0) -> CylinderPrimitive:

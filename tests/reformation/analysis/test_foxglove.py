@@ -212,3 +212,15 @@ def test_a_replan_sends_a_new_plan_but_the_grid_only_when_the_map_changes():
                           msgspec.structs.replace(setup, plan_id=2, obstacles=[(1.0, 1.0, 2.0, 2.0)]))
               for t, _, _ in tr.feed(m, 10)]
     assert topics.count(fx.PLAN_TOPIC) == 3 and topics.count(fx.MAP_TOPIC) == 2
+
+
+def test_a_trail_has_the_robots_colour_in_the_figures():
+    from reformation.analysis.plot import robot_color
+
+    tr = fx.Translator()
+    for i in range(3):
+        tr.feed(state(7, i, float(i), 0.0, RobotMode.MOVING), i * 1_000_000_000)
+    (trails,) = [decode_sdk(m) for t, _, m in tr.finish() if t == fx.TRAILS_TOPIC]
+    (line,) = trails.entities[0].lines
+    rgb = "#" + "".join(f"{round(c * 255):02x}" for c in (line.color.r, line.color.g, line.color.b))
+    assert rgb == robot_color(7).lower()
