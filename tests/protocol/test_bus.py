@@ -279,3 +279,38 @@ def test_a_client_started_before_its_router_waits_for_it(endpoint):
         done.set()
         thread.join(WAIT_S)
     assert not thread.is_alive()
+
+
+def test_config_document_is_the_config_zenoh_config_builds(tmp_path):
+    """The document that secured configs are written from holds what a process without a file would get."""
+    import zenoh
+
+    from reformation.protocol.bus import config_document, listen_endpoints
+
+    for cfg in (BusConfig(mode="client", connect=("tcp/127.0.0.1:7447",)), BusConfig(mode="router"),
+                BusConfig(mode="peer", listen=("tcp/127.0.0.1:7999",), lease_ms=2500)):
+        direct = zenoh_config(cfg)
+        written = tmp_path / "doc.json5"
+        written.write_text(json.dumps(config_document(cfg)))
+        again = zenoh.Config.from_file(str(written))
+        for key in ("mode", "connect/endpoints", "listen/endpoints", "scouting/multicast/enabled",
+                    "scouting/gossip/enabled", "transport/link/tx/lease", "transport/shared_memory/enabled",
+                    "connect/timeout_ms"):
+            assert config_value(again, key) == config_value(direct, key), (cfg, key)
+        assert listen_endpoints(BusConfig(mode=cfg.mode, config_file=str(written))) == listen_endpoints(cfg)
+    # from a file: the file's own settings stay, mode and endpoints from the command line override it
+    own = tmp_path / "own.json5"
+    own.write_text('{ transport: { link: { tx: { lease: 1234 } } }, connect: { endpoints: ["tcp/10.0.0.1:1"] } }')
+    doc = config_document(BusConfig(mode="client", connect=("tcp/127.0.0.1:2",), config_file=str(own)))
+    assert doc["transport"]["link"]["tx"]["lease"] == 1234
+    assert doc["connect"]["endpoints"] == ["tcp/127.0.0.1:2"] and doc["mode"] == "client"
+    # a file without listen endpoints leaves a router on every interface (Zenoh's default): reform warns of it
+    assert listen_endpoints(BusConfig(mode="router", config_file=str(own))) == ["tcp/[::]:7447"]
+
+
+def test_zenoh_errors_lose_their_rust_source_location(tmp_path):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ bogus: 1 }")
+    with pytest.raises(BusError) as err:
+        zenoh_config(BusConfig(mode="client", connect=("tcp/127.0.0.1:1",), config_file=str(bad)))
+    assert "bogus" in str(err.value) and ".rs:" not in str(err.value)

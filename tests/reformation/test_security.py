@@ -1,0 +1,177 @@
+"""The pure parts of bus security (rules, dictionaries, files) and the command-line checks around them.
+
+The rules are enforced by Zenoh itself in ``test_security_run.py`` and
+``test_security_configs.py``; here: their shape, the private files, and that
+bad bus options exit 2 with one line and no traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from reformation import security
+from reformation.launcher import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
+from reformation.protocol.bus import BusConfig, config_document
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
+
+
+def _rules_of(acl: dict, subject: str) -> list[dict]:
+    policy = next(p for p in acl["policies"] if p["subjects"] == [subject])
+    by_id = {r["id"]: r for r in acl["rules"]}
+    return [by_id[r] for r in policy["rules"]]
+
+
+def _allowed(acl: dict, subject: str, message: str, flow: str = "ingress") -> set[str]:
+    return {k for r in _rules_of(acl, subject) if message in r["messages"] and flow in r["flows"]
+            for k in r["key_exprs"]}
+
+
+def test_each_robot_may_put_only_its_own_leaves_and_never_a_plan():
+    acl = security.access_control("r1", range(3))
+    assert acl["default_permission"] == "deny" and acl["enabled"]
+    assert _allowed(acl, "robot-1", "put") == {f"reform/r1/robot/1/{leaf}"
+                                                for leaf in ("state", "ack", "arrival", "rightofway", "alive")}
+    assert _allowed(acl, "robot-1", "liveliness_token") >= {"reform/r1/robot/1/alive"}
+    assert _allowed(acl, "robot-1", "declare_subscriber") == {"reform/r1/robot/1/plan", "reform/r1/robot/1/grant",
+                                                              "reform/r1/coordinator/**"}
+    assert not _allowed(acl, "robot-1", "declare_queryable") and not _allowed(acl, "robot-1", "reply")
+
+
+def test_the_coordinator_puts_its_keys_and_the_robots_commands_and_observers_only_listen():
+    acl = security.access_control("r1", range(2))
+    assert _allowed(acl, "coordinator", "put") == {"reform/r1/coordinator/**", "reform/r1/robot/*/plan",
+                                                    "reform/r1/robot/*/grant"}
+    assert _allowed(acl, "coordinator", "declare_queryable") == {"reform/r1/coordinator/**"}
+    for message in ("put", "delete", "reply", "declare_queryable", "liveliness_token"):
+        assert not _allowed(acl, "observers", message), message
+    assert _allowed(acl, "observers", "declare_subscriber") == {"reform/**"}
+    subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
+    assert subjects["observers"] == ["recorder", "observer", "launcher"]
+    # nothing anywhere names the admin space
+    assert "@" not in json.dumps(acl)
+
+
+def test_rules_for_any_run_and_for_certificate_names():
+    acl = security.access_control(security.ANY_RUN, [4], subject_field="cert_common_names")
+    assert "reform/*/robot/4/state" in _allowed(acl, "robot-4", "put")
+    assert {"id": "robot-4", "cert_common_names": ["robot-4"]} in acl["subjects"]
+    with pytest.raises(Exception, match="run id"):
+        security.access_control("no spaces", [0])
+
+
+def test_dictionary_and_passwords():
+    pw = security.new_passwords(["a", "b"])
+    assert pw.keys() == {"a", "b"} and pw["a"] != pw["b"] and len(pw["a"]) >= 24
+    assert security.dictionary({"a": "x", "b": "y"}) == "a:x\nb:y\n"
+    with pytest.raises(ValueError, match="user 'a:b'"):
+        security.dictionary({"a:b": "x"})
+
+
+def test_merged_lays_nested_sections_over_without_touching_either():
+    base = {"transport": {"link": {"tx": {"lease": 4000}}}, "mode": "client"}
+    over = {"transport": {"auth": {"usrpwd": {"user": "u"}}}, "mode": "peer"}
+    out = security.merged(base, over)
+    assert out == {"transport": {"link": {"tx": {"lease": 4000}}, "auth": {"usrpwd": {"user": "u"}}}, "mode": "peer"}
+    assert base == {"transport": {"link": {"tx": {"lease": 4000}}}, "mode": "client"}
+
+
+def test_written_credentials_are_private_and_load_in_zenoh(tmp_path):
+    router = config_document(BusConfig(mode="router", listen=("tcp/127.0.0.1:7999",)))
+    client = config_document(BusConfig(mode="client", connect=("tcp/127.0.0.1:7999",)))
+    sec = security.write_run_security(tmp_path / "z", "r1", range(2), router_base=router, client_base=client)
+    assert stat.S_IMODE(sec.directory.stat().st_mode) == 0o700
+    files = list(sec.directory.iterdir())
+    assert len(files) == 2 + 4 + 2 and all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
+    conf = zenoh.Config.from_file(str(sec.router))
+    assert json.loads(conf.get_json("access_control/default_permission")) == "deny"
+    assert json.loads(conf.get_json("adminspace/enabled")) is False
+    dict_file = Path(json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file")))
+    users = dict(line.split(":", 1) for line in dict_file.read_text().splitlines())
+    robot = zenoh.Config.from_file(sec.robot_template().replace("{id}", "1"))
+    assert json.loads(robot.get_json("transport/auth/usrpwd/user")) == "robot-1"
+    assert json.loads(robot.get_json("transport/auth/usrpwd/password")) == users["robot-1"]
+    assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7999"]
+    assert json.loads(robot.get_json("transport/link/tx/lease")) == 4000      # the bus defaults came along
+
+
+def test_local_endpoint_and_port():
+    assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
+    assert local_endpoint("tls/0.0.0.0:7447") == "tls/localhost:7447"
+    assert local_endpoint("tcp/[::]:7447") == "tcp/[::1]:7447"
+    assert local_endpoint("tcp/10.1.2.3:7447") == "tcp/10.1.2.3:7447"
+    assert endpoint_port("tls/hub.example:7448#iface=eth0") == 7448
+    with pytest.raises(LaunchError, match="no port"):
+        endpoint_port("tcp/hub")
+
+
+def _reform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "reformation", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", SMALL, "--listen", "tcp/127.0.0.1:0"], "--listen"),
+    (["run", SMALL, "--listen", "tcp/127.0.0.1"], "--listen"),
+    (["run", SMALL, "--listen", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7447"], "--listen"),
+    (["run", SMALL, "--listen", "tcp/127.0.0.1:7447", "--port", "7448"], "--port"),
+    (["run", SMALL, "--zenoh-config", "/nonexistent/z.json5"], "--zenoh-config"),
+    (["router", "--zenoh-config", "/nonexistent/z.json5"], "--zenoh-config"),
+    (["fleet", "--ids", "0-1", "--run", "r", "--scenario", SMALL, "--connect", "tcp/127.0.0.1:7447",
+      "--zenoh-config", "/nonexistent/robot-{id}.json5"], "/nonexistent/robot-0.json5"),
+    (["fleet", "--ids", "0", "--run", "r", "--scenario", SMALL, "--connect", "tcp/127.0.0.1:7447",
+      "--listen", "tcp/127.0.0.1:0"], "--listen"),
+    (["credentials", "/nonexistent/creds", "--robots", "0-2"], "--connect"),
+])
+def test_bad_bus_options_exit_2_naming_them(args, words):
+    done = _reform(*args)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], done.stderr
+
+
+def test_router_listening_beyond_loopback_without_tls_warns_in_one_line():
+    port = free_port("0.0.0.0")
+    proc = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", f"tcp/0.0.0.0:{port}"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=15)
+    warnings = [ln for ln in err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and f"tcp/0.0.0.0:{port}" in warnings[0] and "without TLS" in warnings[0], err
+    assert proc.returncode == 0
+
+
+def test_loopback_and_tls_listeners_do_not_warn():
+    from reformation.protocol.bus import exposed_plaintext, plaintext_warning
+
+    assert plaintext_warning("x", ["tcp/127.0.0.1:7447", "tcp/[::1]:1", "tls/0.0.0.0:7447", "quic/[::]:7447",
+                                   "unixsock-stream//tmp/z.sock", "tcp/localhost:2"]) is None
+    assert exposed_plaintext(["tcp/0.0.0.0:1", "tcp/[::]:1", "tcp/hub.example:1", "udp/10.0.0.1:1#iface=eth0",
+                              "tcp/127.0.0.1:1"]) == ["tcp/0.0.0.0:1", "tcp/[::]:1", "tcp/hub.example:1",
+                                                      "udp/10.0.0.1:1#iface=eth0"]
+
+
+def test_reform_credentials_writes_a_multi_host_set(tmp_path):
+    where = tmp_path / "creds"
+    done = _reform("credentials", str(where), "--robots", "0-2,5", "--connect", "tcp/hub.example:7447",
+                   "--listen", "tcp/127.0.0.1:7447")
+    assert done.returncode == 0, done.stderr
+    assert {f.name for f in where.iterdir()} == {"router.json5", "passwords.txt", "coordinator.json5",
+                                                 "recorder.json5", "observer.json5", "launcher.json5",
+                                                 "robot-0.json5", "robot-1.json5", "robot-2.json5", "robot-5.json5"}
+    acl = json.loads(zenoh.Config.from_file(str(where / "router.json5")).get_json("access_control"))
+    assert "reform/*/robot/5/state" in _allowed(acl, "robot-5", "put")
+    again = _reform("credentials", str(where), "--robots", "0", "--connect", "tcp/hub.example:7447")
+    assert again.returncode == 2 and "never overwritten" in again.stderr
