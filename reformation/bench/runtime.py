@@ -40,6 +40,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds per run")
     parser.add_argument("--out", default="recordings", help="directory for the recordings (default recordings/)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per run")
+    parser.add_argument("--insecure", action="store_true",
+                        help="runs without bus security (reform run --insecure), to measure what it costs")
 
 
 @dataclass
@@ -254,10 +256,12 @@ def _exec_window(mcap: str) -> tuple[float, float] | None:
     return start / 1e9, end / 1e9
 
 
-def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, timeout_s: float) -> Figures:
+def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, timeout_s: float,
+             insecure: bool = False) -> Figures:
     run_id = f"bench-{robots}-{int(time.time())}"
     cmd = [sys.executable, "-m", "reformation", "run", spec, "--run", run_id, "--speed", f"{speed:g}",
-           "--method", method, "--out", str(out), "--json", "--timeout", f"{timeout_s:g}"]
+           "--method", method, "--out", str(out), "--json", "--timeout", f"{timeout_s:g}",
+           *(["--insecure"] if insecure else [])]
     t0 = time.time()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sampler = _Sampler(proc.pid)
@@ -366,7 +370,8 @@ def run(args: argparse.Namespace) -> int:
     largest = None
     for n in counts:
         spec = args.scenario or f"paper-{args.layout}:{_targets_for(n)}x{n}"
-        f = run_once(spec, n, out, speed=args.speed, method=args.method, timeout_s=args.timeout)
+        f = run_once(spec, n, out, speed=args.speed, method=args.method, timeout_s=args.timeout,
+                     insecure=args.insecure)
         if args.json:
             print(json.dumps(asdict(f)), flush=True)
         else:
