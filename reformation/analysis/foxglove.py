@@ -116,9 +116,6 @@ def _rgba(r, g, b, a=1.0) -> Color:
     return Color(r=float(r), g=float(g), b=float(b), a=float(a))
 
 
-_IDENTITY = (0.0, 0.0, 0.0, 1.0)
-
-
 def _quat(yaw: float = 0.0) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
