@@ -415,7 +415,7 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
         received[ev.other] += 1
     out: list[RobotMetrics] = []
     for r in sorted(set(rp.robots) | set(rp.book.target_of) | set(range(fleet_size(rp)))):
-        rb = rp.robots[r]
+        rb = rp.robots.get(r) or _Robot()
         target = None if r in rp.lost else rp.book.target_of.get(r)
         order = rb.order()
         arrival_t, reported = _arrival_time(rb, target, order)

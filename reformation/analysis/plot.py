@@ -12,7 +12,6 @@ here, when a figure is asked for, with a clear message when it is missing.
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path

@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import os
 import platform
 import subprocess
@@ -18,12 +17,9 @@ import pytest
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     Arrival,
-    MoveGrant,
     Reassignment,
     RightOfWay,
-    RobotPlan,
     RobotState,
-    RunSetup,
     StartCommand,
 )
 from reformation.protocol.recording import RecordingWriter, read_recording
