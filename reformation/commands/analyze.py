@@ -16,10 +16,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="also write totals.csv, robots.csv, channels.csv, yields.csv and collisions.csv "
                              "into DIR (created if missing; one row per recording, robot, channel, ...)")
     parser.add_argument("--plot", metavar="OUT.png", default=None,
-                        help="write the paper-style map figure to OUT.png and progress over time to "
+                        help="write the map (numbered robots and targets, planned paths dashed, executed "
+                             "tracks solid, one colour per robot) to OUT.png and metres to go over time to "
                              "OUT-progress.png (needs matplotlib: pip install 'reformation[plot]')")
     parser.add_argument("--dt", type=float, default=0.05, metavar="S",
-                        help="simulated seconds between the instants collisions are judged at (max 0.05)")
+                        help="simulated seconds between the instants collisions are judged at (default and max 0.05)")
 
 
 def run(args: argparse.Namespace) -> int:
