@@ -19,16 +19,18 @@ import logging
 import queue
 import threading
 import time
+from dataclasses import dataclass
+
 from reformation.agents.pilot import ARRIVAL, Pilot
 from reformation.agents.vetting import MapInfo, vet_grant, vet_plan
 from reformation.coordinator.planning.grid import build_grid
 from reformation.protocol.clock import Segment, SimClock
 from reformation.protocol.grid import decode_blocked
 from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
-from reformation.protocol.kinds import RobotMode
+from reformation.protocol.kinds import Refusal, RobotMode
 from reformation.protocol.messages import (
-    MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck, RightOfWay, RobotPlan,
-    RobotState, RunSetup, Shutdown, StartCommand,
+    MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck,
+    RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
 )
 
 log = logging.getLogger("agent")
@@ -37,6 +39,13 @@ PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMo
 HEARTBEAT_S = WAITING_STATE_PERIOD_S          # wall s between states of a waiting robot that say nothing new
 PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
+
+
+@dataclass(frozen=True)
+class Forged:
+    """A command on ``key`` without the coordinator's signature (queued, so the loop counts and logs it)."""
+
+    key: str
 
 
 def map_from_setup(setup: RunSetup) -> MapInfo:
@@ -53,7 +62,8 @@ class RobotNode:
     """One robot on the bus. ``run_loop`` returns the exit code."""
 
     def __init__(self, bus, robot: int, position: tuple[float, float], *, state_hz: float = 10.0,
-                 map_info: MapInfo | None = None, idle_exit_s: float = 120.0, speed_limit: float = MAX_SPEED_MPS):
+                 map_info: MapInfo | None = None, idle_exit_s: float = 120.0, speed_limit: float = MAX_SPEED_MPS,
+                 verifier=None):
         self.bus, self.run_id, self.robot = bus, bus.run, int(robot)
         self.state_hz = float(state_hz)
         self.map = map_info
@@ -67,6 +77,7 @@ class RobotNode:
         self.stop = threading.Event()
         self.wake = threading.Event()           # a command arrived: apply it now, not at the next tick
         self.speed_limit = float(speed_limit)   # metres per simulated second: a faster plan is refused
+        self.verifier = verifier                # protocol.signing.Verifier: only the coordinator's signed commands
         self.refused = 0                        # plans and grants refused (agents/vetting.py)
         self.refused_why = ""                   # the last refusal's kind
         self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
@@ -80,15 +91,20 @@ class RobotNode:
         self.inbox.put(msg)
         self.wake.set()
 
+    def _on_forged(self, key: str) -> None:
+        self.inbox.put(Forged(key))
+        self.wake.set()
+
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
+        checked = {"verify": self.verifier, "on_forged": self._on_forged}
         b.liveliness_token(robot_key(run, n, "alive"))
-        b.subscribe(robot_key(run, n, ROBOT_PLAN), self._on_command)
-        b.subscribe(robot_key(run, n, ROBOT_GRANT), self._on_command)
+        b.subscribe(robot_key(run, n, ROBOT_PLAN), self._on_command, **checked)
+        b.subscribe(robot_key(run, n, ROBOT_GRANT), self._on_command, **checked)
         for leaf in ("start", "shutdown", COORD_CLOCK):
-            b.subscribe(coordinator_key(run, leaf), self._on_command)
+            b.subscribe(coordinator_key(run, leaf), self._on_command, **checked)
         if self.map is None:    # the setup is large and re-sent as goals change: hear it only for the map
-            self.setup_sub = b.subscribe(coordinator_key(run, "setup"), self._on_command)
+            self.setup_sub = b.subscribe(coordinator_key(run, "setup"), self._on_command, **checked)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
@@ -137,6 +153,8 @@ class RobotNode:
             else:
                 self.clock.add(seg)
             log.info("robot %d: real-time factor %.2f from t=%.1f", self.robot, msg.factor, msg.t_anchor)
+        elif isinstance(msg, Forged):
+            self.refuse(f"a command on {msg.key}", (Refusal.NOT_COORDINATOR, "no valid coordinator signature"))
         elif isinstance(msg, Shutdown):
             self.reason = f"shutdown: {msg.reason}"
             self.stop.set()

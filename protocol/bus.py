@@ -266,12 +266,13 @@ except (AttributeError, RuntimeError):  # another interpreter, or already shutti
 class Bus:
     """One Zenoh session bound to one run and one sender name (e.g. ``robot-3``)."""
 
-    def __init__(self, cfg: BusConfig, run: str, sender: str):
+    def __init__(self, cfg: BusConfig, run: str, sender: str, *, signer=None):
         from reformation.protocol.keys import check_run
 
         self.cfg = cfg
         self.run = check_run(run)
         self.sender = sender
+        self.signer = signer                       # protocol.signing.Signer: sign every message sent
         self.drops = codec.DropCounter(logging.getLogger(f"{__name__}.{sender}"))
         self.dropped: Counter[str] = self.drops.counts
         self.published: Counter[str] = Counter()   # messages sent, by key
@@ -329,7 +330,11 @@ class Bus:
                     cc = zenoh.CongestionControl.DROP if droppable else zenoh.CongestionControl.BLOCK
                     pub = self._session.declare_publisher(key, congestion_control=cc)
                     self._publishers[key] = pub
-        pub.put(codec.encode(sent))
+        payload = codec.encode(sent)
+        if self.signer is None:
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=self.signer.sign(key, payload))
         self._last_put = time.monotonic()
         self.published[key] += 1
         return sent
@@ -341,14 +346,27 @@ class Bus:
         self._last_put = time.monotonic()
 
     # -- subscribing -------------------------------------------------------
-    def subscribe(self, key_expr: str, on_message: Callable[[str, Message], None]):
-        """Decoded messages of this run on ``key_expr``; bad payloads are counted and dropped."""
+    def subscribe(self, key_expr: str, on_message: Callable[[str, Message], None], *, verify=None,
+                  on_forged: Callable[[str], None] | None = None):
+        """Decoded messages of this run on ``key_expr``; bad payloads are counted and dropped.
+
+        With ``verify`` (a ``protocol.signing.Verifier``), a sample without its sender's valid signature is
+        counted as ``unsigned``, dropped, and reported to ``on_forged(key)``.
+        """
         self._check_open()
 
         def on_sample(sample) -> None:
             key = str(sample.key_expr)
+            payload = sample.payload.to_bytes()
+            if verify is not None:
+                att = sample.attachment
+                if not verify.check(key, payload, None if att is None else att.to_bytes()):
+                    self.drops.drop("unsigned", key, "no valid coordinator signature")
+                    if on_forged is not None:
+                        self._call(on_forged, key)
+                    return
             try:
-                msg = codec.decode(sample.payload.to_bytes(), run=self.run)
+                msg = codec.decode(payload, run=self.run)
             except ProtocolError as exc:
                 self.drops.drop_error(exc, key)
                 return

@@ -37,3 +37,7 @@ class RecordingError(ReformError):
 
 class BusError(ReformError):
     """A Zenoh session could not be opened or configured."""
+
+
+class SigningError(ReformError):
+    """A signing or verifying key could not be read or generated; the message names the file or value."""

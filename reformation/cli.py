@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from reformation.protocol.errors import ReformError, ScenarioError
+from reformation.protocol.errors import ReformError, ScenarioError, SigningError
 
 # command name -> (module under reformation.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(_load(args.command).run(args) or 0)
-    except ScenarioError as exc:
+    except (ScenarioError, SigningError) as exc:
         print(f"reform: error: {exc}", file=sys.stderr)
         return 2
     except ReformError as exc:

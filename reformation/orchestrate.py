@@ -196,12 +196,19 @@ class RunSession:
                  "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
+        agent_args = list(cfg.agent_args)
+        if self.security is not None:   # commands signed by the coordinator, checked by every robot
+            from reformation.protocol.signing import new_signing_key
+
+            key_path = self.security.directory / "coordinator-signing.pem"
+            coord += ["--signing-key", str(key_path)]
+            agent_args += ["--coordinator-key", new_signing_key(key_path).public_hex]
         hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
         p.start("coordinator", coord)
         RobotLauncher(cfg.run_id, self.client_args("robot-{id}"), hz, positions=cfg.robot_positions,
-                      scenario=cfg.scenario, agent_args=cfg.agent_args).start(p, range(cfg.robots))
+                      scenario=cfg.scenario, agent_args=agent_args).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
         from reformation.protocol.bus import Bus, BusConfig

@@ -44,6 +44,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-speed", type=positive, default=MAX_SPEED_MPS, metavar="M_PER_S",
                         help=f"speed limit, metres per simulated second: a faster plan is refused "
                              f"(default {MAX_SPEED_MPS:g}, the coordinator's default)")
+    parser.add_argument("--coordinator-key", default=None, metavar="HEX",
+                        help="the run's coordinator public key (Ed25519, hex; `reform run` passes it): commands "
+                             "without its signature are refused (default: not checked)")
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     add_bus_arguments(parser)
 
@@ -91,9 +94,17 @@ def run(args: argparse.Namespace) -> int:
         at = parse_at(args.at)
     else:
         raise ScenarioError("reform agent", "--at", "give --at X,Y or --scenario SPEC")
+    verifier = None
+    if args.coordinator_key is not None:
+        from reformation.protocol.signing import Verifier
+
+        verifier = Verifier(args.coordinator_key)
+    else:
+        logging.getLogger("agent").info("robot %d: commands are not checked for the coordinator's signature "
+                                        "(no --coordinator-key)", args.id)
     with Bus(bus_config_from_args(args), args.run, f"robot-{args.id}") as bus:
         node = RobotNode(bus, args.id, at, state_hz=args.state_hz, map_info=map_info, idle_exit_s=args.idle_exit,
-                         speed_limit=args.max_speed)
+                         speed_limit=args.max_speed, verifier=verifier)
 
         def on_signal(signum, _frame):
             node.reason = signal.Signals(signum).name

@@ -37,6 +37,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"robot speed, metres per simulated second (default {MAX_SPEED_MPS:g}; robots refuse "
                              "plans above their own --max-speed)")
     parser.add_argument("--resume", action="store_true", help="pick up a running run from the robots' states")
+    parser.add_argument("--signing-key", default=None, metavar="FILE",
+                        help="sign every message with this Ed25519 private key (PEM; `reform run` makes one per "
+                             "run), for robots given its public key as --coordinator-key")
     parser.add_argument("--fixed-pace", action="store_true",
                         help="keep the simulated clock at --speed even when the machine cannot keep up "
                              "(default: slow it down, reported as the real-time factor)")
@@ -74,7 +77,12 @@ def run(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    with Bus(bus_config_from_args(args), args.run, "coordinator") as bus:
+    signer = None
+    if args.signing_key is not None:
+        from reformation.protocol.signing import load_signer
+
+        signer = load_signer(args.signing_key)
+    with Bus(bus_config_from_args(args), args.run, "coordinator", signer=signer) as bus:
         code = Coordinator(bus, scenario, opts).run(stop)
         logging.getLogger("coordinator").info("exiting with %d; sent %d messages", code, sum(bus.published.values()))
         return code

@@ -23,10 +23,10 @@ ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(180)   # generous: the machine is shared and can be very loaded
 
 
-def spawn_agent(run: str, robot: int, at: str, endpoint: str) -> subprocess.Popen:
+def spawn_agent(run: str, robot: int, at: str, endpoint: str, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "reformation", "agent", "--id", str(robot), "--run", run, "--at", at,
-         "--mode", "client", "--connect", endpoint, "--idle-exit", "30"],
+         "--mode", "client", "--connect", endpoint, "--idle-exit", "30", *extra],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
 
@@ -232,3 +232,32 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
     finally:
         out = stop(proc)
     assert out.count("refused") >= 3 and "enters blocked cell (4, 2)" in out
+
+
+def test_agent_given_the_coordinator_key_acts_only_on_signed_commands(coordinator_bus, tmp_path):
+    """An unsigned plan and an unsigned Shutdown on the robot's own keys are refused and counted; the
+    coordinator's signed plan is acknowledged and its signed Shutdown obeyed."""
+    from reformation.protocol.signing import new_signing_key
+
+    bus, endpoint = coordinator_bus
+    run = bus.run
+    signer = new_signing_key(tmp_path / "coordinator.pem")
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    bus.subscribe(f"reform/{run}/robot/4/*", lambda k, m: inbox.put((k, m)))
+    proc = spawn_agent(run, 4, "2,2", endpoint, "--coordinator-key", signer.public_hex)
+    try:
+        wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
+        plan = RobotPlan(run=run, robot=4, plan_id=0, target=1, path=[(2.0, 2.0), (6.0, 2.0)])
+        bus.publish(robot_key(run, 4, "plan"), plan)                       # unsigned
+        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="forged"))
+        refused = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 2, 20)
+        assert (refused.refused_why, refused.plan_id, refused.mode) == ("not_coordinator", -1, RobotMode.STARTING)
+        assert proc.poll() is None                                          # the forged Shutdown did nothing
+        bus.signer = signer
+        bus.publish(robot_key(run, 4, "plan"), plan)
+        assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
+        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="signed"))
+        assert proc.wait(timeout=30) == 0
+    finally:
+        out = stop(proc)
+    assert "exiting (shutdown: signed)" in out and "not_coordinator" in out
