@@ -22,10 +22,8 @@ import time
 from dataclasses import dataclass
 
 from reformation.agents.pilot import ARRIVAL, Pilot
-from reformation.agents.vetting import MapInfo, vet_grant, vet_plan
-from reformation.coordinator.planning.grid import build_grid
+from reformation.agents.vetting import MapInfo, map_from_setup, vet_grant, vet_plan
 from reformation.protocol.clock import Segment, SimClock
-from reformation.protocol.grid import decode_blocked
 from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
 from reformation.protocol.kinds import Refusal, RobotMode
 from reformation.protocol.messages import (
@@ -46,16 +44,6 @@ class Forged:
     """A command on ``key`` without the coordinator's signature (queued, so the loop counts and logs it)."""
 
     key: str
-
-
-def map_from_setup(setup: RunSetup) -> MapInfo:
-    """The expanded grid of a RunSetup: its blocked cells when it carries them, else its rectangles grown by
-    the robot radius (the planner's grid, ``build_grid``)."""
-    w, h = float(setup.size[0]), float(setup.size[1])
-    blocked = decode_blocked(list(setup.blocked_rle), (w, h), float(setup.resolution))
-    if blocked is None:
-        blocked = build_grid((w, h), float(setup.resolution), list(setup.obstacles), float(setup.robot_radius)).blocked
-    return MapInfo(w, h, blocked, float(setup.resolution))
 
 
 class RobotNode:

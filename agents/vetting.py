@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
+from reformation.coordinator.planning.grid import Grid, build_grid
 from reformation.coordinator.planning.validate import BlockedIndex
+from reformation.protocol.grid import decode_blocked
 from reformation.protocol.kinds import Refusal
+from reformation.protocol.messages import RunSetup
 
 SPEED_TOL = 1e-9        # relative: a plan's max_speed may exceed the limit by rounding only
 
@@ -46,6 +48,16 @@ class MapInfo:
         ix = min(max(int(x // self.resolution), 0), nx - 1)
         iy = min(max(int(y // self.resolution), 0), ny - 1)
         return bool(self.blocked[iy, ix])
+
+
+def map_from_setup(setup: RunSetup) -> MapInfo:
+    """The expanded grid of a RunSetup: its blocked cells when it carries them, else its rectangles grown by
+    the robot radius (the planner's grid, ``build_grid``)."""
+    w, h = float(setup.size[0]), float(setup.size[1])
+    blocked = decode_blocked(list(setup.blocked_rle), (w, h), float(setup.resolution))
+    if blocked is None:
+        blocked = build_grid((w, h), float(setup.resolution), list(setup.obstacles), float(setup.robot_radius)).blocked
+    return MapInfo(w, h, blocked, float(setup.resolution))
 
 
 def path_problem(map_info: MapInfo, points) -> str | None:

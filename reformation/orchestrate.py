@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
 FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
+SIGNING_KEY_FILE = "coordinator-signing.pem"   # in the run's credential folder: the coordinator's Ed25519 key
 
 
 def default_state_hz(robots: int) -> float:
@@ -131,6 +132,7 @@ class RunSession:
             self.listen = self.endpoints[:1]
         self.endpoint = self.endpoints[0]
         self.security = None                # reformation.security.RunSecurity once start() wrote it
+        self.signer = None                  # protocol.signing.Signer of the coordinator, in a secured run
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -177,6 +179,9 @@ class RunSession:
         if not cfg.connect:
             if self.secured:
                 self.write_security()
+                from reformation.protocol.signing import new_signing_key
+
+                self.signer = new_signing_key(self.security.directory / SIGNING_KEY_FILE)
                 router_args = ["--zenoh-config", str(self.security.router)]
             else:
                 router_args = [*(["--zenoh-config", cfg.zenoh_config] if cfg.zenoh_config else []),
@@ -197,12 +202,9 @@ class RunSession:
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
         agent_args = list(cfg.agent_args)
-        if self.security is not None:   # commands signed by the coordinator, checked by every robot
-            from reformation.protocol.signing import new_signing_key
-
-            key_path = self.security.directory / "coordinator-signing.pem"
-            coord += ["--signing-key", str(key_path)]
-            agent_args += ["--coordinator-key", new_signing_key(key_path).public_hex]
+        if self.signer is not None:     # commands signed by the coordinator, checked by every robot
+            coord += ["--signing-key", str(self.security.directory / SIGNING_KEY_FILE)]
+            agent_args += ["--coordinator-key", self.signer.public_hex]
         hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
@@ -219,8 +221,13 @@ class RunSession:
         else:
             conf = BusConfig(mode=self.cfg.mode, connect=self.endpoints, config_file=self.cfg.zenoh_config)
         self.bus = Bus(conf, self.cfg.run_id, "launcher")
+        verify = None
+        if self.signer is not None:     # a forged status or Shutdown must not end the run
+            from reformation.protocol.signing import Verifier
+
+            verify = Verifier(self.signer.public_hex)
         for leaf in ("status", "shutdown"):
-            self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m))
+            self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m), verify=verify)
 
     def wait_recorder(self, recorder, timeout_s: float = 20.0) -> None:
         """The recorder is ready once it says so on stdout (it has subscribed); without a log, once its file exists."""

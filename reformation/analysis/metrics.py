@@ -36,6 +36,7 @@ from reformation.protocol.messages import (
     RunSetup,
     StartCommand,
 )
+from reformation.analysis.integrity import Integrity
 from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 
 DEFAULT_RADIUS = 0.5     # metres, when the recording names none
@@ -97,6 +98,8 @@ class Totals:
     common_start_t: float = 0.0     # simulated s on the states' clock at the common start (0 by protocol/clock.py)
     waiting_s: float = 0.0          # sum over robots of their waiting_s
     yield_s: float = 0.0            # sum over robots of their yield_s
+    refusals: int = 0               # plans and grants the robots refused (agents/vetting.py)
+    plan_mismatches: int = 0        # robots that reported a plan, grant or goal their coordinator never sent
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,8 @@ class RunMetrics:
     setup: RunSetup | None          # the first run setup (map, plan), if recorded
     warnings: tuple[str, ...] = ()
     tracks: dict = field(default_factory=dict)     # robot -> Track, its executed motion (tracks.build_track)
+    rejected_plans: tuple[str, ...] = ()           # integrity.Integrity.rejected
+    inconsistent_plans: tuple[str, ...] = ()       # integrity.Integrity.inconsistent
 
 
 # ------------------------------------------------------------------------------------------ replay
@@ -181,8 +186,10 @@ class Replay:
     radius: float | None = None
     start: StartCommand | None = None              # the first start command: the common start
     first_setup_ns: int | None = None              # publish stamp of the first run setup
+    integrity: Integrity = field(default_factory=Integrity)
 
     def feed(self, m: Message) -> None:
+        self.integrity.feed(m)
         if isinstance(m, RobotState):
             rb = self.robots[m.robot]
             rb.t.append(m.t)
@@ -482,6 +489,7 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         longest_length=float(max((rm.planned_length for rm in assigned), default=0.0)),
         start_delay_wall_s=start.delay_wall_s, start_delay_sim_s=start.delay_sim_s, common_start_t=float(start.t),
         waiting_s=float(sum(rm.waiting_s for rm in robots)), yield_s=float(sum(rm.yield_s for rm in robots)),
+        refusals=rp.integrity.refusals, plan_mismatches=len(rp.integrity.mismatches),
     )
 
 
@@ -502,7 +510,8 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     totals = run_totals(rp, robots, prox, fill, common_start(rp), radius)
     if not tracks:
         warnings.append("no robot states recorded: no tracks, collisions or separations")
-    return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks)
+    return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks,
+                      tuple(rp.integrity.rejected()), tuple(rp.integrity.inconsistent()))
 
 
 # --------------------------------------------------------------------------------------------- bus

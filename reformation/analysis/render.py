@@ -146,6 +146,11 @@ def render_one(r: Report, markdown: bool = False) -> str:
             table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
     if r.invalid_plans:
         out += ["", h("Invalid plans")] + [f"- {p}" for p in r.invalid_plans]
+    if r.metrics.rejected_plans:
+        out += ["", h("Rejected plans")] + [f"- {p}" for p in r.metrics.rejected_plans]
+    if r.metrics.inconsistent_plans:
+        out += ["", h("Inconsistent plans (not from the coordinator)")] + [
+            f"- {p}" for p in r.metrics.inconsistent_plans]
     if r.warnings:
         out += ["", h(f"Warnings ({len(r.warnings)})")] + [f"- {w}" for w in r.warnings]
     return "\n".join(out) + "\n"

@@ -51,6 +51,8 @@ class Report:
             "bytes_total": self.bytes_total,
             "warnings": list(self.warnings),
             "invalid_plans": list(self.invalid_plans),
+            "rejected_plans": list(m.rejected_plans),
+            "inconsistent_plans": list(m.inconsistent_plans),
             "totals": asdict(m.totals),
             "robots": [asdict(r) for r in m.robots],
             "yields": [asdict(y) for y in m.yields],
