@@ -30,20 +30,28 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def configure(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--robots", type=int, default=50, help="robot processes (default 50)")
+    ap.add_argument("--seconds", type=float, default=20.0, help="measured wall seconds (default 20)")
+    ap.add_argument("--settle", type=float, default=8.0, help="wall seconds to let them start (default 8)")
+    ap.add_argument("--moving", action="store_true", help="measure robots moving on one long grant")
+    ap.add_argument("--state-hz", type=float, default=10.0,
+                    help="the robots' state rate while moving, per wall second (default 10)")
+
+
 def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    configure(ap)
+    return run(ap.parse_args(argv))
+
+
+def run(a: argparse.Namespace) -> int:
     import psutil
 
     from reformation.protocol.bus import Bus, BusConfig
     from reformation.protocol.keys import coordinator_key, robot_key, robot_wild
     from reformation.protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", type=int, default=50)
-    ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--settle", type=float, default=8.0, help="wall seconds to let them start")
-    ap.add_argument("--moving", action="store_true", help="measure robots moving on one long grant")
-    ap.add_argument("--state-hz", type=float, default=10.0, help="the robots' state rate while moving (wall)")
-    a = ap.parse_args(argv)
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     run = f"agentbench{os.getpid()}"
     latest: dict[int, RobotState] = {}

@@ -168,18 +168,25 @@ async def _measure(app, seconds: float, finish=None, feeder_id=lambda: None):
     return cpu, (t1 - t0) / wall * 100, (m1 - m0) / wall, (f1 - f0) / wall, app.model
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m reformation.tui.bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--robots", type=int, default=50)
-    p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per second")
-    p.add_argument("--seconds", type=float, default=10.0, help="measured wall seconds")
-    p.add_argument("--fps", type=float, default=10.0)
-    p.add_argument("--sim-speed", type=float, default=2.0, help="simulated seconds per wall second")
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", type=int, default=50, help="robots in the feed (default 50)")
+    p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per wall second (default 10)")
+    p.add_argument("--seconds", type=float, default=10.0, help="measured wall seconds (default 10)")
+    p.add_argument("--fps", type=float, default=10.0, help="dashboard frames per second (default 10)")
+    p.add_argument("--sim-speed", type=float, default=2.0, help="simulated seconds per wall second (default 2)")
     p.add_argument("--bus", action="store_true", help="states over Zenoh from a child process")
     p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
     p.add_argument("--run", default="bench", help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m reformation.tui.bench", description=__doc__.split("\n\n")[0])
+    configure(p)
+    return run(p.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     if args.publish:
         return _publisher(args)
 

@@ -12,13 +12,20 @@ import sys
 import time
 
 
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", type=int, default=50, help="robots in the recording (default 50)")
+    p.add_argument("--minutes", type=float, default=3.0, help="wall minutes of recording (default 3)")
+    p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per wall second (default 10)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m reformation.analysis.bench", description=__doc__.splitlines()[0])
-    p.add_argument("--robots", type=int, default=50)
-    p.add_argument("--minutes", type=float, default=3.0, help="wall minutes of recording")
-    p.add_argument("--rate", type=float, default=10.0, help="state messages per robot per wall second")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
-    args = p.parse_args(argv)
+    configure(p)
+    return run(p.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
 
     from reformation.protocol.recording import read_recording
     from reformation.analysis.report import analyze

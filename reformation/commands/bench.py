@@ -1,28 +1,40 @@
-"""``reform bench table4|scale|objectives|runtime|recorder|execution|multihost``.
+"""``reform bench BENCH``: every benchmark of the project, each printing figures (never timed assertions).
 
-Benchmarks that print figures (never timed assertions).
+``reform bench`` alone lists them; ``reform bench BENCH --help`` gives each one's options.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+
+# name -> (module with configure(parser) and run(args), one line of help)
+BENCHES = {
+    "table4": ("reformation.bench.table4", "the paper's Table 4, reproduced in one run"),
+    "scale": ("reformation.bench.scale", "planning speed and memory at scale"),
+    "objectives": ("reformation.bench.objectives", "sum vs makespan vs squares: lengths and executed makespan"),
+    "runtime": ("reformation.bench.runtime", "the bus runtime at scale: one process per robot"),
+    "recorder": ("reformation.bench.recorder", "recorder throughput: simulated robots at 10 Hz"),
+    "execution": ("reformation.bench.execution", "execution controller, simulated"),
+    "multihost": ("reformation.bench.multihost", "one run over network namespaces, as over several hosts"),
+    "robots": ("reformation.agents.bench", "robot processes alone: CPU and state rate, parked or moving"),
+    "dashboard": ("reformation.tui.bench", "the dashboard's cost with a fleet publishing state"),
+    "analysis": ("reformation.analysis.bench", "analysis time of a synthetic 50-robot recording"),
+}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="bench", metavar="BENCH", required=True)
-    from reformation.bench import execution, multihost, objectives, recorder, runtime, scale, table4
-
-    table4.configure(sub.add_parser("table4", help="the paper's Table 4, reproduced in one run"))
-    scale.configure(sub.add_parser("scale", help="planning speed and memory at scale"))
-    objectives.configure(sub.add_parser("objectives", help="sum vs makespan vs squares: lengths and executed makespan"))
-    runtime.configure(sub.add_parser("runtime", help="the bus runtime at scale: one process per robot"))
-    recorder.configure(sub.add_parser("recorder", help="recorder throughput: simulated robots at 10 Hz"))
-    execution.configure(sub.add_parser("execution", help="execution controller, simulated"))
-    multihost.configure(sub.add_parser("multihost", help="one run over network namespaces, as over several hosts"))
+    sub = parser.add_subparsers(dest="bench", metavar="BENCH")
+    for name, (module, help_text) in BENCHES.items():
+        importlib.import_module(module).configure(sub.add_parser(name, help=help_text, description=help_text))
+    parser.epilog = "Benchmarks: " + ", ".join(BENCHES) + "."
 
 
 def run(args: argparse.Namespace) -> int:
-    from reformation.bench import execution, multihost, objectives, recorder, runtime, scale, table4
-
-    return {"table4": table4.run, "scale": scale.run, "objectives": objectives.run, "runtime": runtime.run,
-            "recorder": recorder.run, "execution": execution.run, "multihost": multihost.run}[args.bench](args)
+    if not args.bench:
+        width = max(map(len, BENCHES))
+        print("reform bench BENCH [options]; BENCH is one of:")
+        for name, (_, help_text) in BENCHES.items():
+            print(f"  {name:<{width}}  {help_text}")
+        return 0
+    return int(importlib.import_module(BENCHES[args.bench][0]).run(args) or 0)
