@@ -17,7 +17,7 @@ from reformation.protocol.errors import ReformError, ScenarioError, SigningError
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario and print the assignment and paths"),
     "movingai": ("movingai", "check the grid planner against a MovingAI .map/.scen pair"),
-    "bench": ("bench", "benchmarks: table4 (the paper's Table 4), scale, runtime, recorder, execution"),
+    "bench": ("bench", "benchmarks that print figures (`reform bench` lists them)"),
     "run": ("run", "run a whole formation change: recorder, coordinator and one process per robot"),
     "coordinator": ("coordinator", "the coordinator process alone"),
     "agent": ("agent", "one robot process"),
@@ -48,14 +48,27 @@ def _load(name: str):
     return importlib.import_module(f"reformation.commands.{module}")
 
 
+class HelpWithDefaults(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        quiet = (action.default in (None, False, [], (), argparse.SUPPRESS) or not action.option_strings
+                 or isinstance(action, argparse._StoreConstAction))
+        if quiet or "default" in text.lower() or isinstance(action, argparse._VersionAction):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 def build_parser(argv: list[str]) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="reform", description="Re-form a group of robots.")
+    parser = argparse.ArgumentParser(prog="reform", description="Re-form a group of robots.",
+                                     formatter_class=HelpWithDefaults)
     parser.add_argument("--version", action="version", version=f"reformation {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     # Only import the module of the command being run (plus all for --help).
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, (_, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpWithDefaults)
         if wanted is None or wanted == name:
             try:
                 _load(name).configure(p)

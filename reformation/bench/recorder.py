@@ -20,9 +20,9 @@ from pathlib import Path
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robots", type=int, default=50)
+    parser.add_argument("--robots", type=int, default=50, help="simulated robots publishing state")
     parser.add_argument("--rate", type=float, default=10.0, help="states per robot per wall second")
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds of publishing")
     parser.add_argument("--burst", type=int, default=20000, help="messages sent as fast as possible at the end")
 
 

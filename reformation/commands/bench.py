@@ -26,7 +26,8 @@ BENCHES = {
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="bench", metavar="BENCH")
     for name, (module, help_text) in BENCHES.items():
-        importlib.import_module(module).configure(sub.add_parser(name, help=help_text, description=help_text))
+        importlib.import_module(module).configure(sub.add_parser(name, help=help_text, description=help_text,
+                                                                 formatter_class=parser.formatter_class))
     parser.epilog = "Benchmarks: " + ", ".join(BENCHES) + "."
 
 

@@ -21,7 +21,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     parser.add_argument("--scenario", default=None,
                         help="scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
-    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
+    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal",
+                        help="planning method: the exact optimum, the paper's GA + ant colony, or its control group")
     parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")
     parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
                         help="what the optimal method minimises: total length (default), longest path, sum of squares")

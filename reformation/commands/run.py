@@ -18,8 +18,9 @@ from reformation.commands.foxglove import add_run_option, start_in_run
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
-    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal")
-    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal",
+                        help="planning method: the exact optimum, the paper's GA + ant colony, or its control group")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners (default: fresh)")
     parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
                         help="what the optimal method minimises: total length (default), longest path, sum of squares")
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
