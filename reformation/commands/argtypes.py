@@ -62,3 +62,11 @@ def check_assignment(pairs: dict[int, int], scenario) -> None:
             raise ScenarioError("--assign", f"robot {r}", f"scenario {scenario.name} has robots 0..{robots - 1}")
         if not 0 <= t < targets:
             raise ScenarioError("--assign", f"target {t}", f"scenario {scenario.name} has targets 0..{targets - 1}")
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """The scenario, positional as in ``reform run`` and ``reform plan``; ``--scenario`` says the same (for
+    scripts, and the multi-host recipe). Both land in ``args.scenario`` (None when neither is given)."""
+    parser.add_argument("scenario", nargs="?", default=argparse.SUPPRESS, metavar="SCENARIO", help=help_text)
+    parser.add_argument("--scenario", dest="scenario", default=None, metavar="SCENARIO",
+                        help="the scenario, as an option")

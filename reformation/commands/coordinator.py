@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import assignment, non_negative_int, positive
+from reformation.commands.argtypes import add_scenario_arguments, assignment, non_negative_int, positive
 from reformation.protocol.messages import MAX_SPEED_MPS
 
 
@@ -19,8 +19,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
-    parser.add_argument("--scenario", default=None,
-                        help="scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
+    add_scenario_arguments(parser, "scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
     parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal",
                         help="planning method: the exact optimum, the paper's GA + ant colony, or its control group")
     parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from reformation.commands.argtypes import positive, run_id
+from reformation.commands.argtypes import add_scenario_arguments, positive, run_id
 
 MAX_IDS = 100_000
 _ITEM = re.compile(r"(\d+)(?:-(\d+))?")
@@ -53,9 +53,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ids", type=parse_ids, required=True, metavar="A-B[,C-D...]",
                         help="robots to start on this host: N, A-B (inclusive) or a comma list, e.g. 0-9,20-29")
     parser.add_argument("--run", type=run_id, required=True, help="run id (letters, digits, _ and -)")
-    parser.add_argument("--scenario", default=None,
-                        help="scenario the robots' start positions come from (default: the built-in default, "
-                             "as for reform coordinator)")
+    add_scenario_arguments(parser, "scenario the robots' start positions come from (default: the built-in default, "
+                                   "as for reform coordinator)")
     parser.add_argument("--state-hz", type=positive, default=10.0, metavar="HZ",
                         help="robot state messages per wall second (default 10; give the coordinator the same)")
     parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",

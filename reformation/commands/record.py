@@ -10,20 +10,23 @@ from __future__ import annotations
 
 import argparse
 
+from reformation.commands.argtypes import add_scenario_arguments
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     from reformation.protocol.bus import add_bus_arguments
 
     parser.add_argument("--run", required=True, help="run id to record (the key segment after reform/)")
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
-    parser.add_argument("--scenario", metavar="SPEC", default=None,
-                        help="scenario (TOML path or built-in name) stored as metadata and attachment")
+    add_scenario_arguments(parser, "scenario (TOML path or built-in name) stored as metadata and attachment")
     parser.add_argument("--param", metavar="KEY=VALUE", action="append", default=[],
                         help="a run parameter stored in the 'parameters' metadata (repeatable)")
     parser.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                         help="stop after this many wall seconds")
     parser.add_argument("--until-shutdown", action="store_true",
                         help="stop by itself shortly after the coordinator's shutdown message")
+    parser.add_argument("--with-host", action="store_true",
+                        help="also store this machine's host name and the scenario's absolute path")
     parser.add_argument("--json", action="store_true", help="print the final counts as one JSON object")
     add_bus_arguments(parser)
 
@@ -89,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
 
     with out, Bus(cfg, args.run, "recorder") as bus:
         stats = record(bus, out, stop=stop, scenario=scenario, spec=args.scenario, parameters=params,
-                       duration_s=args.duration, until_shutdown=args.until_shutdown, on_ready=ready)
+                       duration_s=args.duration, until_shutdown=args.until_shutdown, on_ready=ready,
+                       with_host=args.with_host)
     if args.json:
         print(json.dumps({**{k: int(v) for k, v in stats.as_dict().items()}, "out": args.out}), flush=True)
     else:

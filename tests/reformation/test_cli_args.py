@@ -45,3 +45,14 @@ def test_good_assignment_is_accepted_and_passed_on():
     from reformation.commands.argtypes import assignment
 
     assert assignment("0:1, 1:0") == {0: 1, 1: 0}
+
+
+def test_the_scenario_is_positional_everywhere_and_the_option_says_the_same():
+    from reformation.cli import build_parser
+
+    for cmd in (["coordinator", "--run", "r"], ["record", "--run", "r", "--out", "x.mcap"],
+                ["fleet", "--ids", "0-1", "--run", "r", "--connect", "tcp/127.0.0.1:7447"]):
+        name = cmd[0]
+        assert build_parser([name]).parse_args([*cmd, "door-12"]).scenario == "door-12"
+        assert build_parser([name]).parse_args([*cmd, "--scenario", "door-12"]).scenario == "door-12"
+        assert build_parser([name]).parse_args(cmd).scenario is None

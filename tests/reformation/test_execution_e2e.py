@@ -60,7 +60,7 @@ def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str):
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        watcher = _Watcher(tmp_path, run_id)
         yield proc, run_id, watcher
     finally:
         if watcher is not None:

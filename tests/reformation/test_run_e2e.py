@@ -114,14 +114,22 @@ def _final_status(path: str) -> CoordinatorStatus:
 
 
 class _Watcher:
-    """A test client on the run's (secured) bus, as the run's observer: remembers the latest state of every robot."""
+    """A test client of a run: remembers the latest state of every robot.
 
-    def __init__(self, out_dir: Path, run_id: str):
-        config = out_dir / "logs" / run_id / "zenoh" / "observer.json5"
-        deadline = time.monotonic() + 30.0
-        while not config.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        self.bus = Bus(BusConfig(mode="client", config_file=str(config)), run_id, "test")
+    ``where`` is the run's ``--out`` folder (a secured run: it joins as the run's observer) or a plain
+    endpoint string (an ``--insecure`` run, or a hub the test started).
+    """
+
+    def __init__(self, where: Path | str, run_id: str):
+        if isinstance(where, Path):
+            config = where / "logs" / run_id / "zenoh" / "observer.json5"
+            deadline = time.monotonic() + 30.0
+            while not config.exists() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            conf = BusConfig(mode="client", config_file=str(config))
+        else:
+            conf = BusConfig(mode="client", connect=(where,))
+        self.bus = Bus(conf, run_id, "test")
         self.states: dict[int, RobotState] = {}
         self.bus.subscribe(f"reform/{run_id}/robot/*/state", self._on)
 
