@@ -47,10 +47,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def add_run_option(parser: argparse.ArgumentParser) -> None:
-    """``reform run --foxglove [PORT]``."""
-    parser.add_argument("--foxglove", nargs="?", const=DEFAULT_PORT, default=None, type=port_number, metavar="PORT",
-                        help=f"serve the run over Foxglove's WebSocket protocol on PORT (default {DEFAULT_PORT}; "
-                             "docs/foxglove.md); give it after the scenario")
+    """``reform run --foxglove [--foxglove-port PORT]``: a flag, so it never takes the scenario for a port."""
+    parser.add_argument("--foxglove", action="store_true",
+                        help=f"serve the run over Foxglove's WebSocket protocol (port {DEFAULT_PORT} unless "
+                             "--foxglove-port; docs/foxglove.md)")
+    parser.add_argument("--foxglove-port", type=port_number, default=None, metavar="PORT",
+                        help=f"the port of --foxglove (default {DEFAULT_PORT}; 0: a free one); implies --foxglove")
+
+
+def foxglove_port(args: argparse.Namespace) -> int | None:
+    """The port ``reform run`` serves Foxglove on, or None when it does not."""
+    if args.foxglove_port is not None:
+        return args.foxglove_port
+    return DEFAULT_PORT if args.foxglove else None
 
 
 def start_in_run(session, port: int, host: str = "127.0.0.1"):

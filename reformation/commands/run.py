@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from reformation.commands.argtypes import assignment, positive
-from reformation.commands.foxglove import add_run_option, start_in_run
+from reformation.commands.foxglove import add_run_option, foxglove_port, start_in_run
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -150,8 +150,8 @@ def run(args: argparse.Namespace) -> int:
         if args.tui:
             tui = _start_tui(session)
             progress.quiet = tui is not None
-        if args.foxglove is not None:
-            start_in_run(session, args.foxglove)
+        if foxglove_port(args) is not None:
+            start_in_run(session, foxglove_port(args))
         outcome = session.follow()
         failed = session.failed_children() if outcome.exit_code not in (0, 130) else []
     finally:

@@ -56,3 +56,14 @@ def test_the_scenario_is_positional_everywhere_and_the_option_says_the_same():
         assert build_parser([name]).parse_args([*cmd, "door-12"]).scenario == "door-12"
         assert build_parser([name]).parse_args([*cmd, "--scenario", "door-12"]).scenario == "door-12"
         assert build_parser([name]).parse_args(cmd).scenario is None
+
+
+def test_foxglove_is_a_flag_that_never_takes_the_scenario_for_a_port():
+    from reformation.cli import build_parser
+    from reformation.commands.foxglove import DEFAULT_PORT, foxglove_port
+
+    args = build_parser(["run"]).parse_args(["run", "--foxglove", "paper-1"])
+    assert (args.scenario, foxglove_port(args)) == ("paper-1", DEFAULT_PORT)
+    args = build_parser(["run"]).parse_args(["run", "paper-1", "--foxglove-port", "9000"])
+    assert foxglove_port(args) == 9000
+    assert foxglove_port(build_parser(["run"]).parse_args(["run", "paper-1"])) is None

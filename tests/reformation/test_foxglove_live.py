@@ -107,12 +107,12 @@ def _serve_and_check(client: Client, run_id: str) -> dict:
 
 
 def test_run_with_foxglove_serves_the_run_live(tmp_path):
-    """``reform run --foxglove PORT``: the bridge is a child of the run, on the run's own (secured) bus."""
+    """``reform run --foxglove-port PORT``: the bridge is a child of the run, on the run's own (secured) bus."""
     run_id = f"tfox-{uuid.uuid4().hex[:8]}"
     ws_port = free_port()
     procs = []
     try:
-        run = _reform("run", SMALL, "--foxglove", str(ws_port), "--speed", "2", "--run", run_id,
+        run = _reform("run", SMALL, "--foxglove-port", str(ws_port), "--speed", "2", "--run", run_id,
                       "--out", str(tmp_path), "--no-logs")
         procs.append(run)
         assert wait_port("127.0.0.1", ws_port, 90, run), "the run's bridge never listened"
