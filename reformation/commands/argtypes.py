@@ -70,3 +70,13 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, help_text: str) -> N
     parser.add_argument("scenario", nargs="?", default=argparse.SUPPRESS, metavar="SCENARIO", help=help_text)
     parser.add_argument("--scenario", dest="scenario", default=None, metavar="SCENARIO",
                         help="the scenario, as an option")
+
+
+def check_objective(method: str, objective: str) -> None:
+    """ScenarioError (exit 2) for an objective other than the sum with a method that cannot take it: only
+    the optimal method minimises a chosen objective; the paper's GA and the control group minimise the sum."""
+    from reformation.protocol.errors import ScenarioError
+
+    if objective != "sum" and method != "optimal":
+        raise ScenarioError("--objective", objective, f"applies to --method optimal only ({method} minimises "
+                            "the sum of its own cost)")

@@ -60,6 +60,9 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.bus import Bus, bus_config_from_args
     from reformation.commands.argtypes import check_assignment
 
+    from reformation.commands.argtypes import check_objective
+
+    check_objective(args.method, args.objective)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")
     scenario = with_objective(load_scenario(args.scenario or DEFAULT_SCENARIO), args.objective)
     opts = Options(

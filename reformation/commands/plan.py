@@ -86,10 +86,9 @@ def summary(doc: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from reformation.coordinator.scenario import load_scenario
 
-    if args.objective != "sum" and args.method != "optimal":
-        print(f"reform: error: --objective {args.objective} applies to --method optimal only "
-              f"({args.method} minimises the sum of its own cost)", file=sys.stderr)
-        return 2
+    from reformation.commands.argtypes import check_objective
+
+    check_objective(args.method, args.objective)
     params = parse_params(args.param)
     if args.objective != "sum" or "objective" not in params:
         params["objective"] = args.objective

@@ -108,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
     from reformation.orchestrate import RunConfig, RunSession
     from reformation.summary import format_summary, summarize
 
+    from reformation.commands.argtypes import check_objective
+
+    check_objective(args.method, args.objective)
     spec = args.scenario or DEFAULT_SCENARIO
     scenario = load_scenario(spec)
     run_id = check_run(args.run or run_id_default(scenario.name))
