@@ -91,6 +91,7 @@ class RunConfig:
     coordinator_args: list[str] = field(default_factory=list)
     agent_args: list[str] = field(default_factory=list)
     tui: bool = False
+    objective: str = "sum"             # what the optimal assignment minimises (recorded; passed in coordinator_args)
     keep_logs: bool = True
     port: int | None = None            # loopback port of the run's router (default: a free one)
     connect: tuple[str, ...] = ()      # join this router (its endpoints) instead of starting one
@@ -190,7 +191,8 @@ class RunSession:
             if not wait_port(_host(self.endpoint), self.port, 15.0, router.proc):
                 raise LaunchError(f"the router did not listen on {self.endpoint}\n{tail(router.log_path)}")
         self.join_bus()
-        params = [f"method={cfg.method}", f"speed={cfg.speed:g}", f"seed={cfg.seed}", f"robots={cfg.robots}"]
+        params = [f"method={cfg.method}", f"objective={cfg.objective}", f"speed={cfg.speed:g}", f"seed={cfg.seed}",
+                  f"robots={cfg.robots}"]
         recorder = p.start("recorder", ["record", "--run", cfg.run_id, "--out", str(cfg.mcap_path),
                                         "--scenario", cfg.scenario, *self.client_args("recorder"),
                                         *[a for kv in params for a in ("--param", kv)]])

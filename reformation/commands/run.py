@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         coord_args += ["--objective", args.objective]
     _check_bus_args(args)
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
-                    seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
+                    objective=args.objective, seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
                     keep_logs=not args.no_logs, port=args.port, connect=tuple(args.connect),
                     robot_positions=[(float(x), float(y)) for x, y in scenario.robots],

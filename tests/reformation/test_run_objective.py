@@ -29,9 +29,10 @@ def test_run_records_the_objective_it_planned_with(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["complete"]
-    setups = [m.msg for m in read_recording_file(str(tmp_path / f"{run_id}.mcap")).messages
-              if isinstance(m.msg, RunSetup)]
+    recording = read_recording_file(str(tmp_path / f"{run_id}.mcap"))
+    setups = [m.msg for m in recording.messages if isinstance(m.msg, RunSetup)]
     assert setups and setups[0].objective == "makespan"
+    assert recording.metadata["parameters"]["objective"] == "makespan"    # the run's parameters say it too
     # the coordinator planned from the robots' reported starts: the scenario's, so the same plan
     problem = load_scenario("small-crossing").problem()
     expect = plan(problem, params={"objective": "makespan"})
