@@ -182,6 +182,43 @@ def tail(path: Path | None, lines: int = 15) -> str:
     return "\n".join(text[-lines:])
 
 
+def exit_status(code: int | None) -> str:
+    """``status 1``, ``signal SIGKILL`` (a negative return code), or ``still running``."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"status {code}"
+
+
+def last_words(path: Path | None, limit: int = 200) -> str:
+    """The one line of a child's log that says why it stopped: the exception a traceback ends with, else the
+    last line; never the traceback itself (the user gets the log's path for that)."""
+    if path is None or not path.exists():
+        return ""
+    lines = [ln.rstrip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    if not lines:
+        return ""
+    if any(ln.startswith("Traceback (most recent call last)") for ln in lines):
+        start = max(i for i, ln in enumerate(lines) if ln.startswith("Traceback (most recent call last)"))
+        # the exception line: the last line of that traceback that is not a frame (frames are indented)
+        after = [ln for ln in lines[start + 1:] if not ln.startswith((" ", "\t"))]
+        line = after[-1] if after else lines[-1]
+    else:
+        line = lines[-1]
+    return line if len(line) <= limit else line[:limit - 3] + "..."
+
+
+def failure_line(name: str, code: int | None, log_path: Path | None, note: str = "") -> str:
+    """One line about a child that failed: who, how it ended (then ``note``), its last words, where its full log is."""
+    why = last_words(log_path)
+    where = f"full log: {log_path}" if log_path is not None else "no log kept"
+    return f"{name} exited with {exit_status(code)}{note}" + (f": {why}" if why else "") + f" ({where})"
+
+
 class LaunchError(ReformError):
     """A child process of ``reform run`` failed to start."""
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reformation.launcher import (
-    LaunchError, Processes, endpoint_port, free_port, local_endpoint, port_is_free, tail, wait_port,
+    LaunchError, Processes, endpoint_port, failure_line, free_port, local_endpoint, port_is_free, wait_port,
 )
 
 log = logging.getLogger(__name__)
@@ -189,7 +189,8 @@ class RunSession:
                                *[a for e in self.listen for a in ("--listen", e)]]
             router = p.start("router", ["router", *router_args])
             if not wait_port(_host(self.endpoint), self.port, 15.0, router.proc):
-                raise LaunchError(f"the router did not listen on {self.endpoint}\n{tail(router.log_path)}")
+                raise LaunchError(f"the router did not listen on {self.endpoint}: "
+                                  f"{failure_line('router', router.proc.poll(), router.log_path)}")
         self.join_bus()
         params = [f"method={cfg.method}", f"objective={cfg.objective}", f"speed={cfg.speed:g}", f"seed={cfg.seed}",
                   f"robots={cfg.robots}"]
@@ -236,7 +237,8 @@ class RunSession:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if not recorder.alive:
-                raise LaunchError(f"the recorder exited at start\n{tail(recorder.log_path)}")
+                raise LaunchError("the recorder exited at start: "
+                                  + failure_line("recorder", recorder.proc.poll(), recorder.log_path))
             if recorder.log_path is not None:
                 if "reform record: recording" in recorder.log_path.read_text(errors="replace"):
                     time.sleep(0.2)   # let the subscription reach the router
@@ -245,7 +247,8 @@ class RunSession:
                 time.sleep(0.5)
                 return
             time.sleep(0.05)
-        raise LaunchError(f"the recorder did not start within {timeout_s:g} s\n{tail(recorder.log_path)}")
+        raise LaunchError(f"the recorder did not start within {timeout_s:g} s: "
+                          + failure_line("recorder", recorder.proc.poll(), recorder.log_path))
 
     # -- follow --------------------------------------------------------------
     def follow(self) -> Outcome:
@@ -312,16 +315,16 @@ class RunSession:
         if final is not None:
             return Outcome("failed", final.detail, 1, final)
         code = coord.proc.returncode if coord is not None else None
-        return Outcome("coordinator-died", f"the coordinator exited (status {code}) without a final status\n"
-                       f"{tail(coord.log_path) if coord else ''}", 1, last)
+        return Outcome("coordinator-died", "the coordinator exited without a final status"
+                       + (f": {failure_line(coord.name, code, coord.log_path)}" if coord else ""), 1, last)
 
     def failed_children(self) -> list:
-        """Children that already exited with an error (before the orderly stop): name, status, log tail."""
+        """Children that already exited with an error (before the orderly stop): name, status, one-line summary."""
         out = []
         for c in self.procs.children:
             code = c.proc.poll()
             if code not in (None, 0) and not c.name.startswith("coordinator"):
-                out.append((c.name, code, tail(c.log_path, 6)))
+                out.append((c.name, code, failure_line(c.name, code, c.log_path)))
         return out
 
     def finish(self) -> None:

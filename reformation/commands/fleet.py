@@ -6,7 +6,7 @@ router with ``--connect`` (as Zenoh clients unless ``--mode`` says otherwise).
 Several hosts each run one ``reform fleet`` with their own id block, plus one
 coordinator somewhere: together they make one run.
 
-A robot that dies is reported on stderr (its number, exit status and log tail)
+A robot that dies is reported on stderr in one line (its number, exit status, last words and log path)
 and not restarted: the coordinator reassigns its target. The fleet exits once
 every robot has exited (they leave on the coordinator's Shutdown): status 0
 when all exited 0, else 1. Ctrl-C (SIGINT) or SIGTERM stops every robot
@@ -97,17 +97,6 @@ def _check_bus_args(args) -> None:
         print(warning, file=sys.stderr, flush=True)
 
 
-def _status(code: int) -> str:
-    import signal
-
-    if code < 0:
-        try:
-            return f"signal {signal.Signals(-code).name}"
-        except ValueError:
-            return f"signal {-code}"
-    return f"status {code}"
-
-
 def run(args: argparse.Namespace) -> int:
     import signal
     import sys
@@ -117,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
 
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.protocol.errors import ScenarioError
-    from reformation.launcher import Processes, tail
+    from reformation.launcher import Processes, failure_line
     from reformation.orchestrate import RobotLauncher
 
     if not args.connect and not args.zenoh_config:
@@ -173,9 +162,7 @@ def run(args: argparse.Namespace) -> int:
                 reported.add(c.name)
                 if code != 0:
                     failed += 1
-                    log_tail = tail(c.log_path, 10)
-                    print(f"{name}: {c.name} exited with {_status(code)} (not restarted)"
-                          + (f"; last lines of {c.log_path}:\n{log_tail}" if log_tail else ""),
+                    print(f"{name}: {failure_line(c.name, code, c.log_path, ' (not restarted)')}",
                           file=sys.stderr, flush=True)
             if len(reported) == len(children):
                 break

@@ -167,8 +167,11 @@ def run(args: argparse.Namespace) -> int:
                 pass
         session.finish()
         signal.signal(signal.SIGINT, previous)
-    for name, code, log_tail in failed[:5]:
-        print(f"reform run {run_id}: {name} exited with status {code}:\n{log_tail}", file=sys.stderr)
+    for _name, _code, line in failed[:5]:
+        print(f"reform run {run_id}: {line}", file=sys.stderr)
+    if len(failed) > 5:
+        print(f"reform run {run_id}: {len(failed) - 5} more children failed (logs in {session.procs.log_dir})",
+              file=sys.stderr)
     if outcome.phase not in ("complete", "failed"):
         print(f"reform run {run_id}: {outcome.phase}: {outcome.detail}", file=sys.stderr)
     elif outcome.phase == "failed":

@@ -175,3 +175,21 @@ def test_reform_credentials_writes_a_multi_host_set(tmp_path):
     assert "reform/*/robot/5/state" in _allowed(acl, "robot-5", "put")
     again = _reform("credentials", str(where), "--robots", "0", "--connect", "tcp/hub.example:7447")
     assert again.returncode == 2 and "never overwritten" in again.stderr
+
+
+def test_a_failed_child_is_one_line_with_its_exception_and_log_path_never_a_traceback(tmp_path):
+    from reformation.launcher import failure_line, last_words
+
+    log = tmp_path / "robot-3.log"
+    log.write_text("2026-12-15 robot-3 INFO starting\nTraceback (most recent call last):\n"
+                   '  File "/x/agents/rightofway.py", line 9, in tick\n    dt = 1 / hz\n'
+                   "ZeroDivisionError: division by zero\n")
+    line = failure_line("robot-3", 1, log)
+    assert line == f"robot-3 exited with status 1: ZeroDivisionError: division by zero (full log: {log})"
+    assert failure_line("robot-3", -9, log, " (not restarted)").startswith(
+        "robot-3 exited with signal SIGKILL (not restarted): ZeroDivisionError")
+    log.write_text("reform: error: scenario x.toml: [map] size: must be positive\n\n")
+    assert last_words(log) == "reform: error: scenario x.toml: [map] size: must be positive"
+    assert failure_line("coordinator", 2, None) == "coordinator exited with status 2 (no log kept)"
+    log.write_text("x" * 500)
+    assert len(last_words(log)) == 200
