@@ -5,6 +5,10 @@ and one ``reform agent --id N`` process per robot, shows progress on stderr,
 ends by itself when the formation is complete (or cannot be), and prints a
 summary computed from the recording. Ctrl-C stops every child and still
 leaves a readable recording.
+
+The bus is secured by default (``reformation/security.py``): a fresh password
+per process, access rules and a closed admin space in the router, so no other
+process can join or publish; ``--insecure`` turns that off.
 """
 
 from __future__ import annotations

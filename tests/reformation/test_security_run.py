@@ -128,6 +128,10 @@ def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
         heard = _Heard(watcher, run_id)
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, CoordinatorStatus)), 30.0,
                    "a coordinator status heard with the observer's credentials")
+        # the dashboard's discovery (subscription and liveliness query on reform/**) works with them too
+        from reformation.tui.sources import discover_runs
+
+        assert discover_runs(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), wait_s=5.0) == [run_id]
 
         # the router's admin space is closed: only this session's own local admin space answers @/**
         session = zenoh.open(zenoh.Config.from_file(str(zdir / "observer.json5")))
