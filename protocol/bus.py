@@ -288,7 +288,9 @@ class Bus:
         try:
             self._session = zenoh.open(zenoh_config(cfg))
         except zenoh.ZError as exc:
-            raise BusError(f"cannot open a Zenoh session ({cfg}): {_reason(exc)}") from None
+            hint = ("; is the router up, and does it admit this process? (a secured `reform run` admits only its "
+                    "own: it prints the --zenoh-config file a dashboard needs)") if "Unable to connect" in str(exc) else ""
+            raise BusError(f"cannot open a Zenoh session ({cfg}): {_reason(exc)}{hint}") from None
         _open_buses.add(self)
 
     # -- context manager -------------------------------------------------

@@ -232,6 +232,9 @@ def _say_how_to_attach(session) -> None:
               f"reform tui --zenoh-config {session.security.config('observer')}", file=sys.stderr)
     elif not session.cfg.connect:
         print(f"reform run {run_id}: bus NOT secured (--insecure): any local process may join", file=sys.stderr)
+    else:
+        print(f"reform run {run_id}: joined {', '.join(session.cfg.connect)}: that router's own config decides "
+              "who may join and publish", file=sys.stderr)
 
 
 def _start_tui(session):
