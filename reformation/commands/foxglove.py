@@ -244,21 +244,6 @@ def _listener(resend):
     return Listener()
 
 
-def _config(args):
-    """The bus config; with no endpoint at all, the router ``reform run`` starts on the well-known port."""
-    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
-    from reformation.protocol.errors import BusError
-    from reformation.launcher import port_is_free
-
-    cfg = bus_config_from_args(args)
-    if not (cfg.connect or cfg.listen or cfg.config_file or args.mode):
-        if port_is_free(DEFAULT_PORT):
-            raise BusError(f"no router on {default_endpoint()} (is `reform run` running?); "
-                           "give --connect ENDPOINT, as `reform run` prints it")
-        cfg = BusConfig(mode="client", connect=(default_endpoint(),))
-    return cfg
-
-
 def _pick_run(cfg, args) -> str:
     from reformation.protocol.errors import BusError
     from reformation.tui.sources import discover_runs
@@ -277,7 +262,9 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import sys
 
-    cfg = _config(args)
+    from reformation.commands.tui import watcher_config
+
+    cfg = watcher_config(args)
     bridge = Bridge(cfg, _pick_run(cfg, args), host=args.host, port=args.port, rate_hz=args.rate)
 
     def on_signal(signum, _frame):

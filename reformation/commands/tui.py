@@ -21,7 +21,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def build_source(args: argparse.Namespace):
     """The source the arguments ask for; ReformError (RecordingError, BusError) if it cannot be had."""
-    from reformation.protocol.errors import BusError, RecordingError
+    from reformation.protocol.errors import RecordingError
 
     if args.recording:
         from reformation.tui.sources import open_recording
@@ -33,17 +33,23 @@ def build_source(args: argparse.Namespace):
         with f:
             return open_recording(f, name=args.recording, run=args.run, speed=args.speed,
                                   playing=not args.paused)
-    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    return _attach(watcher_config(args), args)
+
+
+def watcher_config(args: argparse.Namespace):
+    """The bus config of a process that watches a run (the dashboard, the Foxglove bridge): the bus options
+    given, or with none at all the router ``reform run`` starts on the well-known loopback port."""
     from reformation.launcher import port_is_free
+    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    from reformation.protocol.errors import BusError
 
     cfg = bus_config_from_args(args)
     if not (cfg.connect or cfg.listen or cfg.config_file or args.mode):
-        # No endpoint given: join the router `reform run` starts on the well-known loopback port.
         if port_is_free(DEFAULT_PORT):
             raise BusError(f"no router on {default_endpoint()} (is `reform run` running?); "
                            "give --connect ENDPOINT, as `reform run` prints it")
         cfg = BusConfig(mode="client", connect=(default_endpoint(),))
-    return _attach(cfg, args)
+    return cfg
 
 
 def _attach(cfg, args: argparse.Namespace):

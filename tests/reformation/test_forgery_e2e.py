@@ -42,6 +42,14 @@ def _start(tmp_path: Path, tag: str, *extra: str):
     return proc, run_id, port
 
 
+def _completes(proc, run_id: str, out: Path):
+    """The run's report, once it ended complete despite the forger."""
+    code, summary, err = _finish(proc)
+    assert code == 0 and summary["complete"], err[-2000:]
+    (mcap,) = out.glob(f"{run_id}.mcap")
+    return analyze_file(str(mcap))[0]
+
+
 def _robot0_planned(heard: _Heard):
     return heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0 and m.plan_id >= 0)
 
@@ -63,12 +71,9 @@ def test_the_coordinators_credentials_without_its_key_cannot_command_a_robot(tmp
         forger.publish(coordinator_key(run_id, "shutdown"), Shutdown(run=run_id, reason="forged"))
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0
                                      and m.refused_why == "not_coordinator"), 20.0, "robot 0 refusing")
-        code, summary, err = _finish(proc)
-        assert code == 0 and summary["complete"], err[-2000:]
+        report = _completes(proc, run_id, tmp_path)
     finally:
         _cleanup(proc, run_id, buses)
-    (mcap,) = tmp_path.glob(f"{run_id}.mcap")
-    report, _ = analyze_file(str(mcap))
     rejected = "\n".join(report.metrics.rejected_plans)
     assert f"plan {10**6} for robot 0" in rejected and "enters blocked cell" in rejected
     assert "robot 0 refused" in rejected and "not_coordinator" in rejected
@@ -95,12 +100,9 @@ def test_an_insecure_run_refuses_a_leg_through_the_wall_and_corrects_a_forged_pl
                                      and m.what == "plan_id" and m.reported == 5000), 20.0, "the coordinator noticing")
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0 and m.plan_id > 5000),
                    20.0, "robot 0 back on its coordinator's plan")
-        code, summary, err = _finish(proc)
-        assert code == 0 and summary["complete"], err[-2000:]
+        report = _completes(proc, run_id, tmp_path)
     finally:
         _cleanup(proc, run_id, buses)
-    (mcap,) = tmp_path.glob(f"{run_id}.mcap")
-    report, _ = analyze_file(str(mcap))
     assert any("robot 0 reported plan_id 5000" in line for line in report.metrics.inconsistent_plans)
     assert any("robot 0 refused 1 plan(s) or grant(s), the last as blocked" in line
                for line in report.metrics.rejected_plans)
