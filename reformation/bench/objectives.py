@@ -30,7 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-run", action="store_true", help="skip the real runs of paper-1:46x50")
     parser.add_argument("--speed", type=float, default=None,
                         help="simulated seconds per wall second of the runs (default 10; 20 with --quick)")
-    parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
+    parser.add_argument("--json-out", metavar="FILE", help="also write every figure to FILE as JSON")
 
 
 # ----------------------------------------------------------------------------- planning figures
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
             if s["exit_code"] != 0:
                 ok = False
                 show(f"run under {o} exited {s['exit_code']}: " + " / ".join(s.get("stderr_tail", [])))
-    if args.json:
-        with open(args.json, "w") as fh:
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
             json.dump(figures, fh, indent=2, default=float)
     return 0 if ok else 1

@@ -38,7 +38,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
     parser.add_argument("--method", default="optimal", help="planning method of every run")
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds per run")
-    parser.add_argument("--out", default="recordings", help="directory for the recordings (default recordings/)")
+    parser.add_argument("--out-dir", dest="out", default="recordings", metavar="DIR",
+                        help="directory for the recordings (default recordings/)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per run")
     parser.add_argument("--insecure", action="store_true",
                         help="runs without bus security (reform run --insecure), to measure what it costs")

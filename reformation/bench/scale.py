@@ -38,7 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(default 6; 1 with --quick)")
     parser.add_argument("--size", type=int, default=1000, help="side of the big map, metres (1 m cells)")
     parser.add_argument("--robots", type=int, default=1000, help="robots (= targets) on the big map")
-    parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
+    parser.add_argument("--json-out", metavar="FILE", help="also write every figure to FILE as JSON")
 
 
 # ----------------------------------------------------------------------------- instances
@@ -279,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
     f = figures["exactness"] = exactness(args.seed + 1, 150 if q else 300, 100 if q else 300)
     show(f"exactness, {f['n']} robots/targets on {f['size']} m: lazy {f['lazy_cells']:.4f} vs full matrix "
          f"{f['full_cells']:.4f} cells: {'equal' if f['equal'] else 'DIFFERENT'}")
-    if args.json:
-        with open(args.json, "w") as fh:
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
             json.dump(figures, fh, indent=2, default=float)
     return 0 if figures["exactness"]["equal"] and figures["big"].get("exact", True) else 1

@@ -50,8 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="shrink the GA and ant colony parameters for a smoke run")
     parser.add_argument("--seed", type=int, default=0, help="seed of the paper and control methods (default 0)")
-    parser.add_argument("--csv", metavar="FILE", help="also write the rows as CSV to FILE")
-    parser.add_argument("--json", metavar="FILE", help="also write the rows and parameters as JSON to FILE")
+    parser.add_argument("--csv-out", metavar="FILE", help="also write the rows as CSV to FILE")
+    parser.add_argument("--json-out", metavar="FILE", help="also write the rows and parameters as JSON to FILE")
     parser.add_argument("--only", action="append", default=[], metavar="NAME",
                         help="run only this row, e.g. paper-2:36x39 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -192,10 +192,10 @@ def run(args: argparse.Namespace) -> int:
     except BrokenPipeError:                     # e.g. ``reform bench table4 | head``
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     try:
-        if args.csv:
-            _write_csv(args.csv, rows)
-        if args.json:
-            with open(args.json, "w", encoding="utf-8") as fh:
+        if args.csv_out:
+            _write_csv(args.csv_out, rows)
+        if args.json_out:
+            with open(args.json_out, "w", encoding="utf-8") as fh:
                 json.dump({"quick": args.quick, "seed": args.seed, "params": resolve_params(params),
                            "rows": rows}, fh, indent=2)
                 fh.write("\n")

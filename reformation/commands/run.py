@@ -28,7 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
                         help="what the optimal method minimises: total length (default), longest path, sum of squares")
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
-    parser.add_argument("--out", default="recordings", help="directory of the MCAP file (default recordings/)")
+    parser.add_argument("--out-dir", "--out", dest="out", default="recordings", metavar="DIR",
+                        help="directory of the MCAP file and logs (default recordings/; --out is the same)")
     parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
     parser.add_argument("--timeout", type=positive, default=None, metavar="S", help="wall-seconds bound of the run")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")

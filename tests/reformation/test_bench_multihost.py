@@ -27,7 +27,7 @@ def _namespaces() -> set[str]:
 def test_multihost_run_completes_across_namespaces_and_leaves_none_behind(tmp_path):
     why = unavailable()
     cmd = [sys.executable, "-m", "reformation", "bench", "multihost", "--scenario", "paper-1:8x10",
-           "--out", str(tmp_path), "--timeout", "240", "--json"]
+           "--out-dir", str(tmp_path), "--timeout", "240", "--json"]
     before = _namespaces() if why is None else set()
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=360)
     if why is not None:

@@ -20,8 +20,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def test_quick_row_writes_markdown_csv_and_json(tmp_path, capsys):
     out_csv, out_json = tmp_path / "t4.csv", tmp_path / "t4.json"
-    args = parse(["--quick", "--only", "paper-3:26x29", "--seed", "2", "--csv", str(out_csv),
-                  "--json", str(out_json)])
+    args = parse(["--quick", "--only", "paper-3:26x29", "--seed", "2", "--csv-out", str(out_csv),
+                  "--json-out", str(out_json)])
     assert table4.run(args) == 0
     captured = capsys.readouterr()
     assert "| paper-3 | 26 x 29 |" in captured.out

@@ -31,3 +31,18 @@ def test_every_option_has_help_and_shows_its_default():
                 and not isinstance(action, argparse._StoreConstAction) and "default" not in shown.lower():
             hidden.append(f"{path} {name}")
     assert missing == [] and hidden == []
+
+
+def test_an_option_name_means_one_thing_in_every_command():
+    """``--json`` prints JSON (a flag), ``--json-out``/``--csv-out``/``--out`` name a file, ``--out-dir`` and
+    ``--csv`` a directory; ``reform run --out DIR`` stays as the design contract gives it (= ``--out-dir``)."""
+    kinds: dict[str, set] = {}
+    for path, _, action in _options(build_parser([]), "reform"):
+        for opt in action.option_strings:
+            if opt == "--out" and "--out-dir" in action.option_strings:
+                continue                               # reform run's contract alias
+            takes = "flag" if action.nargs == 0 else (action.metavar or action.dest.upper())
+            kinds.setdefault(opt, set()).add(takes)
+    assert kinds["--json"] == {"flag"}
+    assert all("FILE" in m for m in kinds["--json-out"] | kinds["--csv-out"] | kinds["--out"]), kinds["--out"]
+    assert kinds["--out-dir"] == {"DIR"} and kinds["--csv"] == {"DIR"}
