@@ -188,7 +188,7 @@ class Coordinator:
                                                           if b.alive and b.goal is not None),
             arrived=len(self.targets) - len(unfilled), lost=sorted(self.lost_at), unfilled=unfilled,
             detail=self.detail, dropped=int(sum(self.bus.dropped.values())),
-            real_time_factor=self.real_time_factor(), mismatches=len(self.mismatches)))
+            real_time_factor=self.real_time_factor(), mismatches=len(self.mismatches), time_bound_s=self.max_sim_s))
 
     def event(self, msg) -> None:
         self.bus.publish(coordinator_key(self.run_id, "event"), msg)

@@ -183,6 +183,7 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
     real_time_factor: float = 1.0      # the simulated clock's pace now, as a share of --speed (protocol/clock.py)
     mismatches: int = 0                # robots' reports of plans or grants it never sent (PlanMismatch events)
+    time_bound_s: float | None = None  # the run's simulated-time bound (from the plan): FAILED past it
 
 
 class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):

@@ -109,6 +109,43 @@ class RunConfig:
         return self.out_dir / f"{self.run_id}.mcap"
 
 
+class WallLimit:
+    """The wall-clock bound of a run: ``--timeout`` when given, else derived from the plan.
+
+    Without ``--timeout``: discovery and planning get ``startup_s``; once the coordinator reports its
+    simulated-time bound (``dispatch.travel_bound_s`` of the plan), what is left of it, at the pace the
+    clock runs now (``--speed`` times the real-time factor), twice over plus a margin, from the latest status.
+    A coordinator that stops reporting lets it pass, so no run waits for ever.
+    """
+
+    MARGIN_S = 30.0
+
+    def __init__(self, timeout_s: float | None, robots: int, speed: float, now: float | None = None):
+        self.fixed = timeout_s
+        self.speed = float(speed)
+        self.start = time.monotonic() if now is None else now
+        self.startup_s = max(60.0, 0.6 * robots) + self.MARGIN_S
+        self.deadline = self.start + (timeout_s if timeout_s is not None else self.startup_s)
+
+    def heard(self, status, now: float | None = None) -> None:
+        if self.fixed is not None or not status.time_bound_s:
+            return
+        now = time.monotonic() if now is None else now
+        pace = self.speed * max(float(status.real_time_factor), 0.05)
+        left = max(float(status.time_bound_s) - float(status.t), 0.0)
+        self.deadline = now + 2.0 * left / pace + self.MARGIN_S
+
+    def passed(self, now: float | None = None) -> bool:
+        return (time.monotonic() if now is None else now) > self.deadline
+
+    def why(self) -> str:
+        took = self.deadline - self.start
+        if self.fixed is not None:
+            return f"run not finished after {self.fixed:g} s (wall, --timeout)"
+        return (f"run not finished within {took:.0f} s (wall), the limit derived from its plan's time bound; "
+                "give --timeout S to set another")
+
+
 @dataclass
 class Outcome:
     phase: str                  # complete / failed / interrupted / timeout / coordinator-died
@@ -256,7 +293,7 @@ class RunSession:
         from reformation.protocol.messages import CoordinatorStatus, Shutdown
 
         cfg = self.cfg
-        deadline = None if cfg.timeout_s is None else time.monotonic() + cfg.timeout_s
+        limit = WallLimit(cfg.timeout_s, cfg.robots, cfg.speed)
         coord = self.procs.by_name("coordinator")
         robots = [c for c in self.procs.children if c.name.startswith("robot-")]
         last: CoordinatorStatus | None = None
@@ -274,6 +311,7 @@ class RunSession:
             for msg in msgs:
                 if isinstance(msg, CoordinatorStatus):
                     last = msg
+                    limit.heard(msg)
                     if msg.phase in (Phase.COMPLETE, Phase.FAILED):
                         final = msg
                     if self.progress is not None:
@@ -297,8 +335,8 @@ class RunSession:
                 robots_gone_at = robots_gone_at or time.monotonic()
                 if time.monotonic() - robots_gone_at > 2.0:
                     return Outcome("failed", "every robot process exited before the run ended", 1, last)
-            if deadline is not None and time.monotonic() > deadline:
-                return Outcome("timeout", f"run not finished after {cfg.timeout_s:g} s (wall)", 1, last)
+            if limit.passed():
+                return Outcome("timeout", limit.why(), 1, last)
         if coord is not None:
             self.procs.wait_exit([coord], 5.0)
         # the final status may trail the shutdown by a moment

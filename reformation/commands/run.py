@@ -31,7 +31,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out-dir", "--out", dest="out", default="recordings", metavar="DIR",
                         help="directory of the MCAP file and logs (default recordings/; --out is the same)")
     parser.add_argument("--run", default=None, help="run id (default: <scenario>-<time>-<pid>)")
-    parser.add_argument("--timeout", type=positive, default=None, metavar="S", help="wall-seconds bound of the run")
+    parser.add_argument("--timeout", type=positive, default=None, metavar="S",
+                        help="wall-seconds bound of the run (default: derived from the plan's time bound)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     parser.add_argument("--state-hz", type=positive, default=None, metavar="HZ",
                         help="robot state messages per wall second (default 10, lower above 60 robots)")
