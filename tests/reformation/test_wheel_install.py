@@ -1,4 +1,4 @@
-"""A non-editable install (a built wheel, outside the repository) plans every built-in and
+"""A non-editable install (a built wheel, into a fresh venv, outside the repository) plans every built-in and
 shipped scenario: the shipped TOML files travel as package data, and the distribution claims
 only the import name ``reformation``."""
 
@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -34,12 +35,19 @@ def test_a_wheel_installed_elsewhere_plans_every_builtin_and_shipped_scenario(tm
     assert top == {"reformation"}, top
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names), names
 
-    target = tmp_path / "site"
-    _run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)])
+    # a fresh venv (not this one: its editable install stays out); the dependencies, already built here, come
+    # from this environment's site-packages as a plain path (its .pth files, the editable finder's, are not read)
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
+    python = venv / "bin" / "python"
+    site = Path(_run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
+    here = [p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()]
+    (site / "dependencies-from-the-test.pth").write_text("\n".join(here) + "\n")
+    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)])
     work = tmp_path / "elsewhere"          # no scenarios/ here, and not the repository
     work.mkdir()
-    env = dict(os.environ, PYTHONPATH=str(target))
-    where = _run([sys.executable, "-c", (
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    where = _run([str(python), "-c", (
         "import importlib.util\n"
         "from reformation import agents, coordinator, protocol, tui\n"
         "import reformation\n"
@@ -48,11 +56,13 @@ def test_a_wheel_installed_elsewhere_plans_every_builtin_and_shipped_scenario(tm
         "print(*[m.__file__ for m in (agents, coordinator, protocol, tui, reformation)], sep='\\n')\n"
         "print(' '.join(shipped_names()))")], cwd=work, env=env).stdout.splitlines()
     for module_file in where[:-1]:
-        assert Path(module_file).resolve().is_relative_to(target.resolve()), module_file
+        assert Path(module_file).resolve().is_relative_to(site.resolve()), module_file
     assert where[-1].split() == SHIPPED
 
-    reform = target / "bin" / "reform"
+    reform = venv / "bin" / "reform"
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert _run([str(reform), "--version"], cwd=work, env=env).stdout.strip() == f"reformation {version}"
     for name in builtin_names() + SHIPPED:
-        out = _run([sys.executable, str(reform), "plan", name], cwd=work, env=env).stdout
+        out = _run([str(reform), "plan", name], cwd=work, env=env).stdout
         first = out.splitlines()[0].split()
         assert first[0] == "scenario" and first[1].startswith(name), out
