@@ -47,7 +47,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     b.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
                    help="where the run's router listens, e.g. tls/0.0.0.0:7447 (repeatable; default loopback, --port)")
     b.add_argument("-m", "--mode", choices=["client", "peer"], default="client",
-                   help="Zenoh mode of the run's processes (default client: each joins through the router)")
+                   help="Zenoh mode of the run's processes (default client: each joins through the router; "
+                        "peer only with --connect)")
     b.add_argument("-c", "--zenoh-config", metavar="FILE", default=None,
                    help="a Zenoh JSON5 config (e.g. TLS certificates, configs/zenoh/): the router's, and the base "
                         "of every child's")
@@ -205,6 +206,10 @@ def _check_bus_args(args) -> None:
 
     if args.listen and args.connect:
         raise ScenarioError("reform run", "--listen", "with --connect the run joins that router and starts none")
+    if args.mode == "peer" and not args.connect:
+        raise ScenarioError("reform run", "--mode", "peer: peers reach each other only by linking directly (Zenoh "
+                            "gossip), past the run's router and its access rules; the router reform run starts takes "
+                            "clients (give --mode peer with --connect to a router of your own)")
     if args.listen and args.port is not None:
         raise ScenarioError("reform run", "--port", "give the port in --listen instead")
     for ep in args.listen:

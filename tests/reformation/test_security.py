@@ -124,6 +124,7 @@ def _reform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["run", SMALL, "--listen", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7447"], "--listen"),
     (["run", SMALL, "--listen", "tcp/127.0.0.1:7447", "--port", "7448"], "--port"),
     (["run", SMALL, "--zenoh-config", "/nonexistent/z.json5"], "--zenoh-config"),
+    (["run", SMALL, "--mode", "peer"], "--mode"),
     (["router", "--zenoh-config", "/nonexistent/z.json5"], "--zenoh-config"),
     (["fleet", "--ids", "0-1", "--run", "r", "--scenario", SMALL, "--connect", "tcp/127.0.0.1:7447",
       "--zenoh-config", "/nonexistent/robot-{id}.json5"], "/nonexistent/robot-0.json5"),
