@@ -16,7 +16,7 @@ import sys
 
 from reformation.protocol.errors import ScenarioError
 from reformation.protocol.messages import MAX_SPEED_MPS
-from reformation.commands.argtypes import non_negative_int, positive
+from reformation.commands.argtypes import non_negative_int, positive, public_key
 
 _PROBE = """
 import json, sys
@@ -44,7 +44,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-speed", type=positive, default=MAX_SPEED_MPS, metavar="M_PER_S",
                         help=f"speed limit, metres per simulated second: a faster plan is refused "
                              f"(default {MAX_SPEED_MPS:g}, the coordinator's default)")
-    parser.add_argument("--coordinator-key", default=None, metavar="HEX",
+    parser.add_argument("--coordinator-key", type=public_key, default=None, metavar="HEX",
                         help="the run's coordinator public key (Ed25519, hex; `reform run` passes it): commands "
                              "without its signature are refused (default: not checked)")
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")

@@ -80,3 +80,15 @@ def check_objective(method: str, objective: str) -> None:
     if objective != "sum" and method != "optimal":
         raise ScenarioError("--objective", objective, f"applies to --method optimal only ({method} minimises "
                             "the sum of its own cost)")
+
+
+def public_key(text: str) -> str:
+    """An Ed25519 public key as 64 hex digits (the coordinator's, for robots to check its signatures)."""
+    from reformation.protocol.errors import SigningError
+    from reformation.protocol.signing import Verifier
+
+    try:
+        Verifier(text)
+    except SigningError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text

@@ -2,7 +2,8 @@
 
 Writes DIR (0700) with the hub router's config (password dictionary, access
 rules, admin space closed) and one client config per identity (coordinator,
-recorder, observer, launcher, robot-N), each file 0600. Generate it on the hub,
+recorder, observer, launcher, robot-N), each file 0600, and the coordinator's
+command-signing key (its public half in ``coordinator-key.txt``, for the robots). Generate it on the hub,
 start ``reform router --zenoh-config DIR/router.json5`` there, and give each
 host only the files of the processes it runs (``reform fleet --zenoh-config
 DIR/robot-{id}.json5``). ``--router-config`` and ``--client-config`` lay the
@@ -39,6 +40,8 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.bus import BusConfig, config_document, listen_endpoints, plaintext_warning
     from reformation.protocol.errors import BusError, ProtocolError, ScenarioError
     from reformation.protocol.keys import check_run
+    from reformation.orchestrate import SIGNING_KEY_FILE
+    from reformation.protocol.signing import new_signing_key
     from reformation.security import ANY_RUN, write_run_security
 
     name = "reform credentials"
@@ -68,10 +71,15 @@ def run(args: argparse.Namespace) -> int:
     if warning:
         print(warning, file=sys.stderr)
     sec = write_run_security(where, args.run, args.robots, router_base=router, client_base=client)
-    print(f"{name}: wrote {len(sec.clients)} identities to {sec.directory} (0700, files 0600)\n"
+    signer = new_signing_key(sec.directory / SIGNING_KEY_FILE)
+    (sec.directory / "coordinator-key.txt").write_text(signer.public_hex + "\n")   # public: robots check with it
+    print(f"{name}: wrote {len(sec.clients)} identities and the coordinator's signing key to {sec.directory} "
+          f"(0700, files 0600)\n"
           f"  hub:          reform router --zenoh-config {sec.router}\n"
-          f"  robot hosts:  reform fleet --zenoh-config {sec.robot_template()} ... (copy only their robot-N.json5)\n"
-          f"  coordinator:  reform coordinator --zenoh-config {sec.config('coordinator')} ...\n"
+          f"  robot hosts:  reform fleet --zenoh-config {sec.robot_template()} --coordinator-key {signer.public_hex} ..."
+          f" (copy only their robot-N.json5)\n"
+          f"  coordinator:  reform coordinator --zenoh-config {sec.config('coordinator')} "
+          f"--signing-key {sec.directory / SIGNING_KEY_FILE} ...\n"
           f"  recorder:     reform record --zenoh-config {sec.config('recorder')} ...\n"
           f"  dashboard:    reform tui --zenoh-config {sec.config('observer')} --run R")
     return 0

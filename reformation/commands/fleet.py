@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from reformation.commands.argtypes import add_scenario_arguments, positive, run_id
+from reformation.commands.argtypes import add_scenario_arguments, positive, public_key, run_id
 
 MAX_IDS = 100_000
 _ITEM = re.compile(r"(\d+)(?:-(\d+))?")
@@ -57,6 +57,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                                    "as for reform coordinator)")
     parser.add_argument("--state-hz", type=positive, default=10.0, metavar="HZ",
                         help="robot state messages per wall second (default 10; give the coordinator the same)")
+    parser.add_argument("--coordinator-key", type=public_key, default=None, metavar="HEX",
+                        help="the coordinator's public signing key (`reform credentials` prints it): the robots "
+                             "refuse commands it did not sign (default: not checked)")
     parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for every robot process (repeatable), e.g. --agent-arg=--idle-exit=60")
     parser.add_argument("--logs", default=None, metavar="DIR",
@@ -132,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
 
     launcher = RobotLauncher(args.run, bus_args, args.state_hz,
                              positions=[(float(x), float(y)) for x, y in scenario.robots],
-                             agent_args=list(args.agent_arg))
+                             agent_args=[*args.agent_arg, *(["--coordinator-key", args.coordinator_key]
+                                                            if args.coordinator_key else [])])
     procs = Processes(log_dir)
     stop = threading.Event()
     got: list[int] = []

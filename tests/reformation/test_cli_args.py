@@ -29,6 +29,9 @@ CASES = [
     (["agent", "--id", "0", "--run", "r", "--at", "1,1", "--state-hz", "0"], "--state-hz"),
     (["fleet", "--ids", "0-3", "--run", "r", "--state-hz", "inf", "--connect", "tcp/127.0.0.1:1"], "--state-hz"),
     (["plan", SMALL, "--method", "paper", "--objective", "makespan"], "--objective"),
+    (["agent", "--id", "0", "--run", "r", "--at", "1,1", "--coordinator-key", "abc"], "--coordinator-key"),
+    (["fleet", "--ids", "0-3", "--run", "r", "--connect", "tcp/127.0.0.1:1", "--coordinator-key", "zz"],
+     "--coordinator-key"),
     (["run", SMALL, "--method", "control", "--objective", "squares"], "--objective"),
     (["coordinator", "--run", "r", SMALL, "--method", "paper", "--objective", "makespan"], "--objective"),
 ]

@@ -171,7 +171,12 @@ def test_reform_credentials_writes_a_multi_host_set(tmp_path):
     assert done.returncode == 0, done.stderr
     assert {f.name for f in where.iterdir()} == {"router.json5", "passwords.txt", "coordinator.json5",
                                                  "recorder.json5", "observer.json5", "launcher.json5",
-                                                 "robot-0.json5", "robot-1.json5", "robot-2.json5", "robot-5.json5"}
+                                                 "robot-0.json5", "robot-1.json5", "robot-2.json5", "robot-5.json5",
+                                                 "coordinator-signing.pem", "coordinator-key.txt"}
+    from reformation.protocol.signing import load_signer
+
+    public = (where / "coordinator-key.txt").read_text().strip()
+    assert load_signer(where / "coordinator-signing.pem").public_hex == public and f"--coordinator-key {public}" in done.stdout
     acl = json.loads(zenoh.Config.from_file(str(where / "router.json5")).get_json("access_control"))
     assert "reform/*/robot/5/state" in _allowed(acl, "robot-5", "put")
     again = _reform("credentials", str(where), "--robots", "0", "--connect", "tcp/hub.example:7447")
