@@ -26,7 +26,9 @@ import threading
 from pathlib import Path
 
 # What a robot process imports; the fork server imports it once for all of them.
-PRELOAD = ["setproctitle", "reformation.cli", "reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus", "reformation.protocol.codec"]
+PRELOAD = ["setproctitle", "reformation.cli", "reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus",
+           "reformation.protocol.codec", "reformation.protocol.signing", "cryptography.hazmat.primitives.asymmetric.ed25519",
+           "cryptography.hazmat.primitives.serialization", "cryptography.exceptions"]
 _ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 _lock = threading.Lock()
