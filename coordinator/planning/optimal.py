@@ -26,6 +26,14 @@ from reformation.protocol.grid import polyline_length
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 
 
+def check_params(params: dict | None) -> None:
+    """PlanningError naming a parameter the optimal method does not take."""
+    unknown = sorted(set(params or {}) - set(DEFAULTS))
+    if unknown:
+        raise PlanningError(f"unknown parameter {unknown[0]!r} for the optimal method: "
+                            f"use objective or {', '.join(sorted(DEFAULTS))}")
+
+
 @functools.cache
 def warm_up(objective: Objective = Objective.SUM) -> None:
     """Load every compiled kernel (from numba's on-disk cache) on a 3 x 3 toy problem,
@@ -79,6 +87,7 @@ def plan_optimal(problem: Problem, params: dict | None = None) -> list[PathAssig
     ``growth`` (radius growth of repeated lazy searches), ``threads`` (searches of
     one batch spread over this many threads; default min(2, cores)).
     """
+    check_params(params)
     p = {**DEFAULTS, **(params or {})}
     grid = problem.grid
     robots = np.asarray(problem.robots, dtype=np.float64).reshape(-1, 2)

@@ -48,6 +48,24 @@ def parse_params(items: list[str]) -> dict:
     return params
 
 
+def _check_params(method, params: dict) -> None:
+    """ScenarioError (exit 2) for a ``--param`` the method does not take, before any planning."""
+    from reformation.coordinator.planning.types import Method
+    from reformation.protocol.errors import PlanningError, ScenarioError
+
+    try:
+        if method is Method.OPTIMAL:
+            from reformation.coordinator.planning.optimal import check_params
+
+            check_params({k: v for k, v in params.items() if k != "objective"})
+        else:
+            from reformation.coordinator.planning.paper import params_of
+
+            params_of({k: v for k, v in params.items() if k != "objective"})
+    except PlanningError as exc:
+        raise ScenarioError("reform plan", "--param", str(exc)) from None
+
+
 def plan_document(scn, plan, seed) -> dict:
     """Plan.to_json() plus where it came from: the object ``--json`` prints."""
     doc = {
@@ -97,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
     from reformation.coordinator.planning.types import Method
 
+    _check_params(Method(args.method), params)
     problem = scn.problem()
     result = make_plan(problem, Method(args.method), seed=args.seed, params=params)
     doc = plan_document(scn, result, args.seed)
