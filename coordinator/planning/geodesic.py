@@ -238,7 +238,12 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
 
 @njit(cache=True, nogil=True)
 def _reset(to, td, dist, queue):  # pragma: no cover - compiled
-    """Back to inf wherever the last search wrote: the cells its two queues list."""
+    """Back to inf wherever the last search wrote: the cells its two queues list, or (when they list a
+    good part of the grid, as a search to exhaustion does) every cell, which a sequential fill does faster
+    than scattered writes."""
+    if 4 * (to + td) > dist.size:
+        dist[:] = np.inf
+        return
     for i in range(to):
         dist[queue[0, i]] = np.inf
     for i in range(td):
