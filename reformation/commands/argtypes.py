@@ -92,3 +92,17 @@ def public_key(text: str) -> str:
     except SigningError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+METHODS = ("optimal", "paper", "control")     # mirrors coordinator.planning.types.Method (kept import-free)
+OBJECTIVES = ("sum", "makespan", "squares")   # mirrors coordinator.planning.types.Objective (kept import-free)
+
+
+def add_planning_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--method``, ``--objective`` and ``--seed``: the same for plan, run and coordinator."""
+    parser.add_argument("--method", choices=METHODS, default="optimal",
+                        help="optimal (default): exact; paper: the paper's GA + ant colony; control: its control group")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="sum",
+                        help="optimal method: sum (default) = least total length; makespan = least longest "
+                             "path, then least total; squares = least sum of squared lengths")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic methods (default: fresh)")

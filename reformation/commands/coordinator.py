@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import add_scenario_arguments, assignment, non_negative_int, positive
+from reformation.commands.argtypes import add_planning_arguments, add_scenario_arguments, assignment, non_negative_int, positive
 from reformation.protocol.messages import MAX_SPEED_MPS
 
 
@@ -20,11 +20,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     add_scenario_arguments(parser, "scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
-    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal",
-                        help="planning method: the exact optimum, the paper's GA + ant colony, or its control group")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners")
-    parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
-                        help="what the optimal method minimises: total length (default), longest path, sum of squares")
+    add_planning_arguments(parser)
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second")
     parser.add_argument("--expect", type=non_negative_int, default=None, help="robots to wait for (default: all of the scenario)")
     parser.add_argument("--wait-timeout", type=positive, default=30.0, metavar="S",

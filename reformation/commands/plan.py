@@ -10,8 +10,8 @@ import json
 import os
 import sys
 
-METHODS = ("optimal", "paper", "control")
-OBJECTIVES = ("sum", "makespan", "squares")   # mirrors coordinator.planning.types.Objective (kept import-free)
+from reformation.commands.argtypes import add_planning_arguments
+
 DEFAULT_SCENARIO = "paper-1"   # mirrors coordinator.scenarios.model.DEFAULT_SCENARIO (kept import-free)
 
 
@@ -19,12 +19,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, metavar="SCENARIO",
                         help="a .toml file, paper-1|paper-2|paper-3[:TxR] or movingai:<file.map>[:TxR] "
                              f"(default {DEFAULT_SCENARIO})")
-    parser.add_argument("--method", choices=METHODS, default="optimal",
-                        help="optimal (default): exact; paper: GA + ant colony; control: the paper's control group")
-    parser.add_argument("--objective", choices=OBJECTIVES, default="sum",
-                        help="optimal method: sum (default) = least total length; makespan = least longest "
-                             "path, then least total; squares = least sum of squared lengths")
-    parser.add_argument("--seed", type=int, default=None, help="seed for the stochastic methods")
+    add_planning_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the JSON contract instead of a summary")
     parser.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
     parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",

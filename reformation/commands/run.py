@@ -15,18 +15,14 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import assignment, positive
+from reformation.commands.argtypes import add_planning_arguments, assignment, positive
 from reformation.commands.foxglove import add_run_option, foxglove_port, start_in_run
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
-    parser.add_argument("--method", choices=["optimal", "paper", "control"], default="optimal",
-                        help="planning method: the exact optimum, the paper's GA + ant colony, or its control group")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic planners (default: fresh)")
-    parser.add_argument("--objective", choices=["sum", "makespan", "squares"], default="sum",
-                        help="what the optimal method minimises: total length (default), longest path, sum of squares")
+    add_planning_arguments(parser)
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
     parser.add_argument("--out-dir", "--out", dest="out", default="recordings", metavar="DIR",
                         help="directory of the MCAP file and logs (default recordings/; --out is the same)")

@@ -156,8 +156,9 @@ def test_objective_needs_the_optimal_method():
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "optimal" in proc.stderr
 
 
-def test_objective_choices_match_the_planner():
-    from reformation.coordinator.planning.types import Objective
-    from reformation.commands import plan
+def test_method_and_objective_choices_match_the_planner():
+    from reformation.coordinator.planning.types import Method, Objective
+    from reformation.commands import argtypes
 
-    assert plan.OBJECTIVES == tuple(o.value for o in Objective)
+    assert argtypes.OBJECTIVES == tuple(o.value for o in Objective)
+    assert argtypes.METHODS == tuple(m.value for m in Method)
