@@ -9,7 +9,8 @@ the map (from its scenario or the RunSetup) only the speed can be checked.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import functools
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,24 +31,28 @@ class MapInfo:
     height: float
     blocked: np.ndarray | None = None
     resolution: float = 1.0
-    _index: list = field(default_factory=list, repr=False, compare=False)   # the BlockedIndex, built once
 
+    @functools.cached_property
     def index(self) -> BlockedIndex | None:
+        """The segment test's prefix sums, built on first use."""
         if self.blocked is None:
             return None
-        if not self._index:
-            self._index.append(BlockedIndex(Grid(np.asarray(self.blocked, dtype=bool), float(self.resolution))))
-        return self._index[0]
+        return BlockedIndex(Grid(np.asarray(self.blocked, dtype=bool), float(self.resolution)))
 
     def blocked_at(self, x: float, y: float) -> bool:
-        if not (0.0 <= x <= self.width and 0.0 <= y <= self.height):
-            return True
+        return bool(self.blocked_many(np.array([[x, y]], dtype=float))[0])
+
+    def blocked_many(self, pts: np.ndarray) -> np.ndarray:
+        """For points (K, 2) metres: off the map, or in a blocked cell (a point on a cell's far edge
+        counts in the last cell)."""
+        x, y = pts[:, 0], pts[:, 1]
+        off = ~((0.0 <= x) & (x <= self.width) & (0.0 <= y) & (y <= self.height))
         if self.blocked is None:
-            return False
+            return off
         ny, nx = self.blocked.shape
-        ix = min(max(int(x // self.resolution), 0), nx - 1)
-        iy = min(max(int(y // self.resolution), 0), ny - 1)
-        return bool(self.blocked[iy, ix])
+        ix = np.clip(np.floor(np.nan_to_num(x) / self.resolution).astype(np.int64), 0, nx - 1)
+        iy = np.clip(np.floor(np.nan_to_num(y) / self.resolution).astype(np.int64), 0, ny - 1)
+        return off | self.blocked[iy, ix]
 
 
 def map_from_setup(setup: RunSetup) -> MapInfo:
@@ -64,10 +69,11 @@ def path_problem(map_info: MapInfo, points) -> str | None:
     """Why the polyline ``points`` (metres) may not be travelled, or None: a point off the map or in a
     blocked cell, or a leg crossing a blocked cell's interior."""
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    for x, y in pts:
-        if map_info.blocked_at(float(x), float(y)):
-            return f"point ({x:.2f}, {y:.2f}) is off the map or in a blocked cell"
-    index = map_info.index()
+    bad = np.flatnonzero(map_info.blocked_many(pts))
+    if bad.size:
+        x, y = pts[bad[0]]
+        return f"point ({x:.2f}, {y:.2f}) is off the map or in a blocked cell"
+    index = map_info.index
     if index is None or len(pts) < 2:
         return None
     hit, ix, iy = index.entered_many(pts[:-1], pts[1:])

@@ -23,6 +23,9 @@ def test_a_leg_between_two_free_waypoints_across_the_wall_is_refused():
 def test_points_off_the_map_or_in_a_cell_are_refused():
     assert "off the map" in path_problem(MAP, [(1.0, 1.0), (11.0, 1.0)])
     assert "in a blocked cell" in path_problem(MAP, [(4.5, 1.5)])
+    assert "off the map" in path_problem(MAP, [(1.0, 1.0), (float("nan"), 1.0)])
+    assert "off the map" in path_problem(MAP, [(1.0, 1.0), (1.0, float("inf"))])
+    assert MAP.blocked_many(np.array([[0.5, 0.5], [4.5, 0.5], [10.0, 6.0]])).tolist() == [False, True, False]
 
 
 def test_a_plan_faster_than_the_limit_is_refused_before_its_path_is_looked_at():
