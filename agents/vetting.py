@@ -50,8 +50,8 @@ class MapInfo:
         if self.blocked is None:
             return off
         ny, nx = self.blocked.shape
-        ix = np.clip(np.floor(np.nan_to_num(x) / self.resolution).astype(np.int64), 0, nx - 1)
-        iy = np.clip(np.floor(np.nan_to_num(y) / self.resolution).astype(np.int64), 0, ny - 1)
+        ix = np.clip(np.floor(np.nan_to_num(x) / self.resolution), 0, nx - 1).astype(np.int64)
+        iy = np.clip(np.floor(np.nan_to_num(y) / self.resolution), 0, ny - 1).astype(np.int64)
         return off | self.blocked[iy, ix]
 
 
