@@ -41,6 +41,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=300.0, help="wall seconds the run may take")
     parser.add_argument("--delay-ms", type=float, default=DELAY_MS, help="added delay per link where netem exists")
     parser.add_argument("--out-dir", dest="out", default="recordings", metavar="DIR", help="directory of the recording and logs")
+    parser.add_argument("--secure", action="store_true",
+                        help="the README's secured recipe instead: `reform credentials`, then every process with "
+                             "its own identity's config, the coordinator signing and the robots checking")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
 
 
@@ -141,15 +144,16 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
     logs.mkdir(parents=True, exist_ok=True)
     mcap = out / f"{run_id}.mcap"
     hub = f"tcp/{HUB_IP}:{PORT}"
+    bus = _secured_bus(logs / "creds", robots, hub) if args.secure else _plain_bus(hub)
     # the README's commands for several hosts, one namespace each
     commands = {
-        "router": ("hub", ["router", "--listen", f"tcp/0.0.0.0:{PORT}"]),
-        "recorder": ("coord", ["record", "--run", run_id, "--out", str(mcap), "--connect", hub, "--until-shutdown"]),
+        "router": ("hub", ["router", *bus["router"]]),
+        "recorder": ("coord", ["record", "--run", run_id, "--out", str(mcap), *bus["recorder"], "--until-shutdown"]),
         "fleet-a": ("fleet-a", ["fleet", "--ids", f"0-{half - 1}", "--run", run_id, "--scenario", args.scenario,
-                                "--connect", hub, "--logs", str(logs / "fleet-a")]),
+                                *bus["robots"], "--logs", str(logs / "fleet-a")]),
         "fleet-b": ("fleet-b", ["fleet", "--ids", f"{half}-{robots - 1}", "--run", run_id, "--scenario",
-                                args.scenario, "--connect", hub, "--logs", str(logs / "fleet-b")]),
-        "coordinator": ("coord", ["coordinator", "--run", run_id, "--scenario", args.scenario, "--connect", hub,
+                                args.scenario, *bus["robots"], "--logs", str(logs / "fleet-b")]),
+        "coordinator": ("coord", ["coordinator", "--run", run_id, "--scenario", args.scenario, *bus["coordinator"],
                                   "--speed", f"{args.speed:g}"]),
     }
     procs = Processes(logs)        # its orderly stop: the others, then the recorder, then the router
@@ -177,6 +181,7 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
         procs.stop_all()
     wall = time.monotonic() - t0
     figures = {"scenario": args.scenario, "robots": robots, "outcome": outcome, "wall_s": round(wall, 1),
+               "secured": bool(args.secure),
                "link_delay": hosts.delay, "hosts": {r: f"{hosts.ns(r)} {hosts.ips[r]}" for r in hosts.names},
                "commands": {n: f"[{hosts.ns(r)}] reform {' '.join(a)}" for n, (r, a) in commands.items()},
                "fleet_exit": {c.name: c.proc.returncode for c in procs.children if c.name.startswith("fleet")},
@@ -189,6 +194,25 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
                                           "messages_recorded", "messages_missing", "latency_p50_ms",
                                           "latency_p99_ms", "makespan_s", "real_time_factor")})
     return figures
+
+
+def _plain_bus(hub: str) -> dict[str, list[str]]:
+    """The bus arguments of each process in the README's recipe for a trusted network."""
+    return {"router": ["--listen", f"tcp/0.0.0.0:{PORT}"], "recorder": ["--connect", hub],
+            "robots": ["--connect", hub], "coordinator": ["--connect", hub]}
+
+
+def _secured_bus(creds: Path, robots: int, hub: str) -> dict[str, list[str]]:
+    """The README's secured recipe (its steps 2 and 4, without TLS): ``reform credentials``, then each process
+    with its own identity's file, the coordinator signing and the robots checking its signature."""
+    subprocess.run([sys.executable, "-m", "reformation", "credentials", str(creds), "--robots", f"0-{robots - 1}",
+                    "--connect", hub, "--listen", f"tcp/0.0.0.0:{PORT}"], check=True, capture_output=True, timeout=60)
+    key = (creds / "coordinator-key.txt").read_text().strip()
+    return {"router": ["--zenoh-config", str(creds / "router.json5")],
+            "recorder": ["--zenoh-config", str(creds / "recorder.json5")],
+            "robots": ["--zenoh-config", str(creds / "robot-{id}.json5"), "--coordinator-key", key],
+            "coordinator": ["--zenoh-config", str(creds / "coordinator.json5"),
+                            "--signing-key", str(creds / "coordinator-signing.pem")]}
 
 
 def _interrupt(signum, _frame):

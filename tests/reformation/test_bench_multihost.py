@@ -24,10 +24,11 @@ def _namespaces() -> set[str]:
     return {line.split()[0] for line in done.stdout.splitlines() if line.strip()}
 
 
-def test_multihost_run_completes_across_namespaces_and_leaves_none_behind(tmp_path):
+@pytest.mark.parametrize("secure", [False, True], ids=["trusted-network", "secured"])
+def test_multihost_run_completes_across_namespaces_and_leaves_none_behind(tmp_path, secure):
     why = unavailable()
     cmd = [sys.executable, "-m", "reformation", "bench", "multihost", "--scenario", "paper-1:8x10",
-           "--out-dir", str(tmp_path), "--timeout", "240", "--json"]
+           "--out-dir", str(tmp_path), "--timeout", "240", "--json", *(["--secure"] if secure else [])]
     before = _namespaces() if why is None else set()
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=360)
     if why is not None:
@@ -40,7 +41,14 @@ def test_multihost_run_completes_across_namespaces_and_leaves_none_behind(tmp_pa
     assert f["fleet_exit"] == {"fleet-a": 0, "fleet-b": 0}
     assert f["messages_missing"] == 0
     # the README's commands, as given, one namespace per host
-    assert "reform router --listen tcp/0.0.0.0:7447" in f["commands"]["router"]
-    assert all("--connect tcp/10.77.0.1:7447" in f["commands"][n] for n in ("recorder", "fleet-a", "fleet-b",
-                                                                           "coordinator"))
+    if secure:
+        assert f["secured"] and "reform router --zenoh-config" in f["commands"]["router"]
+        assert all("--coordinator-key" in f["commands"][n] for n in ("fleet-a", "fleet-b"))
+        assert "--signing-key" in f["commands"]["coordinator"]
+        logs = list((tmp_path / "logs").rglob("robot-*.log"))
+        assert len(logs) == 10 and not any("not checked" in p.read_text() for p in logs)   # every robot checks
+    else:
+        assert "reform router --listen tcp/0.0.0.0:7447" in f["commands"]["router"]
+        assert all("--connect tcp/10.77.0.1:7447" in f["commands"][n] for n in ("recorder", "fleet-a", "fleet-b",
+                                                                               "coordinator"))
     assert _namespaces() == before, "namespaces left behind"
