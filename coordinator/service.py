@@ -45,6 +45,7 @@ CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of 
 RESUME_GRACE_S = PARKED_STATE_PERIOD_S + 3.0   # on resume, robots not heard again after this (wall) are lost
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 MAX_DRAIN = 20000       # bus items applied per loop turn, so a backlog cannot starve the loop
+STALL_S = 1.0           # a loop turn longer than this (wall) is a stall, not counted against the time bound
 
 
 @dataclass
@@ -493,15 +494,28 @@ class Coordinator:
         self.bus.publish(coordinator_key(self.run_id, "start"), StartCommand(
             run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed))
 
+    def discount_stall(self, gap_s: float) -> None:
+        """A loop turn that took ``gap_s`` wall seconds (this process starved or frozen, or a put blocked on a
+        stalled bus) stood still for everyone: the simulated time it let pass does not count against the
+        run's time bound, which is the plan's, not the machine's."""
+        if gap_s <= STALL_S or self.max_sim_s is None or self.clock is None:
+            return
+        lost_sim_s = gap_s * self.o.speed * self.real_time_factor()
+        self.max_sim_s += lost_sim_s
+        log.warning("the coordinator's loop stood still %.1f s (wall): time bound moved %.0f simulated s, to %.0f",
+                    gap_s, lost_sim_s, self.max_sim_s)
+
     # -- the run -------------------------------------------------------------
     def execute(self, stop: threading.Event) -> bool:
         self.phase = Phase.EXECUTING
-        next_tick = next_status = time.monotonic()
+        next_tick = next_status = last_turn = time.monotonic()
         self.pace.reset()
         while not stop.is_set():
             self.drain()
             self.resend()
             now = time.monotonic()
+            self.discount_stall(now - last_turn)
+            last_turn = now
             if now >= next_tick:
                 self.pace.lag(now - next_tick)
                 next_tick += TICK_S

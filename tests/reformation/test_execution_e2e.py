@@ -53,10 +53,10 @@ def _run(scenario: str, run_id: str, out: Path, *extra: str, speed: str = "10", 
 
 
 @contextmanager
-def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str):
+def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str, *extra: str):
     """A ``reform run`` on its own port with a watcher of the robots' states: (proc, run id, watcher)."""
     run_id, port = _run_id(tag), free_port()
-    proc = _run(scenario, run_id, tmp_path, speed=speed, port=port)
+    proc = _run(scenario, run_id, tmp_path, *extra, speed=speed, port=port)
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
@@ -274,3 +274,24 @@ def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_pa
         assert off[len(off) // 2] < 0.1, f"median |robot t - coordinator t| {off[len(off) // 2]:.2f} simulated s"
         statuses = [m for m in msgs if isinstance(m, CoordinatorStatus)]
         assert any(s.real_time_factor < 1.0 for s in statuses)
+
+
+def test_a_coordinator_that_stood_still_past_its_time_bound_still_completes(tmp_path):
+    """lattice-16 (makespan about 13 simulated s) with a 40 simulated-s bound: the coordinator is frozen for
+    8 s at x5, so 40 simulated s pass while nobody is granted anything. That stall is the machine's, not the
+    plan's: it does not count against the bound, and the run completes."""
+    with _watched_run(tmp_path, "b", LATTICE_16, "5", "--coordinator-arg=--max-sim-time=40") as (proc, run_id,
+                                                                                              watcher):
+        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
+        coordinator = _find(run_id, "coordinator")
+        assert coordinator is not None
+        coordinator.suspend()
+        try:
+            time.sleep(8.0)
+        finally:
+            coordinator.resume()
+        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+    assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+    assert summary["complete"] and summary["robots_lost"] == [] and summary["collisions"] == 0
+    assert summary["makespan_s"] > 40.0          # it did run past the original bound
