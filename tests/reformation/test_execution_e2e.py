@@ -236,6 +236,19 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         assert not [m for m in _messages(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
 
 
+def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
+    """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
+    moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+    assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
+    coordinator = _find(run_id, "coordinator")
+    assert coordinator is not None
+    coordinator.suspend()
+    try:
+        time.sleep(seconds)
+    finally:
+        coordinator.resume()
+
+
 def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_path):
     """Graceful overload: the coordinator is frozen (SIGSTOP) for 0.8 s mid-run, as a starved process would be.
     The states that queued up meanwhile reach it late, so it lowers the real-time factor (a ClockChange) instead
@@ -245,15 +258,7 @@ def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_pa
     from reformation.protocol.messages import ClockChange, StartCommand
 
     with _watched_run(tmp_path, "p", LATTICE_16, "5") as (proc, run_id, watcher):
-        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
-        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
-        coordinator = _find(run_id, "coordinator")
-        assert coordinator is not None
-        coordinator.suspend()
-        try:
-            time.sleep(0.8)
-        finally:
-            coordinator.resume()
+        _freeze_coordinator_once_moving(watcher, run_id, 0.8)
         code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["robots_lost"] == [] and summary["collisions"] == 0
@@ -282,15 +287,7 @@ def test_a_coordinator_that_stood_still_past_its_time_bound_still_completes(tmp_
     plan's: it does not count against the bound, and the run completes."""
     with _watched_run(tmp_path, "b", LATTICE_16, "5", "--coordinator-arg=--max-sim-time=40") as (proc, run_id,
                                                                                               watcher):
-        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
-        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
-        coordinator = _find(run_id, "coordinator")
-        assert coordinator is not None
-        coordinator.suspend()
-        try:
-            time.sleep(8.0)
-        finally:
-            coordinator.resume()
+        _freeze_coordinator_once_moving(watcher, run_id, 8.0)
         code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
     assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
     assert summary["complete"] and summary["robots_lost"] == [] and summary["collisions"] == 0
