@@ -159,6 +159,10 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
         if not mask[g] & GOAL_BIT:
             remaining += 1
             mask[g] |= GOAL_BIT
+    # one test per settled cell: stop before settling a cell at distance >= limit
+    limit = np.nextafter(max_radius, np.inf)   # du > max_radius  <=>  du >= limit
+    if remaining <= 0:
+        limit = min(limit, min_radius)
     orth = queue[0]
     diag = queue[1]
     unx = np.uint64(nx)   # unsigned indices: no negative-index wraparound test per access
@@ -196,16 +200,14 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
         else:
             radius = np.inf
             break
-        if (remaining <= 0 and du >= min_radius) or du > max_radius:
+        if du >= limit:
             radius = du
             break
         dist[u] = -du
         m = mask[u]
-        if m & GOAL_BIT:
-            remaining -= 1
         d1 = du + 1.0
         d2 = du + SQRT2
-        if m & 255 == 255:    # open cell: all eight moves, no bit tests
+        if m == 255:    # open cell, not a goal: all eight moves, no bit tests
             to = _relax(dist, orth, to, u + one, d1)
             to = _relax(dist, orth, to, u + unx, d1)
             to = _relax(dist, orth, to, u - one, d1)
@@ -215,6 +217,10 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
             td = _relax(dist, diag, td, u - unx - one, d2)
             td = _relax(dist, diag, td, u - unx + one, d2)
             continue
+        if m & GOAL_BIT:
+            remaining -= 1
+            if remaining == 0:
+                limit = min(limit, min_radius)
         if m & 1:
             to = _relax(dist, orth, to, u + one, d1)
         if m & 2:

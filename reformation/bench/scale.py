@@ -77,8 +77,12 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
 # ----------------------------------------------------------------------------- figures
 
 
-def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
-    """Full single-source searches: our two-queue Dijkstra (numba) vs scipy csgraph, ms per target."""
+def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0, repeats: int = 3) -> dict:
+    """Full single-source searches: our two-queue Dijkstra (numba) vs scipy csgraph, ms per target.
+
+    Each side is timed ``repeats`` times over the same sources, interleaved, and the best is kept
+    (as timeit does): the least disturbed figure of each on a shared machine.
+    """
     import numpy as np
     from scipy.sparse.csgraph import dijkstra
 
@@ -90,16 +94,20 @@ def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0) -> dict:
     searcher = Searcher(blocked)
     cells = src[:1]
     searcher.rows(src[:1], cells, -1, np.inf)  # warm
-    t = time.perf_counter()
-    searcher.rows(src[:k_numba], cells, -1, np.inf)  # no goals: every search runs to exhaustion
-    numba_ms = (time.perf_counter() - t) / k_numba * 1e3
     graph = grid_graph(blocked)
     flat = src[:k_scipy, 1] * blocked.shape[1] + src[:k_scipy, 0]
-    t = time.perf_counter()
-    for s in flat:
-        dijkstra(graph, directed=True, indices=int(s))
-    scipy_ms = (time.perf_counter() - t) / k_scipy * 1e3
-    return {"numba_ms": numba_ms, "scipy_ms": scipy_ms, "ratio": scipy_ms / numba_ms}
+    numba_ms, scipy_ms = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        searcher.rows(src[:k_numba], cells, -1, np.inf)  # no goals: every search runs to exhaustion
+        numba_ms.append((time.perf_counter() - t) / k_numba * 1e3)
+        t = time.perf_counter()
+        for s in flat:
+            dijkstra(graph, directed=True, indices=int(s))
+        scipy_ms.append((time.perf_counter() - t) / k_scipy * 1e3)
+    best_numba, best_scipy = min(numba_ms), min(scipy_ms)
+    return {"numba_ms": best_numba, "scipy_ms": best_scipy, "ratio": best_scipy / best_numba,
+            "repeats": repeats, "ratio_median": statistics.median(scipy_ms) / statistics.median(numba_ms)}
 
 
 def paper46(repeats: int) -> dict:
@@ -236,11 +244,13 @@ def run(args: argparse.Namespace) -> int:
     small = load_scenario("paper-1").grid().blocked
     f = figures["dijkstra_400x100"] = per_target_ms(small, 20 if q else 200, 5 if q else 40)
     show(f"dijkstra per target, 400x100 (paper-1): numba {f['numba_ms']:.2f} ms, "
-         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x; target >= {TARGETS['ratio']:g}x")
+         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x (median of {f['repeats']} {f['ratio_median']:.1f}x); "
+         f"target >= {TARGETS['ratio']:g}x")
     big_problem, fill = random_rect_problem(args.seed, args.size, 10, 10)
     f = figures["dijkstra_big"] = per_target_ms(big_problem.grid.blocked, 3 if q else 10, 1 if q else 3)
     show(f"dijkstra per target, {args.size}x{args.size} ({fill:.1%} blocked): numba {f['numba_ms']:.1f} ms, "
-         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x; target >= {TARGETS['ratio']:g}x")
+         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x (median of {f['repeats']} {f['ratio_median']:.1f}x); "
+         f"target >= {TARGETS['ratio']:g}x")
     f = figures["paper46"] = paper46(5 if q else 30)
     show(f"optimal paper-1:46x50: planning {f['planning_s'] * 1e3:.1f} ms median "
          f"({f['planning_min_s'] * 1e3:.1f} min; plan() call incl. validation {f['plan_call_s'] * 1e3:.1f} ms); "
