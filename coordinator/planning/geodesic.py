@@ -120,30 +120,33 @@ GOAL_BIT = np.uint16(1 << 8)
 
 
 @njit(inline="always")
-def _relax(dist, row, key, tail, v, nd):  # pragma: no cover - compiled
-    """Lower ``dist[v]`` to ``nd`` and append (v, nd) to the FIFO ``row``/``key`` if that improves it."""
+def _relax(dist, row, tail, v, nd):  # pragma: no cover - compiled
+    """Lower ``dist[v]`` to ``nd`` and append v to the FIFO ``row`` if that improves it."""
     if nd < dist[v]:
         dist[v] = nd
         row[tail] = v
-        key[tail] = nd
         return tail + 1
     return tail
 
 
 @njit(cache=True, nogil=True)
-def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue, keys):  # pragma: no cover - compiled
+def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragma: no cover - compiled
     """Exact two-queue Dijkstra from ``src``; returns (orthogonal pushes, diagonal pushes, radius).
 
     Every step costs 1 or sqrt(2), so cells are settled in distance order with two
     FIFO queues instead of a heap: ``queue[0]`` takes cells reached by an orthogonal
-    step, ``queue[1]`` by a diagonal one, each with the distance it was pushed at in
-    ``keys``. Settled cells leave in nondecreasing order, so the keys pushed into
-    each queue are nondecreasing, and the smaller of the two fronts is the global
-    minimum. A cell lowered after it was queued is queued again in the other queue
-    at its lower key; the entry it leaves behind is met after the cell is settled
-    and skipped. Each cell enters each queue at most once (a second push into the
-    same queue would need a parent settled earlier), so the rows need ``n`` slots
-    each and, together, list every touched cell.
+    step, ``queue[1]`` by a diagonal one. Settled cells leave in nondecreasing order,
+    so the distances pushed into each queue are nondecreasing, and the smaller of
+    the two fronts is the global minimum. A front's key is its cell's ``dist`` read
+    when that front advanced, kept in a register so that a pop reads one queue,
+    not two. Distances only fall, so a key is at most the distance its entry was
+    pushed with, and every entry behind a front was pushed at no less: every
+    unsettled cell, whose latest entry is at or behind a front, is at least the
+    smaller key away, and the cell at that front, unless settled, is exactly that
+    far. A front cell settled meanwhile from the other queue reads negative and is
+    skipped. Each cell enters each queue at most once (a second push into the same
+    queue would need a parent settled earlier), so the rows need ``n`` slots each
+    and, together, list every touched cell.
 
     ``mask`` bits 0-7 allow moves, bit 8 marks a goal (set and cleared here). A
     settled cell stores its distance negated (the source -0.0), a queued cell its
@@ -164,33 +167,38 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue, keys):  #
     limit = np.nextafter(max_radius, np.inf)   # du > max_radius  <=>  du >= limit
     if remaining <= 0:
         limit = min(limit, min_radius)
-    orth, diag = queue[0], queue[1]
-    okey, dkey = keys[0], keys[1]
+    orth = queue[0]
+    diag = queue[1]
     unx = np.uint64(nx)   # unsigned indices: no negative-index wraparound test per access
     one = np.uint64(1)
     dist[src] = 0.0
     orth[0] = src
-    okey[0] = 0.0
     to = 1
     td = 0
     ho = 0
     hd = 0
     radius = np.inf
+    ko = 0.0          # the fronts' keys, read when a front advances
+    kd = np.inf
     while True:
-        ko = okey[ho] if ho < to else np.inf
-        kd = dkey[hd] if hd < td else np.inf
+        if ko == np.inf and ho < to:    # a queue that was empty when its front last advanced
+            ko = dist[orth[ho]]
+        if kd == np.inf and hd < td:
+            kd = dist[diag[hd]]
         if kd < ko:
             u = np.uint64(diag[hd])
             hd += 1
-            du = kd
+            kd = dist[diag[hd]] if hd < td else np.inf
         elif ko < np.inf:
             u = np.uint64(orth[ho])
             ho += 1
-            du = ko
+            ko = dist[orth[ho]] if ho < to else np.inf
         else:
+            radius = np.inf
             break
-        if (dist[u] < 0.0) | (du >= limit):   # one branch for two rare cases
-            if dist[u] < 0.0:     # settled since this entry was queued
+        du = dist[u]
+        if (du < 0.0) | (du >= limit):   # one branch for two rare cases
+            if du < 0.0:                 # settled since this entry was queued
                 continue
             radius = du
             break
@@ -199,35 +207,35 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue, keys):  #
         d1 = du + 1.0
         d2 = du + SQRT2
         if m == 255:    # open cell, not a goal: all eight moves, no bit tests
-            to = _relax(dist, orth, okey, to, u + one, d1)
-            to = _relax(dist, orth, okey, to, u + unx, d1)
-            to = _relax(dist, orth, okey, to, u - one, d1)
-            to = _relax(dist, orth, okey, to, u - unx, d1)
-            td = _relax(dist, diag, dkey, td, u + unx + one, d2)
-            td = _relax(dist, diag, dkey, td, u + unx - one, d2)
-            td = _relax(dist, diag, dkey, td, u - unx - one, d2)
-            td = _relax(dist, diag, dkey, td, u - unx + one, d2)
+            to = _relax(dist, orth, to, u + one, d1)
+            to = _relax(dist, orth, to, u + unx, d1)
+            to = _relax(dist, orth, to, u - one, d1)
+            to = _relax(dist, orth, to, u - unx, d1)
+            td = _relax(dist, diag, td, u + unx + one, d2)
+            td = _relax(dist, diag, td, u + unx - one, d2)
+            td = _relax(dist, diag, td, u - unx - one, d2)
+            td = _relax(dist, diag, td, u - unx + one, d2)
             continue
         if m & GOAL_BIT:
             remaining -= 1
             if remaining == 0:
                 limit = min(limit, min_radius)
         if m & 1:
-            to = _relax(dist, orth, okey, to, u + one, d1)
+            to = _relax(dist, orth, to, u + one, d1)
         if m & 2:
-            to = _relax(dist, orth, okey, to, u + unx, d1)
+            to = _relax(dist, orth, to, u + unx, d1)
         if m & 4:
-            to = _relax(dist, orth, okey, to, u - one, d1)
+            to = _relax(dist, orth, to, u - one, d1)
         if m & 8:
-            to = _relax(dist, orth, okey, to, u - unx, d1)
+            to = _relax(dist, orth, to, u - unx, d1)
         if m & 16:
-            td = _relax(dist, diag, dkey, td, u + unx + one, d2)
+            td = _relax(dist, diag, td, u + unx + one, d2)
         if m & 32:
-            td = _relax(dist, diag, dkey, td, u + unx - one, d2)
+            td = _relax(dist, diag, td, u + unx - one, d2)
         if m & 64:
-            td = _relax(dist, diag, dkey, td, u - unx - one, d2)
+            td = _relax(dist, diag, td, u - unx - one, d2)
         if m & 128:
-            td = _relax(dist, diag, dkey, td, u - unx + one, d2)
+            td = _relax(dist, diag, td, u - unx + one, d2)
     for g in goals:
         mask[g] &= ~GOAL_BIT
     return to, td, radius
@@ -249,7 +257,7 @@ def _reset(to, td, dist, queue):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
-          dist, queue, keys):  # pragma: no cover - compiled
+          dist, queue):  # pragma: no cover - compiled
     """For each source s: search (goal cell ``goal_of[s]`` unless < 0), then write
     ``out[s, :]`` at ``cells`` (``goal_of[s] == -2``: every one of ``cells`` is a goal):
     the exact distance where settled (``exact`` True), else the radius reached (a
@@ -266,7 +274,7 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
         else:
             g = nogoal
         src = srcs[s]
-        to, td, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, queue, keys)
+        to, td, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, queue)
         radius_out[s] = radius
         for r in range(cells.size):
             c = cells[r]
@@ -334,7 +342,7 @@ def worker_pool(size: int):
 class Searcher:
     """Reusable numba workspace over one grid (cells units).
 
-    Memory: about 34 bytes per cell, independent of the number of searches.
+    Memory: about 18 bytes per cell, independent of the number of searches.
     """
 
     def __init__(self, blocked: np.ndarray):
@@ -345,13 +353,12 @@ class Searcher:
         self.mask = np.ascontiguousarray(move_masks(blocked).astype(np.uint16))
         self.dist = np.full(n, np.inf)
         self.queue = np.empty((2, n), np.int32)
-        self.keys = np.empty((2, n), np.float64)
         self.work = 0  # cells queued by all searches so far: a machine-independent cost
         self.threads = 1
         self._clones: list[Searcher] = []
 
     def _ws(self):
-        return (self.dist, self.queue, self.keys)
+        return (self.dist, self.queue)
 
     def _clear(self, to: int, td: int) -> None:
         self.work += to + td
@@ -388,7 +395,6 @@ class Searcher:
         n = self.ny * self.nx
         other.dist = np.full(n, np.inf)
         other.queue = np.empty((2, n), np.int32)
-        other.keys = np.empty((2, n), np.float64)
         other.work = 0
         other.threads = 1
         other._clones = []

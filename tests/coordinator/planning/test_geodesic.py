@@ -193,3 +193,29 @@ def test_two_queue_dijkstra_equals_scipy_on_many_maps():
         assert np.array_equal(np.isinf(ours), np.isinf(ref)), seed
         fin = np.isfinite(ref)
         np.testing.assert_allclose(ours[fin], ref[fin], rtol=1e-12, atol=1e-12)
+
+
+def test_stopped_searches_hold_the_radius_invariant_on_many_maps():
+    """Searches stopped by a bound or by goals: every settled cell is exact, every cell
+    closer than the radius reached is settled, every unsettled one is no closer."""
+    for seed in range(120):
+        rng = np.random.default_rng(5000 + seed)
+        ny, nx = (int(v) for v in rng.integers(2, 41, 2))
+        blocked = rng.random((ny, nx)) < rng.uniform(0.0, 0.5)
+        free = np.argwhere(~blocked)[:, ::-1]
+        if len(free) < 2:
+            continue
+        src = free[rng.integers(len(free))]
+        ref = distances_scipy(blocked, src[None])[0]
+        s = Searcher(blocked)
+        goals = free[rng.choice(len(free), min(3, len(free)), replace=False)]
+        for kwargs in ({"max_radius": float(rng.uniform(0, 30))},
+                       {"goals": goals, "min_radius": float(rng.uniform(0, 10))}):
+            ours, radius = s.field(tuple(src), **kwargs)
+            settled = np.isfinite(ours)
+            np.testing.assert_allclose(ours[settled], ref[settled], rtol=1e-12, atol=1e-12)
+            assert settled[ref < radius].all(), (seed, kwargs)
+            assert (ref[~settled] >= radius - 1e-12).all(), (seed, kwargs)
+            if "goals" in kwargs:
+                assert settled[goals[:, 1], goals[:, 0]][np.isfinite(ref[goals[:, 1], goals[:, 0]])].all()
+        assert np.isinf(s.dist).all()  # the workspace is clean for the next search
