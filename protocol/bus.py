@@ -5,7 +5,8 @@ decodes :mod:`protocol.messages` and never lets a bad payload or a failing
 callback escape into Zenoh's threads.
 
 Defaults are safe for one machine: loopback endpoints only, multicast
-scouting and gossip off, a 1 s lease so a dead process is noticed within 2 s.
+scouting off, gossip only where peers need it (:func:`gossips`), a 4 s lease
+(a killed process is noticed at once as its socket closes, a frozen one then).
 Prefer a star: one router (``reform router``) or one listening peer, with
 every other process a client connected to it (a peer mesh costs O(N^2) links).
 """
@@ -121,11 +122,21 @@ def _json(value) -> str:
     return msgspec.json.encode(value).decode()
 
 
+def gossips(cfg: BusConfig) -> bool:
+    """Whether a process without a config file gossips: routers, and peers that join through one.
+
+    A Zenoh router forwards between clients, and between a client and a peer, but
+    not between two peers: those find each other through the router's gossip and
+    link directly. Clients (what ``--connect`` gives by default) never need it.
+    """
+    return bool(cfg.gossip) or cfg.mode == "router" or (cfg.mode == "peer" and bool(cfg.connect))
+
+
 def _defaults(cfg: BusConfig) -> dict[str, object]:
     """Our safe defaults, by Zenoh config path: what a process without a config file gets."""
     out: dict[str, object] = {
         "scouting/multicast/enabled": False,
-        "scouting/gossip/enabled": bool(cfg.gossip),
+        "scouting/gossip/enabled": gossips(cfg),
         "transport/link/tx/lease": int(cfg.lease_ms),
         "transport/link/tx/keep_alive": 4,
         # Shared memory maps the sender's 16 MB pool into every receiver of a payload > 3 KB
@@ -202,21 +213,20 @@ def exposed_plaintext(endpoints) -> list[str]:
     ``tcp``, ``udp`` and ``ws`` on any address but loopback; ``tls``, ``quic`` and
     local links (unix sockets, pipes, serial, vsock) are never listed.
     """
+    return [str(ep) for ep in endpoints
+            if str(ep).partition("/")[0] in _NETWORK_LINKS and not on_loopback(ep)]
+
+
+def on_loopback(endpoint) -> bool:
+    """Whether an endpoint's address is this machine's loopback (``tcp/127.0.0.1:7447``, ``tls/localhost:1``)."""
     import ipaddress
 
-    out = []
-    for ep in endpoints:
-        proto, _, rest = str(ep).partition("/")
-        if proto not in _NETWORK_LINKS:
-            continue
-        host = rest.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
-        try:
-            loopback = host == "localhost" or ipaddress.ip_address(host.split("%", 1)[0]).is_loopback
-        except ValueError:
-            loopback = False     # a host name: it resolves to something reachable
-        if not loopback:
-            out.append(str(ep))
-    return out
+    rest = str(endpoint).partition("/")[2]
+    host = rest.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
+    try:
+        return host == "localhost" or ipaddress.ip_address(host.split("%", 1)[0]).is_loopback
+    except ValueError:
+        return False     # a host name: it resolves to something reachable
 
 
 def plaintext_warning(who: str, endpoints) -> str | None:

@@ -205,6 +205,11 @@ def test_bus_arguments_and_defaults(tmp_path):
     conf = zenoh_config(BusConfig())
     assert config_value(conf, "scouting/multicast/enabled") is False
     assert config_value(conf, "scouting/gossip/enabled") is False
+    # gossip where two peers need it to find each other: a router, and a peer joining through one
+    hub = ("tcp/127.0.0.1:1",)
+    for mode, connect, on in [("client", hub, False), ("peer", hub, True), ("peer", (), False), ("router", (), True)]:
+        gossip = config_value(zenoh_config(BusConfig(mode=mode, connect=connect)), "scouting/gossip/enabled")
+        assert gossip is on, (mode, connect)
     assert config_value(conf, "transport/link/tx/lease") == BusConfig().lease_ms == 4000
     assert all("127.0.0.1" in e for e in config_value(conf, "listen/endpoints"))
 

@@ -8,6 +8,7 @@ gives it (no ``--mode``: each joins as a Zenoh client because it has
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import subprocess
 import sys
@@ -102,6 +103,28 @@ def test_readme_recipe_two_fleet_blocks_complete_a_run(tmp_path):
         assert {s.robot for s in states if s.run == run_id} == set(range(6))
         final = _final_status(str(mcap))
         assert final.phase == Phase.COMPLETE and final.unfilled == []
+    finally:
+        _cleanup(procs, [run_id])
+
+
+def test_a_run_of_peers_completes_through_reform_router(tmp_path):
+    """``reform run --mode peer --connect`` to a ``reform router``: the coordinator, recorder and robots are
+    all peers, which a router does not forward between; they find each other through its gossip."""
+    run_id, port = _run_id("peers"), free_port()
+    hub = f"tcp/127.0.0.1:{port}"
+    procs: list[subprocess.Popen] = []
+    try:
+        router, router_log = _spawn(tmp_path, "router", "router", "--listen", hub)
+        procs.append(router)
+        assert wait_port("127.0.0.1", port, 30.0, router), router_log.read_text()
+        run, run_log = _spawn(tmp_path, "run", "run", SMALL, "--run", run_id, "--mode", "peer", "--connect", hub,
+                              "--out", str(tmp_path / "out"), "--timeout", "90", "--json")
+        procs.append(run)
+        assert _wait(run, 150.0, run_log) == 0, run_log.read_text(errors="replace")[-3000:]
+        summary = json.loads(run_log.read_text().strip().splitlines()[-1])
+        assert summary["complete"] and summary["collisions"] == 0 and summary["robots_lost"] == []
+        agents = [q for q in psutil.process_iter(["cmdline"]) if run_id in " ".join(_cmdline(q))]
+        assert agents == []          # every robot exited with the run
     finally:
         _cleanup(procs, [run_id])
 
