@@ -72,6 +72,18 @@ def endpoint_port(endpoint: str) -> int:
         raise LaunchError(f"endpoint {endpoint!r}: no port (expected e.g. tcp/0.0.0.0:7447)") from None
 
 
+def listens_on(pid: int, port: int) -> bool:
+    """Whether process ``pid`` itself holds a listening TCP socket on ``port`` (not merely someone on it)."""
+    import psutil
+
+    try:
+        proc = psutil.Process(pid)
+        conns = (proc.net_connections if hasattr(proc, "net_connections") else proc.connections)(kind="tcp")
+    except (psutil.NoSuchProcess, psutil.ZombieProcess, psutil.AccessDenied):
+        return False
+    return any(c.status == psutil.CONN_LISTEN and c.laddr and c.laddr.port == port for c in conns)
+
+
 def wait_port(host: str, port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reformation.launcher import (
-    LaunchError, Processes, endpoint_port, failure_line, free_port, local_endpoint, port_is_free, wait_port,
+    LaunchError, Processes, endpoint_port, failure_line, free_port, listens_on, local_endpoint, port_is_free,
+    wait_port,
 )
 
 log = logging.getLogger(__name__)
@@ -164,11 +165,9 @@ class RunSession:
             self.listen = tuple(cfg.listen)
             self.endpoints = (local_endpoint(cfg.listen[0]),)
             self.port = endpoint_port(self.endpoints[0])
+            self.endpoint = self.endpoints[0]
         else:
-            self.port = cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port())
-            self.endpoints = tuple(cfg.connect) or (f"tcp/127.0.0.1:{self.port}",)
-            self.listen = self.endpoints[:1]
-        self.endpoint = self.endpoints[0]
+            self._use_port(cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port()))
         self.security = None                # reformation.security.RunSecurity once start() wrote it
         self.signer = None                  # protocol.signing.Signer of the coordinator, in a secured run
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
@@ -195,6 +194,27 @@ class RunSession:
         base = ["--zenoh-config", self.cfg.zenoh_config] if self.cfg.zenoh_config else []
         return [*base, "--mode", self.cfg.mode, *[a for e in self.endpoints for a in ("--connect", e)]]
 
+    def start_router(self) -> bool:
+        """Start the run's router; False (and the router gone) if another process holds its port."""
+        if self.secured:
+            self.write_security()       # the router's and every client's config name the port
+            router_args = ["--zenoh-config", str(self.security.router)]
+        else:
+            router_args = [*(["--zenoh-config", self.cfg.zenoh_config] if self.cfg.zenoh_config else []),
+                           *[a for e in self.listen for a in ("--listen", e)]]
+        router = self.procs.start("router", ["router", *router_args])
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            if listens_on(router.proc.pid, self.port):
+                return True
+            if router.proc.poll() is not None:
+                if wait_port(_host(self.endpoint), self.port, 0.5):
+                    return False        # it could not bind: someone else listens there
+                break
+            time.sleep(0.05)
+        raise LaunchError(f"the router did not listen on {self.endpoint}: "
+                          f"{failure_line('router', router.proc.poll(), router.log_path)}")
+
     def write_security(self) -> None:
         """This run's credential set: in OUT/logs/RUN/zenoh/ (or a temp folder), removed by finish()."""
         import tempfile
@@ -203,31 +223,44 @@ class RunSession:
         from reformation.security import write_run_security
 
         cfg = self.cfg
-        where = (self.procs.log_dir / "zenoh") if self.procs.log_dir is not None else \
-            Path(tempfile.mkdtemp(prefix=f"reform-{cfg.run_id}-"))
+        if self.security is not None:
+            where = self.security.directory
+        elif self.procs.log_dir is not None:
+            where = self.procs.log_dir / "zenoh"
+        else:
+            where = Path(tempfile.mkdtemp(prefix=f"reform-{cfg.run_id}-"))
         router = config_document(BusConfig(mode="router", listen=self.listen, config_file=cfg.zenoh_config))
         client = config_document(BusConfig(mode=cfg.mode, connect=self.endpoints, config_file=cfg.zenoh_config))
         self.security = write_run_security(where, cfg.run_id, range(cfg.robots), router_base=router,
                                            client_base=client)
+        if self.signer is None:
+            from reformation.protocol.signing import new_signing_key
+
+            self.signer = new_signing_key(where / SIGNING_KEY_FILE)
+
+    def _use_port(self, port: int) -> None:
+        """The loopback port of this run's router (or of the router it joins, given ``connect``)."""
+        self.port = port
+        self.endpoints = tuple(self.cfg.connect) or (f"tcp/127.0.0.1:{port}",)
+        self.listen = self.endpoints[:1]
+        self.endpoint = self.endpoints[0]
 
     # -- start ---------------------------------------------------------------
     def start(self) -> None:
         cfg, p = self.cfg, self.procs
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
         if not cfg.connect:
-            if self.secured:
-                self.write_security()
-                from reformation.protocol.signing import new_signing_key
-
-                self.signer = new_signing_key(self.security.directory / SIGNING_KEY_FILE)
-                router_args = ["--zenoh-config", str(self.security.router)]
-            else:
-                router_args = [*(["--zenoh-config", cfg.zenoh_config] if cfg.zenoh_config else []),
-                               *[a for e in self.listen for a in ("--listen", e)]]
-            router = p.start("router", ["router", *router_args])
-            if not wait_port(_host(self.endpoint), self.port, 15.0, router.proc):
-                raise LaunchError(f"the router did not listen on {self.endpoint}: "
-                                  f"{failure_line('router', router.proc.poll(), router.log_path)}")
+            if not self.start_router():
+                # Another process bound the port between our check and our router's bind (two runs started
+                # at once): a port the user did not choose moves, once.
+                if cfg.port is not None or cfg.listen:
+                    raise LaunchError(f"port {self.port} is taken by another process (another reform run or "
+                                      "router?): give another --port")
+                taken = self.port
+                self._use_port(free_port())
+                log.warning("port %d was taken as the run started; its router moves to %s", taken, self.endpoint)
+                if not self.start_router():
+                    raise LaunchError(f"port {self.port} was taken by another process too: start the run again")
         self.join_bus()
         params = [f"method={cfg.method}", f"objective={cfg.objective}", f"speed={cfg.speed:g}", f"seed={cfg.seed}",
                   f"robots={cfg.robots}"]
