@@ -15,6 +15,7 @@ pytestmark = pytest.mark.timeout(180)
 
 def _taken(port: int) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)    # as a router binds: past TIME_WAIT of earlier runs
     s.bind(("127.0.0.1", port))
     s.listen()
     return s
