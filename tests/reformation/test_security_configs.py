@@ -8,6 +8,7 @@ so each test runs from a folder holding ``certs/``.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import ipaddress
 import json
@@ -196,16 +197,26 @@ def test_the_shipped_access_rules_are_the_ones_reform_generates():
     assert project(shipped) == project(made)
 
 
-def test_tls_router_and_client_talk_and_refuse_plain_tcp_and_a_foreign_ca(pki):
-    port = free_port()
-    router = _Router(CONFIGS / "router-tls.json5", f"tls/127.0.0.1:{port}", pki)
+@contextlib.contextmanager
+def _tls_router_and_two_clients(router: str, client: str, port: int, pki: Path, hosts=("localhost", "localhost")):
+    """The shipped ``router`` config on ``port`` and two clients of it (``client`` config, one per host name)
+    that talk to each other; all closed on leaving."""
+    hub = _Router(CONFIGS / router, f"tls/127.0.0.1:{port}", pki)
     buses: list[Bus] = []
     try:
-        a = _client(CONFIGS / "client-tls.json5", f"tls/localhost:{port}", "a")
-        buses.append(a)
-        b = _client(CONFIGS / "client-tls.json5", f"tls/localhost:{port}", "b")
-        buses.append(b)
-        assert _talks(a, b)
+        for name, host in zip("ab", hosts):
+            buses.append(_client(CONFIGS / client, f"tls/{host}:{port}", name))
+        assert _talks(*buses)
+        yield
+    finally:
+        for bus in buses:
+            bus.close()
+        hub.close()
+
+
+def test_tls_router_and_client_talk_and_refuse_plain_tcp_and_a_foreign_ca(pki):
+    port = free_port()
+    with _tls_router_and_two_clients("router-tls.json5", "client-tls.json5", port, pki):
         with pytest.raises(BusError):       # plain TCP to the TLS listener
             Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_ms=1500), RUN, "plain")
         foreign = _as_dict(CONFIGS / "client-tls.json5")
@@ -213,22 +224,12 @@ def test_tls_router_and_client_talk_and_refuse_plain_tcp_and_a_foreign_ca(pki):
         Path("foreign.json5").write_text(json.dumps(foreign))
         with pytest.raises(BusError):       # a router this CA did not sign is not trusted
             _client("foreign.json5", f"tls/localhost:{port}", "foreign")
-    finally:
-        for bus in buses:
-            bus.close()
-        router.close()
 
 
 def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_ca(pki):
     port = free_port()
-    router = _Router(CONFIGS / "router-mtls.json5", f"tls/127.0.0.1:{port}", pki)
-    buses: list[Bus] = []
-    try:
-        a = _client(CONFIGS / "client-mtls.json5", f"tls/localhost:{port}", "a")
-        buses.append(a)
-        b = _client(CONFIGS / "client-mtls.json5", f"tls/127.0.0.1:{port}", "b")
-        buses.append(b)
-        assert _talks(a, b)
+    with _tls_router_and_two_clients("router-mtls.json5", "client-mtls.json5", port, pki,
+                                     hosts=("localhost", "127.0.0.1")):
         with pytest.raises(BusError):       # TLS but no client certificate
             _client(CONFIGS / "client-tls.json5", f"tls/localhost:{port}", "anonymous")
         rogue = _as_dict(CONFIGS / "client-mtls.json5")
@@ -237,10 +238,6 @@ def test_mutual_tls_admits_only_clients_with_a_certificate_of_the_ca(pki):
         Path("rogue.json5").write_text(json.dumps(rogue))
         with pytest.raises(BusError):       # a client certificate of another CA
             _client("rogue.json5", f"tls/localhost:{port}", "rogue")
-    finally:
-        for bus in buses:
-            bus.close()
-        router.close()
 
 
 def test_user_password_and_access_rules_of_the_shipped_router(tmp_path, monkeypatch):
