@@ -255,7 +255,7 @@ class RunSession:
                 # at once): a port the user did not choose moves, once.
                 if cfg.port is not None or cfg.listen:
                     raise LaunchError(f"port {self.port} is taken by another process (another reform run or "
-                                      "router?): give another --port")
+                                      f"router?): give another {'--listen' if cfg.listen else '--port'}")
                 taken = self.port
                 self._use_port(free_port())
                 log.warning("port %d was taken as the run started; its router moves to %s", taken, self.endpoint)
