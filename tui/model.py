@@ -250,9 +250,11 @@ class Model:
             self.paths_version = self.version
         if m.plan_id not in self._setups_seen:
             self._setups_seen.add(m.plan_id)
+            how = f"{m.method}, {m.objective}" if m.method == "optimal" else m.method
+            longest = max((p.length for p in m.assignment), default=0.0)
             self._event(self.t, recv_ns, EventKind.PLAN,
-                        f"plan {m.plan_id} ({m.method}): {len(m.assignment)} robots to "
-                        f"{len(m.targets)} targets, {m.total_length:.1f} m, "
+                        f"plan {m.plan_id} ({how}): {len(m.assignment)} robots to "
+                        f"{len(m.targets)} targets, {m.total_length:.1f} m, longest {longest:.1f} m, "
                         f"planned in {m.planning_seconds:.2f} s")
 
     def _state(self, m: RobotState, recv_ns: int) -> None:

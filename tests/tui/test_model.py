@@ -9,6 +9,7 @@ from reformation.protocol.messages import (
     CoordinatorStatus,
     FleetEntry,
     FleetState,
+    PlannedPath,
     RightOfWay,
     RobotPlan,
     RobotState,
@@ -165,3 +166,18 @@ def test_a_slowed_clock_shows_as_an_event_and_in_the_header():
     m.apply(CoordinatorStatus(run="r", phase=Phase.EXECUTING, t=20.0, robots_known=1, robots_total=1, assigned=1,
                               arrived=0, real_time_factor=1.0), 40)
     assert "pace" not in header_text(m, _Live(), 50).plain
+
+
+def test_a_plan_event_names_the_method_its_objective_and_the_longest_path():
+    paths = [PlannedPath(robot=0, target=1, grid_length=3.0, length=2.5, path=[(0.0, 0.0), (2.5, 0.0)]),
+             PlannedPath(robot=1, target=0, grid_length=8.0, length=7.25, path=[(0.0, 1.0), (7.25, 1.0)])]
+    m = Model()
+    for plan_id, method, objective in [(1, "optimal", "makespan"), (2, "paper", "sum")]:
+        m.apply(RunSetup(run=RUN, scenario_name="s", size=(10.0, 2.0), resolution=0.5, robot_radius=0.25,
+                         obstacles=[], robots=[(0.0, 0.0), (0.0, 1.0)], targets=[(7.25, 1.0), (2.5, 0.0)],
+                         method=method, objective=objective, planning_seconds=0.01, plan_id=plan_id,
+                         assignment=paths, total_length=9.75), plan_id)
+    assert [e.text for e in m.events if e.kind is EventKind.PLAN] == [
+        "plan 1 (optimal, makespan): 2 robots to 2 targets, 9.8 m, longest 7.2 m, planned in 0.01 s",
+        "plan 2 (paper): 2 robots to 2 targets, 9.8 m, longest 7.2 m, planned in 0.01 s",
+    ]
