@@ -7,8 +7,9 @@ Every distance here is in CELLS; multiply by ``Grid.resolution`` for metres.
 Two implementations of the same definition:
 
 * :class:`Searcher`: a grid-specialised exact Dijkstra compiled with numba. Steps
-  cost only 1 or sqrt(2), so two FIFO queues (one per step cost) replace the heap
-  and cells are settled in exact distance order at O(1) per cell. Allowed moves
+  cost 1 or sqrt(2), so buckets one cell wide (the least step) replace the heap:
+  a bucket's cells cannot lower one another, so each is settled in any order, at
+  O(1) per cell, from two append-only rows. Allowed moves
   are precomputed per cell as a bit mask. Searches can stop once given goal cells
   are settled (and a minimum radius is reached) or once a distance bound is
   exceeded; the workspace is reset only where a search wrote, so short searches
@@ -120,125 +121,153 @@ GOAL_BIT = np.uint16(1 << 8)
 
 
 @njit(inline="always")
-def _relax(dist, row, tail, v, nd):  # pragma: no cover - compiled
-    """Lower ``dist[v]`` to ``nd`` and append v to the FIFO ``row`` if that improves it."""
-    if nd < dist[v]:
+def _relax(dist, row, tail, v, nd, upper):  # pragma: no cover - compiled
+    """Lower ``dist[v]`` to ``nd`` if that improves it, and append v to ``row`` for a bucket whose values
+    lie below ``upper``, unless v is queued for that bucket already (its old value was below ``upper``)."""
+    old = dist[v]
+    if nd < old:
         dist[v] = nd
-        row[tail] = v
-        return tail + 1
+        row[tail] = v     # written either way: one exit, which numba compiles far better here
+        return tail + 1 if old >= upper else tail
     return tail
 
 
 @njit(cache=True, nogil=True)
 def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragma: no cover - compiled
-    """Exact two-queue Dijkstra from ``src``; returns (orthogonal pushes, diagonal pushes, radius).
+    """Exact Dijkstra from ``src`` by buckets one cell wide; returns (pushes to row 0, to row 1, radius).
 
-    Every step costs 1 or sqrt(2), so cells are settled in distance order with two
-    FIFO queues instead of a heap: ``queue[0]`` takes cells reached by an orthogonal
-    step, ``queue[1]`` by a diagonal one. Settled cells leave in nondecreasing order,
-    so the distances pushed into each queue are nondecreasing, and the smaller of
-    the two fronts is the global minimum. A front's key is its cell's ``dist`` read
-    when that front advanced, kept in a register so that a pop reads one queue,
-    not two. Distances only fall, so a key is at most the distance its entry was
-    pushed with, and every entry behind a front was pushed at no less: every
-    unsettled cell, whose latest entry is at or behind a front, is at least the
-    smaller key away, and the cell at that front, unless settled, is exactly that
-    far. A front cell settled meanwhile from the other queue reads negative and is
-    skipped. Each cell enters each queue at most once (a second push into the same
-    queue would need a parent settled earlier), so the rows need ``n`` slots each
-    and, together, list every touched cell.
+    Every step costs at least 1, so no cell at a distance in [k, k + 1) can lower
+    another one there: each such bucket may be settled in any order, and every
+    value in it is final when its turn comes (Dial's buckets, exact when no wider
+    than the least step). A cell settled in bucket k sends its orthogonal
+    neighbours to bucket k + 1 and its diagonal ones (+ sqrt 2) to k + 1 or k + 2.
+    ``queue[0]`` takes the pushes to the next bucket and ``queue[1]`` those to the
+    one after, both in the order made, so bucket k is one run of row 0 (pushed
+    while settling bucket k - 1) and one of row 1 (pushed during k - 2). A cell
+    enters each row at most once (only when its old value lay above the bucket it
+    joins, and a cell's bucket only falls), so the rows need ``n + 1`` slots and,
+    together, list every touched cell; the entry a lowered cell leaves in a later
+    bucket is met after it is settled and skipped.
 
     ``mask`` bits 0-7 allow moves, bit 8 marks a goal (set and cleared here). A
     settled cell stores its distance negated (the source -0.0), a queued cell its
     tentative distance, an untouched one inf.
 
-    Stops before settling the next cell when every goal is settled and its
-    distance reached ``min_radius``, or when that distance exceeds ``max_radius``,
-    or when the queues are empty (radius inf). The radius returned is that next
-    distance: every cell with distance < radius is settled (final) and every
-    unsettled cell is at distance >= radius.
+    Cells at a distance of ``limit`` or more are left unsettled: ``limit`` exceeds
+    ``max_radius``, and falls to ``min_radius`` once every goal is settled. The
+    search ends with the bucket holding the first of them, or when nothing is
+    queued (radius inf). The radius returned is the least distance not settled:
+    every cell closer is settled (final) and every unsettled cell is at least that
+    far.
     """
     remaining = 0
     for g in goals:
         if not mask[g] & GOAL_BIT:
             remaining += 1
             mask[g] |= GOAL_BIT
-    # one test per settled cell: stop before settling a cell at distance >= limit
     limit = np.nextafter(max_radius, np.inf)   # du > max_radius  <=>  du >= limit
     if remaining <= 0:
         limit = min(limit, min_radius)
-    orth = queue[0]
-    diag = queue[1]
+    near = queue[0]
+    later = queue[1]
     unx = np.uint64(nx)   # unsigned indices: no negative-index wraparound test per access
     one = np.uint64(1)
     dist[src] = 0.0
-    orth[0] = src
-    to = 1
-    td = 0
-    ho = 0
-    hd = 0
-    radius = np.inf
-    ko = 0.0          # the fronts' keys, read when a front advances
-    kd = np.inf
+    near[0] = src
+    ta = 1                # pushes so far to row 0 and row 1
+    tb = 0
+    a_lo, a_hi = 0, 1     # the current bucket: row 0 [a_lo, a_hi) and row 1 [b_lo, b_hi)
+    b_lo, b_hi = 0, 0
+    b_next = 0            # where row 1's pushes made while settling the current bucket begin
+    level = 0.0           # the current bucket holds distances in [level, level + 1)
+    held = np.inf         # the least distance of a cell left unsettled for reaching the limit
     while True:
-        if ko == np.inf and ho < to:    # a queue that was empty when its front last advanced
-            ko = dist[orth[ho]]
-        if kd == np.inf and hd < td:
-            kd = dist[diag[hd]]
-        if kd < ko:
-            u = np.uint64(diag[hd])
-            hd += 1
-            kd = dist[diag[hd]] if hd < td else np.inf
-        elif ko < np.inf:
-            u = np.uint64(orth[ho])
-            ho += 1
-            ko = dist[orth[ho]] if ho < to else np.inf
-        else:
-            radius = np.inf
-            break
-        du = dist[u]
-        if (du < 0.0) | (du >= limit):   # one branch for two rare cases
-            if du < 0.0:                 # settled since this entry was queued
-                continue
-            radius = du
-            break
-        dist[u] = -du
-        m = mask[u]
-        d1 = du + 1.0
-        d2 = du + SQRT2
-        if m == 255:    # open cell, not a goal: all eight moves, no bit tests
-            to = _relax(dist, orth, to, u + one, d1)
-            to = _relax(dist, orth, to, u + unx, d1)
-            to = _relax(dist, orth, to, u - one, d1)
-            to = _relax(dist, orth, to, u - unx, d1)
-            td = _relax(dist, diag, td, u + unx + one, d2)
-            td = _relax(dist, diag, td, u + unx - one, d2)
-            td = _relax(dist, diag, td, u - unx - one, d2)
-            td = _relax(dist, diag, td, u - unx + one, d2)
-            continue
-        if m & GOAL_BIT:
-            remaining -= 1
-            if remaining == 0:
-                limit = min(limit, min_radius)
-        if m & 1:
-            to = _relax(dist, orth, to, u + one, d1)
-        if m & 2:
-            to = _relax(dist, orth, to, u + unx, d1)
-        if m & 4:
-            to = _relax(dist, orth, to, u - one, d1)
-        if m & 8:
-            to = _relax(dist, orth, to, u - unx, d1)
-        if m & 16:
-            td = _relax(dist, diag, td, u + unx + one, d2)
-        if m & 32:
-            td = _relax(dist, diag, td, u + unx - one, d2)
-        if m & 64:
-            td = _relax(dist, diag, td, u - unx - one, d2)
-        if m & 128:
-            td = _relax(dist, diag, td, u - unx + one, d2)
+        edge = level + 2.0    # the next bucket's upper end
+        for part in range(2):    # the bucket's run of row 0, then its run of row 1
+            row = near if part == 0 else later
+            lo = a_lo if part == 0 else b_lo
+            hi = a_hi if part == 0 else b_hi
+            for i in range(lo, hi):
+                u = np.uint64(row[i])
+                du = dist[u]
+                if (du < 0.0) | (du >= limit):   # one branch for two rare cases
+                    if du >= 0.0:
+                        held = min(held, du)
+                    continue                     # else settled since this entry was queued
+                dist[u] = -du
+                m = mask[u]
+                d1 = du + 1.0
+                d2 = du + SQRT2
+                if m == 255 and d1 < edge:    # open cell, not a goal: all eight moves, no bit tests
+                    ta = _relax(dist, near, ta, u + one, d1, edge)
+                    ta = _relax(dist, near, ta, u + unx, d1, edge)
+                    ta = _relax(dist, near, ta, u - one, d1, edge)
+                    ta = _relax(dist, near, ta, u - unx, d1, edge)
+                    if d2 < edge:
+                        ta = _relax(dist, near, ta, u + unx + one, d2, edge)
+                        ta = _relax(dist, near, ta, u + unx - one, d2, edge)
+                        ta = _relax(dist, near, ta, u - unx - one, d2, edge)
+                        ta = _relax(dist, near, ta, u - unx + one, d2, edge)
+                    else:
+                        tb = _relax(dist, later, tb, u + unx + one, d2, edge + 1.0)
+                        tb = _relax(dist, later, tb, u + unx - one, d2, edge + 1.0)
+                        tb = _relax(dist, later, tb, u - unx - one, d2, edge + 1.0)
+                        tb = _relax(dist, later, tb, u - unx + one, d2, edge + 1.0)
+                    continue
+                if m & GOAL_BIT:
+                    remaining -= 1
+                    if remaining == 0:
+                        limit = min(limit, min_radius)
+                if d1 < edge:
+                    if m & 1:
+                        ta = _relax(dist, near, ta, u + one, d1, edge)
+                    if m & 2:
+                        ta = _relax(dist, near, ta, u + unx, d1, edge)
+                    if m & 4:
+                        ta = _relax(dist, near, ta, u - one, d1, edge)
+                    if m & 8:
+                        ta = _relax(dist, near, ta, u - unx, d1, edge)
+                else:
+                    if m & 1:
+                        tb = _relax(dist, later, tb, u + one, d1, edge + 1.0)
+                    if m & 2:
+                        tb = _relax(dist, later, tb, u + unx, d1, edge + 1.0)
+                    if m & 4:
+                        tb = _relax(dist, later, tb, u - one, d1, edge + 1.0)
+                    if m & 8:
+                        tb = _relax(dist, later, tb, u - unx, d1, edge + 1.0)
+                if d2 < edge:
+                    if m & 16:
+                        ta = _relax(dist, near, ta, u + unx + one, d2, edge)
+                    if m & 32:
+                        ta = _relax(dist, near, ta, u + unx - one, d2, edge)
+                    if m & 64:
+                        ta = _relax(dist, near, ta, u - unx - one, d2, edge)
+                    if m & 128:
+                        ta = _relax(dist, near, ta, u - unx + one, d2, edge)
+                else:
+                    if m & 16:
+                        tb = _relax(dist, later, tb, u + unx + one, d2, edge + 1.0)
+                    if m & 32:
+                        tb = _relax(dist, later, tb, u + unx - one, d2, edge + 1.0)
+                    if m & 64:
+                        tb = _relax(dist, later, tb, u - unx - one, d2, edge + 1.0)
+                    if m & 128:
+                        tb = _relax(dist, later, tb, u - unx + one, d2, edge + 1.0)
+        if limit <= level + 1.0 or (ta == a_hi and tb == b_hi):
+            break             # all that is left lies beyond the limit, or nothing is left
+        a_lo, a_hi = a_hi, ta
+        b_lo, b_hi, b_next = b_hi, b_next, tb
+        level += 1.0
+    radius = held
+    if radius == np.inf:      # stopped at a bucket's end: the least value still queued
+        for i in range(a_hi, ta + tb - b_hi):
+            d = dist[near[i]] if i < ta else dist[later[b_hi + i - ta]]
+            if d >= 0.0:      # (an entry of a cell lowered into an earlier bucket and settled: skipped)
+                radius = min(radius, d)
     for g in goals:
         mask[g] &= ~GOAL_BIT
-    return to, td, radius
+    return ta, tb, radius
 
 
 @njit(cache=True, nogil=True)
@@ -352,7 +381,7 @@ class Searcher:
         self.blocked = blocked
         self.mask = np.ascontiguousarray(move_masks(blocked).astype(np.uint16))
         self.dist = np.full(n, np.inf)
-        self.queue = np.empty((2, n), np.int32)
+        self.queue = np.empty((2, n + 1), np.int32)
         self.work = 0  # cells queued by all searches so far: a machine-independent cost
         self.threads = 1
         self._clones: list[Searcher] = []
@@ -394,7 +423,7 @@ class Searcher:
         other.mask = self.mask.copy()  # searches set goal bits: never share
         n = self.ny * self.nx
         other.dist = np.full(n, np.inf)
-        other.queue = np.empty((2, n), np.int32)
+        other.queue = np.empty((2, n + 1), np.int32)
         other.work = 0
         other.threads = 1
         other._clones = []
