@@ -271,16 +271,16 @@ def _search(mask, nx, src, goals, min_radius, max_radius, dist, queue):  # pragm
 
 
 @njit(cache=True, nogil=True)
-def _reset(to, td, dist, queue):  # pragma: no cover - compiled
-    """Back to inf wherever the last search wrote: the cells its two queues list, or (when they list a
+def _reset(ta, tb, dist, queue):  # pragma: no cover - compiled
+    """Back to inf wherever the last search wrote: the cells its two rows list, or (when they list a
     good part of the grid, as a search to exhaustion does) every cell, which a sequential fill does faster
     than scattered writes."""
-    if 4 * (to + td) > dist.size:
+    if 4 * (ta + tb) > dist.size:
         dist[:] = np.inf
         return
-    for i in range(to):
+    for i in range(ta):
         dist[queue[0, i]] = np.inf
-    for i in range(td):
+    for i in range(tb):
         dist[queue[1, i]] = np.inf
 
 
@@ -303,7 +303,7 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
         else:
             g = nogoal
         src = srcs[s]
-        to, td, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, queue)
+        ta, tb, radius = _search(mask, nx, src, g, min_radius[s], np.inf, dist, queue)
         radius_out[s] = radius
         for r in range(cells.size):
             c = cells[r]
@@ -317,8 +317,8 @@ def _rows(mask, nx, srcs, goal_of, min_radius, cells, out, exact, radius_out,
             else:
                 out[s, r] = radius
                 exact[s, r] = False
-        _reset(to, td, dist, queue)
-        work += to + td
+        _reset(ta, tb, dist, queue)
+        work += ta + tb
     return work
 
 
@@ -389,9 +389,9 @@ class Searcher:
     def _ws(self):
         return (self.dist, self.queue)
 
-    def _clear(self, to: int, td: int) -> None:
-        self.work += to + td
-        _reset(to, td, self.dist, self.queue)
+    def _clear(self, ta: int, tb: int) -> None:
+        self.work += ta + tb
+        _reset(ta, tb, self.dist, self.queue)
 
     def _settled(self, src: int) -> np.ndarray:
         done = self.dist < 0.0
@@ -410,10 +410,10 @@ class Searcher:
         g = flat_cells(goals, self.nx) if goals is not None else np.empty(0, np.int64)
         if goals is None:
             min_radius = max_radius  # no goals: run to the bound (inf: to exhaustion)
-        to, td, radius = _search(self.mask, self.nx, src, g, float(min_radius), float(max_radius),
+        ta, tb, radius = _search(self.mask, self.nx, src, g, float(min_radius), float(max_radius),
                                  *self._ws())
         out = np.where(self._settled(src), -self.dist, np.inf).reshape(self.ny, self.nx)
-        self._clear(to, td)
+        self._clear(ta, tb)
         return out, float(radius)
 
     def clone(self) -> "Searcher":
@@ -479,13 +479,13 @@ class Searcher:
         """Shortest cell path (K, 2) (ix, iy) from ``start`` to ``source``; empty if unreachable."""
         src = int(source[1]) * self.nx + int(source[0])
         st = np.array([int(start[1]) * self.nx + int(start[0])], np.int64)
-        to, td, _ = _search(self.mask, self.nx, src, st, 0.0, np.inf, *self._ws())
+        ta, tb, _ = _search(self.mask, self.nx, src, st, 0.0, np.inf, *self._ws())
         try:
             if not (self.dist[st[0]] < 0.0 or st[0] == src):
                 return np.empty((0, 2), np.int64)
             flat = _descend(self.mask, self.nx, st[0], self.dist)
         finally:
-            self._clear(to, td)
+            self._clear(ta, tb)
         return np.stack([flat % self.nx, flat // self.nx], axis=1)
 
 

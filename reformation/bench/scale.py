@@ -78,7 +78,7 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
 
 
 def per_target_ms(blocked, k_numba: int, k_scipy: int, seed: int = 0, repeats: int = 3) -> dict:
-    """Full single-source searches: our two-queue Dijkstra (numba) vs scipy csgraph, ms per target.
+    """Full single-source searches: our bucketed Dijkstra (numba) vs scipy csgraph, ms per target.
 
     Each side is timed ``repeats`` times over the same sources, interleaved, and the best is kept
     (as timeit does): the least disturbed figure of each on a shared machine.

@@ -1,4 +1,4 @@
-"""The numba two-queue Dijkstra against scipy's csgraph on the same graph, and hand-checked cases."""
+"""The numba bucketed Dijkstra against scipy's csgraph on the same graph, and hand-checked cases."""
 
 import math
 
@@ -174,7 +174,7 @@ def test_threaded_rows_equal_single_thread():
         np.testing.assert_array_equal(x, y)
 
 
-def test_two_queue_dijkstra_equals_scipy_on_many_maps():
+def test_bucketed_dijkstra_equals_scipy_on_many_maps():
     """Random cells and random rectangles, 1..40 cells a side: fields equal scipy's everywhere."""
     for seed in range(150):
         rng = np.random.default_rng(1000 + seed)
