@@ -88,7 +88,7 @@ def run_instance(family: str, size, seed: int, config: dict | None = None) -> di
     """Generate, plan and simulate one instance; its figures (wall seconds include planning).
     ``config``: SimConfig fields to change (the disturbances)."""
     from reformation.bench.execution_families import generate
-    from reformation.simulate import SimConfig, simulate
+    from reformation.bench.simulate import SimConfig, simulate
 
     t0 = time.perf_counter()
     inst = generate(family, size, seed)
@@ -252,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
     print(_fmt(total))
     print(f"\n{len(results)} instances in {wall:.1f} s wall ({workers} workers); "
           f"load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end")
-    from reformation.simulate import SimConfig
+    from reformation.bench.simulate import SimConfig
 
     cfg = SimConfig(**disturbances(args))
     print(f"disturbances: delays U(0, {cfg.latency_s:g}) s, {cfg.jitter:.0%} ticks missed, "

@@ -10,7 +10,7 @@ import pytest
 
 from reformation.bench import execution
 from reformation.bench.execution_families import SIZES, generate, problems
-from reformation.simulate import SimConfig, simulate
+from reformation.bench.simulate import SimConfig, simulate
 from tests.shared_data import MOVINGAI
 
 needs_maps = pytest.mark.skipif(not (MOVINGAI / "random-32-32-10.map").is_file(),
