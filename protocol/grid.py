@@ -10,7 +10,7 @@ these, so there is one definition of each:
   optimal, paper), tui.model, tui.synthetic, tui.bench,
   reformation.analysis.metrics and .tracks.
 - ``ARRIVAL_TOLERANCE_M``: coordinator.service, agents.pilot,
-  reformation.simulate, reformation.analysis.metrics.
+  reformation.bench.simulate, reformation.analysis.metrics.
 
 numpy only; imports nothing of the project.
 """

@@ -1,7 +1,7 @@
 """``reform bench execution``: the execution controller over instance families, figures printed.
 
 Runs every family of ``reformation.bench.execution_families`` at every size over
-many seeds through the in-process simulator (``reformation.simulate``, the
+many seeds through the in-process simulator (``reformation.bench.simulate``, the
 coordinator's Traffic and the robots' Pilot with message delays up to 0.3 s,
 tick jitter and stalls up to 5 s: ``SimConfig`` defaults) in a process pool, and
 prints one row per family and size: completion, contacts, makespan over the
