@@ -106,3 +106,32 @@ def parse_scen(text: str, source: str = "<scen>") -> list[ScenLine]:
         except ValueError as exc:
             raise ScenarioError(source, f"line {n}", str(exc)) from None
     return out
+
+
+def check_lengths(map_text: str, scen_text: str, *, rtol: float = 1e-6, atol: float = 1e-5,
+                  map_source: str = "<map>", scen_source: str = "<scen>", stride: int = 1):
+    """(lines checked, mismatches [(line, ours)]) for a map and its scenario (every ``stride``-th line)."""
+    from reformation.coordinator.planning.geodesic import Searcher
+
+    blocked = parse_map(map_text, map_source)
+    lines = parse_scen(scen_text, scen_source)[::stride]
+    h, w = blocked.shape
+    for n, ln in enumerate(lines):
+        if (ln.width, ln.height) != (w, h):
+            raise ScenarioError(scen_source, f"query {n}", f"map is {ln.width}x{ln.height}, {map_source} is {w}x{h}")
+        for x, y in ((ln.sx, ln.sy), (ln.gx, ln.gy)):
+            if not (0 <= x < w and 0 <= y < h):
+                raise ScenarioError(scen_source, f"query {n}", f"cell ({x}, {y}) off the map")
+    by_start: dict[tuple[int, int], list[int]] = {}
+    for n, ln in enumerate(lines):
+        by_start.setdefault((ln.sx, ln.sy), []).append(n)
+    searcher = Searcher(blocked)
+    mismatches = []
+    for start, idx in by_start.items():
+        goals = np.array([(lines[i].gx, lines[i].gy) for i in idx], dtype=np.int64)
+        values, _, _ = searcher.rows(np.array([start]), goals, -2, 0.0)
+        for i, ours in zip(idx, values[0].tolist()):
+            ref = lines[i].optimal_length
+            if not abs(ours - ref) <= atol + rtol * abs(ref):
+                mismatches.append((lines[i], ours))
+    return len(lines), mismatches

@@ -90,7 +90,7 @@ def _no_constant(name: str):
 def metadata_value(record: str, key: str, text):
     """A metadata value (MCAP keeps text) as what it means: number, bool, null, list of numbers or text.
 
-    The recorder writes non-text values as JSON (``reformation.recorder.metadata_text``);
+    The recorder writes non-text values as JSON (``reformation.runtime.recorder.metadata_text``);
     older recordings wrote ``str()`` of Python values (``"None"``, ``"True"``, ``"15.0 10.0"``).
     """
     if not isinstance(text, str) or record in _TEXT_RECORDS or (record, key) in _TEXT_KEYS:

@@ -9,8 +9,7 @@ instance's lower bound, waiting, wall seconds per instance. Rows that miss the
 targets (complete, 0 contacts, makespan <= 2 x LB; 1.2 x for the paper layouts)
 are listed with seeds to reproduce: ``reform bench execution --case door:32:7``.
 
-Nothing here asserts; the tests hold the assertions. Also
-``python -m reformation.bench.execution``.
+Nothing here asserts; the tests hold the assertions.
 """
 
 from __future__ import annotations
@@ -271,13 +270,3 @@ def run(args: argparse.Namespace) -> int:
         if extra:
             print("  (and " + ", ".join(f"{v} more {k}" for k, v in extra.items()) + ")")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m reformation.bench.execution")
-    configure(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

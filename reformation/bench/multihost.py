@@ -134,7 +134,7 @@ def _recorded(mcap: Path) -> bool:
 
 def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
     from reformation.coordinator.scenario import load_scenario
-    from reformation.launcher import Processes
+    from reformation.runtime.processes import Processes
 
     robots = len(load_scenario(args.scenario).robots)
     half = robots // 2
@@ -187,7 +187,7 @@ def run_bench(args: argparse.Namespace, hosts: Hosts) -> dict:
                "fleet_exit": {c.name: c.proc.returncode for c in procs.children if c.name.startswith("fleet")},
                "mcap": str(mcap), "logs": str(logs)}
     if _recorded(mcap):
-        from reformation.summary import summarize
+        from reformation.analysis.summary import summarize
 
         s = summarize(mcap)
         figures.update({k: s[k] for k in ("complete", "arrived", "targets", "collisions", "robots_lost",
@@ -259,13 +259,3 @@ def _print(f: dict) -> None:
 
 def _num(v, digits: int) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m reformation.bench.multihost", description=__doc__)
-    configure(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

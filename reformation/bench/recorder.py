@@ -3,7 +3,7 @@
 One publisher session sends N robot states plus the coordinator's fleet digest at
 ``--rate`` Hz for ``--seconds``, then a burst; the figures printed are the recorder's CPU
 and memory, and how many messages it recorded against how many were sent.
-Run: ``python -m reformation.bench.recorder --robots 50``.
+Run: ``reform bench recorder --robots 50``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.kinds import RobotMode
     from reformation.protocol.messages import FleetEntry, FleetState, RobotState
     from reformation.protocol.recording import read_recording_file
-    from reformation.launcher import free_port
+    from reformation.runtime.processes import free_port
 
     run_id = "bench-recorder"
     endpoint = default_endpoint(free_port())
@@ -88,9 +88,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"recorded {stats['written']} of {sent} sent ({stats['seq_gaps']} sequence gaps); "
           f"file {out.stat().st_size / 1e6:.2f} MB, read back {len(rec.messages)} messages")
     return 0 if stats["written"] == sent else 1
-
-
-if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    configure(p)
-    sys.exit(run(p.parse_args()))

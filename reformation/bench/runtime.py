@@ -9,7 +9,6 @@ split by what it was doing (moving, waiting, parked: from its recorded modes).
 With ``--robots 50,100,200`` it runs each in turn and reports the largest that
 completed with 0 collisions and nobody lost.
 
-Also ``python -m reformation.bench.runtime``.
 """
 
 from __future__ import annotations
@@ -160,7 +159,7 @@ class _Sampler:
 
 def _role(cmdline: list[str]) -> str:
     """The reform sub-command of a process (``launcher`` for ``run``), from its command line."""
-    cmd = " ".join(cmdline).split()        # a forked robot's title is one string (reformation/forkserver.py)
+    cmd = " ".join(cmdline).split()        # a forked robot's title is one string (reformation/runtime/forkserver.py)
     if "multiprocessing.forkserver" in " ".join(cmd):
         return "forkserver"
     if "reformation" in cmd:
@@ -385,13 +384,3 @@ def run(args: argparse.Namespace) -> int:
     if len(counts) > 1:
         print(f"largest robot count completed with 0 collisions and nobody lost: {largest}")
     return 0 if largest is not None else 1
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m reformation.bench.runtime", description=__doc__)
-    configure(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,6 +6,9 @@ argparse turns the ``ArgumentTypeError`` these raise into ``reform CMD: error: a
 from __future__ import annotations
 
 import argparse
+import re
+
+from reformation.runtime.foxglove_bridge import DEFAULT_PORT as FOXGLOVE_PORT
 
 
 def positive(text: str) -> float:
@@ -106,3 +109,74 @@ def add_planning_arguments(parser: argparse.ArgumentParser) -> None:
                         help="optimal method: sum (default) = least total length; makespan = least longest "
                              "path, then least total; squares = least sum of squared lengths")
     parser.add_argument("--seed", type=int, default=None, help="seed of the stochastic methods (default: fresh)")
+
+
+def port_number(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port}: a port is 0..65535")
+    return port
+
+
+def add_foxglove_option(parser: argparse.ArgumentParser) -> None:
+    """``reform run --foxglove [--foxglove-port PORT]``: a flag, so it never takes the scenario for a port."""
+    parser.add_argument("--foxglove", action="store_true",
+                        help=f"serve the run over Foxglove's WebSocket protocol (port {FOXGLOVE_PORT} unless "
+                             "--foxglove-port; docs/foxglove.md)")
+    parser.add_argument("--foxglove-port", type=port_number, default=None, metavar="PORT",
+                        help=f"the port of --foxglove (default {FOXGLOVE_PORT}; 0: a free one); implies --foxglove")
+
+
+def foxglove_port(args: argparse.Namespace) -> int | None:
+    """The port ``reform run`` serves Foxglove on, or None when it does not."""
+    if args.foxglove_port is not None:
+        return args.foxglove_port
+    return FOXGLOVE_PORT if args.foxglove else None
+
+
+MAX_IDS = 100_000
+_ITEM = re.compile(r"(\d+)(?:-(\d+))?")
+
+
+def parse_ids(text: str) -> list[int]:
+    """``"3"``, ``"0-9"``, ``"0-9,20-29"`` -> the robot numbers, in order; ArgumentTypeError if malformed."""
+    ids: list[int] = []
+    seen: set[int] = set()
+    for part in text.split(","):
+        item = part.strip()
+        m = _ITEM.fullmatch(item)
+        if not m:
+            raise argparse.ArgumentTypeError(
+                f"{item!r} in {text!r}: expected a robot number N, a range A-B or a comma list like 0-9,20-29")
+        lo = int(m[1])
+        hi = int(m[2]) if m[2] is not None else lo
+        if hi < lo:
+            raise argparse.ArgumentTypeError(f"{item!r}: empty range ({hi} is below {lo})")
+        if len(ids) + hi - lo + 1 > MAX_IDS:
+            raise argparse.ArgumentTypeError(f"{text!r}: more than {MAX_IDS} robots")
+        for n in range(lo, hi + 1):
+            if n in seen:
+                raise argparse.ArgumentTypeError(f"{text!r}: robot {n} is given twice")
+            seen.add(n)
+            ids.append(n)
+    return ids
+
+
+def format_ids(ids: list[int]) -> str:
+    """[0, 1, 2, 5] -> "0-2,5"."""
+    out: list[str] = []
+    start = prev = None
+    for n in ids:
+        if prev is not None and n == prev + 1:
+            prev = n
+            continue
+        if start is not None:
+            out.append(f"{start}-{prev}" if prev != start else f"{start}")
+        start = prev = n
+    if start is not None:
+        out.append(f"{start}-{prev}" if prev != start else f"{start}")
+    return ",".join(out)

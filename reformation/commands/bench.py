@@ -17,9 +17,9 @@ BENCHES = {
     "recorder": ("reformation.bench.recorder", "recorder throughput: simulated robots at 10 Hz"),
     "execution": ("reformation.bench.execution", "execution controller, simulated"),
     "multihost": ("reformation.bench.multihost", "one run over network namespaces, as over several hosts"),
-    "robots": ("reformation.agents.bench", "robot processes alone: CPU and state rate, parked or moving"),
-    "dashboard": ("reformation.tui.bench", "the dashboard's cost with a fleet publishing state"),
-    "analysis": ("reformation.analysis.bench", "analysis time of a synthetic 50-robot recording"),
+    "robots": ("reformation.bench.robots", "robot processes alone: CPU and state rate, parked or moving"),
+    "dashboard": ("reformation.bench.dashboard", "the dashboard's cost with a fleet publishing state"),
+    "analysis": ("reformation.bench.analysis", "analysis time of a synthetic 50-robot recording"),
 }
 
 

@@ -16,7 +16,7 @@ import argparse
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from reformation.commands.fleet import parse_ids
+    from reformation.commands.argtypes import parse_ids
 
     parser.add_argument("directory", metavar="DIR", help="where to write the files (created 0700; must be new or empty)")
     parser.add_argument("--robots", type=parse_ids, required=True, metavar="A-B[,C-D...]",
@@ -40,9 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.bus import BusConfig, config_document, listen_endpoints, plaintext_warning
     from reformation.protocol.errors import BusError, ProtocolError, ScenarioError
     from reformation.protocol.keys import check_run
-    from reformation.orchestrate import SIGNING_KEY_FILE
+    from reformation.runtime.session import SIGNING_KEY_FILE
     from reformation.protocol.signing import new_signing_key
-    from reformation.security import ANY_RUN, write_run_security
+    from reformation.runtime.security import ANY_RUN, write_run_security
 
     name = "reform credentials"
     if args.run != ANY_RUN:

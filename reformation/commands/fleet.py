@@ -17,37 +17,8 @@ when all exited 0, else 1. Ctrl-C (SIGINT) or SIGTERM stops every robot
 from __future__ import annotations
 
 import argparse
-import re
 
-from reformation.commands.argtypes import add_scenario_arguments, positive, public_key, run_id
-
-MAX_IDS = 100_000
-_ITEM = re.compile(r"(\d+)(?:-(\d+))?")
-
-
-def parse_ids(text: str) -> list[int]:
-    """``"3"``, ``"0-9"``, ``"0-9,20-29"`` -> the robot numbers, in order; ArgumentTypeError if malformed."""
-    ids: list[int] = []
-    seen: set[int] = set()
-    for part in text.split(","):
-        item = part.strip()
-        m = _ITEM.fullmatch(item)
-        if not m:
-            raise argparse.ArgumentTypeError(
-                f"{item!r} in {text!r}: expected a robot number N, a range A-B or a comma list like 0-9,20-29")
-        lo = int(m[1])
-        hi = int(m[2]) if m[2] is not None else lo
-        if hi < lo:
-            raise argparse.ArgumentTypeError(f"{item!r}: empty range ({hi} is below {lo})")
-        if len(ids) + hi - lo + 1 > MAX_IDS:
-            raise argparse.ArgumentTypeError(f"{text!r}: more than {MAX_IDS} robots")
-        for n in range(lo, hi + 1):
-            if n in seen:
-                raise argparse.ArgumentTypeError(f"{text!r}: robot {n} is given twice")
-            seen.add(n)
-            ids.append(n)
-    return ids
-
+from reformation.commands.argtypes import add_scenario_arguments, format_ids, parse_ids, positive, public_key, run_id
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ids", type=parse_ids, required=True, metavar="A-B[,C-D...]",
@@ -104,16 +75,12 @@ def _check_bus_args(args) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
-    import sys
-    import threading
-    import time
     from pathlib import Path
 
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.protocol.errors import ScenarioError
-    from reformation.launcher import Processes, failure_line
-    from reformation.orchestrate import RobotLauncher
+    from reformation.runtime.fleet import supervise
+    from reformation.runtime.session import RobotLauncher
 
     if not args.connect and not args.zenoh_config:
         raise ScenarioError("reform fleet", "--connect", "give the run's router, e.g. --connect tcp/HUB:7447")
@@ -140,67 +107,6 @@ def run(args: argparse.Namespace) -> int:
                              positions=[(float(x), float(y)) for x, y in scenario.robots],
                              agent_args=[*args.agent_arg, *(["--coordinator-key", args.coordinator_key]
                                                             if args.coordinator_key else [])])
-    procs = Processes(log_dir)
-    stop = threading.Event()
-    got: list[int] = []
-
-    def on_signal(signum, _frame):
-        got.append(signum)
-        stop.set()
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    name = f"reform fleet {args.run}"
-    print(f"{name}: starting {len(args.ids)} robots ({_ranges(args.ids)}) of {scenario.name} on "
-          f"{', '.join(args.connect) or args.zenoh_config}"
-          + (f"; logs in {log_dir}" if log_dir is not None else ""), file=sys.stderr, flush=True)
-    reported: set[str] = set()
-    failed = 0
-    try:
-        t0 = time.monotonic()
-        children = launcher.start(procs, args.ids, stop)
-        if not stop.is_set():
-            print(f"{name}: {len(children)} robot processes started in {time.monotonic() - t0:.1f} s",
-                  file=sys.stderr, flush=True)
-        while not stop.is_set():
-            for c in children:
-                code = c.proc.poll()
-                if code is None or c.name in reported:
-                    continue
-                reported.add(c.name)
-                if code != 0:
-                    failed += 1
-                    print(f"{name}: {failure_line(c.name, code, c.log_path, ' (not restarted)')}",
-                          file=sys.stderr, flush=True)
-            if len(reported) == len(children):
-                break
-            stop.wait(0.2)
-        if stop.is_set():
-            live = [c for c in procs.children if c.alive]
-            print(f"{name}: stopping {len(live)} robot processes", file=sys.stderr, flush=True)
-    finally:
-        procs.stop(procs.children)   # a no-op when all exited; SIGINT, SIGTERM, SIGKILL otherwise
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if got:
-        return 130 if got[0] == signal.SIGINT else 0
-    if failed:
-        print(f"{name}: {failed} of {len(children)} robots exited with an error", file=sys.stderr)
-        return 1
-    print(f"{name}: all {len(children)} robots exited (status 0)", file=sys.stderr)
-    return 0
-
-
-def _ranges(ids: list[int]) -> str:
-    """[0, 1, 2, 5] -> "0-2,5"."""
-    out: list[str] = []
-    start = prev = None
-    for n in ids:
-        if prev is not None and n == prev + 1:
-            prev = n
-            continue
-        if start is not None:
-            out.append(f"{start}-{prev}" if prev != start else f"{start}")
-        start = prev = n
-    if start is not None:
-        out.append(f"{start}-{prev}" if prev != start else f"{start}")
-    return ",".join(out)
+    intro = (f"starting {len(args.ids)} robots ({format_ids(args.ids)}) of {scenario.name} on "
+             f"{', '.join(args.connect) or args.zenoh_config}" + (f"; logs in {log_dir}" if log_dir is not None else ""))
+    return supervise(launcher, args.ids, log_dir, name=f"reform fleet {args.run}", intro=intro)

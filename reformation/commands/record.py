@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 
     from reformation.protocol.bus import Bus, bus_config_from_args
     from reformation.protocol.errors import RecordingError
-    from reformation.recorder import record
+    from reformation.runtime.recorder import record
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s record %(levelname)s %(message)s")
     from reformation.protocol.keys import check_run

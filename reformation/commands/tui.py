@@ -33,41 +33,17 @@ def build_source(args: argparse.Namespace):
         with f:
             return open_recording(f, name=args.recording, run=args.run, speed=args.speed,
                                   playing=not args.paused)
+    from reformation.runtime.watch import watcher_config
+
     return _attach(watcher_config(args), args)
-
-
-def watcher_config(args: argparse.Namespace):
-    """The bus config of a process that watches a run (the dashboard, the Foxglove bridge): the bus options
-    given, or with none at all the router ``reform run`` starts on the well-known loopback port."""
-    from reformation.launcher import port_is_free
-    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
-    from reformation.protocol.errors import BusError
-
-    cfg = bus_config_from_args(args)
-    if not (cfg.connect or cfg.listen or cfg.config_file or args.mode):
-        if port_is_free(DEFAULT_PORT):
-            raise BusError(f"no router on {default_endpoint()} (is `reform run` running?); "
-                           "give --connect ENDPOINT, as `reform run` prints it")
-        cfg = BusConfig(mode="client", connect=(default_endpoint(),))
-    return cfg
 
 
 def _attach(cfg, args: argparse.Namespace):
     """The live source of ``args.run``, or of the only run seen on the bus."""
-    from reformation.protocol.errors import BusError
-    from reformation.tui.sources import LiveSource, discover_runs
+    from reformation.runtime.watch import pick_run
+    from reformation.tui.sources import LiveSource
 
-    run = args.run
-    if run is None:
-        runs = discover_runs(cfg, wait_s=args.discover_s)
-        if not runs:
-            hint = (f"; looked on {', '.join(cfg.connect)}: give --connect ENDPOINT (`reform run` prints its bus"
-                    " endpoint)" if cfg.connect else "")
-            raise BusError(f"no run seen on the bus within {args.discover_s:g} s{hint}")
-        if len(runs) > 1:
-            raise BusError(f"several runs on the bus: {', '.join(runs)}; pick one with --run")
-        run = runs[0]
-    source = LiveSource(cfg, run)
+    source = LiveSource(cfg, pick_run(cfg, args.run, args.discover_s))
     source.open()
     return source
 

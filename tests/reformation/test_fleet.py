@@ -21,8 +21,8 @@ import pytest
 from reformation.protocol.bus import add_bus_arguments, bus_config_from_args
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import RobotState
-from reformation.commands.fleet import parse_ids
-from reformation.launcher import free_port, wait_port
+from reformation.commands.argtypes import parse_ids
+from reformation.runtime.processes import free_port, wait_port
 from tests.reformation.test_run_e2e import ROOT, SMALL, _Watcher, _cleanup, _final_status, _messages, _run_id
 
 pytestmark = pytest.mark.timeout(240)

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from reformation.analysis.report import analyze_file
-from reformation.launcher import free_port, wait_port
+from reformation.runtime.processes import free_port, wait_port
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.keys import coordinator_key, robot_key
 from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, RobotState, Shutdown

@@ -19,7 +19,7 @@ import psutil
 import pytest
 
 from reformation.analysis import foxglove as fx
-from reformation.launcher import free_port, wait_port
+from reformation.runtime.processes import free_port, wait_port
 from tests.reformation.foxglove_ws import Client
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -6,8 +6,8 @@ import socket
 
 import pytest
 
-from reformation.launcher import LaunchError, listens_on
-from reformation.orchestrate import RunConfig, RunSession
+from reformation.runtime.processes import LaunchError, listens_on
+from reformation.runtime.session import RunConfig, RunSession
 from tests.reformation.test_run_e2e import SMALL, _run_id
 
 pytestmark = pytest.mark.timeout(180)

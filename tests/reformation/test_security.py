@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from reformation import security
-from reformation.launcher import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
+from reformation.runtime.processes import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
 from reformation.protocol.bus import BusConfig, config_document
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -184,7 +184,7 @@ def test_reform_credentials_writes_a_multi_host_set(tmp_path):
 
 
 def test_a_failed_child_is_one_line_with_its_exception_and_log_path_never_a_traceback(tmp_path):
-    from reformation.launcher import failure_line, last_words
+    from reformation.runtime.processes import failure_line, last_words
 
     log = tmp_path / "robot-3.log"
     log.write_text("2026-12-15 robot-3 INFO starting\nTraceback (most recent call last):\n"

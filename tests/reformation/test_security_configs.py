@@ -23,7 +23,7 @@ import pytest
 import zenoh
 
 from reformation import security
-from reformation.launcher import free_port, wait_port
+from reformation.runtime.processes import free_port, wait_port
 from reformation.protocol.bus import Bus, BusConfig, config_value
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import robot_key

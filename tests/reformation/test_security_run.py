@@ -1,7 +1,7 @@
 """A secured ``reform run`` (the default) with real processes: who may join its bus and what they may publish.
 
 The router that ``reform run`` starts checks per-run passwords and access rules
-(``reformation/security.py``). These tests attack a live run from outside and
+(``reformation/runtime/security.py``). These tests attack a live run from outside and
 check, from the run's own recording, that the router dropped what it must and
 that the run completed regardless. Every wait is bounded; every session is
 closed and every child killed in ``finally``.
@@ -22,7 +22,7 @@ import psutil
 import pytest
 import zenoh
 
-from reformation.launcher import free_port, wait_port
+from reformation.runtime.processes import free_port, wait_port
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import coordinator_key, robot_key

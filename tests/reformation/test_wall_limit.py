@@ -12,7 +12,7 @@ import uuid
 import psutil
 import pytest
 
-from reformation.orchestrate import WallLimit
+from reformation.runtime.session import WallLimit
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import CoordinatorStatus
 from tests.reformation.test_run_e2e import ROOT

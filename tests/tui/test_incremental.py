@@ -10,7 +10,7 @@ from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
 from tests.tui.pilot import SIZE, pilot_test
 from reformation.tui.app import make_app
-from reformation.tui.bench import fleet_setup, fleet_state
+from reformation.bench.dashboard import fleet_setup, fleet_state
 from reformation.tui.model import TRAIL_POINTS, Model
 from reformation.tui.sources import QueueSource
 from reformation.tui.widgets.map import TRAIL, Viewport

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from tests.tui.conftest import FakeSource, replay_of, samples_until
 from reformation.tui.app import make_app
-from reformation.tui.bench import fleet_setup, fleet_state
+from reformation.bench.dashboard import fleet_setup, fleet_state
 from reformation.tui.synthetic import T0_NS, Sample, synthetic_run
 
 SIZE = (120, 40)

@@ -8,7 +8,7 @@ import pytest
 
 from reformation.coordinator.planning.movingai import parse_map, parse_scen
 from reformation.protocol.errors import ScenarioError
-from reformation.commands.movingai import check
+from reformation.coordinator.planning.movingai import check_lengths as check
 from tests.shared_data import MOVINGAI
 
 DATA = MOVINGAI

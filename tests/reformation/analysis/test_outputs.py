@@ -34,7 +34,7 @@ from reformation.analysis.tables import (
     totals_row,
     write_csv_dir,
 )
-from reformation.recorder import metadata_text, portable_source, run_metadata
+from reformation.runtime.recorder import metadata_text, portable_source, run_metadata
 from tests.reformation.analysis.cases import RUN, crossing_run, setup_message, write_messages
 
 ROOT = Path(__file__).resolve().parents[3]

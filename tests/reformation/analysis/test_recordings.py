@@ -14,7 +14,7 @@ from reformation.protocol.errors import RecordingError
 from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.analysis.render import render
 from reformation.analysis.report import analyze
-from reformation.analysis.synth import write_synthetic
+from reformation.bench.synth import write_synthetic
 from reformation.analysis.tables import write_csv_dir
 from reformation.cli import main
 from tests.reformation.analysis.cases import crossing_run, write_messages

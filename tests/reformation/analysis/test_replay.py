@@ -12,9 +12,9 @@ from reformation.protocol import keys
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.messages import RobotState, StartCommand
 from reformation.protocol.recording import read_recording
-from reformation.analysis.synth import write_synthetic
+from reformation.bench.synth import write_synthetic
 from reformation.cli import main
-from reformation.commands.replay import rewrite_key, schedule
+from reformation.analysis.replay import rewrite_key, schedule
 from tests.reformation.analysis.cases import crossing_run, write_messages
 
 

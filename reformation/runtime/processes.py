@@ -9,7 +9,6 @@ the launcher too (PDEATHSIG), so an interrupted launcher leaves nothing behind.
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import socket
@@ -20,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reformation.protocol.errors import ReformError
+from reformation.runtime.signals import die_with_parent
 
 STOP_GRACE_S = 3.0      # wall seconds a child gets after SIGINT, and again after SIGTERM, before SIGKILL
 
@@ -97,18 +97,10 @@ def wait_port(host: str, port: int, timeout_s: float, proc: subprocess.Popen | N
     return False
 
 
-def _die_with_parent() -> None:
-    """In the child, before exec: get SIGTERM when the launcher dies (Linux prctl PR_SET_PDEATHSIG)."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass  # not Linux: orderly stop still works, only a SIGKILLed launcher can leak children
-
-
 @dataclass
 class Child:
     name: str
-    proc: subprocess.Popen      # or a reformation.forkserver.ForkedProcess
+    proc: subprocess.Popen      # or a reformation.runtime.forkserver.ForkedProcess
     log_path: Path | None
 
     @property
@@ -123,15 +115,14 @@ class Processes:
     log_dir: Path | None
     children: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, argv: list[str], *, foreground: bool = False, forked: bool = False,
+    def start(self, name: str, argv: list[str], *, foreground: bool = False, fork=None,
               prefix: tuple[str, ...] = ()) -> Child:
-        """``reform <argv>`` as a child; ``forked``: from the fork server (robots: no interpreter start each);
+        """``reform <argv>`` as a child; ``fork``: a callable ``(name, argv, log_path)`` that starts it
+        instead, e.g. from the fork server (robots: no interpreter start each);
         ``prefix``: a command that execs it, e.g. ``("ip", "netns", "exec", NS)``."""
         cmd = [*prefix, sys.executable, "-m", "reformation", *argv]
         log_path = None if self.log_dir is None else self.log_dir / f"{name}.log"
-        if forked:
-            from reformation.forkserver import fork
-
+        if fork is not None:
             child = Child(name, fork(name, argv, log_path), log_path)
             self.children.append(child)
             return child
@@ -142,7 +133,7 @@ class Processes:
             out = subprocess.DEVNULL if log_path is None else open(log_path, "wb")
             try:
                 proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                        start_new_session=True, preexec_fn=_die_with_parent)
+                                        start_new_session=True, preexec_fn=die_with_parent)
             finally:
                 if out is not subprocess.DEVNULL:
                     out.close()

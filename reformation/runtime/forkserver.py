@@ -11,7 +11,7 @@ A forked robot runs in its own session (a Ctrl-C at the terminal reaches only
 the launcher), writes stdout and stderr to its log, and gets SIGTERM if the
 fork server dies. Its command line (``ps``, ``pgrep -f``) reads as if it had
 been started as ``python -m reformation agent --id N --run R ...``, and its
-short name (``top``, ``/proc/PID/comm``) is ``robot-N``. :class:`ForkedProcess` gives :class:`reformation.launcher.Processes`
+short name (``top``, ``/proc/PID/comm``) is ``robot-N``. :class:`ForkedProcess` gives :class:`reformation.runtime.processes.Processes`
 what it uses of a ``subprocess.Popen``.
 """
 
@@ -25,23 +25,21 @@ import sys
 import threading
 from pathlib import Path
 
-# What a robot process imports; the fork server imports it once for all of them.
-PRELOAD = ["setproctitle", "reformation.cli", "reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus",
-           "reformation.protocol.codec", "reformation.protocol.signing", "cryptography.hazmat.primitives.asymmetric.ed25519",
-           "cryptography.hazmat.primitives.serialization", "cryptography.exceptions"]
+# What every forked child imports besides its target's module; the fork server imports it once for all.
+PRELOAD = ["setproctitle", "reformation.runtime.signals"]
 _ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 _lock = threading.Lock()
 _context = None
 
 
-def _forkserver():
-    """The fork server context, started on first use with the robot's modules imported."""
+def _forkserver(preload: list[str]):
+    """The fork server context, started on first use with ``preload`` imported (later calls reuse it)."""
     global _context
     with _lock:
         if _context is None:
             ctx = multiprocessing.get_context("forkserver")
-            ctx.set_forkserver_preload(PRELOAD)
+            ctx.set_forkserver_preload([*PRELOAD, *preload])
             # The server inherits the environment when it starts: no BLAS thread pools to lose in a fork.
             saved = {k: os.environ.get(k) for k in _ONE_THREAD}
             os.environ.update(_ONE_THREAD)
@@ -67,14 +65,16 @@ def _set_comm(name: str) -> None:
         pass
 
 
-def _child_main(argv: list[str], name: str, log_path: str | None) -> None:
-    """In the forked robot: own session, death signal, log as stdout/stderr, then ``reform <argv>``."""
+def _child_main(target: str, argv: list[str], name: str, log_path: str | None) -> None:
+    """In the forked child: own session, death signal, log as stdout/stderr, then ``target(argv)``."""
+    import importlib
+
     import setproctitle
 
-    from reformation.launcher import _die_with_parent
+    from reformation.runtime.signals import die_with_parent
 
     os.setsid()
-    _die_with_parent()
+    die_with_parent()
     setproctitle.setproctitle(" ".join([sys.executable, "-m", "reformation", *argv]))
     _set_comm(name)
     fd = os.open(log_path or os.devnull, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -83,17 +83,16 @@ def _child_main(argv: list[str], name: str, log_path: str | None) -> None:
     os.close(fd)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_DFL)
-    from reformation.cli import main
-
+    module, _, function = target.partition(":")
     sys.argv = ["reform", *argv]
-    code = main(argv)
+    code = getattr(importlib.import_module(module), function)(argv)
     sys.stdout.flush()
     sys.stderr.flush()
     sys.exit(code)
 
 
 class ForkedProcess:
-    """The part of ``subprocess.Popen`` that :class:`reformation.launcher.Processes` uses."""
+    """The part of ``subprocess.Popen`` that :class:`reformation.runtime.processes.Processes` uses."""
 
     def __init__(self, process):
         self._p = process
@@ -121,10 +120,13 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
 
-def fork(name: str, argv: list[str], log_path: Path | None) -> ForkedProcess:
-    """Start ``reform <argv>`` as a child of the fork server."""
-    ctx = _forkserver()
-    p = ctx.Process(target=_child_main, args=(list(argv), name, None if log_path is None else str(log_path)),
+def fork(name: str, argv: list[str], log_path: Path | None, *, target: str,
+         preload: tuple[str, ...] = ()) -> ForkedProcess:
+    """Start ``target(argv)`` as a child of the fork server. ``target`` is ``"module:function"``, named by
+    the caller so the fork server imports nothing of the processes it starts; ``preload``: modules the
+    children import, imported once in the server (only the first call's count)."""
+    ctx = _forkserver([target.partition(":")[0], *preload])
+    p = ctx.Process(target=_child_main, args=(target, list(argv), name, None if log_path is None else str(log_path)),
                     name=name, daemon=True)
     p.start()
     return ForkedProcess(p)

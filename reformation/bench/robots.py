@@ -1,4 +1,4 @@
-"""Figures for the robot processes: ``python -m reformation.agents.bench --robots 50 --seconds 20 [--moving]``.
+"""Figures for the robot processes: ``reform bench robots --robots 50 --seconds 20 [--moving]``.
 
 Starts N real ``reform agent`` processes (clients of one listening test bus
 that plays a quiet coordinator), lets them settle, then measures with psutil over
@@ -19,9 +19,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _free_port() -> int:
@@ -37,12 +35,6 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--moving", action="store_true", help="measure robots moving on one long grant")
     ap.add_argument("--state-hz", type=float, default=10.0,
                     help="the robots' state rate while moving, per wall second (default 10)")
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    configure(ap)
-    return run(ap.parse_args(argv))
 
 
 def run(a: argparse.Namespace) -> int:
@@ -71,8 +63,7 @@ def run(a: argparse.Namespace) -> int:
                     [sys.executable, "-m", "reformation", "agent", "--id", str(n), "--run", run,
                      "--at", f"{x},{y}", "--mode", "client", "--connect", endpoint, "--idle-exit", "60",
                      "--log-level", "WARNING", "--state-hz", f"{a.state_hz:g}"],
-                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                    env={**os.environ, "PYTHONPATH": str(ROOT)}))
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             time.sleep(a.settle)
             if a.moving:
                 for n in range(a.robots):
@@ -110,7 +101,3 @@ def run(a: argparse.Namespace) -> int:
     expected = a.state_hz * n if a.moving else n / 5.0
     print(f"states received        {sum(got.values()) / dt:.0f} per s (expected about {expected:.0f})")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

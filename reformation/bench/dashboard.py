@@ -1,4 +1,4 @@
-"""``python -m reformation.tui.bench``: the dashboard's cost with a fleet publishing state.
+"""``reform bench dashboard``: the dashboard's cost with a fleet publishing state.
 
 50 robots (``--robots``) on a 400 m x 100 m map publish state at 10 Hz
 (``--rate``); each sample is encoded and decoded as on the bus, queued by the
@@ -180,12 +180,6 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", default="bench", help=argparse.SUPPRESS)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m reformation.tui.bench", description=__doc__.split("\n\n")[0])
-    configure(p)
-    return run(p.parse_args(argv))
-
-
 def run(args: argparse.Namespace) -> int:
     if args.publish:
         return _publisher(args)
@@ -203,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         from reformation.protocol.bus import BusConfig
 
         endpoint = args.endpoint or f"tcp/127.0.0.1:{_free_port()}"
-        child = subprocess.Popen([sys.executable, "-m", "reformation.tui.bench", "--publish", "--robots", str(args.robots),
+        child = subprocess.Popen([sys.executable, "-m", "reformation", "bench", "dashboard", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)
         if not _wait_ready(child, CHILD_START_S):
@@ -263,7 +257,3 @@ def run(args: argparse.Namespace) -> int:
         print(f"  states sent       {sent[0]:8d}     applied {applied}: {verdict}")
         return 0 if applied == sent[0] else 1
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -13,12 +13,26 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reformation.launcher import (
+from reformation.runtime.processes import (
     LaunchError, Processes, endpoint_port, failure_line, free_port, listens_on, local_endpoint, port_is_free,
     wait_port,
 )
 
 log = logging.getLogger(__name__)
+
+# What a forked robot runs, ``reform agent ...``, and what the fork server imports once for all robots.
+ROBOT_ENTRY = "reformation.cli:main"
+ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus",
+                 "reformation.protocol.codec", "reformation.protocol.signing",
+                 "cryptography.hazmat.primitives.asymmetric.ed25519",
+                 "cryptography.hazmat.primitives.serialization", "cryptography.exceptions")
+
+
+def fork_robot(name: str, argv: list[str], log_path: Path | None):
+    """A robot process forked from the fork server (no interpreter start each)."""
+    from reformation.runtime.forkserver import fork
+
+    return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=ROBOT_PRELOAD)
 
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
 FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
@@ -51,7 +65,7 @@ class RobotLauncher:
     positions: list[tuple[float, float]] | None = None
     scenario: str | None = None                   # used only when positions is None
     agent_args: list[str] = field(default_factory=list)
-    forked: bool = True                           # from the fork server (see reformation/forkserver.py)
+    forked: bool = True                           # from the fork server (see reformation/runtime/forkserver.py)
 
     @staticmethod
     def child_name(n: int) -> str:
@@ -75,7 +89,7 @@ class RobotLauncher:
         for n in ids:
             if stop is not None and stop.is_set():
                 break
-            started.append(procs.start(self.child_name(n), self.argv(n), forked=self.forked))
+            started.append(procs.start(self.child_name(n), self.argv(n), fork=fork_robot if self.forked else None))
         return started
 
 
@@ -168,7 +182,7 @@ class RunSession:
             self.endpoint = self.endpoints[0]
         else:
             self._use_port(cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port()))
-        self.security = None                # reformation.security.RunSecurity once start() wrote it
+        self.security = None                # reformation.runtime.security.RunSecurity once start() wrote it
         self.signer = None                  # protocol.signing.Signer of the coordinator, in a secured run
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None
         if log_dir is not None:
@@ -220,7 +234,7 @@ class RunSession:
         import tempfile
 
         from reformation.protocol.bus import BusConfig, config_document
-        from reformation.security import write_run_security
+        from reformation.runtime.security import write_run_security
 
         cfg = self.cfg
         if self.security is not None:

@@ -1,6 +1,6 @@
 """Benchmark: analyse a synthetic 50-robot, 10 Hz recording of a few minutes; prints the times.
 
-``python -m reformation.analysis.bench [--robots 50] [--minutes 3] [--rate 10]``
+``reform bench analysis [--robots 50] [--minutes 3] [--rate 10]``
 (target: the whole analysis of a 50-robot run's recording in <= 5 s).
 """
 
@@ -19,17 +19,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m reformation.analysis.bench", description=__doc__.splitlines()[0])
-    configure(p)
-    return run(p.parse_args(argv))
-
-
 def run(args: argparse.Namespace) -> int:
 
     from reformation.protocol.recording import read_recording
     from reformation.analysis.report import analyze
-    from reformation.analysis.synth import write_synthetic
+    from reformation.bench.synth import write_synthetic
 
     buf = io.BytesIO()
     t0 = time.perf_counter()
@@ -54,7 +48,3 @@ def run(args: argparse.Namespace) -> int:
           f"(expected 0), bus lost {report.bus.lost}")
     ok = t.makespan_s is not None and abs(t.makespan_s - info["makespan_s"]) < 1e-6 and t.collisions == 0
     return 0 if ok else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
