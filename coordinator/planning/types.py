@@ -82,7 +82,7 @@ class Plan:
         return {a.robot: a.target for a in self.assignment}
 
     def to_json(self) -> dict:
-        """The JSON contract of ``reform plan --json`` (DESIGN.md)."""
+        """The JSON contract of ``reform plan --json`` (docs/architecture.md, "Contracts")."""
         return {
             "method": self.method.value,
             "objective": self.objective.value,

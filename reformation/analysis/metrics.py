@@ -1,4 +1,4 @@
-"""The run's figures from its messages: per robot, totals and bus statistics (docs/design.md "Metrics").
+"""The run's figures from its messages: per robot, totals and bus statistics (docs/architecture.md "Metrics").
 
 A run is read in three steps: :func:`replay` gathers what the messages say in
 one pass (states per robot, plans, events), :func:`robot_figures` gives each

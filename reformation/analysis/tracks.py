@@ -16,7 +16,7 @@ import numpy as np
 
 from reformation.protocol.grid import polyline_length
 
-DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.md: at most 0.05)
+DEFAULT_DT = 0.05        # simulated seconds between resampled instants (docs/architecture.md "Metrics": at most 0.05)
 _SAME_POINT = 1e-6       # metres: two path points closer than this are the same point
 _ON_PATH = 1e-4          # metres: a position this close to an announced segment is on it
 _CHUNK_ELEMENTS = 4_000_000   # time steps x pairs per block of the pairwise distance computation

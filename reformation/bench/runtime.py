@@ -24,7 +24,7 @@ from pathlib import Path
 
 import re
 
-# issue 9's targets on this 2-core machine: CPU and latency at 50 robots, cost per robot, RSS and start-up at any size
+# The runtime's targets on this 2-core machine: CPU and latency at 50 robots, cost per robot, RSS and start-up at any size
 TARGETS = {"cpu_pct": 25.0, "latency_p99_ms": 10.0, "robot_rss_mb": 50.0, "moving_pct": 0.4, "parked_pct": 0.1,
            "startup_s": 30.0}
 _SENT = re.compile(r"sent (\d+) messages")

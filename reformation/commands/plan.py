@@ -1,4 +1,4 @@
-"""``reform plan``: plan a scenario and print a summary or the JSON contract (DESIGN.md).
+"""``reform plan``: plan a scenario and print a summary or the JSON contract (docs/architecture.md, "Contracts").
 
 Imports stay inside ``run`` so ``reform --help`` and a cold ``reform plan`` start fast.
 """

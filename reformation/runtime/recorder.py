@@ -30,7 +30,7 @@ from reformation.protocol.recording import RecordingWriter
 
 log = logging.getLogger(__name__)
 
-FLUSH_INTERVAL_S = 0.5     # wall seconds between chunk flushes (the brief asks for <= 1 s)
+FLUSH_INTERVAL_S = 0.5     # wall seconds between chunk flushes: a killed recorder loses at most this much
 _STOP = object()
 
 

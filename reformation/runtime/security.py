@@ -1,4 +1,4 @@
-"""Who may join a run's bus and what each identity may publish there (issue 10).
+"""Who may join a run's bus and what each identity may publish there.
 
 Without this any process that reaches a run's router can forge a robot's plan
 or a Shutdown. Zenoh enforces everything here in the router: user/password

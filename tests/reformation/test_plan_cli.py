@@ -1,4 +1,4 @@
-"""``reform plan``: the JSON contract of DESIGN.md and clean exit 2 for bad scenarios (real subprocesses)."""
+"""``reform plan``: the JSON contract (docs/architecture.md) and clean exit 2 for bad scenarios (real subprocesses)."""
 
 from __future__ import annotations
 

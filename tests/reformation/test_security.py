@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from reformation import security
+from reformation.runtime import security
 from reformation.runtime.processes import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
 from reformation.protocol.bus import BusConfig, config_document
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from reformation import security
+from reformation.runtime import security
 from reformation.runtime.processes import free_port, wait_port
 from reformation.protocol.bus import Bus, BusConfig, config_value
 from reformation.protocol.errors import BusError
