@@ -1,4 +1,6 @@
-"""Fixtures every test folder shares: free loopback ports, buses that close themselves, no leftover children.
+"""Fixtures every test folder shares: free loopback ports, buses that close themselves, no leftover children,
+and the two tiers: a test that starts an OS process is marked ``processes`` (``make test-fast`` leaves
+those out), and one that starts a process without the mark fails, so the fast tier stays in-process.
 
 Helpers that are not fixtures (bounded waits, the readiness handshake) live in
 :mod:`tests.waiting`, so a test module imports them by name.
@@ -7,6 +9,7 @@ Helpers that are not fixtures (bounded waits, the readiness handshake) live in
 from __future__ import annotations
 
 import socket
+import subprocess
 import time
 from pathlib import Path
 
@@ -82,6 +85,33 @@ def hub_and_client(buses, request):
     hub = buses.hub(run)
     client = buses.client(run)
     return hub, client
+
+
+_spawned: list[list[str]] = []     # command lines started (subprocess.Popen) during the running test
+_popen_init = subprocess.Popen.__init__
+
+
+def _counting_init(self, args, *rest, **kw):
+    _spawned.append([str(a) for a in args] if isinstance(args, (list, tuple)) else [str(args)])
+    _popen_init(self, args, *rest, **kw)
+
+
+def pytest_configure(config) -> None:
+    subprocess.Popen.__init__ = _counting_init
+
+
+def pytest_unconfigure(config) -> None:
+    subprocess.Popen.__init__ = _popen_init
+
+
+@pytest.fixture(autouse=True)
+def in_its_tier(request):
+    """A test that starts a process must say so (``@pytest.mark.processes``): it is not in the fast tier."""
+    _spawned.clear()
+    yield
+    if _spawned and request.node.get_closest_marker("processes") is None:
+        first = " ".join(_spawned[0])[:120]
+        pytest.fail(f"started {len(_spawned)} process(es) (first: {first}) without the 'processes' mark")
 
 
 def _in_checked_folder(path: Path) -> bool:

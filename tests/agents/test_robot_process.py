@@ -20,7 +20,7 @@ from reformation.protocol.messages import (
 from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = pytest.mark.timeout(180)   # generous: the machine is shared and can be very loaded
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]   # generous: the machine is shared and can be very loaded
 
 
 def spawn_agent(run: str, robot: int, at: str, endpoint: str, *extra: str) -> subprocess.Popen:

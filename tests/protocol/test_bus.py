@@ -166,6 +166,7 @@ time.sleep(60)
 
 
 @pytest.mark.parametrize("how", ["kill", "stop"])
+@pytest.mark.processes
 def test_a_dead_process_is_noticed_at_once_and_a_frozen_one_within_its_lease(endpoint, how):
     """SIGKILL closes the socket (noticed within 2 s); SIGSTOP leaves it open, so only the lease can notice."""
     events = []
@@ -241,6 +242,7 @@ raise RuntimeError("uncaught, and the bus never closed")
 """
 
 
+@pytest.mark.processes
 def test_a_process_that_forgets_to_close_still_exits(endpoint):
     """Zenoh 1.10 alone hangs here at interpreter exit (callback threads); Bus closes itself."""
     with Bus(BusConfig(listen=(endpoint,)), RUN, "hub"):

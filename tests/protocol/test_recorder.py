@@ -27,7 +27,7 @@ from tests.waiting import PROBE_ROBOT, probe_key, publish_until, wait_for_line, 
 
 RUN = "rec-test"
 PROBE = probe_key(RUN)
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(300)]
 WAIT_S = 60.0        # bounds every wait; generous, since the machine is shared and can be very loaded
 START_S = 120.0      # the recorder's start (it loads the scenario's code) on such a machine
 

@@ -111,6 +111,7 @@ def test_writer_rejects_writes_after_finish():
         w.write_message("reform/r/robot/0/ack", PlanAck(run="r", robot=0, plan_id=0), 1)
 
 
+@pytest.mark.processes
 def test_mcap_core_reads_a_finished_file(tmp_path):
     path = tmp_path / "run.mcap"
     with open(path, "wb") as f:
@@ -125,6 +126,7 @@ def test_mcap_core_reads_a_finished_file(tmp_path):
     assert out["badJson"] == 0 and out["lastStamp"] == 1_000_049
 
 
+@pytest.mark.processes
 def test_mcap_core_streams_an_unfinished_file(tmp_path):
     path = tmp_path / "killed.mcap"
     with open(path, "wb") as f:

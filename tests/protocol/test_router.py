@@ -11,7 +11,7 @@ from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.messages import PlanAck
 from tests.waiting import handshake, is_probe, wait_for_line, wait_until
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(120)]
 WAIT_S = 30.0
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from reformation.commands.bench import BENCHES
 
 
@@ -12,6 +14,7 @@ def _reform(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "reformation", *args], capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.processes
 def test_reform_bench_lists_every_benchmark_and_each_has_help():
     listing = _reform("bench")
     assert listing.returncode == 0

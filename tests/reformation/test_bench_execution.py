@@ -45,26 +45,25 @@ def test_smallest_size_executes_under_delays(family, size, seed):
         f"{inst.name}: makespan {res.makespan_s:.1f} s > {bound} x LB {inst.lower_bound_s:.1f} s"
 
 
-def test_generators_are_valid_and_seeded():
-    for family, sizes in SIZES.items():
-        if family == "movingai" and not (MOVINGAI / "random-32-32-10.map").is_file():
-            continue
-        for size in sizes:
-            for seed in (0, 1):
-                inst = generate(family, size, seed)
-                assert problems(inst) == [], (inst.name, problems(inst))
-                assert inst.family == family
-                assert len(inst.targets) <= len(inst.starts)
-                assert sorted(inst.assignment.values()) == list(range(len(inst.targets)))
-                if family == "lattice":
-                    assert len(inst.targets) == size * size and len(inst.starts) > size * size
-                    d = np.hypot(*(inst.targets[:, None] - inst.targets[None]).transpose(2, 0, 1))
-                    np.fill_diagonal(d, np.inf)
-                    assert d.min() == pytest.approx(3 * inst.radius)
-        again = generate(family, sizes[0], 0)
-        first = generate(family, sizes[0], 0)
-        assert np.array_equal(again.starts, first.starts) and np.array_equal(again.targets, first.targets)
-        assert again.assignment == first.assignment
+@pytest.mark.parametrize("family", [pytest.param(f, marks=[needs_maps] if f == "movingai" else []) for f in SIZES])
+def test_generators_are_valid_and_seeded(family):
+    sizes = SIZES[family]
+    for size in sizes:
+        for seed in (0, 1):
+            inst = generate(family, size, seed)
+            assert problems(inst) == [], (inst.name, problems(inst))
+            assert inst.family == family
+            assert len(inst.targets) <= len(inst.starts)
+            assert sorted(inst.assignment.values()) == list(range(len(inst.targets)))
+            if family == "lattice":
+                assert len(inst.targets) == size * size and len(inst.starts) > size * size
+                d = np.hypot(*(inst.targets[:, None] - inst.targets[None]).transpose(2, 0, 1))
+                np.fill_diagonal(d, np.inf)
+                assert d.min() == pytest.approx(3 * inst.radius)
+    again = generate(family, sizes[0], 0)
+    first = generate(family, sizes[0], 0)
+    assert np.array_equal(again.starts, first.starts) and np.array_equal(again.targets, first.targets)
+    assert again.assignment == first.assignment
 
 
 def test_one_lane_openings_and_forced_exchange():

@@ -2,7 +2,7 @@
 
 Where namespaces can be made (root and iproute2) the run must complete with no
 contact and nobody lost, and every namespace it made must be gone afterwards;
-where they cannot, the command must say so and exit 0 without a result.
+where they cannot, the command must say so and exit 0 without a result, and the test is reported skipped.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import sys
 import pytest
 
 from reformation.bench.multihost import unavailable
-from tests.reformation.test_run_e2e import ROOT
+from tests.harness import ROOT
 
-pytestmark = pytest.mark.timeout(400)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(400)]
 
 
 def _namespaces() -> set[str]:
@@ -34,7 +34,7 @@ def test_multihost_run_completes_across_namespaces_and_leaves_none_behind(tmp_pa
     if why is not None:
         assert done.returncode == 0, done.stderr
         assert "not run" in done.stdout and "No result is claimed" in done.stdout
-        return
+        pytest.skip(f"network namespaces cannot be made here ({why}); the bench said so and claimed no result")
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     f = json.loads(done.stdout.strip().splitlines()[-1])
     assert f["complete"] and f["collisions"] == 0 and f["robots_lost"] == []

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tests.reformation.test_run_e2e import ROOT
+from tests.harness import ROOT
 
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")      # 6 robots, 5 targets
 
@@ -41,6 +41,7 @@ CASES = [
 
 
 @pytest.mark.parametrize("argv, option", CASES, ids=[" ".join(a[:1] + a[-2:]) for a, _ in CASES])
+@pytest.mark.processes
 def test_bad_argument_exits_2_naming_the_option(argv, option):
     done = subprocess.run([sys.executable, "-m", "reformation", *argv], cwd=ROOT, capture_output=True, text=True,
                           timeout=60)

@@ -4,6 +4,8 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from reformation.runtime.processes import free_port, port_is_free
 
 
@@ -16,6 +18,7 @@ def test_port_is_free_sees_a_listener():
         assert not port_is_free(port)
 
 
+@pytest.mark.processes
 def test_tui_without_endpoint_and_without_a_run_says_so():
     from reformation.protocol.bus import DEFAULT_PORT
 

@@ -22,9 +22,7 @@ from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetu
 from reformation.protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
 from reformation.runtime.processes import free_port, wait_port
-from tests.reformation.test_run_e2e import (
-    ROOT, _cleanup, _final_status, _find, _finish, _messages, _reform, _run_id, _Watcher,
-)
+from tests.harness import ROOT, cleanup, final_status, find, finish, messages_of, reform, new_run_id, Watcher
 
 FIXTURES = ROOT / "tests" / "fixtures"
 DOOR_8 = str(FIXTURES / "door-8.toml")
@@ -34,7 +32,7 @@ EXCHANGE_8_ASSIGN = "0:6,1:5,2:4,3:7,4:2,5:1,6:3,7:0"     # room A (0..3) -> roo
 DOOR_X = (6.0, 8.0)          # door-8: the lane's cells are columns 6 and 7 (x 6..8 m), row 4
 RUN_TIMEOUT_S = 150          # reform run --timeout (wall seconds)
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(300)]
 
 
 def _recheck(path: str):
@@ -49,33 +47,33 @@ def _run(scenario: str, run_id: str, out: Path, *extra: str, speed: str = "10", 
             "--timeout", str(RUN_TIMEOUT_S), *extra]
     if port is not None:
         args += ["--port", str(port)]
-    return _reform(*args)
+    return reform(*args)
 
 
 @contextmanager
 def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str, *extra: str):
     """A ``reform run`` on its own port with a watcher of the robots' states: (proc, run id, watcher)."""
-    run_id, port = _run_id(tag), free_port()
+    run_id, port = new_run_id(tag), free_port()
     proc = _run(scenario, run_id, tmp_path, *extra, speed=speed, port=port)
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(tmp_path, run_id)
+        watcher = Watcher(tmp_path, run_id)
         yield proc, run_id, watcher
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 @pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
                          ids=["door-8", "lattice-16", "exchange-8"])
 def test_family_completes_without_contact(tmp_path, scenario, assign):
     """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no contact."""
-    run_id = _run_id("x")
+    run_id = new_run_id("x")
     proc = _run(scenario, run_id, tmp_path, *(["--assign", assign] if assign else []))
     try:
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["complete"] and summary["outcome"] == "complete"
         assert summary["collisions"] == 0
@@ -84,13 +82,13 @@ def test_family_completes_without_contact(tmp_path, scenario, assign):
         assert totals.collisions == 0
         assert totals.complete
         assert totals.targets_unfilled == ()
-        assert _final_status(summary["mcap"]).phase == Phase.COMPLETE
+        assert final_status(summary["mcap"]).phase == Phase.COMPLETE
         if assign:        # the forced assignment is the first plan: each room's robots to the other room
             forced = dict(tuple(map(int, kv.split(":"))) for kv in assign.split(","))
-            first = _messages(summary["mcap"], RunSetup)[0]
+            first = messages_of(summary["mcap"], RunSetup)[0]
             assert {a.robot: a.target for a in first.assignment} == forced
     finally:
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp_path):
@@ -98,13 +96,13 @@ def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp
     discovery ends. After --wait-timeout the coordinator goes on with the 17 present; the run completes, and the final
     status and the recording name robot 17 as lost."""
     victim_id, wait_s = 17, 8
-    run_id = _run_id("k")
+    run_id = new_run_id("k")
     proc = _run(LATTICE_16, run_id, tmp_path, f"--coordinator-arg=--wait-timeout={wait_s}")
     try:
         victim = None
         deadline = time.monotonic() + 60.0
         while victim is None and time.monotonic() < deadline and proc.poll() is None:
-            victim = _find(run_id, "agent", f"--id {victim_id}")
+            victim = find(run_id, "agent", f"--id {victim_id}")
             if victim is None:
                 time.sleep(0.01)
         assert victim is not None, f"robot {victim_id}'s process (agent --id {victim_id}) never appeared"
@@ -112,7 +110,7 @@ def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp
             victim.kill()
         except psutil.NoSuchProcess:
             pytest.fail(f"robot {victim_id}'s process was gone before the kill")
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["complete"] and summary["outcome"] == "complete"
         assert summary["collisions"] == 0
@@ -120,18 +118,18 @@ def test_robot_killed_during_discovery_is_named_lost_and_the_others_complete(tmp
         path = summary["mcap"]
         totals, rec = _recheck(path)
         assert totals.collisions == 0 and totals.complete
-        final = _final_status(path)
+        final = final_status(path)
         assert final.phase == Phase.COMPLETE and victim_id in final.lost
         # A forked robot can join within milliseconds of its process appearing, so it may have said one state
         # before the kill; either way it was gone before discovery ended: a status said the coordinator went on
         # without it, and it was never planned for.
-        assert all(m.mode == RobotMode.STARTING for m in _messages(path, RobotState) if m.robot == victim_id)
-        details = [s.detail for s in _messages(path, CoordinatorStatus)]
+        assert all(m.mode == RobotMode.STARTING for m in messages_of(path, RobotState) if m.robot == victim_id)
+        details = [s.detail for s in messages_of(path, CoordinatorStatus)]
         assert any(f"[{victim_id}]" in d and "missing" in d for d in details), details[-5:]
         # nothing was planned for it
-        assert all(a.robot != victim_id for s in _messages(path, RunSetup) for a in s.assignment)
+        assert all(a.robot != victim_id for s in messages_of(path, RunSetup) for a in s.assignment)
     finally:
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
@@ -148,7 +146,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         assert watcher.wait(lambda s: len(s) == 8, 60.0), "not every robot reported"
         agents = {}
         for r in range(8):
-            p = _find(run_id, "agent", f"--id {r}")
+            p = find(run_id, "agent", f"--id {r}")
             assert p is not None, f"robot {r}'s process not found"
             agents[r] = p
         in_lane = lambda s: [r for r, st in s.items() if DOOR_X[0] <= st.x <= DOOR_X[1]]  # noqa: E731
@@ -161,7 +159,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         agents[victim].kill()
         killed_at = time.monotonic()
         seen = states[victim]
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert summary["outcome"] in ("complete", "failed"), \
             f"the run did not end by itself: {summary['outcome']}: {summary['detail']}"
         assert time.monotonic() - killed_at < RUN_TIMEOUT_S
@@ -171,7 +169,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
         totals, rec = _recheck(path)
         assert not rec.truncated
         assert totals.collisions == 0
-        final = _final_status(path)
+        final = final_status(path)
         assert victim in final.lost
         if code == 0:
             assert summary["outcome"] == "complete" and final.phase == Phase.COMPLETE and totals.complete
@@ -185,7 +183,7 @@ def test_robot_killed_in_the_door_lane_ends_the_run_cleanly(tmp_path):
             # the robots already through the door still fill targets: only the rest are given up
             assert len(final.unfilled) <= 8 - len(through), (through, final.unfilled, final.detail)
         # where it died, it stayed: its last recorded state is in (or at the edge of) the lane
-        last = [m for m in _messages(path, RobotState) if m.robot == victim][-1]
+        last = [m for m in messages_of(path, RobotState) if m.robot == victim][-1]
         assert DOOR_X[0] - 1.0 <= last.x <= DOOR_X[1] + 1.0, (seen.x, last.x)
 
 
@@ -199,15 +197,15 @@ def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
         moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
         assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
         victim = arrived(dict(watcher.states))[0]
-        agent = _find(run_id, "agent", f"--id {victim}")
+        agent = find(run_id, "agent", f"--id {victim}")
         assert agent is not None
         agent.kill()
         killed_at = time.monotonic()
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert time.monotonic() - killed_at < 40.0, "the run waited for its time bound"
         assert code == 1 and summary["outcome"] == "failed", summary
         assert summary["collisions"] == 0 and victim in summary["robots_lost"]
-        final = _final_status(summary["mcap"])
+        final = final_status(summary["mcap"])
         assert final.phase == Phase.FAILED and len(final.unfilled) == 1
         assert f"dead robot {victim} stands on it" in final.detail, final.detail
 
@@ -221,26 +219,26 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         agent = None
         deadline = time.monotonic() + 60.0
         while agent is None and time.monotonic() < deadline:
-            agent = _find(run_id, "agent", "--id 0")
+            agent = find(run_id, "agent", "--id 0")
             time.sleep(0.05)
         assert agent is not None, "robot 0's process never appeared"
         assert watcher.wait(lambda s: 0 in s and s[0].mode.value == "ready", 60.0), "robot 0 never got its plan"
         assert watcher.states[0].t == 0.0                 # not started yet
         agent.kill()
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["complete"] and summary["collisions"] == 0
         assert 0 in summary["robots_lost"]
         totals, _ = _recheck(summary["mcap"])
         assert totals.complete and totals.collisions == 0
-        assert not [m for m in _messages(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
+        assert not [m for m in messages_of(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
 
 
 def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
     """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
     moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
     assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
-    coordinator = _find(run_id, "coordinator")
+    coordinator = find(run_id, "coordinator")
     assert coordinator is not None
     coordinator.suspend()
     try:
@@ -259,7 +257,7 @@ def test_a_starved_coordinator_slows_the_clock_and_every_robot_follows_it(tmp_pa
 
     with _watched_run(tmp_path, "p", LATTICE_16, "5") as (proc, run_id, watcher):
         _freeze_coordinator_once_moving(watcher, run_id, 0.8)
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
         assert summary["robots_lost"] == [] and summary["collisions"] == 0
         assert summary["real_time_factor_min"] < 1.0, summary
@@ -288,7 +286,7 @@ def test_a_coordinator_that_stood_still_past_its_time_bound_still_completes(tmp_
     with _watched_run(tmp_path, "b", LATTICE_16, "5", "--coordinator-arg=--max-sim-time=40") as (proc, run_id,
                                                                                               watcher):
         _freeze_coordinator_once_moving(watcher, run_id, 8.0)
-        code, summary, err = _finish(proc, RUN_TIMEOUT_S + 40)
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
     assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
     assert summary["complete"] and summary["robots_lost"] == [] and summary["collisions"] == 0
     assert summary["makespan_s"] > 40.0          # it did run past the original bound

@@ -23,9 +23,9 @@ from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import RobotState
 from reformation.commands.argtypes import parse_ids
 from reformation.runtime.processes import free_port, wait_port
-from tests.reformation.test_run_e2e import ROOT, SMALL, _Watcher, _cleanup, _final_status, _messages, _run_id
+from tests.harness import ROOT, SMALL, Watcher, cleanup, final_status, messages_of, new_run_id
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
 def _spawn(tmp_path: Path, name: str, *args: str) -> tuple[subprocess.Popen, Path]:
@@ -73,7 +73,7 @@ def _cmdline(p: psutil.Process) -> list[str]:
 
 def test_readme_recipe_two_fleet_blocks_complete_a_run(tmp_path):
     """router, recorder, two ``reform fleet`` blocks and the coordinator, as on separate hosts."""
-    run_id, port = _run_id("fleet"), free_port()
+    run_id, port = new_run_id("fleet"), free_port()
     hub = f"tcp/127.0.0.1:{port}"
     mcap = tmp_path / f"{run_id}.mcap"
     procs: list[subprocess.Popen] = []
@@ -99,18 +99,18 @@ def test_readme_recipe_two_fleet_blocks_complete_a_run(tmp_path):
             assert _wait(fleet, 20.0, fleet_log) == 0, fleet_log.read_text(errors="replace")[-3000:]
             assert "all 3 robots exited (status 0)" in fleet_log.read_text()
         assert _wait(recorder, 20.0, rec_log) == 0, rec_log.read_text(errors="replace")[-3000:]
-        states = _messages(str(mcap), RobotState)
+        states = messages_of(str(mcap), RobotState)
         assert {s.robot for s in states if s.run == run_id} == set(range(6))
-        final = _final_status(str(mcap))
+        final = final_status(str(mcap))
         assert final.phase == Phase.COMPLETE and final.unfilled == []
     finally:
-        _cleanup(procs, [run_id])
+        cleanup(procs, [run_id])
 
 
 def test_a_run_of_peers_completes_through_reform_router(tmp_path):
     """``reform run --mode peer --connect`` to a ``reform router``: the coordinator, recorder and robots are
     all peers, which a router does not forward between; they find each other through its gossip."""
-    run_id, port = _run_id("peers"), free_port()
+    run_id, port = new_run_id("peers"), free_port()
     hub = f"tcp/127.0.0.1:{port}"
     procs: list[subprocess.Popen] = []
     try:
@@ -126,13 +126,13 @@ def test_a_run_of_peers_completes_through_reform_router(tmp_path):
         agents = [q for q in psutil.process_iter(["cmdline"]) if run_id in " ".join(_cmdline(q))]
         assert agents == []          # every robot exited with the run
     finally:
-        _cleanup(procs, [run_id])
+        cleanup(procs, [run_id])
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 0)])
 def test_signal_stops_every_robot_of_the_fleet(tmp_path, sig, code):
     """A dead robot is reported and not restarted; the signal then stops the rest within a bounded time."""
-    run_id, port = _run_id("fsig"), free_port()
+    run_id, port = new_run_id("fsig"), free_port()
     hub = f"tcp/127.0.0.1:{port}"
     procs: list[subprocess.Popen] = []
     watcher = None
@@ -143,7 +143,7 @@ def test_signal_stops_every_robot_of_the_fleet(tmp_path, sig, code):
         fleet, fleet_log = _spawn(tmp_path, "fleet", "fleet", "--ids", "0,2-3", "--run", run_id, "--scenario", SMALL,
                                   "--connect", hub, "--logs", str(tmp_path / "logs"))
         procs.append(fleet)
-        watcher = _Watcher(hub, run_id)
+        watcher = Watcher(hub, run_id)
         assert watcher.wait(lambda s: set(s) == {0, 2, 3}, 60.0), fleet_log.read_text()
         robots = _robots(fleet)
         assert len(robots) == 3
@@ -164,7 +164,7 @@ def test_signal_stops_every_robot_of_the_fleet(tmp_path, sig, code):
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup(procs, [run_id])
+        cleanup(procs, [run_id])
 
 
 @pytest.mark.parametrize("ids, words", [

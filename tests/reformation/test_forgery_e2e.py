@@ -24,14 +24,14 @@ from reformation.runtime.processes import free_port, wait_port
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.keys import coordinator_key, robot_key
 from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, RobotState, Shutdown
-from tests.reformation.test_security_run import _cleanup, _finish, _Heard, _zenoh_dir
+from tests.harness import cleanup_run, finish, Heard, zenoh_dir
 from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 DOOR = str(ROOT / "scenarios" / "door-12.toml")
 THROUGH_WALL = [(2.45, 8.54), (10.0, 8.54)]     # robot 0's start, then east across the wall's north part
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
 def _start(tmp_path: Path, tag: str, *extra: str):
@@ -44,13 +44,13 @@ def _start(tmp_path: Path, tag: str, *extra: str):
 
 def _completes(proc, run_id: str, out: Path):
     """The run's report, once it ended complete despite the forger."""
-    code, summary, err = _finish(proc)
+    code, summary, err = finish(proc)
     assert code == 0 and summary["complete"], err[-2000:]
     (mcap,) = out.glob(f"{run_id}.mcap")
     return analyze_file(str(mcap))[0]
 
 
-def _robot0_planned(heard: _Heard):
+def _robot0_planned(heard: Heard):
     return heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0 and m.plan_id >= 0)
 
 
@@ -59,12 +59,12 @@ def test_the_coordinators_credentials_without_its_key_cannot_command_a_robot(tmp
     buses: list = []
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        zdir = _zenoh_dir(tmp_path, run_id, proc)
+        zdir = zenoh_dir(tmp_path, run_id, proc)
         wait_until(lambda: (zdir / "coordinator-signing.pem").exists(), 30.0, "the run's signing key")
         forger = Bus(BusConfig(mode="client", config_file=str(zdir / "coordinator.json5")), run_id, "forger")
         watcher = Bus(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), run_id, "watcher")
         buses += [forger, watcher]
-        heard = _Heard(watcher, run_id)
+        heard = Heard(watcher, run_id)
         wait_until(lambda: _robot0_planned(heard), 60.0, "robot 0's plan")
         forger.publish(robot_key(run_id, 0, "plan"), RobotPlan(run=run_id, robot=0, plan_id=10**6, target=0,
                                                                path=THROUGH_WALL, max_speed=3.0))
@@ -73,7 +73,7 @@ def test_the_coordinators_credentials_without_its_key_cannot_command_a_robot(tmp
                                      and m.refused_why == "not_coordinator"), 20.0, "robot 0 refusing")
         report = _completes(proc, run_id, tmp_path)
     finally:
-        _cleanup(proc, run_id, buses)
+        cleanup_run(proc, run_id, buses)
     rejected = "\n".join(report.metrics.rejected_plans)
     assert f"plan {10**6} for robot 0" in rejected and "enters blocked cell" in rejected
     assert "robot 0 refused" in rejected and "not_coordinator" in rejected
@@ -88,7 +88,7 @@ def test_an_insecure_run_refuses_a_leg_through_the_wall_and_corrects_a_forged_pl
         assert wait_port("127.0.0.1", port, 30.0, proc)
         forger = Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",)), run_id, "forger")
         buses.append(forger)
-        heard = _Heard(forger, run_id)
+        heard = Heard(forger, run_id)
         wait_until(lambda: _robot0_planned(heard), 60.0, "robot 0's plan")
         forger.publish(robot_key(run_id, 0, "grant"), MoveGrant(run=run_id, robot=0, version=10**6, first=1,
                                                                 points=THROUGH_WALL[1:], target=0))
@@ -102,7 +102,7 @@ def test_an_insecure_run_refuses_a_leg_through_the_wall_and_corrects_a_forged_pl
                    20.0, "robot 0 back on its coordinator's plan")
         report = _completes(proc, run_id, tmp_path)
     finally:
-        _cleanup(proc, run_id, buses)
+        cleanup_run(proc, run_id, buses)
     assert any("robot 0 reported plan_id 5000" in line for line in report.metrics.inconsistent_plans)
     assert any("robot 0 refused 1 plan(s) or grant(s), the last as blocked" in line
                for line in report.metrics.rejected_plans)

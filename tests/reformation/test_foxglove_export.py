@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from reformation.analysis import foxglove as fx
-from tests.protocol.mcapjs import JS_DIR, _env, ensure_installed, node_executable
+from tests.protocol.mcapjs import JS_DIR, node_env, ensure_installed, node_executable
 from tests.reformation.analysis.cases import crossing_run, write_messages
 from tests.reformation.foxglove_ws import protobuf_class
 
@@ -30,11 +30,12 @@ pytestmark = pytest.mark.timeout(240)
 def read_with_mcap_core(path: Path) -> dict:
     ensure_installed()
     done = subprocess.run([str(node_executable()), str(CHECK), str(JS_DIR), str(path)], cwd=JS_DIR,
-                          capture_output=True, text=True, timeout=60, env=_env())
+                          capture_output=True, text=True, timeout=60, env=node_env())
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 
 
+@pytest.mark.processes
 def test_export_read_by_mcap_core_has_foxglove_schemas(tmp_path):
     src, out = tmp_path / "run.mcap", tmp_path / "run-foxglove.mcap"
     with open(src, "wb") as f:

@@ -27,7 +27,7 @@ SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 ROBOTS = 6                               # small-crossing: robots 0..5, a 30 m x 20 m map at 1 m cells
 RUN_TIMEOUT_S = 120.0
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(300)]
 
 
 def _reform(*args: str) -> subprocess.Popen:

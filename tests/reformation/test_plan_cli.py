@@ -46,6 +46,7 @@ def check_contract(doc: dict, n_robots: int, n_targets: int, robots, targets) ->
     assert doc["planning_seconds"] >= 0
 
 
+@pytest.mark.processes
 def test_plan_json_contract_on_the_default_scenario(tmp_path):
     from reformation.coordinator.scenario import load_scenario
 
@@ -60,6 +61,7 @@ def test_plan_json_contract_on_the_default_scenario(tmp_path):
     assert doc["curved_paths"] + doc["straight_paths"] == 26 and doc["curved_paths"] > 0
 
 
+@pytest.mark.processes
 def test_plan_summary_and_small_crossing():
     from reformation.coordinator.scenario import load_scenario
 
@@ -79,6 +81,7 @@ def test_plan_summary_and_small_crossing():
         assert by_robot[r]["curved"]
 
 
+@pytest.mark.processes
 def test_plan_paper_method_with_seed_and_params():
     args = ("plan", "small-crossing", "--method", "paper", "--seed", "3", "--json",
             "--param", "ga.generations=200")
@@ -102,6 +105,7 @@ def test_plan_paper_method_with_seed_and_params():
         ("[map\nsize = 1\n", "line 1: invalid TOML"),
     ],
 )
+@pytest.mark.processes
 def test_bad_scenario_file_exits_2_without_traceback(tmp_path, text, words):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -111,6 +115,7 @@ def test_bad_scenario_file_exits_2_without_traceback(tmp_path, text, words):
     assert f"{path}: {words}" in proc.stderr
 
 
+@pytest.mark.processes
 def test_bad_spec_exits_2():
     proc = reform("plan", "paper-7")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "paper-7" in proc.stderr
@@ -123,6 +128,7 @@ def test_default_scenario_constant_matches():
     assert plan.DEFAULT_SCENARIO == DEFAULT_SCENARIO
 
 
+@pytest.mark.processes
 def test_plan_movingai_spec():
     proc = reform("plan", f"movingai:{MOVINGAI / 'random-32-32-10.map'}:6x8", "--json")
     assert proc.returncode == 0, proc.stderr
@@ -130,6 +136,7 @@ def test_plan_movingai_spec():
     assert doc["n_targets"] == 6 and doc["n_robots"] == 8 and len(doc["assignment"]) == 6
 
 
+@pytest.mark.processes
 def test_plan_objectives_in_the_json():
     from reformation.coordinator.scenario import load_scenario
 
@@ -151,6 +158,7 @@ def test_plan_objectives_in_the_json():
     assert default["objective"] == "sum"
 
 
+@pytest.mark.processes
 def test_objective_needs_the_optimal_method():
     proc = reform("plan", "small-crossing", "--method", "paper", "--objective", "makespan")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "optimal" in proc.stderr

@@ -6,16 +6,13 @@ carrying its run id) in ``finally``.
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
 import threading
 import time
-import uuid
 from pathlib import Path
 
-import psutil
 import pytest
 
 from reformation.protocol import codec
@@ -23,130 +20,14 @@ from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.keys import coordinator_key, robot_key
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import (
-    CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
+    DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
 )
 from reformation.protocol.recording import read_recording_file
 from reformation.runtime.processes import free_port, wait_port
-
-ROOT = Path(__file__).resolve().parents[2]
-SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
-PARKED = str(ROOT / "tests" / "fixtures" / "parked_corridor.toml")
-HEAD_ON = str(ROOT / "tests" / "fixtures" / "head_on_corridor.toml")
-RUN_TIMEOUT_S = 90.0
-
-pytestmark = pytest.mark.timeout(240)
+from tests.harness import HEAD_ON, PARKED, ROOT, SMALL, Watcher, cleanup, final_status, find, finish, messages_of, new_run_id, procs_of, reform
 
 
-def _run_id(tag: str) -> str:
-    return f"t{tag}-{uuid.uuid4().hex[:8]}"
-
-
-def _reform(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "reformation", *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
-
-
-def _procs_of(run_id: str) -> list[psutil.Process]:
-    out = []
-    for p in psutil.process_iter(["cmdline"]):
-        cmd = _words(p.info.get("cmdline"))
-        if any(run_id in c for c in cmd):
-            out.append(p)
-    return out
-
-
-def _words(cmdline: list[str] | None) -> list[str]:
-    """A command line as words: a robot forked by the fork server sets its title as one string."""
-    return " ".join(cmdline or []).split()
-
-
-def _find(run_id: str, *words: str) -> psutil.Process | None:
-    for p in _procs_of(run_id):
-        cmd = _words(p.info.get("cmdline"))
-        if all(_has(cmd, w) for w in words):
-            return p
-    return None
-
-
-def _has(cmd: list[str], word: str) -> bool:
-    if " " in word:   # "--id 3": consecutive arguments
-        a, b = word.split(" ", 1)
-        return any(x == a and y == b for x, y in zip(cmd, cmd[1:]))
-    return word in cmd
-
-
-def _cleanup(procs: list[subprocess.Popen], run_ids: list[str]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + 10
-    for p in procs:
-        try:
-            p.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=5)
-    for rid in run_ids:
-        for q in _procs_of(rid):
-            try:
-                q.kill()
-            except psutil.NoSuchProcess:
-                pass
-
-
-def _finish(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S) -> tuple[int, dict, str]:
-    """Wait for ``reform run --json``; its exit code, JSON summary and stderr."""
-    out, err = proc.communicate(timeout=timeout_s)
-    text = err.decode(errors="replace")
-    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
-    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
-    return proc.returncode, json.loads(lines[-1]), text
-
-
-def _messages(path: str, cls):
-    return [m.msg for m in read_recording_file(path).messages if isinstance(m.msg, cls)]
-
-
-def _final_status(path: str) -> CoordinatorStatus:
-    st = [m for m in _messages(path, CoordinatorStatus) if m.phase in (Phase.COMPLETE, Phase.FAILED)]
-    assert st, "no final coordinator status recorded"
-    return st[-1]
-
-
-class _Watcher:
-    """A test client of a run: remembers the latest state of every robot.
-
-    ``where`` is the run's ``--out`` folder (a secured run: it joins as the run's observer) or a plain
-    endpoint string (an ``--insecure`` run, or a hub the test started).
-    """
-
-    def __init__(self, where: Path | str, run_id: str):
-        if isinstance(where, Path):
-            config = where / "logs" / run_id / "zenoh" / "observer.json5"
-            deadline = time.monotonic() + 30.0
-            while not config.exists() and time.monotonic() < deadline:
-                time.sleep(0.05)
-            conf = BusConfig(mode="client", config_file=str(config))
-        else:
-            conf = BusConfig(mode="client", connect=(where,))
-        self.bus = Bus(conf, run_id, "test")
-        self.states: dict[int, RobotState] = {}
-        self.bus.subscribe(f"reform/{run_id}/robot/*/state", self._on)
-
-    def _on(self, key, msg):
-        if isinstance(msg, RobotState):
-            self.states[msg.robot] = msg
-
-    def wait(self, pred, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if pred(self.states):
-                return True
-            time.sleep(0.02)
-        return False
-
-    def close(self):
-        self.bus.close()
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
 def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None:
@@ -166,9 +47,9 @@ def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None
 
 def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_garbage(tmp_path):
     """(a) 6 robots, 5 targets, a curved path and a door crossing; (d) junk on the bus is dropped and counted."""
-    run_id, port = _run_id("a"), free_port()
+    run_id, port = new_run_id("a"), free_port()
     # --insecure: the junk must reach the coordinator, robots and recorder (a secured run's router drops it)
-    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "10", "--out", str(tmp_path),
+    proc = reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "10", "--out", str(tmp_path),
                    "--json", "--timeout", "80", "--insecure")
     bus = None
     stop = threading.Event()
@@ -178,7 +59,7 @@ def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_gar
         bus = Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",)), run_id, "garbage")
         t = threading.Thread(target=_garbage, args=(bus, run_id, stop, counts), daemon=True)
         t.start()
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         stop.set()
         t.join(5)
         assert code == 0, err[-3000:]
@@ -187,9 +68,9 @@ def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_gar
         assert summary["yields"] >= 1
         path = summary["mcap"]
         assert Path(path).name == f"{run_id}.mcap"
-        yields = [e for e in _messages(path, RightOfWay) if e.event.value == "yield"]
+        yields = [e for e in messages_of(path, RightOfWay) if e.event.value == "yield"]
         assert yields and all(e.robot != e.other for e in yields)
-        final = _final_status(path)
+        final = final_status(path)
         assert final.phase == Phase.COMPLETE and final.unfilled == []
         # (d): the coordinator dropped and counted the junk on robot states; the recorder kept and counted it
         assert counts["sent"] > 0
@@ -204,67 +85,67 @@ def test_small_crossing_completes_without_collision_with_a_yield_and_ignores_gar
         stop.set()
         if bus is not None:
             bus.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
     """(b) robot 0 dies on its way to the door: the living are reassigned, so the spare robot 5 takes a target."""
-    run_id, port = _run_id("b"), free_port()
-    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "8", "--out", str(tmp_path),
+    run_id, port = new_run_id("b"), free_port()
+    proc = reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "8", "--out", str(tmp_path),
                    "--json", "--timeout", "80")
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(tmp_path, run_id)
+        watcher = Watcher(tmp_path, run_id)
         moving = lambda s: 0 in s and s[0].mode == RobotMode.MOVING and s[0].t >= 1.0  # noqa: E731
         assert watcher.wait(moving, 60.0), "robot 0 never moved"
-        victim = _find(run_id, "agent", "--id 0")
+        victim = find(run_id, "agent", "--id 0")
         assert victim is not None, "robot 0's process (agent --id 0) not found by its command line"
         target = watcher.states[0].target
         victim.kill()
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0, err[-3000:]
         assert summary["complete"] and summary["collisions"] == 0
         assert summary["robots_lost"] == [0]
         path = summary["mcap"]
-        moves = _messages(path, Reassignment)
+        moves = messages_of(path, Reassignment)
         assert any(r.target == target and r.old_robot == 0 for r in moves)
         assert any(r.target == target and r.new_robot not in (None, 0) for r in moves)
         assert any(r.new_robot == 5 for r in moves)
-        final = _final_status(path)
+        final = final_status(path)
         assert final.phase == Phase.COMPLETE and final.lost == [0]
         # late joiners get the current plan: the last setup gives the target to robot 5, none to robot 0
-        setups = _messages(path, RunSetup)
+        setups = messages_of(path, RunSetup)
         assert setups[-1].plan_id > setups[0].plan_id
         owners = {a.target: a.robot for a in setups[-1].assignment}
         assert owners[target] != 0 and 5 in owners.values() and 0 not in owners.values()
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 @pytest.mark.parametrize("fixture, assign", [(PARKED, "0:0"), (HEAD_ON, "0:0,1:1")], ids=["parked", "head-on"])
 def test_deadlock_is_resolved_and_the_run_ends(tmp_path, fixture, assign):
     """(c) a one-cell corridor: an idle robot parked on the only way (they swap goals), or two robots meeting
     head-on (a cycle of two waits: goals rotate)."""
-    run_id = _run_id("c")
-    proc = _reform("run", fixture, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
+    run_id = new_run_id("c")
+    proc = reform("run", fixture, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
                    "--assign", assign, "--timeout", "80")
     try:
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0, err[-3000:]
         assert summary["complete"] and summary["collisions"] == 0
         path = summary["mcap"]
-        moves = _messages(path, Reassignment)
+        moves = messages_of(path, Reassignment)
         assert moves, "the swap of targets was not announced"
         assert any(r.new_robot == 1 for r in moves)          # robot 1 took a goal robot 0 had
         if fixture == HEAD_ON:                               # a wait cycle of two: goals rotate along it
-            rotations = _messages(path, DeadlockResolution)
+            rotations = messages_of(path, DeadlockResolution)
             assert rotations and set(rotations[0].robots) == {0, 1}
-        assert _final_status(path).phase == Phase.COMPLETE
+        assert final_status(path).phase == Phase.COMPLETE
     finally:
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_two_runs_on_one_router_do_not_interfere(tmp_path):
@@ -273,13 +154,13 @@ def test_two_runs_on_one_router_do_not_interfere(tmp_path):
     ep = f"tcp/127.0.0.1:{port}"
     router = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", ep], cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ids = [_run_id("e1"), _run_id("e2")]
+    ids = [new_run_id("e1"), new_run_id("e2")]
     procs: list[subprocess.Popen] = []
     try:
         assert wait_port("127.0.0.1", port, 30.0, router)
-        procs = [_reform("run", SMALL, "--run", rid, "--connect", ep, "--speed", "10", "--out",
+        procs = [reform("run", SMALL, "--run", rid, "--connect", ep, "--speed", "10", "--out",
                          str(tmp_path / rid), "--json", "--timeout", "100") for rid in ids]
-        results = [_finish(p) for p in procs]
+        results = [finish(p) for p in procs]
         for rid, (code, summary, err) in zip(ids, results):
             assert code == 0, err[-3000:]
             assert summary["complete"] and summary["collisions"] == 0
@@ -288,24 +169,24 @@ def test_two_runs_on_one_router_do_not_interfere(tmp_path):
             assert int(rec.metadata["recorder"]["foreign_run"]) == 0
             assert {m.msg.run for m in rec.messages if m.msg is not None} == {rid}
     finally:
-        _cleanup(procs + [router], ids)
+        cleanup(procs + [router], ids)
 
 
 def test_killed_recorder_leaves_a_readable_file(tmp_path):
     """(f) SIGKILL the recorder mid-run: the run still completes and the file reads up to its last chunk."""
-    run_id, port = _run_id("f"), free_port()
-    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
+    run_id, port = new_run_id("f"), free_port()
+    proc = reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
                    "--json", "--timeout", "80")
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(tmp_path, run_id)
+        watcher = Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 3.0 for st in s.values()), 60.0), "the run never started"
-        recorder = _find(run_id, "record")
+        recorder = find(run_id, "record")
         assert recorder is not None
         recorder.kill()
         killed_at = time.time_ns()
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0, err[-3000:]
         rec = read_recording_file(str(tmp_path / f"{run_id}.mcap"))
         assert rec.truncated
@@ -317,57 +198,57 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_killed_coordinator_is_restarted_and_picks_the_run_up(tmp_path):
     """The coordinator dies mid-run: robots carry on, ``reform run`` restarts it with --resume, the run ends."""
-    run_id, port = _run_id("h"), free_port()
-    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
+    run_id, port = new_run_id("h"), free_port()
+    proc = reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "5", "--out", str(tmp_path),
                    "--json", "--timeout", "80")
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(tmp_path, run_id)
+        watcher = Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 2.0 for st in s.values()), 60.0), "the run never started"
-        coordinator = _find(run_id, "coordinator")
+        coordinator = find(run_id, "coordinator")
         assert coordinator is not None
         coordinator.kill()
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0, err[-3000:]
         assert summary["complete"] and summary["collisions"] == 0
         assert "--resume" in err or (tmp_path / "logs" / run_id / "coordinator-1.log").exists()
-        final = _final_status(summary["mcap"])
+        final = final_status(summary["mcap"])
         assert final.phase == Phase.COMPLETE
-        starts = _messages(summary["mcap"], StartCommand)
+        starts = messages_of(summary["mcap"], StartCommand)
         assert len(starts) == 1          # the resumed coordinator kept the common start
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 
 
 def test_ctrl_c_stops_every_child_and_leaves_a_readable_recording(tmp_path):
     """SIGINT to ``reform run`` mid-run: no child left, the recording is finished and readable."""
-    run_id, port = _run_id("g"), free_port()
-    proc = _reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "2", "--out", str(tmp_path),
+    run_id, port = new_run_id("g"), free_port()
+    proc = reform("run", SMALL, "--run", run_id, "--port", str(port), "--speed", "2", "--out", str(tmp_path),
                    "--json", "--timeout", "80")
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = _Watcher(tmp_path, run_id)
+        watcher = Watcher(tmp_path, run_id)
         assert watcher.wait(lambda s: any(st.t >= 1.0 for st in s.values()), 60.0), "the run never started"
         watcher.close()
         watcher = None
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=40)
         assert proc.returncode == 130, err.decode()[-3000:]
-        assert _procs_of(run_id) == []
+        assert procs_of(run_id) == []
         rec = read_recording_file(str(tmp_path / f"{run_id}.mcap"))
         assert not rec.truncated
         assert any(isinstance(m.msg, RobotState) for m in rec.messages)
     finally:
         if watcher is not None:
             watcher.close()
-        _cleanup([proc], [run_id])
+        cleanup([proc], [run_id])
 

@@ -15,7 +15,7 @@ from reformation.protocol.recording import read_recording_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
 def test_run_records_the_objective_it_planned_with(tmp_path):

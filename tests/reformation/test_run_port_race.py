@@ -8,9 +8,9 @@ import pytest
 
 from reformation.runtime.processes import LaunchError, listens_on
 from reformation.runtime.session import RunConfig, RunSession
-from tests.reformation.test_run_e2e import SMALL, _run_id
+from tests.harness import SMALL, new_run_id
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]
 
 
 def _taken(port: int) -> socket.socket:
@@ -22,7 +22,7 @@ def _taken(port: int) -> socket.socket:
 
 
 def test_a_port_taken_as_the_run_starts_moves_its_router_and_the_run_completes(tmp_path):
-    session = RunSession(RunConfig(scenario=SMALL, run_id=_run_id("race"), robots=6, out_dir=tmp_path))
+    session = RunSession(RunConfig(scenario=SMALL, run_id=new_run_id("race"), robots=6, out_dir=tmp_path))
     chosen = session.port
     other = _taken(chosen)          # another run's router, bound after our check
     try:
@@ -38,9 +38,9 @@ def test_a_port_taken_as_the_run_starts_moves_its_router_and_the_run_completes(t
 
 
 def test_a_port_the_user_gave_that_is_taken_is_a_clear_error(tmp_path):
-    session = RunSession(RunConfig(scenario=SMALL, run_id=_run_id("race"), robots=6, out_dir=tmp_path))
+    session = RunSession(RunConfig(scenario=SMALL, run_id=new_run_id("race"), robots=6, out_dir=tmp_path))
     port = session.port
-    session = RunSession(RunConfig(scenario=SMALL, run_id=_run_id("race"), robots=6, out_dir=tmp_path, port=port))
+    session = RunSession(RunConfig(scenario=SMALL, run_id=new_run_id("race"), robots=6, out_dir=tmp_path, port=port))
     other = _taken(port)
     try:
         with pytest.raises(LaunchError, match=f"port {port} is taken by another process"):

@@ -132,6 +132,7 @@ def _reform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
       "--listen", "tcp/127.0.0.1:0"], "--listen"),
     (["credentials", "/nonexistent/creds", "--robots", "0-2"], "--connect"),
 ])
+@pytest.mark.processes
 def test_bad_bus_options_exit_2_naming_them(args, words):
     done = _reform(*args)
     assert done.returncode == 2, done.stderr
@@ -140,6 +141,7 @@ def test_bad_bus_options_exit_2_naming_them(args, words):
     assert len(lines) == 1 and words in lines[0], done.stderr
 
 
+@pytest.mark.processes
 def test_router_listening_beyond_loopback_without_tls_warns_in_one_line():
     port = free_port("0.0.0.0")
     proc = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--listen", f"tcp/0.0.0.0:{port}"],
@@ -164,6 +166,7 @@ def test_loopback_and_tls_listeners_do_not_warn():
                                                       "udp/10.0.0.1:1#iface=eth0"]
 
 
+@pytest.mark.processes
 def test_reform_credentials_writes_a_multi_host_set(tmp_path):
     where = tmp_path / "creds"
     done = _reform("credentials", str(where), "--robots", "0-2,5", "--connect", "tcp/hub.example:7447",

@@ -36,7 +36,7 @@ CONFIGS = ROOT / "configs" / "zenoh"
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 RUN = "tls1"
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]
 
 
 # -- certificates ---------------------------------------------------------------

@@ -13,12 +13,10 @@ import json
 import stat
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
 
-import psutil
 import pytest
 import zenoh
 
@@ -32,12 +30,10 @@ from reformation.protocol.messages import (
 )
 from reformation.protocol.recording import read_recording_file
 from tests.waiting import wait_until
+from tests.harness import Heard, ROOT, SMALL, cleanup_run, finish, zenoh_dir
 
-ROOT = Path(__file__).resolve().parents[2]
-SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
-RUN_TIMEOUT_S = 90.0
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
 def _start(tmp_path: Path, tag: str, *extra: str) -> tuple[subprocess.Popen, str, int]:
@@ -48,54 +44,6 @@ def _start(tmp_path: Path, tag: str, *extra: str) -> tuple[subprocess.Popen, str
     return proc, run_id, port
 
 
-def _zenoh_dir(tmp_path: Path, run_id: str, proc: subprocess.Popen) -> Path:
-    """The run's private credential folder, once the files every process needs are in it."""
-    where = tmp_path / "logs" / run_id / "zenoh"
-    wait_until(lambda: (where / "observer.json5").exists() or proc.poll() is not None, 30.0,
-               "the run's credentials")
-    assert proc.poll() is None, proc.communicate(timeout=10)[1].decode(errors="replace")[-3000:]
-    return where
-
-
-def _finish(proc: subprocess.Popen) -> tuple[int, dict, str]:
-    out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
-    text = err.decode(errors="replace")
-    lines = [ln for ln in out.decode().splitlines() if ln.startswith("{")]
-    assert lines, f"no JSON summary (exit {proc.returncode}); stderr:\n{text[-3000:]}"
-    return proc.returncode, json.loads(lines[-1]), text
-
-
-def _cleanup(proc: subprocess.Popen, run_id: str, buses: list) -> None:
-    for bus in buses:
-        bus.close()
-    if proc.poll() is None:
-        proc.kill()
-        proc.wait(timeout=10)
-    for p in psutil.process_iter(["cmdline"]):
-        if any(run_id in c for c in (p.info.get("cmdline") or [])):
-            try:
-                p.kill()
-            except psutil.NoSuchProcess:
-                pass
-
-
-class _Heard:
-    """Every message a bus hears on the run, in order (thread-safe)."""
-
-    def __init__(self, bus: Bus, run_id: str):
-        self.lock = threading.Lock()
-        self.items: list[tuple[str, object]] = []
-        bus.subscribe(f"reform/{run_id}/**", self._on)
-
-    def _on(self, key, msg) -> None:
-        with self.lock:
-            self.items.append((key, msg))
-
-    def any(self, pred) -> bool:
-        with self.lock:
-            return any(pred(k, m) for k, m in self.items)
-
-
 def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
     """No password, a wrong one, or a made-up user: the session cannot open, so it can neither hear nor say anything."""
     proc, run_id, port = _start(tmp_path, "a")
@@ -103,7 +51,7 @@ def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
     buses: list = []
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        zdir = _zenoh_dir(tmp_path, run_id, proc)
+        zdir = zenoh_dir(tmp_path, run_id, proc)
         # private: the folder 0700, every file in it 0600
         assert stat.S_IMODE(zdir.stat().st_mode) == 0o700
         files = sorted(zdir.iterdir())
@@ -125,7 +73,7 @@ def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
         # the control: the run's own observer credentials join and hear the coordinator
         watcher = Bus(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), run_id, "watcher")
         buses.append(watcher)
-        heard = _Heard(watcher, run_id)
+        heard = Heard(watcher, run_id)
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, CoordinatorStatus)), 30.0,
                    "a coordinator status heard with the observer's credentials")
         # the dashboard's discovery (subscription and liveliness query on reform/**) works with them too
@@ -142,12 +90,12 @@ def test_a_client_without_the_runs_credentials_cannot_join(tmp_path):
             session.close()
         assert all(k.startswith(f"@/{own}/") for k in keys), keys
 
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0 and summary["complete"], err[-3000:]
         assert "bus secured" in err and "reform tui --zenoh-config" in err
         assert not zdir.exists(), "the run left its credentials behind"
     finally:
-        _cleanup(proc, run_id, buses)
+        cleanup_run(proc, run_id, buses)
 
 
 def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tmp_path):
@@ -156,10 +104,10 @@ def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tm
     buses: list = []
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        zdir = _zenoh_dir(tmp_path, run_id, proc)
+        zdir = zenoh_dir(tmp_path, run_id, proc)
         watcher = Bus(BusConfig(mode="client", config_file=str(zdir / "observer.json5")), run_id, "watcher")
         buses.append(watcher)
-        heard = _Heard(watcher, run_id)
+        heard = Heard(watcher, run_id)
         attacker = Bus(BusConfig(mode="client", config_file=str(zdir / "robot-0.json5")), run_id, "attacker")
         buses.append(attacker)
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.MOVING), 40.0,
@@ -191,7 +139,7 @@ def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tm
                     or (isinstance(msg, Shutdown) and "forged" in msg.reason))
 
         assert not heard.any(is_forged)
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0 and summary["complete"] and summary["outcome"] == "complete", err[-3000:]
         rec = read_recording_file(summary["mcap"])
         assert not [m for m in rec.messages if m.msg is not None and is_forged(m.topic, m.msg)]
@@ -199,7 +147,7 @@ def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tm
         shutdowns = [m.msg for m in rec.messages if isinstance(m.msg, Shutdown)]
         assert shutdowns and all("forged" not in s.reason for s in shutdowns)
     finally:
-        _cleanup(proc, run_id, buses)
+        cleanup_run(proc, run_id, buses)
 
 
 def test_insecure_run_lets_a_plain_client_join(tmp_path):
@@ -211,12 +159,12 @@ def test_insecure_run_lets_a_plain_client_join(tmp_path):
         bus = Bus(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_ms=5000),
                   run_id, "plain")
         buses.append(bus)
-        heard = _Heard(bus, run_id)
+        heard = Heard(bus, run_id)
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, CoordinatorStatus)), 30.0,
                    "a coordinator status heard by a plain client")
-        code, summary, err = _finish(proc)
+        code, summary, err = finish(proc)
         assert code == 0 and summary["complete"], err[-3000:]
         assert "NOT secured" in err
         assert not (tmp_path / "logs" / run_id / "zenoh").exists()
     finally:
-        _cleanup(proc, run_id, buses)
+        cleanup_run(proc, run_id, buses)

@@ -9,6 +9,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 import numpy
+import pytest
 
 from reformation.cli import package_version
 
@@ -26,6 +27,7 @@ def test_a_distribution_that_is_not_installed_falls_back():
     assert package_version("reformation-no-such-distribution") == "unknown"
 
 
+@pytest.mark.processes
 def test_reform_version_prints_it():
     done = subprocess.run([sys.executable, "-m", "reformation", "--version"], capture_output=True,
                           text=True, timeout=60, check=True)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 
@@ -15,7 +15,7 @@ import pytest
 from reformation.runtime.session import WallLimit
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import CoordinatorStatus
-from tests.reformation.test_run_e2e import ROOT
+from tests.harness import ROOT
 
 
 def _status(t: float, bound: float | None, factor: float = 1.0) -> CoordinatorStatus:
@@ -43,27 +43,34 @@ def test_a_given_timeout_is_kept_whatever_the_plan_says():
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.processes
 def test_a_run_whose_coordinator_hangs_ends_by_itself_without_timeout(tmp_path):
     """The coordinator is frozen (SIGSTOP) mid-run and no --timeout is given: the run still ends, as a timeout."""
     run_id = f"wl-{uuid.uuid4().hex[:8]}"
     proc = subprocess.Popen([sys.executable, "-m", "reformation", "run", str(ROOT / "scenarios" / "small-crossing.toml"),
                              "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
                              "--coordinator-arg=--max-sim-time=20"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    executing = threading.Event()
+
+    def read_stderr() -> None:               # the progress lines: "[executing ]" once it has planned
+        for line in proc.stderr:
+            lines.append(line)
+            if line.startswith("[executing"):
+                executing.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
     frozen = None
     try:
-        deadline = time.monotonic() + 60
-        while frozen is None and time.monotonic() < deadline:
-            for p in psutil.Process(proc.pid).children(recursive=True):
-                cmd = " ".join(p.cmdline())
-                if " coordinator " in f" {cmd} " and run_id in cmd:
-                    frozen = p
-            time.sleep(0.5)
+        assert executing.wait(90), "".join(lines)[-2000:]    # it has planned and reported its bound
+        frozen = next((p for p in psutil.Process(proc.pid).children(recursive=True)
+                       if " coordinator " in f" {' '.join(p.cmdline())} " and run_id in " ".join(p.cmdline())), None)
         assert frozen is not None, "no coordinator process"
-        time.sleep(4.0)                      # it has planned and reported its bound
         frozen.send_signal(signal.SIGSTOP)
         started = time.monotonic()
-        out, err = proc.communicate(timeout=150)
+        proc.wait(timeout=150)
         took = time.monotonic() - started
         print(f"ended {took:.1f} s after the freeze")
     finally:
@@ -75,6 +82,8 @@ def test_a_run_whose_coordinator_hangs_ends_by_itself_without_timeout(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=10)
-    assert proc.returncode == 1, err.decode()[-2000:]
-    assert "derived from its plan" in err.decode(), err.decode()[-2000:]
+        reader.join(10)
+    err = "".join(lines)
+    assert proc.returncode == 1, err[-2000:]
+    assert "derived from its plan" in err, err[-2000:]
     assert took < 90              # 2 x (20 s bound - t) / x10 + 30 s, and the orderly stop

@@ -11,7 +11,11 @@ import tomllib
 import zipfile
 from pathlib import Path
 
+import pytest
+
 from reformation.coordinator.scenarios import builtin_names
+
+pytestmark = pytest.mark.processes
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))

@@ -94,7 +94,10 @@ def test_blocked_extra_points_are_avoided():
     result = plan(problem, blocked_extra=dead)
     (a,) = result.assignment
     assert a.curved
-    assert np.min(np.hypot(*(a.path - dead[0]).T)) >= 0.0
+    # every point of the path (sampled every 1 cm), not only its corners, stays out of the dead robot's cells
+    pts = np.concatenate([np.linspace(p, q, max(2, int(np.hypot(*(q - p)) / 0.01) + 1))
+                          for p, q in zip(a.path[:-1], a.path[1:])])
+    assert np.min(np.hypot(*(pts - dead[0]).T)) >= 0.5 - 1e-9
     blocked = with_blocked(problem, dead).grid.blocked
     assert blocked[2, 9] and blocked[2, 10] and not blocked[2, 7]
     validate_plan(result, with_blocked(problem, dead))

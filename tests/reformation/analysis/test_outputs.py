@@ -211,10 +211,12 @@ def test_csv_dir_writes_one_table_per_file_with_plain_columns(tmp_path):
     _, robots = load(tmp_path / "out" / "robots.csv")
     assert [float(r["waiting_s"]) for r in robots[:4]] == [0.0, 0.0, 0.0, 0.0]
     assert robots[3]["target"] == "" and robots[3]["arrival_t_s"] == ""
-    try:
-        import pandas as pd
-    except ImportError:
-        return
+
+
+def test_csv_tables_read_back_with_pandas(tmp_path):
+    """The tables are what a data-frame user loads: pandas reads the robots table with its columns."""
+    pd = pytest.importorskip("pandas", reason="pandas is not installed (the dev extra brings it)")
+    write_csv_dir([crossing_report("a.mcap"), crossing_report("b.mcap")], tmp_path / "out")
     df = pd.read_csv(tmp_path / "out" / "robots.csv")
     assert list(df.columns) == ROBOTS_COLUMNS and len(df) == 8
 
@@ -298,6 +300,7 @@ def test_portable_source():
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.processes
 def test_a_fresh_recording_names_no_host_and_reads_typed(tmp_path):
     """A real small run: its MCAP metadata hold no host name or absolute path; analyze gives typed
     metadata, the new figures and the CSV files."""
