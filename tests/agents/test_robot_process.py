@@ -17,7 +17,7 @@ from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
 )
-from tests.waiting import wait_until
+from tests.waiting import publish_until, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]   # generous: the machine is shared and can be very loaded
@@ -200,17 +200,35 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
     try:
         wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
         # 10 m x 6 m, a wall at x in [4, 5] from y = 0 to 5: the only way past is the top row
-        bus.publish(coordinator_key(run, "setup"), RunSetup(
+        setup = RunSetup(
             run=run, scenario_name="wall", size=(10.0, 6.0), resolution=1.0, robot_radius=0.0,
             obstacles=[(4.0, 0.0, 5.0, 5.0)], robots=[(1.5, 2.5)] * 3, targets=[(5.5, 5.5)], method="optimal",
-            planning_seconds=0.0, plan_id=0, assignment=[], total_length=0.0))
+            planning_seconds=0.0, plan_id=0, assignment=[], total_length=0.0)
+        heard: list[RobotState] = []
+
+        def refused(why: str):
+            return lambda k, m: isinstance(m, RobotState) and m.refused_why == why and m.refused > last()
+
+        def last() -> int:
+            return heard[-1].refused if heard else 0
+
+        def send_map_and_a_plan_through_the_wall() -> None:
+            bus.publish(coordinator_key(run, "setup"), setup)
+            bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=6, target=0, path=[(1.5, 2.5), (5.5, 2.5)]))
+
+        def refused_as_blocked() -> bool:
+            heard.extend(m for m in drain(inbox) if isinstance(m, RobotState) and m.refused_why == "blocked")
+            return bool(heard)
+
+        # again until the robot says it refused the plan as blocked: a publication racing the robot's
+        # just-declared subscriptions may reach nobody (the readiness handshake of tests/waiting.py)
+        publish_until(send_map_and_a_plan_through_the_wall, refused_as_blocked, "a refused plan through the wall",
+                      every_s=1.0)
+        assert (heard[-1].refused_why, heard[-1].plan_id) == ("blocked", -1)
         bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=5, target=0, max_speed=3.0,
                                         path=[(1.5, 2.5), (3.5, 5.5), (5.5, 5.5)]))
-        fast = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 1, 20)
-        assert (fast.refused_why, fast.plan_id) == ("too_fast", -1)
-        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=6, target=0, path=[(1.5, 2.5), (5.5, 2.5)]))
-        wall = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 2, 20)
-        assert (wall.refused_why, wall.plan_id) == ("blocked", -1)
+        heard.append(wait_for(inbox, refused("too_fast"), 20))
+        assert heard[-1].plan_id == -1
 
         bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=0, target=0,
                                         path=[(1.5, 2.5), (3.5, 4.5), (3.5, 5.5), (5.5, 5.5)]))
@@ -220,8 +238,8 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
         # two free waypoints either side of the wall: the leg between them crosses it
         bus.publish(grant, MoveGrant(run=run, robot=2, version=1, first=1, points=[(3.5, 2.5), (5.5, 2.5)],
                                      target=0, target_xy=(5.5, 5.5)))
-        through = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 3, 20)
-        assert (through.refused_why, through.version, through.x, through.y) == ("blocked", -1, 1.5, 2.5)
+        through = wait_for(inbox, refused("blocked"), 20)
+        assert (through.version, through.x, through.y) == (-1, 1.5, 2.5)
         bus.publish(grant, MoveGrant(run=run, robot=2, version=2, first=1,
                                      points=[(3.5, 4.5), (3.5, 5.5), (5.5, 5.5)], target=0, target_xy=(5.5, 5.5)))
         arrival = wait_for(inbox, lambda k, m: isinstance(m, Arrival), 40)
