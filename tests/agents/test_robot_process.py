@@ -212,29 +212,38 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
         def last() -> int:
             return heard[-1].refused if heard else 0
 
+        plan_ids = iter(range(100, 10_000))
+        plan_id = 0
+
         def send_map_and_a_plan_through_the_wall() -> None:
+            nonlocal plan_id
+            plan_id = next(plan_ids)          # above any plan it took before it had the map
             bus.publish(coordinator_key(run, "setup"), setup)
-            bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=6, target=0, path=[(1.5, 2.5), (5.5, 2.5)]))
+            bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=plan_id, target=0,
+                                            path=[(1.5, 2.5), (5.5, 2.5)]))
 
         def refused_as_blocked() -> bool:
             heard.extend(m for m in drain(inbox) if isinstance(m, RobotState) and m.refused_why == "blocked")
             return bool(heard)
 
-        # again until the robot says it refused the plan as blocked: a publication racing the robot's
-        # just-declared subscriptions may reach nobody (the readiness handshake of tests/waiting.py)
+        # Again until the robot says it refused a plan as blocked. The map may reach the robot after a plan
+        # sent just behind it (a robot started with --at takes a plan it cannot vet yet), so each round sends
+        # the map again and a plan with a new, higher id.
         publish_until(send_map_and_a_plan_through_the_wall, refused_as_blocked, "a refused plan through the wall",
                       every_s=1.0)
-        assert (heard[-1].refused_why, heard[-1].plan_id) == ("blocked", -1)
-        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=5, target=0, max_speed=3.0,
+        assert heard[-1].plan_id != plan_id
+        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=plan_id + 1, target=0, max_speed=3.0,
                                         path=[(1.5, 2.5), (3.5, 5.5), (5.5, 5.5)]))
         heard.append(wait_for(inbox, refused("too_fast"), 20))
-        assert heard[-1].plan_id == -1
+        assert heard[-1].plan_id < plan_id
 
-        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=0, target=0,
+        good = plan_id + 2
+        bus.publish(plan_key, RobotPlan(run=run, robot=2, plan_id=good, target=0,
                                         path=[(1.5, 2.5), (3.5, 4.5), (3.5, 5.5), (5.5, 5.5)]))
-        assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
+        assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck) and m.plan_id == good, 10)
         start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=good, start_wall_ns=start,
+                                                                speed=10.0))
         # two free waypoints either side of the wall: the leg between them crosses it
         bus.publish(grant, MoveGrant(run=run, robot=2, version=1, first=1, points=[(3.5, 2.5), (5.5, 2.5)],
                                      target=0, target_xy=(5.5, 5.5)))
