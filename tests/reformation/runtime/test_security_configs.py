@@ -31,7 +31,7 @@ from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
 from tests.waiting import publish_until
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 CONFIGS = ROOT / "configs" / "zenoh"
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 RUN = "tls1"

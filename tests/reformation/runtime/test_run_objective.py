@@ -13,7 +13,7 @@ import pytest
 from reformation.protocol.messages import RunSetup
 from reformation.protocol.recording import read_recording_file
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 

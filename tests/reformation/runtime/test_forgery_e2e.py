@@ -27,7 +27,7 @@ from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, Ro
 from tests.harness import cleanup_run, finish, Heard, zenoh_dir
 from tests.waiting import wait_until
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DOOR = str(ROOT / "scenarios" / "door-12.toml")
 THROUGH_WALL = [(2.45, 8.54), (10.0, 8.54)]     # robot 0's start, then east across the wall's north part
 

@@ -22,7 +22,7 @@ from reformation.analysis import foxglove as fx
 from reformation.runtime.processes import free_port, wait_port
 from tests.reformation.foxglove_ws import Client
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 ROBOTS = 6                               # small-crossing: robots 0..5, a 30 m x 20 m map at 1 m cells
 RUN_TIMEOUT_S = 120.0

@@ -20,7 +20,7 @@ from reformation.runtime import security
 from reformation.runtime.processes import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
 from reformation.protocol.bus import BusConfig, config_document
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
 
 

@@ -21,8 +21,8 @@ from tests.protocol.mcapjs import JS_DIR, node_env, ensure_installed, node_execu
 from tests.reformation.analysis.cases import crossing_run, write_messages
 from tests.reformation.foxglove_ws import protobuf_class
 
-ROOT = Path(__file__).resolve().parents[2]
-CHECK = Path(__file__).parent / "js" / "foxglove_check.mjs"
+ROOT = Path(__file__).resolve().parents[3]
+CHECK = Path(__file__).resolve().parents[1] / "js" / "foxglove_check.mjs"
 
 pytestmark = pytest.mark.timeout(240)
 
