@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from reformation.protocol.grid import ARRIVAL_TOLERANCE_M
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M
 
 Point = tuple[float, float]
 ARRIVAL = "arrival"

@@ -3,8 +3,8 @@ a plan faster than its speed limit.
 
 The bus's access control should keep forged commands away; these checks hold even when it does not (a
 misconfigured router, a compromised coordinator host). The segment test is the plan oracle's
-(``coordinator/planning/validate.py``), on the same expanded grid the planner used. Until a robot knows
-the map (from its scenario or the RunSetup) only the speed can be checked.
+(``BlockedIndex`` of ``protocol/map.py``), on the same expanded grid the planner used (``setup_grid``).
+Until a robot knows the map (from its scenario or the RunSetup) only the speed can be checked.
 """
 
 from __future__ import annotations
@@ -14,10 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid, build_grid
-from reformation.coordinator.planning.validate import BlockedIndex
-from reformation.protocol.grid import decode_blocked
 from reformation.protocol.kinds import Refusal
+from reformation.protocol.map import BlockedIndex, Grid, setup_grid
 from reformation.protocol.messages import RunSetup
 
 SPEED_TOL = 1e-9        # relative: a plan's max_speed may exceed the limit by rounding only
@@ -57,12 +55,9 @@ class MapInfo:
 
 def map_from_setup(setup: RunSetup) -> MapInfo:
     """The expanded grid of a RunSetup: its blocked cells when it carries them, else its rectangles grown by
-    the robot radius (the planner's grid, ``build_grid``)."""
-    w, h = float(setup.size[0]), float(setup.size[1])
-    blocked = decode_blocked(list(setup.blocked_rle), (w, h), float(setup.resolution))
-    if blocked is None:
-        blocked = build_grid((w, h), float(setup.resolution), list(setup.obstacles), float(setup.robot_radius)).blocked
-    return MapInfo(w, h, blocked, float(setup.resolution))
+    the robot radius (the planner's grid, ``protocol.map.setup_grid``)."""
+    grid = setup_grid(setup)
+    return MapInfo(float(setup.size[0]), float(setup.size[1]), grid.blocked, grid.resolution)
 
 
 def path_problem(map_info: MapInfo, points) -> str | None:

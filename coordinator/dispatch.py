@@ -13,11 +13,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
 from reformation.coordinator.scenarios.model import Scenario
 from reformation.protocol.errors import PlanningError, ValidationError
-from reformation.protocol.grid import encode_blocked
+from reformation.protocol.map import Grid, encode_blocked
 from reformation.protocol.messages import PlannedPath, RobotPlan, RunSetup
 
 

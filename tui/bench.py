@@ -24,9 +24,9 @@ import threading
 import time
 
 from reformation.protocol import codec
-from reformation.protocol.grid import polyline_length
 from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
+from reformation.protocol.map import polyline_length
 from reformation.protocol.messages import PlannedPath, RobotState, RunSetup
 
 SIZE = (400.0, 100.0)

@@ -16,8 +16,8 @@ from enum import Enum, unique
 
 import numpy as np
 
-from reformation.protocol.grid import decode_blocked, polyline_length
 from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.map import decode_blocked, polyline_length
 from reformation.protocol.messages import (
     Arrival,
     ClockChange,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import polyline_length
 from reformation.protocol.keys import (
     COORD_SETUP,
     COORD_SHUTDOWN,

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from reformation.coordinator.planning.geodesic import MOVES, Searcher
-from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.map import Grid
 
 Cell = tuple[int, int]
 Point = tuple[float, float]

@@ -46,9 +46,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.protocol.errors import PlanningError
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import Grid, polyline_length
 
 # (dx, dy) of the 8 moves; diagonals need both orthogonal neighbours free.
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=np.int64)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.map import Grid
 
 EPS = 1e-9  # cell widths: a point this close to a cell's edge touches that cell
 

@@ -17,11 +17,10 @@ import numpy as np
 from reformation.coordinator.planning.assignment import TargetNames, assign_lazy, assign_matrix
 from reformation.coordinator.planning.astar import PairSearcher
 from reformation.coordinator.planning.geodesic import Searcher
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.planning.smoothing import dedupe, smooth_path
 from reformation.coordinator.planning.types import Objective, PathAssignment, Problem
 from reformation.protocol.errors import PlanningError
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import Grid, polyline_length
 
 DEFAULTS = {"smooth": True, "full_matrix": False, "growth": 1.5, "threads": min(2, os.cpu_count() or 1)}
 

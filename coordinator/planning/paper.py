@@ -38,8 +38,8 @@ from reformation.coordinator.planning.aco import ACOParams, AntPlanner
 from reformation.coordinator.planning.cost import cost_matrix
 from reformation.coordinator.planning.ga import GAParams, run_ga
 from reformation.coordinator.planning.types import PathAssignment, Problem
-from reformation.protocol.grid import polyline_length
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.map import polyline_length
 
 Progress = Callable[[int, int], None]   # (pairs done, pairs in all)
 
@@ -109,7 +109,7 @@ def warm_up() -> None:
     Call before timing so the first plan does not pay for it.
     """
     from reformation.coordinator.planning.aco import AntGrid, run_colony
-    from reformation.coordinator.planning.grid import Grid
+    from reformation.protocol.map import Grid
 
     run_ga(np.array([[1.0, 2.0], [2.0, 1.0]]), np.random.default_rng(0),
            GAParams(populations=1, individuals=2, generations=1))

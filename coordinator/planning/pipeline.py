@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
-from reformation.protocol.errors import PlanningError
 from reformation.coordinator.planning.validate import validate_plan
+from reformation.protocol.errors import PlanningError
+from reformation.protocol.map import Grid
 
 
 def blocked_around(grid: Grid, points: np.ndarray, radius: float) -> np.ndarray:

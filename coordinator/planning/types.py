@@ -7,7 +7,7 @@ from enum import Enum, unique
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.map import Grid
 
 
 @unique

@@ -6,10 +6,10 @@ distinct robot, indices in range, each path starting at its robot and ending at
 its target, no segment entering the interior of a blocked cell, ``length`` equal
 to the polyline length.
 
-The segment test is independent of the smoother's (numpy prefix sums here, a
-compiled cell walk there) so each checks the other. A segment may run along a
-blocked cell's edge or through its corner (it never enters the cell); it may not
-cross its open interior.
+The segment test is the map's ``BlockedIndex`` (``protocol/map.py``, numpy prefix sums),
+independent of the smoother's (a compiled cell walk) so each checks the other. A segment
+may run along a blocked cell's edge or through its corner (it never enters the cell); it
+may not cross its open interior.
 """
 
 from __future__ import annotations
@@ -18,84 +18,12 @@ import math
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.planning.types import Plan, Problem
 from reformation.protocol.errors import ValidationError
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import BlockedIndex, polyline_length
 
-INSIDE = 1e-7       # cells: a segment must come this far into a cell to enter it
 POS_TOL = 1e-6      # metres: path endpoints vs robot / target positions
 LEN_TOL = 1e-6      # metres (plus a relative 1e-9): stated vs polyline length
-
-
-class BlockedIndex:
-    """Column prefix sums of the blocked grid: count blocked cells in a column range in O(1)."""
-
-    def __init__(self, grid: Grid):
-        self.grid = grid
-        b = np.asarray(grid.blocked, dtype=bool)
-        self.prefix = np.zeros((b.shape[0] + 1, b.shape[1]), dtype=np.int32)
-        np.cumsum(b, axis=0, out=self.prefix[1:])
-
-    def entered(self, p, q, grow: float = -INSIDE) -> tuple[int, int] | None:
-        """First blocked cell (ix, iy) whose square grown by ``grow`` cells meets segment p-q (metres).
-
-        The default (a small negative ``grow``) asks which cells' open interiors it crosses.
-        """
-        hit, ix, iy = self.entered_many(np.asarray([p], float), np.asarray([q], float), grow)
-        return (int(ix[0]), int(iy[0])) if hit[0] else None
-
-    def entered_many(self, p: np.ndarray, q: np.ndarray, grow: float = -INSIDE):
-        """:meth:`entered` for S segments at once (``p``, ``q`` (S, 2) metres): (hit (S,), ix (S,), iy (S,)).
-
-        One numpy pass over every (segment, column) pair: a plan's segments cost
-        a few array operations, not a few per segment.
-        """
-        g = self.grid
-        r = g.resolution
-        p = np.asarray(p, np.float64).reshape(-1, 2) / r
-        q = np.asarray(q, np.float64).reshape(-1, 2) / r
-        swap = q[:, 0] < p[:, 0]
-        a = np.where(swap[:, None], q, p)
-        b = np.where(swap[:, None], p, q)
-        x0, y0, x1, y1 = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
-        lo = np.maximum(np.ceil(x0 - 1.0 - grow), 0).astype(np.int64)
-        hi = np.minimum(np.floor(x1 + grow), g.nx - 1).astype(np.int64)
-        count = np.maximum(hi - lo + 1, 0)
-        seg = np.repeat(np.arange(len(p)), count)           # one row per (segment, column)
-        starts = np.cumsum(count) - count
-        ix = lo[seg] + np.arange(seg.size) - starts[seg]
-        sx0, sy0, sx1, sy1 = x0[seg], y0[seg], x1[seg], y1[seg]
-        xa = np.maximum(sx0, ix - grow)
-        xb = np.minimum(sx1, ix + 1.0 + grow)
-        dx = sx1 - sx0
-        sloped = dx > 0.0
-        slope = np.divide(sy1 - sy0, dx, out=np.zeros_like(dx), where=sloped)
-        ya = np.where(sloped, sy0 + (xa - sx0) * slope, sy0)
-        yb = np.where(sloped, sy0 + (xb - sx0) * slope, sy1)
-        ylo, yhi = np.minimum(ya, yb), np.maximum(ya, yb)
-        iy_lo = np.maximum(np.ceil(ylo - 1.0 - grow), 0).astype(np.int64)
-        iy_hi = np.minimum(np.floor(yhi + grow), g.ny - 1).astype(np.int64)
-        ok = (xa <= xb) & (iy_lo <= iy_hi)
-        upper = np.clip(iy_hi + 1, 0, g.ny)
-        lower = np.clip(iy_lo, 0, g.ny)
-        blocked_in = ok & (self.prefix[upper, ix] - self.prefix[lower, ix] > 0)
-        hit = np.zeros(len(p), bool)
-        cell_x = np.zeros(len(p), np.int64)
-        cell_y = np.zeros(len(p), np.int64)
-        rows = np.flatnonzero(blocked_in)
-        if rows.size:
-            first = rows[np.unique(seg[rows], return_index=True)[1]]   # lowest column per segment
-            for k in first.tolist():
-                col = g.blocked[iy_lo[k] : iy_hi[k] + 1, ix[k]]
-                s = seg[k]
-                hit[s], cell_x[s], cell_y[s] = True, ix[k], iy_lo[k] + np.flatnonzero(col)[0]
-        return hit, cell_x, cell_y
-
-
-def segment_is_free(grid: Grid, p, q) -> bool:
-    """True when segment p-q (metres) crosses the open interior of no blocked cell."""
-    return BlockedIndex(grid).entered(p, q) is None
 
 
 def _fmt(p) -> str:

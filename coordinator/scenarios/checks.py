@@ -11,9 +11,9 @@ import math
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.scenarios.regions import label_free
 from reformation.protocol.errors import ScenarioError
+from reformation.protocol.map import Grid
 
 
 def _what_blocks(cell, grid: Grid, obstacles: np.ndarray, robot_radius: float) -> str:

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid
 from reformation.protocol.errors import ReformError
+from reformation.protocol.map import Grid
 
 ROUND_DECIMALS = 2
 

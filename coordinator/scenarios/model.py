@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid, build_grid
 from reformation.coordinator.planning.types import Problem
+from reformation.protocol.map import Grid, build_grid
 
 DEFAULT_SCENARIO = "paper-1"
 

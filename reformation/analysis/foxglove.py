@@ -46,6 +46,7 @@ from foxglove.messages import (
 
 from reformation.protocol import codec
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.map import setup_grid
 from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
@@ -168,8 +169,6 @@ def _value(x) -> str:
 
 def grid_message(setup: RunSetup, ts_ns: int) -> Grid:
     """The planner's blocked grid: one UINT8 field ``blocked`` (0 free, 100 blocked), row 0 the lowest y."""
-    from reformation.analysis.scene import setup_grid
-
     blocked = setup_grid(setup).blocked
     ny, nx = blocked.shape
     return Grid(timestamp=stamp(ts_ns), frame_id=FRAME, pose=_pose(), column_count=int(nx),

@@ -20,8 +20,8 @@ from typing import Protocol
 
 import numpy as np
 
-from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from reformation.protocol.errors import ReformError
-from reformation.protocol.grid import decode_blocked
+from reformation.protocol.map import decode_blocked
 from reformation.protocol.messages import RobotState, RunSetup
 
 # matplotlib's tab20, dark shades first: 10 well-separated colours, then their light partners.

@@ -15,6 +15,7 @@ import numpy as np
 
 from reformation.protocol.errors import RecordingError, ReformError
 from reformation.protocol.keys import ROOT
+from reformation.protocol.map import setup_grid
 from reformation.protocol.messages import RunSetup
 from reformation.analysis.metrics import BusTotals, ChannelStats, RunMetrics, bus_metrics, run_metrics
 from reformation.analysis.tracks import DEFAULT_DT
@@ -118,17 +119,13 @@ def typed_metadata(metadata: dict[str, dict[str, str]]) -> dict[str, dict]:
     return {name: {k: metadata_value(name, k, v) for k, v in record.items()} for name, record in metadata.items()}
 
 
-def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
-    """(problems, why not checked) of the recorded plan per the shared validator."""
-    try:
-        from reformation.coordinator.planning.types import Method, PathAssignment, Plan, Problem
-        from reformation.coordinator.planning.validate import validate_plan
-    except ImportError as exc:
-        return [], f"plan not checked: validator unavailable ({exc.name})"
-    from reformation.analysis.scene import setup_grid
+def check_plan(setup: RunSetup) -> list[str]:
+    """The problems of the recorded plan per the shared validator (none for a valid plan)."""
+    from reformation.coordinator.planning.types import Method, PathAssignment, Plan, Problem
+    from reformation.coordinator.planning.validate import validate_plan
 
     if not setup.assignment:
-        return [], None
+        return []
     grid = setup_grid(setup)
     problem = Problem(grid=grid, robots=np.asarray(setup.robots, dtype=float).reshape(-1, 2),
                       targets=np.asarray(setup.targets, dtype=float).reshape(-1, 2),
@@ -144,8 +141,8 @@ def check_plan(setup: RunSetup) -> tuple[list[str], str | None]:
     try:
         validate_plan(plan, problem)
     except ReformError as exc:
-        return [f"plan {setup.plan_id}: {exc}"], None
-    return [], None
+        return [f"plan {setup.plan_id}: {exc}"]
+    return []
 
 
 def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
@@ -175,9 +172,7 @@ def analyze(recording, source: str = "", *, dt: float = DEFAULT_DT) -> Report:
     warnings.extend(metrics.warnings)
     invalid: list[str] = []
     if metrics.setup is not None:
-        invalid, note = check_plan(metrics.setup)
-        if note:
-            warnings.append(note)
+        invalid = check_plan(metrics.setup)
     return Report(source=source, metrics=metrics, channels=channels, bus=bus,
                   truncated=bool(recording.truncated), bytes_read=int(recording.bytes_read),
                   bytes_total=int(recording.bytes_total), warnings=warnings, invalid_plans=invalid,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import polyline_length
 
 DEFAULT_DT = 0.05        # simulated seconds between resampled instants (DESIGN.md: at most 0.05)
 _SAME_POINT = 1e-6       # metres: two path points closer than this are the same point

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reformation.coordinator.planning.grid import Grid, build_grid
+from reformation.protocol.map import Grid, build_grid
 
 RADIUS = 0.4            # metres
 RES = 1.0               # metres per cell

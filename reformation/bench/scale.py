@@ -51,7 +51,7 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
     import numpy as np
     from scipy import ndimage
 
-    from reformation.coordinator.planning.grid import build_grid
+    from reformation.protocol.map import build_grid
     from reformation.coordinator.planning.types import Problem
 
     rng = np.random.default_rng(seed)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from reformation.agents.vetting import MapInfo, path_problem, vet_grant, vet_plan
-from reformation.coordinator.planning.grid import build_grid
 from reformation.protocol.kinds import Refusal
+from reformation.protocol.map import build_grid
 
 # 10 m x 6 m, 1 m cells, a wall one cell thick at x in [4, 5] from y = 0 to 5 (a gap at the top row)
 GRID = build_grid((10.0, 6.0), 1.0, [[4.0, 0.0, 5.0, 5.0]])

@@ -8,8 +8,8 @@ import pytest
 from reformation.coordinator.dispatch import parse_assign
 from reformation.coordinator.monitor import Fleet
 from reformation.protocol.errors import PlanningError
-from reformation.protocol.grid import decode_blocked, encode_blocked
 from reformation.protocol.kinds import RobotMode
+from reformation.protocol.map import decode_blocked, encode_blocked
 from reformation.protocol.messages import Arrival, RobotState
 
 W, Y, M, A = RobotMode.WAITING, RobotMode.YIELDING, RobotMode.MOVING, RobotMode.ARRIVED
@@ -89,7 +89,7 @@ def test_parse_assign():
 
 def test_forced_plan_keeps_the_given_pairs():
     from reformation.coordinator.dispatch import forced_plan
-    from reformation.coordinator.planning.grid import build_grid
+    from reformation.protocol.map import build_grid
     from reformation.coordinator.planning.types import Method
 
     grid = build_grid((10.0, 4.0), 1.0, [], 0.5)

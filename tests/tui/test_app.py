@@ -162,7 +162,7 @@ async def test_a_blocked_grid_map_is_drawn():
     """Maps imported from a grid (MovingAI) come as a run-length grid, not rectangles."""
     import numpy as np
 
-    from reformation.protocol.grid import encode_blocked as blocked_rle
+    from reformation.protocol.map import encode_blocked as blocked_rle
     from reformation.protocol.messages import RunSetup
     from tests.tui.conftest import FakeSource
     from reformation.tui.synthetic import Sample

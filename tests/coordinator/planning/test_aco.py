@@ -7,8 +7,7 @@ import pytest
 
 from reformation.coordinator.planning.aco import ACOParams, AntGrid, AntPlanner, run_colony
 from reformation.coordinator.planning.cost import supercover_cells
-from reformation.coordinator.planning.grid import Grid, build_grid
-from reformation.coordinator.planning.validate import segment_is_free
+from reformation.protocol.map import Grid, build_grid, segment_is_free
 
 SMALL = ACOParams(iterations=8, ants=20)
 

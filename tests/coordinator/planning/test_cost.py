@@ -8,7 +8,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from reformation.coordinator.planning.cost import cost_matrix, loss_coefficient, segment_counts, supercover_cells
-from reformation.coordinator.planning.grid import Grid
+from reformation.protocol.map import Grid
 
 
 def cells(grid, p, q):

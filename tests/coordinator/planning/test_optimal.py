@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from reformation.coordinator.planning.geodesic import distances_scipy
-from reformation.coordinator.planning.grid import build_grid
 from reformation.coordinator.planning.pipeline import plan, with_blocked
 from reformation.coordinator.planning.types import Method, Problem
 from reformation.coordinator.planning.validate import validate_plan
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.map import build_grid
 
 
 def scattered(seed, n_robots, n_targets, size=(40.0, 20.0), resolution=0.5, n_obstacles=8):

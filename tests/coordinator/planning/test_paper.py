@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from reformation.coordinator.planning.cost import cost_matrix
-from reformation.coordinator.planning.grid import build_grid
 from reformation.coordinator.planning.paper import plan_control, plan_paper, resolve_params, same_region
 from reformation.coordinator.planning.types import Method, Plan, Problem
 from reformation.coordinator.planning.validate import validate_plan
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.map import build_grid
 
 SMALL = {"ga": {"populations": 3, "individuals": 20, "generations": 60}, "aco": {"iterations": 8, "ants": 20}}
 

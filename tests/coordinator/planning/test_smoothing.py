@@ -5,11 +5,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reformation.coordinator.planning.geodesic import Searcher
-from reformation.coordinator.planning.grid import Grid
 from reformation.coordinator.planning.optimal import grid_polyline
 from reformation.coordinator.planning.smoothing import TOUCH, segment_clear, smooth_path
-from reformation.coordinator.planning.validate import BlockedIndex
-from reformation.protocol.grid import polyline_length
+from reformation.protocol.map import BlockedIndex, Grid, polyline_length
 
 
 def test_segment_clear_by_hand():

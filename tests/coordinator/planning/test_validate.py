@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from reformation.coordinator.planning.grid import build_grid
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan, Problem
-from reformation.coordinator.planning.validate import segment_is_free, validate_plan
+from reformation.coordinator.planning.validate import validate_plan
 from reformation.protocol.errors import ValidationError
+from reformation.protocol.map import build_grid
 
 
 @pytest.fixture
@@ -53,16 +53,9 @@ def test_each_violation_is_named(problem, change, message):
         validate_plan(bad, problem)
 
 
-def test_segment_is_free(problem):
-    assert segment_is_free(problem.grid, (1.0, 5.0), (9.0, 5.0))
-    assert segment_is_free(problem.grid, (4.0, 4.0), (6.0, 4.0))   # along the wall's top edge
-    assert not segment_is_free(problem.grid, (4.0, 3.9), (6.0, 4.1))
-
-
 def test_segments_in_one_batch_agree_with_the_compiled_cell_walk():
-    from reformation.coordinator.planning.grid import Grid
     from reformation.coordinator.planning.smoothing import _segment_clear
-    from reformation.coordinator.planning.validate import INSIDE, BlockedIndex
+    from reformation.protocol.map import INSIDE, BlockedIndex, Grid
 
     rng = np.random.default_rng(4)
     grid = Grid(rng.random((30, 40)) < 0.2, 0.5)

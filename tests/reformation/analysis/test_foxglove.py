@@ -18,7 +18,7 @@ from reformation.protocol.recording import read_recording
 from reformation.analysis import foxglove as fx
 from reformation.analysis.export import FOXGLOVE_TOPICS, export
 from reformation.analysis.report import analyze
-from reformation.analysis.scene import setup_grid
+from reformation.protocol.map import setup_grid
 from reformation.cli import main
 from tests.reformation.analysis.cases import crossing_run, state, write_messages
 from tests.reformation.foxglove_ws import protobuf_class

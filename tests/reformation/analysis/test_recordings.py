@@ -181,8 +181,7 @@ def test_run_length_map_decodes_as_the_coordinator_encodes_it():
     import msgspec
     import numpy as np
 
-    from reformation.protocol.grid import encode_blocked as blocked_rle
-    from reformation.analysis.scene import setup_grid
+    from reformation.protocol.map import encode_blocked as blocked_rle, setup_grid
     from tests.reformation.analysis.cases import setup_message
 
     rng = np.random.default_rng(3)
