@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -22,12 +21,6 @@ from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def configure(ap: argparse.ArgumentParser) -> None:
@@ -49,10 +42,11 @@ def run(a: argparse.Namespace) -> int:
     import psutil
 
     from reformation.protocol.bus import Bus, BusConfig
+    from reformation.protocol.endpoints import default_endpoint, free_port
     from reformation.protocol.keys import coordinator_key, robot_key, robot_wild
     from reformation.protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = default_endpoint(free_port())
     run = f"agentbench{os.getpid()}"
     latest: dict[int, RobotState] = {}
     got: Counter[int] = Counter()

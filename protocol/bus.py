@@ -27,20 +27,15 @@ import msgspec
 import zenoh
 
 from reformation.protocol import codec
+from reformation.protocol.endpoints import DEFAULT_PORT, Endpoint, default_endpoint
 from reformation.protocol.errors import BusError, ProtocolError
 from reformation.protocol.messages import Message
 
 log = logging.getLogger(__name__)
 
 MODES = ("peer", "client", "router")
-DEFAULT_PORT = 7447
 # After a put, Zenoh may still hold the sample in its tx queue; close() waits this long at most.
 _FLUSH_S = 0.15
-
-
-def default_endpoint(port: int = DEFAULT_PORT, host: str = "127.0.0.1") -> str:
-    """A loopback TCP endpoint, e.g. ``tcp/127.0.0.1:7447``."""
-    return f"tcp/{host}:{int(port)}"
 
 
 @dataclass(frozen=True)
@@ -214,19 +209,7 @@ def exposed_plaintext(endpoints) -> list[str]:
     local links (unix sockets, pipes, serial, vsock) are never listed.
     """
     return [str(ep) for ep in endpoints
-            if str(ep).partition("/")[0] in _NETWORK_LINKS and not on_loopback(ep)]
-
-
-def on_loopback(endpoint) -> bool:
-    """Whether an endpoint's address is this machine's loopback (``tcp/127.0.0.1:7447``, ``tls/localhost:1``)."""
-    import ipaddress
-
-    rest = str(endpoint).partition("/")[2]
-    host = rest.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")
-    try:
-        return host == "localhost" or ipaddress.ip_address(host.split("%", 1)[0]).is_loopback
-    except ValueError:
-        return False     # a host name: it resolves to something reachable
+            if (parsed := Endpoint.parse(ep)).link in _NETWORK_LINKS and not parsed.is_loopback]
 
 
 def plaintext_warning(who: str, endpoints) -> str | None:

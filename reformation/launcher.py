@@ -24,54 +24,6 @@ from reformation.protocol.errors import ReformError
 STOP_GRACE_S = 3.0      # wall seconds a child gets after SIGINT, and again after SIGTERM, before SIGKILL
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port nobody listens on right now (the router binds it a moment later)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
-
-
-def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
-    """True when nothing listens on ``host:port`` and it can be bound.
-
-    SO_REUSEADDR, as the router binds: connections of a run that just ended
-    linger in TIME_WAIT for a minute and must not make the port look taken.
-    """
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-_WILDCARDS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
-
-
-def local_endpoint(listen: str) -> str:
-    """Where a process on this host connects to reach a listener: ``tcp/0.0.0.0:7447`` -> ``tcp/127.0.0.1:7447``.
-
-    A TLS or QUIC listener on a wildcard address is reached as ``localhost``,
-    the name a certificate is most likely to carry.
-    """
-    proto, _, rest = listen.partition("/")
-    addr, sep, tail_ = rest.partition("#")
-    host, colon, port = addr.rpartition(":")
-    if host in _WILDCARDS:
-        host = "localhost" if proto in ("tls", "quic") else _WILDCARDS[host]
-    return f"{proto}/{host}{colon}{port}{sep}{tail_}"
-
-
-def endpoint_port(endpoint: str) -> int:
-    """The port of ``proto/host:port``; LaunchError if it has none."""
-    addr = endpoint.partition("/")[2].split("#", 1)[0].split("?", 1)[0]
-    try:
-        return int(addr.rsplit(":", 1)[1])
-    except (IndexError, ValueError):
-        raise LaunchError(f"endpoint {endpoint!r}: no port (expected e.g. tcp/0.0.0.0:7447)") from None
-
-
 def listens_on(pid: int, port: int) -> bool:
     """Whether process ``pid`` itself holds a listening TCP socket on ``port`` (not merely someone on it)."""
     import psutil

@@ -13,10 +13,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reformation.launcher import (
-    LaunchError, Processes, endpoint_port, failure_line, free_port, listens_on, local_endpoint, port_is_free,
-    wait_port,
-)
+from reformation.launcher import LaunchError, Processes, failure_line, listens_on, wait_port
+from reformation.protocol.endpoints import DEFAULT_PORT, Endpoint, default_endpoint, free_port, port_is_free
 
 log = logging.getLogger(__name__)
 
@@ -158,13 +156,12 @@ class Outcome:
 class RunSession:
     def __init__(self, cfg: RunConfig, progress=None):
         self.cfg = cfg
-        from reformation.protocol.bus import DEFAULT_PORT
-
         # The well-known port when free, so `reform tui` finds the run without --connect.
         if cfg.listen and not cfg.connect:
             self.listen = tuple(cfg.listen)
-            self.endpoints = (local_endpoint(cfg.listen[0]),)
-            self.port = endpoint_port(self.endpoints[0])
+            local = Endpoint.parse(cfg.listen[0]).local()
+            self.endpoints = (str(local),)
+            self.port = local.require_port()
             self.endpoint = self.endpoints[0]
         else:
             self._use_port(cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port()))
@@ -208,7 +205,7 @@ class RunSession:
             if listens_on(router.proc.pid, self.port):
                 return True
             if router.proc.poll() is not None:
-                if wait_port(_host(self.endpoint), self.port, 0.5):
+                if wait_port(Endpoint.parse(self.endpoint).host, self.port, 0.5):
                     return False        # it could not bind: someone else listens there
                 break
             time.sleep(0.05)
@@ -241,7 +238,7 @@ class RunSession:
     def _use_port(self, port: int) -> None:
         """The loopback port of this run's router (or of the router it joins, given ``connect``)."""
         self.port = port
-        self.endpoints = tuple(self.cfg.connect) or (f"tcp/127.0.0.1:{port}",)
+        self.endpoints = tuple(self.cfg.connect) or (default_endpoint(port),)
         self.listen = self.endpoints[:1]
         self.endpoint = self.endpoints[0]
 
@@ -418,7 +415,3 @@ class RunSession:
         if self.security is not None:
             shutil.rmtree(self.security.directory, ignore_errors=True)
 
-
-def _host(endpoint: str) -> str:
-    """``tcp/127.0.0.1:7447`` -> ``127.0.0.1`` (brackets of an IPv6 address removed)."""
-    return endpoint.partition("/")[2].split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[0].strip("[]")

@@ -6,28 +6,22 @@ Helpers that are not fixtures (bounded waits, the readiness handshake) live in
 
 from __future__ import annotations
 
-import socket
 import time
 from pathlib import Path
 
 import psutil
 import pytest
 
+from reformation.protocol.endpoints import default_endpoint, free_port
+
 # Folders whose tests must leave no child process behind (checked after every test).
 _NO_LEFTOVERS = ("protocol", "tui", "agents")
 _CHILD_GRACE_S = 5.0
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port nobody listens on right now (bind it again promptly: another process may take it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
-
-
 def free_endpoint(host: str = "127.0.0.1") -> str:
     """``tcp/127.0.0.1:PORT`` on a free port."""
-    return f"tcp/{host}:{free_port(host)}"
+    return default_endpoint(free_port(host), host)
 
 
 @pytest.fixture

@@ -17,7 +17,6 @@ import argparse
 import asyncio
 import math
 import select
-import socket
 import subprocess
 import sys
 import threading
@@ -97,12 +96,6 @@ def _feed(push, setup: RunSetup, n: int, rate_hz: float, sim_speed: float, stop:
         if delay > 0:
             stop.wait(delay)
     return sent
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _wait_ready(child: subprocess.Popen, timeout_s: float) -> bool:
@@ -201,8 +194,9 @@ def run(args: argparse.Namespace) -> int:
     feeder = drain = None
     if args.bus:
         from reformation.protocol.bus import BusConfig
+        from reformation.protocol.endpoints import default_endpoint, free_port
 
-        endpoint = args.endpoint or f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = args.endpoint or default_endpoint(free_port())
         child = subprocess.Popen([sys.executable, "-m", "reformation.tui.bench", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)

@@ -30,11 +30,11 @@ def run(args: argparse.Namespace) -> int:
     import psutil
 
     from reformation.protocol import keys
-    from reformation.protocol.bus import Bus, BusConfig, default_endpoint
+    from reformation.protocol.bus import Bus, BusConfig
+    from reformation.protocol.endpoints import default_endpoint, free_port
     from reformation.protocol.kinds import RobotMode
     from reformation.protocol.messages import FleetEntry, FleetState, RobotState
     from reformation.protocol.recording import read_recording_file
-    from reformation.launcher import free_port
 
     run_id = "bench-recorder"
     endpoint = default_endpoint(free_port())

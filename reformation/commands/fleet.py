@@ -83,7 +83,8 @@ def _check_bus_args(args) -> None:
     """Every robot's config file exists and Zenoh takes it, else exit 2 naming it; warn of a plaintext listener."""
     import sys
 
-    from reformation.protocol.bus import BusConfig, on_loopback, plaintext_warning, zenoh_config
+    from reformation.protocol.bus import BusConfig, plaintext_warning, zenoh_config
+    from reformation.protocol.endpoints import Endpoint
     from reformation.protocol.errors import BusError, ScenarioError
 
     if args.listen and args.mode != "peer":
@@ -98,7 +99,7 @@ def _check_bus_args(args) -> None:
     warning = plaintext_warning("reform fleet", args.listen)
     if warning:
         print(warning, file=sys.stderr, flush=True)
-    if args.mode == "peer" and not args.listen and not all(on_loopback(ep) for ep in args.connect):
+    if args.mode == "peer" and not args.listen and not all(Endpoint.parse(ep).is_loopback for ep in args.connect):
         print("reform fleet: warning: the robots are peers listening on loopback only, which peers on other "
               "hosts cannot link to: give --listen tcp/<this host's address>:0", file=sys.stderr, flush=True)
 

@@ -66,7 +66,8 @@ def start_in_run(session, port: int, host: str = "127.0.0.1"):
     """The bridge as one more child of ``reform run``; a bridge that cannot serve is reported, the run goes on."""
     import sys
 
-    from reformation.launcher import free_port, tail, wait_port
+    from reformation.launcher import tail, wait_port
+    from reformation.protocol.endpoints import free_port
 
     port = port or free_port(host)
     child = session.procs.start("foxglove", ["foxglove", "--run", session.cfg.run_id, "--host", host,

@@ -196,8 +196,8 @@ def _check_bus_args(args) -> None:
     """Bus options that cannot work together, and a config Zenoh refuses: exit 2 naming the option."""
     import sys
 
-    from reformation.launcher import endpoint_port
     from reformation.protocol.bus import BusConfig, plaintext_warning, zenoh_config
+    from reformation.protocol.endpoints import Endpoint
     from reformation.protocol.errors import BusError, ReformError, ScenarioError
 
     if args.listen and args.connect:
@@ -210,7 +210,7 @@ def _check_bus_args(args) -> None:
         raise ScenarioError("reform run", "--port", "give the port in --listen instead")
     for ep in args.listen:
         try:
-            port = endpoint_port(ep)
+            port = Endpoint.parse(ep).require_port()
         except ReformError as exc:
             raise ScenarioError("reform run", "--listen", str(exc)) from None
         if port == 0:

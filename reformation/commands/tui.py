@@ -39,8 +39,8 @@ def build_source(args: argparse.Namespace):
 def watcher_config(args: argparse.Namespace):
     """The bus config of a process that watches a run (the dashboard, the Foxglove bridge): the bus options
     given, or with none at all the router ``reform run`` starts on the well-known loopback port."""
-    from reformation.launcher import port_is_free
-    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    from reformation.protocol.bus import BusConfig, bus_config_from_args
+    from reformation.protocol.endpoints import DEFAULT_PORT, default_endpoint, port_is_free
     from reformation.protocol.errors import BusError
 
     cfg = bus_config_from_args(args)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from reformation.protocol.endpoints import Endpoint
 from reformation.protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
@@ -64,7 +65,7 @@ def stop(proc: subprocess.Popen) -> str:
 @pytest.fixture
 def coordinator_bus(buses):
     """The test's minimal coordinator: a listening bus on a fresh endpoint, its run named after the port."""
-    run = "t" + buses.endpoint.rsplit(":", 1)[1]
+    run = f"t{Endpoint.parse(buses.endpoint).port}"
     return buses.hub(run, "test-coordinator"), buses.endpoint
 
 

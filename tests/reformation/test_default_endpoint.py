@@ -4,7 +4,7 @@ import socket
 import subprocess
 import sys
 
-from reformation.launcher import free_port, port_is_free
+from reformation.protocol.endpoints import free_port, port_is_free
 
 
 def test_port_is_free_sees_a_listener():

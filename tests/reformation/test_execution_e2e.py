@@ -21,7 +21,8 @@ from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetup
 from reformation.protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
+from reformation.protocol.endpoints import free_port
 from tests.reformation.test_run_e2e import (
     ROOT, _cleanup, _final_status, _find, _finish, _messages, _reform, _run_id, _Watcher,
 )

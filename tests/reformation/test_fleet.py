@@ -22,7 +22,8 @@ from reformation.protocol.bus import add_bus_arguments, bus_config_from_args
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import RobotState
 from reformation.commands.fleet import parse_ids
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
+from reformation.protocol.endpoints import free_port
 from tests.reformation.test_run_e2e import ROOT, SMALL, _Watcher, _cleanup, _final_status, _messages, _run_id
 
 pytestmark = pytest.mark.timeout(240)

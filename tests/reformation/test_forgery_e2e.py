@@ -20,8 +20,9 @@ from pathlib import Path
 import pytest
 
 from reformation.analysis.report import analyze_file
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.keys import coordinator_key, robot_key
 from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, RobotState, Shutdown
 from tests.reformation.test_security_run import _cleanup, _finish, _Heard, _zenoh_dir

@@ -19,7 +19,8 @@ import psutil
 import pytest
 
 from reformation.analysis import foxglove as fx
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
+from reformation.protocol.endpoints import free_port
 from tests.reformation.foxglove_ws import Client
 
 ROOT = Path(__file__).resolve().parents[2]

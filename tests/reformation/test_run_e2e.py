@@ -26,7 +26,8 @@ from reformation.protocol.messages import (
     CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
 )
 from reformation.protocol.recording import read_recording_file
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
+from reformation.protocol.endpoints import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")

@@ -17,8 +17,9 @@ import pytest
 import zenoh
 
 from reformation import security
-from reformation.launcher import LaunchError, endpoint_port, free_port, local_endpoint, wait_port
+from reformation.launcher import wait_port
 from reformation.protocol.bus import BusConfig, config_document
+from reformation.protocol.endpoints import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
@@ -101,16 +102,6 @@ def test_written_credentials_are_private_and_load_in_zenoh(tmp_path):
     assert json.loads(robot.get_json("transport/auth/usrpwd/password")) == users["robot-1"]
     assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7999"]
     assert json.loads(robot.get_json("transport/link/tx/lease")) == 4000      # the bus defaults came along
-
-
-def test_local_endpoint_and_port():
-    assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
-    assert local_endpoint("tls/0.0.0.0:7447") == "tls/localhost:7447"
-    assert local_endpoint("tcp/[::]:7447") == "tcp/[::1]:7447"
-    assert local_endpoint("tcp/10.1.2.3:7447") == "tcp/10.1.2.3:7447"
-    assert endpoint_port("tls/hub.example:7448#iface=eth0") == 7448
-    with pytest.raises(LaunchError, match="no port"):
-        endpoint_port("tcp/hub")
 
 
 def _reform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:

@@ -23,8 +23,9 @@ import pytest
 import zenoh
 
 from reformation import security
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig, config_value
+from reformation.protocol.endpoints import Endpoint, free_port
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import robot_key
 from reformation.protocol.kinds import RobotMode
@@ -120,7 +121,7 @@ class _Router:
     """``reform router --zenoh-config FILE --listen EP`` from the test's folder; stopped by close()."""
 
     def __init__(self, config: Path, listen: str, cwd: Path):
-        self.port = int(listen.rsplit(":", 1)[1])
+        self.port = Endpoint.parse(listen).require_port()
         self.proc = subprocess.Popen([sys.executable, "-m", "reformation", "router", "--zenoh-config", str(config),
                                       "--listen", listen], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         assert wait_port("127.0.0.1", self.port, 30.0, self.proc), self.output()

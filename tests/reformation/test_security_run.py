@@ -22,8 +22,9 @@ import psutil
 import pytest
 import zenoh
 
-from reformation.launcher import free_port, wait_port
+from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
