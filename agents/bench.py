@@ -43,7 +43,7 @@ def run(a: argparse.Namespace) -> int:
 
     from reformation.protocol.bus import Bus, BusConfig
     from reformation.protocol.endpoints import default_endpoint, free_port
-    from reformation.protocol.keys import coordinator_key, robot_key, robot_wild
+    from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
     from reformation.protocol.messages import MoveGrant, RobotPlan, RobotState, StartCommand
 
     endpoint = default_endpoint(free_port())
@@ -57,7 +57,7 @@ def run(a: argparse.Namespace) -> int:
                 latest[msg.robot] = msg
                 got[msg.robot] += 1
 
-        bus.subscribe(robot_wild(run, "state"), on_state)
+        bus.subscribe(robot_wild(run, RobotLeaf.STATE), on_state)
         try:
             for n in range(a.robots):
                 x, y = 5.0 + 8.0 * (n % 50), 5.0 + 8.0 * (n // 50)
@@ -72,11 +72,11 @@ def run(a: argparse.Namespace) -> int:
                 for n in range(a.robots):
                     x, y = 5.0 + 8.0 * (n % 50), 5.0 + 8.0 * (n // 50)
                     pts = [(x + 100.0 * k, y) for k in range(7)]
-                    bus.publish(robot_key(run, n, "plan"), RobotPlan(run=run, robot=n, plan_id=0, target=0,
+                    bus.publish(robot_key(run, n, RobotLeaf.PLAN), RobotPlan(run=run, robot=n, plan_id=0, target=0,
                                                                      path=[pts[0], pts[-1]]))
-                    bus.publish(robot_key(run, n, "grant"), MoveGrant(run=run, robot=n, version=1, first=0,
+                    bus.publish(robot_key(run, n, RobotLeaf.GRANT), MoveGrant(run=run, robot=n, version=1, first=0,
                                                                       points=pts, target=0, target_xy=pts[-1]))
-                bus.publish(coordinator_key(run, "start"), StartCommand(
+                bus.publish(coordinator_key(run, CoordinatorLeaf.START), StartCommand(
                     run=run, plan_id=0, start_wall_ns=time.time_ns() + 500_000_000, speed=10.0))
                 time.sleep(2.0)
             ps = [psutil.Process(p.pid) for p in procs]

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from reformation.agents.pilot import ARRIVAL, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup, vet_grant, vet_plan
 from reformation.protocol.clock import Segment, SimClock
-from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Refusal, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, WAITING_STATE_PERIOD_S, Arrival, ClockChange, MoveGrant, PlanAck,
@@ -86,13 +86,13 @@ class RobotNode:
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
         checked = {"verify": self.verifier, "on_forged": self._on_forged}
-        b.liveliness_token(robot_key(run, n, "alive"))
-        b.subscribe(robot_key(run, n, ROBOT_PLAN), self._on_command, **checked)
-        b.subscribe(robot_key(run, n, ROBOT_GRANT), self._on_command, **checked)
-        for leaf in ("start", "shutdown", COORD_CLOCK):
+        b.liveliness_token(robot_key(run, n, RobotLeaf.ALIVE))
+        b.subscribe(robot_key(run, n, RobotLeaf.PLAN), self._on_command, **checked)
+        b.subscribe(robot_key(run, n, RobotLeaf.GRANT), self._on_command, **checked)
+        for leaf in (CoordinatorLeaf.START, CoordinatorLeaf.SHUTDOWN, CoordinatorLeaf.CLOCK):
             b.subscribe(coordinator_key(run, leaf), self._on_command, **checked)
         if self.map is None:    # the setup is large and re-sent as goals change: hear it only for the map
-            self.setup_sub = b.subscribe(coordinator_key(run, "setup"), self._on_command, **checked)
+            self.setup_sub = b.subscribe(coordinator_key(run, CoordinatorLeaf.SETUP), self._on_command, **checked)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
@@ -120,7 +120,7 @@ class RobotNode:
                 p.max_speed = float(msg.max_speed)
                 log.info("robot %d: plan %d, target %s", self.robot, msg.plan_id, msg.target)
             if msg.plan_id == p.plan_id:
-                self.bus.publish(robot_key(self.run_id, self.robot, "ack"),
+                self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ACK),
                                  PlanAck(run=self.run_id, robot=self.robot, plan_id=msg.plan_id))
         elif isinstance(msg, MoveGrant) and msg.robot == self.robot:
             if msg.version > p.version and (no := vet_grant(self.map, p.route, msg.first, msg.points)):
@@ -195,7 +195,7 @@ class RobotNode:
         fields["late_ms"] = round(self.late_s * 1e3, 1)
         if self.refused:
             fields["refused"], fields["refused_why"] = self.refused, self.refused_why
-        self.bus.publish(robot_key(self.run_id, self.robot, "state"), RobotState(run=self.run_id, **fields))
+        self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.STATE), RobotState(run=self.run_id, **fields))
 
     def step(self) -> None:
         """One tick: commands, motion, then the state and events."""
@@ -211,12 +211,12 @@ class RobotNode:
     def publish_events(self, events: list) -> None:
         for e in events:
             if e.kind == ARRIVAL:
-                self.bus.publish(robot_key(self.run_id, self.robot, "arrival"), Arrival(
+                self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ARRIVAL), Arrival(
                     run=self.run_id, robot=self.robot, target=int(e.target), t=e.t, x=e.x, y=e.y,
                     distance=e.distance))
                 log.info("robot %d: arrived at target %s, t=%.1f", self.robot, e.target, e.t)
             else:
-                self.bus.publish(robot_key(self.run_id, self.robot, "rightofway"), RightOfWay(
+                self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.RIGHTOFWAY), RightOfWay(
                     run=self.run_id, event=e.kind, robot=self.robot, other=int(e.other), t=e.t, x=e.x, y=e.y))
 
     def finished(self) -> bool:

@@ -1,7 +1,8 @@
 """Key expressions: every key of the bus is built and parsed here, and only here.
 
 All keys live under ``reform/<run>/``. See ``protocol/README.md`` for who
-publishes and who listens on each.
+publishes and who listens on each. Leaves are named only as ``RobotLeaf`` and
+``CoordinatorLeaf`` members; the builders refuse any other leaf.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class CoordinatorLeaf(StrEnum):
 _ROBOT_LEAVES = frozenset(RobotLeaf)
 _COORDINATOR_LEAVES = frozenset(CoordinatorLeaf)
 
-# The names the code has used since the start, kept as the enum's members.
+# kept until service/simulate move to the enums
 ROBOT_STATE = RobotLeaf.STATE
 ROBOT_PLAN = RobotLeaf.PLAN
 ROBOT_GRANT = RobotLeaf.GRANT
@@ -87,18 +88,18 @@ def _leaf(leaf: str, known: frozenset, role: str) -> str:
     return str(leaf)
 
 
-def robot_key(run: str, robot: int, leaf: str) -> str:
+def robot_key(run: str, robot: int, leaf: RobotLeaf) -> str:
     if int(robot) < 0:
         raise ProtocolError(f"robot id {robot}: must be >= 0")
     return f"{run_prefix(run)}/robot/{int(robot)}/{_leaf(leaf, _ROBOT_LEAVES, 'robot')}"
 
 
-def robot_wild(run: str, leaf: str) -> str:
+def robot_wild(run: str, leaf: RobotLeaf) -> str:
     """One leaf of every robot, e.g. all states."""
     return f"{run_prefix(run)}/robot/*/{_leaf(leaf, _ROBOT_LEAVES, 'robot')}"
 
 
-def coordinator_key(run: str, leaf: str) -> str:
+def coordinator_key(run: str, leaf: CoordinatorLeaf) -> str:
     return f"{run_prefix(run)}/coordinator/{_leaf(leaf, _COORDINATOR_LEAVES, 'coordinator')}"
 
 

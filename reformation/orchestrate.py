@@ -284,7 +284,7 @@ class RunSession:
 
     def join_bus(self) -> None:
         from reformation.protocol.bus import Bus, BusConfig
-        from reformation.protocol.keys import coordinator_key
+        from reformation.protocol.keys import CoordinatorLeaf, coordinator_key
 
         if self.security is not None:
             conf = BusConfig(mode=self.cfg.mode, config_file=str(self.security.config("launcher")))
@@ -296,7 +296,7 @@ class RunSession:
             from reformation.protocol.signing import Verifier
 
             verify = Verifier(self.signer.public_hex)
-        for leaf in ("status", "shutdown"):
+        for leaf in (CoordinatorLeaf.STATUS, CoordinatorLeaf.SHUTDOWN):
             self.bus.subscribe(coordinator_key(self.cfg.run_id, leaf), lambda k, m: self.events.put(m), verify=verify)
 
     def wait_recorder(self, recorder, timeout_s: float = 20.0) -> None:

@@ -30,9 +30,9 @@ READ = ("declare_subscriber", "query", "declare_liveliness_subscriber", "livelin
 EVERYTHING = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
               "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
 
-ROBOT_SAYS = (keys.ROBOT_STATE, keys.ROBOT_ACK, keys.ROBOT_ARRIVAL, keys.ROBOT_RIGHTOFWAY)
-ROBOT_HEARS = (keys.ROBOT_PLAN, keys.ROBOT_GRANT)
-COORDINATOR_HEARS = (keys.ROBOT_STATE, keys.ROBOT_ACK, keys.ROBOT_ARRIVAL, keys.ROBOT_ALIVE)
+ROBOT_SAYS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, keys.RobotLeaf.RIGHTOFWAY)
+ROBOT_HEARS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT)
+COORDINATOR_HEARS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, keys.RobotLeaf.ALIVE)
 
 
 def robot_user(robot: int) -> str:
@@ -85,7 +85,7 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
     for n in robots:
         user = robot_user(n)
         rules.append(_rule(f"{user}-says", ["put", "liveliness_token"],
-                           [f"{p}/robot/{n}/{leaf}" for leaf in (*ROBOT_SAYS, keys.ROBOT_ALIVE)]))
+                           [f"{p}/robot/{n}/{leaf}" for leaf in (*ROBOT_SAYS, keys.RobotLeaf.ALIVE)]))
         rules.append(_rule(f"{user}-hears", READ, [f"{p}/robot/{n}/{leaf}" for leaf in ROBOT_HEARS]))
         subjects.append({"id": user, subject_field: [user]})
         policies.append({"id": user, "subjects": [user],

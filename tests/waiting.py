@@ -58,7 +58,7 @@ def publish_until(publish: Callable[[], object], arrived: Callable[[], object], 
                                  f"{timeout_s:g} s (the subscription never reached the publisher)")
 
 
-def probe_key(run: str, leaf: str = keys.ROBOT_ACK) -> str:
+def probe_key(run: str, leaf: str = keys.RobotLeaf.ACK) -> str:
     """Where probes are published: robot :data:`PROBE_ROBOT`'s ``leaf`` key of ``run``."""
     return keys.robot_key(run, PROBE_ROBOT, leaf)
 
@@ -77,7 +77,7 @@ def is_probe(key: str) -> bool:
 
 
 def handshake(publisher, run: str, arrived: Callable[[], object], what: str, *,
-              leaf: str = keys.ROBOT_ACK, timeout_s: float = READY_TIMEOUT_S) -> int:
+              leaf: str = keys.RobotLeaf.ACK, timeout_s: float = READY_TIMEOUT_S) -> int:
     """Publish probes on ``publisher`` (a Bus) until ``arrived()``; returns the number sent."""
     key = probe_key(run, leaf)
     return publish_until(lambda: publisher.publish(key, probe_message()), arrived, what, timeout_s=timeout_s)

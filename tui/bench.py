@@ -23,7 +23,7 @@ import threading
 import time
 
 from reformation.protocol import codec
-from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.map import polyline_length
 from reformation.protocol.messages import PlannedPath, RobotState, RunSetup
@@ -119,11 +119,11 @@ def _publisher(args) -> int:
 
     setup = fleet_setup(args.run, args.robots)
     with Bus(BusConfig(listen=(args.endpoint,)), args.run, "bench-fleet") as bus:
-        bus.queryable(coordinator_key(args.run, COORD_SETUP), lambda: setup)
+        bus.queryable(coordinator_key(args.run, CoordinatorLeaf.SETUP), lambda: setup)
         print("ready", flush=True)
         stop = threading.Event()
         try:
-            _feed(lambda m: bus.publish(robot_key(args.run, m.robot, ROBOT_STATE), m), setup, args.robots,
+            _feed(lambda m: bus.publish(robot_key(args.run, m.robot, RobotLeaf.STATE), m), setup, args.robots,
                   args.rate, args.sim_speed, stop)
         except KeyboardInterrupt:
             pass

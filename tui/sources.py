@@ -15,14 +15,7 @@ from collections import deque
 from typing import Callable, Iterable
 
 from reformation.protocol.errors import ProtocolError, RecordingError
-from reformation.protocol.keys import (
-    COORD_SETUP,
-    ROBOT_ALIVE,
-    coordinator_key,
-    parse_key,
-    robot_wild,
-    run_all,
-)
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, parse_key, robot_wild, run_all
 from reformation.protocol.messages import Message, RunSetup
 from reformation.tui.model import NOTABLE, Liveness, Model
 
@@ -108,7 +101,7 @@ class LiveSource(QueueSource):
         self.open()
         bus = self._bus
         bus.subscribe(run_all(self.run), self._on_message)
-        bus.watch_liveliness(robot_wild(self.run, ROBOT_ALIVE), self._on_alive)
+        bus.watch_liveliness(robot_wild(self.run, RobotLeaf.ALIVE), self._on_alive)
         threading.Thread(target=self._late_join, name="tui-late-join", daemon=True).start()
 
     def _on_message(self, key: str, msg: Message) -> None:
@@ -127,7 +120,7 @@ class LiveSource(QueueSource):
         bus = self._bus
         if bus is None or self._stopped.is_set() or bus.closed:
             return
-        for msg in bus.get(coordinator_key(self.run, COORD_SETUP), timeout_s=self.setup_timeout_s):
+        for msg in bus.get(coordinator_key(self.run, CoordinatorLeaf.SETUP), timeout_s=self.setup_timeout_s):
             if isinstance(msg, RunSetup):
                 self.push(msg)
 

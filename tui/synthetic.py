@@ -12,20 +12,7 @@ import math
 from dataclasses import dataclass
 
 from reformation.protocol.map import polyline_length
-from reformation.protocol.keys import (
-    COORD_SETUP,
-    COORD_SHUTDOWN,
-    COORD_START,
-    COORD_STATUS,
-    COORD_EVENT,
-    ROBOT_ACK,
-    ROBOT_ARRIVAL,
-    ROBOT_PLAN,
-    ROBOT_RIGHTOFWAY,
-    ROBOT_STATE,
-    coordinator_key,
-    robot_key,
-)
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     Arrival,
@@ -106,7 +93,7 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
     """
     c = _Clock(run)
     status = lambda phase, wall, **kw: c.put(  # noqa: E731 - local shorthand
-        coordinator_key(run, COORD_STATUS),
+        coordinator_key(run, CoordinatorLeaf.STATUS),
         CoordinatorStatus(run=run, phase=phase, t=max(0.0, wall * speed), robots_known=5, robots_total=5,
                           assigned=4, arrived=kw.pop("arrived", 0), **kw), wall)
     status(Phase.DISCOVERING, -2.0, detail="waiting for 5 robots")
@@ -117,14 +104,15 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
                      obstacles=OBSTACLES, robots=ROBOTS, targets=TARGETS, method="optimal",
                      planning_seconds=0.012, plan_id=1, assignment=assignment,
                      total_length=sum(a.length for a in assignment), speed=speed)
-    c.put(coordinator_key(run, COORD_SETUP), setup, -1.2)
+    c.put(coordinator_key(run, CoordinatorLeaf.SETUP), setup, -1.2)
     status(Phase.DISPATCHING, -1.2)
     for r in range(5):
         path = PATHS.get(r, [ROBOTS[r]])
-        c.put(robot_key(run, r, ROBOT_PLAN), RobotPlan(run=run, robot=r, plan_id=1, target=r if r in PATHS else None,
-                                                     path=path), -1.0 + 0.01 * r)
-        c.put(robot_key(run, r, ROBOT_ACK), PlanAck(run=run, robot=r, plan_id=1), -0.8 + 0.01 * r)
-    c.put(coordinator_key(run, COORD_START), StartCommand(run=run, plan_id=1, start_wall_ns=T0_NS, speed=speed), -0.5)
+        c.put(robot_key(run, r, RobotLeaf.PLAN),
+              RobotPlan(run=run, robot=r, plan_id=1, target=r if r in PATHS else None, path=path), -1.0 + 0.01 * r)
+        c.put(robot_key(run, r, RobotLeaf.ACK), PlanAck(run=run, robot=r, plan_id=1), -0.8 + 0.01 * r)
+    c.put(coordinator_key(run, CoordinatorLeaf.START),
+          StartCommand(run=run, plan_id=1, start_wall_ns=T0_NS, speed=speed), -0.5)
     status(Phase.EXECUTING, -0.4)
 
     arrived: set[int] = set()
@@ -138,27 +126,27 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
         for r in range(5):
             if r == 1 and t > LOST_AT_S:
                 continue
-            c.put(robot_key(run, r, ROBOT_STATE), _state(run, r, t, wall), wall + 0.002 * r)
+            c.put(robot_key(run, r, RobotLeaf.STATE), _state(run, r, t, wall), wall + 0.002 * r)
             if r not in arrived and _arrived(r, t):
                 arrived.add(r)
                 path = _path_of(r)
                 x, y = path[-1]
                 target = 1 if r == 4 else r
-                c.put(robot_key(run, r, ROBOT_ARRIVAL), Arrival(run=run, robot=r, target=target, t=t, x=x, y=y,
+                c.put(robot_key(run, r, RobotLeaf.ARRIVAL), Arrival(run=run, robot=r, target=target, t=t, x=x, y=y,
                                                              distance=polyline_length(path)), wall + 0.003)
         for when, kind in ((YIELD_S[0], RightOfWayKind.YIELD), (YIELD_S[2], RightOfWayKind.RESUME)):
             if t - dt * speed < when <= t:
                 x, y = _pos(3, when)
-                c.put(robot_key(run, 3, ROBOT_RIGHTOFWAY), RightOfWay(run=run, event=kind, robot=3, other=2, t=when,
+                c.put(robot_key(run, 3, RobotLeaf.RIGHTOFWAY), RightOfWay(run=run, event=kind, robot=3, other=2, t=when,
                                                                    x=x, y=y), wall + 0.004)
         if t - dt * speed < REASSIGN_AT_S <= t:
             lost = dict(lost=[1])
             status(Phase.EXECUTING, wall + 0.005, arrived=len(arrived), **lost)
-            c.put(coordinator_key(run, COORD_EVENT), Reassignment(run=run, target=1, old_robot=1, new_robot=4,
+            c.put(coordinator_key(run, CoordinatorLeaf.EVENT), Reassignment(run=run, target=1, old_robot=1, new_robot=4,
                                                                   reason="robot 1 lost", t=t), wall + 0.006)
-            c.put(robot_key(run, 4, ROBOT_PLAN), RobotPlan(run=run, robot=4, plan_id=2, target=1,
+            c.put(robot_key(run, 4, RobotLeaf.PLAN), RobotPlan(run=run, robot=4, plan_id=2, target=1,
                                                          path=TAKEOVER_PATH), wall + 0.007)
-            c.put(robot_key(run, 4, ROBOT_ACK), PlanAck(run=run, robot=4, plan_id=2), wall + 0.02)
+            c.put(robot_key(run, 4, RobotLeaf.ACK), PlanAck(run=run, robot=4, plan_id=2), wall + 0.02)
         if step % int(rate_hz) == 0 and wall > 0:
             status(Phase.EXECUTING, wall + 0.008, arrived=len(arrived), lost=[1] if t > REASSIGN_AT_S else [])
         if len(arrived) == 4 and end_wall is None:
@@ -166,7 +154,7 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
         if end_wall is not None and wall >= end_wall + 0.5:
             break
     status(Phase.COMPLETE, wall + 0.01, arrived=4, lost=[1])
-    c.put(coordinator_key(run, COORD_SHUTDOWN), Shutdown(run=run, reason="formation complete"), wall + 0.02)
+    c.put(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="formation complete"), wall + 0.02)
     return sorted(c.out, key=lambda s: s.recv_ns)
 
 

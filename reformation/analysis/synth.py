@@ -103,13 +103,13 @@ def write_synthetic(stream: IO[bytes], *, robots: int = 6, duration_s: float = 1
                          plan_id=0, speed=speed, total_length=travel * robots,
                          assignment=[PlannedPath(robot=i, target=i, grid_length=travel, length=travel,
                                                  path=paths[i]) for i in range(robots)])
-        put(w, keys.coordinator_key(run, keys.COORD_SETUP), setup, T0_NS)
+        put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.SETUP), setup, T0_NS)
         for i in range(robots):
-            put(w, keys.robot_key(run, i, keys.ROBOT_PLAN),
+            put(w, keys.robot_key(run, i, keys.RobotLeaf.PLAN),
                 RobotPlan(run=run, robot=i, plan_id=0, target=i, path=paths[i], robot_radius=radius),
                 T0_NS)
-            put(w, keys.robot_key(run, i, keys.ROBOT_ACK), PlanAck(run=run, robot=i, plan_id=0), T0_NS + 1000)
-        put(w, keys.coordinator_key(run, keys.COORD_START),
+            put(w, keys.robot_key(run, i, keys.RobotLeaf.ACK), PlanAck(run=run, robot=i, plan_id=0), T0_NS + 1000)
+        put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.START),
             StartCommand(run=run, plan_id=0, start_wall_ns=T0_NS, speed=speed), T0_NS + 2000)
         last_flush = 0.0
         for k in range(steps + 1):
@@ -121,20 +121,20 @@ def write_synthetic(stream: IO[bytes], *, robots: int = 6, duration_s: float = 1
                 x, y = routes[i].at(done)
                 arrived = done >= travel
                 mode = RobotMode.ARRIVED if arrived else RobotMode.MOVING
-                put(w, keys.robot_key(run, i, keys.ROBOT_STATE),
+                put(w, keys.robot_key(run, i, keys.RobotLeaf.STATE),
                     RobotState(run=run, robot=i, t=t, x=x, y=y, mode=mode, target=i, plan_id=0,
                                next=[] if arrived else routes[i].between(done, min(done + 2.0, travel)),
                                speed=0.0 if arrived else 1.0,
                                distance_done=done, distance_left=travel - done), t_ns)
                 entries.append(FleetEntry(robot=i, x=x, y=y, mode=mode))
                 if arrived and t - sim_dt < travel:
-                    put(w, keys.robot_key(run, i, keys.ROBOT_ARRIVAL),
+                    put(w, keys.robot_key(run, i, keys.RobotLeaf.ARRIVAL),
                         Arrival(run=run, robot=i, target=i, t=travel, x=goals[i][0], y=goals[i][1],
                                 distance=travel), t_ns)
-            put(w, keys.coordinator_key(run, keys.COORD_FLEET), FleetState(run=run, t=t, robots=entries), t_ns)
+            put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.FLEET), FleetState(run=run, t=t, robots=entries), t_ns)
             if k % int(max(1, rate_hz)) == 0:
                 arrived_n = robots if t >= travel else 0
-                put(w, keys.coordinator_key(run, keys.COORD_STATUS),
+                put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.STATUS),
                     CoordinatorStatus(run=run, phase=Phase.COMPLETE if arrived_n == robots else Phase.EXECUTING,
                                       t=t, robots_known=robots, robots_total=robots, assigned=robots,
                                       arrived=arrived_n), t_ns)

@@ -56,9 +56,9 @@ def run(args: argparse.Namespace) -> int:
             tick = t0
             while time.monotonic() - t0 < args.seconds:
                 for r in range(args.robots):
-                    bus.publish(keys.robot_key(run_id, r, keys.ROBOT_STATE), RobotState(
+                    bus.publish(keys.robot_key(run_id, r, keys.RobotLeaf.STATE), RobotState(
                         run="", robot=r, t=tick - t0, x=float(r), y=2.0, mode=RobotMode.MOVING, next=path))
-                bus.publish(keys.coordinator_key(run_id, keys.COORD_FLEET), FleetState(
+                bus.publish(keys.coordinator_key(run_id, keys.CoordinatorLeaf.FLEET), FleetState(
                     run="", t=tick - t0, robots=[FleetEntry(robot=r, x=float(r), y=2.0, mode=RobotMode.MOVING,
                                                             next=path) for r in range(args.robots)]))
                 sent += args.robots + 1
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
             rss = ps.memory_info().rss / 2**20
             b0 = time.monotonic()
             for i in range(args.burst):
-                bus.publish(keys.robot_key(run_id, i % args.robots, keys.ROBOT_STATE), RobotState(
+                bus.publish(keys.robot_key(run_id, i % args.robots, keys.RobotLeaf.STATE), RobotState(
                     run="", robot=i % args.robots, t=0.0, x=0.0, y=0.0, mode=RobotMode.MOVING))
             burst_s = time.monotonic() - b0
             sent += args.burst

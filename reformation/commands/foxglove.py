@@ -134,9 +134,9 @@ class Bridge:
         import time
 
         from reformation.protocol import codec
-        from reformation.protocol.keys import COORD_SETUP, coordinator_key
+        from reformation.protocol.keys import CoordinatorLeaf, coordinator_key
 
-        key = coordinator_key(self.run, COORD_SETUP)
+        key = coordinator_key(self.run, CoordinatorLeaf.SETUP)
         for msg in self._bus.get(key, timeout_s=timeout_s):
             self._inbox.put((key, codec.encode(msg), time.time_ns(), msg))
 

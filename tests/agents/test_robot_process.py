@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from reformation.protocol.endpoints import Endpoint
-from reformation.protocol.keys import ROBOT_GRANT, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
@@ -76,27 +76,28 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
     alive: queue.SimpleQueue = queue.SimpleQueue()
     bus.subscribe(f"reform/{run}/robot/3/*", lambda k, m: inbox.put((k, m)))
     modes: list[RobotMode] = []      # every state's mode, whatever the waits below skip
-    bus.subscribe(robot_key(run, 3, "state"), lambda k, m: modes.append(m.mode))
-    bus.watch_liveliness(robot_key(run, 3, "alive"), lambda k, a: alive.put((k, a)))
+    bus.subscribe(robot_key(run, 3, RobotLeaf.STATE), lambda k, m: modes.append(m.mode))
+    bus.watch_liveliness(robot_key(run, 3, RobotLeaf.ALIVE), lambda k, a: alive.put((k, a)))
     proc = spawn_agent(run, 3, "1,1", endpoint)
     try:
-        assert alive.get(timeout=45) == (robot_key(run, 3, "alive"), True)
+        assert alive.get(timeout=45) == (robot_key(run, 3, RobotLeaf.ALIVE), True)
         first = wait_for(inbox, lambda k, m: isinstance(m, RobotState), 10)
         assert (first.robot, first.mode, first.x, first.y) == (3, RobotMode.STARTING, 1.0, 1.0)
 
         plan = RobotPlan(run=run, robot=3, plan_id=0, target=7, path=[(1.0, 1.0), (4.0, 1.0), (4.0, 3.0)])
-        bus.publish(robot_key(run, 3, "plan"), plan)
+        bus.publish(robot_key(run, 3, RobotLeaf.PLAN), plan)
         ack = wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
         assert ack.plan_id == 0
-        bus.publish(robot_key(run, 3, "plan"), plan)          # a duplicate is acknowledged again
+        bus.publish(robot_key(run, 3, RobotLeaf.PLAN), plan)          # a duplicate is acknowledged again
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
         # READY may have come while the acks were awaited (a parked robot repeats itself only every 5 s)
         wait_until(lambda: RobotMode.READY in modes, 30, "robot 3 ready after its plan")
 
         # the route is granted in two parts; it stops at the end of the first until the second comes
         start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
-        grant = robot_key(run, 3, ROBOT_GRANT)
+        bus.publish(coordinator_key(run, CoordinatorLeaf.START),
+                    StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        grant = robot_key(run, 3, RobotLeaf.GRANT)
         bus.publish(grant, MoveGrant(run=run, robot=3, version=1, first=1, points=[(4.0, 1.0)], target=7,
                                      target_xy=(4.0, 3.0)))
         held = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.reached == 1 and m.speed == 0, 20)
@@ -125,9 +126,9 @@ def test_agent_announces_acks_starts_arrives_and_exits_on_shutdown(coordinator_b
         after = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.mode == RobotMode.ARRIVED, 5)
         assert after.distance_left == pytest.approx(0.0)
 
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=30) == 0
-        assert alive.get(timeout=5) == (robot_key(run, 3, "alive"), False)
+        assert alive.get(timeout=5) == (robot_key(run, 3, RobotLeaf.ALIVE), False)
     finally:
         out = stop(proc)
     assert "exiting (shutdown: test done)" in out
@@ -142,12 +143,13 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
     proc = spawn_agent(run, 5, "10,2", endpoint)
     try:
         wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
-        bus.publish(robot_key(run, 5, "plan"), RobotPlan(run=run, robot=5, plan_id=0, target=1,
+        bus.publish(robot_key(run, 5, RobotLeaf.PLAN), RobotPlan(run=run, robot=5, plan_id=0, target=1,
                                                          path=[(10.0, 2.0), (10.0, 16.0)]))
         wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10)
         start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
-        grant = robot_key(run, 5, ROBOT_GRANT)
+        bus.publish(coordinator_key(run, CoordinatorLeaf.START),
+                    StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        grant = robot_key(run, 5, RobotLeaf.GRANT)
         bus.publish(grant, MoveGrant(run=run, robot=5, version=1, first=1, points=[(10.0, 7.0)], target=1,
                                      target_xy=(10.0, 16.0), waiting_for=1))
         y = wait_for(inbox, lambda k, m: isinstance(m, RightOfWay), 20)
@@ -159,7 +161,7 @@ def test_agent_gives_way_to_a_lower_number_and_says_so(coordinator_bus):
         r = wait_for(inbox, lambda k, m: isinstance(m, RightOfWay), 20)
         assert (r.event, r.robot, r.other) == (RightOfWayKind.RESUME, 5, 1)
         wait_for(inbox, lambda k, m: isinstance(m, Arrival), 30)
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=30) == 0
     finally:
         stop(proc)
@@ -169,7 +171,7 @@ def test_agent_exits_cleanly_on_sigterm_and_when_nobody_is_there(coordinator_bus
     bus, endpoint = coordinator_bus
     run = bus.run
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    bus.subscribe(f"reform/{run}/robot/*/state", lambda k, m: inbox.put((k, m)))
+    bus.subscribe(robot_wild(run, RobotLeaf.STATE), lambda k, m: inbox.put((k, m)))
     term = spawn_agent(run, 0, "2,2", endpoint)
     lonely = subprocess.Popen(
         [sys.executable, "-m", "reformation", "agent", "--id", "1", "--run", run, "--at", "5,5",
@@ -195,13 +197,13 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     bus.subscribe(f"reform/{run}/robot/2/*", lambda k, m: inbox.put((k, m)))
     states: list[RobotState] = []
-    bus.subscribe(robot_key(run, 2, "state"), lambda k, m: states.append(m))
+    bus.subscribe(robot_key(run, 2, RobotLeaf.STATE), lambda k, m: states.append(m))
     proc = spawn_agent(run, 2, "1.5,2.5", endpoint)
-    plan_key, grant = robot_key(run, 2, "plan"), robot_key(run, 2, ROBOT_GRANT)
+    plan_key, grant = robot_key(run, 2, RobotLeaf.PLAN), robot_key(run, 2, RobotLeaf.GRANT)
     try:
         wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
         # 10 m x 6 m, a wall at x in [4, 5] from y = 0 to 5: the only way past is the top row
-        bus.publish(coordinator_key(run, "setup"), RunSetup(
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SETUP), RunSetup(
             run=run, scenario_name="wall", size=(10.0, 6.0), resolution=1.0, robot_radius=0.0,
             obstacles=[(4.0, 0.0, 5.0, 5.0)], robots=[(1.5, 2.5)] * 3, targets=[(5.5, 5.5)], method="optimal",
             planning_seconds=0.0, plan_id=0, assignment=[], total_length=0.0))
@@ -217,7 +219,8 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
                                         path=[(1.5, 2.5), (3.5, 4.5), (3.5, 5.5), (5.5, 5.5)]))
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
         start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, "start"), StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.START),
+                    StartCommand(run=run, plan_id=0, start_wall_ns=start, speed=10.0))
         # two free waypoints either side of the wall: the leg between them crosses it
         bus.publish(grant, MoveGrant(run=run, robot=2, version=1, first=1, points=[(3.5, 2.5), (5.5, 2.5)],
                                      target=0, target_xy=(5.5, 5.5)))
@@ -228,7 +231,7 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
         arrival = wait_for(inbox, lambda k, m: isinstance(m, Arrival), 40)
         assert (arrival.x, arrival.y) == pytest.approx((5.5, 5.5))
         assert not any(4.0 < s.x < 5.0 and s.y < 5.0 for s in states)       # never inside the wall
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="test done"))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="test done"))
         assert proc.wait(timeout=30) == 0
     finally:
         out = stop(proc)
@@ -249,15 +252,15 @@ def test_agent_given_the_coordinator_key_acts_only_on_signed_commands(coordinato
     try:
         wait_for(inbox, lambda k, m: isinstance(m, RobotState), 45)
         plan = RobotPlan(run=run, robot=4, plan_id=0, target=1, path=[(2.0, 2.0), (6.0, 2.0)])
-        bus.publish(robot_key(run, 4, "plan"), plan)                       # unsigned
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="forged"))
+        bus.publish(robot_key(run, 4, RobotLeaf.PLAN), plan)                       # unsigned
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="forged"))
         refused = wait_for(inbox, lambda k, m: isinstance(m, RobotState) and m.refused == 2, 20)
         assert (refused.refused_why, refused.plan_id, refused.mode) == ("not_coordinator", -1, RobotMode.STARTING)
         assert proc.poll() is None                                          # the forged Shutdown did nothing
         bus.signer = signer
-        bus.publish(robot_key(run, 4, "plan"), plan)
+        bus.publish(robot_key(run, 4, RobotLeaf.PLAN), plan)
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck), 10).plan_id == 0
-        bus.publish(coordinator_key(run, "shutdown"), Shutdown(run=run, reason="signed"))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run, reason="signed"))
         assert proc.wait(timeout=30) == 0
     finally:
         out = stop(proc)

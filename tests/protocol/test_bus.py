@@ -49,10 +49,10 @@ class Inbox:
 def test_publish_fills_run_seq_stamp_and_is_received(hub_and_client):
     hub, client = hub_and_client
     inbox = Inbox()
-    hub.subscribe(keys.robot_wild(RUN, keys.ROBOT_ACK), inbox)
+    hub.subscribe(keys.robot_wild(RUN, keys.RobotLeaf.ACK), inbox)
     handshake(client, RUN, inbox.ready, "hub subscribed to acks")
     got = inbox.items
-    key = keys.robot_key(RUN, 4, keys.ROBOT_ACK)
+    key = keys.robot_key(RUN, 4, keys.RobotLeaf.ACK)
     before = time.time_ns()
     sent = [client.publish(key, PlanAck(run="", robot=4, plan_id=i)) for i in range(20)]
     wait_until(lambda: len(got) >= 20, WAIT_S, "20 acks")
@@ -68,7 +68,7 @@ def test_garbage_foreign_run_and_new_version_are_counted_and_dropped(hub_and_cli
     inbox = Inbox(lambda k, m: m)
     hub.subscribe(keys.run_all(RUN), inbox)
     handshake(client, RUN, inbox.ready, "hub subscribed to the run")
-    key = keys.robot_key(RUN, 1, keys.ROBOT_ACK)
+    key = keys.robot_key(RUN, 1, keys.RobotLeaf.ACK)
     client.put_raw(key, b"\x00garbage")
     client.put_raw(key, codec.encode(PlanAck(run="another-run", robot=1, plan_id=0)))
     client.put_raw(key, codec.encode(PlanAck(run=RUN, robot=1, plan_id=0, v=99)))
@@ -94,7 +94,7 @@ def test_a_raising_callback_is_counted_and_the_subscriber_keeps_working(hub_and_
     hub.subscribe(keys.run_all(RUN), flaky)
     handshake(client, RUN, lambda: probes, "hub subscribed to the run")
     for i in range(3):
-        client.publish(keys.robot_key(RUN, 2, keys.ROBOT_ACK), PlanAck(run="", robot=2, plan_id=i))
+        client.publish(keys.robot_key(RUN, 2, keys.RobotLeaf.ACK), PlanAck(run="", robot=2, plan_id=i))
     wait_until(lambda: len(seen) >= 3, WAIT_S, "3 acks")
     assert seen == [0, 1, 2]
     assert hub.dropped["callback"] == 1
@@ -105,16 +105,16 @@ def test_subscribe_raw_sees_undecodable_bytes(hub_and_client):
     inbox = Inbox()
     hub.subscribe_raw(keys.run_all(RUN), inbox)
     handshake(client, RUN, inbox.ready, "hub subscribed (raw) to the run")
-    client.put_raw(keys.coordinator_key(RUN, keys.COORD_EVENT), b"raw bytes")
+    client.put_raw(keys.coordinator_key(RUN, keys.CoordinatorLeaf.EVENT), b"raw bytes")
     got = wait_until(inbox.snapshot, WAIT_S, "the raw sample")
-    assert got == [(keys.coordinator_key(RUN, keys.COORD_EVENT), b"raw bytes")]
+    assert got == [(keys.coordinator_key(RUN, keys.CoordinatorLeaf.EVENT), b"raw bytes")]
 
 
 def test_liveliness_reports_tokens_already_alive_and_their_end(hub_and_client):
     hub, client = hub_and_client
-    key = keys.robot_key(RUN, 3, keys.ROBOT_ALIVE)
+    key = keys.robot_key(RUN, 3, keys.RobotLeaf.ALIVE)
     token = client.liveliness_token(key)
-    wild = keys.robot_wild(RUN, keys.ROBOT_ALIVE)
+    wild = keys.robot_wild(RUN, keys.RobotLeaf.ALIVE)
     wait_until(lambda: hub.alive(wild) == [key], WAIT_S, "the client's token at the hub")
     events = []
     hub.watch_liveliness(wild, lambda k, a: events.append((k, a)))
@@ -127,12 +127,12 @@ def test_liveliness_reports_tokens_already_alive_and_their_end(hub_and_client):
 
 def test_queryable_answers_get(hub_and_client):
     hub, client = hub_and_client
-    key = keys.coordinator_key(RUN, keys.COORD_SETUP)
+    key = keys.coordinator_key(RUN, keys.CoordinatorLeaf.SETUP)
     hub.queryable(key, lambda: PlanAck(run="", robot=0, plan_id=42))
-    hub.queryable(keys.coordinator_key(RUN, keys.COORD_STATUS), lambda: None)
+    hub.queryable(keys.coordinator_key(RUN, keys.CoordinatorLeaf.STATUS), lambda: None)
     replies = wait_until(lambda: client.get(key, timeout_s=2.0), WAIT_S, "a reply from the queryable")
     assert [(r.plan_id, r.run) for r in replies] == [(42, RUN)]
-    assert client.get(keys.coordinator_key(RUN, keys.COORD_STATUS), timeout_s=1.0) == []
+    assert client.get(keys.coordinator_key(RUN, keys.CoordinatorLeaf.STATUS), timeout_s=1.0) == []
 
 
 def test_close_is_idempotent_and_flushes_a_burst(endpoint):
@@ -143,7 +143,7 @@ def test_close_is_idempotent_and_flushes_a_burst(endpoint):
         try:
             handshake(client, RUN, inbox.ready, "hub subscribed to the run")
             for i in range(2000):
-                client.publish(keys.robot_key(RUN, 0, keys.ROBOT_STATE), PlanAck(run="", robot=0, plan_id=i))
+                client.publish(keys.robot_key(RUN, 0, keys.RobotLeaf.STATE), PlanAck(run="", robot=0, plan_id=i))
         finally:
             client.close()
         client.close()
@@ -151,7 +151,7 @@ def test_close_is_idempotent_and_flushes_a_burst(endpoint):
         wait_until(lambda: len(inbox.items) >= 2000, WAIT_S, "the whole burst of 2000")
         assert inbox.snapshot() == list(range(2000))
     with pytest.raises(BusError):
-        client.publish(keys.robot_key(RUN, 0, keys.ROBOT_STATE), PlanAck(run="", robot=0, plan_id=0))
+        client.publish(keys.robot_key(RUN, 0, keys.RobotLeaf.STATE), PlanAck(run="", robot=0, plan_id=0))
 
 
 CHILD = """
@@ -159,7 +159,7 @@ import sys, time
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol import keys
 bus = Bus(BusConfig(mode="client", connect=(sys.argv[1],)), sys.argv[2], "child")
-bus.liveliness_token(keys.robot_key(sys.argv[2], 7, keys.ROBOT_ALIVE))
+bus.liveliness_token(keys.robot_key(sys.argv[2], 7, keys.RobotLeaf.ALIVE))
 print("ready", flush=True)
 time.sleep(60)
 """
@@ -176,7 +176,7 @@ def test_a_dead_process_is_noticed_at_once_and_a_frozen_one_within_its_lease(end
             events.append((time.monotonic(), alive))
 
     with Bus(BusConfig(listen=(endpoint,)), RUN, "hub") as hub:
-        hub.watch_liveliness(keys.robot_wild(RUN, keys.ROBOT_ALIVE), on_change)
+        hub.watch_liveliness(keys.robot_wild(RUN, keys.RobotLeaf.ALIVE), on_change)
         child = subprocess.Popen([sys.executable, "-c", CHILD, endpoint, RUN], stdout=subprocess.PIPE, text=True)
         try:
             wait_for_line(child.stdout, "ready", WAIT_S, "the child's start")
@@ -277,7 +277,7 @@ def test_a_client_started_before_its_router_waits_for_it(endpoint):
         with Bus(BusConfig(mode="client", connect=(endpoint,)), RUN, "early") as client:
             assert router_up.wait(WAIT_S) and not failed, failed
             handshake(client, RUN, inbox.ready, "the late router subscribed to the run")
-            client.publish(keys.robot_key(RUN, 1, keys.ROBOT_ACK), PlanAck(run="", robot=1, plan_id=3))
+            client.publish(keys.robot_key(RUN, 1, keys.RobotLeaf.ACK), PlanAck(run="", robot=1, plan_id=3))
             wait_until(inbox.snapshot, WAIT_S, "the ack at the router")
             assert inbox.snapshot() == [3]
     finally:

@@ -5,14 +5,14 @@ from reformation.protocol.errors import ProtocolError
 
 
 def test_robot_key_round_trip():
-    key = keys.robot_key("run-1", 7, keys.ROBOT_STATE)
+    key = keys.robot_key("run-1", 7, keys.RobotLeaf.STATE)
     assert key == "reform/run-1/robot/7/state"
     parsed = keys.parse_key(key)
     assert (parsed.run, parsed.role, parsed.robot, parsed.leaf) == ("run-1", "robot", 7, "state")
 
 
 def test_coordinator_key_round_trip():
-    parsed = keys.parse_key(keys.coordinator_key("abc", keys.COORD_STATUS))
+    parsed = keys.parse_key(keys.coordinator_key("abc", keys.CoordinatorLeaf.STATUS))
     assert (parsed.role, parsed.robot, parsed.leaf) == ("coordinator", None, "status")
 
 

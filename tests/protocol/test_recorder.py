@@ -77,12 +77,12 @@ def fence(bus, out) -> None:
 def publish_states(bus, robots, rounds, *, period_s=0.0, foreign=False, stop_event=None) -> dict:
     for i in range(rounds):
         for r in range(robots):
-            bus.publish(keys.robot_key(RUN, r, keys.ROBOT_STATE),
+            bus.publish(keys.robot_key(RUN, r, keys.RobotLeaf.STATE),
                         RobotState(run="", robot=r, t=0.1 * i, x=float(i), y=float(r), mode=RobotMode.MOVING))
         if stop_event is not None and stop_event.wait(period_s):
             break
     if foreign:
-        bus.put_raw(keys.robot_key(RUN, 0, keys.ROBOT_STATE), b"garbage")
+        bus.put_raw(keys.robot_key(RUN, 0, keys.RobotLeaf.STATE), b"garbage")
     return {k: n for k, n in bus.published.items() if k != PROBE}
 
 
@@ -144,7 +144,7 @@ def test_sigkill_mid_run_leaves_a_file_with_the_complete_chunks(endpoint, tmp_pa
                 def flushed():          # at least 8 states of every robot on disk (about a second)
                     rec = on_disk(out)
                     return rec is not None and all(
-                        len(rec.on(keys.robot_key(RUN, r, keys.ROBOT_STATE))) >= 8 for r in range(5))
+                        len(rec.on(keys.robot_key(RUN, r, keys.RobotLeaf.STATE))) >= 8 for r in range(5))
 
                 wait_until(flushed, WAIT_S, "8 states of every robot in the file", every_s=0.1)
                 proc.kill()
@@ -153,14 +153,14 @@ def test_sigkill_mid_run_leaves_a_file_with_the_complete_chunks(endpoint, tmp_pa
                 stop_publishing.set()
                 publisher.join(WAIT_S)
             assert not publisher.is_alive()
-            sent = bus.published[keys.robot_key(RUN, 0, keys.ROBOT_STATE)]
+            sent = bus.published[keys.robot_key(RUN, 0, keys.RobotLeaf.STATE)]
     finally:
         stop(proc)
     rec = read_recording_file(str(out))
     assert rec.truncated and 0 < rec.bytes_read <= rec.bytes_total == os.path.getsize(out)
     assert rec.metadata["run"]["id"] == RUN
     for r in range(5):
-        seqs = [m.sequence for m in rec.on(keys.robot_key(RUN, r, keys.ROBOT_STATE))]
+        seqs = [m.sequence for m in rec.on(keys.robot_key(RUN, r, keys.RobotLeaf.STATE))]
         assert seqs == list(range(len(seqs)))   # a clean prefix: nothing garbled, nothing skipped
         assert 8 <= len(seqs) <= sent           # what was on disk before the kill is still read
     js = read_with_mcap_core(out, stream=True)

@@ -23,11 +23,11 @@ def test_clients_talk_through_the_router_which_stops_on_sigterm(endpoint):
         got, probes = [], []
         client = BusConfig(mode="client", connect=(endpoint,))
         with Bus(client, "rt", "a") as a, Bus(client, "rt", "b") as b:
-            b.subscribe(keys.robot_wild("rt", keys.ROBOT_ACK),
+            b.subscribe(keys.robot_wild("rt", keys.RobotLeaf.ACK),
                         lambda k, m: probes.append(m) if is_probe(k) else got.append(m.plan_id))
             handshake(a, "rt", lambda: probes, "b's subscription, through the router, at a")
             for i in range(5):
-                a.publish(keys.robot_key("rt", 1, keys.ROBOT_ACK), PlanAck(run="", robot=1, plan_id=i))
+                a.publish(keys.robot_key("rt", 1, keys.RobotLeaf.ACK), PlanAck(run="", robot=1, plan_id=i))
             wait_until(lambda: len(got) >= 5, WAIT_S, "5 acks through the router")
             assert got == [0, 1, 2, 3, 4]
         router.send_signal(signal.SIGTERM)

@@ -8,7 +8,7 @@ import stat
 import pytest
 
 from reformation.protocol.errors import SigningError
-from reformation.protocol.keys import robot_key
+from reformation.protocol.keys import RobotLeaf, robot_key
 from reformation.protocol.messages import PlanAck, RobotPlan
 from reformation.protocol.signing import Verifier, load_signer, new_signing_key
 from tests.waiting import wait_until
@@ -51,10 +51,10 @@ def test_a_verifying_subscriber_drops_and_reports_what_the_coordinator_did_not_s
     signer = new_signing_key(tmp_path / "k.pem")
     got: queue.SimpleQueue = queue.SimpleQueue()
     forged: list[str] = []
-    key = robot_key(RUN, 0, "plan")
+    key = robot_key(RUN, 0, RobotLeaf.PLAN)
     client.subscribe(key, lambda k, m: got.put(m), verify=Verifier(signer.public_hex), on_forged=forged.append)
     plain = []
-    client.subscribe(robot_key(RUN, 0, "ack"), lambda k, m: plain.append(m))
+    client.subscribe(robot_key(RUN, 0, RobotLeaf.ACK), lambda k, m: plain.append(m))
     plan = RobotPlan(run=RUN, robot=0, plan_id=1, target=0, path=[(1.0, 1.0)])
 
     def until_heard():
@@ -65,5 +65,5 @@ def test_a_verifying_subscriber_drops_and_reports_what_the_coordinator_did_not_s
     hub.signer = signer
     hub.publish(key, plan)
     assert got.get(timeout=5).plan_id == 1
-    hub.publish(robot_key(RUN, 0, "ack"), PlanAck(run=RUN, robot=0, plan_id=1))   # signed, not verified: passes
+    hub.publish(robot_key(RUN, 0, RobotLeaf.ACK), PlanAck(run=RUN, robot=0, plan_id=1))   # signed, not verified: passes
     wait_until(lambda: plain, 5, "a signed message to a plain subscriber")

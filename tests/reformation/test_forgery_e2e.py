@@ -23,7 +23,7 @@ from reformation.analysis.report import analyze_file
 from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.endpoints import free_port
-from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, RobotState, Shutdown
 from tests.reformation.test_security_run import _cleanup, _finish, _Heard, _zenoh_dir
 from tests.waiting import wait_until
@@ -67,9 +67,9 @@ def test_the_coordinators_credentials_without_its_key_cannot_command_a_robot(tmp
         buses += [forger, watcher]
         heard = _Heard(watcher, run_id)
         wait_until(lambda: _robot0_planned(heard), 60.0, "robot 0's plan")
-        forger.publish(robot_key(run_id, 0, "plan"), RobotPlan(run=run_id, robot=0, plan_id=10**6, target=0,
+        forger.publish(robot_key(run_id, 0, RobotLeaf.PLAN), RobotPlan(run=run_id, robot=0, plan_id=10**6, target=0,
                                                                path=THROUGH_WALL, max_speed=3.0))
-        forger.publish(coordinator_key(run_id, "shutdown"), Shutdown(run=run_id, reason="forged"))
+        forger.publish(coordinator_key(run_id, CoordinatorLeaf.SHUTDOWN), Shutdown(run=run_id, reason="forged"))
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0
                                      and m.refused_why == "not_coordinator"), 20.0, "robot 0 refusing")
         report = _completes(proc, run_id, tmp_path)
@@ -91,11 +91,11 @@ def test_an_insecure_run_refuses_a_leg_through_the_wall_and_corrects_a_forged_pl
         buses.append(forger)
         heard = _Heard(forger, run_id)
         wait_until(lambda: _robot0_planned(heard), 60.0, "robot 0's plan")
-        forger.publish(robot_key(run_id, 0, "grant"), MoveGrant(run=run_id, robot=0, version=10**6, first=1,
+        forger.publish(robot_key(run_id, 0, RobotLeaf.GRANT), MoveGrant(run=run_id, robot=0, version=10**6, first=1,
                                                                 points=THROUGH_WALL[1:], target=0))
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, RobotState) and m.robot == 0
                                      and m.refused_why == "blocked"), 20.0, "robot 0 refusing the grant")
-        forger.publish(robot_key(run_id, 0, "plan"), RobotPlan(run=run_id, robot=0, plan_id=5000, target=0,
+        forger.publish(robot_key(run_id, 0, RobotLeaf.PLAN), RobotPlan(run=run_id, robot=0, plan_id=5000, target=0,
                                                                path=[(2.45, 8.54), (3.5, 8.5)]))
         wait_until(lambda: heard.any(lambda k, m: isinstance(m, PlanMismatch) and m.robot == 0
                                      and m.what == "plan_id" and m.reported == 5000), 20.0, "the coordinator noticing")

@@ -140,7 +140,7 @@ def test_run_with_foxglove_serves_the_run_live(tmp_path):
 
 def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
     """``reform foxglove --run R --connect EP``: the plan asked for at start, states served, SIGTERM ends it."""
-    from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
+    from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
     from reformation.protocol.messages import RobotState
     from tests.reformation.analysis.cases import RUN, crossing_run
 
@@ -148,7 +148,7 @@ def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
     setup = msgs[0]
     states = [m for m in msgs if isinstance(m, RobotState)]
     hub = buses.hub(RUN)
-    hub.queryable(coordinator_key(RUN, COORD_SETUP), lambda: setup)      # published before the bridge joined
+    hub.queryable(coordinator_key(RUN, CoordinatorLeaf.SETUP), lambda: setup)      # published before the bridge joined
     ws_port = free_port()
     bridge = _reform("foxglove", "--run", RUN, "--connect", buses.endpoint, "--port", str(ws_port))
     try:
@@ -164,7 +164,7 @@ def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
             while not {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.TF_TOPIC} <= frames:
                 assert time.monotonic() < deadline, f"served only {sorted(frames)}"
                 s = states[i % len(states)]
-                hub.publish(robot_key(RUN, s.robot, ROBOT_STATE), s)
+                hub.publish(robot_key(RUN, s.robot, RobotLeaf.STATE), s)
                 i += 1
                 client.subscribe_new()
                 frame = client.recv(0.05)

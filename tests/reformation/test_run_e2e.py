@@ -20,7 +20,7 @@ import pytest
 
 from reformation.protocol import codec
 from reformation.protocol.bus import Bus, BusConfig
-from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import (
     CoordinatorStatus, DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
@@ -132,7 +132,7 @@ class _Watcher:
             conf = BusConfig(mode="client", connect=(where,))
         self.bus = Bus(conf, run_id, "test")
         self.states: dict[int, RobotState] = {}
-        self.bus.subscribe(f"reform/{run_id}/robot/*/state", self._on)
+        self.bus.subscribe(robot_wild(run_id, RobotLeaf.STATE), self._on)
 
     def _on(self, key, msg):
         if isinstance(msg, RobotState):
@@ -156,8 +156,9 @@ def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None
     payloads = [b"\x00\xffnot json", b'{"kind": "robot_state"}', b'{"kind": "nope", "v": 1, "run": "%s"}'
                 % run_id.encode(), b'{"kind": "shutdown", "v": 99, "run": "%s", "reason": "x"}' % run_id.encode(),
                 foreign]
-    keys = [robot_key(run_id, 0, "state"), robot_key(run_id, 1, "state"), coordinator_key(run_id, "fleet"),
-            robot_key(run_id, 2, "plan"), coordinator_key(run_id, "start")]
+    keys = [robot_key(run_id, 0, RobotLeaf.STATE), robot_key(run_id, 1, RobotLeaf.STATE),
+            coordinator_key(run_id, CoordinatorLeaf.FLEET), robot_key(run_id, 2, RobotLeaf.PLAN),
+            coordinator_key(run_id, CoordinatorLeaf.START)]
     while not stop.wait(0.15):
         for k in keys:
             for p in payloads:

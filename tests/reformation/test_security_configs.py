@@ -27,7 +27,7 @@ from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig, config_value
 from reformation.protocol.endpoints import Endpoint, free_port
 from reformation.protocol.errors import BusError
-from reformation.protocol.keys import robot_key
+from reformation.protocol.keys import RobotLeaf, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
 from tests.waiting import publish_until
@@ -159,19 +159,19 @@ def _as_dict(config: Path | str) -> dict:
 def _talks(sender: Bus, receiver: Bus, robot: int = 0) -> bool:
     """True once a state ``sender`` publishes for ``robot`` reaches ``receiver`` (bounded handshake)."""
     got = threading.Event()
-    receiver.subscribe(robot_key(RUN, robot, "state"), lambda k, m: got.set())
+    receiver.subscribe(robot_key(RUN, robot, RobotLeaf.STATE), lambda k, m: got.set())
     msg = RobotState(run=RUN, robot=robot, t=0.0, x=1.0, y=1.0, mode=RobotMode.STARTING)
-    publish_until(lambda: sender.publish(robot_key(RUN, robot, "state"), msg), got.is_set,
+    publish_until(lambda: sender.publish(robot_key(RUN, robot, RobotLeaf.STATE), msg), got.is_set,
                   f"robot {robot}'s state over the shipped config", timeout_s=15.0)
     return True
 
 
 def _never_arrives(sender: Bus, receiver: Bus, robot: int, wait_s: float = 1.5) -> bool:
     got = threading.Event()
-    receiver.subscribe(robot_key(RUN, robot, "state"), lambda k, m: got.set())
+    receiver.subscribe(robot_key(RUN, robot, RobotLeaf.STATE), lambda k, m: got.set())
     msg = RobotState(run=RUN, robot=robot, t=0.0, x=1.0, y=1.0, mode=RobotMode.STARTING)
     for _ in range(int(wait_s / 0.05)):
-        sender.publish(robot_key(RUN, robot, "state"), msg)
+        sender.publish(robot_key(RUN, robot, RobotLeaf.STATE), msg)
         if got.wait(0.05):
             return False
     return True

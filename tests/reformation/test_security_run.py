@@ -26,7 +26,7 @@ from reformation.launcher import wait_port
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.endpoints import free_port
 from reformation.protocol.errors import BusError
-from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import (
     CoordinatorStatus, MoveGrant, PlanAck, RobotPlan, RobotState, Shutdown,
@@ -167,16 +167,17 @@ def test_a_robots_credentials_cannot_forge_another_robot_a_plan_or_a_shutdown(tm
                    "a robot moving")
 
         forged = [
-            (robot_key(run_id, 1, "state"), RobotState(run="", robot=1, t=1.0, x=7.77, y=7.77, mode=RobotMode.ARRIVED)),
-            (robot_key(run_id, 1, "plan"), RobotPlan(run="", robot=1, plan_id=999_999, target=0,
+            (robot_key(run_id, 1, RobotLeaf.STATE),
+             RobotState(run="", robot=1, t=1.0, x=7.77, y=7.77, mode=RobotMode.ARRIVED)),
+            (robot_key(run_id, 1, RobotLeaf.PLAN), RobotPlan(run="", robot=1, plan_id=999_999, target=0,
                                                      path=[(0.5, 0.5), (9.5, 9.5)], max_speed=3.0)),
-            (robot_key(run_id, 0, "plan"), RobotPlan(run="", robot=0, plan_id=999_998, target=0,
+            (robot_key(run_id, 0, RobotLeaf.PLAN), RobotPlan(run="", robot=0, plan_id=999_998, target=0,
                                                      path=[(0.5, 0.5), (9.5, 9.5)], max_speed=3.0)),
-            (robot_key(run_id, 1, "grant"), MoveGrant(run="", robot=1, version=999_999, first=0,
+            (robot_key(run_id, 1, RobotLeaf.GRANT), MoveGrant(run="", robot=1, version=999_999, first=0,
                                                       points=[(9.5, 9.5)], target=0)),
-            (coordinator_key(run_id, "shutdown"), Shutdown(run="", reason="forged by robot-0")),
+            (coordinator_key(run_id, CoordinatorLeaf.SHUTDOWN), Shutdown(run="", reason="forged by robot-0")),
         ]
-        control = (robot_key(run_id, 0, "ack"), PlanAck(run="", robot=0, plan_id=-77))
+        control = (robot_key(run_id, 0, RobotLeaf.ACK), PlanAck(run="", robot=0, plan_id=-77))
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline:
             for key, msg in [*forged, control]:

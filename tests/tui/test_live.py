@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from reformation.protocol.keys import COORD_SETUP, ROBOT_ALIVE, ROBOT_STATE, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState, RunSetup
 from tests.waiting import publish_until, wait_until
@@ -38,9 +38,9 @@ def state(i: int) -> RobotState:
 def test_late_joiner_gets_setup_states_and_dropouts(buses):
     setup = next(s.msg for s in synthetic_run(run=RUN) if isinstance(s.msg, RunSetup))
     hub = buses.hub(RUN, "coordinator")
-    hub.queryable(coordinator_key(RUN, COORD_SETUP), lambda: setup)
+    hub.queryable(coordinator_key(RUN, CoordinatorLeaf.SETUP), lambda: setup)
     robot = buses.client(RUN, "robot-2")
-    robot.liveliness_token(robot_key(RUN, 2, ROBOT_ALIVE))
+    robot.liveliness_token(robot_key(RUN, 2, RobotLeaf.ALIVE))
     client = robot.cfg
     assert discover_runs(client, wait_s=3.0) == [RUN]
 
@@ -50,7 +50,7 @@ def test_late_joiner_gets_setup_states_and_dropouts(buses):
     try:
         source.start(lambda: notes.append(1))
         pump_until(source, model, lambda: model.size == (40.0, 16.0), "the setup by late join")
-        key = robot_key(RUN, 2, ROBOT_STATE)
+        key = robot_key(RUN, 2, RobotLeaf.STATE)
 
         def first_applied() -> bool:        # the handshake: state 0 again and again until it is applied
             source.pump(model)
@@ -74,7 +74,7 @@ def test_cli_names_the_runs_when_several_are_on_the_bus(buses, capsys):
     from reformation.cli import main
 
     a, b = buses.hub("run-a", "a"), buses.client("run-b", "b")
-    tokens = [robot_key("run-a", 0, ROBOT_ALIVE), robot_key("run-b", 0, ROBOT_ALIVE)]
+    tokens = [robot_key("run-a", 0, RobotLeaf.ALIVE), robot_key("run-b", 0, RobotLeaf.ALIVE)]
     a.liveliness_token(tokens[0])
     b.liveliness_token(tokens[1])
     wait_until(lambda: a.alive("reform/*/robot/*/alive") == tokens, WAIT_S, "both tokens at the hub the CLI asks")

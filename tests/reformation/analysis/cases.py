@@ -90,10 +90,10 @@ def topic_for(msg, run: str = RUN) -> str:
     from reformation.protocol import keys
     from reformation.protocol.messages import DeadlockResolution, PlanAck, Reassignment
 
-    robot_leaf = {RobotState: keys.ROBOT_STATE, RobotPlan: keys.ROBOT_PLAN, PlanAck: keys.ROBOT_ACK,
-                  Arrival: keys.ROBOT_ARRIVAL, RightOfWay: keys.ROBOT_RIGHTOFWAY}
-    coord_leaf = {RunSetup: keys.COORD_SETUP, StartCommand: keys.COORD_START, CoordinatorStatus: keys.COORD_STATUS,
-                  Reassignment: keys.COORD_EVENT, DeadlockResolution: keys.COORD_EVENT}
+    robot_leaf = {RobotState: keys.RobotLeaf.STATE, RobotPlan: keys.RobotLeaf.PLAN, PlanAck: keys.RobotLeaf.ACK,
+                  Arrival: keys.RobotLeaf.ARRIVAL, RightOfWay: keys.RobotLeaf.RIGHTOFWAY}
+    coord_leaf = {RunSetup: keys.CoordinatorLeaf.SETUP, StartCommand: keys.CoordinatorLeaf.START,
+                  CoordinatorStatus: keys.CoordinatorLeaf.STATUS, Reassignment: keys.CoordinatorLeaf.EVENT, DeadlockResolution: keys.CoordinatorLeaf.EVENT}
     if type(msg) in robot_leaf:
         return keys.robot_key(run, msg.robot, robot_leaf[type(msg)])
     return keys.coordinator_key(run, coord_leaf[type(msg)])
