@@ -135,7 +135,7 @@ def _defaults(cfg: BusConfig) -> dict[str, object]:
         "transport/link/tx/lease": int(cfg.lease_ms),
         "transport/link/tx/keep_alive": 4,
         # Shared memory maps the sender's 16 MB pool into every receiver of a payload > 3 KB
-        # (the fleet digest): +16 MB RSS per robot process. Loopback TCP is fast enough here.
+        # (a large RunSetup or plan): +16 MB RSS per robot process. Loopback TCP is fast enough here.
         "transport/shared_memory/enabled": False,
         "connect/timeout_ms": int(cfg.connect_timeout_ms),
         "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},

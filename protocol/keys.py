@@ -38,7 +38,6 @@ class CoordinatorLeaf(StrEnum):
     CLOCK = "clock"
     SETUP = "setup"
     EVENT = "event"
-    FLEET = "fleet"
     SHUTDOWN = "shutdown"
 
 
@@ -58,7 +57,6 @@ COORD_START = CoordinatorLeaf.START
 COORD_CLOCK = CoordinatorLeaf.CLOCK
 COORD_SETUP = CoordinatorLeaf.SETUP
 COORD_EVENT = CoordinatorLeaf.EVENT
-COORD_FLEET = CoordinatorLeaf.FLEET
 COORD_SHUTDOWN = CoordinatorLeaf.SHUTDOWN
 
 

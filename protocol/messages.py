@@ -186,22 +186,6 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     time_bound_s: float | None = None  # the run's simulated-time bound (from the plan): FAILED past it
 
 
-class FleetEntry(msgspec.Struct, kw_only=True, array_like=True, gc=False):
-    robot: int
-    x: float
-    y: float
-    mode: RobotMode
-    next: list[Point] = []
-    t: float = -1.0                    # simulated s of the robot's state this entry copies (-1: unknown)
-
-
-class FleetState(Message, tag="fleet"):
-    """The coordinator's digest of every robot's state, so a robot listens to one key, not N."""
-
-    t: float
-    robots: list[FleetEntry]
-
-
 class Reassignment(Message, tag="reassignment"):
     """A target changed hands: its robot was lost or a deadlock was broken."""
 
@@ -248,7 +232,6 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     RightOfWay,
     RunSetup,
     CoordinatorStatus,
-    FleetState,
     Reassignment,
     DeadlockResolution,
     PlanMismatch,
@@ -257,5 +240,5 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 
 AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
-    | CoordinatorStatus | FleetState | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
+    | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
 )

@@ -23,7 +23,6 @@ from reformation.protocol.messages import (
     ClockChange,
     CoordinatorStatus,
     DeadlockResolution,
-    FleetState,
     Message,
     PlanAck,
     PlanMismatch,
@@ -98,7 +97,7 @@ class RobotView:
     yields: int = 0
     t: float = 0.0
     last_heard_ns: int = 0
-    direct: bool = False            # heard its own state (not only the coordinator's digest)
+    direct: bool = False            # heard its own state (not only named by a plan or an arrival)
     acked: bool = False
     waiting_for: int | None = None
     trail: deque = field(default_factory=lambda: deque(maxlen=TRAIL_POINTS))
@@ -285,17 +284,6 @@ class Model:
             r.trail_total += 1
         r.x, r.y = x, y
 
-    def _fleet(self, m: FleetState, recv_ns: int) -> None:
-        """The coordinator's digest: used only for robots not heard directly (late join)."""
-        for e in m.robots:
-            r = self.robot(e.robot)
-            if not r.direct:
-                self._move(r, e.x, e.y)
-                r.mode = e.mode
-                r.next = [tuple(p) for p in e.next]
-                r.last_heard_ns = recv_ns
-        self.t = max(self.t, m.t)
-
     def _plan(self, m: RobotPlan, recv_ns: int) -> None:
         r = self.robot(m.robot)
         r.plan_id = max(r.plan_id, m.plan_id)
@@ -410,7 +398,6 @@ class Model:
 _HANDLERS = {
     RunSetup: Model._setup,
     RobotState: Model._state,
-    FleetState: Model._fleet,
     RobotPlan: Model._plan,
     PlanAck: Model._ack,
     StartCommand: Model._start,

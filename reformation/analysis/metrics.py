@@ -26,7 +26,6 @@ from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
     DeadlockResolution,
-    FleetState,
     Message,
     MoveGrant,
     Reassignment,
@@ -231,8 +230,6 @@ class Replay:
             self.resolutions += 1
         elif isinstance(m, CoordinatorStatus):
             self.lost.update(m.lost)
-        elif isinstance(m, FleetState):
-            self.lost.update(e.robot for e in m.robots if e.mode == RobotMode.LOST)
 
     def _setup(self, m: RunSetup) -> None:
         if m.plan_id in self.plan_ids:

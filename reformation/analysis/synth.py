@@ -3,8 +3,8 @@
 Robots stand in a column and drive in lock-step (so never closer than their
 spacing) along translated copies of one staircase route of ``travel`` metres
 (``corners`` turns; 0 = straight), publishing their state at a fixed wall rate
-with their committed motion in ``next`` (position, vertices, a point 2 m on); the coordinator publishes the setup, the plans,
-the start, a fleet digest at the same rate and its status once a second.
+with their committed motion in ``next`` (position, vertices, a point 2 m on); the coordinator publishes the setup,
+the plans, the start and its status once a second (as a run's coordinator does: no fleet digest).
 Deterministic for a given ``seed`` (latency jitter only).
 """
 
@@ -21,8 +21,6 @@ from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
-    FleetEntry,
-    FleetState,
     PlanAck,
     PlannedPath,
     RobotPlan,
@@ -115,7 +113,6 @@ def write_synthetic(stream: IO[bytes], *, robots: int = 6, duration_s: float = 1
         for k in range(steps + 1):
             t_ns = T0_NS + int(k * 1e9 / rate_hz)
             t = k * sim_dt
-            entries = []
             for i in range(robots):
                 done = min(t, travel)
                 x, y = routes[i].at(done)
@@ -126,12 +123,10 @@ def write_synthetic(stream: IO[bytes], *, robots: int = 6, duration_s: float = 1
                                next=[] if arrived else routes[i].between(done, min(done + 2.0, travel)),
                                speed=0.0 if arrived else 1.0,
                                distance_done=done, distance_left=travel - done), t_ns)
-                entries.append(FleetEntry(robot=i, x=x, y=y, mode=mode))
                 if arrived and t - sim_dt < travel:
                     put(w, keys.robot_key(run, i, keys.RobotLeaf.ARRIVAL),
                         Arrival(run=run, robot=i, target=i, t=travel, x=goals[i][0], y=goals[i][1],
                                 distance=travel), t_ns)
-            put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.FLEET), FleetState(run=run, t=t, robots=entries), t_ns)
             if k % int(max(1, rate_hz)) == 0:
                 arrived_n = robots if t >= travel else 0
                 put(w, keys.coordinator_key(run, keys.CoordinatorLeaf.STATUS),

@@ -1,8 +1,8 @@
 """Recorder load benchmark: a real ``reform record`` process under N robots' traffic.
 
-One publisher session sends N robot states plus the coordinator's fleet digest at
-``--rate`` Hz for ``--seconds``, then a burst; the figures printed are the recorder's CPU
-and memory, and how many messages it recorded against how many were sent.
+One publisher session sends N robot states at ``--rate`` Hz for ``--seconds`` (the bulk of
+a run's traffic; the coordinator sends no fleet digest), then a burst; the figures printed
+are the recorder's CPU and memory, and how many messages it recorded against how many were sent.
 Run: ``python -m reformation.bench.recorder --robots 50``.
 """
 
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.bus import Bus, BusConfig
     from reformation.protocol.endpoints import default_endpoint, free_port
     from reformation.protocol.kinds import RobotMode
-    from reformation.protocol.messages import FleetEntry, FleetState, RobotState
+    from reformation.protocol.messages import RobotState
     from reformation.protocol.recording import read_recording_file
 
     run_id = "bench-recorder"
@@ -58,10 +58,7 @@ def run(args: argparse.Namespace) -> int:
                 for r in range(args.robots):
                     bus.publish(keys.robot_key(run_id, r, keys.RobotLeaf.STATE), RobotState(
                         run="", robot=r, t=tick - t0, x=float(r), y=2.0, mode=RobotMode.MOVING, next=path))
-                bus.publish(keys.coordinator_key(run_id, keys.CoordinatorLeaf.FLEET), FleetState(
-                    run="", t=tick - t0, robots=[FleetEntry(robot=r, x=float(r), y=2.0, mode=RobotMode.MOVING,
-                                                            next=path) for r in range(args.robots)]))
-                sent += args.robots + 1
+                sent += args.robots
                 tick += 1.0 / args.rate
                 time.sleep(max(0.0, tick - time.monotonic()))
             c1, t1 = ps.cpu_times(), time.monotonic()
@@ -82,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-    print(f"steady: {args.robots} robots x {args.rate:g} Hz + fleet digest = {sent - args.burst} msgs in "
+    print(f"steady: {args.robots} robots x {args.rate:g} Hz = {sent - args.burst} msgs in "
           f"{t1 - t0:.1f} s; recorder CPU {cpu:.1f} % of one core, RSS {rss:.0f} MB")
     print(f"burst: {args.burst} msgs sent in {burst_s:.2f} s; max recorder queue {stats['max_queue']}")
     print(f"recorded {stats['written']} of {sent} sent ({stats['seq_gaps']} sequence gaps); "

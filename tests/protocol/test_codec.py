@@ -6,7 +6,7 @@ import pytest
 from reformation.protocol import codec
 from reformation.protocol.errors import ProtocolError
 from reformation.protocol.kinds import RobotMode
-from reformation.protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, FleetEntry, FleetState, PlanAck, RobotState
+from reformation.protocol.messages import ALL_MESSAGES, SCHEMA_VERSION, PlanAck, RobotState
 
 
 def _state(**kw):
@@ -28,16 +28,12 @@ def test_state_json_has_the_contract_fields_at_top_level():
     assert obj["mode"] == "moving" and obj["kind"] == "robot_state"
 
 
-def test_fleet_entries_round_trip():
-    msg = FleetState(run="r1", t=0.5, robots=[FleetEntry(robot=0, x=1.0, y=2.0, mode=RobotMode.IDLE)])
-    assert codec.decode(codec.encode(msg)) == msg
-
-
 @pytest.mark.parametrize("payload, reason", [
     (b"not json", "malformed"),
     (b"[1, 2]", "malformed"),
     (b'{"kind": "robot_state", "run": "r1"}', "malformed"),
     (b'{"kind": "teleport", "run": "r1"}', "kind"),
+    (b'{"kind": "fleet", "v": 1, "run": "r1", "t": 0.5, "robots": []}', "kind"),    # retired: no process sends it
     (b'{"run": "r1"}', "kind"),
     (b"", "malformed"),
 ])
@@ -75,9 +71,9 @@ def test_a_schema_per_kind_that_describes_its_fields():
     assert {"robot", "t", "x", "y", "mode"} <= set(schema["required"])
     assert "$ref" not in schema
     # Self-contained: every $ref points into the schema's own $defs.
-    text = msgspec.json.encode(codec.SCHEMAS["fleet"]).decode()
-    for name in ("FleetEntry", "RobotMode"):
-        assert f"#/$defs/{name}" in text and name in codec.SCHEMAS["fleet"]["$defs"]
+    for kind, name in (("run_setup", "PlannedPath"), ("robot_state", "RobotMode")):
+        text = msgspec.json.encode(codec.SCHEMAS[kind]).decode()
+        assert f"#/$defs/{name}" in text and name in codec.SCHEMAS[kind]["$defs"]
 
 
 def test_peek_kind():

@@ -157,7 +157,7 @@ def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None
                 % run_id.encode(), b'{"kind": "shutdown", "v": 99, "run": "%s", "reason": "x"}' % run_id.encode(),
                 foreign]
     keys = [robot_key(run_id, 0, RobotLeaf.STATE), robot_key(run_id, 1, RobotLeaf.STATE),
-            coordinator_key(run_id, CoordinatorLeaf.FLEET), robot_key(run_id, 2, RobotLeaf.PLAN),
+            coordinator_key(run_id, CoordinatorLeaf.EVENT), robot_key(run_id, 2, RobotLeaf.PLAN),
             coordinator_key(run_id, CoordinatorLeaf.START)]
     while not stop.wait(0.15):
         for k in keys:

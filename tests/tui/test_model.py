@@ -7,8 +7,6 @@ import numpy as np
 from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     CoordinatorStatus,
-    FleetEntry,
-    FleetState,
     PlannedPath,
     RightOfWay,
     RobotPlan,
@@ -67,15 +65,6 @@ def test_dropout_by_liveliness_and_status_is_reported_once():
     assert [e.kind for e in m.events].count(EventKind.DROPOUT) == 1
     m.apply(state(robot=4, mode=RobotMode.MOVING), 4)
     assert m.lost == set() and m.robots[4].mode is RobotMode.MOVING
-
-
-def test_fleet_digest_only_fills_robots_not_heard_directly():
-    m = Model()
-    m.apply(state(robot=1, x=5.0), 1)
-    m.apply(FleetState(run=RUN, t=2.0, robots=[FleetEntry(robot=1, x=9.0, y=9.0, mode=RobotMode.WAITING),
-                                                FleetEntry(robot=2, x=3.0, y=4.0, mode=RobotMode.IDLE)]), 2)
-    assert m.robots[1].x == 5.0 and m.robots[1].mode is RobotMode.MOVING
-    assert (m.robots[2].x, m.robots[2].mode) == (3.0, RobotMode.IDLE)
 
 
 def test_plan_sets_path_and_makes_an_event():

@@ -155,6 +155,40 @@ def test_messages_failing_their_schema_are_a_counted_warning(crossing_bytes):
     assert any("did not decode" in w for w in r.warnings)
 
 
+def test_an_older_recording_with_fleet_digests_reads_them_as_unknown_and_analyses_the_rest(crossing_bytes):
+    """Coordinators once published a ``fleet`` digest (FleetState) on ``coordinator/fleet``; no process
+    sends it now. Such recordings still read: the digests are an unknown kind, counted and skipped."""
+    from mcap.writer import Writer
+
+    rec = read_recording(io.BytesIO(crossing_bytes))
+    buf = io.BytesIO()
+    w = Writer(buf)
+    w.start()
+    channels: dict[tuple[str, str], int] = {}
+
+    def channel(topic: str, schema: str) -> int:
+        if (topic, schema) not in channels:
+            sid = w.register_schema(schema, "jsonschema", b"{}")
+            channels[topic, schema] = w.register_channel(topic, "json", sid)
+        return channels[topic, schema]
+
+    for e in rec.messages:
+        w.add_message(channel(e.topic, e.schema), log_time=e.log_time_ns, data=e.payload,
+                      publish_time=e.publish_time_ns, sequence=e.sequence)
+    digest = b'{"kind":"fleet","v":1,"run":"crossing","seq":0,"stamp_ns":0,"t":1.0,"robots":[[0,1.0,2.0,"moving"]]}'
+    for k in range(3):
+        w.add_message(channel("reform/crossing/coordinator/fleet", "fleet"), log_time=rec.messages[0].log_time_ns + k,
+                      data=digest, publish_time=0, sequence=k)
+    w.finish()
+    old = read_recording(io.BytesIO(buf.getvalue()))
+    fleet = old.on("reform/crossing/coordinator/fleet")
+    assert len(fleet) == 3 and all(m.msg is None for m in fleet)
+    assert any("coordinator/fleet: 3 message(s) did not decode" in w for w in old.warnings)
+    r = report_of(buf.getvalue())
+    assert r.totals.collisions == report_of(crossing_bytes).totals.collisions
+    assert r.totals.yields == 2
+
+
 def test_cli_analyze_with_plot(tmp_path, capsys, crossing_bytes):
     path = tmp_path / "crossing.mcap"
     path.write_bytes(crossing_bytes)
