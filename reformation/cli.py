@@ -70,11 +70,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     for name, (_, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=HelpWithDefaults)
         if wanted is None or wanted == name:
-            try:
-                _load(name).configure(p)
-            except ModuleNotFoundError as exc:  # command not built yet in this checkout
-                if exc.name != f"reformation.commands.{COMMANDS[name][0]}":
-                    raise
+            _load(name).configure(p)
     return parser
 
 

@@ -45,6 +45,7 @@ from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 from reformation.protocol.errors import PlanningError
 from reformation.protocol.map import Grid, polyline_length
@@ -72,7 +73,7 @@ class ACOParams:
     elites: int = 3               # elite reinforcement (eq. 15)
     coarsen: int = 4              # coarse cell = coarsen x coarsen fine cells (4 m on the 1 m built-ins)
     retries: int = 2              # extra fine-grid colonies (fresh seeds) when every grid failed
-    backend: str = "auto"         # "numba", "numpy" or "auto"
+    backend: str = "auto"         # "numba" (also "auto") or "numpy", the reference
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -343,13 +344,7 @@ def colony_backend(name: str):
     if name not in ("numba", "auto"):
         raise PlanningError(f"unknown ant colony backend {name!r} (numba, numpy, auto)")
     if "kernel" not in _COMPILED:
-        try:
-            import numba
-        except ImportError:
-            if name == "numba":
-                raise PlanningError("ant colony backend 'numba' asked for but numba is not installed") from None
-            return _colony_numpy
-        _COMPILED["kernel"] = numba.njit(cache=True, nogil=True)(_colony_kernel)
+        _COMPILED["kernel"] = njit(cache=True, nogil=True)(_colony_kernel)
     return _COMPILED["kernel"]
 
 

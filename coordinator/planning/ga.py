@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 from reformation.protocol.errors import PlanningError
 
@@ -50,7 +51,7 @@ class GAParams:
     crossover_fraction: float = 0.2
     migrants: int = 5
     elites: int = 3
-    backend: str = "auto"          # "numba", "numpy" or "auto" (numba when importable)
+    backend: str = "auto"          # "numba" (also "auto") or "numpy", the reference
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -328,11 +329,5 @@ def _backend(name: str):
     if name not in ("numba", "auto"):
         raise PlanningError(f"unknown GA backend {name!r} (numba, numpy, auto)")
     if "kernel" not in _COMPILED:
-        try:
-            import numba
-        except ImportError:
-            if name == "numba":
-                raise PlanningError("GA backend 'numba' asked for but numba is not installed") from None
-            return _evolve_numpy
-        _COMPILED["kernel"] = numba.njit(cache=True, nogil=True)(_evolve_kernel)
+        _COMPILED["kernel"] = njit(cache=True, nogil=True)(_evolve_kernel)
     return _COMPILED["kernel"]

@@ -46,10 +46,8 @@ def _parameters(items: list[str]) -> dict[str, str]:
 def _load(spec: str | None):
     if not spec:
         return None
-    try:
-        from reformation.coordinator.scenario import load_scenario
-    except ImportError:
-        return None   # scenario support not installed: the spec alone goes into the metadata
+    from reformation.coordinator.scenario import load_scenario
+
     return load_scenario(spec)
 
 
