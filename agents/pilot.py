@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
-from reformation.protocol.map import ARRIVAL_TOLERANCE_M
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
 
 Point = tuple[float, float]
 ARRIVAL = "arrival"
@@ -168,8 +168,7 @@ class Pilot:
 
     def left_m(self) -> float:
         """Metres of granted route still ahead."""
-        pts = [(self.x, self.y), *self.route[self.reached + 1:]]
-        return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(pts, pts[1:]))
+        return polyline_length([(self.x, self.y), *self.route[self.reached + 1:]])
 
     # -- outputs -------------------------------------------------------------------
     def snapshot(self) -> dict:

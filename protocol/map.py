@@ -4,7 +4,8 @@ The planner, the robots, the analysis and the dashboard all read the map through
 module, so each of these has one definition:
 
 - ``Grid``, ``Cell``, ``build_grid`` (rectangles grown by the robot radius), ``grid_shape``:
-  coordinator.planning, coordinator.scenarios, coordinator.execution, reformation.bench.
+  coordinator.planning, coordinator.scenarios, coordinator.execution, coordinator.dispatch,
+  reformation.bench.
 - ``encode_blocked``: coordinator.dispatch (the RunSetup it publishes).
 - ``decode_blocked``: tui.model (the dashboard's map), reformation.analysis.plot (maps given as cells).
 - ``setup_grid`` (RunSetup -> Grid: its cells when it carries them, else its rectangles grown):
@@ -12,7 +13,7 @@ module, so each of these has one definition:
 - ``BlockedIndex`` (which blocked cell a segment enters): coordinator.planning.validate (the
   plan oracle), agents.vetting (a robot's refusals).
 - ``polyline_length``: coordinator.service, coordinator.planning (aco, validate, optimal, paper),
-  tui.model, tui.synthetic, tui.bench, reformation.analysis.metrics and .tracks.
+  agents.pilot (the route left), tui.model, tui.synthetic, tui.bench, reformation.analysis.metrics and .tracks.
 - ``ARRIVAL_TOLERANCE_M``: coordinator.service, agents.pilot, reformation.bench.simulate,
   reformation.analysis.metrics.
 
