@@ -17,16 +17,15 @@ import argparse
 import asyncio
 import math
 import select
-import socket
 import subprocess
 import sys
 import threading
 import time
 
 from reformation.protocol import codec
-from reformation.protocol.grid import polyline_length
-from reformation.protocol.keys import COORD_SETUP, ROBOT_STATE, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
+from reformation.protocol.map import polyline_length
 from reformation.protocol.messages import PlannedPath, RobotState, RunSetup
 
 SIZE = (400.0, 100.0)
@@ -99,12 +98,6 @@ def _feed(push, setup: RunSetup, n: int, rate_hz: float, sim_speed: float, stop:
     return sent
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _wait_ready(child: subprocess.Popen, timeout_s: float) -> bool:
     """True once the child prints ``ready`` (Zenoh may log lines before it); False at EOF or the deadline."""
     deadline = time.monotonic() + timeout_s
@@ -126,11 +119,11 @@ def _publisher(args) -> int:
 
     setup = fleet_setup(args.run, args.robots)
     with Bus(BusConfig(listen=(args.endpoint,)), args.run, "bench-fleet") as bus:
-        bus.queryable(coordinator_key(args.run, COORD_SETUP), lambda: setup)
+        bus.queryable(coordinator_key(args.run, CoordinatorLeaf.SETUP), lambda: setup)
         print("ready", flush=True)
         stop = threading.Event()
         try:
-            _feed(lambda m: bus.publish(robot_key(args.run, m.robot, ROBOT_STATE), m), setup, args.robots,
+            _feed(lambda m: bus.publish(robot_key(args.run, m.robot, RobotLeaf.STATE), m), setup, args.robots,
                   args.rate, args.sim_speed, stop)
         except KeyboardInterrupt:
             pass
@@ -195,8 +188,9 @@ def run(args: argparse.Namespace) -> int:
     feeder = drain = None
     if args.bus:
         from reformation.protocol.bus import BusConfig
+        from reformation.protocol.endpoints import default_endpoint, free_port
 
-        endpoint = args.endpoint or f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = args.endpoint or default_endpoint(free_port())
         child = subprocess.Popen([sys.executable, "-m", "reformation", "bench", "dashboard", "--publish", "--robots", str(args.robots),
                                   "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)

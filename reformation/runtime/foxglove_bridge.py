@@ -18,7 +18,8 @@ def start_in_run(session, port: int, host: str = "127.0.0.1"):
     """The bridge as one more child of ``reform run``; a bridge that cannot serve is reported, the run goes on."""
     import sys
 
-    from reformation.runtime.processes import free_port, tail, wait_port
+    from reformation.protocol.endpoints import free_port
+    from reformation.runtime.processes import tail, wait_port
 
     port = port or free_port(host)
     child = session.procs.start("foxglove", ["foxglove", "--run", session.cfg.run_id, "--host", host,
@@ -85,9 +86,9 @@ class Bridge:
         import time
 
         from reformation.protocol import codec
-        from reformation.protocol.keys import COORD_SETUP, coordinator_key
+        from reformation.protocol.keys import CoordinatorLeaf, coordinator_key
 
-        key = coordinator_key(self.run, COORD_SETUP)
+        key = coordinator_key(self.run, CoordinatorLeaf.SETUP)
         for msg in self._bus.get(key, timeout_s=timeout_s):
             self._inbox.put((key, codec.encode(msg), time.time_ns(), msg))
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 def watcher_config(args):
     """The bus config of a watcher: the bus options given, or with none at all the router ``reform run``
     starts on the well-known loopback port."""
-    from reformation.protocol.bus import DEFAULT_PORT, BusConfig, bus_config_from_args, default_endpoint
+    from reformation.protocol.bus import BusConfig, bus_config_from_args
+    from reformation.protocol.endpoints import DEFAULT_PORT, default_endpoint, port_is_free
     from reformation.protocol.errors import BusError
-    from reformation.runtime.processes import port_is_free
 
     cfg = bus_config_from_args(args)
     if not (cfg.connect or cfg.listen or cfg.config_file or args.mode):

@@ -1,6 +1,5 @@
 """The MovingAI oracle: our grid planner reproduces known optimal lengths on real maps."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

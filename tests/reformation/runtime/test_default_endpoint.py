@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from reformation.runtime.processes import free_port, port_is_free
+from reformation.protocol.endpoints import free_port, port_is_free
 
 
 def test_port_is_free_sees_a_listener():

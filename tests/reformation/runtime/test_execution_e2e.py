@@ -21,7 +21,8 @@ from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetup
 from reformation.protocol.recording import read_recording_file
 from reformation.analysis.metrics import run_metrics
-from reformation.runtime.processes import free_port, wait_port
+from reformation.protocol.endpoints import free_port
+from reformation.runtime.processes import wait_port
 from tests.harness import ROOT, cleanup, final_status, find, finish, messages_of, reform, new_run_id, Watcher
 
 FIXTURES = ROOT / "tests" / "fixtures"

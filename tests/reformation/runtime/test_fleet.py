@@ -22,7 +22,8 @@ from reformation.protocol.bus import add_bus_arguments, bus_config_from_args
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import RobotState
 from reformation.commands.argtypes import parse_ids
-from reformation.runtime.processes import free_port, wait_port
+from reformation.protocol.endpoints import free_port
+from reformation.runtime.processes import wait_port
 from tests.harness import ROOT, SMALL, Watcher, cleanup, final_status, messages_of, new_run_id
 
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]

@@ -17,13 +17,14 @@ import pytest
 
 from reformation.protocol import codec
 from reformation.protocol.bus import Bus, BusConfig
-from reformation.protocol.keys import coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import (
     DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
 )
 from reformation.protocol.recording import read_recording_file
-from reformation.runtime.processes import free_port, wait_port
+from reformation.protocol.endpoints import free_port
+from reformation.runtime.processes import wait_port
 from tests.harness import HEAD_ON, PARKED, ROOT, SMALL, Watcher, cleanup, final_status, find, finish, messages_of, new_run_id, procs_of, reform
 
 
@@ -36,8 +37,9 @@ def _garbage(bus: Bus, run_id: str, stop: threading.Event, counts: dict) -> None
     payloads = [b"\x00\xffnot json", b'{"kind": "robot_state"}', b'{"kind": "nope", "v": 1, "run": "%s"}'
                 % run_id.encode(), b'{"kind": "shutdown", "v": 99, "run": "%s", "reason": "x"}' % run_id.encode(),
                 foreign]
-    keys = [robot_key(run_id, 0, "state"), robot_key(run_id, 1, "state"), coordinator_key(run_id, "fleet"),
-            robot_key(run_id, 2, "plan"), coordinator_key(run_id, "start")]
+    keys = [robot_key(run_id, 0, RobotLeaf.STATE), robot_key(run_id, 1, RobotLeaf.STATE),
+            coordinator_key(run_id, CoordinatorLeaf.EVENT), robot_key(run_id, 2, RobotLeaf.PLAN),
+            coordinator_key(run_id, CoordinatorLeaf.START)]
     while not stop.wait(0.15):
         for k in keys:
             for p in payloads:
