@@ -20,8 +20,8 @@ import threading
 import time
 import weakref
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import msgspec
 import zenoh
@@ -221,7 +221,7 @@ def plaintext_warning(who: str, endpoints) -> str | None:
             "it can read the traffic and, without Zenoh authentication, join (README: Securing a multi-host run)")
 
 
-_open_buses: "weakref.WeakSet[Bus]" = weakref.WeakSet()
+_open_buses: weakref.WeakSet[Bus] = weakref.WeakSet()
 _zenoh_logging = False
 
 
@@ -282,12 +282,13 @@ class Bus:
             self._session = zenoh.open(zenoh_config(cfg))
         except zenoh.ZError as exc:
             hint = ("; is the router up, and does it admit this process? (a secured `reform run` admits only its "
-                    "own: it prints the --zenoh-config file a dashboard needs)") if "Unable to connect" in str(exc) else ""
+                    "own: it prints the --zenoh-config file a dashboard needs)"
+                    if "Unable to connect" in str(exc) else "")
             raise BusError(f"cannot open a Zenoh session ({cfg}): {_reason(exc)}{hint}") from None
         _open_buses.add(self)
 
     # -- context manager -------------------------------------------------
-    def __enter__(self) -> "Bus":
+    def __enter__(self) -> Bus:
         return self
 
     def __exit__(self, *exc) -> None:

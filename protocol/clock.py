@@ -32,7 +32,7 @@ class SimClock:
     _last: float = 0.0
 
     @classmethod
-    def starting(cls, start_wall_ns: int, speed: float) -> "SimClock":
+    def starting(cls, start_wall_ns: int, speed: float) -> SimClock:
         return cls([Segment(int(start_wall_ns), 0.0, float(speed), 1.0)])
 
     @property

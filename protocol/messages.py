@@ -166,7 +166,8 @@ class RunSetup(Message, tag="run_setup"):
     assignment: list[PlannedPath]
     total_length: float
     speed: float = 1.0
-    blocked_rle: list[int] = []        # optional run-length encoded blocked grid (row-major), for maps without rectangles
+    # optional run-length encoded blocked grid (row-major), for maps without rectangles
+    blocked_rle: list[int] = []
     objective: str = "sum"             # what the optimal assignment minimised: sum, makespan or squares
 
 
@@ -180,7 +181,8 @@ class CoordinatorStatus(Message, tag="coordinator_status"):
     lost: list[int] = []
     unfilled: list[int] = []
     detail: str = ""
-    dropped: int = 0                   # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
+    # bus payloads the coordinator dropped (malformed, unknown kind/version, other run)
+    dropped: int = 0
     real_time_factor: float = 1.0      # the simulated clock's pace now, as a share of --speed (protocol/clock.py)
     mismatches: int = 0                # robots' reports of plans or grants it never sent (PlanMismatch events)
     time_bound_s: float | None = None  # the run's simulated-time bound (from the plan): FAILED past it

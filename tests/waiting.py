@@ -11,7 +11,7 @@ apart with :func:`is_probe`.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from reformation.protocol import keys
 from reformation.protocol.errors import ProtocolError

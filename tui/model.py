@@ -388,7 +388,8 @@ class Model:
     def _mismatch(self, m: PlanMismatch, recv_ns: int) -> None:
         self.t = max(self.t, m.t)
         self._event(m.t, recv_ns, EventKind.MISMATCH,
-                    f"robot {m.robot} reports {m.what} {m.reported}, sent {m.sent}: not from its coordinator", (m.robot,))
+                    f"robot {m.robot} reports {m.what} {m.reported}, sent {m.sent}: not from its coordinator",
+                    (m.robot,))
 
     def _shutdown(self, m: Shutdown, recv_ns: int) -> None:
         self.shutdown = m.reason

@@ -12,7 +12,7 @@ import bisect
 import threading
 import time
 from collections import deque
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from reformation.protocol.errors import ProtocolError, RecordingError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, parse_key, robot_wild, run_all
@@ -133,7 +133,6 @@ class LiveSource(QueueSource):
 def discover_runs(cfg, wait_s: float = 2.0) -> list[str]:
     """Run ids seen on the bus within ``wait_s`` (alive tokens and any traffic)."""
     from reformation.protocol.bus import Bus
-
     from reformation.protocol.keys import all_runs
 
     runs: set[str] = set()

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from reformation.protocol.map import polyline_length
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Phase, RightOfWayKind, RobotMode
+from reformation.protocol.map import polyline_length
 from reformation.protocol.messages import (
     Arrival,
     CoordinatorStatus,
@@ -98,7 +98,8 @@ def synthetic_run(run: str = "demo", speed: float = 4.0, rate_hz: float = 10.0) 
                           assigned=4, arrived=kw.pop("arrived", 0), **kw), wall)
     status(Phase.DISCOVERING, -2.0, detail="waiting for 5 robots")
     status(Phase.PLANNING, -1.5)
-    assignment = [PlannedPath(robot=r, target=r, grid_length=polyline_length(p) * 1.02, length=polyline_length(p), path=p)
+    assignment = [PlannedPath(robot=r, target=r, grid_length=polyline_length(p) * 1.02, length=polyline_length(p),
+                              path=p)
                   for r, p in PATHS.items()]
     setup = RunSetup(run=run, scenario_name="demo", size=SIZE, resolution=0.5, robot_radius=0.5,
                      obstacles=OBSTACLES, robots=ROBOTS, targets=TARGETS, method="optimal",
@@ -210,7 +211,8 @@ def _state(run: str, r: int, t: float, wall: float) -> RobotState:
     target = None if idle else (1 if r == 4 else r)
     yields = 1 if r == 3 and t > YIELD_S[0] else 0
     nxt = [] if mode is RobotMode.ARRIVED or idle else [_along(path, min(length, d + 0.5 * k)) for k in (1, 2)]
-    return RobotState(run=run, robot=r, t=t, x=x, y=y, mode=mode, target=target, plan_id=2 if r == 4 and not idle else 1,
+    return RobotState(run=run, robot=r, t=t, x=x, y=y, mode=mode, target=target,
+                      plan_id=2 if r == 4 and not idle else 1,
                       next=nxt, speed=1.0 if mode is RobotMode.MOVING else 0.0,
                       distance_done=0.0 if idle else d, distance_left=0.0 if idle else length - d, yields=yields,
                       waiting_for=2 if mode in (RobotMode.YIELDING, RobotMode.WAITING) else None)

@@ -50,7 +50,7 @@ def _same(p: Point, q: Point) -> bool:
     return abs(p[0] - q[0]) <= _EPS and abs(p[1] - q[1]) <= _EPS
 
 
-def _verdict(blocker: int | None) -> tuple["Verdict", int | None]:
+def _verdict(blocker: int | None) -> tuple[Verdict, int | None]:
     """A grant tried: granted, or a wait for the robot in the way."""
     return (Verdict.GRANTED, None) if blocker is None else (Verdict.WAIT, blocker)
 

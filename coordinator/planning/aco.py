@@ -166,7 +166,6 @@ def _colony_numpy(nbr, step_m, eta_b, start, goal, n_iter, n_ants, alpha, rho, q
     seed = np.uint64(seed)
     tau = np.full((n_cells, 8), tau0)
     best, best_len = np.empty(0, dtype=np.int64), math.inf
-    ants = np.arange(n_ants)
     with np.errstate(over="ignore"):
         for it in range(n_iter):
             cur = np.full(n_ants, start, dtype=np.int64)
@@ -229,7 +228,8 @@ def _colony_numpy(nbr, step_m, eta_b, start, goal, n_iter, n_ants, alpha, rho, q
     return best, best_len
 
 
-def _colony_kernel(nbr, step_m, eta_b, start, goal, n_iter, n_ants, alpha, rho, q, tau0, n_elite, seed):  # pragma: no cover - compiled
+def _colony_kernel(nbr, step_m, eta_b, start, goal, n_iter, n_ants, alpha, rho, q, tau0, n_elite,
+                   seed):  # pragma: no cover - compiled
     """Scalar twin of ``_colony_numpy`` for numba (same draws, same arithmetic order)."""
     n_cells = nbr.shape[0]
     cap = n_cells + 1
@@ -458,7 +458,8 @@ class AntPlanner:
                     nxt = (cell[0] + dx, cell[1] + dy)
                     if nxt in prev or fine.is_blocked(nxt):
                         continue
-                    if dx and dy and (fine.is_blocked((cell[0] + dx, cell[1])) or fine.is_blocked((cell[0], cell[1] + dy))):
+                    if dx and dy and (fine.is_blocked((cell[0] + dx, cell[1]))
+                                      or fine.is_blocked((cell[0], cell[1] + dy))):
                         continue
                     prev[nxt] = cell
                     queue.append(nxt)

@@ -66,7 +66,7 @@ def _solve(cost: np.ndarray) -> np.ndarray:
     return robot_of
 
 
-def _check_feasible(cost: np.ndarray, robot_of: np.ndarray, names: "TargetNames") -> None:
+def _check_feasible(cost: np.ndarray, robot_of: np.ndarray, names: TargetNames) -> None:
     chosen = cost[np.arange(cost.shape[0]), robot_of]
     bad = np.flatnonzero(~np.isfinite(chosen))
     if bad.size == 0:

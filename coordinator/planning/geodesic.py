@@ -416,7 +416,7 @@ class Searcher:
         self._clear(ta, tb)
         return out, float(radius)
 
-    def clone(self) -> "Searcher":
+    def clone(self) -> Searcher:
         """A second workspace over the same grid (for a second thread)."""
         other = Searcher.__new__(Searcher)
         other.ny, other.nx, other.blocked = self.ny, self.nx, self.blocked
@@ -461,7 +461,7 @@ class Searcher:
         workers = [self, *self._clones[: k - 1]]
         parts = [np.arange(i, srcs.size, k) for i in range(k)]  # interleaved: balances near/far
 
-        def job(w: "Searcher", idx: np.ndarray):
+        def job(w: Searcher, idx: np.ndarray):
             o = np.empty((idx.size, cflat.size), np.float64)
             e = np.zeros((idx.size, cflat.size), np.bool_)
             r = np.empty(idx.size, np.float64)

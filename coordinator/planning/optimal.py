@@ -2,9 +2,10 @@
 
 ``grid_length`` is the exact 8-connected, no-corner-cutting geodesic between the
 robot's cell and the target's cell (metres): the quantity whose sum (or longest,
-then sum; or sum of squares: ``Problem.objective``) the assignment minimises. ``path`` runs from the robot's exact position through the
-cell centres of one shortest grid path to the target's exact position, then is
-shortened by line of sight (never entering a blocked cell).
+then sum; or sum of squares: ``Problem.objective``) the assignment minimises.
+``path`` runs from the robot's exact position through the cell centres of one
+shortest grid path to the target's exact position, then is shortened by line of
+sight (never entering a blocked cell).
 """
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ import re
 import numpy as np
 
 from reformation.coordinator.scenarios import generators
-from reformation.coordinator.scenarios.regions import largest_free_region
 from reformation.coordinator.scenarios.model import expanded_grid
+from reformation.coordinator.scenarios.regions import largest_free_region
 from reformation.protocol.errors import ScenarioError
 
 SIZE_M = (400.0, 100.0)
@@ -101,7 +101,8 @@ def load_builtin(spec: str):
         targets = generators.lattice_points(n_targets, TARGET_REGION_M, SIZE_M, grid, allowed,
                                             ROBOT_RADIUS_M)
     except generators.PlacementFailed as exc:
-        raise ScenarioError(source, "scenario", f"cannot place {n_robots} robots / {n_targets} targets: {exc}") from None
+        raise ScenarioError(source, "scenario",
+                            f"cannot place {n_robots} robots / {n_targets} targets: {exc}") from None
     name = f"paper-{layout}:{n_targets}x{n_robots}"
     return build_checked(source, name, SIZE_M, RESOLUTION_M, ROBOT_RADIUS_M,
                          obstacles, None, grid, robots, targets, "robots", "targets")

@@ -18,9 +18,9 @@ import os
 import numpy as np
 
 from reformation.coordinator.scenarios import checks, generators
-from reformation.coordinator.scenarios.regions import largest_free_region
 from reformation.coordinator.scenarios.model import Scenario, expanded_grid
 from reformation.coordinator.scenarios.movingai import read_map, rows_to_blocked
+from reformation.coordinator.scenarios.regions import largest_free_region
 from reformation.protocol.errors import ScenarioError
 
 MAX_CELLS = 25_000_000

@@ -18,14 +18,15 @@ Reads and writes streams; the recorder itself does not write these channels.
 
 from __future__ import annotations
 
-from typing import IO, Iterator
+from collections.abc import Iterator
+from typing import IO
 
 import msgspec
 from mcap.writer import CompressionType, Writer
 
+from reformation.analysis import foxglove as fx
 from reformation.protocol import codec
 from reformation.protocol.recording import RAW_ENCODING
-from reformation.analysis import foxglove as fx
 
 FOXGLOVE_TOPICS = fx.TOPICS          # topic -> schema name
 MAP_TOPIC, PLAN_TOPIC, ROBOTS_TOPIC, LOG_TOPIC = fx.MAP_TOPIC, fx.PLAN_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC

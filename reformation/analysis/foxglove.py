@@ -260,7 +260,8 @@ def log_message(msg, ts_ns: int) -> Log | None:
         lost = f", lost {msg.lost}" if msg.lost else ""
         unfilled = f", unfilled {msg.unfilled}" if msg.unfilled else ""
         level = LogLevel.Warning if msg.lost or msg.unfilled else LogLevel.Info
-        text = f"t={msg.t:.2f} s: {_value(msg.phase)}: {msg.arrived}/{msg.assigned} arrived{lost}{unfilled} {msg.detail}"
+        text = (f"t={msg.t:.2f} s: {_value(msg.phase)}: {msg.arrived}/{msg.assigned} arrived{lost}{unfilled} "
+                f"{msg.detail}")
     elif isinstance(msg, Shutdown):
         text = f"shutdown: {msg.reason}"
     else:

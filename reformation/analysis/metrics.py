@@ -20,6 +20,8 @@ from typing import Protocol
 
 import numpy as np
 
+from reformation.analysis.integrity import Integrity
+from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.messages import (
@@ -35,8 +37,6 @@ from reformation.protocol.messages import (
     RunSetup,
     StartCommand,
 )
-from reformation.analysis.integrity import Integrity
-from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 
 DEFAULT_RADIUS = 0.5     # metres, when the recording names none
 

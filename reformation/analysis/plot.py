@@ -152,7 +152,8 @@ def plot_map(setup: RunSetup, out: str | Path, title: str = "", tracks: dict | N
 
 
 def remaining_along(path, xy) -> np.ndarray:
-    """Metres from each point of ``xy`` (K, 2) to the end of polyline ``path``, along it from the nearest point on it."""
+    """Metres from each point of ``xy`` (K, 2) to the end of polyline ``path``, along it from the nearest point on
+    it."""
     pts = np.asarray(path, dtype=float).reshape(-1, 2)
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(pts) < 2:

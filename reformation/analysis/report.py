@@ -13,12 +13,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from reformation.analysis.metrics import BusTotals, ChannelStats, RunMetrics, bus_metrics, run_metrics
+from reformation.analysis.tracks import DEFAULT_DT
 from reformation.protocol.errors import RecordingError, ReformError
 from reformation.protocol.keys import ROOT
 from reformation.protocol.map import setup_grid
 from reformation.protocol.messages import RunSetup
-from reformation.analysis.metrics import BusTotals, ChannelStats, RunMetrics, bus_metrics, run_metrics
-from reformation.analysis.tracks import DEFAULT_DT
 
 
 @dataclass
@@ -72,7 +72,7 @@ def jsonable(value):
         return [jsonable(v) for v in value]
     if isinstance(value, (np.floating, np.integer)):
         return jsonable(value.item())
-    if hasattr(value, "value") and isinstance(getattr(value, "value"), str):   # str enums
+    if hasattr(value, "value") and isinstance(value.value, str):   # str enums
         return value.value
     return value
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 def summarize(mcap_path: Path | str) -> dict:
     """Planning seconds, makespan, lengths, yields, collisions, bus figures of one recording."""
-    from reformation.protocol.recording import read_recording_file
     from reformation.analysis.metrics import bus_metrics, run_metrics
     from reformation.analysis.pace import pace_figures
+    from reformation.protocol.recording import read_recording_file
 
     rec = read_recording_file(str(mcap_path))
     metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None])

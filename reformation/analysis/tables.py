@@ -87,7 +87,7 @@ def cell(value):
     """A CSV cell: empty for a figure that does not exist (None, NaN, infinity)."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return ""
-    if hasattr(value, "value") and isinstance(getattr(value, "value"), str):    # str enums
+    if hasattr(value, "value") and isinstance(value.value, str):    # str enums
         return value.value
     return value
 

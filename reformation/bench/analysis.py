@@ -20,9 +20,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
 
-    from reformation.protocol.recording import read_recording
     from reformation.analysis.report import analyze
     from reformation.bench.synth import write_synthetic
+    from reformation.protocol.recording import read_recording
 
     buf = io.BytesIO()
     t0 = time.perf_counter()

@@ -191,8 +191,9 @@ def run(args: argparse.Namespace) -> int:
         from reformation.protocol.endpoints import default_endpoint, free_port
 
         endpoint = args.endpoint or default_endpoint(free_port())
-        child = subprocess.Popen([sys.executable, "-m", "reformation", "bench", "dashboard", "--publish", "--robots", str(args.robots),
-                                  "--rate", str(args.rate), "--sim-speed", str(args.sim_speed),
+        child = subprocess.Popen([sys.executable, "-m", "reformation", "bench", "dashboard", "--publish",
+                                  "--robots", str(args.robots), "--rate", str(args.rate),
+                                  "--sim-speed", str(args.sim_speed),
                                   "--endpoint", endpoint, "--run", args.run], stdout=subprocess.PIPE, text=True)
         if not _wait_ready(child, CHILD_START_S):
             child.kill()

@@ -40,7 +40,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=10.0, help="simulated seconds per wall second")
     parser.add_argument("--timeout", type=float, default=300.0, help="wall seconds the run may take")
     parser.add_argument("--delay-ms", type=float, default=DELAY_MS, help="added delay per link where netem exists")
-    parser.add_argument("--out-dir", dest="out", default="recordings", metavar="DIR", help="directory of the recording and logs")
+    parser.add_argument("--out-dir", dest="out", default="recordings", metavar="DIR",
+                        help="directory of the recording and logs")
     parser.add_argument("--secure", action="store_true",
                         help="the README's secured recipe instead: `reform credentials`, then every process with "
                              "its own identity's config, the coordinator signing and the robots checking")

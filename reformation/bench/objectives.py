@@ -47,8 +47,8 @@ def plan_figures(problem, objective: str) -> dict:
 
 
 def table4_rows(quick: bool) -> list[dict]:
-    from reformation.coordinator.scenario import load_scenario
     from reformation.bench.table4 import row_names
+    from reformation.coordinator.scenario import load_scenario
 
     rows = []
     names = [name for *_, name in row_names([])]
@@ -67,8 +67,8 @@ print(json.dumps(big_child(*json.loads(sys.argv[1]))))
 
 def big_child(seed: int, size: int, n: int) -> dict:
     """The big instance under each objective, in this (fresh) process; its peak RSS."""
-    from reformation.coordinator.planning.pipeline import plan
     from reformation.bench.scale import peak_rss_mb, random_rect_problem
+    from reformation.coordinator.planning.pipeline import plan
 
     problem, fill = random_rect_problem(seed, size, n, n)
     small = random_rect_problem(seed, 40, 5, 5)[0]
@@ -125,7 +125,8 @@ def fmt(value, digits: int = 1) -> str:
 
 
 def length_table(rows: list[dict]) -> list[str]:
-    head = ["scenario"] + [f"{o}: total m | {o}: longest m" for o in OBJECTIVES] + ["planning ms sum / makespan / squares"]
+    head = (["scenario"] + [f"{o}: total m | {o}: longest m" for o in OBJECTIVES]
+            + ["planning ms sum / makespan / squares"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * (1 + 2 * len(OBJECTIVES) + 1)]
     for r in rows:
         cells = [r["scenario"]]
@@ -141,7 +142,8 @@ def run_table(runs: dict[str, dict]) -> list[str]:
              "executed total m | collisions | yields | wall s |", "|" + "---|" * 9]
     # planned: the first plan, as the recording's RunSetup has it; executed: the robots' tracks
     for o, s in runs.items():
-        lines.append(f"| {o} ({s.get('objective_recorded', '-')}) | {s.get('complete', False)} | {fmt(s.get('makespan_s'))} | "
+        lines.append(f"| {o} ({s.get('objective_recorded', '-')}) | {s.get('complete', False)} | "
+                     f"{fmt(s.get('makespan_s'))} | "
                      f"{fmt(s.get('plan_total_length'))} | {fmt(s.get('plan_longest_length'))} | "
                      f"{fmt(s.get('total_executed_length'))} | {s.get('collisions', '-')} | "
                      f"{s.get('yields', '-')} | {fmt(s.get('wall_s'))} |")

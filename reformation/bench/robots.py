@@ -20,7 +20,6 @@ import time
 from collections import Counter
 
 
-
 def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--robots", type=int, default=50, help="robot processes (default 50)")
     ap.add_argument("--seconds", type=float, default=20.0, help="measured wall seconds (default 20)")

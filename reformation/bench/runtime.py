@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -22,9 +23,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import re
-
-# The runtime's targets on this 2-core machine: CPU and latency at 50 robots, cost per robot, RSS and start-up at any size
+# The runtime's targets on this 2-core machine: CPU and latency at 50 robots, cost per robot, RSS and start-up at
+# any size
 TARGETS = {"cpu_pct": 25.0, "latency_p99_ms": 10.0, "robot_rss_mb": 50.0, "moving_pct": 0.4, "parked_pct": 0.1,
            "startup_s": 30.0}
 _SENT = re.compile(r"sent (\d+) messages")
@@ -194,7 +194,7 @@ def _modes(rec) -> dict[int, list[tuple[float, str]]]:
     return out
 
 
-def _robot_cpu(sampler: "_Sampler", modes: dict[int, list[tuple[float, str]]]) -> dict[str, float]:
+def _robot_cpu(sampler: _Sampler, modes: dict[int, list[tuple[float, str]]]) -> dict[str, float]:
     """% of one core per robot process, by what the robot was doing between two CPU samples (its latest
     recorded mode at the middle of the interval)."""
     import bisect

@@ -51,8 +51,8 @@ def random_rect_problem(seed: int, size: int = 1000, n_robots: int = 1000, n_tar
     import numpy as np
     from scipy import ndimage
 
-    from reformation.protocol.map import build_grid
     from reformation.coordinator.planning.types import Problem
+    from reformation.protocol.map import build_grid
 
     rng = np.random.default_rng(seed)
     n = int(round(size / resolution))
@@ -244,12 +244,14 @@ def run(args: argparse.Namespace) -> int:
     small = load_scenario("paper-1").grid().blocked
     f = figures["dijkstra_400x100"] = per_target_ms(small, 20 if q else 200, 5 if q else 40)
     show(f"dijkstra per target, 400x100 (paper-1): numba {f['numba_ms']:.2f} ms, "
-         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x (median of {f['repeats']} {f['ratio_median']:.1f}x); "
+         f"scipy {f['scipy_ms']:.2f} ms, scipy/numba {f['ratio']:.1f}x "
+         f"(median of {f['repeats']} {f['ratio_median']:.1f}x); "
          f"target >= {TARGETS['ratio']:g}x")
     big_problem, fill = random_rect_problem(args.seed, args.size, 10, 10)
     f = figures["dijkstra_big"] = per_target_ms(big_problem.grid.blocked, 3 if q else 10, 1 if q else 3)
     show(f"dijkstra per target, {args.size}x{args.size} ({fill:.1%} blocked): numba {f['numba_ms']:.1f} ms, "
-         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x (median of {f['repeats']} {f['ratio_median']:.1f}x); "
+         f"scipy {f['scipy_ms']:.1f} ms, scipy/numba {f['ratio']:.1f}x "
+         f"(median of {f['repeats']} {f['ratio_median']:.1f}x); "
          f"target >= {TARGETS['ratio']:g}x")
     f = figures["paper46"] = paper46(5 if q else 30)
     show(f"optimal paper-1:46x50: planning {f['planning_s'] * 1e3:.1f} ms median "

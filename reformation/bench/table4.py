@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     for (layout, n_z, n_d, name), (_, pairs) in zip(rows_wanted, work):
         weights = iter((1.0, float(pairs), 1.0))
         rows.append(measure_row(layout, n_z, n_d, name, args.seed, params,
-                                lambda label: bar.step(label, next(weights))))
+                                lambda label, weights=weights: bar.step(label, next(weights))))
     bar.finish()
     try:
         print(markdown(rows, args.quick, args.seed), flush=True)

@@ -14,9 +14,9 @@ import json
 import subprocess
 import sys
 
+from reformation.commands.argtypes import non_negative_int, positive, public_key
 from reformation.protocol.errors import ScenarioError
 from reformation.protocol.messages import MAX_SPEED_MPS
-from reformation.commands.argtypes import non_negative_int, positive, public_key
 
 _PROBE = """
 import json, sys
@@ -33,7 +33,8 @@ print(json.dumps({"at": [float(v) for v in s.robots[n]], "size": [float(v) for v
 def configure(parser: argparse.ArgumentParser) -> None:
     from reformation.protocol.bus import add_bus_arguments
 
-    parser.add_argument("--id", type=non_negative_int, required=True, help="robot number (0-based; lower numbers pass first)")
+    parser.add_argument("--id", type=non_negative_int, required=True,
+                        help="robot number (0-based; lower numbers pass first)")
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scenario", default=None, help="scenario to take this robot's start position and map from")

@@ -24,9 +24,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from reformation.protocol.errors import ReformError
     from reformation.analysis.render import render
     from reformation.analysis.report import analyze_file
+    from reformation.protocol.errors import ReformError
 
     if not 0 < args.dt <= 0.05:
         raise ReformError(f"--dt {args.dt}: must be in (0, 0.05] simulated seconds")

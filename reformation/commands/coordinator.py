@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import add_planning_arguments, add_scenario_arguments, assignment, non_negative_int, positive
+from reformation.commands.argtypes import (
+    add_planning_arguments,
+    add_scenario_arguments,
+    assignment,
+    non_negative_int,
+    positive,
+)
 from reformation.protocol.messages import MAX_SPEED_MPS
 
 
@@ -22,7 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser, "scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
     add_planning_arguments(parser)
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second")
-    parser.add_argument("--expect", type=non_negative_int, default=None, help="robots to wait for (default: all of the scenario)")
+    parser.add_argument("--expect", type=non_negative_int, default=None,
+                        help="robots to wait for (default: all of the scenario)")
     parser.add_argument("--wait-timeout", type=positive, default=30.0, metavar="S",
                         help="wall seconds to wait for every robot before failing")
     parser.add_argument("--state-hz", type=positive, default=10.0, metavar="HZ",
@@ -49,14 +56,12 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from reformation.commands.argtypes import check_assignment, check_objective
     from reformation.coordinator.dispatch import with_objective
     from reformation.coordinator.planning.types import Method
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.coordinator.service import Coordinator, Options
     from reformation.protocol.bus import Bus, bus_config_from_args
-    from reformation.commands.argtypes import check_assignment
-
-    from reformation.commands.argtypes import check_objective
 
     check_objective(args.method, args.objective)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")

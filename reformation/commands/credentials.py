@@ -18,7 +18,8 @@ import argparse
 def configure(parser: argparse.ArgumentParser) -> None:
     from reformation.commands.argtypes import parse_ids
 
-    parser.add_argument("directory", metavar="DIR", help="where to write the files (created 0700; must be new or empty)")
+    parser.add_argument("directory", metavar="DIR",
+                        help="where to write the files (created 0700; must be new or empty)")
     parser.add_argument("--robots", type=parse_ids, required=True, metavar="A-B[,C-D...]",
                         help="the run's robot numbers, e.g. 0-28 (one identity each)")
     parser.add_argument("--run", default="*", help="the run id the rules name (default *: any run on this router)")
@@ -40,9 +41,9 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.bus import BusConfig, config_document, listen_endpoints, plaintext_warning
     from reformation.protocol.errors import BusError, ProtocolError, ScenarioError
     from reformation.protocol.keys import check_run
-    from reformation.runtime.session import SIGNING_KEY_FILE
     from reformation.protocol.signing import new_signing_key
     from reformation.runtime.security import ANY_RUN, write_run_security
+    from reformation.runtime.session import SIGNING_KEY_FILE
 
     name = "reform credentials"
     if args.run != ANY_RUN:
@@ -76,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{name}: wrote {len(sec.clients)} identities and the coordinator's signing key to {sec.directory} "
           f"(0700, files 0600)\n"
           f"  hub:          reform router --zenoh-config {sec.router}\n"
-          f"  robot hosts:  reform fleet --zenoh-config {sec.robot_template()} --coordinator-key {signer.public_hex} ..."
+          f"  robot hosts:  reform fleet --zenoh-config {sec.robot_template()} "
+          f"--coordinator-key {signer.public_hex} ..."
           f" (copy only their robot-N.json5)\n"
           f"  coordinator:  reform coordinator --zenoh-config {sec.config('coordinator')} "
           f"--signing-key {sec.directory / SIGNING_KEY_FILE} ...\n"

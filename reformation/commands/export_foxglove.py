@@ -13,9 +13,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from reformation.analysis.export import FOXGLOVE_TOPICS, export
     from reformation.protocol.errors import RecordingError
     from reformation.protocol.recording import read_recording_file
-    from reformation.analysis.export import FOXGLOVE_TOPICS, export
 
     if os.path.abspath(args.recording) == os.path.abspath(args.out):
         raise RecordingError(f"{args.out}: the output must not be the recording itself")

@@ -20,6 +20,7 @@ import argparse
 
 from reformation.commands.argtypes import add_scenario_arguments, format_ids, parse_ids, positive, public_key, run_id
 
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ids", type=parse_ids, required=True, metavar="A-B[,C-D...]",
                         help="robots to start on this host: N, A-B (inclusive) or a comma list, e.g. 0-9,20-29")
@@ -109,5 +110,6 @@ def run(args: argparse.Namespace) -> int:
                              agent_args=[*args.agent_arg, *(["--coordinator-key", args.coordinator_key]
                                                             if args.coordinator_key else [])])
     intro = (f"starting {len(args.ids)} robots ({format_ids(args.ids)}) of {scenario.name} on "
-             f"{', '.join(args.connect) or args.zenoh_config}" + (f"; logs in {log_dir}" if log_dir is not None else ""))
+             f"{', '.join(args.connect) or args.zenoh_config}"
+             + (f"; logs in {log_dir}" if log_dir is not None else ""))
     return supervise(launcher, args.ids, log_dir, name=f"reform fleet {args.run}", intro=intro)

@@ -10,7 +10,8 @@ from reformation.runtime.foxglove_bridge import DEFAULT_PORT
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run", metavar="ID", type=run_id, help="the run to serve (default: the only run seen on the bus)")
+    parser.add_argument("--run", metavar="ID", type=run_id,
+                        help="the run to serve (default: the only run seen on the bus)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address the WebSocket server binds (default 127.0.0.1; 0.0.0.0 for other machines)")
     parser.add_argument("--port", type=port_number, default=DEFAULT_PORT,

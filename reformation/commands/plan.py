@@ -63,9 +63,8 @@ def _check_params(method, params: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from reformation.analysis.plan_json import plan_document, summary
-    from reformation.coordinator.scenario import load_scenario
-
     from reformation.commands.argtypes import check_objective
+    from reformation.coordinator.scenario import load_scenario
 
     check_objective(args.method, args.objective)
     params = parse_params(args.param)
@@ -73,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         params["objective"] = args.objective
     scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
 
-    from reformation.coordinator.planning.pipeline import plan as make_plan   # validates the plan it returns
+    from reformation.coordinator.planning.pipeline import plan as make_plan  # validates the plan it returns
     from reformation.coordinator.planning.types import Method
 
     _check_params(Method(args.method), params)

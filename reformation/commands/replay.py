@@ -36,8 +36,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from reformation.protocol.bus import Bus, bus_config_from_args
     from reformation.analysis.replay import replay, schedule
+    from reformation.protocol.bus import Bus, bus_config_from_args
     from reformation.protocol.recording import read_recording_file
 
     if not args.speed > 0:

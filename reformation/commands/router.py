@@ -23,9 +23,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import logging
     import signal
-    import threading
-
     import sys
+    import threading
 
     from reformation.protocol.bus import Bus, bus_config_from_args, listen_endpoints, plaintext_warning
     from reformation.protocol.errors import BusError, ScenarioError

@@ -15,7 +15,13 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import add_foxglove_option, add_planning_arguments, assignment, foxglove_port, positive
+from reformation.commands.argtypes import (
+    add_foxglove_option,
+    add_planning_arguments,
+    assignment,
+    foxglove_port,
+    positive,
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +57,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="no per-run credentials or access control: any local process may join and publish "
                         "(debugging only)")
     g = parser.add_argument_group("experiments and tests")
-    g.add_argument("--assign", type=assignment, default=None, metavar="R:T,...", help="force the initial assignment, e.g. 0:1,1:0")
+    g.add_argument("--assign", type=assignment, default=None, metavar="R:T,...",
+                   help="force the initial assignment, e.g. 0:1,1:0")
     g.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                    help="extra argument for every robot process (repeatable), e.g. --agent-arg=--state-hz=5")
     g.add_argument("--coordinator-arg", action="append", default=[], metavar="ARG",
@@ -61,14 +68,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from reformation.commands.argtypes import check_assignment, check_objective
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.protocol.keys import check_run
-    from reformation.commands.argtypes import check_assignment
-    from reformation.runtime.processes import run_id_default
     from reformation.runtime.local_run import run_here
+    from reformation.runtime.processes import run_id_default
     from reformation.runtime.session import RunConfig
-
-    from reformation.commands.argtypes import check_objective
 
     check_objective(args.method, args.objective)
     spec = args.scenario or DEFAULT_SCENARIO
@@ -82,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
         coord_args += ["--objective", args.objective]
     _check_bus_args(args)
     cfg = RunConfig(scenario=spec, run_id=run_id, robots=len(scenario.robots), method=args.method,
-                    objective=args.objective, seed=args.seed, speed=args.speed, out_dir=Path(args.out), timeout_s=args.timeout,
+                    objective=args.objective, seed=args.seed, speed=args.speed, out_dir=Path(args.out),
+                    timeout_s=args.timeout,
                     coordinator_args=coord_args, agent_args=list(args.agent_arg), tui=args.tui,
                     keep_logs=not args.no_logs, port=args.port, connect=tuple(args.connect),
                     robot_positions=[(float(x), float(y)) for x, y in scenario.robots],

@@ -11,8 +11,8 @@ A forked robot runs in its own session (a Ctrl-C at the terminal reaches only
 the launcher), writes stdout and stderr to its log, and gets SIGTERM if the
 fork server dies. Its command line (``ps``, ``pgrep -f``) reads as if it had
 been started as ``python -m reformation agent --id N --run R ...``, and its
-short name (``top``, ``/proc/PID/comm``) is ``robot-N``. :class:`ForkedProcess` gives :class:`reformation.runtime.processes.Processes`
-what it uses of a ``subprocess.Popen``.
+short name (``top``, ``/proc/PID/comm``) is ``robot-N``. :class:`ForkedProcess` gives
+:class:`reformation.runtime.processes.Processes` what it uses of a ``subprocess.Popen``.
 """
 
 from __future__ import annotations

@@ -183,7 +183,8 @@ class Bridge:
             return getattr(fc, f"{cls.__name__}Channel")(topic, context=self._context)
         name, schema = fx.JSON_TOPICS[topic]
         return foxglove.Channel(topic, message_encoding="json", context=self._context,
-                                schema=foxglove.Schema(name=name, encoding="jsonschema", data=msgspec.json.encode(schema)))
+                                schema=foxglove.Schema(name=name, encoding="jsonschema",
+                                                       data=msgspec.json.encode(schema)))
 
 
 def _listener(resend):

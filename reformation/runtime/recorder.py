@@ -83,7 +83,7 @@ class Recorder:
         self._sub = None
         self._stopped = False
 
-    def start(self) -> "Recorder":
+    def start(self) -> Recorder:
         self.stats.started_ns = time.time_ns()
         self._thread.start()
         self._sub = self.bus.subscribe_raw(keys.run_all(self.run), self._on_sample)

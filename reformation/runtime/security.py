@@ -73,7 +73,8 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
         _rule("egress", EVERYTHING, [f"{keys.ROOT}/**"], flow="egress"),
         _rule("coordinator-says", ["put"], [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in ROBOT_HEARS)]),
         _rule("coordinator-answers", ["declare_queryable", "reply"], [f"{p}/coordinator/**"]),
-        _rule("coordinator-hears", READ, [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in COORDINATOR_HEARS)]),
+        _rule("coordinator-hears", READ,
+              [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in COORDINATOR_HEARS)]),
         _rule("observers-hear", READ, [f"{keys.ROOT}/**"]),
         _rule("robots-hear-the-coordinator", READ, [f"{p}/coordinator/**"]),
     ]

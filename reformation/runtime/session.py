@@ -13,8 +13,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from reformation.runtime.processes import LaunchError, Processes, failure_line, listens_on, wait_port
 from reformation.protocol.endpoints import DEFAULT_PORT, Endpoint, default_endpoint, free_port, port_is_free
+from reformation.runtime.processes import LaunchError, Processes, failure_line, listens_on, wait_port
 
 log = logging.getLogger(__name__)
 
@@ -178,7 +178,8 @@ class RunSession:
             self.port = local.require_port()
             self.endpoint = self.endpoints[0]
         else:
-            self._use_port(cfg.port or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port()))
+            self._use_port(cfg.port
+                           or (DEFAULT_PORT if not cfg.connect and port_is_free(DEFAULT_PORT) else free_port()))
         self.security = None                # reformation.runtime.security.RunSecurity once start() wrote it
         self.signer = None                  # protocol.signing.Signer of the coordinator, in a secured run
         log_dir = cfg.out_dir / "logs" / cfg.run_id if cfg.keep_logs else None

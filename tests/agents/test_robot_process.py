@@ -16,12 +16,21 @@ from reformation.protocol.endpoints import Endpoint
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
-    Arrival, MoveGrant, PlanAck, RightOfWay, RobotPlan, RobotState, RunSetup, Shutdown, StartCommand,
+    Arrival,
+    MoveGrant,
+    PlanAck,
+    RightOfWay,
+    RobotPlan,
+    RobotState,
+    RunSetup,
+    Shutdown,
+    StartCommand,
 )
 from tests.waiting import publish_until, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]   # generous: the machine is shared and can be very loaded
+# the timeout is generous: the machine is shared and can be very loaded
+pytestmark = [pytest.mark.processes, pytest.mark.timeout(180)]
 
 
 def spawn_agent(run: str, robot: int, at: str, endpoint: str, *extra: str) -> subprocess.Popen:
@@ -245,8 +254,8 @@ def test_agent_refuses_plans_and_grants_through_a_wall_or_too_fast_even_on_its_o
                                         path=[(1.5, 2.5), (3.5, 4.5), (3.5, 5.5), (5.5, 5.5)]))
         assert wait_for(inbox, lambda k, m: isinstance(m, PlanAck) and m.plan_id == good, 10)
         start = time.time_ns() + 200_000_000
-        bus.publish(coordinator_key(run, CoordinatorLeaf.START), StartCommand(run=run, plan_id=good, start_wall_ns=start,
-                                                                speed=10.0))
+        bus.publish(coordinator_key(run, CoordinatorLeaf.START),
+                    StartCommand(run=run, plan_id=good, start_wall_ns=start, speed=10.0))
         # two free waypoints either side of the wall: the leg between them crosses it
         bus.publish(grant, MoveGrant(run=run, robot=2, version=1, first=1, points=[(3.5, 2.5), (5.5, 2.5)],
                                      target=0, target_xy=(5.5, 5.5)))

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-
 from reformation.coordinator.scenario import (
     DEFAULT_SCENARIO,
     Scenario,
@@ -218,7 +217,7 @@ def test_dilate_matches_rectangle_growth():
 def test_movingai_import_and_radius_growth(tmp_path):
     mapfile = tmp_path / "m.map"
     mapfile.write_text("type octile\nheight 3\nwidth 5\nmap\n.....\n..@..\n.....\n")
-    base = f"""\
+    base = """\
     [map]
     movingai = "m.map"
     resolution = 1.0

@@ -89,8 +89,8 @@ def test_parse_assign():
 
 def test_forced_plan_keeps_the_given_pairs():
     from reformation.coordinator.dispatch import forced_plan
-    from reformation.protocol.map import build_grid
     from reformation.coordinator.planning.types import Method
+    from reformation.protocol.map import build_grid
 
     grid = build_grid((10.0, 4.0), 1.0, [], 0.5)
     robots = np.array([[1.5, 1.5], [8.5, 1.5]])

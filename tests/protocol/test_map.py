@@ -1,4 +1,5 @@
-"""protocol.map: the grid, the RunSetup blocked-cell run lengths, RunSetup -> grid, the segment index, polyline length."""
+"""protocol.map: the grid, the RunSetup blocked-cell run lengths, RunSetup -> grid, the segment index, polyline
+length."""
 
 import math
 

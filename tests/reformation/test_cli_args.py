@@ -70,7 +70,8 @@ def test_the_scenario_is_positional_everywhere_and_the_option_says_the_same():
 
 def test_foxglove_is_a_flag_that_never_takes_the_scenario_for_a_port():
     from reformation.cli import build_parser
-    from reformation.commands.argtypes import FOXGLOVE_PORT as DEFAULT_PORT, foxglove_port
+    from reformation.commands.argtypes import FOXGLOVE_PORT as DEFAULT_PORT
+    from reformation.commands.argtypes import foxglove_port
 
     args = build_parser(["run"]).parse_args(["run", "--foxglove", "paper-1"])
     assert (args.scenario, foxglove_port(args)) == ("paper-1", DEFAULT_PORT)

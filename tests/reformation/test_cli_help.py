@@ -12,7 +12,8 @@ def _options(parser: argparse.ArgumentParser, path: str):
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
                 yield from _options(sub, f"{path} {name}")
-        elif not isinstance(action, (argparse._HelpAction, argparse._VersionAction)) and action.help != argparse.SUPPRESS:
+        elif (not isinstance(action, (argparse._HelpAction, argparse._VersionAction))
+              and action.help != argparse.SUPPRESS):
             yield path, parser, action
 
 
@@ -37,7 +38,7 @@ def test_an_option_name_means_one_thing_in_every_command():
     """``--json`` prints JSON (a flag), ``--json-out``/``--csv-out``/``--out`` name a file, ``--out-dir`` and
     ``--csv`` a directory; ``reform run --out DIR`` stays as the design contract gives it (= ``--out-dir``)."""
     kinds: dict[str, set] = {}
-    for path, _, action in _options(build_parser([]), "reform"):
+    for _path, _, action in _options(build_parser([]), "reform"):
         for opt in action.option_strings:
             if opt == "--out" and "--out-dir" in action.option_strings:
                 continue                               # reform run's contract alias

@@ -12,7 +12,6 @@ import pytest
 
 from tests.shared_data import MOVINGAI
 
-
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -122,8 +121,8 @@ def test_bad_spec_exits_2():
 
 
 def test_default_scenario_constant_matches():
-    from reformation.coordinator.scenario import DEFAULT_SCENARIO
     from reformation.commands import plan
+    from reformation.coordinator.scenario import DEFAULT_SCENARIO
 
     assert plan.DEFAULT_SCENARIO == DEFAULT_SCENARIO
 
@@ -165,8 +164,8 @@ def test_objective_needs_the_optimal_method():
 
 
 def test_method_and_objective_choices_match_the_planner():
-    from reformation.coordinator.planning.types import Method, Objective
     from reformation.commands import argtypes
+    from reformation.coordinator.planning.types import Method, Objective
 
     assert argtypes.OBJECTIVES == tuple(o.value for o in Objective)
     assert argtypes.METHODS == tuple(m.value for m in Method)

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import threading
 
+from reformation.cli import main
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
-from reformation.cli import main
-from tests.tui.pilot import SIZE, pilot_test
 from reformation.tui.app import make_app
 from reformation.tui.sources import QueueSource, open_recording
 from reformation.tui.widgets.events import EventLog
 from reformation.tui.widgets.map import MapView
 from reformation.tui.widgets.robots import RobotTable
+from tests.tui.pilot import SIZE, pilot_test
 
 
 def screen_text(app) -> str:
@@ -164,9 +164,9 @@ async def test_a_blocked_grid_map_is_drawn():
 
     from reformation.protocol.map import encode_blocked as blocked_rle
     from reformation.protocol.messages import RunSetup
-    from tests.tui.conftest import FakeSource
     from reformation.tui.synthetic import Sample
     from reformation.tui.widgets.map import OBSTACLE
+    from tests.tui.conftest import FakeSource
 
     blocked = np.zeros((20, 80), dtype=bool)
     blocked[5:15, 30:34] = True

@@ -6,16 +6,16 @@ import math
 
 import numpy as np
 
+from reformation.bench.dashboard import fleet_setup, fleet_state
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
-from tests.tui.pilot import SIZE, pilot_test
 from reformation.tui.app import make_app
-from reformation.bench.dashboard import fleet_setup, fleet_state
 from reformation.tui.model import TRAIL_POINTS, Model
 from reformation.tui.sources import QueueSource
 from reformation.tui.widgets.map import TRAIL, Viewport
 from reformation.tui.widgets.robots import RobotTable
 from reformation.tui.widgets.trails import TrailRaster
+from tests.tui.pilot import SIZE, pilot_test
 
 
 def every_trail_anew(vp: Viewport, model: Model) -> np.ndarray:

@@ -9,10 +9,10 @@ import pytest
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState, RunSetup
-from tests.waiting import publish_until, wait_until
 from reformation.tui.model import Model
 from reformation.tui.sources import LiveSource, discover_runs
 from reformation.tui.synthetic import synthetic_run
+from tests.waiting import publish_until, wait_until
 
 RUN = "tui-live"
 WAIT_S = 30.0      # bounds every wait; generous, since the machine is shared and can be very loaded

@@ -138,8 +138,8 @@ def test_robots_leaving_after_the_run_are_not_dropouts():
 
 
 def test_a_slowed_clock_shows_as_an_event_and_in_the_header():
-    from reformation.protocol.messages import ClockChange, CoordinatorStatus
     from reformation.protocol.kinds import Phase
+    from reformation.protocol.messages import ClockChange, CoordinatorStatus
     from reformation.tui.model import EventKind, Model
     from reformation.tui.widgets.status import header_text
 

@@ -5,10 +5,10 @@ Regenerate with ``pytest tests/tui/test_snapshots.py --snapshot-update`` and loo
 
 from __future__ import annotations
 
-from tests.tui.conftest import FakeSource, replay_of, samples_until
-from reformation.tui.app import make_app
 from reformation.bench.dashboard import fleet_setup, fleet_state
+from reformation.tui.app import make_app
 from reformation.tui.synthetic import T0_NS, Sample, synthetic_run
+from tests.tui.conftest import FakeSource, replay_of, samples_until
 
 SIZE = (120, 40)
 

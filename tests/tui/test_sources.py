@@ -15,7 +15,6 @@ from reformation.protocol.recording import RecordingWriter
 from reformation.tui.model import Model
 from reformation.tui.sources import QueueSource, open_recording
 from reformation.tui.synthetic import synthetic_run, write_recording
-
 from tests.tui.conftest import replay_of
 
 

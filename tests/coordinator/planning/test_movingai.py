@@ -4,10 +4,9 @@
 import numpy as np
 import pytest
 
-
+from reformation.coordinator.planning.movingai import check_lengths as check
 from reformation.coordinator.planning.movingai import parse_map, parse_scen
 from reformation.protocol.errors import ScenarioError
-from reformation.coordinator.planning.movingai import check_lengths as check
 from tests.shared_data import MOVINGAI
 
 DATA = MOVINGAI

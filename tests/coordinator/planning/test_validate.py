@@ -35,7 +35,8 @@ def test_valid_plan_passes(problem):
 
 
 @pytest.mark.parametrize("change, message", [
-    (lambda a: (pa(0, 0, [[1.5, 1.5], [8.5, 1.5]]), a[1]), r"robot 0 \(target 0\): segment 0 .* enters blocked cell \(4, 1\)"),
+    (lambda a: (pa(0, 0, [[1.5, 1.5], [8.5, 1.5]]), a[1]),
+     r"robot 0 \(target 0\): segment 0 .* enters blocked cell \(4, 1\)"),
     (lambda a: (pa(0, 0, [[1.0, 1.5], [4.0, 4.0], [6.0, 4.0], [8.5, 1.5]]), a[1]), r"robot 0 .*starts at \(1, 1.5\)"),
     (lambda a: (a[0], pa(1, 1, [[1.5, 5.5], [1.5, 3.0]])), r"robot 1 .*ends at"),
     (lambda a: (a[0], pa(1, 0, [[1.5, 5.5], [8.5, 1.5]])), r"robot 1 \(target 0\): target also assigned to robot 0"),
@@ -61,7 +62,8 @@ def test_segments_in_one_batch_agree_with_the_compiled_cell_walk():
     grid = Grid(rng.random((30, 40)) < 0.2, 0.5)
     idx = BlockedIndex(grid)
     p = rng.uniform(0, [20.0, 15.0], (300, 2))
-    q = np.where(rng.random((300, 1)) < 0.2, p + rng.uniform(-0.3, 0.3, (300, 2)), rng.uniform(0, [20.0, 15.0], (300, 2)))
+    q = np.where(rng.random((300, 1)) < 0.2, p + rng.uniform(-0.3, 0.3, (300, 2)),
+                 rng.uniform(0, [20.0, 15.0], (300, 2)))
     q[:20, 0] = p[:20, 0]  # vertical segments
     hit, ix, iy = idx.entered_many(p, q)
     for k in range(300):

@@ -93,7 +93,8 @@ def topic_for(msg, run: str = RUN) -> str:
     robot_leaf = {RobotState: keys.RobotLeaf.STATE, RobotPlan: keys.RobotLeaf.PLAN, PlanAck: keys.RobotLeaf.ACK,
                   Arrival: keys.RobotLeaf.ARRIVAL, RightOfWay: keys.RobotLeaf.RIGHTOFWAY}
     coord_leaf = {RunSetup: keys.CoordinatorLeaf.SETUP, StartCommand: keys.CoordinatorLeaf.START,
-                  CoordinatorStatus: keys.CoordinatorLeaf.STATUS, Reassignment: keys.CoordinatorLeaf.EVENT, DeadlockResolution: keys.CoordinatorLeaf.EVENT}
+                  CoordinatorStatus: keys.CoordinatorLeaf.STATUS, Reassignment: keys.CoordinatorLeaf.EVENT,
+                  DeadlockResolution: keys.CoordinatorLeaf.EVENT}
     if type(msg) in robot_leaf:
         return keys.robot_key(run, msg.robot, robot_leaf[type(msg)])
     return keys.coordinator_key(run, coord_leaf[type(msg)])

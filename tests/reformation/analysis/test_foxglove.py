@@ -12,14 +12,14 @@ import json
 import pytest
 from mcap.reader import make_reader
 
-from reformation.protocol.kinds import ResolutionKind, RobotMode
-from reformation.protocol.messages import DeadlockResolution, Reassignment
-from reformation.protocol.recording import read_recording
 from reformation.analysis import foxglove as fx
 from reformation.analysis.export import FOXGLOVE_TOPICS, export
 from reformation.analysis.report import analyze
-from reformation.protocol.map import setup_grid
 from reformation.cli import main
+from reformation.protocol.kinds import ResolutionKind, RobotMode
+from reformation.protocol.map import setup_grid
+from reformation.protocol.messages import DeadlockResolution, Reassignment
+from reformation.protocol.recording import read_recording
 from tests.reformation.analysis.cases import crossing_run, state, write_messages
 from tests.reformation.foxglove_ws import protobuf_class
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from reformation.analysis import foxglove as fx
-from tests.protocol.mcapjs import JS_DIR, node_env, ensure_installed, node_executable
+from tests.protocol.mcapjs import JS_DIR, ensure_installed, node_env, node_executable
 from tests.reformation.analysis.cases import crossing_run, write_messages
 from tests.reformation.foxglove_ws import protobuf_class
 

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import msgspec
 import pytest
 
-from reformation.protocol.kinds import Phase, RobotMode
-from reformation.protocol.messages import Arrival, CoordinatorStatus, MoveGrant, Reassignment, RobotPlan, RobotState
 from reformation.analysis.metrics import bus_metrics, run_metrics, sequence_gaps
 from reformation.analysis.tracks import build_track, passed_corners, proximity
+from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.messages import Arrival, CoordinatorStatus, MoveGrant, Reassignment, RobotPlan, RobotState
 from tests.reformation.analysis.cases import RUN, crossing_run, setup_message, state
 
 

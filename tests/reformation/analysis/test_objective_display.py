@@ -6,10 +6,10 @@ import io
 
 import msgspec
 
-from reformation.protocol.messages import RunSetup
-from reformation.protocol.recording import read_recording
 from reformation.analysis.render import COMPARE_HEADERS, compare_row, render
 from reformation.analysis.report import analyze
+from reformation.protocol.messages import RunSetup
+from reformation.protocol.recording import read_recording
 from tests.reformation.analysis.cases import crossing_run, write_messages
 
 

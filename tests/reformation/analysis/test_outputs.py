@@ -14,15 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from reformation.protocol.kinds import RightOfWayKind, RobotMode
-from reformation.protocol.messages import (
-    Arrival,
-    Reassignment,
-    RightOfWay,
-    RobotState,
-    StartCommand,
-)
-from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.analysis.metrics import replay, robot_figures, robot_tracks, run_metrics, run_totals
 from reformation.analysis.report import analyze, metadata_value, typed_metadata
 from reformation.analysis.tables import (
@@ -34,6 +25,15 @@ from reformation.analysis.tables import (
     totals_row,
     write_csv_dir,
 )
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.messages import (
+    Arrival,
+    Reassignment,
+    RightOfWay,
+    RobotState,
+    StartCommand,
+)
+from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.runtime.recorder import metadata_text, portable_source, run_metadata
 from tests.reformation.analysis.cases import RUN, crossing_run, setup_message, write_messages
 

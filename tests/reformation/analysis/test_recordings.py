@@ -10,13 +10,13 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from reformation.protocol.errors import RecordingError
-from reformation.protocol.recording import RecordingWriter, read_recording
 from reformation.analysis.render import render
 from reformation.analysis.report import analyze
-from reformation.bench.synth import write_synthetic
 from reformation.analysis.tables import write_csv_dir
+from reformation.bench.synth import write_synthetic
 from reformation.cli import main
+from reformation.protocol.errors import RecordingError
+from reformation.protocol.recording import RecordingWriter, read_recording
 from tests.reformation.analysis.cases import crossing_run, write_messages
 
 
@@ -215,7 +215,8 @@ def test_run_length_map_decodes_as_the_coordinator_encodes_it():
     import msgspec
     import numpy as np
 
-    from reformation.protocol.map import encode_blocked as blocked_rle, setup_grid
+    from reformation.protocol.map import encode_blocked as blocked_rle
+    from reformation.protocol.map import setup_grid
     from tests.reformation.analysis.cases import setup_message
 
     rng = np.random.default_rng(3)

@@ -8,13 +8,13 @@ import time
 
 import pytest
 
+from reformation.analysis.replay import rewrite_key, schedule
+from reformation.bench.synth import write_synthetic
+from reformation.cli import main
 from reformation.protocol import keys
 from reformation.protocol.bus import Bus, BusConfig
 from reformation.protocol.messages import RobotState, StartCommand
 from reformation.protocol.recording import read_recording
-from reformation.bench.synth import write_synthetic
-from reformation.cli import main
-from reformation.analysis.replay import rewrite_key, schedule
 from tests.reformation.analysis.cases import crossing_run, write_messages
 
 

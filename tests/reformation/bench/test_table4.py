@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from reformation.protocol.errors import ScenarioError
 from reformation.bench import table4
+from reformation.protocol.errors import ScenarioError
 
 
 def parse(argv: list[str]) -> argparse.Namespace:

@@ -17,13 +17,13 @@ from pathlib import Path
 import psutil
 import pytest
 
+from reformation.analysis.metrics import run_metrics
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetup
 from reformation.protocol.recording import read_recording_file
-from reformation.analysis.metrics import run_metrics
-from reformation.protocol.endpoints import free_port
 from reformation.runtime.processes import wait_port
-from tests.harness import ROOT, cleanup, final_status, find, finish, messages_of, reform, new_run_id, Watcher
+from tests.harness import ROOT, Watcher, cleanup, final_status, find, finish, messages_of, new_run_id, reform
 
 FIXTURES = ROOT / "tests" / "fixtures"
 DOOR_8 = str(FIXTURES / "door-8.toml")
@@ -70,7 +70,8 @@ def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str, *extra: st
 @pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
                          ids=["door-8", "lattice-16", "exchange-8"])
 def test_family_completes_without_contact(tmp_path, scenario, assign):
-    """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no contact."""
+    """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no
+    contact."""
     run_id = new_run_id("x")
     proc = _run(scenario, run_id, tmp_path, *(["--assign", assign] if assign else []))
     try:

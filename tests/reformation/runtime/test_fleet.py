@@ -18,11 +18,11 @@ from pathlib import Path
 import psutil
 import pytest
 
+from reformation.commands.argtypes import parse_ids
 from reformation.protocol.bus import add_bus_arguments, bus_config_from_args
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import RobotState
-from reformation.commands.argtypes import parse_ids
-from reformation.protocol.endpoints import free_port
 from reformation.runtime.processes import wait_port
 from tests.harness import ROOT, SMALL, Watcher, cleanup, final_status, messages_of, new_run_id
 

@@ -20,12 +20,12 @@ from pathlib import Path
 import pytest
 
 from reformation.analysis.report import analyze_file
-from reformation.protocol.endpoints import free_port
-from reformation.runtime.processes import wait_port
 from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.messages import MoveGrant, PlanMismatch, RobotPlan, RobotState, Shutdown
-from tests.harness import cleanup_run, finish, Heard, zenoh_dir
+from reformation.runtime.processes import wait_port
+from tests.harness import Heard, cleanup_run, finish, zenoh_dir
 from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]

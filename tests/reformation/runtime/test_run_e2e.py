@@ -17,16 +17,34 @@ import pytest
 
 from reformation.protocol import codec
 from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import (
-    DeadlockResolution, Reassignment, RightOfWay, RobotState, RunSetup, StartCommand,
+    DeadlockResolution,
+    Reassignment,
+    RightOfWay,
+    RobotState,
+    RunSetup,
+    StartCommand,
 )
 from reformation.protocol.recording import read_recording_file
-from reformation.protocol.endpoints import free_port
 from reformation.runtime.processes import wait_port
-from tests.harness import HEAD_ON, PARKED, ROOT, SMALL, Watcher, cleanup, final_status, find, finish, messages_of, new_run_id, procs_of, reform
-
+from tests.harness import (
+    HEAD_ON,
+    PARKED,
+    ROOT,
+    SMALL,
+    Watcher,
+    cleanup,
+    final_status,
+    find,
+    finish,
+    messages_of,
+    new_run_id,
+    procs_of,
+    reform,
+)
 
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 

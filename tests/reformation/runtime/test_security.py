@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from reformation.runtime import security
-from reformation.runtime.processes import wait_port
 from reformation.protocol.bus import BusConfig, config_document
 from reformation.protocol.endpoints import free_port
+from reformation.runtime import security
+from reformation.runtime.processes import wait_port
 
 ROOT = Path(__file__).resolve().parents[3]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
@@ -170,7 +170,8 @@ def test_reform_credentials_writes_a_multi_host_set(tmp_path):
     from reformation.protocol.signing import load_signer
 
     public = (where / "coordinator-key.txt").read_text().strip()
-    assert load_signer(where / "coordinator-signing.pem").public_hex == public and f"--coordinator-key {public}" in done.stdout
+    assert (load_signer(where / "coordinator-signing.pem").public_hex == public
+            and f"--coordinator-key {public}" in done.stdout)
     acl = json.loads(zenoh.Config.from_file(str(where / "router.json5")).get_json("access_control"))
     assert "reform/*/robot/5/state" in _allowed(acl, "robot-5", "put")
     again = _reform("credentials", str(where), "--robots", "0", "--connect", "tcp/hub.example:7447")

@@ -22,15 +22,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from reformation.runtime import security
-from reformation.protocol.endpoints import free_port
-from reformation.runtime.processes import wait_port
 from reformation.protocol.bus import Bus, BusConfig, config_value
-from reformation.protocol.endpoints import Endpoint
+from reformation.protocol.endpoints import Endpoint, free_port
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import RobotLeaf, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import RobotState
+from reformation.runtime import security
+from reformation.runtime.processes import wait_port
 from tests.waiting import publish_until
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -57,7 +56,7 @@ def make_ca(folder: Path, name: str = "reform test CA"):
     folder.mkdir(parents=True, exist_ok=True)
     key = ec.generate_private_key(ec.SECP256R1())
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
             .serial_number(x509.random_serial_number())
             .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=1))
@@ -82,7 +81,7 @@ def make_leaf(folder: Path, name: str, common_name: str, ca, hosts: tuple[str, .
 
     ca_key, ca_cert = ca
     key = ec.generate_private_key(ec.SECP256R1())
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     builder = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))
                .issuer_name(ca_cert.subject).public_key(key.public_key()).serial_number(x509.random_serial_number())
                .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=1))

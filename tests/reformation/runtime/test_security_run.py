@@ -20,19 +20,23 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from reformation.protocol.endpoints import free_port
-from reformation.runtime.processes import wait_port
 from reformation.protocol.bus import Bus, BusConfig
+from reformation.protocol.endpoints import free_port
 from reformation.protocol.errors import BusError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import (
-    CoordinatorStatus, MoveGrant, PlanAck, RobotPlan, RobotState, Shutdown,
+    CoordinatorStatus,
+    MoveGrant,
+    PlanAck,
+    RobotPlan,
+    RobotState,
+    Shutdown,
 )
 from reformation.protocol.recording import read_recording_file
+from reformation.runtime.processes import wait_port
+from tests.harness import ROOT, SMALL, Heard, cleanup_run, finish, zenoh_dir
 from tests.waiting import wait_until
-from tests.harness import Heard, ROOT, SMALL, cleanup_run, finish, zenoh_dir
-
 
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 

@@ -12,9 +12,9 @@ import uuid
 import psutil
 import pytest
 
-from reformation.runtime.session import WallLimit
 from reformation.protocol.kinds import Phase
 from reformation.protocol.messages import CoordinatorStatus
+from reformation.runtime.session import WallLimit
 from tests.harness import ROOT
 
 
@@ -47,7 +47,8 @@ def test_a_given_timeout_is_kept_whatever_the_plan_says():
 def test_a_run_whose_coordinator_hangs_ends_by_itself_without_timeout(tmp_path):
     """The coordinator is frozen (SIGSTOP) mid-run and no --timeout is given: the run still ends, as a timeout."""
     run_id = f"wl-{uuid.uuid4().hex[:8]}"
-    proc = subprocess.Popen([sys.executable, "-m", "reformation", "run", str(ROOT / "scenarios" / "small-crossing.toml"),
+    proc = subprocess.Popen([sys.executable, "-m", "reformation", "run",
+                             str(ROOT / "scenarios" / "small-crossing.toml"),
                              "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
                              "--coordinator-arg=--max-sim-time=20"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
