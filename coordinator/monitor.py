@@ -1,30 +1,64 @@
-"""PURE bookkeeping of the fleet as the coordinator sees it: last states, liveness, arrivals.
+"""PURE bookkeeping of the fleet as the coordinator sees it: last states, liveness, arrivals, and what it sent.
 
-The service feeds it decoded messages and liveliness changes (from bus
-threads, under its own lock); the decisions (who is lost, where robots stand) are read off it as plain data.
+The coordinator's core (``coordinator/core.py``) feeds it decoded messages and
+liveliness changes; the decisions (who is lost, where robots stand) are read
+off it as plain data. Each robot has one record, :class:`RobotView`: what was
+heard of it and what the coordinator sent it (its plan, the resend backoffs of
+its plan and grants, where it was lost, its goal for the run setup).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from reformation.protocol.kinds import RobotMode
-from reformation.protocol.messages import Arrival, RobotState
+from reformation.protocol.messages import Arrival, PlannedPath, RobotState
+
+Point = tuple[float, float]
 
 # modes a robot reports only once it runs a plan (a coordinator seeing these resumes the run)
 BEYOND_READY = frozenset({RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.ARRIVED})
 
 
+@dataclass(frozen=True)
+class SentPlan:
+    """A plan as sent to a robot: its id, target (None: stay idle) and planned path ((K, 2) metres)."""
+
+    plan_id: int
+    target: int | None
+    path: np.ndarray
+
+
 @dataclass
 class RobotView:
+    """One robot as the coordinator knows it. Wall times are monotonic wall seconds (any origin)."""
+
     robot: int
+    # what was heard of it
     alive: bool = False
     state: RobotState | None = None
-    lost: bool = False
+    lost: bool = False                   # declared lost, and not heard again since
     arrived_target: int | None = None    # target of the last Arrival (cleared on a new plan)
     ever_alive: bool = False
     last_wall_s: float = 0.0             # monotonic wall s of its last state
     gone_wall_s: float | None = None     # monotonic wall s its liveliness token went (None while it has one)
+    # what the coordinator sent it and decided about it
+    plan: SentPlan | None = None         # the plan last sent to it
+    plan_unacked_s: float | None = None  # wall s its plan last went out unacknowledged (None: acknowledged)
+    plan_copies: int = 0                 # copies of that plan re-sent since it was sent fresh (the backoff's exponent)
+    grant_sent_s: float = -math.inf      # wall s its last MoveGrant went out
+    grant_copies: int = 0                # copies of a grant it has not confirmed re-sent (the backoff's exponent)
+    lost_at: Point | None = None         # where it was when given up (kept if it comes back: it stays an obstacle)
+    planned: PlannedPath | None = None   # its current goal, as the run setup shows it to late joiners
+    mismatches: set[tuple[str, int | None]] = field(default_factory=set)   # (what, reported) flagged so far
+
+    @property
+    def written_off(self) -> bool:
+        """Given up on (lost, or missing at the end of discovery): no longer part of the run."""
+        return self.lost_at is not None
 
 
 @dataclass
