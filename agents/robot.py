@@ -21,8 +21,9 @@ import threading
 import time
 from dataclasses import dataclass
 
+from reformation.agents.orders import take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Pilot
-from reformation.agents.vetting import MapInfo, map_from_setup, vet_grant, vet_plan
+from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import Segment, SimClock
 from reformation.protocol.keys import COORD_CLOCK, ROBOT_GRANT, ROBOT_PLAN, coordinator_key, robot_key
 from reformation.protocol.kinds import Refusal, RobotMode
@@ -113,21 +114,19 @@ class RobotNode:
     def _handle(self, msg) -> None:
         p = self.pilot
         if isinstance(msg, RobotPlan) and msg.robot == self.robot:
-            if msg.plan_id > p.plan_id and (no := vet_plan(self.map, msg.path, msg.max_speed, self.speed_limit)):
-                self.refuse(f"plan {msg.plan_id}", no)
+            taken = take_plan(p, self.map, msg, self.speed_limit)
+            if taken.refusal:
+                self.refuse(f"plan {msg.plan_id}", taken.refusal)
                 return
-            if p.set_plan(msg.plan_id, msg.target, msg.path):
-                p.max_speed = float(msg.max_speed)
+            if taken.new:
                 log.info("robot %d: plan %d, target %s", self.robot, msg.plan_id, msg.target)
-            if msg.plan_id == p.plan_id:
+            if taken.ack:
                 self.bus.publish(robot_key(self.run_id, self.robot, "ack"),
                                  PlanAck(run=self.run_id, robot=self.robot, plan_id=msg.plan_id))
         elif isinstance(msg, MoveGrant) and msg.robot == self.robot:
-            if msg.version > p.version and (no := vet_grant(self.map, p.route, msg.first, msg.points)):
-                self.refuse(f"grant {msg.version}", no)
-                return
-            p.grant(msg.version, msg.first, msg.points, msg.target, msg.target_xy, msg.waiting_for,
-                    now=self.sim_time())
+            taken = take_grant(p, self.map, msg, self.sim_time())
+            if taken.refusal:
+                self.refuse(f"grant {msg.version}", taken.refusal)
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg

@@ -34,7 +34,7 @@ import numpy as np
 
 from reformation.coordinator import dispatch
 from reformation.coordinator.execution.graph import CellGraph
-from reformation.coordinator.execution.traffic import Retarget, StepResult, Traffic
+from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
 from reformation.coordinator.monitor import Fleet, Point, SentPlan
 from reformation.coordinator.pace import Pace
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
@@ -106,6 +106,16 @@ class Outbox:
 
     def __bool__(self) -> bool:
         return bool(self.messages or self.logs)
+
+
+def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray) -> MoveGrant:
+    """The grant that brings a robot up to date: its route from the first waypoint its last state
+    (``reported``, None if none yet) does not show it holding, its goal and whom it gives way to."""
+    first = min(reported.granted, bot.granted) if reported is not None and reported.version >= 0 else 0
+    tgt = bot.goal
+    return MoveGrant(run=run, robot=bot.robot, version=bot.version, first=first, points=bot.route[first:],
+                     target=tgt, target_xy=None if tgt is None else tuple(map(float, targets[tgt])),
+                     waiting_for=bot.waiting_for)
 
 
 class Stage:
@@ -487,13 +497,9 @@ class CoordinatorCore:
 
     def grant(self, robot: int, now: Now) -> None:
         """Send ``robot`` the part of its route it has not confirmed, its goal and whom it gives way to."""
-        b = self.traffic.bots[robot]
         st = self.fleet.robots[robot].state if robot in self.fleet.robots else None
-        first = min(st.granted, b.granted) if st is not None and st.version >= 0 else 0
-        tgt = b.goal
-        self._publish(robot_key(self.run_id, robot, ROBOT_GRANT), MoveGrant(
-            run=self.run_id, robot=robot, version=b.version, first=first, points=b.route[first:], target=tgt,
-            target_xy=None if tgt is None else tuple(map(float, self.targets[tgt])), waiting_for=b.waiting_for))
+        self._publish(robot_key(self.run_id, robot, ROBOT_GRANT),
+                      move_grant(self.run_id, self.traffic.bots[robot], st, self.targets))
         self.fleet.view(robot).grant_sent_s = now.wall_s
 
     def regrant(self, now: Now) -> None:

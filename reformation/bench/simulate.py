@@ -1,11 +1,18 @@
-"""In-process fleet simulator: the coordinator's Traffic and each robot's Pilot, with the bus made unreliable.
+"""In-process fleet simulator: the coordinator's core and each robot's Pilot over an in-memory bus, in virtual time.
 
-It runs the very classes the processes run (``coordinator.execution.traffic``,
-``agents.pilot``) and puts between them what a real bus and a loaded machine
-do: every message is delayed by up to ``latency_s`` simulated seconds (and may
-overtake others), robots' ticks jitter, and single robots stall for up to
-``stall_max_s``. Contacts are judged on the robots' true positions every robot
-tick. Pure: no clock, no bus; seeded randomness passed in.
+It runs the very code the processes run: the coordinator's pure core
+(``coordinator/core.py``: discovery, dispatch, acknowledgements, the start,
+TSWAP grants, resends with backoff) and, for every robot, ``agents/pilot.py``
+with the robot's own handling of plans and grants (``agents/orders.py``, which
+vets them with ``agents/vetting.py``). Between them it puts what a real bus
+and a loaded machine do: every message is delayed by up to ``latency_s``
+simulated seconds (and may overtake others), robots' ticks jitter, and single
+robots stall for up to ``stall_max_s``. Contacts are judged on the robots' true
+positions every robot tick. Pure: no clock, no bus; seeded randomness passed in.
+
+Time: a virtual wall clock (seconds from 0) drives the core, as the wall clock
+drives the process; simulated time runs ``speed`` times faster, as a run's
+``--speed``, so the core's 0.05 s decision tick is ``coord_dt`` simulated s.
 """
 
 from __future__ import annotations
@@ -16,12 +23,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reformation.agents.orders import take_grant, take_plan
 from reformation.agents.pilot import Pilot
+from reformation.agents.vetting import MapInfo
+from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
 from reformation.coordinator.execution.graph import CellGraph
-from reformation.coordinator.execution.traffic import Traffic
+from reformation.coordinator.execution.traffic import Retarget
 from reformation.coordinator.planning.grid import Grid
-from reformation.protocol.grid import ARRIVAL_TOLERANCE_M
+from reformation.coordinator.planning.types import Method, PathAssignment, Plan
+from reformation.protocol.clock import Segment, SimClock
+from reformation.protocol.errors import PlanningError
+from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.keys import COORD_CLOCK, COORD_SHUTDOWN, COORD_START, ROBOT_GRANT, ROBOT_PLAN, parse_key
 from reformation.protocol.kinds import RobotMode
+from reformation.protocol.messages import (
+    ClockChange, DeadlockResolution, MoveGrant, PlanAck, Reassignment, RobotPlan, RobotState, StartCommand,
+)
+
+RUN = "sim"
+_TO_ROBOTS = frozenset({COORD_START, COORD_CLOCK, COORD_SHUTDOWN})     # coordinator leaves every robot hears
+_TO_ONE_ROBOT = frozenset({ROBOT_PLAN, ROBOT_GRANT})
 
 
 @dataclass(frozen=True)
@@ -29,7 +50,7 @@ class SimConfig:
     """Timing of a simulated run; simulated seconds, metres per simulated second."""
 
     robot_dt: float = 0.05          # robots move and publish their state every robot_dt
-    coord_dt: float = 0.1           # the coordinator steps every coord_dt
+    speed: float = 2.0              # simulated s per virtual wall s (a run's --speed)
     latency_s: float = 0.3          # every message arrives after U(0, latency_s)
     jitter: float = 0.2             # chance that a robot misses a tick (it catches up on the next)
     stall_rate: float = 0.01        # stalls per robot per simulated second
@@ -38,19 +59,26 @@ class SimConfig:
     max_sim_s: float | None = None  # default: 6 x the lower bound + 120 s
     ahead_m: float | None = None    # default: what covers a round trip at max speed, plus a cell
 
+    @property
+    def coord_dt(self) -> float:
+        """Simulated s between the coordinator's decisions (its wall tick at ``speed``)."""
+        return TICK_S * self.speed
+
 
 @dataclass
 class SimResult:
     complete: bool
     contacts: int
-    makespan_s: float               # simulated s until every target was filled (inf if never)
+    makespan_s: float               # simulated s from the common start until every target was filled (inf if never)
     min_separation_m: float
     waiting_s: float                # mean over assigned robots of simulated s spent standing short of the target
-    yields: int
-    swaps: int
-    rotations: int
+    yields: int                     # times robots were told to give way
+    swaps: int                      # goal changes by swap
+    rotations: int                  # goal changes by rotation
     ticks: int
     unfilled: list[int] = field(default_factory=list)
+    refused: int = 0                # plans and grants robots refused (agents/vetting.py): 0 unless a bug
+    phase: str = ""                 # the coordinator's phase at the end
 
 
 def default_ahead_m(cfg: SimConfig, res: float) -> float:
@@ -58,87 +86,187 @@ def default_ahead_m(cfg: SimConfig, res: float) -> float:
     return cfg.max_speed * (2 * cfg.latency_s + cfg.coord_dt + cfg.robot_dt) + res
 
 
+@dataclass(frozen=True, eq=False)
+class Site:
+    """A simulated instance as the coordinator's core reads a scenario (metres)."""
+
+    name: str
+    size: tuple[float, float]
+    resolution: float
+    robot_radius: float
+    robots: np.ndarray
+    targets: np.ndarray
+    planning_grid: Grid
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+    @property
+    def blocked(self) -> np.ndarray:
+        return self.planning_grid.blocked
+
+    def grid(self) -> Grid:
+        return self.planning_grid
+
+
+def descent_plan(grid: Grid, starts: np.ndarray, targets: np.ndarray, assignment: dict[int, int]) -> Plan:
+    """The instance's assignment as a plan, each path down the target's distance field through cell centres
+    (robots follow their grants, not this path; it only has to be one they accept)."""
+    graph = CellGraph(grid, targets)
+    out = []
+    for r, t in sorted(assignment.items()):
+        cell, goal = graph.cell_of(tuple(starts[r])), graph.target_cells[t]
+        pts = [tuple(starts[r]), graph.centre(cell)]
+        while cell != goal:
+            down = graph.descending(t, cell)
+            if not down:
+                raise PlanningError(f"robot {r} cannot reach target {t}")
+            cell = down[0]
+            pts.append(graph.centre(cell))
+        pts.append(tuple(targets[t]))
+        path = np.array(pts, dtype=float)
+        length = polyline_length(path)
+        out.append(PathAssignment(robot=r, target=t, grid_length=length, length=length, path=path, curved=False))
+    return Plan(method=Method.OPTIMAL, assignment=tuple(out), planning_seconds=0.0, params={"simulated": True})
+
+
+class SimRobot:
+    """One robot as its process behaves: orders applied to its Pilot, the clock from the start command."""
+
+    def __init__(self, robot: int, position, map_info: MapInfo, speed_limit: float):
+        self.pilot = Pilot(robot, tuple(position))
+        self.map = map_info
+        self.speed_limit = speed_limit
+        self.clock: SimClock | None = None
+        self.refused = 0
+
+    def sim_t(self, epoch_ns: int) -> float:
+        return 0.0 if self.clock is None else self.clock.at(epoch_ns)
+
+    def hear(self, msg, epoch_ns: int) -> PlanAck | None:
+        """A message for this robot; the acknowledgement to send, if any."""
+        p = self.pilot
+        if isinstance(msg, RobotPlan):
+            taken = take_plan(p, self.map, msg, self.speed_limit)
+            self.refused += taken.refusal is not None
+            return PlanAck(run=RUN, robot=p.robot, plan_id=msg.plan_id) if taken.ack else None
+        if isinstance(msg, MoveGrant):
+            self.refused += take_grant(p, self.map, msg, self.sim_t(epoch_ns)).refusal is not None
+        elif isinstance(msg, StartCommand):
+            if self.clock is None:
+                self.clock = SimClock.starting(msg.start_wall_ns, msg.speed)
+        elif isinstance(msg, ClockChange):
+            seg = Segment(msg.anchor_wall_ns, msg.t_anchor, msg.speed, msg.factor)
+            if self.clock is None:
+                self.clock = SimClock([seg])
+            else:
+                self.clock.add(seg)
+        return None
+
+    def tick(self, epoch_ns: int) -> None:
+        """Move on to now, setting off at the common start."""
+        p = self.pilot
+        now = self.sim_t(epoch_ns)
+        if self.clock is not None and not p.started and epoch_ns >= self.clock.start_wall_ns:
+            p.start(now)
+        p.tick(now)
+
+    def state(self, epoch_ns: int) -> RobotState:
+        return RobotState(run=RUN, stamp_ns=epoch_ns, **self.pilot.snapshot())
+
+
 def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
              assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
              lower_bound_s: float | None = None) -> SimResult:
-    """Run one instance to completion or to the time bound."""
+    """Run one instance (robots already at ``starts``, the plan ``assignment``) to completion or the time bound."""
     starts = np.asarray(starts, float).reshape(-1, 2)
-    graph = CellGraph(grid, targets)
-    ahead = cfg.ahead_m if cfg.ahead_m is not None else default_ahead_m(cfg, grid.resolution)
+    targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
-    goals = {r: assignment.get(r) for r in range(n)}
-    traffic = Traffic(graph, radius, {r: tuple(starts[r]) for r in range(n)}, goals, ahead_m=ahead)
-    pilots = [Pilot(r, tuple(starts[r]), cfg.max_speed) for r in range(n)]
-    for r, p in enumerate(pilots):
-        tgt = goals[r]
-        p.grant(0, 0, [], tgt, None if tgt is None else graph.targets[tgt])
-        p.start(0.0)
+    res_m = grid.resolution
+    site = Site(name="simulated", size=(grid.nx * res_m, grid.ny * res_m), resolution=res_m, robot_radius=radius,
+                robots=starts, targets=targets, planning_grid=grid)
     bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
-    queue: list = []               # (due, seq, kind, robot, payload)
+    ahead = cfg.ahead_m if cfg.ahead_m is not None else default_ahead_m(cfg, res_m)
+    opts = Options(speed=cfg.speed, expect=n, max_sim_s=bound, max_speed=cfg.max_speed, ahead_m=ahead)
+    plan = descent_plan(grid, starts, targets, assignment)
+    core = CoordinatorCore(RUN, site, opts, planner=lambda robots: plan)
+    map_info = MapInfo(site.size[0], site.size[1], grid.blocked, res_m)
+    robots = [SimRobot(r, starts[r], map_info, cfg.max_speed) for r in range(n)]
+
+    queue: list = []               # (due wall s, seq, to: robot number or -1 for the coordinator, message)
     seq = 0
-    known_granted = [1] * n        # what the coordinator last heard each robot holds
-    stalled_until = np.zeros(n)
+    wall_dt = cfg.robot_dt / cfg.speed
+    wall_latency = cfg.latency_s / cfg.speed
+    swaps = rotations = 0
+
+    def send(to: int, msg, w: float) -> None:
+        nonlocal seq
+        seq += 1
+        heapq.heappush(queue, (w + rng.uniform(0.0, wall_latency), seq, to, msg))
+
+    def post(out, w: float) -> None:
+        """The core's messages onto the bus, to the robots that listen to their keys; the rest has no listener."""
+        nonlocal swaps, rotations
+        for key, msg in out.messages:
+            k = parse_key(key)
+            if k.role == "robot" and k.leaf in _TO_ONE_ROBOT:
+                send(k.robot, msg, w)
+            elif k.role == "coordinator" and k.leaf in _TO_ROBOTS:
+                for r in range(n):
+                    send(r, msg, w)
+            elif isinstance(msg, Reassignment):
+                swaps += msg.reason.startswith(Retarget.SWAP.value + ":")
+            elif isinstance(msg, DeadlockResolution):
+                rotations += len(msg.robots)
+
+    def epoch(w: float) -> int:
+        return int(round(w * 1e9))
+
+    for r in range(n):             # liveliness tokens, then states, reach the coordinator with the same delays
+        send(-1, ("alive", r), 0.0)
+    stalled_until = np.zeros(n)    # virtual wall s
     limit = 2 * radius - 1e-6
     contacts, touching = 0, set()
     min_sep = math.inf
     waiting = np.zeros(n)
-    yields = swaps = rotations = 0
-    t, next_coord, ticks = 0.0, 0.0, 0
     makespan = math.inf
     tol = ARRIVAL_TOLERANCE_M
-    tx = np.array([p[0] for p in graph.targets])
-    ty = np.array([p[1] for p in graph.targets])
-
-    def send(kind: str, robot: int, payload) -> None:
-        nonlocal seq
-        seq += 1
-        heapq.heappush(queue, (t + rng.uniform(0.0, cfg.latency_s), seq, kind, robot, payload))
-
-    while t <= bound:
-        while queue and queue[0][0] <= t:
-            _, _, kind, r, payload = heapq.heappop(queue)
-            if kind == "grant":
-                pilots[r].grant(*payload, now=t)
+    tx, ty = targets[:, 0], targets[:, 1]
+    ticks = 0
+    w = 0.0
+    sim_t = 0.0
+    while sim_t <= bound and not core.finished:
+        while queue and queue[0][0] <= w:
+            _, _, to, msg = heapq.heappop(queue)
+            now = Now(w, epoch(w))
+            if to >= 0:
+                ack = robots[to].hear(msg, now.epoch_ns)
+                if ack is not None:
+                    send(-1, ack, w)
+            elif isinstance(msg, tuple):
+                post(core.alive(msg[1], True, now), w)
             else:
-                reached, pos, granted = payload
-                traffic.report(r, reached, pos)
-                known_granted[r] = max(known_granted[r], granted)
-        if t >= next_coord - 1e-9:
-            next_coord += cfg.coord_dt
-            res = traffic.step()
-            for w in res.waits:
-                yields += not w.resumed
-            for gch in res.goals:
-                swaps += gch.reason.value == "swap"
-                rotations += gch.reason.value == "rotation"
-            for r in res.orders:
-                b = traffic.bots[r]
-                first = min(known_granted[r], b.granted)
-                tgt = b.goal
-                send("grant", r, (b.version, first, b.route[first:], tgt,
-                                  None if tgt is None else graph.targets[tgt], b.waiting_for))
-            # re-send what a robot has not confirmed (a grant may be overtaken by a newer one)
-            if ticks % 10 == 0:
-                for r, b in traffic.bots.items():
-                    if known_granted[r] < b.granted and r not in res.orders:
-                        first = known_granted[r]
-                        tgt = b.goal
-                        send("grant", r, (b.version + 0, first, b.route[first:], tgt,
-                                          None if tgt is None else graph.targets[tgt], b.waiting_for))
+                post(core.receive(msg, now), w)
+        if w >= core.next_turn_s - 1e-9:
+            post(core.turn(Now(w, epoch(w))), w)
         ticks += 1
-        t = ticks * cfg.robot_dt
+        w = ticks * wall_dt
+        ns = epoch(w)
         xs = np.empty(n)
         ys = np.empty(n)
-        for r, p in enumerate(pilots):
-            if stalled_until[r] <= t and cfg.stall_rate > 0 and rng.random() < cfg.stall_rate * cfg.robot_dt:
-                stalled_until[r] = t + rng.uniform(0.0, cfg.stall_max_s)
-            if stalled_until[r] > t or rng.random() < cfg.jitter:
-                p.t = p.t if stalled_until[r] <= t else t      # a stalled robot loses the time; a jittered one catches up
+        rest = np.empty(n, dtype=bool)
+        for r, bot in enumerate(robots):
+            p = bot.pilot
+            if stalled_until[r] <= w and cfg.stall_rate > 0 and rng.random() < cfg.stall_rate * cfg.robot_dt:
+                stalled_until[r] = w + rng.uniform(0.0, cfg.stall_max_s) / cfg.speed
+            if stalled_until[r] > w or rng.random() < cfg.jitter:
+                if stalled_until[r] > w:
+                    p.t = bot.sim_t(ns)            # a stalled robot loses the time; a jittered one catches up
             else:
-                p.tick(t)
-                send("state", r, (p.reached, (p.x, p.y), len(p.route)))
+                bot.tick(ns)
+                send(-1, bot.state(ns), w)
             xs[r], ys[r] = p.x, p.y
-            if p.target is not None and p.mode == RobotMode.WAITING:
+            mode = p.mode
+            rest[r] = mode != RobotMode.MOVING
+            if mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
         dx = xs[:, None] - xs[None, :]
         dy = ys[:, None] - ys[None, :]
@@ -149,13 +277,16 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
         close = set(zip(*np.nonzero(np.triu(d < limit))))
         contacts += len(close - touching)
         touching = close
-        rest = np.array([p.mode != RobotMode.MOVING for p in pilots])
-        filled = ((np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol) & rest[:, None]).any(axis=0)
-        if filled.all() and not traffic.unfillable:
-            makespan = t
-            break
+        sim_t = core.sim_t(Now(w, ns))           # the common clock: 0 until the common start
+        if sim_t > 0 and core.traffic is not None and not core.traffic.unfillable:
+            near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
+            if (near & rest[:, None]).any(axis=0).all():
+                makespan = sim_t
+                break
     assigned = [r for r in range(n) if assignment.get(r) is not None]
-    unfilled = [] if math.isfinite(makespan) else traffic.unfilled(tol)
+    unfilled = [] if math.isfinite(makespan) else (
+        core.traffic.unfilled(tol) if core.traffic is not None else list(range(len(targets))))
     return SimResult(complete=math.isfinite(makespan), contacts=contacts, makespan_s=makespan,
                      min_separation_m=min_sep, waiting_s=float(waiting[assigned].mean()) if assigned else 0.0,
-                     yields=yields, swaps=swaps, rotations=rotations, ticks=ticks, unfilled=unfilled)
+                     yields=sum(b.pilot.yields for b in robots), swaps=swaps, rotations=rotations, ticks=ticks,
+                     unfilled=unfilled, refused=sum(b.refused for b in robots), phase=core.phase.value)

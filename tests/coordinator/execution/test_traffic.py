@@ -7,12 +7,15 @@ import itertools
 import numpy as np
 import pytest
 
+from reformation.agents.orders import take_grant
 from reformation.agents.pilot import Pilot
+from reformation.coordinator.core import move_grant
 from reformation.coordinator.execution.geometry import segment_distance
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.execution.traffic import Retarget, Traffic
 from reformation.coordinator.planning.grid import build_grid
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.messages import RobotState
 
 R = 0.4
 
@@ -23,29 +26,31 @@ def corridor(length: int = 12):
 
 
 def drive(traffic: Traffic, steps: int = 400, latency_steps: int = 2, rng=None, check=None):
-    """Robots follow their grants; reports and grants reach the other side ``latency_steps`` late."""
+    """Robots follow their grants; states and grants reach the other side ``latency_steps`` late.
+
+    The grants are the coordinator's own (``core.move_grant``, from the last state heard of each robot), and
+    each robot takes them as the robot process does (``agents.orders``)."""
     pilots = {r: Pilot(r, b.route[0]) for r, b in traffic.bots.items()}
     for p in pilots.values():
         p.start(0.0)
+    heard: dict[int, RobotState] = {}
     grants, reports, events = [], [], []
     for k in range(steps):
         t = 0.1 * (k + 1)
         res = traffic.step()
         events += res.goals
         for r in res.orders:
-            b = traffic.bots[r]
-            tgt = b.goal
-            grants.append((k + latency_steps, r, (b.version, 0, list(b.route), tgt,
-                                                  None if tgt is None else traffic.g.targets[tgt], b.waiting_for)))
-        for due, r, g in [x for x in grants if x[0] <= k]:
-            pilots[r].grant(*g)
+            grants.append((k + latency_steps, move_grant("t", traffic.bots[r], heard.get(r), traffic.g.targets)))
+        for due, g in [x for x in grants if x[0] <= k]:        # they arrive as the step begins, at 0.1 k
+            assert take_grant(pilots[g.robot], None, g, t - 0.1).refusal is None
         grants = [x for x in grants if x[0] > k]
         for r, p in pilots.items():
             if traffic.bots[r].alive:
                 p.tick(t)
-                reports.append((k + latency_steps, r, p.reached, (p.x, p.y)))
-        for due, r, reached, pos in [x for x in reports if x[0] <= k]:
-            traffic.report(r, reached, pos)
+                reports.append((k + latency_steps, RobotState(run="t", **p.snapshot())))
+        for due, st in [x for x in reports if x[0] <= k]:
+            traffic.report(st.robot, st.reached, (st.x, st.y))
+            heard[st.robot] = st
         reports = [x for x in reports if x[0] > k]
         if check is not None:
             check(traffic, pilots)

@@ -1,0 +1,46 @@
+"""PURE what a robot does with the coordinator's orders: vet a plan or grant, apply it to its Pilot, acknowledge.
+
+Shared by the robot process (``agents/robot.py``) and the in-memory simulator
+(``reformation/bench/simulate.py``), so both robots follow one rule: a new plan
+or grant that fails the checks of ``agents/vetting.py`` is refused and changes
+nothing; a plan is acknowledged once it is the robot's current one (a copy of
+the current plan is acknowledged again, since the first ack may have been lost).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from reformation.agents.pilot import Pilot
+from reformation.agents.vetting import MapInfo, vet_grant, vet_plan
+from reformation.protocol.kinds import Refusal
+from reformation.protocol.messages import MoveGrant, RobotPlan
+
+
+@dataclass(frozen=True)
+class Taken:
+    """What came of an order: ``refusal`` (kind, why) if refused; ``new``: it changed the robot's plan or
+    route; ``ack``: the plan is to be acknowledged."""
+
+    refusal: tuple[Refusal, str] | None = None
+    new: bool = False
+    ack: bool = False
+
+
+def take_plan(pilot: Pilot, map_info: MapInfo | None, plan: RobotPlan, speed_limit: float) -> Taken:
+    """Apply ``plan`` (addressed to this robot) unless it is new and fails the checks."""
+    if plan.plan_id > pilot.plan_id and (no := vet_plan(map_info, plan.path, plan.max_speed, speed_limit)):
+        return Taken(refusal=no)
+    new = pilot.set_plan(plan.plan_id, plan.target, plan.path)
+    if new:
+        pilot.max_speed = float(plan.max_speed)
+    return Taken(new=new, ack=plan.plan_id == pilot.plan_id)
+
+
+def take_grant(pilot: Pilot, map_info: MapInfo | None, grant: MoveGrant, now: float) -> Taken:
+    """Apply ``grant`` (addressed to this robot) at simulated ``now`` unless it is new and fails the checks."""
+    if grant.version > pilot.version and (no := vet_grant(map_info, pilot.route, grant.first, grant.points)):
+        return Taken(refusal=no)
+    new = pilot.grant(grant.version, grant.first, grant.points, grant.target, grant.target_xy, grant.waiting_for,
+                      now=now)
+    return Taken(new=new)
