@@ -2,8 +2,8 @@
 
 Runs every family of ``reformation.bench.execution_families`` at every size over
 many seeds through the in-process simulator (``reformation.bench.simulate``, the
-coordinator's Traffic and the robots' Pilot with message delays up to 0.3 s,
-tick jitter and stalls up to 5 s: ``SimConfig`` defaults) in a process pool, and
+coordinator's core and the robots' Pilot over an in-memory bus with message delays
+up to 0.3 s, tick jitter and stalls up to 5 s: ``SimConfig`` defaults) in a process pool, and
 prints one row per family and size: completion, contacts, makespan over the
 instance's lower bound, waiting, wall seconds per instance. Rows that miss the
 targets (complete, 0 contacts, makespan <= 2 x LB; 1.2 x for the paper layouts)
