@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import msgspec
 import numpy as np
@@ -48,7 +49,8 @@ from reformation.protocol.keys import (
 from reformation.protocol.kinds import Phase, ResolutionKind, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS, PARKED_STATE_PERIOD_S, Arrival, ClockChange, CoordinatorStatus, DeadlockResolution, Message,
-    MoveGrant, PlanAck, PlanMismatch, PlannedPath, Reassignment, RobotState, RunSetup, Shutdown, StartCommand,
+    MoveGrant, PlanAck, PlanMismatch, PlannedPath, Reassignment, RobotPlan, RobotState, RunSetup, Shutdown,
+    StartCommand,
 )
 
 TICK_S = 0.05           # decision period (wall): each cell handed over waits for one
@@ -104,9 +106,6 @@ class Outbox:
     messages: list[tuple[str, Message]] = field(default_factory=list)
     logs: list[tuple[int, str]] = field(default_factory=list)
 
-    def __bool__(self) -> bool:
-        return bool(self.messages or self.logs)
-
 
 def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray) -> MoveGrant:
     """The grant that brings a robot up to date: its route from the first waypoint its last state
@@ -118,7 +117,7 @@ def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndar
                      waiting_for=bot.waiting_for)
 
 
-class Stage:
+class Stage(StrEnum):
     """Where the core is in a run (finer than the published Phase)."""
 
     DISCOVER = "discover"
@@ -297,7 +296,7 @@ class CoordinatorCore:
             return self._finish(False, now)
         return self._to(Stage.ACKS)
 
-    def _to(self, stage: str) -> bool:
+    def _to(self, stage: Stage) -> bool:
         self._stage, self._deadline = stage, None
         return True
 
@@ -433,7 +432,7 @@ class CoordinatorCore:
         d = np.hypot(self.targets[:, None, 0] - rest[None, :, 0], self.targets[:, None, 1] - rest[None, :, 1])
         return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
 
-    def _plan_message(self, robot: int, plan: SentPlan):
+    def _plan_message(self, robot: int, plan: SentPlan) -> RobotPlan:
         return dispatch.robot_plan(self.run_id, robot, plan.plan_id, plan.target, plan.path,
                                    max_speed=self.o.max_speed, robot_radius=self.radius)
 
