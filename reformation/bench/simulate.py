@@ -37,7 +37,7 @@ from reformation.protocol.grid import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.keys import COORD_CLOCK, COORD_SHUTDOWN, COORD_START, ROBOT_GRANT, ROBOT_PLAN, parse_key
 from reformation.protocol.kinds import RobotMode
 from reformation.protocol.messages import (
-    ClockChange, DeadlockResolution, MoveGrant, PlanAck, Reassignment, RobotPlan, RobotState, StartCommand,
+    ClockChange, DeadlockResolution, MoveGrant, PlanAck, Reassignment, RobotPlan, RobotState, Shutdown, StartCommand,
 )
 
 RUN = "sim"
@@ -76,7 +76,7 @@ class SimResult:
     swaps: int                      # goal changes by swap
     rotations: int                  # goal changes by rotation
     ticks: int
-    unfilled: list[int] = field(default_factory=list)
+    unfilled: list[int] = field(default_factory=list)     # targets the true positions leave unfilled at the end
     refused: int = 0                # plans and grants robots refused (agents/vetting.py): 0 unless a bug
     phase: str = ""                 # the coordinator's phase at the end
 
@@ -137,6 +137,7 @@ class SimRobot:
         self.speed_limit = speed_limit
         self.clock: SimClock | None = None
         self.refused = 0
+        self.halted = False        # it heard the Shutdown: it stops where it is, as the process exits
 
     def sim_t(self, epoch_ns: int) -> float:
         return 0.0 if self.clock is None else self.clock.at(epoch_ns)
@@ -159,6 +160,8 @@ class SimRobot:
                 self.clock = SimClock([seg])
             else:
                 self.clock.add(seg)
+        elif isinstance(msg, Shutdown):
+            self.halted = True
         return None
 
     def tick(self, epoch_ns: int) -> None:
@@ -233,7 +236,10 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     ticks = 0
     w = 0.0
     sim_t = 0.0
-    while sim_t <= bound and not core.finished:
+    filled = np.zeros(len(targets), dtype=bool)
+    # the run ends when the robots' true positions fill every target, at the time bound, or once every robot
+    # has heard the coordinator's Shutdown (it ended the run, judging by reported states) and stopped
+    while sim_t <= bound and not all(b.halted for b in robots):
         while queue and queue[0][0] <= w:
             _, _, to, msg = heapq.heappop(queue)
             now = Now(w, epoch(w))
@@ -255,6 +261,9 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
         rest = np.empty(n, dtype=bool)
         for r, bot in enumerate(robots):
             p = bot.pilot
+            if bot.halted:
+                xs[r], ys[r], rest[r] = p.x, p.y, True
+                continue
             if stalled_until[r] <= w and cfg.stall_rate > 0 and rng.random() < cfg.stall_rate * cfg.robot_dt:
                 stalled_until[r] = w + rng.uniform(0.0, cfg.stall_max_s) / cfg.speed
             if stalled_until[r] > w or rng.random() < cfg.jitter:
@@ -278,14 +287,13 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
         contacts += len(close - touching)
         touching = close
         sim_t = core.sim_t(Now(w, ns))           # the common clock: 0 until the common start
-        if sim_t > 0 and core.traffic is not None and not core.traffic.unfillable:
-            near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
-            if (near & rest[:, None]).any(axis=0).all():
-                makespan = sim_t
-                break
+        near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
+        filled = (near & rest[:, None]).any(axis=0)
+        if sim_t > 0 and filled.all() and core.traffic is not None and not core.traffic.unfillable:
+            makespan = sim_t
+            break
     assigned = [r for r in range(n) if assignment.get(r) is not None]
-    unfilled = [] if math.isfinite(makespan) else (
-        core.traffic.unfilled(tol) if core.traffic is not None else list(range(len(targets))))
+    unfilled = [] if math.isfinite(makespan) else [int(t) for t in np.flatnonzero(~filled)]
     return SimResult(complete=math.isfinite(makespan), contacts=contacts, makespan_s=makespan,
                      min_separation_m=min_sep, waiting_s=float(waiting[assigned].mean()) if assigned else 0.0,
                      yields=sum(b.pilot.yields for b in robots), swaps=swaps, rotations=rotations, ticks=ticks,
