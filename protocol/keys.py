@@ -44,22 +44,6 @@ class CoordinatorLeaf(StrEnum):
 _ROBOT_LEAVES = frozenset(RobotLeaf)
 _COORDINATOR_LEAVES = frozenset(CoordinatorLeaf)
 
-# kept until service/simulate move to the enums
-ROBOT_STATE = RobotLeaf.STATE
-ROBOT_PLAN = RobotLeaf.PLAN
-ROBOT_GRANT = RobotLeaf.GRANT
-ROBOT_ACK = RobotLeaf.ACK
-ROBOT_ARRIVAL = RobotLeaf.ARRIVAL
-ROBOT_RIGHTOFWAY = RobotLeaf.RIGHTOFWAY
-ROBOT_ALIVE = RobotLeaf.ALIVE
-COORD_STATUS = CoordinatorLeaf.STATUS
-COORD_START = CoordinatorLeaf.START
-COORD_CLOCK = CoordinatorLeaf.CLOCK
-COORD_SETUP = CoordinatorLeaf.SETUP
-COORD_EVENT = CoordinatorLeaf.EVENT
-COORD_SHUTDOWN = CoordinatorLeaf.SHUTDOWN
-
-
 def check_run(run: str) -> str:
     """Return ``run`` if it is a valid run id (letters, digits, ``_`` and ``-``)."""
     if not _RUN_RE.match(run):
