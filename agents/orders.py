@@ -1,6 +1,6 @@
 """PURE what a robot does with the coordinator's orders: vet a plan or grant, apply it to its Pilot, acknowledge.
 
-Shared by the robot process (``agents/robot.py``) and the in-memory simulator
+Shared, with its clock rule, by the robot process (``agents/robot.py``) and the in-memory simulator
 (``reformation/bench/simulate.py``), so both robots follow one rule: a new plan
 or grant that fails the checks of ``agents/vetting.py`` is refused and changes
 nothing; a plan is acknowledged once it is the robot's current one (a copy of
@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 from reformation.agents.pilot import Pilot
 from reformation.agents.vetting import MapInfo, vet_grant, vet_plan
+from reformation.protocol.clock import Segment, SimClock
 from reformation.protocol.kinds import Refusal
-from reformation.protocol.messages import MoveGrant, RobotPlan
+from reformation.protocol.messages import ClockChange, MoveGrant, RobotPlan, StartCommand
 
 
 @dataclass(frozen=True)
@@ -44,3 +45,15 @@ def take_grant(pilot: Pilot, map_info: MapInfo | None, grant: MoveGrant, now: fl
     new = pilot.grant(grant.version, grant.first, grant.points, grant.target, grant.target_xy, grant.waiting_for,
                       now=now)
     return Taken(new=new)
+
+
+def follow_clock(clock: SimClock | None, msg: StartCommand | ClockChange) -> SimClock:
+    """The robot's simulated clock once it has heard ``msg``: the first start command sets it (a later
+    copy changes nothing), and each change of pace adds a segment from its anchor on."""
+    if isinstance(msg, StartCommand):
+        return clock if clock is not None else SimClock.starting(msg.start_wall_ns, msg.speed)
+    seg = Segment(msg.anchor_wall_ns, msg.t_anchor, msg.speed, msg.factor)
+    if clock is None:
+        return SimClock([seg])
+    clock.add(seg)
+    return clock

@@ -21,10 +21,10 @@ import threading
 import time
 from dataclasses import dataclass
 
-from reformation.agents.orders import take_grant, take_plan
+from reformation.agents.orders import follow_clock, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
-from reformation.protocol.clock import Segment, SimClock
+from reformation.protocol.clock import SimClock
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Refusal, RobotMode
 from reformation.protocol.messages import (
@@ -141,15 +141,10 @@ class RobotNode:
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg
-                if self.clock is None:
-                    self.clock = SimClock.starting(msg.start_wall_ns, msg.speed)
+                self.clock = follow_clock(self.clock, msg)
                 log.info("robot %d: start at x%g", self.robot, msg.speed)
         elif isinstance(msg, ClockChange):
-            seg = Segment(msg.anchor_wall_ns, msg.t_anchor, msg.speed, msg.factor)
-            if self.clock is None:
-                self.clock = SimClock([seg])
-            else:
-                self.clock.add(seg)
+            self.clock = follow_clock(self.clock, msg)
             log.info("robot %d: real-time factor %.2f from t=%.1f", self.robot, msg.factor, msg.t_anchor)
         elif isinstance(msg, Forged):
             self.refuse(f"a command on {msg.key}", (Refusal.NOT_COORDINATOR, "no valid coordinator signature"))

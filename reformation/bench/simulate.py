@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.agents.orders import take_grant, take_plan
+from reformation.agents.orders import follow_clock, take_grant, take_plan
 from reformation.agents.pilot import Pilot
 from reformation.agents.vetting import MapInfo
 from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.execution.traffic import Retarget
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
-from reformation.protocol.clock import Segment, SimClock
+from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, parse_key
 from reformation.protocol.kinds import RobotMode
@@ -159,15 +159,8 @@ class SimRobot:
             return PlanAck(run=RUN, robot=p.robot, plan_id=msg.plan_id) if taken.ack else None
         if isinstance(msg, MoveGrant):
             self.refused += take_grant(p, self.map, msg, self.sim_t(epoch_ns)).refusal is not None
-        elif isinstance(msg, StartCommand):
-            if self.clock is None:
-                self.clock = SimClock.starting(msg.start_wall_ns, msg.speed)
-        elif isinstance(msg, ClockChange):
-            seg = Segment(msg.anchor_wall_ns, msg.t_anchor, msg.speed, msg.factor)
-            if self.clock is None:
-                self.clock = SimClock([seg])
-            else:
-                self.clock.add(seg)
+        elif isinstance(msg, (StartCommand, ClockChange)):
+            self.clock = follow_clock(self.clock, msg)
         elif isinstance(msg, Shutdown):
             self.halted = True
         return None
