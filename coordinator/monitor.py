@@ -2,7 +2,7 @@
 
 The coordinator's core (``coordinator/core.py``) feeds it decoded messages and
 liveliness changes; the decisions (who is lost, where robots stand) are read
-off it as plain data. Each robot has one record, :class:`RobotView`: what was
+off it as plain data. Each robot has one record, :class:`RobotRecord`: what was
 heard of it and what the coordinator sent it (its plan, the resend backoffs of
 its plan and grants, where it was lost, its goal for the run setup).
 """
@@ -33,7 +33,7 @@ class SentPlan:
 
 
 @dataclass
-class RobotView:
+class RobotRecord:
     """One robot as the coordinator knows it. Wall times are monotonic wall seconds (any origin)."""
 
     robot: int
@@ -65,12 +65,12 @@ class RobotView:
 class Fleet:
     """Every robot the coordinator has heard of, by number."""
 
-    robots: dict[int, RobotView] = field(default_factory=dict)
+    robots: dict[int, RobotRecord] = field(default_factory=dict)
 
-    def view(self, robot: int) -> RobotView:
+    def view(self, robot: int) -> RobotRecord:
         v = self.robots.get(robot)
         if v is None:
-            v = self.robots[robot] = RobotView(robot)
+            v = self.robots[robot] = RobotRecord(robot)
         return v
 
     def on_alive(self, robot: int, alive: bool, wall_s: float | None = None) -> bool:

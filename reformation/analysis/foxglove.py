@@ -272,7 +272,7 @@ def log_message(msg, ts_ns: int) -> Log | None:
 # -------------------------------------------------------------------------------------- the stream
 
 @dataclass
-class _Robot:
+class _RobotDrawing:
     state: RobotState
     yaw: float = 0.0
     trail: list = field(default_factory=list)
@@ -296,7 +296,7 @@ class Translator:
     trail_step_m: float = 0.1
     trail_max_points: int = 2000
     radius: float = 0.5
-    robots: dict[int, _Robot] = field(default_factory=dict)
+    robots: dict[int, _RobotDrawing] = field(default_factory=dict)
     _pending: dict[int, RobotState] = field(default_factory=dict)
     _plans: set = field(default_factory=set)
     _last: dict = field(default_factory=dict)         # topic -> last item, for latched()
@@ -368,7 +368,7 @@ class Translator:
     def _state(self, s: RobotState, ts_ns: int) -> None:
         r = self.robots.get(s.robot)
         if r is None:
-            r = self.robots[s.robot] = _Robot(s, _heading(s, None, 0.0))
+            r = self.robots[s.robot] = _RobotDrawing(s, _heading(s, None, 0.0))
         else:
             r.yaw = _heading(s, r.state, r.yaw)
             r.state = s

@@ -118,7 +118,7 @@ class RunMetrics:
 
 
 @dataclass
-class _Robot:
+class _RobotTally:
     """Everything seen of one robot, gathered in one pass."""
 
     t: list[float] = field(default_factory=list)
@@ -174,7 +174,7 @@ class AssignmentBook:
 class Replay:
     """A run's messages, replayed once in recorded order: states per robot, plans, events."""
 
-    robots: dict[int, _Robot] = field(default_factory=lambda: defaultdict(_Robot))
+    robots: dict[int, _RobotTally] = field(default_factory=lambda: defaultdict(_RobotTally))
     book: AssignmentBook = field(default_factory=AssignmentBook)
     setup: RunSetup | None = None                  # the first run setup
     plan_ids: set[int] = field(default_factory=set)
@@ -298,7 +298,7 @@ def common_start(rp: Replay) -> CommonStart:
 # ------------------------------------------------------------------------------ per-robot figures
 
 
-def _arrival_time(rb: _Robot, target: int | None, order: np.ndarray) -> tuple[float | None, float | None]:
+def _arrival_time(rb: _RobotTally, target: int | None, order: np.ndarray) -> tuple[float | None, float | None]:
     """(arrival t, reported distance) for ``target``: the last arrival, unless it moved off again."""
     if target is None:
         return None, None
@@ -351,7 +351,7 @@ def final_fill(robots: dict, targets, lost: set[int]) -> dict[int, tuple[int, fl
     return out
 
 
-def _start_time(rb: _Robot, order: np.ndarray) -> float | None:
+def _start_time(rb: _RobotTally, order: np.ndarray) -> float | None:
     """The last recorded instant at its first position before it first left it."""
     if len(order) < 2:
         return None
@@ -363,7 +363,7 @@ def _start_time(rb: _Robot, order: np.ndarray) -> float | None:
     return float(rb.t[order[moved[0] - 1]])
 
 
-def _intervals(rb: _Robot, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _intervals(rb: _RobotTally, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(first state index, duration s, stood still) of each interval between consecutive states."""
     if len(order) < 2:
         return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=bool)
@@ -375,7 +375,7 @@ def _intervals(rb: _Robot, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return a, t[b] - t[a], still
 
 
-def standing_time(rb: _Robot, order: np.ndarray) -> float:
+def standing_time(rb: _RobotTally, order: np.ndarray) -> float:
     """Simulated s it stood still while assigned (its state names a target) and not arrived, any mode.
 
     Judged between consecutive recorded states: an interval counts when the
@@ -390,7 +390,7 @@ def standing_time(rb: _Robot, order: np.ndarray) -> float:
     return float(dur[still & pending].sum())
 
 
-def yield_time(rb: _Robot, order: np.ndarray) -> float:
+def yield_time(rb: _RobotTally, order: np.ndarray) -> float:
     """Simulated s giving way: in mode ``yielding``, or ``waiting`` while its state names the robot it waits for."""
     a, dur, _ = _intervals(rb, order)
     if not len(a):
@@ -401,7 +401,7 @@ def yield_time(rb: _Robot, order: np.ndarray) -> float:
     return float(dur[giving].sum())
 
 
-def planned_length(rb: _Robot, target: int | None) -> float:
+def planned_length(rb: _RobotTally, target: int | None) -> float:
     """Metres of the plan that sent it to ``target`` (the last one that changed its target to it)."""
     if target is None:
         return 0.0
@@ -419,7 +419,7 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
         received[ev.other] += 1
     out: list[RobotMetrics] = []
     for r in sorted(set(rp.robots) | set(rp.book.target_of) | set(range(fleet_size(rp)))):
-        rb = rp.robots.get(r) or _Robot()
+        rb = rp.robots.get(r) or _RobotTally()
         target = None if r in rp.lost else rp.book.target_of.get(r)
         order = rb.order()
         arrival_t, reported = _arrival_time(rb, target, order)
