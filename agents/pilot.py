@@ -21,6 +21,24 @@ ARRIVAL = "arrival"
 
 
 @dataclass(frozen=True)
+class Knot:
+    """An instant at which the robot's velocity may change: it passed waypoint ``reached`` (a cell centre,
+    a corner, the end of its granted route), at exactly simulated ``t``, standing exactly on it.
+
+    Between two consecutive knots (and the instants it sets off) a robot moves on one straight line at
+    constant speed, so states stamped at its knots let any reader rebuild its track exactly.
+    ``distance``: metres travelled up to then; ``stop``: it came to the end of its granted route there.
+    """
+
+    t: float
+    x: float
+    y: float
+    reached: int
+    distance: float
+    stop: bool = False
+
+
+@dataclass(frozen=True)
 class Event:
     """A yield/resume (``kind`` a RightOfWayKind, ``other`` the robot) or an arrival (``kind`` = ARRIVAL)."""
 
@@ -58,6 +76,7 @@ class Pilot:
         self.arrived_at: int | None = None   # target of the current arrival (None: not there)
         self._told: int | None = None        # the robot it last published giving way to
         self.stop_t: float | None = None     # simulated s at which the last tick brought it to a stop
+        self.knots: list[Knot] = []          # the waypoints the last tick passed, with their exact times
 
     # -- inputs -------------------------------------------------------------------
     def set_plan(self, plan_id: int, target: int | None, path) -> bool:
@@ -98,14 +117,20 @@ class Pilot:
 
     # -- the tick -----------------------------------------------------------------
     def tick(self, now: float) -> list[Event]:
-        """Move on to simulated time ``now`` along the granted route; returns an arrival event, if any."""
+        """Move on to simulated time ``now`` along the granted route; returns an arrival event, if any.
+
+        Every waypoint passed on the way is recorded in ``knots`` with the exact simulated time it was
+        passed (``stop_t`` too when the route ended there), so the robot can report it as it happened.
+        """
+        t0 = self.t
         dt = max(float(now) - self.t, 0.0)
         self.t = float(now)
+        self.knots = []
+        self.stop_t = None
         if not self.started:
             return []
         budget = dt * self.max_speed
         moved = 0.0
-        self.stop_t = None
         while budget > 1e-12 and self.reached < len(self.route) - 1:
             bx, by = self.route[self.reached + 1]
             d = math.hypot(bx - self.x, by - self.y)
@@ -114,6 +139,9 @@ class Pilot:
                 self.reached += 1
                 budget -= d
                 moved += d
+                end = self.reached == len(self.route) - 1
+                self.knots.append(Knot(min(t0 + moved / self.max_speed, self.t), bx, by, self.reached,
+                                       self.distance + moved, stop=end))
             else:
                 f = budget / d
                 self.x += (bx - self.x) * f
@@ -121,7 +149,7 @@ class Pilot:
                 moved += budget
                 budget = 0.0
         if moved > 0 and budget > 1e-9 and self.reached == len(self.route) - 1:
-            self.stop_t = self.t - budget / self.max_speed     # it came to the end of its route then
+            self.stop_t = self.knots[-1].t                      # it came to the end of its route then
         self.distance += moved
         self.speed = moved / dt if dt > 0 else 0.0
         events = self._right_of_way()
@@ -170,13 +198,28 @@ class Pilot:
         """Metres of granted route still ahead."""
         return polyline_length([(self.x, self.y), *self.route[self.reached + 1:]])
 
+    def to_next_knot_s(self) -> float | None:
+        """Simulated s until it passes its next waypoint (None while it stands or has not started)."""
+        if not self.started or self.standing or self.max_speed <= 0:
+            return None
+        bx, by = self.route[self.reached + 1]
+        return math.hypot(bx - self.x, by - self.y) / self.max_speed
+
     # -- outputs -------------------------------------------------------------------
-    def snapshot(self) -> dict:
-        """The fields of the state to publish now."""
-        nxt = [(float(a), float(b)) for a, b in self.route[self.reached + 1:]]
+    def snapshot(self, knot: Knot | None = None) -> dict:
+        """The fields of the state to publish now, or as they were at ``knot`` (one of the last tick's)."""
+        if knot is None:
+            t, x, y, reached, distance, speed, mode = (self.t, self.x, self.y, self.reached, self.distance,
+                                                       self.speed, self.mode)
+        else:
+            t, x, y, reached, distance = knot.t, knot.x, knot.y, knot.reached, knot.distance
+            moving = reached < len(self.route) - 1
+            speed = self.max_speed if moving else 0.0
+            mode = RobotMode.MOVING if moving else self.mode   # the last knot of a tick that ended the route
+        nxt = [(float(a), float(b)) for a, b in self.route[reached + 1:]]
         return dict(
-            robot=self.robot, t=self.t, x=self.x, y=self.y, mode=self.mode, target=self.target,
-            plan_id=self.plan_id, next=nxt, speed=self.speed, distance_done=self.distance,
-            distance_left=self.left_m(), yields=self.yields, waiting_for=self.waiting_for,
-            reached=self.reached, granted=len(self.route), version=self.version,
+            robot=self.robot, t=t, x=x, y=y, mode=mode, target=self.target,
+            plan_id=self.plan_id, next=nxt, speed=speed, distance_done=distance,
+            distance_left=polyline_length([(x, y), *nxt]), yields=self.yields, waiting_for=self.waiting_for,
+            reached=reached, granted=len(self.route), version=self.version,
         )

@@ -4,9 +4,13 @@ Zenoh callbacks only queue what arrives (its plan, its grants, the start, a
 change of the clock's pace, shutdown, the run setup until it has the map); one
 loop does everything else: acknowledge plans, apply grants, follow the start,
 move on the shared simulated clock (``protocol/clock.py``), publish the state
-and the events. It ticks at the state rate (scaled by the real-time factor)
-while moving, and sleeps to a heartbeat while standing (1 s waiting, 5 s
-parked), woken at once by anything that arrives. A robot hears nobody but the coordinator:
+and the events. Every waypoint it passes is a knot, published as a state of its
+own stamped with the exact simulated time and position of that instant (as are
+setting off and stopping), so straight lines between its states are its true
+path and the coordinator hears a cell left when it is left: while moving it
+wakes when its next waypoint is due, and between knots at the state rate
+(scaled by the real-time factor); it sleeps to a heartbeat while standing (1 s
+waiting, 5 s parked), woken at once by anything that arrives. A robot hears nobody but the coordinator:
 right-of-way is granted to it leg by leg (``coordinator/execution``), so its
 cost does not grow with the fleet. Bounded in time: it exits on Shutdown, on
 SIGTERM/SIGINT, or when it has nothing left to do and no coordinator has been
@@ -22,7 +26,7 @@ import time
 from dataclasses import dataclass
 
 from reformation.agents.orders import follow_clock, take_grant, take_plan
-from reformation.agents.pilot import ARRIVAL, Pilot
+from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
@@ -49,6 +53,8 @@ PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMo
 HEARTBEAT_S = WAITING_STATE_PERIOD_S          # wall s between states of a waiting robot that say nothing new
 PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
+KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
+MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
 
 
 @dataclass(frozen=True)
@@ -178,25 +184,24 @@ class RobotNode:
         return events
 
     def tick(self) -> list:
-        """Motion up to now; the instant it came to a stop, if it did, is published as a state of its own."""
+        """Motion up to now; every waypoint it passed (each a knot: a corner, a cell left, the end of its
+        route) is published as a state of its own, stamped with the exact simulated time it was passed."""
         p = self.pilot
         events = p.tick(self.sim_time())
-        if p.stop_t is not None:
-            self.publish_state(t=p.stop_t)
+        for knot in p.knots:
+            self.publish_state(knot=knot)
         return events
 
-    def publish_state(self, t: float | None = None, *, if_changed: bool = False) -> None:
-        """The state now (or stamped ``t``); with ``if_changed``, a state that says nothing new waits for
-        the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
-        fields = self.pilot.snapshot()
+    def publish_state(self, knot: Knot | None = None, *, if_changed: bool = False) -> None:
+        """The state now (or as it was at ``knot``); with ``if_changed``, a state that says nothing new waits
+        for the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
+        fields = self.pilot.snapshot(knot)
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
                                          "waiting_for")) + (self.refused,)
         now = time.monotonic()
         if if_changed and said == self.last_state and now - self.last_state_wall < self.heartbeat_s():
             return
         self.last_state, self.last_state_wall = said, now
-        if t is not None:
-            fields["t"] = t
         fields["late_ms"] = round(self.late_s * 1e3, 1)
         if self.refused:
             fields["refused"], fields["refused_why"] = self.refused, self.refused_why
@@ -210,7 +215,11 @@ class RobotNode:
         if self.clock is not None and not p.started and time.time_ns() >= self.clock.start_wall_ns:
             p.start(now)
         events += self.tick()
-        self.publish_state(if_changed=True)
+        if p.started and not p.standing:
+            if time.monotonic() - self.last_state_wall >= 0.5 / self.moving_hz():
+                self.publish_state()          # between knots: the periodic state, unless a knot was just sent
+        else:
+            self.publish_state(if_changed=True)
         self.publish_events(events)
 
     def publish_events(self, events: list) -> None:
@@ -231,16 +240,33 @@ class RobotNode:
         """Wall s between states that say nothing new: rarer for a parked robot than for a waiting one."""
         return PARKED_HEARTBEAT_S if self.pilot.mode in PARKED else HEARTBEAT_S
 
+    def knot_wall_s(self) -> float | None:
+        """Wall s from now until it passes its next waypoint (at the clock's current pace), None if standing."""
+        sim_s = self.pilot.to_next_knot_s()
+        if sim_s is None or self.clock is None:
+            return None
+        seg = self.clock.segment(time.time_ns())
+        rate = seg.speed * seg.factor
+        return sim_s / rate if rate > 0 else None
+
     def period_s(self) -> float:
-        """Wall s to the next tick: the state rate while it moves, the heartbeat while it stands (a grant
-        wakes it at once), and never past the common start."""
+        """Wall s to the next tick: the state rate while it moves (or sooner, when its next waypoint is due),
+        the heartbeat while it stands (a grant wakes it at once), and never past the common start."""
         p = self.pilot
         if p.started and not p.standing:
-            return 1.0 / self.moving_hz()
+            return self.moving_wait_s(1.0 / self.moving_hz())
         wait = self.heartbeat_s()
         if self.clock is not None and not p.started:
             wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
         return wait
+
+    def moving_wait_s(self, periodic_s: float) -> float:
+        """Wall s to wait while moving: until the periodic state is due (``periodic_s``) or, sooner, just past
+        the instant it passes its next waypoint, so that knot is reported when it happens."""
+        knot = self.knot_wall_s()
+        if knot is not None:
+            periodic_s = min(periodic_s, knot + KNOT_SLACK_S)
+        return max(periodic_s, MIN_WAIT_S)
 
     def run_loop(self) -> int:
         self.subscribe()
@@ -253,7 +279,9 @@ class RobotNode:
                 break
             now = time.monotonic()
             if self.pilot.started and not self.pilot.standing:
-                nxt = max(nxt + 1.0 / self.moving_hz(), now)   # moving: a fixed rate, no burst when late
+                # moving: the state rate from the last state sent (no burst when late), or the next knot
+                periodic = max(self.last_state_wall + 1.0 / self.moving_hz(), now) - now
+                nxt = now + self.moving_wait_s(periodic)
             else:
                 nxt = now + self.period_s()
             while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reformation.agents.orders import follow_clock, take_grant, take_plan
-from reformation.agents.pilot import Pilot
+from reformation.agents.pilot import Knot, Pilot
 from reformation.agents.vetting import MapInfo
 from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
 from reformation.coordinator.execution.graph import CellGraph
@@ -173,8 +173,9 @@ class SimRobot:
             p.start(now)
         p.tick(now)
 
-    def state(self, epoch_ns: int) -> RobotState:
-        return RobotState(run=RUN, stamp_ns=epoch_ns, **self.pilot.snapshot())
+    def state(self, epoch_ns: int, knot: Knot | None = None) -> RobotState:
+        """Its state now, or as it was at ``knot`` (a waypoint its last tick passed), sent at ``epoch_ns``."""
+        return RobotState(run=RUN, stamp_ns=epoch_ns, **self.pilot.snapshot(knot))
 
 
 def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
@@ -202,9 +203,15 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     swaps = rotations = 0
 
     def send(to: int, msg, w: float) -> None:
+        send_together(to, [msg], w)
+
+    def send_together(to: int, msgs: list, w: float) -> None:
+        """Messages one tick sends: one delay for all of them, delivered in the order they were sent."""
         nonlocal seq
-        seq += 1
-        heapq.heappush(queue, (w + rng.uniform(0.0, wall_latency), seq, to, msg))
+        due = w + rng.uniform(0.0, wall_latency)
+        for msg in msgs:
+            seq += 1
+            heapq.heappush(queue, (due, seq, to, msg))
 
     def post(out, w: float) -> None:
         """The core's messages onto the bus, to the robots that listen to their keys; the rest has no listener."""
@@ -272,7 +279,8 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
                     p.t = bot.sim_t(ns)            # a stalled robot loses the time; a jittered one catches up
             else:
                 bot.tick(ns)
-                send(-1, bot.state(ns), w)
+                # each waypoint passed, as the robot process reports it, then where it is now
+                send_together(-1, [*(bot.state(ns, knot) for knot in p.knots), bot.state(ns)], w)
             xs[r], ys[r] = p.x, p.y
             mode = p.mode
             rest[r] = mode != RobotMode.MOVING
