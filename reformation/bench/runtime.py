@@ -4,8 +4,11 @@ Runs ``reform run paper-1:TxR --speed 10`` as a child, samples the machine's
 CPU and every process of the run (CPU time, RSS) while it runs, then reads the
 recording: completion, collisions, the real-time factor the run reached, bus
 latency, messages sent (each process logs its count at exit) against recorded,
-start-up time (launch until every robot has been heard), and each robot's CPU
-split by what it was doing (moving, waiting, parked: from its recorded modes).
+start-up time (launch until every robot has been heard), each robot's CPU
+split by what it was doing (moving, waiting, parked: from its recorded modes),
+and what an outside reader drawing straight lines between each robot's states
+finds (``analysis/straight_lines.py``: states per robot per simulated s,
+contacts, obstacle crossings).
 With ``--robots 50,100,200`` it runs each in turn and reports the largest that
 completed with 0 collisions and nobody lost.
 
@@ -76,6 +79,8 @@ class Figures:
     cpu_s_by_role: dict           # CPU seconds per process role, whole run
     cpu_s_by_role_exec: dict      # the same while executing
     mcap: str
+    straight_lines: dict | None = None    # what an outside reader drawing straight lines between states finds
+    straight_line: str = ""               # the same as one line
 
 
 def _interrupt(signum, _frame):
@@ -291,8 +296,9 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     if not s:
         sys.stderr.write(stderr.decode(errors="replace")[-3000:])
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
-    window, startup, robot_cpu, exec_lat = None, None, {}, (None, None)
+    window, startup, robot_cpu, exec_lat, lines = None, None, {}, (None, None), None
     if Path(mcap).exists():
+        from reformation.analysis.straight_lines import read_file as read_straight_lines
         from reformation.protocol.recording import read_recording_file
 
         window = _exec_window(mcap)
@@ -303,6 +309,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         robot_cpu = _robot_cpu(sampler, modes)
         if window is not None:
             exec_lat = _latency_ms(rec, *window)
+        lines = read_straight_lines(mcap)
     rss = list(sampler.rss.values()) or [0.0]
     return Figures(
         scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
@@ -320,7 +327,8 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         robots_lost=s.get("robots_lost", []), robot_cpu_pct=robot_cpu,
         robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss),
         cpu_s_by_role=sampler.cpu_by_role(), cpu_s_by_role_exec=sampler.cpu_by_role(*window) if window else {},
-        mcap=mcap,
+        mcap=mcap, straight_lines=None if lines is None else lines.as_dict(),
+        straight_line="" if lines is None else lines.line(),
     )
 
 
@@ -361,6 +369,7 @@ def _print(f: Figures) -> None:
           f"(target <= {TARGETS['robot_rss_mb']:g} MB: {ok(f.robot_rss_max_mb <= TARGETS['robot_rss_mb'])})")
     print(f"  recorder            {f.messages} recorded of {_fmt(f.sent, 'd')} sent "
           f"({f.missing} missing by sequence numbers)")
+    print(f"  {f.straight_line or 'straight-line reader: no recording'}")
     print(f"  recording           {f.mcap}")
 
 
