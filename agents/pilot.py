@@ -22,12 +22,15 @@ ARRIVAL = "arrival"
 
 @dataclass(frozen=True)
 class Knot:
-    """An instant at which the robot's velocity may change: it passed waypoint ``reached`` (a cell centre,
-    a corner, the end of its granted route), at exactly simulated ``t``, standing exactly on it.
+    """An instant of the robot's motion worth a state: it passed waypoint ``reached`` (a cell centre, a corner,
+    the end of its granted route), or the middle of the leg after it (``mid``), at exactly simulated ``t``,
+    standing exactly there.
 
-    Between two consecutive knots (and the instants it sets off) a robot moves on one straight line at
-    constant speed, so states stamped at its knots let any reader rebuild its track exactly.
-    ``distance``: metres travelled up to then; ``stop``: it came to the end of its granted route there.
+    ``turn``: its velocity changes there (the route turns, or ends: ``stop``). Between two consecutive
+    turns (and the instants it sets off) a robot moves on one straight line at constant speed, so states
+    stamped at them let any reader rebuild its track exactly; the other knots report progress (a cell
+    left, half a leg gone), which is what lets the coordinator hand a cell over when it is left.
+    ``distance``: metres travelled up to then.
     """
 
     t: float
@@ -35,7 +38,9 @@ class Knot:
     y: float
     reached: int
     distance: float
+    turn: bool = False
     stop: bool = False
+    mid: bool = False
 
 
 @dataclass(frozen=True)
@@ -55,8 +60,9 @@ class Pilot:
     """One robot's motion. Times are simulated seconds; positions metres; speeds metres per simulated second."""
 
     def __init__(self, robot: int, position: Point, max_speed: float = 1.0,
-                 tolerance_m: float = ARRIVAL_TOLERANCE_M):
+                 tolerance_m: float = ARRIVAL_TOLERANCE_M, halves: bool = True):
         self.robot = int(robot)
+        self.halves = bool(halves)         # also a knot half way along every leg (progress, not a turn)
         self.max_speed = float(max_speed)
         self.tolerance = float(tolerance_m)
         self.route: list[Point] = [(float(position[0]), float(position[1]))]
@@ -134,6 +140,15 @@ class Pilot:
         while budget > 1e-12 and self.reached < len(self.route) - 1:
             bx, by = self.route[self.reached + 1]
             d = math.hypot(bx - self.x, by - self.y)
+            to_mid = self._to_mid(d)
+            if 1e-12 < to_mid <= budget:
+                ax, ay = self.route[self.reached]
+                self.x, self.y = (ax + bx) / 2, (ay + by) / 2
+                budget -= to_mid
+                moved += to_mid
+                d -= to_mid
+                self.knots.append(Knot(min(t0 + moved / self.max_speed, self.t), self.x, self.y, self.reached,
+                                       self.distance + moved, mid=True))
             if d <= budget:
                 self.x, self.y = bx, by
                 self.reached += 1
@@ -141,7 +156,7 @@ class Pilot:
                 moved += d
                 end = self.reached == len(self.route) - 1
                 self.knots.append(Knot(min(t0 + moved / self.max_speed, self.t), bx, by, self.reached,
-                                       self.distance + moved, stop=end))
+                                       self.distance + moved, turn=end or self._turns(self.reached), stop=end))
             else:
                 f = budget / d
                 self.x += (bx - self.x) * f
@@ -199,11 +214,38 @@ class Pilot:
         return polyline_length([(self.x, self.y), *self.route[self.reached + 1:]])
 
     def to_next_knot_s(self) -> float | None:
-        """Simulated s until it passes its next waypoint (None while it stands or has not started)."""
+        """Simulated s until its next knot (None while it stands or has not started)."""
+        nxt = self.next_knot()
+        return None if nxt is None else nxt[0]
+
+    def next_knot(self) -> tuple[float, bool] | None:
+        """(simulated s until its next knot, whether its velocity changes there); None while it stands."""
         if not self.started or self.standing or self.max_speed <= 0:
             return None
         bx, by = self.route[self.reached + 1]
-        return math.hypot(bx - self.x, by - self.y) / self.max_speed
+        d = math.hypot(bx - self.x, by - self.y)
+        to_mid = self._to_mid(d)
+        if to_mid > 1e-12:
+            return to_mid / self.max_speed, False
+        k = self.reached + 1
+        return d / self.max_speed, k == len(self.route) - 1 or self._turns(k)
+
+    def _turns(self, k: int) -> bool:
+        """Whether the route changes direction at waypoint ``k`` (one with legs on both sides)."""
+        (ax, ay), (bx, by), (cx, cy) = self.route[k - 1], self.route[k], self.route[k + 1]
+        ux, uy, vx, vy = bx - ax, by - ay, cx - bx, cy - by
+        nu, nv = math.hypot(ux, uy), math.hypot(vx, vy)
+        if nu < 1e-12 or nv < 1e-12:
+            return True                 # a zero-length leg: treat it as a turn (it is reported either way)
+        return abs(ux * vy - uy * vx) > 1e-9 * nu * nv or ux * vx + uy * vy <= 0
+
+    def _to_mid(self, d: float) -> float:
+        """Metres to the middle of the current leg, ``d`` metres from its end (0 when passed or not asked)."""
+        if not self.halves:
+            return 0.0
+        ax, ay = self.route[self.reached]
+        bx, by = self.route[self.reached + 1]
+        return max(d - math.hypot(bx - ax, by - ay) / 2, 0.0)
 
     # -- outputs -------------------------------------------------------------------
     def snapshot(self, knot: Knot | None = None) -> dict:

@@ -4,13 +4,17 @@ Zenoh callbacks only queue what arrives (its plan, its grants, the start, a
 change of the clock's pace, shutdown, the run setup until it has the map); one
 loop does everything else: acknowledge plans, apply grants, follow the start,
 move on the shared simulated clock (``protocol/clock.py``), publish the state
-and the events. Every waypoint it passes is a knot, published as a state of its
-own stamped with the exact simulated time and position of that instant (as are
-setting off and stopping), so straight lines between its states are its true
-path and the coordinator hears a cell left when it is left: while moving it
-wakes when its next waypoint is due, and between knots at the state rate
-(scaled by the real-time factor); it sleeps to a heartbeat while standing (1 s
-waiting, 5 s parked), woken at once by anything that arrives. A robot hears nobody but the coordinator:
+and the events. While moving it reports its knots (``agents/pilot.py``), each
+as a state of its own stamped with the exact simulated time and position of
+that instant, and wakes when the next is due, so the state goes when it
+happens: every turn and stop (and setting off), so straight lines between its
+states are its true path at any fleet size, and, within a progress budget of
+``PROGRESS_PER_STATE_HZ`` x the state rate (scaled by the real-time factor),
+every waypoint passed and the middle of every leg, so the coordinator hands a
+cell over when it is left and the simulated time this takes does not grow with
+``--speed``. Between knots it sends a state at least every 2 wall s; it sleeps
+to a heartbeat while standing (1 s waiting, 5 s parked), woken at once by
+anything that arrives. A robot hears nobody but the coordinator:
 right-of-way is granted to it leg by leg (``coordinator/execution``), so its
 cost does not grow with the fleet. Bounded in time: it exits on Shutdown, on
 SIGTERM/SIGINT, or when it has nothing left to do and no coordinator has been
@@ -53,6 +57,7 @@ PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMo
 HEARTBEAT_S = WAITING_STATE_PERIOD_S          # wall s between states of a waiting robot that say nothing new
 PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
+PROGRESS_PER_STATE_HZ = 2.5   # states reporting progress only, per wall s, at most this x state_hz (see progress_hz)
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
 
@@ -117,10 +122,16 @@ class RobotNode:
         return 0.0 if self.clock is None else self.clock.at(time.time_ns())
 
     def moving_hz(self) -> float:
-        """State rate while moving (wall): ``state_hz`` scaled by the real-time factor, so a slowed run
-        reports as often per simulated second and costs less per wall second."""
+        """The state rate (wall): ``state_hz`` scaled by the real-time factor, so a slowed run reports as
+        often per simulated second and costs less per wall second."""
         factor = 1.0 if self.clock is None else self.clock.factor(time.time_ns())
         return max(self.state_hz * factor, MIN_STATE_HZ)
+
+    def progress_hz(self) -> float:
+        """Most states per wall s that report progress only (a leg's middle, a waypoint passed straight on):
+        ``PROGRESS_PER_STATE_HZ`` x the state rate, so a large fleet (a low ``state_hz``) stays within its bus
+        budget; turns, stops and setting off are reported always."""
+        return PROGRESS_PER_STATE_HZ * self.moving_hz()
 
     def refuse(self, what: str, refusal) -> None:
         kind, why = refusal
@@ -184,12 +195,14 @@ class RobotNode:
         return events
 
     def tick(self) -> list:
-        """Motion up to now; every waypoint it passed (each a knot: a corner, a cell left, the end of its
-        route) is published as a state of its own, stamped with the exact simulated time it was passed."""
+        """Motion up to now; the knots it passed are published as states of their own, stamped with the exact
+        simulated time and position: every turn and stop, and progress (a waypoint passed straight on, a
+        leg's middle) within ``progress_hz``."""
         p = self.pilot
         events = p.tick(self.sim_time())
         for knot in p.knots:
-            self.publish_state(knot=knot)
+            if knot.turn or time.monotonic() - self.last_state_wall >= 1.0 / self.progress_hz():
+                self.publish_state(knot=knot)
         return events
 
     def publish_state(self, knot: Knot | None = None, *, if_changed: bool = False) -> None:
@@ -216,8 +229,8 @@ class RobotNode:
             p.start(now)
         events += self.tick()
         if p.started and not p.standing:
-            if time.monotonic() - self.last_state_wall >= 0.5 / self.moving_hz():
-                self.publish_state()          # between knots: the periodic state, unless a knot was just sent
+            if time.monotonic() - self.last_state_wall >= 0.5 / MIN_STATE_HZ:
+                self.publish_state()          # no knot for long (a long leg, a slow clock): where it is now
         else:
             self.publish_state(if_changed=True)
         self.publish_events(events)
@@ -241,20 +254,27 @@ class RobotNode:
         return PARKED_HEARTBEAT_S if self.pilot.mode in PARKED else HEARTBEAT_S
 
     def knot_wall_s(self) -> float | None:
-        """Wall s from now until it passes its next waypoint (at the clock's current pace), None if standing."""
-        sim_s = self.pilot.to_next_knot_s()
-        if sim_s is None or self.clock is None:
+        """Wall s from now until its next knot that it will report (at the clock's current pace), None if
+        standing: a progress knot due before the progress budget allows another state is not waited for."""
+        nxt = self.pilot.next_knot()
+        if nxt is None or self.clock is None:
             return None
+        sim_s, turn = nxt
         seg = self.clock.segment(time.time_ns())
         rate = seg.speed * seg.factor
-        return sim_s / rate if rate > 0 else None
+        if rate <= 0:
+            return None
+        wall_s = sim_s / rate
+        if not turn:
+            wall_s = max(wall_s, self.last_state_wall + 1.0 / self.progress_hz() - time.monotonic())
+        return wall_s
 
     def period_s(self) -> float:
-        """Wall s to the next tick: the state rate while it moves (or sooner, when its next waypoint is due),
-        the heartbeat while it stands (a grant wakes it at once), and never past the common start."""
+        """Wall s to the next tick: its next knot (or the least state rate) while it moves, the heartbeat
+        while it stands (a grant wakes it at once), and never past the common start."""
         p = self.pilot
         if p.started and not p.standing:
-            return self.moving_wait_s(1.0 / self.moving_hz())
+            return self.moving_wait_s(1.0 / MIN_STATE_HZ)
         wait = self.heartbeat_s()
         if self.clock is not None and not p.started:
             wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
@@ -262,7 +282,7 @@ class RobotNode:
 
     def moving_wait_s(self, periodic_s: float) -> float:
         """Wall s to wait while moving: until the periodic state is due (``periodic_s``) or, sooner, just past
-        the instant it passes its next waypoint, so that knot is reported when it happens."""
+        the instant it passes its next knot, so that knot is reported when it happens."""
         knot = self.knot_wall_s()
         if knot is not None:
             periodic_s = min(periodic_s, knot + KNOT_SLACK_S)
@@ -279,8 +299,8 @@ class RobotNode:
                 break
             now = time.monotonic()
             if self.pilot.started and not self.pilot.standing:
-                # moving: the state rate from the last state sent (no burst when late), or the next knot
-                periodic = max(self.last_state_wall + 1.0 / self.moving_hz(), now) - now
+                # moving: its next knot, or a state at the least rate from the last one sent
+                periodic = max(self.last_state_wall + 1.0 / MIN_STATE_HZ, now) - now
                 nxt = now + self.moving_wait_s(periodic)
             else:
                 nxt = now + self.period_s()

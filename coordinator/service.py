@@ -2,13 +2,18 @@
 
 Bus callbacks only queue what arrives; one loop in the calling thread drains
 the queue, reads the clock, lets the core decide and publishes what it
-returns, then sleeps until the core's next turn is due (20 Hz while
-executing), so no lock guards the fleet. Every decision (discover, plan,
-dispatch, grant, resend, loss, resume) is the core's.
+returns, then waits on the queue until the core's next turn is due (20 Hz
+while executing), so no lock guards the fleet. A robot state that is news (a
+waypoint passed, a robot set off or stopped: ``coordinator/wakeup.py``) makes
+the core decide at once, coalesced to one decision per few wall milliseconds,
+so a cell a robot leaves is handed over when it is left, not at the next tick.
+Every decision (discover, plan, dispatch, grant, resend, loss, resume) is the
+core's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
@@ -16,6 +21,7 @@ import time
 
 from reformation.coordinator.core import CoordinatorCore, Now, Options, Outbox
 from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.wakeup import Wakeup, handover_ahead_m
 from reformation.protocol.keys import RobotLeaf, coordinator_key, parse_key, robot_wild
 
 __all__ = ["Coordinator", "Options"]
@@ -34,8 +40,11 @@ class Coordinator:
     def __init__(self, bus, scenario, opts: Options):
         self.bus, self.sc, self.o = bus, scenario, opts
         self.run_id = bus.run
+        if opts.ahead_m is None:     # robots report their knots and the core decides on them at once
+            opts = dataclasses.replace(opts, ahead_m=handover_ahead_m(opts, float(scenario.resolution)))
         self.core = CoordinatorCore(bus.run, scenario, opts)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.wakeup = Wakeup()
 
     # -- bus plumbing (callbacks only queue) -------------------------------
     def attach(self) -> None:
@@ -49,15 +58,35 @@ class Coordinator:
         """Hand what the bus brought to the core, each item with the time it is handled."""
         for _ in range(MAX_DRAIN):
             try:
-                what, key, value = self.inbox.get_nowait()
+                item = self.inbox.get_nowait()
             except queue.Empty:
                 return
-            if what == "alive":
-                robot = parse_key(key).robot
-                if robot is not None:
-                    self.send(self.core.alive(robot, value, now()))
-            else:
-                self.send(self.core.receive(value, now()))
+            self.handle(item)
+
+    def handle(self, item) -> None:
+        what, key, value = item
+        if what == "alive":
+            robot = parse_key(key).robot
+            if robot is not None:
+                self.send(self.core.alive(robot, value, now()))
+        else:
+            self.wakeup.hear(value)
+            self.send(self.core.receive(value, now()))
+
+    def wait(self, until_s: float, stop: threading.Event) -> None:
+        """Take what arrives until wall ``until_s`` (the core's next turn) or, sooner, until news that the
+        core may decide on now (``Wakeup.due_s``)."""
+        for _ in range(MAX_DRAIN):
+            t = time.monotonic()
+            due = self.wakeup.due_s()
+            limit = until_s if due is None else min(until_s, due)
+            if limit <= t or stop.is_set():
+                return
+            try:
+                item = self.inbox.get(timeout=limit - t)
+            except queue.Empty:
+                return
+            self.handle(item)
 
     def send(self, out: Outbox) -> None:
         for level, line in out.logs:
@@ -80,13 +109,18 @@ class Coordinator:
         core = self.core
         while not stop.is_set():
             self.drain()
+            t0 = time.monotonic()
+            hastened = self.wakeup.hasten(core, t0)
             out = core.turn(now(), dropped=int(sum(self.bus.dropped.values())))
+            if hastened:
+                self.wakeup.took(time.monotonic() - t0)
             if core.finished and stop.is_set():
                 break
             self.send(out)
             if core.finished:
+                log.info("%d decisions made at once on news from the robots", self.wakeup.hastened)
                 time.sleep(FINAL_FLUSH_S)
                 return core.exit_code
-            time.sleep(max(0.0, core.next_turn_s - time.monotonic()))
+            self.wait(core.next_turn_s, stop)
         log.info("coordinator stopped; robots carry on with their plans")
         return 130

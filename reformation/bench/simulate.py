@@ -12,7 +12,10 @@ positions every robot tick. Pure: no clock, no bus; seeded randomness passed in.
 
 Time: a virtual wall clock (seconds from 0) drives the core, as the wall clock
 drives the process; simulated time runs ``speed`` times faster, as a run's
-``--speed``, so the core's 0.05 s decision tick is ``coord_dt`` simulated s.
+``--speed``, so the core's 0.05 s decision tick is ``coord_dt`` simulated s. As
+the coordinator process does, a robot state that is news (a knot: a waypoint or
+a leg's middle passed, a stop) makes the core decide at once
+(``coordinator/wakeup.py``), here on the batch of messages it arrived with.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.execution.traffic import Retarget
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
+from reformation.coordinator.wakeup import Wakeup
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, parse_key
@@ -195,6 +199,7 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     core = CoordinatorCore(RUN, site, opts, planner=lambda robots: plan)
     map_info = MapInfo(site.size[0], site.size[1], grid.blocked, res_m)
     robots = [SimRobot(r, starts[r], map_info, cfg.max_speed) for r in range(n)]
+    wakeup = Wakeup()
 
     queue: list = []               # (due wall s, seq, to: robot number or -1 for the coordinator, message)
     seq = 0
@@ -258,8 +263,10 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
             elif isinstance(msg, tuple):
                 post(core.alive(msg[1], True, now), w)
             else:
+                wakeup.hear(msg)
                 post(core.receive(msg, now), w)
-        if w >= core.next_turn_s - 1e-9:
+        # as the process: news from a robot makes the core decide at once (once per batch here)
+        if wakeup.hasten(core, w) or w >= core.next_turn_s - 1e-9:
             post(core.turn(Now(w, epoch(w))), w)
         ticks += 1
         w = ticks * wall_dt

@@ -58,34 +58,37 @@ def test_a_robot_without_a_target_is_idle_and_never_arrives():
     assert p.tick(1.0) == [] and p.mode == RobotMode.IDLE
 
 
-def test_a_tick_records_every_waypoint_passed_with_its_exact_time():
+def test_a_tick_records_every_knot_passed_with_its_exact_time():
     p = started()
     p.grant(1, 1, [(1.0, 0.0), (1.0, 1.0), (1.0, 2.0)], 3, (2.0, 1.0))
-    p.tick(1.5)                                   # through the corner (1, 0) at t = 1.0, mid-leg at 1.5
-    assert [(k.t, k.x, k.y, k.reached, k.stop) for k in p.knots] == [(pytest.approx(1.0), 1.0, 0.0, 1, False)]
+    p.tick(1.25)                  # the leg's middle (0.5, 0) at 0.5, the corner (1, 0) at 1.0, on to (1, 0.25)
+    assert [(k.t, k.x, k.y, k.reached, k.turn, k.mid) for k in p.knots] == [
+        (pytest.approx(0.5), 0.5, 0.0, 0, False, True), (pytest.approx(1.0), 1.0, 0.0, 1, True, False)]
     assert p.stop_t is None
-    state = p.snapshot(p.knots[0])                # the state as it was at the corner
+    state = p.snapshot(p.knots[1])                # the state as it was at the corner
     assert (state["t"], state["x"], state["y"], state["reached"]) == (pytest.approx(1.0), 1.0, 0.0, 1)
     assert state["mode"] == RobotMode.MOVING and state["next"] == [(1.0, 1.0), (1.0, 2.0)]
     assert state["distance_done"] == pytest.approx(1.0) and state["distance_left"] == pytest.approx(2.0)
-    assert p.to_next_knot_s() == pytest.approx(0.5)
-    p.tick(4.25)                                  # (1, 1) at 2.0, then the end (1, 2) at 3.0: a stop
-    assert [(k.t, k.reached, k.stop) for k in p.knots] == [(pytest.approx(2.0), 2, False),
-                                                           (pytest.approx(3.0), 3, True)]
-    assert p.stop_t == pytest.approx(3.0) and p.to_next_knot_s() is None
+    assert p.next_knot() == (pytest.approx(0.25), False)          # the middle of (1, 0) .. (1, 1)
+    p.tick(4.25)          # (1, 1) straight on at 2.0: progress, not a turn; then the end (1, 2) at 3.0: a stop
+    assert [(k.t, k.reached, k.turn, k.stop) for k in p.knots if not k.mid] == [
+        (pytest.approx(2.0), 2, False, False), (pytest.approx(3.0), 3, True, True)]
+    assert [k.t for k in p.knots if k.mid] == [pytest.approx(1.5), pytest.approx(2.5)]
+    assert p.stop_t == pytest.approx(3.0) and p.next_knot() is None
     stop = p.snapshot(p.knots[-1])
     assert stop["mode"] == RobotMode.WAITING and stop["speed"] == 0.0 and stop["next"] == []
     p.tick(5.0)
     assert p.knots == []                          # standing: nothing passed
 
 
-def test_knots_of_a_slow_robot_and_a_grant_that_finds_it_standing():
-    p = Pilot(0, (0.0, 0.0), max_speed=0.5)
+def test_without_halves_only_waypoints_are_knots_and_a_grant_that_finds_it_standing_starts_it_then():
+    p = Pilot(0, (0.0, 0.0), max_speed=0.5, halves=False)
     p.set_plan(0, 1, [(0.0, 0.0), (3.0, 0.0)])
     p.start(10.0)
     p.tick(11.0)
     assert p.knots == []
     p.grant(1, 1, [(1.0, 1.0)], 1, (3.0, 0.0), now=12.0)    # it sets off at 12.0, not at its last tick (11.0)
+    assert p.next_knot() == (pytest.approx(2 ** 0.5 / 0.5), True)    # the end of its route: a stop
     p.tick(20.0)
     (k,) = p.knots
-    assert k.t == pytest.approx(12.0 + 2 ** 0.5 / 0.5) and (k.x, k.y, k.stop) == (1.0, 1.0, True)
+    assert k.t == pytest.approx(12.0 + 2 ** 0.5 / 0.5) and (k.x, k.y, k.stop, k.turn) == (1.0, 1.0, True, True)

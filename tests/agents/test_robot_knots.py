@@ -55,7 +55,7 @@ def wait_for(cond, timeout_s=20.0):
 
 def test_the_robot_reports_every_waypoint_it_passes_with_its_exact_time_and_position():
     bus = StandInBus()
-    node = RobotNode(bus, 0, (0.0, 0.0), state_hz=2.0)      # a slow state rate: the knots come from waking
+    node = RobotNode(bus, 0, (0.0, 0.0), state_hz=10.0)
     loop = threading.Thread(target=node.run_loop, daemon=True)
     loop.start()
     try:
@@ -75,12 +75,15 @@ def test_the_robot_reports_every_waypoint_it_passes_with_its_exact_time_and_posi
     setoff = next(s for s in states if s.mode == RobotMode.MOVING)
     t0 = setoff.t                                   # it set off from (0, 0) when the grant came
     assert (setoff.x, setoff.y, setoff.reached) == (0.0, 0.0, 0)
-    for k, (x, y) in enumerate(route[1:], start=1):
+    for k, (x, y) in enumerate(route[1:], start=1):      # each corner, then the stop, exactly
         (knot,) = [s for s in states if s.reached == k and (s.x, s.y) == (x, y) and s.t == pytest.approx(t0 + k)]
         assert knot.next == route[k + 1:]
+        (a, b) = route[k - 1:k + 1]                       # and the middle of the leg before it
+        mid = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+        assert [s.t for s in states if (s.x, s.y) == mid and s.reached == k - 1] == [pytest.approx(t0 + k - 0.5)]
     assert [s.t for s in states] == sorted(s.t for s in states)
     # the waypoints were reported near when they were passed (they are 0.1 wall s apart at x10):
-    # far sooner than the 0.5 s between two periodic states at 2 Hz
+    # far sooner than the 2 s between two states of a moving robot without knots
     for w, s in bus.states():
         if s.reached >= 1 and s.speed == 1.0 and (s.x, s.y) in route:
             due_ns = start_ns + s.t / 10.0 * 1e9

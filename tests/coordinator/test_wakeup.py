@@ -1,0 +1,45 @@
+"""When a driver makes the coordinator's core decide at once: on news from a robot, coalesced."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from reformation.coordinator.core import Options
+from reformation.coordinator.wakeup import Wakeup, handover_ahead_m
+from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.messages import PlanAck, RobotState
+
+
+def state(reached=0, mode=RobotMode.MOVING, x=0.0, robot=1) -> RobotState:
+    return RobotState(run="w", robot=robot, t=0.0, x=x, y=0.0, mode=mode, reached=reached, granted=3, version=2)
+
+
+def test_news_is_a_waypoint_passed_or_a_change_of_mode_not_progress_along_a_leg():
+    w = Wakeup()
+    assert w.hear(state()) and not w.hear(state(x=0.5))          # the first state; then only further on
+    assert w.hear(state(reached=1)) and w.hear(state(reached=1, mode=RobotMode.WAITING))
+    assert not w.hear(PlanAck(run="w", robot=1, plan_id=0))
+    assert w.hear(state(robot=2))
+
+
+def test_hastened_decisions_are_coalesced_and_only_while_executing():
+    w = Wakeup(min_gap_s=0.005)
+    core = SimpleNamespace(phase=Phase.DISPATCHING, _next_tick=None)
+    w.hear(state())
+    assert not w.hasten(core, 1.0)                               # not executing yet: its own pace
+    core.phase, core._next_tick = Phase.EXECUTING, 1.05
+    assert w.due_s() == -float("inf") and w.hasten(core, 1.0) and core._next_tick == 1.0
+    assert w.due_s() is None and not w.hasten(core, 1.001)         # nothing new
+    w.hear(state(reached=1))
+    assert w.due_s() == pytest.approx(1.005) and not w.hasten(core, 1.002)
+    w.took(0.02)                                                 # a slow decision spaces them further
+    assert w.due_s() == pytest.approx(1.02)
+    core._next_tick = 1.01                                       # its own tick came first: not moved later
+    assert w.hasten(core, 1.03) and core._next_tick == 1.01
+
+
+def test_grants_reach_a_cell_and_a_half_ahead_plus_a_few_wall_milliseconds_of_travel():
+    assert handover_ahead_m(Options(speed=10.0, max_speed=1.0), 1.0) == pytest.approx(1.8)
+    assert handover_ahead_m(Options(speed=5.0, max_speed=1.0), 1.0) == pytest.approx(1.65)
