@@ -24,17 +24,26 @@ from reformation.protocol.messages import RobotState
 
 MIN_GAP_S = 0.005        # wall s between two hastened decisions at most once
 AHEAD_CELLS = 1.5        # cells of route a robot is granted ahead of where it reported itself ...
-HANDOVER_WALL_S = 0.03   # ... plus what it covers in this many wall s: its report, a decision and the grant
+HANDOVER_PERIODS = 0.3  # ... plus what it covers in this many state periods (1 / state_hz wall s): a report, a
+#                          decision and a grant under way (30 wall ms at 10 Hz; more in a large fleet, whose lower
+#                          state rate says the machine is busier and the round trip longer)
+# the robots' progress budget: states per wall s per unit of state_hz (agents/robot.py has the same; its
+# home would be protocol/messages.py, beside WAITING_STATE_PERIOD_S: a test checks the two agree)
+PROGRESS_PER_STATE_HZ = 2.5
 
 
 def handover_ahead_m(opts, resolution: float) -> float:
     """How far ahead of a robot's reported position grants reach (metres) when it reports its knots and the
-    core decides on them at once: one and a half cells (it reports every half leg, so it is asked again
-    before it has used up a cell) plus what it travels while a report and a grant are under way, a few
-    wall milliseconds. Almost all of it is simulated distance, the same at any ``--speed``; the core's own
+    core decides on them at once: one and a half cells (a robot reports every half leg, so it is asked
+    again before it has used up a cell), plus what it travels between two reports when its progress
+    budget spaces them further (``PROGRESS_PER_STATE_HZ`` x ``state_hz`` a wall second: a large fleet's
+    low state rate) and while a report and a grant are under way (30 wall ms at 10 Hz, longer in a large
+    fleet, whose state rate is lower because its machine is busier). At the
+    default state rate almost all of it is simulated distance, the same at any ``--speed``; the core's own
     default (``CoordinatorCore.ahead_m``) covers two periodic states and a tick, which at ``--speed 10`` is
     4.5 cells, held by one robot and so closed to the others."""
-    return AHEAD_CELLS * float(resolution) + float(opts.max_speed) * float(opts.speed) * HANDOVER_WALL_S
+    wall_s = (1.0 / PROGRESS_PER_STATE_HZ + HANDOVER_PERIODS) / float(opts.state_hz)
+    return AHEAD_CELLS * float(resolution) + float(opts.max_speed) * float(opts.speed) * wall_s
 
 
 class Wakeup:

@@ -40,6 +40,15 @@ def test_hastened_decisions_are_coalesced_and_only_while_executing():
     assert w.hasten(core, 1.03) and core._next_tick == 1.01
 
 
-def test_grants_reach_a_cell_and_a_half_ahead_plus_a_few_wall_milliseconds_of_travel():
-    assert handover_ahead_m(Options(speed=10.0, max_speed=1.0), 1.0) == pytest.approx(1.8)
-    assert handover_ahead_m(Options(speed=5.0, max_speed=1.0), 1.0) == pytest.approx(1.65)
+def test_grants_reach_a_cell_and_a_half_ahead_plus_the_travel_between_two_reports_and_a_round_trip():
+    assert handover_ahead_m(Options(speed=10.0, max_speed=1.0), 1.0) == pytest.approx(1.5 + 10 * (0.04 + 0.03))
+    assert handover_ahead_m(Options(speed=5.0, max_speed=1.0), 1.0) == pytest.approx(1.5 + 5 * (0.04 + 0.03))
+    slow = Options(speed=10.0, max_speed=1.0, state_hz=2.0)          # a large fleet reports less often
+    assert handover_ahead_m(slow, 1.0) == pytest.approx(1.5 + 10 * (0.2 + 0.15))
+
+
+def test_the_coordinator_assumes_the_progress_budget_the_robots_keep():
+    from reformation.agents import robot
+    from reformation.coordinator import wakeup
+
+    assert wakeup.PROGRESS_PER_STATE_HZ == robot.PROGRESS_PER_STATE_HZ
