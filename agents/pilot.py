@@ -46,6 +46,7 @@ class Pilot:
         self.x, self.y = self.route[0]
         self.version = -1                  # newest grant applied
         self.plan_id = -1
+        self.epoch = 0                     # the highest coordinator epoch heard: only its commands are obeyed
         self.target: int | None = None
         self.target_xy: Point | None = None
         self.planned: list[Point] = []     # the coordinator's planned path (shown, not followed)
@@ -178,5 +179,5 @@ class Pilot:
             robot=self.robot, t=self.t, x=self.x, y=self.y, mode=self.mode, target=self.target,
             plan_id=self.plan_id, next=nxt, speed=self.speed, distance_done=self.distance,
             distance_left=self.left_m(), yields=self.yields, waiting_for=self.waiting_for,
-            reached=self.reached, granted=len(self.route), version=self.version,
+            reached=self.reached, granted=len(self.route), version=self.version, epoch=self.epoch,
         )

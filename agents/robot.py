@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from reformation.agents.orders import follow_clock, take_grant, take_plan
+from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
@@ -124,6 +124,9 @@ class RobotNode:
 
     def _handle(self, msg) -> None:
         p = self.pilot
+        if isinstance(msg, (StartCommand, ClockChange, Shutdown)) and not heed(p, msg):
+            self.refuse(f"a {type(msg).__name__} of epoch {msg.epoch}", STALE)
+            return
         if isinstance(msg, RobotPlan) and msg.robot == self.robot:
             taken = take_plan(p, self.map, msg, self.speed_limit)
             if taken.refusal:
@@ -190,7 +193,7 @@ class RobotNode:
         the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot()
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
-                                         "waiting_for")) + (self.refused,)
+                                         "waiting_for", "epoch")) + (self.refused,)
         now = time.monotonic()
         if if_changed and said == self.last_state and now - self.last_state_wall < self.heartbeat_s():
             return

@@ -118,20 +118,21 @@ class Outbox:
     logs: list[tuple[int, str]] = field(default_factory=list)
 
 
-def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray) -> MoveGrant:
+def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray, epoch: int = 0) -> MoveGrant:
     """The grant that brings a robot up to date: its route from the first waypoint its last state
     (``reported``, None if none yet) does not show it holding, its goal and whom it gives way to."""
     first = min(reported.granted, bot.granted) if reported is not None and reported.version >= 0 else 0
     tgt = bot.goal
     return MoveGrant(run=run, robot=bot.robot, version=bot.version, first=first, points=bot.route[first:],
                      target=tgt, target_xy=None if tgt is None else tuple(map(float, targets[tgt])),
-                     waiting_for=bot.waiting_for)
+                     waiting_for=bot.waiting_for, epoch=epoch)
 
 
 class Stage(StrEnum):
     """Where the core is in a run (finer than the published Phase)."""
 
     DISCOVER = "discover"
+    CLAIM = "claim"          # resuming: robots are told the new epoch; their routes are read once they obey it
     PLAN = "plan"
     ACKS = "acks"
     EXECUTE = "execute"
@@ -154,6 +155,7 @@ class CoordinatorCore:
         self.phase = Phase.DISCOVERING
         self.detail = ""
         self.next_plan_id = 0
+        self.epoch = 0                           # above every epoch robots heard before: only this core is obeyed
         self.clock: SimClock | None = None       # simulated time, from the common start (protocol/clock.py)
         self.pace = Pace(enabled=opts.pace)
         self.setup: RunSetup | None = None
@@ -170,6 +172,7 @@ class CoordinatorCore:
         self._next_status = 0.0
         self._resume_seen: float | None = None
         self._next_tick: float | None = None
+        self._claim_sent = 0.0
         self._last_turn = 0.0
 
     @property
@@ -187,6 +190,9 @@ class CoordinatorCore:
     def receive(self, msg: Message, now: Now) -> Outbox:
         """A decoded message from a robot (its state, a plan acknowledgement, an arrival); others are ignored."""
         if isinstance(msg, RobotState):
+            if msg.epoch > self.epoch and self._stage not in (Stage.DISCOVER, Stage.DONE):
+                self._superseded(msg)
+                return self._take()
             self._on_state(msg, now)
         elif isinstance(msg, PlanAck):
             if msg.plan_id >= self._sent_plan_id(msg.robot):
@@ -194,6 +200,13 @@ class CoordinatorCore:
         elif isinstance(msg, Arrival):
             self.fleet.on_arrival(msg)
         return self._take()
+
+    def _superseded(self, st: RobotState) -> None:
+        """A robot obeys a newer coordinator (one resumed while this one was frozen): say nothing more, stop."""
+        self.detail = f"superseded: robot {st.robot} obeys coordinator epoch {st.epoch}, this one is {self.epoch}"
+        self._log(logging.WARNING, "%s; stopping without a word on the bus", self.detail)
+        self.exit_code = 1
+        self._stage = Stage.DONE
 
     def _sent_plan_id(self, robot: int) -> int:
         v = self.fleet.robots.get(robot)
@@ -245,8 +258,8 @@ class CoordinatorCore:
         """Whatever is due at ``now`` in the current stage (and the next ones it reaches at once).
         ``dropped``: bus payloads the driver dropped so far, for the status."""
         self.dropped = int(dropped)
-        stages = {Stage.DISCOVER: self._discover, Stage.PLAN: self._plan, Stage.ACKS: self._await_acks,
-                  Stage.EXECUTE: self._execute}
+        stages = {Stage.DISCOVER: self._discover, Stage.CLAIM: self._await_claim, Stage.PLAN: self._plan,
+                  Stage.ACKS: self._await_acks, Stage.EXECUTE: self._execute}
         while self._stage in stages and stages[self._stage](now):
             pass
         return self._take()
@@ -284,12 +297,8 @@ class CoordinatorCore:
         PLANNING status goes out before the planner runs)."""
         if self.fleet.running_plans():
             self.phase = Phase.DISPATCHING
-            try:
-                self.resume_run(now)
-            except (PlanningError, ValidationError) as exc:
-                self.detail = f"planning failed: {exc}"
-                return self._finish(False, now)
-            return self._to(Stage.ACKS)
+            self.claim(now)
+            return self._to(Stage.CLAIM)
         if self.o.resume:
             self._log(logging.INFO, "--resume: no robot runs a plan yet; planning afresh")
         self.phase = Phase.PLANNING
@@ -297,6 +306,55 @@ class CoordinatorCore:
         self._stage = Stage.PLAN
         self.next_turn_s = now.wall_s
         return False
+
+    def _claim_pending(self) -> list[int]:
+        """Robots holding a route whose states do not show them obeying this core's epoch yet."""
+        return sorted(r for r, v in self.fleet.robots.items()
+                      if v.state is not None and not v.written_off and v.state.version >= 0
+                      and v.state.epoch < self.epoch)
+
+    def _await_claim(self, now: Now) -> bool:
+        """Resuming: once every robot holding a route obeys the new epoch (so a frozen predecessor can no
+        longer add to any route), its routes are read from those states and the run goes on."""
+        t = now.wall_s
+        if self._deadline is None:
+            self._deadline, self._claim_sent = t + RESUME_GRACE_S, t
+        pending = self._claim_pending()
+        if pending and t < self._deadline:
+            if t - self._claim_sent >= RESEND_S:
+                self.claim(now)
+            self.next_turn_s = t + ACK_POLL_S
+            return False
+        if pending:
+            self.give_up_on(pending, f"did not take coordinator epoch {self.epoch}", now)
+        try:
+            self.resume_run(now)
+        except (PlanningError, ValidationError) as exc:
+            self.detail = f"planning failed: {exc}"
+            return self._finish(False, now)
+        return self._to(Stage.ACKS)
+
+    def claim(self, now: Now) -> None:
+        """Take the run over at an epoch above every one the robots heard: the clock goes on from their
+        freshest state (factor 1), and each robot holding a route is sent its plan again at the new epoch."""
+        states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
+        first = self._stage != Stage.CLAIM
+        if first:
+            self.epoch = max(self.epoch, max((s.epoch for s in states.values()), default=0) + 1)
+            running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
+            if running:
+                s = max(running, key=lambda s: s.stamp_ns)
+                # the freshest state dates the clock; everyone then goes on at factor 1 from a common instant
+                self.clock = SimClock.starting(int(s.stamp_ns - s.t / self.o.speed * 1e9), self.o.speed)
+                self.repace(1.0, now)
+        for r, s in sorted(states.items()):
+            if s.version >= 0 and s.epoch < self.epoch:
+                self._publish(robot_key(self.run_id, r, RobotLeaf.PLAN), dispatch.robot_plan(
+                    self.run_id, r, s.plan_id, s.target, [(s.x, s.y), *s.next], max_speed=self.o.max_speed,
+                    robot_radius=self.radius, epoch=self.epoch))
+        self._claim_sent = now.wall_s
+        if first:
+            self._log(logging.INFO, "taking run %s over at coordinator epoch %d", self.run_id, self.epoch)
 
     def _plan(self, now: Now) -> bool:
         try:
@@ -383,7 +441,7 @@ class CoordinatorCore:
         self._log(logging.INFO if ok else logging.ERROR, "%s: %s", self.phase.value, self.detail)
         self.status(now)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.SHUTDOWN), Shutdown(
-            run=self.run_id, reason=f"{self.phase.value}: {self.detail}"))
+            run=self.run_id, reason=f"{self.phase.value}: {self.detail}", epoch=self.epoch))
         self.exit_code = 0 if ok else 1
         self._stage = Stage.DONE
         return False
@@ -410,7 +468,7 @@ class CoordinatorCore:
         seg = self.clock.change(now.epoch_ns + int(CLOCK_LEAD_S * 1e9), factor)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.CLOCK), ClockChange(
             run=self.run_id, anchor_wall_ns=seg.anchor_wall_ns, t_anchor=seg.t_anchor, speed=seg.speed,
-            factor=seg.factor))
+            factor=seg.factor, epoch=self.epoch))
         self._log(logging.INFO, "real-time factor %.2f from t = %.1f s (lag p90 %.0f ms)", factor, seg.t_anchor,
                   self.pace.last_lag_p90_s * 1e3)
 
@@ -445,7 +503,7 @@ class CoordinatorCore:
 
     def _plan_message(self, robot: int, plan: SentPlan) -> RobotPlan:
         return dispatch.robot_plan(self.run_id, robot, plan.plan_id, plan.target, plan.path,
-                                   max_speed=self.o.max_speed, robot_radius=self.radius)
+                                   max_speed=self.o.max_speed, robot_radius=self.radius, epoch=self.epoch)
 
     def send_plan(self, robot: int, target: int | None, path, now: Now, plan_id: int | None = None) -> None:
         """Send ``robot`` a plan (its target and planned path); without ``plan_id`` a fresh, higher one."""
@@ -509,7 +567,7 @@ class CoordinatorCore:
         """Send ``robot`` the part of its route it has not confirmed, its goal and whom it gives way to."""
         st = self.fleet.robots[robot].state if robot in self.fleet.robots else None
         self._publish(robot_key(self.run_id, robot, RobotLeaf.GRANT),
-                      move_grant(self.run_id, self.traffic.bots[robot], st, self.targets))
+                      move_grant(self.run_id, self.traffic.bots[robot], st, self.targets, self.epoch))
         self.fleet.view(robot).grant_sent_s = now.wall_s
 
     def regrant(self, now: Now) -> None:
@@ -668,12 +726,6 @@ class CoordinatorCore:
         """Pick a run up from the robots' states: goals, granted routes, the common start."""
         states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
         self.next_plan_id = max((s.plan_id for s in states.values()), default=0)
-        running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
-        if running:
-            s = max(running, key=lambda s: s.stamp_ns)
-            # the freshest state dates the clock; everyone then goes on at factor 1 from a common instant
-            self.clock = SimClock.starting(int(s.stamp_ns - s.t / self.o.speed * 1e9), self.o.speed)
-            self.repace(1.0, now)
         where = self.positions()
         self.build_traffic({r: where[r] for r in [*states, *self.lost()]}, {r: s.target for r, s in states.items()},
                            routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
@@ -698,7 +750,7 @@ class CoordinatorCore:
         start_wall_ns = now.epoch_ns + int(START_DELAY_S * 1e9)
         self.clock = SimClock.starting(start_wall_ns, self.o.speed)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.START), StartCommand(
-            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed))
+            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed, epoch=self.epoch))
 
     def discount_stall(self, gap_s: float, now: Now) -> None:
         """A loop turn that took ``gap_s`` wall seconds (the driver starved or frozen, or a put blocked on a

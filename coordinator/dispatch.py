@@ -105,10 +105,10 @@ def parse_assign(text: str) -> dict[int, int]:
 
 
 def robot_plan(run: str, robot: int, plan_id: int, target: int | None, path, *,
-               max_speed: float, robot_radius: float) -> RobotPlan:
+               max_speed: float, robot_radius: float, epoch: int = 0) -> RobotPlan:
     pts = [(float(x), float(y)) for x, y in np.asarray(path, dtype=float).reshape(-1, 2)]
     return RobotPlan(run=run, robot=robot, plan_id=plan_id, target=target, path=pts,
-                     max_speed=max_speed, robot_radius=robot_radius)
+                     max_speed=max_speed, robot_radius=robot_radius, epoch=epoch)
 
 
 def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, speed: float,

@@ -51,3 +51,4 @@ class Refusal(str, Enum):
     BLOCKED = "blocked"          # a path or granted leg enters a blocked cell, or leaves the map
     TOO_FAST = "too_fast"        # a plan's max_speed is above the robot's speed limit
     NOT_COORDINATOR = "not_coordinator"   # a plan or command not signed by the run's coordinator
+    STALE_EPOCH = "stale_epoch"  # a command from a coordinator older than one it has heard (superseded, resumed)

@@ -62,6 +62,7 @@ class RobotState(Message, tag="robot_state"):
     late_ms: float = 0.0               # how late (wall ms) the robot's tick that sent this ran: a starved process
     refused: int = 0                   # plans and grants it refused so far (agents/vetting.py)
     refused_why: str = ""              # the kind of the last refusal (protocol.kinds.Refusal)
+    epoch: int = 0                     # the highest coordinator epoch it has heard (it obeys only that one)
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -73,6 +74,7 @@ class RobotPlan(Message, tag="robot_plan"):
     path: list[Point]
     max_speed: float = MAX_SPEED_MPS   # metres per simulated second
     robot_radius: float = 0.5          # metres
+    epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
 
 
 class MoveGrant(Message, tag="move_grant"):
@@ -92,6 +94,7 @@ class MoveGrant(Message, tag="move_grant"):
     target: int | None
     target_xy: Point | None = None
     waiting_for: int | None = None
+    epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
 
 
 class PlanAck(Message, tag="plan_ack"):
@@ -105,6 +108,7 @@ class StartCommand(Message, tag="start"):
     plan_id: int
     start_wall_ns: int
     speed: float
+    epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
 
 
 class ClockChange(Message, tag="clock"):
@@ -120,6 +124,7 @@ class ClockChange(Message, tag="clock"):
     t_anchor: float
     speed: float
     factor: float
+    epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
 
 
 class Arrival(Message, tag="arrival"):
@@ -221,6 +226,7 @@ class PlanMismatch(Message, tag="plan_mismatch"):
 
 class Shutdown(Message, tag="shutdown"):
     reason: str
+    epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.agents.orders import follow_clock, take_grant, take_plan
+from reformation.agents.orders import follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import Pilot
 from reformation.agents.vetting import MapInfo
 from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
@@ -153,6 +153,9 @@ class SimRobot:
     def hear(self, msg, epoch_ns: int) -> PlanAck | None:
         """A message for this robot; the acknowledgement to send, if any."""
         p = self.pilot
+        if isinstance(msg, (StartCommand, ClockChange, Shutdown)) and not heed(p, msg):
+            self.refused += 1
+            return None
         if isinstance(msg, RobotPlan):
             taken = take_plan(p, self.map, msg, self.speed_limit)
             self.refused += taken.refusal is not None

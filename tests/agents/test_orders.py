@@ -28,3 +28,25 @@ def test_a_change_of_pace_holds_from_its_anchor_on():
 def test_a_change_heard_before_the_start_still_gives_a_clock():
     clock = follow_clock(None, ClockChange(run="r", anchor_wall_ns=S, t_anchor=0.0, speed=2.0, factor=1.0))
     assert clock.at(3 * S) == pytest.approx(4.0)
+
+
+def test_a_robot_obeys_only_the_highest_coordinator_epoch_it_has_heard():
+    """A frozen coordinator thawed after a resumed one took over: its grants and plans are refused."""
+    from reformation.agents.orders import take_grant, take_plan
+    from reformation.agents.pilot import Pilot
+    from reformation.protocol.kinds import Refusal
+    from reformation.protocol.messages import MoveGrant, RobotPlan
+
+    p = Pilot(0, (0.5, 0.5))
+    assert take_plan(p, None, RobotPlan(run="r", robot=0, plan_id=0, target=0, path=[(0.5, 0.5), (3.5, 0.5)]),
+                     1.0).refusal is None
+    old = MoveGrant(run="r", robot=0, version=1, first=1, points=[(1.5, 0.5)], target=0)
+    assert take_grant(p, None, old, 0.0).refusal is None and p.epoch == 0
+    new = MoveGrant(run="r", robot=0, version=2, first=2, points=[(2.5, 0.5)], target=0, epoch=1)
+    assert take_grant(p, None, new, 0.0).refusal is None and p.epoch == 1
+    stale = MoveGrant(run="r", robot=0, version=9, first=3, points=[(9.5, 0.5)], target=0, epoch=0)
+    taken = take_grant(p, None, stale, 0.0)
+    assert taken.refusal[0] == Refusal.STALE_EPOCH and p.route == [(0.5, 0.5), (1.5, 0.5), (2.5, 0.5)]
+    assert take_plan(p, None, RobotPlan(run="r", robot=0, plan_id=5, target=1, path=[(0.5, 0.5)]),
+                     1.0).refusal[0] == Refusal.STALE_EPOCH
+    assert p.plan_id == 0 and p.snapshot()["epoch"] == 1

@@ -13,6 +13,7 @@ from reformation.agents.pilot import Pilot
 from reformation.coordinator.core import (
     RESEND_MAX_S,
     RESEND_S,
+    RESUME_GRACE_S,
     CoordinatorCore,
     Now,
     Options,
@@ -243,21 +244,74 @@ def test_a_robot_without_token_that_still_talks_is_not_lost():
     assert rig.core.lost() == []
 
 
-def test_a_restarted_coordinator_resumes_from_the_robots_states():
-    speed = 10.0
+def _resumed_rig(speed: float = 10.0) -> Rig:
+    """A core started on robots already running plans (one moving, one arrived, one never planned)."""
     rig = Rig([[0.5, 1.5], [2.5, 1.5], [4.5, 3.5]], [[6.5, 1.5], [6.5, 3.5]], {}, speed=speed)
-    stamp = at(0.0).epoch_ns
     rig.alive(0), rig.alive(1), rig.alive(2)
     rig.state(0, xy=(1.0, 1.5), mode=RobotMode.MOVING, t=12.0, plan_id=3, target=0, reached=1, granted=4,
               version=5, next=[(1.5, 1.5), (2.5, 2.5)])
     rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
               version=2)
     rig.state(2, mode=RobotMode.READY, plan_id=-1)                    # never got a plan
+    return rig
+
+
+def test_a_restarted_coordinator_claims_a_new_epoch_before_it_reads_the_routes():
+    """A resumed core first tells every robot holding a route its epoch (above any they heard), and reads
+    routes only from states that show them obeying it: a frozen predecessor can add nothing unseen."""
+    rig = _resumed_rig()
+    rig.turn()
+    assert rig.core.phase == Phase.DISPATCHING and rig.core.epoch == 1 and rig.core.traffic is None
+    claims = rig.of(RobotPlan)
+    assert sorted((p.robot, p.plan_id, p.epoch) for p in claims) == [(0, 3, 1), (1, 2, 1)]
+    assert rig.of(ClockChange)[0].epoch == 1
+    rig.turn(0.6)
+    assert len(rig.of(RobotPlan)) == 4                                  # not obeyed yet: the claim goes again
+    # robot 0 took one more leg from the old coordinator before it heard the new epoch: its state shows it
+    rig.state(0, xy=(1.2, 1.5), mode=RobotMode.MOVING, t=14.0, plan_id=3, target=0, reached=1, granted=5,
+              version=6, next=[(1.5, 1.5), (2.5, 2.5), (3.5, 2.5)], epoch=1)
+    rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=14.0, plan_id=2, target=1, reached=3, granted=4,
+              version=2, epoch=1)
+    rig.turn(0.62)
+    assert rig.core.traffic is not None
+    assert rig.core.traffic.bots[0].route[-1] == (3.5, 2.5) and rig.core.traffic.bots[0].version >= 6
+    assert all(m.epoch == 1 for m in rig.of(RobotPlan) + rig.of(MoveGrant))
+
+
+def test_a_claim_not_taken_in_time_writes_the_silent_robot_off():
+    rig = _resumed_rig()
+    rig.turn()
+    while rig.core.traffic is None and rig.w < RESUME_GRACE_S + 0.5:
+        rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
+                  version=2, epoch=1)
+        rig.turn(rig.w + 0.05)
+    assert rig.core.lost() == [0] and rig.core.traffic is not None and rig.w >= RESUME_GRACE_S
+
+
+def test_a_coordinator_whose_robots_obey_a_newer_epoch_stops_without_a_word():
+    rig = Rig([[0.5, 1.5]], [[3.5, 1.5]], {0: 0})
+    rig.execute([0])
+    mark = len(rig.said)
+    rig.state(0, mode=RobotMode.MOVING, plan_id=0, t=1.0, epoch=1)
+    rig.turn(rig.w + 0.5)
+    assert rig.core.finished and rig.core.exit_code == 1 and "superseded" in rig.core.detail
+    assert rig.said[mark:] == []
+
+
+def test_a_restarted_coordinator_resumes_from_the_robots_states():
+    speed = 10.0
+    rig = _resumed_rig(speed)
+    stamp = at(0.0).epoch_ns
+    rig.turn()
+    rig.state(0, xy=(1.0, 1.5), mode=RobotMode.MOVING, t=12.0, plan_id=3, target=0, reached=1, granted=4,
+              version=5, next=[(1.5, 1.5), (2.5, 2.5)], epoch=1)
+    rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
+              version=2, epoch=1)
     rig.turn()
     assert rig.core.phase == Phase.DISPATCHING
     assert (logging.INFO, "resumed run t: resumed at plan 5") in rig.logs
-    (idle,) = rig.of(RobotPlan)                                         # only the robot without a plan gets one
-    assert (idle.robot, idle.target, idle.plan_id) == (2, None, 5)     # above the plans robots hold and the setup's
+    idle = [p for p in rig.of(RobotPlan) if p.robot == 2]             # only the robot without a plan gets one
+    assert [(p.robot, p.target, p.plan_id) for p in idle] == [(2, None, 5)]    # above the plans robots hold
     rig.hear(PlanAck(run=RUN, robot=2, plan_id=5))
     rig.turn(0.02)
     assert rig.core.phase == Phase.EXECUTING
