@@ -33,6 +33,8 @@ def fork_robot(name: str, argv: list[str], log_path: Path | None):
     return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=ROBOT_PRELOAD)
 
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
+SILENT_COORDINATOR_S = 10.0   # wall s without a status, while executing, after which a frozen coordinator gets a
+#                               successor (--resume, a higher epoch); the frozen one is left alone and stands down
 FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
 SIGNING_KEY_FILE = "coordinator-signing.pem"   # in the run's credential folder: the coordinator's Ed25519 key
 
@@ -345,6 +347,7 @@ class RunSession:
         final: CoordinatorStatus | None = None
         shutdown: Shutdown | None = None
         robots_gone_at: float | None = None
+        heard_at, executing = time.monotonic(), False
         while True:
             msgs = []
             try:
@@ -356,6 +359,7 @@ class RunSession:
             for msg in msgs:
                 if isinstance(msg, CoordinatorStatus):
                     last = msg
+                    heard_at, executing = time.monotonic(), msg.phase == Phase.EXECUTING
                     limit.heard(msg)
                     if msg.phase in (Phase.COMPLETE, Phase.FAILED):
                         final = msg
@@ -375,6 +379,15 @@ class RunSession:
                 log.warning("the coordinator exited (status %s); restarting it with --resume (%d of %d)",
                             coord.proc.returncode, self.restarts, MAX_RESTARTS)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
+            elif coord is not None and executing and time.monotonic() - heard_at > SILENT_COORDINATOR_S \
+                    and self.restarts < MAX_RESTARTS:
+                # alive but silent (frozen, starved): a successor takes over at a higher epoch, which the robots
+                # obey from then on; the silent one, should it wake, finds itself superseded and stops
+                self.restarts += 1
+                log.warning("no coordinator status for %.0f s; starting a successor with --resume (%d of %d)",
+                            SILENT_COORDINATOR_S, self.restarts, MAX_RESTARTS)
+                coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
+                heard_at = time.monotonic()
             if robots and not any(c.alive for c in robots):
                 # (robots leave on the coordinator's shutdown too: give that message a moment to arrive)
                 robots_gone_at = robots_gone_at or time.monotonic()

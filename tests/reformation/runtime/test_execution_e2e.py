@@ -292,3 +292,34 @@ def test_a_coordinator_that_stood_still_past_its_time_bound_still_completes(tmp_
     assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
     assert summary["complete"] and summary["robots_lost"] == [] and summary["collisions"] == 0
     assert summary["makespan_s"] > 40.0          # it did run past the original bound
+
+
+def test_a_frozen_coordinator_gets_a_successor_and_when_it_thaws_nobody_obeys_it(tmp_path):
+    """The coordinator is frozen (SIGSTOP) mid-run past ``SILENT_COORDINATOR_S``: ``reform run`` starts a
+    successor with --resume, which claims epoch 1; once every robot obeys it the frozen one is thawed. The
+    thawed one may still send a few grants of epoch 0 before it reads that it was superseded: robots refuse
+    them, and it stops. The run completes, with no contact, judged again from the recording."""
+    from reformation.protocol.messages import MoveGrant
+    from reformation.runtime.session import SILENT_COORDINATOR_S
+
+    with _watched_run(tmp_path, "e", LATTICE_16, "1") as (proc, run_id, watcher):
+        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
+        first = find(run_id, "coordinator")
+        assert first is not None
+        first.suspend()
+        try:
+            obeyed = watcher.wait(lambda s: sum(st.epoch >= 1 for st in s.values()) >= 12,
+                                  SILENT_COORDINATOR_S + 40.0)
+        finally:
+            first.resume()
+        assert obeyed, "no successor took the robots over"
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["collisions"] == 0 and summary["robots_lost"] == []
+        totals, rec = _recheck(summary["mcap"])
+        assert totals.complete and totals.collisions == 0
+        grants = [m.msg for m in rec.messages if isinstance(m.msg, MoveGrant)]
+        assert {g.epoch for g in grants} >= {0, 1}
+        log = (tmp_path / "logs" / run_id / "coordinator.log").read_text()
+        assert "superseded: robot" in log, log[-2000:]        # it stood down on its own
