@@ -34,7 +34,7 @@ import msgspec
 import numpy as np
 
 from reformation.coordinator import dispatch
-from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.execution.graph import CellGraph, lock_grid
 from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
 from reformation.coordinator.monitor import Fleet, Point, SentPlan
 from reformation.coordinator.pace import Pace
@@ -711,7 +711,8 @@ class CoordinatorCore:
     def build_traffic(self, where: dict[int, Point], goals: dict[int, int | None], routes: dict | None = None) -> None:
         """The execution controller over the robots in ``where``; robots already lost are obstacles from the
         start (where last heard of), unless a living robot's route already ends in that cell."""
-        graph = CellGraph(self.grid, self.targets)
+        starts = np.array([p for r, p in where.items() if np.isfinite(p[0])], dtype=float).reshape(-1, 2)
+        graph = CellGraph(lock_grid(self.grid, self.targets, starts, self.radius), self.targets)
         off = set(self.lost())
         taken = {graph.cell_of(pts[-1]) for _, pts, _ in (routes or {}).values()}
         taken |= {graph.cell_of(p) for r, p in where.items() if r not in off}
