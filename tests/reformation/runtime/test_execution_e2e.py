@@ -29,6 +29,7 @@ FIXTURES = ROOT / "tests" / "fixtures"
 DOOR_8 = str(FIXTURES / "door-8.toml")
 LATTICE_16 = str(FIXTURES / "lattice-16.toml")
 EXCHANGE_8 = str(FIXTURES / "exchange-8.toml")
+TIGHT_9 = str(ROOT / "scenarios" / "lattice-tight-9.toml")    # 0.5 m lattice on 1 m cells: half-cell locks
 EXCHANGE_8_ASSIGN = "0:6,1:5,2:4,3:7,4:2,5:1,6:3,7:0"     # room A (0..3) -> room B targets (4..7) and back
 DOOR_X = (6.0, 8.0)          # door-8: the lane's cells are columns 6 and 7 (x 6..8 m), row 4
 RUN_TIMEOUT_S = 150          # reform run --timeout (wall seconds)
@@ -67,8 +68,9 @@ def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str, *extra: st
         cleanup([proc], [run_id])
 
 
-@pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
-                         ids=["door-8", "lattice-16", "exchange-8"])
+@pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN),
+                                              (TIGHT_9, None)],
+                         ids=["door-8", "lattice-16", "exchange-8", "lattice-tight-9"])
 def test_family_completes_without_contact(tmp_path, scenario, assign):
     """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no
     contact."""
