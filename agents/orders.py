@@ -4,8 +4,9 @@ Shared, with its clock rule, by the robot process (``agents/robot.py``) and the 
 (``reformation/bench/simulate.py``), so both robots follow one rule: a new plan
 or grant that fails the checks of ``agents/vetting.py`` is refused and changes
 nothing; so is any command from a coordinator epoch older than one it has heard
-(a frozen coordinator that a resumed one superseded); a plan is acknowledged once it is the robot's current one (a copy of
-the current plan is acknowledged again, since the first ack may have been lost).
+(a frozen coordinator that a resumed one superseded); a plan is acknowledged
+once it is the robot's current one (a copy of the current plan is acknowledged
+again, since the first ack may have been lost).
 """
 
 from __future__ import annotations

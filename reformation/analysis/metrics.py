@@ -23,8 +23,9 @@ import numpy as np
 from reformation.analysis.integrity import Integrity
 from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
-from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length, setup_grid
 from reformation.protocol.messages import (
+    MAX_SPEED_MPS,
     Arrival,
     CoordinatorStatus,
     DeadlockResolution,
@@ -99,6 +100,13 @@ class Totals:
     yield_s: float = 0.0            # sum over robots of their yield_s
     refusals: int = 0               # plans and grants the robots refused (agents/vetting.py)
     plan_mismatches: int = 0        # robots that reported a plan, grant or goal their coordinator never sent
+    lower_bound_s: float | None = None    # simulated s no executor can beat (coordinator/planning/lower_bound.py)
+
+    @property
+    def makespan_over_lb(self) -> float | None:
+        if self.makespan_s is None or not self.lower_bound_s:
+            return None
+        return self.makespan_s / self.lower_bound_s
 
 
 @dataclass(frozen=True)
@@ -487,7 +495,19 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         start_delay_wall_s=start.delay_wall_s, start_delay_sim_s=start.delay_sim_s, common_start_t=float(start.t),
         waiting_s=float(sum(rm.waiting_s for rm in robots)), yield_s=float(sum(rm.yield_s for rm in robots)),
         refusals=rp.integrity.refusals, plan_mismatches=len(rp.integrity.mismatches),
+        lower_bound_s=setup_lower_bound(setup, radius),
     )
+
+
+def setup_lower_bound(setup: RunSetup | None, radius: float, v: float = MAX_SPEED_MPS) -> float | None:
+    """The run's lower bound on its makespan, from its first setup's map, robots and targets."""
+    if setup is None or not setup.targets or not setup.robots:
+        return None
+    from reformation.coordinator.planning.lower_bound import lower_bound
+
+    lb = lower_bound(setup_grid(setup), np.asarray(setup.robots, float), np.asarray(setup.targets, float),
+                     radius, v).seconds
+    return float(lb) if math.isfinite(lb) else None
 
 
 def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:

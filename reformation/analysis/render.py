@@ -50,6 +50,7 @@ def totals_rows(r: Report) -> list[list]:
         ["robots / targets", f"{t.robots} / {t.targets}"],
         ["assigned / arrived", f"{t.assigned} / {t.arrived}" + (" (complete)" if t.complete else " (incomplete)")],
         ["makespan (sim s from the common start)", fmt(t.makespan_s, 2)],
+        ["lower bound LB (sim s) / makespan over LB", f"{fmt(t.lower_bound_s, 2)} / {fmt(t.makespan_over_lb, 2)}"],
         ["start delay (wall s / sim s, plan to start)",
          f"{fmt(t.start_delay_wall_s, 2)} / {fmt(t.start_delay_sim_s, 2)}"],
         ["total length (m, planned)", fmt(t.total_length)],

@@ -54,7 +54,7 @@ class Report:
             "invalid_plans": list(self.invalid_plans),
             "rejected_plans": list(m.rejected_plans),
             "inconsistent_plans": list(m.inconsistent_plans),
-            "totals": asdict(m.totals),
+            "totals": {**asdict(m.totals), "makespan_over_lb": m.totals.makespan_over_lb},
             "robots": [asdict(r) for r in m.robots],
             "yields": [asdict(y) for y in m.yields],
             "collisions": [asdict(c) for c in m.contacts],

@@ -27,6 +27,8 @@ def summarize(mcap_path: Path | str) -> dict:
         "arrived": tot.arrived,
         "planning_seconds": tot.planning_seconds,
         "makespan_s": tot.makespan_s,
+        "lower_bound_s": tot.lower_bound_s,
+        "makespan_over_lb": tot.makespan_over_lb,
         "start_delay_wall_s": tot.start_delay_wall_s,
         "start_delay_sim_s": tot.start_delay_sim_s,
         "longest_length": tot.longest_length,
@@ -72,6 +74,8 @@ def format_summary(s: dict) -> str:
         ("planning", _fmt(s["planning_seconds"], " s", 3)),
         ("makespan", _fmt(s["makespan_s"], " simulated s", 1)
                      + f" from the common start (start delay {_fmt(s['start_delay_wall_s'], ' wall s', 2)})"),
+        ("lower bound", _fmt(s["lower_bound_s"], " simulated s", 1)
+                        + f" (makespan / LB {_fmt(s['makespan_over_lb'], ' x', 2)})"),
         ("total length", _fmt(s["total_length"], " m", 1)),
         ("mean length", _fmt(s["mean_length"], " m", 2)),
         ("yields", _fmt(s["yields"])),

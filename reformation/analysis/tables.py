@@ -18,7 +18,8 @@ from reformation.analysis.report import Report
 
 TOTALS_COLUMNS = [
     "recording", "run", "scenario", "method", "objective", "robots", "targets", "assigned", "arrived",
-    "complete", "makespan_s", "start_delay_wall_s", "start_delay_sim_s", "total_length_m", "mean_length_m",
+    "complete", "makespan_s", "lower_bound_s", "makespan_over_lb",
+    "start_delay_wall_s", "start_delay_sim_s", "total_length_m", "mean_length_m",
     "longest_length_m", "total_executed_length_m", "mean_executed_length_m", "waiting_s", "yield_s",
     "collisions", "yields", "deadlock_resolutions", "reassignments", "robots_lost", "lost_robot_ids",
     "targets_unfilled", "unfilled_target_ids", "planning_s", "replans", "sim_duration_s", "robot_radius_m",
@@ -43,7 +44,8 @@ def _ids(values) -> str:
 def totals_row(r: Report) -> list:
     t, b = r.totals, r.bus
     return [r.source, t.run, t.scenario, t.method, t.objective, t.robots, t.targets, t.assigned, t.arrived,
-            t.complete, t.makespan_s, t.start_delay_wall_s, t.start_delay_sim_s, t.total_length, t.mean_length,
+            t.complete, t.makespan_s, t.lower_bound_s, t.makespan_over_lb,
+            t.start_delay_wall_s, t.start_delay_sim_s, t.total_length, t.mean_length,
             t.longest_length, t.total_executed_length, t.mean_executed_length, t.waiting_s, t.yield_s,
             t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
             _ids(t.robots_lost), len(t.targets_unfilled), _ids(t.targets_unfilled), t.planning_seconds,
