@@ -90,8 +90,11 @@ def _plan(grid: Grid, starts: np.ndarray, targets: np.ndarray, radius: float):
                                                                    for a in p.assignment}
 
 
-def _lb(lengths: dict[int, float]) -> float:
-    return max(lengths.values()) / MAX_SPEED if lengths else 0.0
+def _lb(grid: Grid, starts, targets, radius: float = RADIUS) -> float:
+    """The makespan lower bound of ``docs/analysis.md`` (coordinator/planning/lower_bound.py)."""
+    from reformation.coordinator.planning.lower_bound import lower_bound
+
+    return lower_bound(grid, np.asarray(starts, float), np.asarray(targets, float), radius, MAX_SPEED).seconds
 
 
 def _field(grid: Grid, cell) -> np.ndarray:
@@ -136,15 +139,8 @@ def door(k: int, seed: int) -> Instance:
     starts = _points(_pick(west_cells, k, rng), rng)
     targets = _points(_pick(east_cells, k, rng), rng)
     assignment, lengths = _plan(grid, starts, targets, RADIUS)
-    # every robot passes the door cell in turn, one cell apart at best
-    f = _field(grid, (door_cols[0], lane))
-    s_cells, t_cells = grid.cells_of(starts), grid.cells_of(targets)
-    to_door = float(f[s_cells[:, 1], s_cells[:, 0]].min()) * RES
-    from_door = float(f[t_cells[:, 1], t_cells[:, 0]].min()) * RES
-    queue = (to_door + (k - 1) * RES + from_door) / MAX_SPEED
-    lb = max(_lb(lengths), queue)
-    return _instance(f"door-{k}-s{seed}", "door", grid, starts, targets, assignment, lb, k, seed,
-                     lane=lane, door_cols=door_cols, queue_bound_s=queue)
+    return _instance(f"door-{k}-s{seed}", "door", grid, starts, targets, assignment, _lb(grid, starts, targets), k,
+                     seed, lane=lane, door_cols=door_cols)
 
 
 def lattice(n: int, seed: int) -> Instance:
@@ -166,7 +162,8 @@ def lattice(n: int, seed: int) -> Instance:
                if not (lo[0] <= c[0] <= hi[0] and lo[1] <= c[1] <= hi[1])]
     starts = _points(_pick(np.array(outside), n_robots, rng), rng)
     assignment, lengths = _plan(grid, starts, targets, RADIUS)
-    return _instance(f"lattice-{n}-s{seed}", "lattice", grid, starts, targets, assignment, _lb(lengths), n, seed)
+    return _instance(f"lattice-{n}-s{seed}", "lattice", grid, starts, targets, assignment,
+                     _lb(grid, starts, targets), n, seed)
 
 
 def exchange(k: int, seed: int) -> Instance:
@@ -190,7 +187,9 @@ def exchange(k: int, seed: int) -> Instance:
     asg_ba, len_ba = _plan(grid, starts[k:], targets[:k], RADIUS)
     assignment = {r: t + k for r, t in asg_ab.items()} | {r + k: t for r, t in asg_ba.items()}
     lengths = dict(len_ab) | {r + k: v for r, v in len_ba.items()}
-    return _instance(f"exchange-{k}-s{seed}", "exchange", grid, starts, targets, assignment, _lb(lengths),
+    # the rooms are told to exchange (a labelled instance): its own longest path bounds it too
+    lb = max(_lb(grid, starts, targets), max(lengths.values()) / MAX_SPEED)
+    return _instance(f"exchange-{k}-s{seed}", "exchange", grid, starts, targets, assignment, lb,
                      k, seed, lanes=(lane_a, lane_b))
 
 
@@ -210,7 +209,7 @@ def corridor(k: int, seed: int) -> Instance:
     open_cells = _free_cells(grid, (0, 0, min(lane_cells) - 1, height - 1))
     starts = _points(_pick(open_cells, k, rng), rng)
     assignment, lengths = _plan(grid, starts, targets, RADIUS)
-    return _instance(f"corridor-{k}-s{seed}", "corridor", grid, starts, targets, assignment, _lb(lengths),
+    return _instance(f"corridor-{k}-s{seed}", "corridor", grid, starts, targets, assignment, _lb(grid, starts, targets),
                      k, seed, lane=lane)
 
 
@@ -247,7 +246,8 @@ def packed(n: int, seed: int) -> Instance:
         raise ValueError("no room to spread the targets")
     targets = _points(chosen, rng)
     assignment, lengths = _plan(grid, starts, targets, RADIUS)
-    return _instance(f"packed-{n}-s{seed}", "packed", grid, starts, targets, assignment, _lb(lengths), n, seed)
+    return _instance(f"packed-{n}-s{seed}", "packed", grid, starts, targets, assignment,
+                     _lb(grid, starts, targets), n, seed)
 
 
 def movingai_dir() -> Path:
@@ -283,7 +283,7 @@ def movingai(size: str, seed: int) -> Instance:
     starts, targets = _points(chosen[:n], None), _points(chosen[n:], None)
     assignment, lengths = _plan(grid, starts, targets, RADIUS)
     return _instance(f"movingai-{map_key}-{n}-s{seed}", "movingai", grid, starts, targets, assignment,
-                     _lb(lengths), size, seed, map=MOVINGAI_MAPS[map_key])
+                     _lb(grid, starts, targets), size, seed, map=MOVINGAI_MAPS[map_key])
 
 
 @functools.lru_cache(maxsize=8)
@@ -293,7 +293,8 @@ def _paper(layout: str):
     scn = load_scenario(f"{layout}:46x50")
     grid = scn.grid()
     assignment, lengths = _plan(grid, scn.robots, scn.targets, scn.robot_radius)
-    return grid, scn.robot_radius, scn.robots, scn.targets, assignment, _lb(lengths)
+    return grid, scn.robot_radius, scn.robots, scn.targets, assignment, _lb(grid, scn.robots, scn.targets,
+                                                                             scn.robot_radius)
 
 
 def paper(layout: str, seed: int) -> Instance:

@@ -18,7 +18,7 @@ needs_maps = pytest.mark.skipif(not (MOVINGAI / "random-32-32-10.map").is_file()
 
 # The one-lane door: robots follow about two cells apart (a follower may enter a cell only once the
 # leader reported leaving the leg into it), so the door takes ~2 cells per robot, not the 1 the bound allows.
-RATIO = {"door": 2.5}
+RATIO = {"door": 2.5, "movingai": 2.5}   # movingai: the bottleneck LB is below the min-sum plan the robots set out on
 
 
 def _params():
