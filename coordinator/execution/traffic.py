@@ -96,6 +96,7 @@ class Bot:
     pending: Leg | None = None                          # rest of a leg granted in part: reserved, not yet its
     alive: bool = True
     waiting_for: int | None = None
+    blockers: tuple[int, ...] = ()                      # every robot whose holdings kept its last leg out
     version: int = 0                                    # bumped by every grant or goal change
 
     @property
@@ -149,6 +150,7 @@ class Traffic:
         self.occupant: dict[Cell, int] = {}             # TSWAP vertex -> robot
         self.unfillable: dict[int, str] = {}          # target -> why it can never be filled
         self._leg_cache: dict[tuple[int, int], tuple[Cell, ...]] = {}
+        self._in_the_way: tuple[int, ...] = ()           # the blockers of the leg last refused (this step)
         for r in sorted(starts):
             p = (float(starts[r][0]), float(starts[r][1]))
             v = graph.cell_of(p)
@@ -333,7 +335,9 @@ class Traffic:
 
     def step(self) -> StepResult:
         out = StepResult()
-        waited = {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
+        # every robot in the way of a waiting one is waited on (re-centres), not only the one it names
+        waited = {j for b in self.bots.values() if b.alive for j in b.blockers}
+        waited |= {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
         refill = self.ahead_m - REFILL_CELLS * self.g.res
         for r in sorted(self.bots):
             bot = self.bots[r]
@@ -343,6 +347,7 @@ class Traffic:
                 continue      # enough granted ahead: it is extended a few cells at a time, not one grant per cell
             before = bot.version
             blocked_by = None
+            self._in_the_way = ()
             for _ in range(12):
                 if self._ahead_m(bot) >= self.ahead_m:
                     break
@@ -351,6 +356,7 @@ class Traffic:
                     blocked_by = who
                 if verdict not in (Verdict.GRANTED, Verdict.RETRY):
                     break
+            bot.blockers = self._in_the_way if blocked_by is not None else ()
             self._note_wait(bot, blocked_by, out)
             if bot.version != before:
                 out.orders.add(r)
@@ -377,6 +383,7 @@ class Traffic:
         if j is not None:
             # only robots that will move out of the way for good: not a reserved rest, not where they stop
             others = self._blockers(bot.robot, leg)
+            self._in_the_way = tuple(others)
             for k in others:
                 o = self.bots[k]
                 end = o.route[-1]

@@ -194,3 +194,17 @@ def test_a_long_reach_is_extended_a_few_cells_at_a_time():
     pilots, _ = drive(traffic, steps=600, check=held_apart)
     assert (pilots[0].x, pilots[0].y) == pytest.approx((27.5, 2.5))
     assert 3 <= orders.count(0) <= 26 * 0.6, orders.count(0)
+
+
+def test_every_robot_blocking_a_leg_is_re_centred_not_one_at_a_time():
+    """Two settled robots, each 0.55 m from the lane on either side (their targets sit off their cell
+    centres), both block the leg into the lane cell between them. Naming only one blocker re-centred one while
+    the other settled back onto its target, in turn, for ever; every blocker is re-centred, and it passes."""
+    from reformation.protocol.map import Grid
+
+    grid = Grid(np.zeros((6, 8), dtype=bool), 1.0)
+    targets = np.array([[6.5, 2.5], [3.5, 1.95], [3.5, 3.05]])
+    traffic = Traffic(CellGraph(grid, targets), R, {0: (0.5, 2.5), 1: (3.5, 1.95), 2: (3.5, 3.05)},
+                      {0: 0, 1: 1, 2: 2})
+    pilots, _ = drive(traffic, steps=600, check=held_apart)
+    assert traffic.complete(0.05), {r: (p.x, p.y) for r, p in pilots.items()}
