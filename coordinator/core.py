@@ -42,7 +42,7 @@ from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError, ValidationError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
-from reformation.protocol.kinds import Phase, ResolutionKind, RobotMode
+from reformation.protocol.kinds import Phase, Refusal, ResolutionKind, RobotMode
 from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
@@ -71,6 +71,8 @@ RESEND_MAX_S = 4.0      # ... up to this: a loaded machine is not flooded with c
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of the instant it holds from (wall)
 RESUME_GRACE_S = PARKED_STATE_PERIOD_S + 3.0   # on resume, robots not heard again after this (wall) are lost
+WATCHDOG_SIM_S = 20.0   # a robot alive but not moving on its granted route this long (simulated s) is stalled
+WATCHDOG_MIN_S = 5.0    # ... and never less than this (wall s): a starved process is not a stalled robot
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 STALL_S = 1.0           # a loop turn longer than this (wall) is a stall, not counted against the time bound
 DISCOVER_POLL_S = 0.05  # wall s between turns while waiting for robots
@@ -95,6 +97,7 @@ class Options:
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
     pace: bool = True                # slow the simulated clock when the machine cannot keep up (coordinator/pace.py)
     ahead_m: float | None = None     # how far ahead grants reach, metres (default from state_hz and speed)
+    watchdog_s: float = WATCHDOG_SIM_S   # simulated s without progress on a granted route: stalled (0: never)
 
 
 @dataclass(frozen=True)
@@ -173,6 +176,7 @@ class CoordinatorCore:
         self._resume_seen: float | None = None
         self._next_tick: float | None = None
         self._claim_sent = 0.0
+        self._refused_seen: dict[int, int] = {}   # robot -> refusals already acted on
         self._last_turn = 0.0
 
     @property
@@ -221,9 +225,43 @@ class CoordinatorCore:
         if self.traffic is not None and not v.written_off:
             self.traffic.report(st.robot, st.reached, (st.x, st.y))
             self.check_consistent(st, now)
+            self.check_refused(st, now)
         if st.plan_id >= self._sent_plan_id(st.robot) and v.plan_unacked_s is not None \
                 and st.mode != RobotMode.STARTING:
             v.plan_unacked_s = None
+
+    def check_refused(self, st: RobotState, now: Now) -> None:
+        """A robot that refused a grant of ours (its map says a leg is blocked) will not move on it, nor on any
+        re-sent copy: it is written off at once, so the robots behind it route around it or take its goal."""
+        bot = self.traffic.bots.get(st.robot)
+        if bot is not None and bot.alive and st.refused_why == Refusal.BLOCKED.value and st.version < bot.version \
+                and st.epoch == self.epoch and st.refused > self._refused_seen.get(st.robot, 0):
+            self._refused_seen[st.robot] = st.refused
+            self.on_stalled(st.robot, f"it refused grant {bot.version} ({st.refused_why})", now)
+
+    def check_stalled(self, now: Now) -> None:
+        """The progress watchdog: a robot alive (token and states) but not moving on the route it says it holds for
+        ``watchdog_s`` simulated seconds (at least ``WATCHDOG_MIN_S`` wall s, longer while the run lags) is
+        stalled, and written off like a lost one."""
+        if not self.o.watchdog_s or self.traffic is None or self.clock is None:
+            return
+        limit = max(self.o.watchdog_s / (self.o.speed * self.real_time_factor(now)), WATCHDOG_MIN_S,
+                    3.0 * self.pace.last_lag_p90_s)
+        for r, bot in self.traffic.bots.items():
+            v = self.fleet.robots.get(r)
+            if v is None or v.state is None or v.written_off or not bot.alive:
+                continue
+            if v.state.granted - 1 <= v.state.reached:      # it holds nothing ahead to move on to: not stalled
+                v.progress_wall_s = now.wall_s
+            elif now.wall_s - v.progress_wall_s > limit:
+                self.on_stalled(r, f"no progress on its granted route for {now.wall_s - v.progress_wall_s:.1f} s "
+                                   f"(wall)", now)
+
+    def on_stalled(self, robot: int, why: str, now: Now) -> None:
+        v = self.fleet.view(robot)
+        v.stalled = why
+        self._log(logging.WARNING, "robot %d stalled: %s; written off, its cells closed", robot, why)
+        self.on_lost([robot], now)
 
     def check_consistent(self, st: RobotState, now: Now) -> None:
         """Flag a robot that reports a plan, grant or goal newer than (or other than) what was sent to it,
@@ -401,6 +439,7 @@ class CoordinatorCore:
             self._next_tick = self._next_status = self._last_turn = t
             self.pace.reset()
         self.check_lost(now)
+        self.check_stalled(now)
         self.resend(now)
         self.discount_stall(t - self._last_turn, now)
         self._last_turn = t

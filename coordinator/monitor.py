@@ -44,6 +44,8 @@ class RobotRecord:
     arrived_target: int | None = None    # target of the last Arrival (cleared on a new plan)
     ever_alive: bool = False
     last_wall_s: float = 0.0             # monotonic wall s of its last state
+    progress_wall_s: float = 0.0         # monotonic wall s it last moved on (or had nothing to move on to)
+    stalled: str = ""                    # why it was written off while alive (no progress, a refused grant)
     gone_wall_s: float | None = None     # monotonic wall s its liveliness token went (None while it has one)
     # what the coordinator sent it and decided about it
     plan: SentPlan | None = None         # the plan last sent to it
@@ -110,6 +112,9 @@ class Fleet:
     def on_state(self, state: RobotState, wall_s: float = 0.0) -> None:
         """Record a state; ``wall_s`` is when it arrived (monotonic wall seconds)."""
         v = self.view(state.robot)
+        old = v.state
+        if old is None or (old.reached, old.x, old.y) != (state.reached, state.x, state.y):
+            v.progress_wall_s = wall_s
         v.last_wall_s = wall_s
         v.state = state
 

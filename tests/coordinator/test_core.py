@@ -14,6 +14,7 @@ from reformation.coordinator.core import (
     RESEND_MAX_S,
     RESEND_S,
     RESUME_GRACE_S,
+    WATCHDOG_MIN_S,
     CoordinatorCore,
     Now,
     Options,
@@ -231,6 +232,48 @@ def test_a_robot_whose_token_goes_and_who_falls_silent_is_lost_and_its_target_go
     assert rig.of(CoordinatorStatus)[-1].lost == [1]
     rig.alive(1, True)                                                  # back: it stays written off
     assert "robot 1 is back" in rig.logs[-1][1] and rig.core.lost() == [1]
+
+
+def _hung_rig(**opts) -> Rig:
+    """Robot 1 (nearer) takes the target, robot 0 is a spare; both execute, robot 1 has a grant ahead."""
+    rig = Rig([[0.5, 1.5], [3.5, 1.5]], [[6.5, 1.5]], {1: 0}, speed=10.0, ahead_m=1.0, **opts)
+    rig.execute([0, 1])
+    rig.turn(rig.w + 0.06)
+    assert rig.core.traffic.bots[1].granted > 1
+    return rig
+
+
+def test_a_robot_alive_but_not_moving_on_its_grant_is_stalled_and_its_target_goes_to_another():
+    """The progress watchdog: robot 1 keeps its token and keeps reporting, but never moves on what it was
+    granted (hung motion); after watchdog_s simulated s (at least WATCHDOG_MIN_S wall s) it is written off."""
+    rig = _hung_rig()
+    start = rig.w
+    while not rig.core.lost() and rig.w < start + WATCHDOG_MIN_S + 3.0:
+        rig.state(0, mode=RobotMode.IDLE, plan_id=0, t=1.0)
+        rig.state(1, mode=RobotMode.MOVING, plan_id=0, target=0, t=1.0, version=rig.core.traffic.bots[1].version,
+                  granted=rig.core.traffic.bots[1].granted)
+        rig.turn(round(rig.w + 0.05, 6))
+    assert rig.core.lost() == [1] and rig.w - start >= WATCHDOG_MIN_S
+    assert any("robot 1 stalled: no progress on its granted route" in line for _, line in rig.logs)
+    assert rig.core.traffic.bots[0].goal == 0
+
+
+def test_a_robot_that_moves_on_is_not_stalled():
+    rig = _hung_rig()
+    for k in range(200):                                  # 10 s, creeping forward
+        rig.state(0, mode=RobotMode.IDLE, plan_id=0, t=1.0)
+        rig.state(1, xy=(3.5 + 0.001 * k, 1.5), mode=RobotMode.MOVING, plan_id=0, target=0, t=1.0,
+                  version=rig.core.traffic.bots[1].version, granted=rig.core.traffic.bots[1].granted)
+        rig.turn(round(rig.w + 0.05, 6))
+    assert rig.core.lost() == []
+
+
+def test_a_refused_grant_writes_the_robot_off_at_once_so_the_queue_goes_on():
+    rig = _hung_rig()
+    rig.state(1, mode=RobotMode.WAITING, plan_id=0, target=0, t=1.0, version=-1, refused=1,
+              refused_why="blocked")
+    assert rig.core.lost() == [1] and rig.core.traffic.bots[0].goal == 0
+    assert any("robot 1 stalled: it refused grant" in line for _, line in rig.logs)
 
 
 def test_a_robot_without_token_that_still_talks_is_not_lost():
