@@ -177,6 +177,7 @@ class CoordinatorCore:
         self._next_tick: float | None = None
         self._claim_sent = 0.0
         self._refused_seen: dict[int, int] = {}   # robot -> refusals already acted on
+        self._repairs: StepResult | None = None   # goal changes a resume found necessary, to publish
         self._last_turn = 0.0
 
     @property
@@ -769,6 +770,12 @@ class CoordinatorCore:
         where = self.positions()
         self.build_traffic({r: where[r] for r in [*states, *self.lost()]}, {r: s.target for r, s in states.items()},
                            routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
+        if not self.traffic.goals_consistent():
+            # two robots on one goal (a swap half-told when the old coordinator died), or a target nobody has
+            changes = self.traffic.reassign(Retarget.REPAIR)
+            self._log(logging.WARNING, "resumed goals were not one robot per target: %d robots reassigned",
+                      len(changes))
+            self._repairs = StepResult(goals=changes, orders={g.robot for g in changes})
         for r, s in states.items():
             self.fleet.view(r).plan = SentPlan(s.plan_id, s.target, np.array([(s.x, s.y), *s.next]).reshape(-1, 2))
         placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
@@ -777,6 +784,9 @@ class CoordinatorCore:
                                         self.o.speed, self.o.method.value)
         for r, s in states.items():
             self.note_plan(r, s.target)
+        if self._repairs is not None:
+            self.apply(self._repairs, now)          # the new goals, as grants and reassignment events
+            self._repairs = None
         self.publish_setup()
         self.max_sim_s = self.max_sim_s or (self.sim_t(now) + 600.0)
         for r, s in states.items():   # robots that never got a plan stay idle where they are

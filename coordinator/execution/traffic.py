@@ -44,6 +44,7 @@ class Retarget(str, Enum):
     SWAP = "swap"            # it met a parked robot on its way: they traded goals
     ROTATION = "rotation"    # a cycle of waits: goals moved one step along it
     LOSS = "loss"            # a robot died: the living were reassigned
+    REPAIR = "repair"        # a resumed run's goals were not one robot per target: reassigned
 
 
 def _same(p: Point, q: Point) -> bool:
@@ -289,7 +290,14 @@ class Traffic:
         changes = self.reassign()
         return [GoalChange(r, g, None, Retarget.LOSS) for r, g in gone if g is not None] + changes
 
-    def reassign(self) -> list[GoalChange]:
+    def goals_consistent(self) -> bool:
+        """One living robot per fillable target, as far as there are robots for them."""
+        goals = [b.goal for b in self.bots.values() if b.alive and b.goal is not None]
+        fillable = len(self.g.targets) - len(self.unfillable)
+        alive = sum(1 for b in self.bots.values() if b.alive)
+        return len(goals) == len(set(goals)) and len(goals) == min(fillable, alive)
+
+    def reassign(self, why: Retarget = Retarget.LOSS) -> list[GoalChange]:
         """Least-total assignment of the living robots (from their vertices) to the targets still fillable."""
         alive = [b for b in self.bots.values() if b.alive]
         targets = [t for t in range(len(self.g.targets)) if t not in self.unfillable]
@@ -315,7 +323,7 @@ class Traffic:
         for b in alive:
             g = new.get(b.robot)
             if g != b.goal:
-                changes.append(GoalChange(b.robot, b.goal, g, Retarget.LOSS))
+                changes.append(GoalChange(b.robot, b.goal, g, why))
                 b.goal = g
                 b.version += 1
         return changes

@@ -341,6 +341,26 @@ def test_a_coordinator_whose_robots_obey_a_newer_epoch_stops_without_a_word():
     assert rig.said[mark:] == []
 
 
+def test_a_resume_repairs_two_robots_on_one_goal():
+    """The old coordinator died half way through telling a swap: two robots report target 0, nobody target 1.
+    The resumed core reassigns so each target has one robot, and tells them."""
+    rig = Rig([[0.5, 1.5], [0.5, 3.5]], [[6.5, 1.5], [6.5, 3.5]], {})
+    for r, y in ((0, 1.5), (1, 3.5)):
+        rig.alive(r)
+        rig.state(r, xy=(2.5, y), mode=RobotMode.WAITING, t=5.0, plan_id=1, target=0, reached=2, granted=3,
+                  version=4, epoch=1)
+    rig.turn()
+    for r, y in ((0, 1.5), (1, 3.5)):
+        rig.state(r, xy=(2.5, y), mode=RobotMode.WAITING, t=5.0, plan_id=1, target=0, reached=2, granted=3,
+                  version=4, epoch=2)
+    rig.turn(0.05)
+    goals = {r: b.goal for r, b in rig.core.traffic.bots.items()}
+    assert sorted(goals.values()) == [0, 1] and goals == {0: 0, 1: 1}
+    assert {(g.robot, g.target) for g in rig.of(MoveGrant)} == {(0, 0), (1, 1)}
+    assert any("resumed goals were not one robot per target" in line for _, line in rig.logs)
+    assert [(e.target, e.new_robot) for e in rig.of(Reassignment)] == [(1, 1)]
+
+
 def test_a_restarted_coordinator_resumes_from_the_robots_states():
     speed = 10.0
     rig = _resumed_rig(speed)
