@@ -31,6 +31,8 @@ class ScenLine:
     gx: int
     gy: int
     optimal_length: float
+    bucket: int = 0           # the file's first field: queries of similar length share a bucket
+    line: int = 0             # 1-based line number in the file (0: not from a file)
 
     def __iter__(self):  # unpack like the tuple (map_name, w, h, sx, sy, gx, gy, optimal_length)
         return iter((self.map_name, self.width, self.height, self.sx, self.sy,
@@ -101,8 +103,9 @@ def parse_scen(text: str, source: str = "<scen>") -> list[ScenLine]:
         if len(parts) < 9:
             raise ScenarioError(source, f"line {n}", f"expected 9 fields, got {len(parts)}")
         try:
-            _, name, w, h, sx, sy, gx, gy, length = parts[:9]
-            out.append(ScenLine(name, int(w), int(h), int(sx), int(sy), int(gx), int(gy), float(length)))
+            bucket, name, w, h, sx, sy, gx, gy, length = parts[:9]
+            out.append(ScenLine(name, int(w), int(h), int(sx), int(sy), int(gx), int(gy), float(length),
+                                bucket=int(bucket), line=n))
         except ValueError as exc:
             raise ScenarioError(source, f"line {n}", str(exc)) from None
     return out

@@ -7,12 +7,13 @@ import re
 import tomllib
 from importlib import resources
 from pathlib import Path
+from urllib.parse import parse_qs, quote, urlencode
 
 import numpy as np
 
 from reformation.coordinator.scenarios import builtins
-from reformation.coordinator.scenarios.model import Scenario
-from reformation.coordinator.scenarios.parse import scenario_from_data
+from reformation.coordinator.scenarios.model import Scenario, expanded_grid
+from reformation.coordinator.scenarios.parse import build_checked, scenario_from_data
 from reformation.protocol.errors import ScenarioError
 
 MOVINGAI_PREFIX = "movingai:"
@@ -67,6 +68,54 @@ def load_file(path: str) -> Scenario:
     return scenario_from_text(text, path, base_dir=os.path.dirname(os.path.abspath(path)))
 
 
+SCEN_KEYS = ("scen", "agents", "bucket")
+
+
+def scen_spec(map_path: str, scen: str, agents: int, bucket: int | None = None) -> str:
+    """The one-string spec of a MovingAI ``.scen`` scenario, as ``reform plan|run MAP --scen F --agents N``
+    passes it on to the run's processes: ``movingai:<map>?scen=<file>&agents=N[&bucket=B]`` (absolute paths)."""
+    query = {"scen": os.path.abspath(scen), "agents": str(agents)}
+    if bucket is not None:
+        query["bucket"] = str(bucket)
+    return f"{MOVINGAI_PREFIX}{os.path.abspath(map_path)}?{urlencode(query, quote_via=quote, safe='/')}"
+
+
+def _scen_query(spec: str, query: str) -> tuple[str, int, int | None]:
+    """(scen path, agents, bucket or None) of a spec's ``?scen=...&agents=N[&bucket=B]``."""
+    fields = parse_qs(query, keep_blank_values=True)
+    unknown = sorted(set(fields) - set(SCEN_KEYS))
+    if unknown:
+        raise ScenarioError(spec, unknown[0], f"unknown key (allowed: {', '.join(SCEN_KEYS)})")
+    for key in ("scen", "agents"):
+        if key not in fields:
+            raise ScenarioError(spec, f"--{key}", "missing (a .scen scenario needs --scen FILE and --agents N)")
+
+    def whole(key: str) -> int:
+        text = fields[key][-1]
+        try:
+            return int(text)
+        except ValueError:
+            raise ScenarioError(spec, f"--{key}", f"{text!r}: not a whole number") from None
+
+    return fields["scen"][-1], whole("agents"), whole("bucket") if "bucket" in fields else None
+
+
+def load_movingai_scen(spec: str, map_path: str, query: str) -> Scenario:
+    """``movingai:<map>?scen=F&agents=N[&bucket=B]``: the map's cells, robot radius 0, robots at the first N
+    starts of F and targets at its first N goals (of bucket B when given), in the order of the file."""
+    from reformation.coordinator.scenarios.movingai import read_map, scen_points
+
+    scen, agents, bucket = _scen_query(spec, query)
+    blocked = read_map(map_path, spec)
+    robots, targets = scen_points(blocked, scen, agents, bucket)
+    size = (float(blocked.shape[1]), float(blocked.shape[0]))
+    obstacles = np.zeros((0, 4))
+    grid = expanded_grid(size, 1.0, 0.0, obstacles, blocked)
+    label = f"{Path(map_path).stem}:{Path(scen).stem}:{agents}" + (f":bucket{bucket}" if bucket is not None else "")
+    return build_checked(scen, f"movingai:{label}", size, 1.0, 0.0, obstacles, blocked, grid, robots, targets,
+                         "starts", "goals")
+
+
 def load_movingai(spec: str) -> Scenario:
     """``movingai:<map>[:TxR]``: the map's cells, robot radius 0, generated robots and targets.
 
@@ -75,6 +124,9 @@ def load_movingai(spec: str) -> Scenario:
     centre, targets form a lattice over the whole map (both in its largest region).
     """
     rest = spec[len(MOVINGAI_PREFIX):]
+    if "?" in rest and not os.path.exists(rest):
+        map_part, query = rest.split("?", 1)
+        return load_movingai_scen(spec, map_part, query)
     n_targets, n_robots = MOVINGAI_DEFAULT_SIZE
     size = _SIZE_SUFFIX.search(rest)
     if size and not os.path.exists(rest):

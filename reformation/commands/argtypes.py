@@ -180,3 +180,36 @@ def format_ids(ids: list[int]) -> str:
     if start is not None:
         out.append(f"{start}-{prev}" if prev != start else f"{start}")
     return ",".join(out)
+
+
+def add_scen_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--scen FILE --agents N [--bucket B]``: a MovingAI ``.scen`` file's starts and goals on ``movingai:MAP``."""
+    g = parser.add_argument_group("MovingAI scenario files (with SCENARIO = movingai:MAP.map)")
+    g.add_argument("--scen", metavar="FILE.scen", default=None,
+                   help="robots at the file's first N starts, targets at its first N goals (docs/scenarios.md)")
+    g.add_argument("--agents", type=non_negative_int, default=None, metavar="N", help="N: how many lines of --scen")
+    g.add_argument("--bucket", type=non_negative_int, default=None, metavar="B",
+                   help="take only the lines of bucket B (the file's first column)")
+
+
+def scenario_spec(args: argparse.Namespace, default: str) -> str:
+    """The scenario spec the command and its child processes load: ``args.scenario`` (or ``default``), with
+    ``--scen/--agents/--bucket`` folded in; ScenarioError (exit 2) for options that do not fit together."""
+    from reformation.protocol.errors import ScenarioError
+
+    spec = args.scenario or default
+    if args.scen is None:
+        for option in ("agents", "bucket"):
+            if getattr(args, option) is not None:
+                raise ScenarioError(spec, f"--{option}", "applies only with --scen FILE.scen")
+        return spec
+    from reformation.coordinator.scenarios.load import MOVINGAI_PREFIX, scen_spec
+
+    if not spec.startswith(MOVINGAI_PREFIX):
+        raise ScenarioError(spec, "--scen", "needs a MovingAI map: SCENARIO = movingai:MAP.map")
+    map_path = spec[len(MOVINGAI_PREFIX):]
+    if "?" in map_path or re.search(r":\d+x\d+$", map_path):
+        raise ScenarioError(spec, "--scen", "give movingai:MAP.map alone (the .scen file sets robots and targets)")
+    if args.agents is None:
+        raise ScenarioError(spec, "--agents", "missing: how many of the file's lines (--scen FILE --agents N)")
+    return scen_spec(map_path, args.scen, args.agents, args.bucket)

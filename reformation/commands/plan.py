@@ -10,7 +10,7 @@ import json
 import os
 import sys
 
-from reformation.commands.argtypes import add_planning_arguments
+from reformation.commands.argtypes import add_planning_arguments, add_scen_arguments
 
 DEFAULT_SCENARIO = "paper-1"   # mirrors coordinator.scenarios.model.DEFAULT_SCENARIO (kept import-free)
 
@@ -20,6 +20,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="a .toml file, paper-1|paper-2|paper-3[:TxR] or movingai:<file.map>[:TxR] "
                              f"(default {DEFAULT_SCENARIO})")
     add_planning_arguments(parser)
+    add_scen_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the JSON contract instead of a summary")
     parser.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
     parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
@@ -63,14 +64,14 @@ def _check_params(method, params: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from reformation.analysis.plan_json import plan_document, summary
-    from reformation.commands.argtypes import check_objective
+    from reformation.commands.argtypes import check_objective, scenario_spec
     from reformation.coordinator.scenario import load_scenario
 
     check_objective(args.method, args.objective)
     params = parse_params(args.param)
     if args.objective != "sum" or "objective" not in params:
         params["objective"] = args.objective
-    scn = load_scenario(args.scenario)          # bad input fails here, before the planners load
+    scn = load_scenario(scenario_spec(args, DEFAULT_SCENARIO))        # bad input fails here, before the planners load
 
     from reformation.coordinator.planning.pipeline import plan as make_plan  # validates the plan it returns
     from reformation.coordinator.planning.types import Method

@@ -18,6 +18,7 @@ import argparse
 from reformation.commands.argtypes import (
     add_foxglove_option,
     add_planning_arguments,
+    add_scen_arguments,
     assignment,
     foxglove_port,
     positive,
@@ -28,6 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
     add_planning_arguments(parser)
+    add_scen_arguments(parser)
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
     parser.add_argument("--out-dir", "--out", dest="out", default="recordings", metavar="DIR",
                         help="directory of the MCAP file and logs (default recordings/; --out is the same)")
@@ -68,7 +70,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from reformation.commands.argtypes import check_assignment, check_objective
+    from reformation.commands.argtypes import check_assignment, check_objective, scenario_spec
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.protocol.keys import check_run
     from reformation.runtime.local_run import run_here
@@ -76,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.runtime.session import RunConfig
 
     check_objective(args.method, args.objective)
-    spec = args.scenario or DEFAULT_SCENARIO
+    spec = scenario_spec(args, DEFAULT_SCENARIO)
     scenario = load_scenario(spec)
     run_id = check_run(args.run or run_id_default(scenario.name))
     coord_args = list(args.coordinator_arg)
