@@ -29,7 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tui": ("tui", "the dashboard: a live run or an MCAP recording"),
     "analyze": ("analyze", "report on one or more MCAP recordings"),
     "replay": ("replay", "re-publish a recording onto the bus under a new run id"),
-    "export-foxglove": ("export_foxglove", "derive Foxglove channels from a recording"),
+    "export": ("export", "a recording in another tool's format: Foxglove, mapf-visualizer or CSV"),
     "foxglove": ("foxglove", "serve a live run over Foxglove's WebSocket protocol"),
 }
 

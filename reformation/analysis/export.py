@@ -93,7 +93,7 @@ def export(recording, out: IO[bytes]) -> dict[str, int]:
              for k, (topic, ts, body) in enumerate(derive(recording.messages))]
     rows.sort(key=lambda r: (r[0], r[1]))
     w = Writer(out, compression=CompressionType.ZSTD)
-    w.start(profile="", library="reformation export-foxglove")
+    w.start(profile="", library="reformation export --format foxglove")
     ch = _Channels(w)
     counts = {"reform": 0, "foxglove": 0}
     for ts, derived_flag, topic, schema, payload, pub, seq in rows:

@@ -3,7 +3,7 @@
 Pure: no bus, no server, no files. :class:`Translator` turns a stream of reform
 messages, each with its time in ns, into ``(topic, log_time_ns, message)``
 items; the live bridge (``reform foxglove``) feeds it what it hears and the
-export (``reform export-foxglove``) what a recording holds, so both show the
+export (``reform export --format foxglove``) what a recording holds, so both show the
 same channels. A message is an SDK object (protobuf on the wire, schema from
 the SDK) or, for the run-independent JSON topics, a plain dict.
 

@@ -22,7 +22,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_planning_arguments(parser)
     add_scen_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the JSON contract instead of a summary")
-    parser.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
+    parser.add_argument("--format", choices=("json", "mapf-visualizer"), default="json",
+                        help="what --out writes: json (default) = the JSON contract to FILE; mapf-visualizer = "
+                             "DIR/<scenario>.map and DIR/<scenario>.txt in Kei18's MAPF format (docs/analysis.md)")
+    parser.add_argument("--out", metavar="FILE|DIR", help="also write the plan there (see --format)")
     parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                         help="override a planner parameter (repeatable), e.g. --param ga.generations=200")
 
@@ -66,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.analysis.plan_json import plan_document, summary
     from reformation.commands.argtypes import check_objective, scenario_spec
     from reformation.coordinator.scenario import load_scenario
+    from reformation.protocol.errors import ScenarioError
 
     check_objective(args.method, args.objective)
     params = parse_params(args.param)
@@ -81,7 +85,11 @@ def run(args: argparse.Namespace) -> int:
     result = make_plan(problem, Method(args.method), seed=args.seed, params=params)
     doc = plan_document(scn, result, args.seed)
     text = json.dumps(doc)
-    if args.out:
+    if args.format == "mapf-visualizer":
+        if not args.out:
+            raise ScenarioError("reform plan", "--format mapf-visualizer", "give the directory: --out DIR")
+        _write_mapf(scn, problem, result, args.out)
+    elif args.out:
         try:
             with open(args.out, "w", encoding="utf-8") as fh:
                 fh.write(text + "\n")
@@ -93,3 +101,23 @@ def run(args: argparse.Namespace) -> int:
     except BrokenPipeError:                     # e.g. ``reform plan --json | head``
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
+
+
+def _write_mapf(scn, problem, result, out_dir: str) -> None:
+    """The plan as ``DIR/<scenario>.map`` and ``.txt``, with its conflicts (robots all set off at once) on stderr."""
+    from reformation.analysis import mapf
+    from reformation.protocol.errors import ReformError
+    from reformation.protocol.messages import MAX_SPEED_MPS
+
+    stem = mapf.file_stem(scn.name)
+    sol = mapf.plan_solution(problem.grid, problem.robots, {a.robot: a.path for a in result.assignment},
+                             map_file=f"{stem}.map", solver=f"reformation-{result.method.value}",
+                             comp_time_ms=1000.0 * result.planning_seconds, speed=MAX_SPEED_MPS)
+    mapf.validate(sol, problem.grid.blocked[::-1])
+    try:
+        map_path, txt_path = mapf.write_files(out_dir, stem, sol, problem.grid)
+    except OSError as exc:
+        raise ReformError(f"--out {out_dir}: cannot write: {exc.strerror or exc}") from None
+    print(f"wrote {map_path} and {txt_path}: {sol.agents} agents, makespan {sol.makespan} steps, soc {sol.soc}; "
+          f"{mapf.summary(mapf.conflicts(sol.configs))} (a plan has no timing: every robot sets off at step 0)",
+          file=sys.stderr)

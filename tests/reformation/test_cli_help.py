@@ -36,12 +36,14 @@ def test_every_option_has_help_and_shows_its_default():
 
 def test_an_option_name_means_one_thing_in_every_command():
     """``--json`` prints JSON (a flag), ``--json-out``/``--csv-out``/``--out`` name a file, ``--out-dir`` and
-    ``--csv`` a directory; ``reform run --out DIR`` stays as the design contract gives it (= ``--out-dir``)."""
+    ``--csv`` a directory; ``reform run --out DIR`` and ``reform export --out DIR`` stay as the design contract
+    gives them
+    (= ``--out-dir``)."""
     kinds: dict[str, set] = {}
     for _path, _, action in _options(build_parser([]), "reform"):
         for opt in action.option_strings:
             if opt == "--out" and "--out-dir" in action.option_strings:
-                continue                               # reform run's contract alias
+                continue                               # reform run's and reform export's contract alias
             takes = "flag" if action.nargs == 0 else (action.metavar or action.dest.upper())
             kinds.setdefault(opt, set()).add(takes)
     assert kinds["--json"] == {"flag"}

@@ -163,11 +163,11 @@ def test_cli_export(tmp_path, capsys):
     with open(src, "wb") as f:
         write_messages(f, crossing_run())
     out = tmp_path / "run-foxglove.mcap"
-    assert main(["export-foxglove", str(src), str(out)]) == 0
+    assert main(["export", str(src), "--format", "foxglove", "--out", str(tmp_path)]) == 0
     assert "Foxglove messages" in capsys.readouterr().out
     assert derived(out.read_bytes())
-    assert main(["export-foxglove", str(src), str(src)]) == 1
-    assert "must not be the recording itself" in capsys.readouterr().err
+    assert main(["export", str(tmp_path / "none.mcap"), "--format", "foxglove", "--out", str(tmp_path)]) == 1
+    assert "none.mcap" in capsys.readouterr().err
 
 
 def test_exporting_an_exported_file_derives_the_channels_once(exported):
