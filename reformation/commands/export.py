@@ -41,8 +41,10 @@ def run(args: argparse.Namespace) -> int:
 def _foxglove(args, stem: str) -> int:
     import os
 
+    from reformation.analysis import foxglove_layout
     from reformation.analysis.export import FOXGLOVE_TOPICS, export
     from reformation.protocol.errors import RecordingError
+    from reformation.protocol.messages import RunSetup
     from reformation.protocol.recording import read_recording_file
 
     out = Path(args.out) / f"{stem}-foxglove.mcap"       # never the recording itself: its name gains -foxglove
@@ -61,6 +63,13 @@ def _foxglove(args, stem: str) -> int:
         print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {out}: {counts['reform']} reform messages copied, {counts['foxglove']} Foxglove "
           f"messages on {', '.join(FOXGLOVE_TOPICS)}")
+    setup = next((e.msg for e in recording.messages if isinstance(e.msg, RunSetup)), None)
+    if setup is None:
+        print(f"warning: {args.recording}: no run setup recorded, so no map to build a layout for", file=sys.stderr)
+        return 0
+    layout = Path(args.out) / f"{stem}-foxglove-layout.json"
+    layout.write_text(foxglove_layout.text(foxglove_layout.layout_for_setup(setup)), encoding="utf-8")
+    print(f"wrote {layout}: the layout for this run's map (Foxglove or Lichtblick: Layout -> Import from file)")
     return 0
 
 

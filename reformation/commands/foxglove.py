@@ -18,6 +18,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"WebSocket port (default {DEFAULT_PORT}, Foxglove's; 0 = any free port)")
     parser.add_argument("--rate", type=positive, default=10.0, metavar="HZ",
                         help="robot scene and transform updates per wall second, at most (default 10)")
+    parser.add_argument("--layout", metavar="FILE", default=None,
+                        help="write the layout for the run's map to FILE when its setup arrives ('-': print it on "
+                             "stdout; default <run>-foxglove-layout.json in the current directory)")
     parser.add_argument("--discover-s", type=positive, default=3.0, metavar="S",
                         help="how long to look for a run on the bus without --run (default 3 s)")
     parser.add_argument("--setup-timeout-s", type=positive, default=2.0, metavar="S",
@@ -35,7 +38,9 @@ def run(args: argparse.Namespace) -> int:
     from reformation.runtime.watch import pick_run, watcher_config
 
     cfg = watcher_config(args)
-    bridge = Bridge(cfg, pick_run(cfg, args.run, args.discover_s), host=args.host, port=args.port, rate_hz=args.rate)
+    run_id = pick_run(cfg, args.run, args.discover_s)
+    bridge = Bridge(cfg, run_id, host=args.host, port=args.port, rate_hz=args.rate,
+                    layout=args.layout or f"{run_id}-foxglove-layout.json")
 
     def on_signal(signum, _frame):
         bridge.stop.set()

@@ -5,8 +5,11 @@ every reform message as it is (topic = bus key, JSON, the message kind's JSON
 Schema) and feeds :class:`reformation.analysis.foxglove.Translator`, whose
 output goes to the SDK's typed channels (``foxglove.Grid``, ``SceneUpdate``,
 ``FrameTransform``, ``Log``) and two run-independent JSON topics. Open Foxglove,
-"Open connection", ``ws://HOST:PORT``; ``docs/foxglove-layout.json`` is a layout
-for it (docs/foxglove.md).
+"Open connection", ``ws://HOST:PORT``. At the run's first setup the bridge writes a layout
+for the run's map (:mod:`reformation.analysis.foxglove_layout`) to its ``layout`` file and
+prints where, or prints the layout itself (``layout = "-"``): the SDK's server has no way to
+hand a layout to the app (``WebSocketServer.app_url(layout_id=...)`` names a layout stored in
+Foxglove's cloud), so it is imported by hand (docs/foxglove.md).
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ def start_in_run(session, port: int, host: str = "127.0.0.1"):
     from reformation.runtime.processes import tail, wait_port
 
     port = port or free_port(host)
+    layout = session.cfg.out_dir / f"{session.cfg.run_id}-foxglove-layout.json"
     child = session.procs.start("foxglove", ["foxglove", "--run", session.cfg.run_id, "--host", host,
-                                             "--port", str(port), *session.client_args()])
+                                             "--port", str(port), "--layout", str(layout), *session.client_args()])
     if wait_port(host, port, 20.0, child.proc):
         print(f"reform run: Foxglove on ws://{host}:{port}", file=sys.stderr)
     else:
@@ -34,7 +38,8 @@ def start_in_run(session, port: int, host: str = "127.0.0.1"):
 class Bridge:
     """The bus side (queue), the SDK side (server, channels) and the loop between them."""
 
-    def __init__(self, cfg, run: str, *, host: str, port: int, rate_hz: float = 10.0, name: str | None = None):
+    def __init__(self, cfg, run: str, *, host: str, port: int, rate_hz: float = 10.0, name: str | None = None,
+                 layout: str | None = None):
         import queue
         import threading
 
@@ -53,6 +58,8 @@ class Bridge:
         self._bus = None
         self.server = None
         self.name = name or f"reform {run}"
+        self.layout = layout                  # where the layout for the run's map goes ("-": stdout; None: nowhere)
+        self.layout_written = False
         self.forwarded = 0
         self.derived = 0
         self.ignored = 0
@@ -133,6 +140,7 @@ class Bridge:
     def _handle(self, key: str, payload: bytes, recv_ns: int, msg) -> None:
         from reformation.protocol import codec
         from reformation.protocol.errors import ProtocolError
+        from reformation.protocol.messages import RunSetup
 
         if msg is None:
             try:
@@ -142,6 +150,29 @@ class Bridge:
                 return
         self._raw(key, payload, recv_ns, codec.kind_of(msg))
         self._publish(self.translator.feed(msg, recv_ns))
+        if not self.layout_written and self.layout is not None and isinstance(msg, RunSetup):
+            self._write_layout(msg)
+
+    def _write_layout(self, setup) -> None:
+        """The layout for the setup's map: to the ``layout`` file (and say where), or on stdout for ``-``."""
+        import sys
+
+        from reformation.analysis import foxglove_layout
+
+        self.layout_written = True
+        text = foxglove_layout.text(foxglove_layout.layout_for_setup(setup))
+        if self.layout == "-":
+            sys.stdout.write(text)
+            sys.stdout.flush()
+            return
+        try:
+            with open(self.layout, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        except OSError as exc:
+            print(f"reform foxglove: cannot write the layout {self.layout}: {exc.strerror or exc}", file=sys.stderr)
+            return
+        print(f"reform foxglove: layout for this run's map in {self.layout} (Foxglove or Lichtblick: Layout -> "
+              "Import from file)", file=sys.stderr, flush=True)
 
     def _raw(self, key: str, payload: bytes, recv_ns: int, kind: str) -> None:
         """The bus sample as it is: topic = key, JSON, the JSON Schema of its kind (as the recorder stores it)."""

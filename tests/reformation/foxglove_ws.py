@@ -108,3 +108,16 @@ class Client:
             return cls.FromString(payload)
         assert channel["encoding"] == "json", channel
         return json.loads(payload)
+
+
+def layout_topics(layout: dict) -> set[str]:
+    """Every topic a classic layout JSON names: the 3D panels' topic settings, and the topic part of each
+    message path (``/topic.field``) a panel reads (``topicPath``, ``topicToRender``, Plot ``paths``)."""
+    named: set[str] = set()
+    for config in layout["configById"].values():
+        named |= set(config.get("topics", {}))
+        named |= {p["value"].split(".")[0] for p in config.get("paths", [])}
+        for key in ("topicPath", "topicToRender"):
+            if key in config:
+                named.add(config[key].split(".")[0])
+    return named

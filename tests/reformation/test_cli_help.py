@@ -37,8 +37,7 @@ def test_every_option_has_help_and_shows_its_default():
 def test_an_option_name_means_one_thing_in_every_command():
     """``--json`` prints JSON (a flag), ``--json-out``/``--csv-out``/``--out`` name a file, ``--out-dir`` and
     ``--csv`` a directory; ``reform run --out DIR`` and ``reform export --out DIR`` stay as the design contract
-    gives them
-    (= ``--out-dir``)."""
+    gives them (= ``--out-dir``)."""
     kinds: dict[str, set] = {}
     for _path, _, action in _options(build_parser([]), "reform"):
         for opt in action.option_strings:

@@ -178,31 +178,6 @@ def test_exporting_an_exported_file_derives_the_channels_once(exported):
     assert sorted(first) == sorted(second)
 
 
-def test_the_shipped_layout_shows_the_served_topics():
-    """docs/foxglove-layout.json: every panel of the tree is configured, and every topic it names is one we serve."""
-    from pathlib import Path
-
-    layout = json.loads((Path(__file__).resolve().parents[3] / "docs" / "foxglove-layout.json").read_text())
-    assert set(layout) >= {"configById", "globalVariables", "userNodes", "layout"}
-
-    def panels(node):
-        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
-
-    ids = panels(layout["layout"])
-    assert sorted(ids) == sorted(layout["configById"])
-    assert {i.split("!")[0] for i in ids} >= {"3D", "Table", "RosOut", "Plot"}
-    three_d = layout["configById"]["3D!reform-map"]
-    assert three_d["followTf"] == fx.FRAME
-    named = set(three_d["topics"])
-    for cfg in layout["configById"].values():
-        named |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
-        for key in ("topicPath", "topicToRender"):
-            if key in cfg:
-                named.add(cfg[key].split(".")[0])
-    assert named <= set(fx.TOPICS), named - set(fx.TOPICS)
-    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
-
-
 def test_a_replan_sends_a_new_plan_but_the_grid_only_when_the_map_changes():
     import msgspec
 

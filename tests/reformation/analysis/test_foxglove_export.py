@@ -19,7 +19,7 @@ import pytest
 from reformation.analysis import foxglove as fx
 from tests.protocol.mcapjs import JS_DIR, ensure_installed, node_env, node_executable
 from tests.reformation.analysis.cases import crossing_run, write_messages
-from tests.reformation.foxglove_ws import protobuf_class
+from tests.reformation.foxglove_ws import layout_topics, protobuf_class
 
 ROOT = Path(__file__).resolve().parents[3]
 CHECK = Path(__file__).resolve().parents[1] / "js" / "foxglove_check.mjs"
@@ -47,6 +47,8 @@ def test_export_read_by_mcap_core_has_foxglove_schemas(tmp_path):
     summary = read_with_mcap_core(out)
     by_topic = {c["topic"]: c for c in summary["channels"]}
     assert set(fx.TOPICS) <= set(by_topic)
+    named = layout_topics(json.loads((tmp_path / "run-foxglove-layout.json").read_text()))
+    assert named and named <= set(by_topic), named - set(by_topic)     # the layout shows channels of its .mcap
     assert any(t.startswith("reform/crossing/robot/") for t in by_topic)      # the run itself, copied
     decoded = {}
     for topic, cls in fx.TYPED_TOPICS.items():

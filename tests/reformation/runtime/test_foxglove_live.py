@@ -21,7 +21,8 @@ import pytest
 from reformation.analysis import foxglove as fx
 from reformation.protocol.endpoints import free_port
 from reformation.runtime.processes import wait_port
-from tests.reformation.foxglove_ws import Client
+from tests.reformation.foxglove_ws import Client, layout_topics
+from tests.waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]
 SMALL = str(ROOT / "scenarios" / "small-crossing.toml")
@@ -119,6 +120,13 @@ def test_run_with_foxglove_serves_the_run_live(tmp_path):
         assert wait_port("127.0.0.1", ws_port, 90, run), "the run's bridge never listened"
         with Client(f"ws://127.0.0.1:{ws_port}") as client:
             out = _serve_and_check(client, run_id)
+            advertised = {ch["topic"] for ch in client.channels.values()}
+        layout_file = tmp_path / f"{run_id}-foxglove-layout.json"
+        wait_until(layout_file.is_file, 20, "the bridge's layout file")
+        layout = json.loads(layout_file.read_text())
+        named = layout_topics(layout)
+        assert named and named <= advertised, named - advertised       # the layout shows served channels
+        assert layout["configById"]["3D!reform-map"]["cameraState"]["targetOffset"] == [15.0, 10.0, 0.0]
         got = out["got"]
         (grid, *_) = got[fx.MAP_TOPIC]
         assert (grid.column_count, len(grid.data), grid.frame_id) == (30, 600, "map")
@@ -138,7 +146,7 @@ def test_run_with_foxglove_serves_the_run_live(tmp_path):
         _kill_all(procs, run_id)
 
 
-def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
+def test_bridge_alone_late_joins_and_stops_on_sigterm(buses, tmp_path):
     """``reform foxglove --run R --connect EP``: the plan asked for at start, states served, SIGTERM ends it."""
     from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
     from reformation.protocol.messages import RobotState
@@ -150,7 +158,9 @@ def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
     hub = buses.hub(RUN)
     hub.queryable(coordinator_key(RUN, CoordinatorLeaf.SETUP), lambda: setup)      # published before the bridge joined
     ws_port = free_port()
-    bridge = _reform("foxglove", "--run", RUN, "--connect", buses.endpoint, "--port", str(ws_port))
+    layout_file = tmp_path / "layout.json"
+    bridge = _reform("foxglove", "--run", RUN, "--connect", buses.endpoint, "--port", str(ws_port),
+                     "--layout", str(layout_file))
     try:
         assert wait_port("127.0.0.1", ws_port, 60, bridge), "the bridge never listened"
         with Client(f"ws://127.0.0.1:{ws_port}") as client:
@@ -176,6 +186,8 @@ def test_bridge_alone_late_joins_and_stops_on_sigterm(buses):
         _, err = bridge.communicate(timeout=20)
         assert bridge.returncode == 0, err
         assert "stopped;" in err and "Traceback" not in err
+        assert f"layout for this run's map in {layout_file}" in err
+        assert json.loads(layout_file.read_text())["configById"]["3D!reform-map"]["followTf"] == "map"
     finally:
         if bridge.poll() is None:
             bridge.kill()
