@@ -27,6 +27,14 @@ TARGETS = {
 }
 
 
+DEFAULT_MOVINGAI = "../shared/data/movingai"
+SCEN_AGENTS = tuple(range(100, 1001, 100))
+# TSWAP (Okumura and Defago, "Solving simultaneous target assignment and path planning efficiently with
+# time-independent execution", ICAPS 2022): a published figure, not measured here.
+TSWAP_PUBLISHED = ("TSWAP's published figure (Okumura & Defago, ICAPS 2022; not measured here): "
+                   "100 agents in about 91 ms")
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="fewer repetitions and smaller samples (a smoke run)")
@@ -39,6 +47,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=int, default=1000, help="side of the big map, metres (1 m cells)")
     parser.add_argument("--robots", type=int, default=1000, help="robots (= targets) on the big map")
     parser.add_argument("--json-out", metavar="FILE", help="also write every figure to FILE as JSON")
+    parser.add_argument("--movingai", metavar="DIR", default=DEFAULT_MOVINGAI,
+                        help="MovingAI maps and .scen files: a row per .scen file and agent count "
+                             f"(default {DEFAULT_MOVINGAI}; skipped when missing)")
+    parser.add_argument("--scen-agents", metavar="N,...", default=",".join(map(str, SCEN_AGENTS)),
+                        help="agent counts of the .scen rows, each where the file has that many lines "
+                             "(default 100..1000 by 100; 100,500 with --quick)")
 
 
 # ----------------------------------------------------------------------------- instances
@@ -231,6 +245,34 @@ def exactness(seed: int, size: int, n: int) -> dict:
             "equal": abs(lazy.total - full.total) <= 1e-9 * max(1.0, full.total)}
 
 
+def scen_rows(directory: str, agents: list[int]):
+    """One row per shared ``.scen`` file and agent count N (where the file has N lines): the optimal plan of
+    its first N starts and goals on its map (``reform plan movingai:MAP --scen F --agents N``), timed."""
+    from pathlib import Path
+
+    from reformation.coordinator.planning.movingai import parse_scen
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.scenario import load_scenario
+    from reformation.coordinator.scenarios.load import scen_spec
+
+    for scen in sorted(Path(directory).glob("*.scen")):
+        lines = parse_scen(scen.read_text(), str(scen))
+        if not lines:
+            continue
+        map_path = scen.parent / lines[0].map_name
+        for n in agents:
+            if n > len(lines):
+                break
+            t = time.perf_counter()
+            problem = load_scenario(scen_spec(str(map_path), str(scen), n)).problem()
+            load_s = time.perf_counter() - t
+            result = plan(problem)
+            yield {"scen": scen.name, "map": map_path.name, "agents": n, "lines": len(lines),
+                   "cells": int(problem.grid.nx * problem.grid.ny), "load_s": load_s,
+                   "planning_s": result.planning_seconds, "longest_m": max(a.grid_length for a in result.assignment),
+                   "grid_total_m": sum(a.grid_length for a in result.assignment)}
+
+
 def run(args: argparse.Namespace) -> int:
     figures: dict = {}
 
@@ -291,7 +333,34 @@ def run(args: argparse.Namespace) -> int:
     f = figures["exactness"] = exactness(args.seed + 1, 150 if q else 300, 100 if q else 300)
     show(f"exactness, {f['n']} robots/targets on {f['size']} m: lazy {f['lazy_cells']:.4f} vs full matrix "
          f"{f['full_cells']:.4f} cells: {'equal' if f['equal'] else 'DIFFERENT'}")
+    _scen_figures(args, figures, show)
     if args.json_out:
         with open(args.json_out, "w") as fh:
             json.dump(figures, fh, indent=2, default=float)
     return 0 if figures["exactness"]["equal"] and figures["big"].get("exact", True) else 1
+
+
+def _scen_figures(args, figures: dict, show) -> None:
+    """The rows over the shared .scen files, and the published TSWAP figure beside them."""
+    import os
+
+    from reformation.protocol.errors import ScenarioError
+
+    if not os.path.isdir(args.movingai):
+        show(f"movingai .scen rows: skipped, no folder {args.movingai} (--movingai DIR)")
+        return
+    try:
+        agents = sorted({int(v) for v in args.scen_agents.split(",") if v.strip()})
+    except ValueError:
+        raise ScenarioError("reform bench scale", "--scen-agents", f"{args.scen_agents!r}: a comma list of "
+                            "whole numbers") from None
+    if args.quick and args.scen_agents == ",".join(map(str, SCEN_AGENTS)):
+        agents = [100, 500]
+    rows = figures["scen"] = []
+    for row in scen_rows(args.movingai, agents):
+        rows.append(row)
+        show(f"optimal {row['scen']} ({row['map']}, {row['cells']} cells), first {row['agents']} of "
+             f"{row['lines']} lines: planning {row['planning_s'] * 1e3:.1f} ms (loading {row['load_s'] * 1e3:.0f} "
+             f"ms); total {row['grid_total_m']:.1f} cells, longest {row['longest_m']:.1f}")
+    show(f"  {TSWAP_PUBLISHED}. Ours is the assignment and its paths (no timing; execution adds right-of-way), "
+         "TSWAP's the assignment and collision-free paths, on its authors' machine")
