@@ -21,7 +21,7 @@ from reformation.protocol.map import setup_grid
 from reformation.protocol.messages import DeadlockResolution, Reassignment
 from reformation.protocol.recording import read_recording
 from tests.reformation.analysis.cases import crossing_run, state, write_messages
-from tests.reformation.foxglove_ws import protobuf_class
+from tests.reformation.foxglove_ws import layout_topics, protobuf_class
 
 WELL_KNOWN = {"foxglove.Grid", "foxglove.SceneUpdate", "foxglove.FrameTransform", "foxglove.Log"}
 
@@ -164,8 +164,15 @@ def test_cli_export(tmp_path, capsys):
         write_messages(f, crossing_run())
     out = tmp_path / "run-foxglove.mcap"
     assert main(["export", str(src), "--format", "foxglove", "--out", str(tmp_path)]) == 0
-    assert "Foxglove messages" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "Foxglove messages" in said and "run-foxglove-layout.json" in said
     assert derived(out.read_bytes())
+    # beside the .mcap, the layout for its map: every topic it names is a channel of that .mcap
+    layout = json.loads((tmp_path / "run-foxglove-layout.json").read_text())
+    named = layout_topics(layout)
+    assert named and named <= {e.topic for e in read_recording(io.BytesIO(out.read_bytes())).messages}
+    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
+    assert layout["configById"]["3D!reform-map"]["cameraState"]["targetOffset"] == [15.0, 15.0, 0.0]  # 30 x 30 m
     assert main(["export", str(tmp_path / "none.mcap"), "--format", "foxglove", "--out", str(tmp_path)]) == 1
     assert "none.mcap" in capsys.readouterr().err
 

@@ -11,9 +11,6 @@ import pytest
 
 from reformation.analysis import foxglove as fx
 from reformation.analysis.foxglove_layout import classic, layout_for, sdk_layout
-from reformation.cli import main
-from reformation.protocol.recording import read_recording_file
-from tests.reformation.analysis.cases import crossing_run, write_messages
 from tests.reformation.foxglove_ws import layout_topics
 
 
@@ -66,21 +63,6 @@ def test_the_settings_are_the_sdks():
         assert stripped == by_type[kind]["config"], pid
     with pytest.raises(ValueError, match="only panels and splits"):
         classic(fl.Layout(content=fl.TabContainer(tabs=[fl.TabItem(title="x", content=fl.PlotPanel())])))
-
-
-def test_export_writes_the_layout_beside_the_mcap_and_its_topics_are_its_channels(tmp_path, capsys):
-    src = tmp_path / "crossing.mcap"
-    with open(src, "wb") as f:
-        write_messages(f, crossing_run())
-    out = tmp_path / "out"
-    assert main(["export", str(src), "--format", "foxglove", "--out", str(out)]) == 0
-    assert "crossing-foxglove-layout.json" in capsys.readouterr().out
-    layout = json.loads((out / "crossing-foxglove-layout.json").read_text())
-    channels = {e.topic for e in read_recording_file(str(out / "crossing-foxglove.mcap")).messages}
-    named = layout_topics(layout)
-    assert named and named <= channels, named - channels
-    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
-    assert layout["configById"]["3D!reform-map"]["cameraState"]["targetOffset"] == [15.0, 15.0, 0.0]  # 30 x 30 m
 
 
 def test_every_topic_the_layout_names_is_one_the_translator_serves():
