@@ -21,7 +21,7 @@ from reformation.protocol.map import setup_grid
 from reformation.protocol.messages import DeadlockResolution, Reassignment
 from reformation.protocol.recording import read_recording
 from tests.reformation.analysis.cases import crossing_run, state, write_messages
-from tests.reformation.foxglove_ws import protobuf_class
+from tests.reformation.foxglove_ws import layout_topics, protobuf_class
 
 WELL_KNOWN = {"foxglove.Grid", "foxglove.SceneUpdate", "foxglove.FrameTransform", "foxglove.Log"}
 
@@ -163,11 +163,18 @@ def test_cli_export(tmp_path, capsys):
     with open(src, "wb") as f:
         write_messages(f, crossing_run())
     out = tmp_path / "run-foxglove.mcap"
-    assert main(["export-foxglove", str(src), str(out)]) == 0
-    assert "Foxglove messages" in capsys.readouterr().out
+    assert main(["export", str(src), "--format", "foxglove", "--out", str(tmp_path)]) == 0
+    said = capsys.readouterr().out
+    assert "Foxglove messages" in said and "run-foxglove-layout.json" in said
     assert derived(out.read_bytes())
-    assert main(["export-foxglove", str(src), str(src)]) == 1
-    assert "must not be the recording itself" in capsys.readouterr().err
+    # beside the .mcap, the layout for its map: every topic it names is a channel of that .mcap
+    layout = json.loads((tmp_path / "run-foxglove-layout.json").read_text())
+    named = layout_topics(layout)
+    assert named and named <= {e.topic for e in read_recording(io.BytesIO(out.read_bytes())).messages}
+    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
+    assert layout["configById"]["3D!reform-map"]["cameraState"]["targetOffset"] == [15.0, 15.0, 0.0]  # 30 x 30 m
+    assert main(["export", str(tmp_path / "none.mcap"), "--format", "foxglove", "--out", str(tmp_path)]) == 1
+    assert "none.mcap" in capsys.readouterr().err
 
 
 def test_exporting_an_exported_file_derives_the_channels_once(exported):
@@ -176,31 +183,6 @@ def test_exporting_an_exported_file_derives_the_channels_once(exported):
     first = [t for t, _, _ in derived(exported)]
     second = [t for t, _, _ in derived(again.getvalue())]
     assert sorted(first) == sorted(second)
-
-
-def test_the_shipped_layout_shows_the_served_topics():
-    """docs/foxglove-layout.json: every panel of the tree is configured, and every topic it names is one we serve."""
-    from pathlib import Path
-
-    layout = json.loads((Path(__file__).resolve().parents[3] / "docs" / "foxglove-layout.json").read_text())
-    assert set(layout) >= {"configById", "globalVariables", "userNodes", "layout"}
-
-    def panels(node):
-        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
-
-    ids = panels(layout["layout"])
-    assert sorted(ids) == sorted(layout["configById"])
-    assert {i.split("!")[0] for i in ids} >= {"3D", "Table", "RosOut", "Plot"}
-    three_d = layout["configById"]["3D!reform-map"]
-    assert three_d["followTf"] == fx.FRAME
-    named = set(three_d["topics"])
-    for cfg in layout["configById"].values():
-        named |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
-        for key in ("topicPath", "topicToRender"):
-            if key in cfg:
-                named.add(cfg[key].split(".")[0])
-    assert named <= set(fx.TOPICS), named - set(fx.TOPICS)
-    assert {fx.MAP_TOPIC, fx.ROBOTS_TOPIC, fx.LOG_TOPIC, fx.ROBOT_TABLE_TOPIC, fx.STATUS_TOPIC} <= named
 
 
 def test_a_replan_sends_a_new_plan_but_the_grid_only_when_the_map_changes():
