@@ -19,6 +19,9 @@ Cell = tuple[int, int]
 Point = tuple[float, float]
 
 
+MAX_SPLIT = 8      # lock cells are never finer than a planning cell / this (point robots: r = 0)
+
+
 def _distinct(grid: Grid, points: np.ndarray) -> bool:
     cells = grid.cells_of(points)
     return len({(int(x), int(y)) for x, y in cells}) == len(cells)
@@ -41,7 +44,7 @@ def lock_grid(grid: Grid, targets: np.ndarray, starts: np.ndarray, radius: float
         if _distinct(g, targets) and _distinct(g, starts):
             return g
         best, k = g, k + 1
-        if grid.resolution / k <= side + 1e-9:
+        if grid.resolution / k <= side + 1e-9 or k > MAX_SPLIT:
             return best
 
 

@@ -145,6 +145,10 @@ class Traffic:
         self.g = graph
         self.radius = float(radius)
         self.clear = 2.0 * self.radius - 1e-9
+        # point robots (r = 0, MovingAI's agents) keep MAPF's rules instead: at most one robot per cell at
+        # any time, so no two share a cell or swap cells; a leg holds every cell its segment touches
+        self.exclusive = self.radius <= 0.0
+        self._hash_r = self.radius if not self.exclusive else 1e-6
         self.ahead_m = float(ahead_m)
         self.bots: dict[int, Bot] = {}
         self.where: dict[Cell, set[int]] = {}          # cell -> robots holding a leg touching it
@@ -190,9 +194,9 @@ class Traffic:
             if rel is None:
                 o = (0.5 * res, 0.5 * res)
                 rel = self._leg_cache[key] = swept_cells(o, ((key[0] + 0.5) * res, (key[1] + 0.5) * res),
-                                                         self.radius, res)
+                                                         self._hash_r, res)
             return Leg(a, b, tuple((ca[0] + dx, ca[1] + dy) for dx, dy in rel))
-        return Leg(a, b, swept_cells(a, b, self.radius, res))
+        return Leg(a, b, swept_cells(a, b, self._hash_r, res))
 
     def _hold(self, bot: Bot, legs: list[Leg]) -> None:
         for leg in bot.held:
@@ -225,6 +229,8 @@ class Traffic:
                 if j == robot or j in seen:
                     continue
                 seen.add(j)
+                if self.exclusive:
+                    return leg, j                     # it holds a cell this leg touches
                 for h in self.bots[j].held:
                     if near(a, b, h.a, h.b, self.clear):
                         return leg, j
@@ -277,12 +283,15 @@ class Traffic:
             if self.occupant.get(bot.vertex) == robot:
                 del self.occupant[bot.vertex]
             for leg in bot.held:
+                if self.exclusive:
+                    shut.update(leg.cells)
                 for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
                     cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
                     if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
                         shut.add((ix, iy))
             for t, p in enumerate(self.g.targets):
-                if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
+                if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held) or (
+                        self.exclusive and self.g.target_cells[t] in shut):
                     self.unfillable.setdefault(t, f"dead robot {robot} stands on it")
         if not gone:
             return []
@@ -388,6 +397,9 @@ class Traffic:
         """
         leg, j = self.blocker(bot.robot, a, b)
         rest = None
+        if j is not None and self.exclusive:
+            self._in_the_way = tuple(sorted({k for c in leg.cells for k in self.where.get(c, ()) if k != bot.robot}))
+            return j                                  # cells are whole locks: nothing is granted in part
         if j is not None:
             # only robots that will move out of the way for good: not a reserved rest, not where they stop
             others = self._blockers(bot.robot, leg)

@@ -208,3 +208,22 @@ def test_every_robot_blocking_a_leg_is_re_centred_not_one_at_a_time():
                       {0: 0, 1: 1, 2: 2})
     pilots, _ = drive(traffic, steps=600, check=held_apart)
     assert traffic.complete(0.05), {r: (p.x, p.y) for r, p in pilots.items()}
+
+
+def test_point_robots_keep_mapf_rules_one_robot_per_cell_and_no_swaps():
+    """r = 0 (MovingAI's agents): legs lock every cell they touch, so no two robots are ever in one cell."""
+    from reformation.protocol.map import Grid
+
+    grid = Grid(np.zeros((4, 8), dtype=bool), 1.0)
+    starts = {0: (0.5, 1.5), 1: (7.5, 1.5), 2: (0.5, 2.5), 3: (7.5, 2.5)}
+    targets = np.array([[6.5, 1.5], [1.5, 1.5], [6.5, 2.5], [1.5, 2.5]])
+    traffic = Traffic(CellGraph(grid, targets), 0.0, starts, {0: 0, 1: 1, 2: 2, 3: 3})
+    assert traffic.exclusive
+    seen = []
+
+    def one_per_cell(traffic, pilots):
+        cells = [grid.cell_of(p.x, p.y) for p in pilots.values()]
+        seen.append(len(cells) == len(set(cells)))
+
+    drive(traffic, steps=800, check=one_per_cell)
+    assert traffic.complete(0.05) and all(seen) and len(seen) > 10

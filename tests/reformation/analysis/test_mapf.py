@@ -173,8 +173,8 @@ def test_export_csv_writes_the_analyze_tables(tmp_path, capsys):
 @pytest.mark.timeout(240)
 @pytest.mark.skipif(not (MOVINGAI / "random-32-32-10.map").is_file(), reason=f"no shared maps at {MOVINGAI}")
 def test_a_live_run_of_a_scen_file_exports_valid(tmp_path):
-    """``reform run movingai:MAP --scen F --agents 12``: complete, and its export keeps the format's rules (its
-    vertex and swap conflicts are reported, not judged here: keeping MAPF's rules is execution's)."""
+    """``reform run movingai:MAP --scen F --agents 12``: complete, and its export keeps the format's rules and
+    MAPF's (point robots lock whole cells: no vertex or swap conflict, counted independently here)."""
     from tests.harness import cleanup, finish, new_run_id, reform
 
     run_id = new_run_id("scen")
@@ -196,3 +196,4 @@ def test_a_live_run_of_a_scen_file_exports_valid(tmp_path):
     assert sorted(got["configs"][-1]) == sorted((int(p[6]), int(p[7])) for p in lines)
     vertex, swap = vertex_and_swap(got["configs"])
     assert f"{vertex} vertex and {swap} swap conflicts" in out.decode()
+    assert (vertex, swap) == (0, 0)
