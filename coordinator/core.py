@@ -178,6 +178,7 @@ class CoordinatorCore:
         self._claim_sent = 0.0
         self._refused_seen: dict[int, int] = {}   # robot -> refusals already acted on
         self._repairs: StepResult | None = None   # goal changes a resume found necessary, to publish
+        self._unfilled: list[int] | None = None    # targets unfilled, as last judged (None: judge again)
         self._last_turn = 0.0
 
     @property
@@ -218,6 +219,10 @@ class CoordinatorCore:
         return 0 if v is None or v.plan is None else v.plan.plan_id
 
     def _on_state(self, st: RobotState, now: Now) -> None:
+        old = self.fleet.robots[st.robot].state if st.robot in self.fleet.robots else None
+        if old is None or (old.mode == RobotMode.MOVING) != (st.mode == RobotMode.MOVING) or (
+                st.mode != RobotMode.MOVING and (old.x, old.y) != (st.x, st.y)) or (old.t > 0) != (st.t > 0):
+            self._unfilled = None          # who stands where changed: the filled targets are judged again
         self.fleet.on_state(st, now.wall_s)
         self.pace.delivery(st.robot, now.epoch_ns, st.stamp_ns)
         if st.late_ms:
@@ -532,7 +537,13 @@ class CoordinatorCore:
 
     def unfilled(self) -> list[int]:
         """Targets without a living robot at rest within the arrival tolerance, judged by the reported states
-        (a robot passing over a target on its way elsewhere does not fill it)."""
+        (a robot passing over a target on its way elsewhere does not fill it). Judged again only when a
+        robot came to rest, set off, moved while at rest or was written off: O(changes) per turn."""
+        if self._unfilled is None:
+            self._unfilled = self._judge_unfilled()
+        return list(self._unfilled)
+
+    def _judge_unfilled(self) -> list[int]:
         rest = np.array([(v.state.x, v.state.y) for v in self.fleet.robots.values()
                          if v.state is not None and not v.written_off
                          and v.state.mode != RobotMode.MOVING and v.state.t > 0], dtype=float).reshape(-1, 2)
@@ -659,6 +670,7 @@ class CoordinatorCore:
                 self.on_lost(dead, now)
 
     def on_lost(self, robots: list[int], now: Now) -> None:
+        self._unfilled = None
         for robot in robots:
             pos = self.fleet.position(robot)
             v = self.fleet.view(robot)
@@ -682,6 +694,7 @@ class CoordinatorCore:
 
     def give_up_on(self, missing: list[int], why: str, now: Now) -> None:
         """Go on without ``missing``: each is an obstacle where it was last heard of (or where the scenario put it)."""
+        self._unfilled = None
         for r in missing:
             v = self.fleet.view(r)
             v.lost = True

@@ -59,16 +59,42 @@ def near(a: Point, b: Point, c: Point, d: Point, clear: float) -> bool:
 
 
 def _segment_square(a: Point, b: Point, x0: float, y0: float, s: float) -> float:
-    """Distance from segment ab to the closed square [x0, x0 + s] x [y0, y0 + s]."""
+    """Distance from segment ab to the closed square [x0, x0 + s] x [y0, y0 + s]: 0 when the segment
+    enters it (Liang-Barsky clipping), else the least of its ends to the square and the square's corners
+    to the segment (the closest pair of two disjoint convex shapes has a vertex of one of them)."""
     x1, y1 = x0 + s, y0 + s
-    for px, py in (a, b):
-        if x0 <= px <= x1 and y0 <= py <= y1:
-            return 0.0
-    corners = ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
+    t0, t1 = 0.0, 1.0
+    inside = True
+    for p, q in ((-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)):
+        if p == 0.0:
+            if q < 0.0:
+                inside = False
+                break
+        else:
+            r = q / p
+            if p < 0.0:
+                if r > t1:
+                    inside = False
+                    break
+                if r > t0:
+                    t0 = r
+            else:
+                if r < t0:
+                    inside = False
+                    break
+                if r < t1:
+                    t1 = r
+    if inside:
+        return 0.0
     best = math.inf
-    for k in range(4):
-        c, d = corners[k], corners[(k + 1) % 4]
-        best = min(best, segment_distance(a, b, c, d))
+    for px, py in (a, b):
+        ex = x0 - px if px < x0 else px - x1 if px > x1 else 0.0
+        ey = y0 - py if py < y0 else py - y1 if py > y1 else 0.0
+        best = min(best, math.hypot(ex, ey))
+    for cx, cy in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
+        best = min(best, point_segment(cx, cy, ax, ay, b[0], b[1]))
     return best
 
 

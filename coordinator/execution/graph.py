@@ -58,6 +58,7 @@ class CellGraph:
         self.target_cells: list[Cell] = [grid.cell_of(x, y) for x, y in self.targets]
         self.closed = np.zeros_like(grid.blocked, dtype=bool)     # cells closed by dead robots
         self._nbrs: dict[Cell, tuple[Cell, ...]] = {}
+        self._desc: dict[tuple[int, Cell], list[Cell]] = {}     # (target, cell) -> its descent, until a rebuild
         self.fields: list[np.ndarray] = []
         self.rebuild()
 
@@ -69,6 +70,7 @@ class CellGraph:
         """Neighbour lists and distance fields after a change of the closed cells."""
         blocked = self.blocked
         self._nbrs.clear()
+        self._desc.clear()
         searcher = Searcher(blocked)
         self.fields = []
         for cell in self.target_cells:
@@ -114,7 +116,15 @@ class CellGraph:
         return float(self.fields[target][cell[1], cell[0]])
 
     def descending(self, target: int, cell: Cell) -> list[Cell]:
-        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties)."""
+        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties); a list the
+        caller must not change (it is kept until the fields are rebuilt)."""
+        key = (target, cell)
+        out = self._desc.get(key)
+        if out is None:
+            out = self._desc[key] = self._descending(target, cell)
+        return out
+
+    def _descending(self, target: int, cell: Cell) -> list[Cell]:
         f = self.fields[target]
         here = float(f[cell[1], cell[0]])
         cand = [(float(f[c[1], c[0]]), abs(c[0] - cell[0]) + abs(c[1] - cell[1]), c) for c in self.neighbours(cell)]

@@ -98,6 +98,8 @@ class Bot:
     alive: bool = True
     waiting_for: int | None = None
     blockers: tuple[int, ...] = ()                      # every robot whose holdings kept its last leg out
+    watch: frozenset = frozenset()                      # cells its last wait read: it waits on unless one changes
+    watch_stamp: int = -1                               # the change counter when it last decided to wait
     version: int = 0                                    # bumped by every grant or goal change
 
     @property
@@ -156,6 +158,12 @@ class Traffic:
         self.unfillable: dict[int, str] = {}          # target -> why it can never be filled
         self._leg_cache: dict[tuple[int, int], tuple[Cell, ...]] = {}
         self._in_the_way: tuple[int, ...] = ()           # the blockers of the leg last refused (this step)
+        # O(changes): a counter bumped by every change of who holds or occupies a cell, or of a goal; a robot
+        # that waited re-decides only when a cell its wait read changed since (or something global did)
+        self._changes = 0
+        self._cell_stamp: dict[Cell, int] = {}
+        self._global_stamp = 0
+        self._watch: set[Cell] = set()
         for r in sorted(starts):
             p = (float(starts[r][0]), float(starts[r][1]))
             v = graph.cell_of(p)
@@ -199,15 +207,29 @@ class Traffic:
         return Leg(a, b, swept_cells(a, b, self._hash_r, res))
 
     def _hold(self, bot: Bot, legs: list[Leg]) -> None:
+        self._changes += 1
+        n, stamp = self._changes, self._cell_stamp
         for leg in bot.held:
             for c in leg.cells:
+                stamp[c] = n
                 s = self.where.get(c)
                 if s is not None:
                     s.discard(bot.robot)
         bot.held = legs
         for leg in legs:
             for c in leg.cells:
+                stamp[c] = n
                 self.where.setdefault(c, set()).add(bot.robot)
+
+    def _touch(self, *cells: Cell) -> None:
+        """Something about these cells changed (who occupies them, a goal of a robot there)."""
+        self._changes += 1
+        for c in cells:
+            self._cell_stamp[c] = self._changes
+
+    def _touch_all(self) -> None:
+        self._changes += 1
+        self._global_stamp = self._changes
 
     def _holdings(self, bot: Bot) -> list[Leg]:
         """What others must keep clear of: the legs from where it reported itself on, and a reserved rest."""
@@ -223,6 +245,7 @@ class Traffic:
     def blocker(self, robot: int, a: Point, b: Point) -> tuple[Leg, int | None]:
         """The leg a -> b, and a robot one of whose held legs comes within 2 r of it (None if clear)."""
         leg = self._leg(a, b)
+        self._watch.update(leg.cells)
         seen: set[int] = set()
         for c in leg.cells:
             for j in self.where.get(c, ()):
@@ -296,6 +319,7 @@ class Traffic:
         if not gone:
             return []
         self.g.close(shut)
+        self._touch_all()
         changes = self.reassign()
         return [GoalChange(r, g, None, Retarget.LOSS) for r, g in gone if g is not None] + changes
 
@@ -334,6 +358,7 @@ class Traffic:
             if g != b.goal:
                 changes.append(GoalChange(b.robot, b.goal, g, why))
                 b.goal = g
+                self._touch_all()
                 b.version += 1
         return changes
 
@@ -362,9 +387,12 @@ class Traffic:
                 continue
             if refill >= REFILL_CELLS * self.g.res and bot.waiting_for is None and self._ahead_m(bot) > refill:
                 continue      # enough granted ahead: it is extended a few cells at a time, not one grant per cell
+            if bot.waiting_for is not None and self._unchanged(bot):
+                continue      # nothing it read when it chose to wait has changed: it would wait again
             before = bot.version
             blocked_by = None
             self._in_the_way = ()
+            self._watch = set()
             for _ in range(12):
                 if self._ahead_m(bot) >= self.ahead_m:
                     break
@@ -375,9 +403,18 @@ class Traffic:
                     break
             bot.blockers = self._in_the_way if blocked_by is not None else ()
             self._note_wait(bot, blocked_by, out)
+            if blocked_by is not None:
+                self._changes += 1
+                bot.watch, bot.watch_stamp = frozenset(self._watch), self._changes
             if bot.version != before:
                 out.orders.add(r)
         return out
+
+    def _unchanged(self, bot: Bot) -> bool:
+        if self._global_stamp > bot.watch_stamp or not bot.watch:
+            return False
+        stamp, since = self._cell_stamp, bot.watch_stamp
+        return not any(stamp.get(c, -1) > since for c in bot.watch)
 
     def _note_wait(self, bot: Bot, other: int | None, out: StepResult) -> None:
         if other == bot.waiting_for:
@@ -419,6 +456,7 @@ class Traffic:
             leg = Leg(a, q, leg.cells)          # the whole leg's cells: a superset, fine for the index
         bot.pending = rest
         if vertex is not None and vertex != bot.vertex:
+            self._touch(bot.vertex, vertex)
             if self.occupant.get(bot.vertex) == bot.robot:
                 del self.occupant[bot.vertex]
             bot.vertex = vertex
@@ -462,6 +500,7 @@ class Traffic:
                 # Going back to the centre is barred (a robot stands just 2 r from it): from a point in its
                 # own cell it may head straight for a free cell of its descent instead, both cells free.
                 for u in self.g.descending(bot.goal, v):
+                    self._watch.add(u)
                     if self.occupant.get(u) is None and self._try(bot, last, self.g.centre(u), u) is None:
                         return Verdict.GRANTED, None
             return _verdict(j)
@@ -483,6 +522,8 @@ class Traffic:
         """TSWAP's step from the cell centre ``cv``: move on, swap goals, rotate them, or wait."""
         g = self.g
         desc = g.descending(bot.goal, v)
+        self._watch.update(desc)
+        self._watch.add(v)
         if not desc:
             return Verdict.STUCK, None                        # cut off: left to the loss handling
         geo = None
@@ -502,7 +543,9 @@ class Traffic:
         if j is None:
             # the cell is free but legs keep the robot out; a parked robot standing beside a diagonal
             # step is in the way as if it stood in the cell (its side cell is as near the goal)
-            side = [self.occupant.get(w) for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
+            sides = [w for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
+            self._watch.update(sides)
+            side = [self.occupant.get(w) for w in sides]
             parked = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
             if not parked:
                 if any(k is not None for k in side) and self._rotate(bot, out):
@@ -523,6 +566,7 @@ class Traffic:
         if not desc:
             return None
         u0, v = desc[0], bot.vertex
+        self._watch.update((u0, v, (u0[0], v[1]), (v[0], u0[1])))
         k = self.occupant.get(u0)
         if k is None:
             k = next((self.occupant[w] for w in ((u0[0], v[1]), (v[0], u0[1]))
@@ -533,6 +577,7 @@ class Traffic:
         out.goals.append(GoalChange(a.robot, a.goal, b.goal, why))
         out.goals.append(GoalChange(b.robot, b.goal, a.goal, why))
         a.goal, b.goal = b.goal, a.goal
+        self._touch(a.vertex, b.vertex)
         a.version += 1
         b.version += 1
         out.orders.add(b.robot)
@@ -560,6 +605,7 @@ class Traffic:
             new = goals[m - 1]
             out.goals.append(GoalChange(b.robot, b.goal, new, Retarget.ROTATION))
             b.goal = new
+            self._touch(b.vertex)
             b.version += 1
             out.orders.add(b.robot)
         return True

@@ -60,3 +60,23 @@ def test_near_is_segment_distance_below_clear_with_its_shortcut():
             pts[1] = pts[0]                          # a robot standing still
         clear = rng.uniform(0.1, 2.0)
         assert near(*pts, clear) == (segment_distance(*pts) < clear)
+
+
+def test_the_segment_square_distance_agrees_with_the_edge_by_edge_one():
+    """The clipped form against the plain definition: the least distance to the square's four edges, or 0."""
+    import random
+
+    from reformation.coordinator.execution.geometry import _segment_square, segment_distance
+
+    def reference(a, b, x0, y0, s):
+        x1, y1 = x0 + s, y0 + s
+        if any(x0 <= px <= x1 and y0 <= py <= y1 for px, py in (a, b)):
+            return 0.0
+        c = ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
+        return min(segment_distance(a, b, c[k], c[(k + 1) % 4]) for k in range(4))
+
+    rnd = random.Random(5)
+    for _ in range(5000):
+        a = (rnd.uniform(-2, 3), rnd.uniform(-2, 3))
+        b = a if rnd.random() < 0.1 else (rnd.choice([a[0], rnd.uniform(-2, 3)]), rnd.uniform(-2, 3))
+        assert abs(_segment_square(a, b, 0.0, 0.0, 1.0) - reference(a, b, 0.0, 0.0, 1.0)) < 1e-9, (a, b)
