@@ -19,6 +19,32 @@ Cell = tuple[int, int]
 Point = tuple[float, float]
 
 
+def _carries(field: np.ndarray, blocked: np.ndarray, cell: Cell) -> bool:
+    """Whether some shortest distance of ``field`` (cells) passes through ``cell`` on the graph ``blocked``:
+    a free neighbour exactly one step further than it, or a diagonal step that only ``cell`` being free
+    allowed (no corner cutting) and that some distance uses."""
+    ny, nx = blocked.shape
+    ix, iy = cell
+    here = float(field[iy, ix])
+    if not np.isfinite(here):
+        return False
+    tol = 1e-4                                           # float32 fields: ties within rounding count
+    for dx, dy in MOVES.tolist():
+        jx, jy = ix + dx, iy + dy
+        if not (0 <= jx < nx and 0 <= jy < ny) or blocked[jy, jx]:
+            continue
+        step = math.sqrt(2.0) if dx and dy else 1.0
+        if abs(float(field[jy, jx]) - (here + step)) < tol:
+            return True
+    for dx in (-1, 1):
+        for dy in (-1, 1):
+            ux, uy, wx, wy = ix + dx, iy, ix, iy + dy
+            if 0 <= ux < nx and 0 <= wy < ny and not blocked[uy, ux] and not blocked[wy, wx] and \
+                    abs(abs(float(field[uy, ux]) - float(field[wy, wx])) - math.sqrt(2.0)) < tol:
+                return True
+    return False
+
+
 MAX_SPLIT = 8      # lock cells are never finer than a planning cell / this (point robots: r = 0)
 
 
@@ -66,24 +92,42 @@ class CellGraph:
     def blocked(self) -> np.ndarray:
         return self.grid.blocked | self.closed
 
-    def rebuild(self) -> None:
-        """Neighbour lists and distance fields after a change of the closed cells."""
+    def rebuild(self, only: list[int] | None = None) -> None:
+        """Neighbour lists and distance fields (float32 cells) after a change of the closed cells; with
+        ``only``, just those targets' fields are searched again."""
         blocked = self.blocked
         self._nbrs.clear()
         self._desc.clear()
         searcher = Searcher(blocked)
-        self.fields = []
-        for cell in self.target_cells:
+        if only is None:
+            self.fields = [np.empty(0, dtype=np.float32)] * len(self.target_cells)
+            only = list(range(len(self.target_cells)))
+        for t in only:
+            cell = self.target_cells[t]
             if blocked[cell[1], cell[0]]:
-                self.fields.append(np.full(blocked.shape, np.inf))
+                self.fields[t] = np.full(blocked.shape, np.inf, dtype=np.float32)
             else:
-                self.fields.append(searcher.field(cell)[0])
+                self.fields[t] = searcher.field(cell)[0].astype(np.float32)
 
     def close(self, cells) -> None:
+        """Close ``cells`` (a dead robot's): a target's field is searched again only if some distance in it
+        went through one of them (a neighbour one step further, or a diagonal step flanked by it); in the
+        others the closed cells just become unreachable."""
+        new = []
         for ix, iy in cells:
-            if 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny:
+            if 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny and not self.closed[iy, ix]:
                 self.closed[iy, ix] = True
-        self.rebuild()
+                new.append((ix, iy))
+        if not new:
+            return
+        was = self.grid.blocked | self.closed
+        for ix, iy in new:
+            was[iy, ix] = False
+        stale = [t for t, f in enumerate(self.fields) if any(_carries(f, was, c) for c in new)]
+        for t, f in enumerate(self.fields):
+            for ix, iy in new:
+                f[iy, ix] = np.inf
+        self.rebuild(only=stale)
 
     def free(self, cell: Cell) -> bool:
         ix, iy = cell
