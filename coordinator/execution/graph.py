@@ -124,7 +124,7 @@ class CellGraph:
         for ix, iy in new:
             was[iy, ix] = False
         stale = [t for t, f in enumerate(self.fields) if any(_carries(f, was, c) for c in new)]
-        for t, f in enumerate(self.fields):
+        for f in self.fields:
             for ix, iy in new:
                 f[iy, ix] = np.inf
         self.rebuild(only=stale)
