@@ -556,9 +556,28 @@ class Traffic:
         if self.parked(other) and other.alive:
             self._swap(bot, other, Retarget.SWAP, out)
             return Verdict.RETRY, None
+        if other.alive and not self._standing(other) and self._better_swapped(bot, other):
+            self._swap(bot, other, Retarget.SWAP, out)
+            return Verdict.RETRY, None
         if self._rotate(bot, out):
             return Verdict.RETRY, None
         return Verdict.WAIT, j
+
+    def _better_swapped(self, bot: Bot, other: Bot) -> bool:
+        """``other`` stands on the cell ``bot`` wants and is on its way somewhere too: trading goals helps when
+        it lowers the pair's total distance, or keeps it and lowers the longer of the two (the one ahead in a
+        queue takes the deeper goal and goes on, instead of stopping short and being swapped at its goal).
+        Every such trade lowers (total, longest) of the pair, and moves only lower distances, so trades
+        cannot go round in circles."""
+        if bot.goal is None or other.goal is None:
+            return False
+        d = self.g.dist
+        now = (d(bot.goal, bot.vertex), d(other.goal, other.vertex))
+        then = (d(other.goal, bot.vertex), d(bot.goal, other.vertex))
+        if not all(math.isfinite(x) for x in (*now, *then)):
+            return False
+        total_now, total_then = now[0] + now[1], then[0] + then[1]
+        return total_then < total_now - 1e-6 or (abs(total_then - total_now) <= 1e-6 and max(then) < max(now) - 1e-6)
 
     def _in_way(self, bot: Bot) -> int | None:
         """The robot on ``bot``'s next cell, or (a diagonal step) on one of its two side cells."""

@@ -227,3 +227,16 @@ def test_point_robots_keep_mapf_rules_one_robot_per_cell_and_no_swaps():
 
     drive(traffic, steps=800, check=one_per_cell)
     assert traffic.complete(0.05) and all(seen) and len(seen) > 10
+
+
+def test_the_one_ahead_in_a_queue_takes_the_deeper_goal_and_goes_on():
+    """Leader 1 heads for a shallow target, follower 0 right behind it for the deepest: they trade while both
+    move (same total distance, a shorter longest), so the leader does not stop short and block the lane."""
+    grid = corridor()
+    graph = CellGraph(grid, np.array([[10.5, 2.5], [6.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (2.5, 2.5)}, {0: 0, 1: 1})
+    pilots, events = drive(traffic, check=held_apart)
+    assert traffic.complete(0.05)
+    first = events[0]
+    assert first.reason == Retarget.SWAP and {first.robot, first.new} in ({0, 1}, {1, 0})
+    assert traffic.bots[1].goal == 0 and abs(pilots[1].x - 10.5) < 0.05      # the leader went deepest
