@@ -85,12 +85,14 @@ def test_a_robot_parked_in_the_way_swaps_goals_and_the_formation_completes():
     assert traffic.complete(0.05)
 
 
-def test_head_on_in_a_corridor_rotates_goals():
+def test_head_on_in_a_corridor_trades_goals():
+    """Each must pass the other: they trade goals (a swap of two moving robots, which lowers both distances;
+    a two-robot rotation before that rule)."""
     grid = corridor()
     graph = CellGraph(grid, np.array([[9.5, 2.5], [2.5, 2.5]]))
-    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (10.5, 2.5)}, {0: 0, 1: 1})   # each must pass the other
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (10.5, 2.5)}, {0: 0, 1: 1})
     pilots, events = drive(traffic, check=held_apart)
-    assert {e.robot for e in events if e.reason == Retarget.ROTATION} == {0, 1}
+    assert {e.robot for e in events if e.reason in (Retarget.SWAP, Retarget.ROTATION)} == {0, 1}
     assert traffic.complete(0.05)
 
 
