@@ -107,7 +107,7 @@ def test_the_simulated_run_ends_when_the_coordinator_has_shut_every_robot_down()
     """The core ends the run on the robots' reported states; robots stop once its Shutdown reaches them,
     and the run is judged on where they truly stand then (here the last robot was still settling the final
     centimetres onto its target point when the coordinator, within the tolerance, declared it complete)."""
-    inst = generate("corridor", 4, 119)
+    inst = generate("door", 8, 359)          # a seed where it happens (found by search; it moves with the rules)
     res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(),
-                   execution._sim_rng("corridor", 4, 119), inst.lower_bound_s)
+                   execution._sim_rng("door", 8, 359), inst.lower_bound_s)
     assert res.phase == "complete" and res.complete and res.unfilled == [] and res.refused == 0
