@@ -765,13 +765,15 @@ class CoordinatorCore:
         """The execution controller over the robots in ``where``; robots already lost are obstacles from the
         start (where last heard of), unless a living robot's route already ends in that cell."""
         starts = np.array([p for r, p in where.items() if np.isfinite(p[0])], dtype=float).reshape(-1, 2)
-        graph = CellGraph(lock_grid(self.grid, self.targets, starts, self.radius), self.targets)
+        clearance = float(getattr(self.sc, "clearance_m", 0.0))
+        graph = CellGraph(lock_grid(self.grid, self.targets, starts, self.radius, clearance), self.targets)
         off = set(self.lost())
         taken = {graph.cell_of(pts[-1]) for _, pts, _ in (routes or {}).values()}
         taken |= {graph.cell_of(p) for r, p in where.items() if r not in off}
         where = {r: p for r, p in where.items()
                  if r not in off or (np.isfinite(p[0]) and graph.cell_of(p) not in taken)}
-        self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes)
+        self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes,
+                               clearance_m=clearance)
         self.traffic.lose_many([r for r in sorted(off) if r in self.traffic.bots])
         if self.traffic.unfillable:
             self.detail = f"given up: {self.traffic.why_unfillable()}"

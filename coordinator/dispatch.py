@@ -129,7 +129,7 @@ def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, 
             for a in plan.assignment
         ],
         total_length=float(plan.total_length), speed=float(speed), blocked_rle=rle,
-        objective=plan.objective.value,
+        objective=plan.objective.value, clearance_m=float(getattr(scenario, "clearance_m", 0.0)),
     )
 
 

@@ -142,7 +142,7 @@ def setup_grid(setup: RunSetup) -> Grid:
     if blocked is not None:
         return Grid(blocked=blocked, resolution=resolution)
     return build_grid(size, resolution, np.asarray(setup.obstacles, dtype=float).reshape(-1, 4),
-                      float(setup.robot_radius))
+                      float(setup.robot_radius) + float(setup.clearance_m))
 
 
 def polyline_length(points) -> float:

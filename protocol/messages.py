@@ -174,6 +174,7 @@ class RunSetup(Message, tag="run_setup"):
     # optional run-length encoded blocked grid (row-major), for maps without rectangles
     blocked_rle: list[int] = []
     objective: str = "sum"             # what the optimal assignment minimised: sum, makespan or squares
+    clearance_m: float = 0.0           # metres kept free between discs, and between a disc and an obstacle
 
 
 class CoordinatorStatus(Message, tag="coordinator_status"):

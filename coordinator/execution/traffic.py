@@ -143,14 +143,14 @@ class Traffic:
 
     def __init__(self, graph: CellGraph, radius: float, starts: dict[int, Point],
                  goals: dict[int, int | None], ahead_m: float = 2.0,
-                 routes: dict[int, tuple[int, list[Point], int]] | None = None):
+                 routes: dict[int, tuple[int, list[Point], int]] | None = None, clearance_m: float = 0.0):
         self.g = graph
         self.radius = float(radius)
-        self.clear = 2.0 * self.radius - 1e-9
+        self.clear = 2.0 * self.radius + float(clearance_m) - 1e-9     # legs of two robots keep this apart
         # point robots (r = 0, MovingAI's agents) keep MAPF's rules instead: at most one robot per cell at
         # any time, so no two share a cell or swap cells; a leg holds every cell its segment touches
-        self.exclusive = self.radius <= 0.0
-        self._hash_r = self.radius if not self.exclusive else 1e-6
+        self.exclusive = self.radius <= 0.0 and clearance_m <= 0.0
+        self._hash_r = self.radius + float(clearance_m) / 2 if not self.exclusive else 1e-6
         self.ahead_m = float(ahead_m)
         self.bots: dict[int, Bot] = {}
         self.where: dict[Cell, set[int]] = {}          # cell -> robots holding a leg touching it
@@ -308,7 +308,7 @@ class Traffic:
             for leg in bot.held:
                 if self.exclusive:
                     shut.update(leg.cells)
-                for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
+                for ix, iy in swept_cells(leg.a, leg.b, self.clear + res, res):
                     cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
                     if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
                         shut.add((ix, iy))

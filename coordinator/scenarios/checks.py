@@ -68,7 +68,7 @@ def _check_overlaps(source: str, field: str, points: np.ndarray, robot_radius: f
                         raise ScenarioError(
                             source, f"{field}[{i}]",
                             f"overlaps {field}[{j}]: {d:.3g} m apart, two {noun} need "
-                            f"2 * robot_radius = {gap:g} m")
+                            f"2 * robot_radius (+ clearance_m) = {gap:g} m")
         seen.setdefault((bx, by), []).append(i)
 
 

@@ -89,11 +89,13 @@ class Scenario:
     targets: np.ndarray               # (M, 2) metres
     text: str = ""
     blocked: np.ndarray | None = field(default=None)
+    clearance_m: float = 0.0          # metres kept free between robots' discs, and between a disc and an obstacle
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size", (float(self.size[0]), float(self.size[1])))
         object.__setattr__(self, "resolution", float(self.resolution))
         object.__setattr__(self, "robot_radius", float(self.robot_radius))
+        object.__setattr__(self, "clearance_m", float(self.clearance_m))
         object.__setattr__(self, "obstacles", _as_points(self.obstacles, 4))
         object.__setattr__(self, "robots", _as_points(self.robots, 2))
         object.__setattr__(self, "targets", _as_points(self.targets, 2))
@@ -111,11 +113,12 @@ class Scenario:
         return int(self.targets.shape[0])
 
     def grid(self) -> Grid:
-        """The planning grid: obstacles (and blocked map cells) grown by the robot radius.
+        """The planning grid: obstacles (and blocked map cells) grown by the robot radius plus the clearance.
 
         A fresh Grid each call, so callers may not corrupt each other's copy.
         """
-        return expanded_grid(self.size, self.resolution, self.robot_radius, self.obstacles, self.blocked)
+        return expanded_grid(self.size, self.resolution, self.robot_radius + self.clearance_m, self.obstacles,
+                             self.blocked)
 
     def problem(self, robots: np.ndarray | None = None) -> Problem:
         """The planning problem; ``robots`` (N', 2) metres replaces the scenario's starts."""

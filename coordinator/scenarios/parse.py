@@ -26,7 +26,7 @@ from reformation.protocol.errors import ScenarioError
 MAX_CELLS = 25_000_000
 
 TOP_KEYS = {"name", "description", "map", "robots", "targets"}
-MAP_KEYS = {"size", "resolution", "robot_radius", "obstacles", "movingai", "rows"}
+MAP_KEYS = {"size", "resolution", "robot_radius", "clearance_m", "obstacles", "movingai", "rows"}
 POINTS_KEYS = {"positions", "generate"}
 GENERATOR_KEYS = {
     "normal": {"kind", "count", "mean", "std", "seed"},
@@ -198,21 +198,28 @@ def scenario_from_data(data: dict, source: str, *, base_dir: str = ".", default_
     if "description" in top:
         f.string(top["description"], "description")
     size, resolution, radius, obstacles, blocked = _read_map(f, top["map"], base_dir)
-    grid = expanded_grid(size, resolution, radius, obstacles, blocked)
+    clearance = f.number(top["map"].get("clearance_m", 0.0), "map.clearance_m", minimum=0.0)
+    if clearance > 0 and resolution <= 2 * radius + clearance + 1e-9:
+        f.fail("map.clearance_m", f"cells of {resolution:g} m must be wider than 2 * robot_radius + clearance_m = "
+                                  f"{2 * radius + clearance:g} m, or robots at neighbouring cell centres break it")
+    grid = expanded_grid(size, resolution, radius + clearance, obstacles, blocked)
     cache: dict = {}
-    robots, robots_field = _points(f, top["robots"], "robots", size, grid, radius, cache)
-    targets, targets_field = _points(f, top["targets"], "targets", size, grid, radius, cache)
+    spacing = radius + clearance / 2          # points keep 2 r + clearance apart
+    robots, robots_field = _points(f, top["robots"], "robots", size, grid, spacing, cache)
+    targets, targets_field = _points(f, top["targets"], "targets", size, grid, spacing, cache)
     return build_checked(source, name, size, resolution, radius, obstacles, blocked, grid,
-                         robots, targets, robots_field, targets_field)
+                         robots, targets, robots_field, targets_field, clearance_m=clearance)
 
 
 def build_checked(source, name, size, resolution, radius, obstacles, blocked, grid,
-                  robots, targets, robots_field="robots.positions", targets_field="targets.positions") -> Scenario:
-    """Run every placement check, then build the Scenario."""
-    checks.check_points(source, robots_field, robots, size, grid, obstacles, radius, "robots")
-    checks.check_points(source, targets_field, targets, size, grid, obstacles, radius, "targets")
+                  robots, targets, robots_field="robots.positions", targets_field="targets.positions",
+                  clearance_m: float = 0.0) -> Scenario:
+    """Run every placement check, then build the Scenario (``grid`` grown by radius + clearance_m)."""
+    spacing = radius + clearance_m / 2
+    checks.check_points(source, robots_field, robots, size, grid, obstacles, spacing, "robots")
+    checks.check_points(source, targets_field, targets, size, grid, obstacles, spacing, "targets")
     checks.check_counts(source, robots_field.split(".")[0], targets_field.split(".")[0],
                         len(robots), len(targets))
     checks.check_reachable(source, targets_field, grid, robots, targets)
     return Scenario(name=name, source=source, size=size, resolution=resolution, robot_radius=radius,
-                    obstacles=obstacles, robots=robots, targets=targets, blocked=blocked)
+                    obstacles=obstacles, robots=robots, targets=targets, blocked=blocked, clearance_m=clearance_m)

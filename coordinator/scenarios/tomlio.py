@@ -46,6 +46,8 @@ def scenario_to_toml(scn: Scenario) -> str:
         f"resolution = {_num(scn.resolution)}",
         f"robot_radius = {_num(scn.robot_radius)}",
     ]
+    if scn.clearance_m:
+        lines.append(f"clearance_m = {_num(scn.clearance_m)}")
     lines += _array_lines("obstacles", scn.obstacles)
     if scn.blocked is not None:
         lines.append("# map cells, top row (highest y) first: '.' free, '@' blocked")

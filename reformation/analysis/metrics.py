@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -101,6 +101,8 @@ class Totals:
     refusals: int = 0               # plans and grants the robots refused (agents/vetting.py)
     plan_mismatches: int = 0        # robots that reported a plan, grant or goal their coordinator never sent
     lower_bound_s: float | None = None    # simulated s no executor can beat (coordinator/planning/lower_bound.py)
+    clearance_m: float = 0.0              # the run's clearance between discs (its setup's)
+    clearance_breaches: int = 0           # episodes of two centres closer than 2 r + clearance_m (0 without one)
 
     @property
     def makespan_over_lb(self) -> float | None:
@@ -525,6 +527,10 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
         rp.book.assign(r, t)
     robots = robot_figures(rp, tracks, prox, fill)
     totals = run_totals(rp, robots, prox, fill, common_start(rp), radius)
+    clearance = float(rp.setup.clearance_m) if rp.setup is not None else 0.0
+    if clearance > 0:
+        wide = proximity(list(tracks.values()), 2.0 * radius + clearance, dt)
+        totals = replace(totals, clearance_m=clearance, clearance_breaches=len(wide.contacts))
     if not tracks:
         warnings.append("no robot states recorded: no tracks, collisions or separations")
     return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks,

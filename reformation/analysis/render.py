@@ -59,6 +59,8 @@ def totals_rows(r: Report) -> list[list]:
         ["total length (m, executed)", fmt(t.total_executed_length)],
         ["mean length (m, executed)", fmt(t.mean_executed_length)],
         ["collisions (contact episodes)", str(t.collisions)],
+        ["clearance breaches (closer than 2 r + clearance_m)",
+         f"{t.clearance_breaches} (clearance {t.clearance_m:g} m)" if t.clearance_m else "- (no clearance set)"],
         ["yields", str(t.yields)],
         ["waiting (sim s, all robots)", fmt(t.waiting_s, 2)],
         ["giving way (sim s, all robots)", fmt(t.yield_s, 2)],

@@ -38,6 +38,8 @@ def summarize(mcap_path: Path | str) -> dict:
         "total_executed_length": tot.total_executed_length,
         "yields": tot.yields,
         "collisions": tot.collisions,
+        "clearance_m": tot.clearance_m,
+        "clearance_breaches": tot.clearance_breaches,
         "deadlock_resolutions": tot.deadlock_resolutions,
         "reassignments": tot.reassignments,
         "waiting_s": tot.waiting_s,

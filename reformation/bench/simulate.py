@@ -106,6 +106,7 @@ class Site:
     targets: np.ndarray
     planning_grid: Grid
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    clearance_m: float = 0.0
 
     @property
     def blocked(self) -> np.ndarray:
@@ -182,14 +183,14 @@ class SimRobot:
 
 def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
              assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
-             lower_bound_s: float | None = None) -> SimResult:
+             lower_bound_s: float | None = None, clearance_m: float = 0.0) -> SimResult:
     """Run one instance (robots already at ``starts``, the plan ``assignment``) to completion or the time bound."""
     starts = np.asarray(starts, float).reshape(-1, 2)
     targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
     res_m = grid.resolution
     site = Site(name="simulated", size=(grid.nx * res_m, grid.ny * res_m), resolution=res_m, robot_radius=radius,
-                robots=starts, targets=targets, planning_grid=grid)
+                robots=starts, targets=targets, planning_grid=grid, clearance_m=clearance_m)
     bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
     ahead = cfg.ahead_m if cfg.ahead_m is not None else default_ahead_m(cfg, res_m)
     opts = Options(speed=cfg.speed, expect=n, max_sim_s=bound, max_speed=cfg.max_speed, ahead_m=ahead)

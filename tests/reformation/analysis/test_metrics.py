@@ -267,3 +267,15 @@ def test_run_metrics_rebuild_each_route_from_the_grants():
     assert run_metrics(msgs).totals.collisions == 0
     no_grants = [m for m in msgs if not isinstance(m, MoveGrant)]
     assert run_metrics(no_grants).totals.collisions == 1
+
+
+def test_a_run_with_a_clearance_counts_the_episodes_closer_than_two_radii_plus_it():
+    """Parked 1.2 m apart (r = 0.5): no contact, but a breach of a 0.3 m clearance; none without one."""
+    msgs = [setup_message([(0, 0, 0.0, [(0, 0), (0, 0)]), (1, 1, 0.0, [(1.2, 0), (1.2, 0)])],
+                          [(0.0, 0.0), (1.2, 0.0)], [(0.0, 0.0), (1.2, 0.0)])]
+    msgs += [state(r, t, r * 1.2, 0, RobotMode.ARRIVED, r) for t in range(3) for r in (0, 1)]
+    plain = run_metrics(msgs).totals
+    msgs[0] = msgspec.structs.replace(msgs[0], clearance_m=0.3)
+    wide = run_metrics(msgs).totals
+    assert (plain.collisions, plain.clearance_breaches) == (0, 0)
+    assert (wide.collisions, wide.clearance_breaches, wide.clearance_m) == (0, 1, 0.3)
