@@ -103,6 +103,9 @@ class Totals:
     lower_bound_s: float | None = None    # simulated s no executor can beat (coordinator/planning/lower_bound.py)
     clearance_m: float = 0.0              # the run's clearance between discs (its setup's)
     clearance_breaches: int = 0           # episodes of two centres closer than 2 r + clearance_m (0 without one)
+    sum_of_costs_s: float | None = None   # MAPF's sum of costs: per robot (spares too), simulated s from the
+    #                                       common start until it last came to rest where it ends, summed
+    step_s: float | None = None           # simulated s of one MAPF step: a cell at full speed (resolution / v)
 
     @property
     def makespan_over_lb(self) -> float | None:
@@ -465,7 +468,8 @@ def target_count(rp: Replay) -> int:
 
 
 def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
-               fill: dict[int, tuple[int, float]], start: CommonStart, radius: float) -> Totals:
+               fill: dict[int, tuple[int, float]], start: CommonStart, radius: float,
+               tracks: dict | None = None) -> Totals:
     """The run's totals from its per-robot figures."""
     setup = rp.setup
     assigned = [rm for rm in robots if rm.target is not None]
@@ -498,7 +502,22 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         waiting_s=float(sum(rm.waiting_s for rm in robots)), yield_s=float(sum(rm.yield_s for rm in robots)),
         refusals=rp.integrity.refusals, plan_mismatches=len(rp.integrity.mismatches),
         lower_bound_s=setup_lower_bound(setup, radius),
+        sum_of_costs_s=sum_of_costs(tracks, start.t) if tracks else None,
+        step_s=float(setup.resolution) / MAX_SPEED_MPS if setup is not None else None,
     )
+
+
+def sum_of_costs(tracks: dict, start_t: float, tol_m: float = 1e-6) -> float:
+    """Per robot, simulated s from ``start_t`` until it last moved to where its track ends, summed (MAPF's
+    sum of costs, as the mapf-visualizer export counts it in steps)."""
+    total = 0.0
+    for tr in tracks.values():
+        if len(tr.t) == 0:
+            continue
+        off = np.hypot(*(tr.xy - tr.xy[-1]).T) > tol_m
+        settled = float(tr.t[np.flatnonzero(off)[-1] + 1]) if off.any() else float(tr.t[0])
+        total += max(0.0, settled - start_t)
+    return total
 
 
 def setup_lower_bound(setup: RunSetup | None, radius: float, v: float = MAX_SPEED_MPS) -> float | None:
@@ -526,7 +545,7 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     for t, (r, _) in fill.items():        # the final states say who holds which target
         rp.book.assign(r, t)
     robots = robot_figures(rp, tracks, prox, fill)
-    totals = run_totals(rp, robots, prox, fill, common_start(rp), radius)
+    totals = run_totals(rp, robots, prox, fill, common_start(rp), radius, tracks)
     clearance = float(rp.setup.clearance_m) if rp.setup is not None else 0.0
     if clearance > 0:
         wide = proximity(list(tracks.values()), 2.0 * radius + clearance, dt)

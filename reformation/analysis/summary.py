@@ -28,6 +28,9 @@ def summarize(mcap_path: Path | str) -> dict:
         "planning_seconds": tot.planning_seconds,
         "makespan_s": tot.makespan_s,
         "lower_bound_s": tot.lower_bound_s,
+        "sum_of_costs_s": tot.sum_of_costs_s,
+        "makespan_steps": _steps(tot.makespan_s, tot.step_s),
+        "sum_of_costs_steps": _steps(tot.sum_of_costs_s, tot.step_s),
         "makespan_over_lb": tot.makespan_over_lb,
         "start_delay_wall_s": tot.start_delay_wall_s,
         "start_delay_sim_s": tot.start_delay_sim_s,
@@ -59,6 +62,11 @@ def summarize(mcap_path: Path | str) -> dict:
     }
 
 
+def _steps(seconds: float | None, step_s: float | None) -> float | None:
+    """Simulated seconds as MAPF steps (one cell at full speed), the unit of the mapf-visualizer export."""
+    return None if seconds is None or not step_s else seconds / step_s
+
+
 def _fmt(value, unit: str = "", digits: int = 2) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
@@ -76,6 +84,8 @@ def format_summary(s: dict) -> str:
         ("planning", _fmt(s["planning_seconds"], " s", 3)),
         ("makespan", _fmt(s["makespan_s"], " simulated s", 1)
                      + f" from the common start (start delay {_fmt(s['start_delay_wall_s'], ' wall s', 2)})"),
+        ("MAPF units", f"makespan {_fmt(s['makespan_steps'], ' steps', 1)}, sum of costs "
+                       f"{_fmt(s['sum_of_costs_steps'], ' steps', 1)} (one step: a cell at full speed)"),
         ("lower bound", _fmt(s["lower_bound_s"], " simulated s", 1)
                         + f" (makespan / LB {_fmt(s['makespan_over_lb'], ' x', 2)})"),
         ("total length", _fmt(s["total_length"], " m", 1)),

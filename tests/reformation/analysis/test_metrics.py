@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import msgspec
+import numpy as np
 import pytest
 
 from reformation.analysis.metrics import bus_metrics, run_metrics, sequence_gaps
@@ -279,3 +280,14 @@ def test_a_run_with_a_clearance_counts_the_episodes_closer_than_two_radii_plus_i
     wide = run_metrics(msgs).totals
     assert (plain.collisions, plain.clearance_breaches) == (0, 0)
     assert (wide.collisions, wide.clearance_breaches, wide.clearance_m) == (0, 1, 0.3)
+
+
+def test_sum_of_costs_counts_each_robot_until_it_last_came_to_rest_spares_included():
+    from reformation.analysis.metrics import sum_of_costs
+    from reformation.analysis.tracks import Track
+
+    moving = Track(0, np.array([0.0, 4.0, 6.0, 9.0]), np.array([[0, 0], [4, 0], [4, 0], [5, 0]], float))
+    back = Track(1, np.array([0.0, 2.0, 5.0]), np.array([[0, 3], [1, 3], [0, 3]], float))
+    still = Track(2, np.array([0.0, 9.0]), np.array([[9, 9], [9, 9]], float))
+    assert sum_of_costs({0: moving, 1: back, 2: still}, 0.0) == pytest.approx(9.0 + 5.0 + 0.0)
+    assert sum_of_costs({0: moving}, 1.0) == pytest.approx(8.0)

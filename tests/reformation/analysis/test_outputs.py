@@ -156,7 +156,7 @@ def test_run_metrics_is_replay_then_robot_figures_then_totals():
     for tg, (r, _) in fill.items():
         rp.book.assign(r, tg)
     robots = robot_figures(rp, tracks, prox, fill)
-    totals = run_totals(rp, robots, prox, fill, common_start(rp), rp.radius)
+    totals = run_totals(rp, robots, prox, fill, common_start(rp), rp.radius, tracks)
     whole = run_metrics(msgs)
     assert robots == whole.robots and totals == whole.totals
 
