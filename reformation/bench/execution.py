@@ -50,6 +50,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="only this family (repeatable)")
     parser.add_argument("--case", action="append", default=[], metavar="FAMILY:SIZE:SEED",
                         help="run one instance and print its figures, e.g. door:32:7 or movingai:random:50:3")
+    parser.add_argument("--scenario", action="append", default=[], metavar="FILE",
+                        help="simulate a scenario file or built-in (planned with the optimal planner) and print its "
+                             "figures, e.g. scenarios/door-12.toml (repeatable)")
     d = parser.add_argument_group("disturbances (default: the simulator's)")
     d.add_argument("--latency", type=_non_negative, default=None, metavar="S",
                    help="messages arrive after U(0, S) simulated s (default 0.3)")
@@ -205,7 +208,42 @@ def _case_text(r: dict) -> str:
     return f"  {r['family']}:{r['size']}:{r['seed']}  " + ", ".join(why)
 
 
+def run_scenario(spec: str, config: dict | None = None, seed: int = 0) -> dict:
+    """Plan a scenario (file or built-in) with the optimal planner and simulate it; its figures."""
+    import zlib
+
+    import numpy as np
+
+    from reformation.bench.simulate import SimConfig, simulate
+    from reformation.coordinator.planning.lower_bound import lower_bound
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.types import Method
+    from reformation.coordinator.scenarios.load import load_scenario
+
+    sc = load_scenario(spec)
+    grid = sc.grid()
+    t0 = time.perf_counter()
+    p = plan(sc.problem(), Method.OPTIMAL)
+    lb = lower_bound(grid, sc.robots, sc.targets, sc.robot_radius).seconds
+    cfg = SimConfig(**(config or {}))
+    res = simulate(grid, sc.robot_radius, sc.robots, sc.targets, {a.robot: a.target for a in p.assignment}, cfg,
+                   np.random.default_rng([zlib.crc32(sc.name.encode()), seed]), lb, clearance_m=sc.clearance_m)
+    return {
+        "scenario": sc.name, "robots": int(sc.n_robots), "targets": int(sc.n_targets), "speed": cfg.speed,
+        "complete": bool(res.complete), "contacts": int(res.contacts), "makespan_s": float(res.makespan_s),
+        "lower_bound_s": float(lb), "ratio": float(res.makespan_s / lb) if res.complete and lb else math.inf,
+        "min_separation_m": float(res.min_separation_m), "swaps": int(res.swaps), "rotations": int(res.rotations),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.scenario:
+        for spec in args.scenario:
+            r = run_scenario(spec, disturbances(args), args.seed)
+            print(json.dumps(r, default=str) if args.json else
+                  "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+        return 0
     if args.case:
         for text in args.case:
             r = run_instance(*_parse_case(text), disturbances(args))
