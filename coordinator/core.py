@@ -371,12 +371,7 @@ class CoordinatorCore:
             return False
         if pending:
             self.give_up_on(pending, f"did not take coordinator epoch {self.epoch}", now)
-        try:
-            self.resume_run(now)
-        except (PlanningError, ValidationError) as exc:
-            self.detail = f"planning failed: {exc}"
-            return self._finish(False, now)
-        return self._to(Stage.ACKS)
+        return self._then_acks(self.resume_run, now)
 
     def claim(self, now: Now) -> None:
         """Take the run over at an epoch above every one the robots heard: the clock goes on from their
@@ -401,8 +396,12 @@ class CoordinatorCore:
             self._log(logging.INFO, "taking run %s over at coordinator epoch %d", self.run_id, self.epoch)
 
     def _plan(self, now: Now) -> bool:
+        return self._then_acks(self.plan_and_dispatch, now)
+
+    def _then_acks(self, make_plans: Callable[[Now], None], now: Now) -> bool:
+        """Plan (or resume), then wait for the acknowledgements."""
         try:
-            self.plan_and_dispatch(now)
+            make_plans(now)
         except (PlanningError, ValidationError) as exc:
             # no plan, no run: say so on the bus (FAILED, every target unfilled) rather than vanish
             self.detail = f"planning failed: {exc}"

@@ -238,12 +238,18 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         assert not [m for m in messages_of(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
 
 
-def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
-    """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
+def _coordinator_once_moving(watcher, run_id: str) -> psutil.Process:
+    """The run's coordinator process, once four robots move."""
     moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
     assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
     coordinator = find(run_id, "coordinator")
     assert coordinator is not None
+    return coordinator
+
+
+def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
+    """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
+    coordinator = _coordinator_once_moving(watcher, run_id)
     coordinator.suspend()
     try:
         time.sleep(seconds)
@@ -305,10 +311,7 @@ def test_a_frozen_coordinator_gets_a_successor_and_when_it_thaws_nobody_obeys_it
     from reformation.runtime.session import SILENT_COORDINATOR_S
 
     with _watched_run(tmp_path, "e", LATTICE_16, "1") as (proc, run_id, watcher):
-        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
-        assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
-        first = find(run_id, "coordinator")
-        assert first is not None
+        first = _coordinator_once_moving(watcher, run_id)
         first.suspend()
         try:
             obeyed = watcher.wait(lambda s: sum(st.epoch >= 1 for st in s.values()) >= 12,
