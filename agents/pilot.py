@@ -70,6 +70,7 @@ class Pilot:
         self.x, self.y = self.route[0]
         self.version = -1                  # newest grant applied
         self.plan_id = -1
+        self.epoch = 0                     # the highest coordinator epoch heard: only its commands are obeyed
         self.target: int | None = None
         self.target_xy: Point | None = None
         self.planned: list[Point] = []     # the coordinator's planned path (shown, not followed)
@@ -263,5 +264,5 @@ class Pilot:
             robot=self.robot, t=t, x=x, y=y, mode=mode, target=self.target,
             plan_id=self.plan_id, next=nxt, speed=speed, distance_done=distance,
             distance_left=polyline_length([(x, y), *nxt]), yields=self.yields, waiting_for=self.waiting_for,
-            reached=reached, granted=len(self.route), version=self.version,
+            reached=reached, granted=len(self.route), version=self.version, epoch=self.epoch,
         )

@@ -34,7 +34,7 @@ import msgspec
 import numpy as np
 
 from reformation.coordinator import dispatch
-from reformation.coordinator.execution.graph import CellGraph
+from reformation.coordinator.execution.graph import CellGraph, lock_grid
 from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
 from reformation.coordinator.monitor import Fleet, Point, SentPlan
 from reformation.coordinator.pace import Pace
@@ -42,7 +42,7 @@ from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError, ValidationError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
-from reformation.protocol.kinds import Phase, ResolutionKind, RobotMode
+from reformation.protocol.kinds import Phase, Refusal, ResolutionKind, RobotMode
 from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
@@ -71,6 +71,8 @@ RESEND_MAX_S = 4.0      # ... up to this: a loaded machine is not flooded with c
 START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of the instant it holds from (wall)
 RESUME_GRACE_S = PARKED_STATE_PERIOD_S + 3.0   # on resume, robots not heard again after this (wall) are lost
+WATCHDOG_SIM_S = 20.0   # a robot alive but not moving on its granted route this long (simulated s) is stalled
+WATCHDOG_MIN_S = 5.0    # ... and never less than this (wall s): a starved process is not a stalled robot
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 STALL_S = 1.0           # a loop turn longer than this (wall) is a stall, not counted against the time bound
 DISCOVER_POLL_S = 0.05  # wall s between turns while waiting for robots
@@ -95,6 +97,7 @@ class Options:
     assign: dict[int, int] | None = None   # forced initial assignment robot -> target
     pace: bool = True                # slow the simulated clock when the machine cannot keep up (coordinator/pace.py)
     ahead_m: float | None = None     # how far ahead grants reach, metres (default from state_hz and speed)
+    watchdog_s: float = WATCHDOG_SIM_S   # simulated s without progress on a granted route: stalled (0: never)
 
 
 @dataclass(frozen=True)
@@ -118,20 +121,21 @@ class Outbox:
     logs: list[tuple[int, str]] = field(default_factory=list)
 
 
-def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray) -> MoveGrant:
+def move_grant(run: str, bot: Bot, reported: RobotState | None, targets: np.ndarray, epoch: int = 0) -> MoveGrant:
     """The grant that brings a robot up to date: its route from the first waypoint its last state
     (``reported``, None if none yet) does not show it holding, its goal and whom it gives way to."""
     first = min(reported.granted, bot.granted) if reported is not None and reported.version >= 0 else 0
     tgt = bot.goal
     return MoveGrant(run=run, robot=bot.robot, version=bot.version, first=first, points=bot.route[first:],
                      target=tgt, target_xy=None if tgt is None else tuple(map(float, targets[tgt])),
-                     waiting_for=bot.waiting_for)
+                     waiting_for=bot.waiting_for, epoch=epoch)
 
 
 class Stage(StrEnum):
     """Where the core is in a run (finer than the published Phase)."""
 
     DISCOVER = "discover"
+    CLAIM = "claim"          # resuming: robots are told the new epoch; their routes are read once they obey it
     PLAN = "plan"
     ACKS = "acks"
     EXECUTE = "execute"
@@ -154,6 +158,7 @@ class CoordinatorCore:
         self.phase = Phase.DISCOVERING
         self.detail = ""
         self.next_plan_id = 0
+        self.epoch = 0                           # above every epoch robots heard before: only this core is obeyed
         self.clock: SimClock | None = None       # simulated time, from the common start (protocol/clock.py)
         self.pace = Pace(enabled=opts.pace)
         self.setup: RunSetup | None = None
@@ -170,6 +175,10 @@ class CoordinatorCore:
         self._next_status = 0.0
         self._resume_seen: float | None = None
         self._next_tick: float | None = None
+        self._claim_sent = 0.0
+        self._refused_seen: dict[int, int] = {}   # robot -> refusals already acted on
+        self._repairs: StepResult | None = None   # goal changes a resume found necessary, to publish
+        self._unfilled: list[int] | None = None    # targets unfilled, as last judged (None: judge again)
         self._last_turn = 0.0
 
     @property
@@ -187,6 +196,9 @@ class CoordinatorCore:
     def receive(self, msg: Message, now: Now) -> Outbox:
         """A decoded message from a robot (its state, a plan acknowledgement, an arrival); others are ignored."""
         if isinstance(msg, RobotState):
+            if msg.epoch > self.epoch and self._stage not in (Stage.DISCOVER, Stage.DONE):
+                self._superseded(msg)
+                return self._take()
             self._on_state(msg, now)
         elif isinstance(msg, PlanAck):
             if msg.plan_id >= self._sent_plan_id(msg.robot):
@@ -195,11 +207,22 @@ class CoordinatorCore:
             self.fleet.on_arrival(msg)
         return self._take()
 
+    def _superseded(self, st: RobotState) -> None:
+        """A robot obeys a newer coordinator (one resumed while this one was frozen): say nothing more, stop."""
+        self.detail = f"superseded: robot {st.robot} obeys coordinator epoch {st.epoch}, this one is {self.epoch}"
+        self._log(logging.WARNING, "%s; stopping without a word on the bus", self.detail)
+        self.exit_code = 1
+        self._stage = Stage.DONE
+
     def _sent_plan_id(self, robot: int) -> int:
         v = self.fleet.robots.get(robot)
         return 0 if v is None or v.plan is None else v.plan.plan_id
 
     def _on_state(self, st: RobotState, now: Now) -> None:
+        old = self.fleet.robots[st.robot].state if st.robot in self.fleet.robots else None
+        if old is None or (old.mode == RobotMode.MOVING) != (st.mode == RobotMode.MOVING) or (
+                st.mode != RobotMode.MOVING and (old.x, old.y) != (st.x, st.y)) or (old.t > 0) != (st.t > 0):
+            self._unfilled = None          # who stands where changed: the filled targets are judged again
         self.fleet.on_state(st, now.wall_s)
         self.pace.delivery(st.robot, now.epoch_ns, st.stamp_ns)
         if st.late_ms:
@@ -208,9 +231,43 @@ class CoordinatorCore:
         if self.traffic is not None and not v.written_off:
             self.traffic.report(st.robot, st.reached, (st.x, st.y))
             self.check_consistent(st, now)
+            self.check_refused(st, now)
         if st.plan_id >= self._sent_plan_id(st.robot) and v.plan_unacked_s is not None \
                 and st.mode != RobotMode.STARTING:
             v.plan_unacked_s = None
+
+    def check_refused(self, st: RobotState, now: Now) -> None:
+        """A robot that refused a grant of ours (its map says a leg is blocked) will not move on it, nor on any
+        re-sent copy: it is written off at once, so the robots behind it route around it or take its goal."""
+        bot = self.traffic.bots.get(st.robot)
+        if bot is not None and bot.alive and st.refused_why == Refusal.BLOCKED.value and st.version < bot.version \
+                and st.epoch == self.epoch and st.refused > self._refused_seen.get(st.robot, 0):
+            self._refused_seen[st.robot] = st.refused
+            self.on_stalled(st.robot, f"it refused grant {bot.version} ({st.refused_why})", now)
+
+    def check_stalled(self, now: Now) -> None:
+        """The progress watchdog: a robot alive (token and states) but not moving on the route it says it holds for
+        ``watchdog_s`` simulated seconds (at least ``WATCHDOG_MIN_S`` wall s, longer while the run lags) is
+        stalled, and written off like a lost one."""
+        if not self.o.watchdog_s or self.traffic is None or self.clock is None:
+            return
+        limit = max(self.o.watchdog_s / (self.o.speed * self.real_time_factor(now)), WATCHDOG_MIN_S,
+                    3.0 * self.pace.last_lag_p90_s)
+        for r, bot in self.traffic.bots.items():
+            v = self.fleet.robots.get(r)
+            if v is None or v.state is None or v.written_off or not bot.alive:
+                continue
+            if v.state.granted - 1 <= v.state.reached:      # it holds nothing ahead to move on to: not stalled
+                v.progress_wall_s = now.wall_s
+            elif now.wall_s - v.progress_wall_s > limit:
+                self.on_stalled(r, f"no progress on its granted route for {now.wall_s - v.progress_wall_s:.1f} s "
+                                   f"(wall)", now)
+
+    def on_stalled(self, robot: int, why: str, now: Now) -> None:
+        v = self.fleet.view(robot)
+        v.stalled = why
+        self._log(logging.WARNING, "robot %d stalled: %s; written off, its cells closed", robot, why)
+        self.on_lost([robot], now)
 
     def check_consistent(self, st: RobotState, now: Now) -> None:
         """Flag a robot that reports a plan, grant or goal newer than (or other than) what was sent to it,
@@ -245,8 +302,8 @@ class CoordinatorCore:
         """Whatever is due at ``now`` in the current stage (and the next ones it reaches at once).
         ``dropped``: bus payloads the driver dropped so far, for the status."""
         self.dropped = int(dropped)
-        stages = {Stage.DISCOVER: self._discover, Stage.PLAN: self._plan, Stage.ACKS: self._await_acks,
-                  Stage.EXECUTE: self._execute}
+        stages = {Stage.DISCOVER: self._discover, Stage.CLAIM: self._await_claim, Stage.PLAN: self._plan,
+                  Stage.ACKS: self._await_acks, Stage.EXECUTE: self._execute}
         while self._stage in stages and stages[self._stage](now):
             pass
         return self._take()
@@ -284,12 +341,8 @@ class CoordinatorCore:
         PLANNING status goes out before the planner runs)."""
         if self.fleet.running_plans():
             self.phase = Phase.DISPATCHING
-            try:
-                self.resume_run(now)
-            except (PlanningError, ValidationError) as exc:
-                self.detail = f"planning failed: {exc}"
-                return self._finish(False, now)
-            return self._to(Stage.ACKS)
+            self.claim(now)
+            return self._to(Stage.CLAIM)
         if self.o.resume:
             self._log(logging.INFO, "--resume: no robot runs a plan yet; planning afresh")
         self.phase = Phase.PLANNING
@@ -298,9 +351,57 @@ class CoordinatorCore:
         self.next_turn_s = now.wall_s
         return False
 
+    def _claim_pending(self) -> list[int]:
+        """Robots holding a route whose states do not show them obeying this core's epoch yet."""
+        return sorted(r for r, v in self.fleet.robots.items()
+                      if v.state is not None and not v.written_off and v.state.version >= 0
+                      and v.state.epoch < self.epoch)
+
+    def _await_claim(self, now: Now) -> bool:
+        """Resuming: once every robot holding a route obeys the new epoch (so a frozen predecessor can no
+        longer add to any route), its routes are read from those states and the run goes on."""
+        t = now.wall_s
+        if self._deadline is None:
+            self._deadline, self._claim_sent = t + RESUME_GRACE_S, t
+        pending = self._claim_pending()
+        if pending and t < self._deadline:
+            if t - self._claim_sent >= RESEND_S:
+                self.claim(now)
+            self.next_turn_s = t + ACK_POLL_S
+            return False
+        if pending:
+            self.give_up_on(pending, f"did not take coordinator epoch {self.epoch}", now)
+        return self._then_acks(self.resume_run, now)
+
+    def claim(self, now: Now) -> None:
+        """Take the run over at an epoch above every one the robots heard: the clock goes on from their
+        freshest state (factor 1), and each robot holding a route is sent its plan again at the new epoch."""
+        states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
+        first = self._stage != Stage.CLAIM
+        if first:
+            self.epoch = max(self.epoch, max((s.epoch for s in states.values()), default=0) + 1)
+            running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
+            if running:
+                s = max(running, key=lambda s: s.stamp_ns)
+                # the freshest state dates the clock; everyone then goes on at factor 1 from a common instant
+                self.clock = SimClock.starting(int(s.stamp_ns - s.t / self.o.speed * 1e9), self.o.speed)
+                self.repace(1.0, now)
+        for r, s in sorted(states.items()):
+            if s.version >= 0 and s.epoch < self.epoch:
+                self._publish(robot_key(self.run_id, r, RobotLeaf.PLAN), dispatch.robot_plan(
+                    self.run_id, r, s.plan_id, s.target, [(s.x, s.y), *s.next], max_speed=self.o.max_speed,
+                    robot_radius=self.radius, epoch=self.epoch))
+        self._claim_sent = now.wall_s
+        if first:
+            self._log(logging.INFO, "taking run %s over at coordinator epoch %d", self.run_id, self.epoch)
+
     def _plan(self, now: Now) -> bool:
+        return self._then_acks(self.plan_and_dispatch, now)
+
+    def _then_acks(self, make_plans: Callable[[Now], None], now: Now) -> bool:
+        """Plan (or resume), then wait for the acknowledgements."""
         try:
-            self.plan_and_dispatch(now)
+            make_plans(now)
         except (PlanningError, ValidationError) as exc:
             # no plan, no run: say so on the bus (FAILED, every target unfilled) rather than vanish
             self.detail = f"planning failed: {exc}"
@@ -343,6 +444,7 @@ class CoordinatorCore:
             self._next_tick = self._next_status = self._last_turn = t
             self.pace.reset()
         self.check_lost(now)
+        self.check_stalled(now)
         self.resend(now)
         self.discount_stall(t - self._last_turn, now)
         self._last_turn = t
@@ -383,7 +485,7 @@ class CoordinatorCore:
         self._log(logging.INFO if ok else logging.ERROR, "%s: %s", self.phase.value, self.detail)
         self.status(now)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.SHUTDOWN), Shutdown(
-            run=self.run_id, reason=f"{self.phase.value}: {self.detail}"))
+            run=self.run_id, reason=f"{self.phase.value}: {self.detail}", epoch=self.epoch))
         self.exit_code = 0 if ok else 1
         self._stage = Stage.DONE
         return False
@@ -410,7 +512,7 @@ class CoordinatorCore:
         seg = self.clock.change(now.epoch_ns + int(CLOCK_LEAD_S * 1e9), factor)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.CLOCK), ClockChange(
             run=self.run_id, anchor_wall_ns=seg.anchor_wall_ns, t_anchor=seg.t_anchor, speed=seg.speed,
-            factor=seg.factor))
+            factor=seg.factor, epoch=self.epoch))
         self._log(logging.INFO, "real-time factor %.2f from t = %.1f s (lag p90 %.0f ms)", factor, seg.t_anchor,
                   self.pace.last_lag_p90_s * 1e3)
 
@@ -434,7 +536,13 @@ class CoordinatorCore:
 
     def unfilled(self) -> list[int]:
         """Targets without a living robot at rest within the arrival tolerance, judged by the reported states
-        (a robot passing over a target on its way elsewhere does not fill it)."""
+        (a robot passing over a target on its way elsewhere does not fill it). Judged again only when a
+        robot came to rest, set off, moved while at rest or was written off: O(changes) per turn."""
+        if self._unfilled is None:
+            self._unfilled = self._judge_unfilled()
+        return list(self._unfilled)
+
+    def _judge_unfilled(self) -> list[int]:
         rest = np.array([(v.state.x, v.state.y) for v in self.fleet.robots.values()
                          if v.state is not None and not v.written_off
                          and v.state.mode != RobotMode.MOVING and v.state.t > 0], dtype=float).reshape(-1, 2)
@@ -445,7 +553,7 @@ class CoordinatorCore:
 
     def _plan_message(self, robot: int, plan: SentPlan) -> RobotPlan:
         return dispatch.robot_plan(self.run_id, robot, plan.plan_id, plan.target, plan.path,
-                                   max_speed=self.o.max_speed, robot_radius=self.radius)
+                                   max_speed=self.o.max_speed, robot_radius=self.radius, epoch=self.epoch)
 
     def send_plan(self, robot: int, target: int | None, path, now: Now, plan_id: int | None = None) -> None:
         """Send ``robot`` a plan (its target and planned path); without ``plan_id`` a fresh, higher one."""
@@ -509,7 +617,7 @@ class CoordinatorCore:
         """Send ``robot`` the part of its route it has not confirmed, its goal and whom it gives way to."""
         st = self.fleet.robots[robot].state if robot in self.fleet.robots else None
         self._publish(robot_key(self.run_id, robot, RobotLeaf.GRANT),
-                      move_grant(self.run_id, self.traffic.bots[robot], st, self.targets))
+                      move_grant(self.run_id, self.traffic.bots[robot], st, self.targets, self.epoch))
         self.fleet.view(robot).grant_sent_s = now.wall_s
 
     def regrant(self, now: Now) -> None:
@@ -561,6 +669,7 @@ class CoordinatorCore:
                 self.on_lost(dead, now)
 
     def on_lost(self, robots: list[int], now: Now) -> None:
+        self._unfilled = None
         for robot in robots:
             pos = self.fleet.position(robot)
             v = self.fleet.view(robot)
@@ -584,6 +693,7 @@ class CoordinatorCore:
 
     def give_up_on(self, missing: list[int], why: str, now: Now) -> None:
         """Go on without ``missing``: each is an obstacle where it was last heard of (or where the scenario put it)."""
+        self._unfilled = None
         for r in missing:
             v = self.fleet.view(r)
             v.lost = True
@@ -653,13 +763,16 @@ class CoordinatorCore:
     def build_traffic(self, where: dict[int, Point], goals: dict[int, int | None], routes: dict | None = None) -> None:
         """The execution controller over the robots in ``where``; robots already lost are obstacles from the
         start (where last heard of), unless a living robot's route already ends in that cell."""
-        graph = CellGraph(self.grid, self.targets)
+        starts = np.array([p for r, p in where.items() if np.isfinite(p[0])], dtype=float).reshape(-1, 2)
+        clearance = float(getattr(self.sc, "clearance_m", 0.0))
+        graph = CellGraph(lock_grid(self.grid, self.targets, starts, self.radius, clearance), self.targets)
         off = set(self.lost())
         taken = {graph.cell_of(pts[-1]) for _, pts, _ in (routes or {}).values()}
         taken |= {graph.cell_of(p) for r, p in where.items() if r not in off}
         where = {r: p for r, p in where.items()
                  if r not in off or (np.isfinite(p[0]) and graph.cell_of(p) not in taken)}
-        self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes)
+        self.traffic = Traffic(graph, self.radius, where, goals, ahead_m=self.ahead_m(), routes=routes,
+                               clearance_m=clearance)
         self.traffic.lose_many([r for r in sorted(off) if r in self.traffic.bots])
         if self.traffic.unfillable:
             self.detail = f"given up: {self.traffic.why_unfillable()}"
@@ -668,15 +781,15 @@ class CoordinatorCore:
         """Pick a run up from the robots' states: goals, granted routes, the common start."""
         states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
         self.next_plan_id = max((s.plan_id for s in states.values()), default=0)
-        running = [s for s in states.values() if s.mode not in (RobotMode.STARTING, RobotMode.READY)]
-        if running:
-            s = max(running, key=lambda s: s.stamp_ns)
-            # the freshest state dates the clock; everyone then goes on at factor 1 from a common instant
-            self.clock = SimClock.starting(int(s.stamp_ns - s.t / self.o.speed * 1e9), self.o.speed)
-            self.repace(1.0, now)
         where = self.positions()
         self.build_traffic({r: where[r] for r in [*states, *self.lost()]}, {r: s.target for r, s in states.items()},
                            routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
+        if not self.traffic.goals_consistent():
+            # two robots on one goal (a swap half-told when the old coordinator died), or a target nobody has
+            changes = self.traffic.reassign(Retarget.REPAIR)
+            self._log(logging.WARNING, "resumed goals were not one robot per target: %d robots reassigned",
+                      len(changes))
+            self._repairs = StepResult(goals=changes, orders={g.robot for g in changes})
         for r, s in states.items():
             self.fleet.view(r).plan = SentPlan(s.plan_id, s.target, np.array([(s.x, s.y), *s.next]).reshape(-1, 2))
         placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
@@ -685,6 +798,9 @@ class CoordinatorCore:
                                         self.o.speed, self.o.method.value)
         for r, s in states.items():
             self.note_plan(r, s.target)
+        if self._repairs is not None:
+            self.apply(self._repairs, now)          # the new goals, as grants and reassignment events
+            self._repairs = None
         self.publish_setup()
         self.max_sim_s = self.max_sim_s or (self.sim_t(now) + 600.0)
         for r, s in states.items():   # robots that never got a plan stay idle where they are
@@ -698,7 +814,7 @@ class CoordinatorCore:
         start_wall_ns = now.epoch_ns + int(START_DELAY_S * 1e9)
         self.clock = SimClock.starting(start_wall_ns, self.o.speed)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.START), StartCommand(
-            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed))
+            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed, epoch=self.epoch))
 
     def discount_stall(self, gap_s: float, now: Now) -> None:
         """A loop turn that took ``gap_s`` wall seconds (the driver starved or frozen, or a put blocked on a

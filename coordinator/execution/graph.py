@@ -1,7 +1,9 @@
-"""PURE the execution graph: free cells of the planning grid, 8-connected without corner cutting.
+"""PURE the execution graph: free lock cells, 8-connected without corner cutting.
 
-Robots move between cell centres along its edges; each target has a distance
-field (cells) over it, recomputed when a dead robot closes cells.
+The lock cells are the planning grid's cells, split k x k when a formation is
+tighter than a cell (``lock_grid``). Robots move between cell centres along its
+edges; each target has a distance field (cells) over it, recomputed when a dead
+robot closes cells.
 """
 
 from __future__ import annotations
@@ -17,6 +19,61 @@ Cell = tuple[int, int]
 Point = tuple[float, float]
 
 
+def _carries(field: np.ndarray, blocked: np.ndarray, cell: Cell) -> bool:
+    """Whether some shortest distance of ``field`` (cells) passes through ``cell`` on the graph ``blocked``:
+    a free neighbour exactly one step further than it, or a diagonal step that only ``cell`` being free
+    allowed (no corner cutting) and that some distance uses."""
+    ny, nx = blocked.shape
+    ix, iy = cell
+    here = float(field[iy, ix])
+    if not np.isfinite(here):
+        return False
+    tol = 1e-4                                           # float32 fields: ties within rounding count
+    for dx, dy in MOVES.tolist():
+        jx, jy = ix + dx, iy + dy
+        if not (0 <= jx < nx and 0 <= jy < ny) or blocked[jy, jx]:
+            continue
+        step = math.sqrt(2.0) if dx and dy else 1.0
+        if abs(float(field[jy, jx]) - (here + step)) < tol:
+            return True
+    for dx in (-1, 1):
+        for dy in (-1, 1):
+            ux, uy, wx, wy = ix + dx, iy, ix, iy + dy
+            if 0 <= ux < nx and 0 <= wy < ny and not blocked[uy, ux] and not blocked[wy, wx] and \
+                    abs(abs(float(field[uy, ux]) - float(field[wy, wx])) - math.sqrt(2.0)) < tol:
+                return True
+    return False
+
+
+MAX_SPLIT = 8      # lock cells are never finer than a planning cell / this (point robots: r = 0)
+
+
+def _distinct(grid: Grid, points: np.ndarray) -> bool:
+    cells = grid.cells_of(points)
+    return len({(int(x), int(y)) for x, y in cells}) == len(cells)
+
+
+def lock_grid(grid: Grid, targets: np.ndarray, starts: np.ndarray, radius: float, clearance_m: float = 0.0) -> Grid:
+    """The grid robots lock cells of: the planning grid with each cell split k x k, for the smallest k that
+    gives every target and every start a cell of its own (TSWAP needs one vertex per target and per robot),
+    as long as a cell stays wider than ``2 r + clearance`` (robots at neighbouring centres never touch).
+    A split cell is blocked exactly when its planning cell is, so every lock-cell centre and every edge
+    between them lies in free planning cells: the robots' own map check accepts them.
+
+    When no such k exists (targets closer than a lock cell can be made), the finest allowed grid."""
+    targets = np.asarray(targets, float).reshape(-1, 2)
+    starts = np.asarray(starts, float).reshape(-1, 2)
+    side = 2.0 * float(radius) + float(clearance_m)
+    best, k = grid, 1
+    while True:
+        g = grid if k == 1 else Grid(np.kron(grid.blocked, np.ones((k, k), dtype=bool)), grid.resolution / k)
+        if _distinct(g, targets) and _distinct(g, starts):
+            return g
+        best, k = g, k + 1
+        if grid.resolution / k <= side + 1e-9 or k > MAX_SPLIT:
+            return best
+
+
 class CellGraph:
     """Free cells, their neighbours, and per-target distance fields (cells units)."""
 
@@ -27,6 +84,7 @@ class CellGraph:
         self.target_cells: list[Cell] = [grid.cell_of(x, y) for x, y in self.targets]
         self.closed = np.zeros_like(grid.blocked, dtype=bool)     # cells closed by dead robots
         self._nbrs: dict[Cell, tuple[Cell, ...]] = {}
+        self._desc: dict[tuple[int, Cell], list[Cell]] = {}     # (target, cell) -> its descent, until a rebuild
         self.fields: list[np.ndarray] = []
         self.rebuild()
 
@@ -34,23 +92,42 @@ class CellGraph:
     def blocked(self) -> np.ndarray:
         return self.grid.blocked | self.closed
 
-    def rebuild(self) -> None:
-        """Neighbour lists and distance fields after a change of the closed cells."""
+    def rebuild(self, only: list[int] | None = None) -> None:
+        """Neighbour lists and distance fields (float32 cells) after a change of the closed cells; with
+        ``only``, just those targets' fields are searched again."""
         blocked = self.blocked
         self._nbrs.clear()
+        self._desc.clear()
         searcher = Searcher(blocked)
-        self.fields = []
-        for cell in self.target_cells:
+        if only is None:
+            self.fields = [np.empty(0, dtype=np.float32)] * len(self.target_cells)
+            only = list(range(len(self.target_cells)))
+        for t in only:
+            cell = self.target_cells[t]
             if blocked[cell[1], cell[0]]:
-                self.fields.append(np.full(blocked.shape, np.inf))
+                self.fields[t] = np.full(blocked.shape, np.inf, dtype=np.float32)
             else:
-                self.fields.append(searcher.field(cell)[0])
+                self.fields[t] = searcher.field(cell)[0].astype(np.float32)
 
     def close(self, cells) -> None:
+        """Close ``cells`` (a dead robot's): a target's field is searched again only if some distance in it
+        went through one of them (a neighbour one step further, or a diagonal step flanked by it); in the
+        others the closed cells just become unreachable."""
+        new = []
         for ix, iy in cells:
-            if 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny:
+            if 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny and not self.closed[iy, ix]:
                 self.closed[iy, ix] = True
-        self.rebuild()
+                new.append((ix, iy))
+        if not new:
+            return
+        was = self.grid.blocked | self.closed
+        for ix, iy in new:
+            was[iy, ix] = False
+        stale = [t for t, f in enumerate(self.fields) if any(_carries(f, was, c) for c in new)]
+        for f in self.fields:
+            for ix, iy in new:
+                f[iy, ix] = np.inf
+        self.rebuild(only=stale)
 
     def free(self, cell: Cell) -> bool:
         ix, iy = cell
@@ -83,7 +160,15 @@ class CellGraph:
         return float(self.fields[target][cell[1], cell[0]])
 
     def descending(self, target: int, cell: Cell) -> list[Cell]:
-        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties)."""
+        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties); a list the
+        caller must not change (it is kept until the fields are rebuilt)."""
+        key = (target, cell)
+        out = self._desc.get(key)
+        if out is None:
+            out = self._desc[key] = self._descending(target, cell)
+        return out
+
+    def _descending(self, target: int, cell: Cell) -> list[Cell]:
         f = self.fields[target]
         here = float(f[cell[1], cell[0]])
         cand = [(float(f[c[1], c[0]]), abs(c[0] - cell[0]) + abs(c[1] - cell[1]), c) for c in self.neighbours(cell)]

@@ -44,6 +44,7 @@ class Retarget(str, Enum):
     SWAP = "swap"            # it met a parked robot on its way: they traded goals
     ROTATION = "rotation"    # a cycle of waits: goals moved one step along it
     LOSS = "loss"            # a robot died: the living were reassigned
+    REPAIR = "repair"        # a resumed run's goals were not one robot per target: reassigned
 
 
 def _same(p: Point, q: Point) -> bool:
@@ -96,6 +97,9 @@ class Bot:
     pending: Leg | None = None                          # rest of a leg granted in part: reserved, not yet its
     alive: bool = True
     waiting_for: int | None = None
+    blockers: tuple[int, ...] = ()                      # every robot whose holdings kept its last leg out
+    watch: frozenset = frozenset()                      # cells its last wait read: it waits on unless one changes
+    watch_stamp: int = -1                               # the change counter when it last decided to wait
     version: int = 0                                    # bumped by every grant or goal change
 
     @property
@@ -139,16 +143,27 @@ class Traffic:
 
     def __init__(self, graph: CellGraph, radius: float, starts: dict[int, Point],
                  goals: dict[int, int | None], ahead_m: float = 2.0,
-                 routes: dict[int, tuple[int, list[Point], int]] | None = None):
+                 routes: dict[int, tuple[int, list[Point], int]] | None = None, clearance_m: float = 0.0):
         self.g = graph
         self.radius = float(radius)
-        self.clear = 2.0 * self.radius - 1e-9
+        self.clear = 2.0 * self.radius + float(clearance_m) - 1e-9     # legs of two robots keep this apart
+        # point robots (r = 0, MovingAI's agents) keep MAPF's rules instead: at most one robot per cell at
+        # any time, so no two share a cell or swap cells; a leg holds every cell its segment touches
+        self.exclusive = self.radius <= 0.0 and clearance_m <= 0.0
+        self._hash_r = self.radius + float(clearance_m) / 2 if not self.exclusive else 1e-6
         self.ahead_m = float(ahead_m)
         self.bots: dict[int, Bot] = {}
         self.where: dict[Cell, set[int]] = {}          # cell -> robots holding a leg touching it
         self.occupant: dict[Cell, int] = {}             # TSWAP vertex -> robot
         self.unfillable: dict[int, str] = {}          # target -> why it can never be filled
         self._leg_cache: dict[tuple[int, int], tuple[Cell, ...]] = {}
+        self._in_the_way: tuple[int, ...] = ()           # the blockers of the leg last refused (this step)
+        # O(changes): a counter bumped by every change of who holds or occupies a cell, or of a goal; a robot
+        # that waited re-decides only when a cell its wait read changed since (or something global did)
+        self._changes = 0
+        self._cell_stamp: dict[Cell, int] = {}
+        self._global_stamp = 0
+        self._watch: set[Cell] = set()
         for r in sorted(starts):
             p = (float(starts[r][0]), float(starts[r][1]))
             v = graph.cell_of(p)
@@ -187,20 +202,34 @@ class Traffic:
             if rel is None:
                 o = (0.5 * res, 0.5 * res)
                 rel = self._leg_cache[key] = swept_cells(o, ((key[0] + 0.5) * res, (key[1] + 0.5) * res),
-                                                         self.radius, res)
+                                                         self._hash_r, res)
             return Leg(a, b, tuple((ca[0] + dx, ca[1] + dy) for dx, dy in rel))
-        return Leg(a, b, swept_cells(a, b, self.radius, res))
+        return Leg(a, b, swept_cells(a, b, self._hash_r, res))
 
     def _hold(self, bot: Bot, legs: list[Leg]) -> None:
+        self._changes += 1
+        n, stamp = self._changes, self._cell_stamp
         for leg in bot.held:
             for c in leg.cells:
+                stamp[c] = n
                 s = self.where.get(c)
                 if s is not None:
                     s.discard(bot.robot)
         bot.held = legs
         for leg in legs:
             for c in leg.cells:
+                stamp[c] = n
                 self.where.setdefault(c, set()).add(bot.robot)
+
+    def _touch(self, *cells: Cell) -> None:
+        """Something about these cells changed (who occupies them, a goal of a robot there)."""
+        self._changes += 1
+        for c in cells:
+            self._cell_stamp[c] = self._changes
+
+    def _touch_all(self) -> None:
+        self._changes += 1
+        self._global_stamp = self._changes
 
     def _holdings(self, bot: Bot) -> list[Leg]:
         """What others must keep clear of: the legs from where it reported itself on, and a reserved rest."""
@@ -216,12 +245,15 @@ class Traffic:
     def blocker(self, robot: int, a: Point, b: Point) -> tuple[Leg, int | None]:
         """The leg a -> b, and a robot one of whose held legs comes within 2 r of it (None if clear)."""
         leg = self._leg(a, b)
+        self._watch.update(leg.cells)
         seen: set[int] = set()
         for c in leg.cells:
             for j in self.where.get(c, ()):
                 if j == robot or j in seen:
                     continue
                 seen.add(j)
+                if self.exclusive:
+                    return leg, j                     # it holds a cell this leg touches
                 for h in self.bots[j].held:
                     if near(a, b, h.a, h.b, self.clear):
                         return leg, j
@@ -274,20 +306,31 @@ class Traffic:
             if self.occupant.get(bot.vertex) == robot:
                 del self.occupant[bot.vertex]
             for leg in bot.held:
-                for ix, iy in swept_cells(leg.a, leg.b, 2 * self.radius + res, res):
+                if self.exclusive:
+                    shut.update(leg.cells)
+                for ix, iy in swept_cells(leg.a, leg.b, self.clear + res, res):
                     cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
                     if point_segment(cx, cy, leg.a[0], leg.a[1], leg.b[0], leg.b[1]) < self.clear:
                         shut.add((ix, iy))
             for t, p in enumerate(self.g.targets):
-                if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held):
+                if any(point_segment(p[0], p[1], h.a[0], h.a[1], h.b[0], h.b[1]) < self.clear for h in bot.held) or (
+                        self.exclusive and self.g.target_cells[t] in shut):
                     self.unfillable.setdefault(t, f"dead robot {robot} stands on it")
         if not gone:
             return []
         self.g.close(shut)
+        self._touch_all()
         changes = self.reassign()
         return [GoalChange(r, g, None, Retarget.LOSS) for r, g in gone if g is not None] + changes
 
-    def reassign(self) -> list[GoalChange]:
+    def goals_consistent(self) -> bool:
+        """One living robot per fillable target, as far as there are robots for them."""
+        goals = [b.goal for b in self.bots.values() if b.alive and b.goal is not None]
+        fillable = len(self.g.targets) - len(self.unfillable)
+        alive = sum(1 for b in self.bots.values() if b.alive)
+        return len(goals) == len(set(goals)) and len(goals) == min(fillable, alive)
+
+    def reassign(self, why: Retarget = Retarget.LOSS) -> list[GoalChange]:
         """Least-total assignment of the living robots (from their vertices) to the targets still fillable."""
         alive = [b for b in self.bots.values() if b.alive]
         targets = [t for t in range(len(self.g.targets)) if t not in self.unfillable]
@@ -313,8 +356,9 @@ class Traffic:
         for b in alive:
             g = new.get(b.robot)
             if g != b.goal:
-                changes.append(GoalChange(b.robot, b.goal, g, Retarget.LOSS))
+                changes.append(GoalChange(b.robot, b.goal, g, why))
                 b.goal = g
+                self._touch_all()
                 b.version += 1
         return changes
 
@@ -333,7 +377,9 @@ class Traffic:
 
     def step(self) -> StepResult:
         out = StepResult()
-        waited = {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
+        # every robot in the way of a waiting one is waited on (re-centres), not only the one it names
+        waited = {j for b in self.bots.values() if b.alive for j in b.blockers}
+        waited |= {b.waiting_for for b in self.bots.values() if b.alive and b.waiting_for is not None}
         refill = self.ahead_m - REFILL_CELLS * self.g.res
         for r in sorted(self.bots):
             bot = self.bots[r]
@@ -341,8 +387,12 @@ class Traffic:
                 continue
             if refill >= REFILL_CELLS * self.g.res and bot.waiting_for is None and self._ahead_m(bot) > refill:
                 continue      # enough granted ahead: it is extended a few cells at a time, not one grant per cell
+            if bot.waiting_for is not None and self._unchanged(bot):
+                continue      # nothing it read when it chose to wait has changed: it would wait again
             before = bot.version
             blocked_by = None
+            self._in_the_way = ()
+            self._watch = set()
             for _ in range(12):
                 if self._ahead_m(bot) >= self.ahead_m:
                     break
@@ -351,10 +401,20 @@ class Traffic:
                     blocked_by = who
                 if verdict not in (Verdict.GRANTED, Verdict.RETRY):
                     break
+            bot.blockers = self._in_the_way if blocked_by is not None else ()
             self._note_wait(bot, blocked_by, out)
+            if blocked_by is not None:
+                self._changes += 1
+                bot.watch, bot.watch_stamp = frozenset(self._watch), self._changes
             if bot.version != before:
                 out.orders.add(r)
         return out
+
+    def _unchanged(self, bot: Bot) -> bool:
+        if self._global_stamp > bot.watch_stamp or not bot.watch:
+            return False
+        stamp, since = self._cell_stamp, bot.watch_stamp
+        return not any(stamp.get(c, -1) > since for c in bot.watch)
 
     def _note_wait(self, bot: Bot, other: int | None, out: StepResult) -> None:
         if other == bot.waiting_for:
@@ -374,9 +434,13 @@ class Traffic:
         """
         leg, j = self.blocker(bot.robot, a, b)
         rest = None
+        if j is not None and self.exclusive:
+            self._in_the_way = tuple(sorted({k for c in leg.cells for k in self.where.get(c, ()) if k != bot.robot}))
+            return j                                  # cells are whole locks: nothing is granted in part
         if j is not None:
             # only robots that will move out of the way for good: not a reserved rest, not where they stop
             others = self._blockers(bot.robot, leg)
+            self._in_the_way = tuple(others)
             for k in others:
                 o = self.bots[k]
                 end = o.route[-1]
@@ -392,6 +456,7 @@ class Traffic:
             leg = Leg(a, q, leg.cells)          # the whole leg's cells: a superset, fine for the index
         bot.pending = rest
         if vertex is not None and vertex != bot.vertex:
+            self._touch(bot.vertex, vertex)
             if self.occupant.get(bot.vertex) == bot.robot:
                 del self.occupant[bot.vertex]
             bot.vertex = vertex
@@ -435,6 +500,7 @@ class Traffic:
                 # Going back to the centre is barred (a robot stands just 2 r from it): from a point in its
                 # own cell it may head straight for a free cell of its descent instead, both cells free.
                 for u in self.g.descending(bot.goal, v):
+                    self._watch.add(u)
                     if self.occupant.get(u) is None and self._try(bot, last, self.g.centre(u), u) is None:
                         return Verdict.GRANTED, None
             return _verdict(j)
@@ -456,6 +522,8 @@ class Traffic:
         """TSWAP's step from the cell centre ``cv``: move on, swap goals, rotate them, or wait."""
         g = self.g
         desc = g.descending(bot.goal, v)
+        self._watch.update(desc)
+        self._watch.add(v)
         if not desc:
             return Verdict.STUCK, None                        # cut off: left to the loss handling
         geo = None
@@ -475,7 +543,9 @@ class Traffic:
         if j is None:
             # the cell is free but legs keep the robot out; a parked robot standing beside a diagonal
             # step is in the way as if it stood in the cell (its side cell is as near the goal)
-            side = [self.occupant.get(w) for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
+            sides = [w for w in ((u0[0], v[1]), (v[0], u0[1])) if w != v and w != u0]
+            self._watch.update(sides)
+            side = [self.occupant.get(w) for w in sides]
             parked = [k for k in side if k is not None and self.parked(self.bots[k]) and self._standing(self.bots[k])]
             if not parked:
                 if any(k is not None for k in side) and self._rotate(bot, out):
@@ -486,9 +556,28 @@ class Traffic:
         if self.parked(other) and other.alive:
             self._swap(bot, other, Retarget.SWAP, out)
             return Verdict.RETRY, None
+        if other.alive and not self._standing(other) and self._better_swapped(bot, other):
+            self._swap(bot, other, Retarget.SWAP, out)
+            return Verdict.RETRY, None
         if self._rotate(bot, out):
             return Verdict.RETRY, None
         return Verdict.WAIT, j
+
+    def _better_swapped(self, bot: Bot, other: Bot) -> bool:
+        """``other`` stands on the cell ``bot`` wants and is on its way somewhere too: trading goals helps when
+        it lowers the pair's total distance, or keeps it and lowers the longer of the two (the one ahead in a
+        queue takes the deeper goal and goes on, instead of stopping short and being swapped at its goal).
+        Every such trade lowers (total, longest) of the pair, and moves only lower distances, so trades
+        cannot go round in circles."""
+        if bot.goal is None or other.goal is None:
+            return False
+        d = self.g.dist
+        now = (d(bot.goal, bot.vertex), d(other.goal, other.vertex))
+        then = (d(other.goal, bot.vertex), d(bot.goal, other.vertex))
+        if not all(math.isfinite(x) for x in (*now, *then)):
+            return False
+        total_now, total_then = now[0] + now[1], then[0] + then[1]
+        return total_then < total_now - 1e-6 or (abs(total_then - total_now) <= 1e-6 and max(then) < max(now) - 1e-6)
 
     def _in_way(self, bot: Bot) -> int | None:
         """The robot on ``bot``'s next cell, or (a diagonal step) on one of its two side cells."""
@@ -496,6 +585,7 @@ class Traffic:
         if not desc:
             return None
         u0, v = desc[0], bot.vertex
+        self._watch.update((u0, v, (u0[0], v[1]), (v[0], u0[1])))
         k = self.occupant.get(u0)
         if k is None:
             k = next((self.occupant[w] for w in ((u0[0], v[1]), (v[0], u0[1]))
@@ -506,6 +596,7 @@ class Traffic:
         out.goals.append(GoalChange(a.robot, a.goal, b.goal, why))
         out.goals.append(GoalChange(b.robot, b.goal, a.goal, why))
         a.goal, b.goal = b.goal, a.goal
+        self._touch(a.vertex, b.vertex)
         a.version += 1
         b.version += 1
         out.orders.add(b.robot)
@@ -533,6 +624,7 @@ class Traffic:
             new = goals[m - 1]
             out.goals.append(GoalChange(b.robot, b.goal, new, Retarget.ROTATION))
             b.goal = new
+            self._touch(b.vertex)
             b.version += 1
             out.orders.add(b.robot)
         return True

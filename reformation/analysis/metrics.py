@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -23,8 +23,9 @@ import numpy as np
 from reformation.analysis.integrity import Integrity
 from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
 from reformation.protocol.kinds import RightOfWayKind, RobotMode
-from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length, setup_grid
 from reformation.protocol.messages import (
+    MAX_SPEED_MPS,
     Arrival,
     CoordinatorStatus,
     DeadlockResolution,
@@ -99,6 +100,18 @@ class Totals:
     yield_s: float = 0.0            # sum over robots of their yield_s
     refusals: int = 0               # plans and grants the robots refused (agents/vetting.py)
     plan_mismatches: int = 0        # robots that reported a plan, grant or goal their coordinator never sent
+    lower_bound_s: float | None = None    # simulated s no executor can beat (coordinator/planning/lower_bound.py)
+    clearance_m: float = 0.0              # the run's clearance between discs (its setup's)
+    clearance_breaches: int = 0           # episodes of two centres closer than 2 r + clearance_m (0 without one)
+    sum_of_costs_s: float | None = None   # MAPF's sum of costs: per robot (spares too), simulated s from the
+    #                                       common start until it last came to rest where it ends, summed
+    step_s: float | None = None           # simulated s of one MAPF step: a cell at full speed (resolution / v)
+
+    @property
+    def makespan_over_lb(self) -> float | None:
+        if self.makespan_s is None or not self.lower_bound_s:
+            return None
+        return self.makespan_s / self.lower_bound_s
 
 
 @dataclass(frozen=True)
@@ -455,7 +468,8 @@ def target_count(rp: Replay) -> int:
 
 
 def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
-               fill: dict[int, tuple[int, float]], start: CommonStart, radius: float) -> Totals:
+               fill: dict[int, tuple[int, float]], start: CommonStart, radius: float,
+               tracks: dict | None = None) -> Totals:
     """The run's totals from its per-robot figures."""
     setup = rp.setup
     assigned = [rm for rm in robots if rm.target is not None]
@@ -487,7 +501,34 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         start_delay_wall_s=start.delay_wall_s, start_delay_sim_s=start.delay_sim_s, common_start_t=float(start.t),
         waiting_s=float(sum(rm.waiting_s for rm in robots)), yield_s=float(sum(rm.yield_s for rm in robots)),
         refusals=rp.integrity.refusals, plan_mismatches=len(rp.integrity.mismatches),
+        lower_bound_s=setup_lower_bound(setup, radius),
+        sum_of_costs_s=sum_of_costs(tracks, start.t) if tracks else None,
+        step_s=float(setup.resolution) / MAX_SPEED_MPS if setup is not None else None,
     )
+
+
+def sum_of_costs(tracks: dict, start_t: float, tol_m: float = 1e-6) -> float:
+    """Per robot, simulated s from ``start_t`` until it last moved to where its track ends, summed (MAPF's
+    sum of costs, as the mapf-visualizer export counts it in steps)."""
+    total = 0.0
+    for tr in tracks.values():
+        if len(tr.t) == 0:
+            continue
+        off = np.hypot(*(tr.xy - tr.xy[-1]).T) > tol_m
+        settled = float(tr.t[np.flatnonzero(off)[-1] + 1]) if off.any() else float(tr.t[0])
+        total += max(0.0, settled - start_t)
+    return total
+
+
+def setup_lower_bound(setup: RunSetup | None, radius: float, v: float = MAX_SPEED_MPS) -> float | None:
+    """The run's lower bound on its makespan, from its first setup's map, robots and targets."""
+    if setup is None or not setup.targets or not setup.robots:
+        return None
+    from reformation.coordinator.planning.lower_bound import lower_bound
+
+    lb = lower_bound(setup_grid(setup), np.asarray(setup.robots, float), np.asarray(setup.targets, float),
+                     radius, v).seconds
+    return float(lb) if math.isfinite(lb) else None
 
 
 def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:
@@ -504,7 +545,11 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     for t, (r, _) in fill.items():        # the final states say who holds which target
         rp.book.assign(r, t)
     robots = robot_figures(rp, tracks, prox, fill)
-    totals = run_totals(rp, robots, prox, fill, common_start(rp), radius)
+    totals = run_totals(rp, robots, prox, fill, common_start(rp), radius, tracks)
+    clearance = float(rp.setup.clearance_m) if rp.setup is not None else 0.0
+    if clearance > 0:
+        wide = proximity(list(tracks.values()), 2.0 * radius + clearance, dt)
+        totals = replace(totals, clearance_m=clearance, clearance_breaches=len(wide.contacts))
     if not tracks:
         warnings.append("no robot states recorded: no tracks, collisions or separations")
     return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks,

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.agents.orders import follow_clock, take_grant, take_plan
+from reformation.agents.orders import follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import Knot, Pilot
 from reformation.agents.vetting import MapInfo
 from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
@@ -110,6 +110,7 @@ class Site:
     targets: np.ndarray
     planning_grid: Grid
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    clearance_m: float = 0.0
 
     @property
     def blocked(self) -> np.ndarray:
@@ -157,6 +158,9 @@ class SimRobot:
     def hear(self, msg, epoch_ns: int) -> PlanAck | None:
         """A message for this robot; the acknowledgement to send, if any."""
         p = self.pilot
+        if isinstance(msg, (StartCommand, ClockChange, Shutdown)) and not heed(p, msg):
+            self.refused += 1
+            return None
         if isinstance(msg, RobotPlan):
             taken = take_plan(p, self.map, msg, self.speed_limit)
             self.refused += taken.refusal is not None
@@ -184,14 +188,14 @@ class SimRobot:
 
 def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
              assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
-             lower_bound_s: float | None = None) -> SimResult:
+             lower_bound_s: float | None = None, clearance_m: float = 0.0) -> SimResult:
     """Run one instance (robots already at ``starts``, the plan ``assignment``) to completion or the time bound."""
     starts = np.asarray(starts, float).reshape(-1, 2)
     targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
     res_m = grid.resolution
     site = Site(name="simulated", size=(grid.nx * res_m, grid.ny * res_m), resolution=res_m, robot_radius=radius,
-                robots=starts, targets=targets, planning_grid=grid)
+                robots=starts, targets=targets, planning_grid=grid, clearance_m=clearance_m)
     bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
     ahead = cfg.ahead_m if cfg.ahead_m is not None else default_ahead_m(cfg, res_m)
     opts = Options(speed=cfg.speed, expect=n, max_sim_s=bound, max_speed=cfg.max_speed, ahead_m=ahead)

@@ -13,6 +13,8 @@ from reformation.agents.pilot import Pilot
 from reformation.coordinator.core import (
     RESEND_MAX_S,
     RESEND_S,
+    RESUME_GRACE_S,
+    WATCHDOG_MIN_S,
     CoordinatorCore,
     Now,
     Options,
@@ -232,6 +234,48 @@ def test_a_robot_whose_token_goes_and_who_falls_silent_is_lost_and_its_target_go
     assert "robot 1 is back" in rig.logs[-1][1] and rig.core.lost() == [1]
 
 
+def _hung_rig(**opts) -> Rig:
+    """Robot 1 (nearer) takes the target, robot 0 is a spare; both execute, robot 1 has a grant ahead."""
+    rig = Rig([[0.5, 1.5], [3.5, 1.5]], [[6.5, 1.5]], {1: 0}, speed=10.0, ahead_m=1.0, **opts)
+    rig.execute([0, 1])
+    rig.turn(rig.w + 0.06)
+    assert rig.core.traffic.bots[1].granted > 1
+    return rig
+
+
+def test_a_robot_alive_but_not_moving_on_its_grant_is_stalled_and_its_target_goes_to_another():
+    """The progress watchdog: robot 1 keeps its token and keeps reporting, but never moves on what it was
+    granted (hung motion); after watchdog_s simulated s (at least WATCHDOG_MIN_S wall s) it is written off."""
+    rig = _hung_rig()
+    start = rig.w
+    while not rig.core.lost() and rig.w < start + WATCHDOG_MIN_S + 3.0:
+        rig.state(0, mode=RobotMode.IDLE, plan_id=0, t=1.0)
+        rig.state(1, mode=RobotMode.MOVING, plan_id=0, target=0, t=1.0, version=rig.core.traffic.bots[1].version,
+                  granted=rig.core.traffic.bots[1].granted)
+        rig.turn(round(rig.w + 0.05, 6))
+    assert rig.core.lost() == [1] and rig.w - start >= WATCHDOG_MIN_S
+    assert any("robot 1 stalled: no progress on its granted route" in line for _, line in rig.logs)
+    assert rig.core.traffic.bots[0].goal == 0
+
+
+def test_a_robot_that_moves_on_is_not_stalled():
+    rig = _hung_rig()
+    for k in range(200):                                  # 10 s, creeping forward
+        rig.state(0, mode=RobotMode.IDLE, plan_id=0, t=1.0)
+        rig.state(1, xy=(3.5 + 0.001 * k, 1.5), mode=RobotMode.MOVING, plan_id=0, target=0, t=1.0,
+                  version=rig.core.traffic.bots[1].version, granted=rig.core.traffic.bots[1].granted)
+        rig.turn(round(rig.w + 0.05, 6))
+    assert rig.core.lost() == []
+
+
+def test_a_refused_grant_writes_the_robot_off_at_once_so_the_queue_goes_on():
+    rig = _hung_rig()
+    rig.state(1, mode=RobotMode.WAITING, plan_id=0, target=0, t=1.0, version=-1, refused=1,
+              refused_why="blocked")
+    assert rig.core.lost() == [1] and rig.core.traffic.bots[0].goal == 0
+    assert any("robot 1 stalled: it refused grant" in line for _, line in rig.logs)
+
+
 def test_a_robot_without_token_that_still_talks_is_not_lost():
     rig = Rig([[0.5, 1.5], [5.5, 1.5]], [[6.5, 2.5]], {1: 0})
     rig.execute([0, 1])
@@ -243,21 +287,94 @@ def test_a_robot_without_token_that_still_talks_is_not_lost():
     assert rig.core.lost() == []
 
 
-def test_a_restarted_coordinator_resumes_from_the_robots_states():
-    speed = 10.0
+def _resumed_rig(speed: float = 10.0) -> Rig:
+    """A core started on robots already running plans (one moving, one arrived, one never planned)."""
     rig = Rig([[0.5, 1.5], [2.5, 1.5], [4.5, 3.5]], [[6.5, 1.5], [6.5, 3.5]], {}, speed=speed)
-    stamp = at(0.0).epoch_ns
     rig.alive(0), rig.alive(1), rig.alive(2)
     rig.state(0, xy=(1.0, 1.5), mode=RobotMode.MOVING, t=12.0, plan_id=3, target=0, reached=1, granted=4,
               version=5, next=[(1.5, 1.5), (2.5, 2.5)])
     rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
               version=2)
     rig.state(2, mode=RobotMode.READY, plan_id=-1)                    # never got a plan
+    return rig
+
+
+def test_a_restarted_coordinator_claims_a_new_epoch_before_it_reads_the_routes():
+    """A resumed core first tells every robot holding a route its epoch (above any they heard), and reads
+    routes only from states that show them obeying it: a frozen predecessor can add nothing unseen."""
+    rig = _resumed_rig()
+    rig.turn()
+    assert rig.core.phase == Phase.DISPATCHING and rig.core.epoch == 1 and rig.core.traffic is None
+    claims = rig.of(RobotPlan)
+    assert sorted((p.robot, p.plan_id, p.epoch) for p in claims) == [(0, 3, 1), (1, 2, 1)]
+    assert rig.of(ClockChange)[0].epoch == 1
+    rig.turn(0.6)
+    assert len(rig.of(RobotPlan)) == 4                                  # not obeyed yet: the claim goes again
+    # robot 0 took one more leg from the old coordinator before it heard the new epoch: its state shows it
+    rig.state(0, xy=(1.2, 1.5), mode=RobotMode.MOVING, t=14.0, plan_id=3, target=0, reached=1, granted=5,
+              version=6, next=[(1.5, 1.5), (2.5, 2.5), (3.5, 2.5)], epoch=1)
+    rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=14.0, plan_id=2, target=1, reached=3, granted=4,
+              version=2, epoch=1)
+    rig.turn(0.62)
+    assert rig.core.traffic is not None
+    assert rig.core.traffic.bots[0].route[-1] == (3.5, 2.5) and rig.core.traffic.bots[0].version >= 6
+    assert all(m.epoch == 1 for m in rig.of(RobotPlan) + rig.of(MoveGrant))
+
+
+def test_a_claim_not_taken_in_time_writes_the_silent_robot_off():
+    rig = _resumed_rig()
+    rig.turn()
+    while rig.core.traffic is None and rig.w < RESUME_GRACE_S + 0.5:
+        rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
+                  version=2, epoch=1)
+        rig.turn(rig.w + 0.05)
+    assert rig.core.lost() == [0] and rig.core.traffic is not None and rig.w >= RESUME_GRACE_S
+
+
+def test_a_coordinator_whose_robots_obey_a_newer_epoch_stops_without_a_word():
+    rig = Rig([[0.5, 1.5]], [[3.5, 1.5]], {0: 0})
+    rig.execute([0])
+    mark = len(rig.said)
+    rig.state(0, mode=RobotMode.MOVING, plan_id=0, t=1.0, epoch=1)
+    rig.turn(rig.w + 0.5)
+    assert rig.core.finished and rig.core.exit_code == 1 and "superseded" in rig.core.detail
+    assert rig.said[mark:] == []
+
+
+def test_a_resume_repairs_two_robots_on_one_goal():
+    """The old coordinator died half way through telling a swap: two robots report target 0, nobody target 1.
+    The resumed core reassigns so each target has one robot, and tells them."""
+    rig = Rig([[0.5, 1.5], [0.5, 3.5]], [[6.5, 1.5], [6.5, 3.5]], {})
+    for r, y in ((0, 1.5), (1, 3.5)):
+        rig.alive(r)
+        rig.state(r, xy=(2.5, y), mode=RobotMode.WAITING, t=5.0, plan_id=1, target=0, reached=2, granted=3,
+                  version=4, epoch=1)
+    rig.turn()
+    for r, y in ((0, 1.5), (1, 3.5)):
+        rig.state(r, xy=(2.5, y), mode=RobotMode.WAITING, t=5.0, plan_id=1, target=0, reached=2, granted=3,
+                  version=4, epoch=2)
+    rig.turn(0.05)
+    goals = {r: b.goal for r, b in rig.core.traffic.bots.items()}
+    assert sorted(goals.values()) == [0, 1] and goals == {0: 0, 1: 1}
+    assert {(g.robot, g.target) for g in rig.of(MoveGrant)} == {(0, 0), (1, 1)}
+    assert any("resumed goals were not one robot per target" in line for _, line in rig.logs)
+    assert [(e.target, e.new_robot) for e in rig.of(Reassignment)] == [(1, 1)]
+
+
+def test_a_restarted_coordinator_resumes_from_the_robots_states():
+    speed = 10.0
+    rig = _resumed_rig(speed)
+    stamp = at(0.0).epoch_ns
+    rig.turn()
+    rig.state(0, xy=(1.0, 1.5), mode=RobotMode.MOVING, t=12.0, plan_id=3, target=0, reached=1, granted=4,
+              version=5, next=[(1.5, 1.5), (2.5, 2.5)], epoch=1)
+    rig.state(1, xy=(6.5, 3.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=2, target=1, reached=3, granted=4,
+              version=2, epoch=1)
     rig.turn()
     assert rig.core.phase == Phase.DISPATCHING
     assert (logging.INFO, "resumed run t: resumed at plan 5") in rig.logs
-    (idle,) = rig.of(RobotPlan)                                         # only the robot without a plan gets one
-    assert (idle.robot, idle.target, idle.plan_id) == (2, None, 5)     # above the plans robots hold and the setup's
+    idle = [p for p in rig.of(RobotPlan) if p.robot == 2]             # only the robot without a plan gets one
+    assert [(p.robot, p.target, p.plan_id) for p in idle] == [(2, None, 5)]    # above the plans robots hold
     rig.hear(PlanAck(run=RUN, robot=2, plan_id=5))
     rig.turn(0.02)
     assert rig.core.phase == Phase.EXECUTING

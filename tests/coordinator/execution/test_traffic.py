@@ -85,12 +85,14 @@ def test_a_robot_parked_in_the_way_swaps_goals_and_the_formation_completes():
     assert traffic.complete(0.05)
 
 
-def test_head_on_in_a_corridor_rotates_goals():
+def test_head_on_in_a_corridor_trades_goals():
+    """Each must pass the other: they trade goals (a swap of two moving robots, which lowers both distances;
+    a two-robot rotation before that rule)."""
     grid = corridor()
     graph = CellGraph(grid, np.array([[9.5, 2.5], [2.5, 2.5]]))
-    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (10.5, 2.5)}, {0: 0, 1: 1})   # each must pass the other
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (10.5, 2.5)}, {0: 0, 1: 1})
     pilots, events = drive(traffic, check=held_apart)
-    assert {e.robot for e in events if e.reason == Retarget.ROTATION} == {0, 1}
+    assert {e.robot for e in events if e.reason in (Retarget.SWAP, Retarget.ROTATION)} == {0, 1}
     assert traffic.complete(0.05)
 
 
@@ -194,3 +196,49 @@ def test_a_long_reach_is_extended_a_few_cells_at_a_time():
     pilots, _ = drive(traffic, steps=600, check=held_apart)
     assert (pilots[0].x, pilots[0].y) == pytest.approx((27.5, 2.5))
     assert 3 <= orders.count(0) <= 26 * 0.6, orders.count(0)
+
+
+def test_every_robot_blocking_a_leg_is_re_centred_not_one_at_a_time():
+    """Two settled robots, each 0.55 m from the lane on either side (their targets sit off their cell
+    centres), both block the leg into the lane cell between them. Naming only one blocker re-centred one while
+    the other settled back onto its target, in turn, for ever; every blocker is re-centred, and it passes."""
+    from reformation.protocol.map import Grid
+
+    grid = Grid(np.zeros((6, 8), dtype=bool), 1.0)
+    targets = np.array([[6.5, 2.5], [3.5, 1.95], [3.5, 3.05]])
+    traffic = Traffic(CellGraph(grid, targets), R, {0: (0.5, 2.5), 1: (3.5, 1.95), 2: (3.5, 3.05)},
+                      {0: 0, 1: 1, 2: 2})
+    pilots, _ = drive(traffic, steps=600, check=held_apart)
+    assert traffic.complete(0.05), {r: (p.x, p.y) for r, p in pilots.items()}
+
+
+def test_point_robots_keep_mapf_rules_one_robot_per_cell_and_no_swaps():
+    """r = 0 (MovingAI's agents): legs lock every cell they touch, so no two robots are ever in one cell."""
+    from reformation.protocol.map import Grid
+
+    grid = Grid(np.zeros((4, 8), dtype=bool), 1.0)
+    starts = {0: (0.5, 1.5), 1: (7.5, 1.5), 2: (0.5, 2.5), 3: (7.5, 2.5)}
+    targets = np.array([[6.5, 1.5], [1.5, 1.5], [6.5, 2.5], [1.5, 2.5]])
+    traffic = Traffic(CellGraph(grid, targets), 0.0, starts, {0: 0, 1: 1, 2: 2, 3: 3})
+    assert traffic.exclusive
+    seen = []
+
+    def one_per_cell(traffic, pilots):
+        cells = [grid.cell_of(p.x, p.y) for p in pilots.values()]
+        seen.append(len(cells) == len(set(cells)))
+
+    drive(traffic, steps=800, check=one_per_cell)
+    assert traffic.complete(0.05) and all(seen) and len(seen) > 10
+
+
+def test_the_one_ahead_in_a_queue_takes_the_deeper_goal_and_goes_on():
+    """Leader 1 heads for a shallow target, follower 0 right behind it for the deepest: they trade while both
+    move (same total distance, a shorter longest), so the leader does not stop short and block the lane."""
+    grid = corridor()
+    graph = CellGraph(grid, np.array([[10.5, 2.5], [6.5, 2.5]]))
+    traffic = Traffic(graph, R, {0: (1.5, 2.5), 1: (2.5, 2.5)}, {0: 0, 1: 1})
+    pilots, events = drive(traffic, check=held_apart)
+    assert traffic.complete(0.05)
+    first = events[0]
+    assert first.reason == Retarget.SWAP and {first.robot, first.new} in ({0, 1}, {1, 0})
+    assert traffic.bots[1].goal == 0 and abs(pilots[1].x - 10.5) < 0.05      # the leader went deepest

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import msgspec
+import numpy as np
 import pytest
 
 from reformation.analysis.metrics import bus_metrics, run_metrics, sequence_gaps
@@ -267,3 +268,26 @@ def test_run_metrics_rebuild_each_route_from_the_grants():
     assert run_metrics(msgs).totals.collisions == 0
     no_grants = [m for m in msgs if not isinstance(m, MoveGrant)]
     assert run_metrics(no_grants).totals.collisions == 1
+
+
+def test_a_run_with_a_clearance_counts_the_episodes_closer_than_two_radii_plus_it():
+    """Parked 1.2 m apart (r = 0.5): no contact, but a breach of a 0.3 m clearance; none without one."""
+    msgs = [setup_message([(0, 0, 0.0, [(0, 0), (0, 0)]), (1, 1, 0.0, [(1.2, 0), (1.2, 0)])],
+                          [(0.0, 0.0), (1.2, 0.0)], [(0.0, 0.0), (1.2, 0.0)])]
+    msgs += [state(r, t, r * 1.2, 0, RobotMode.ARRIVED, r) for t in range(3) for r in (0, 1)]
+    plain = run_metrics(msgs).totals
+    msgs[0] = msgspec.structs.replace(msgs[0], clearance_m=0.3)
+    wide = run_metrics(msgs).totals
+    assert (plain.collisions, plain.clearance_breaches) == (0, 0)
+    assert (wide.collisions, wide.clearance_breaches, wide.clearance_m) == (0, 1, 0.3)
+
+
+def test_sum_of_costs_counts_each_robot_until_it_last_came_to_rest_spares_included():
+    from reformation.analysis.metrics import sum_of_costs
+    from reformation.analysis.tracks import Track
+
+    moving = Track(0, np.array([0.0, 4.0, 6.0, 9.0]), np.array([[0, 0], [4, 0], [4, 0], [5, 0]], float))
+    back = Track(1, np.array([0.0, 2.0, 5.0]), np.array([[0, 3], [1, 3], [0, 3]], float))
+    still = Track(2, np.array([0.0, 9.0]), np.array([[9, 9], [9, 9]], float))
+    assert sum_of_costs({0: moving, 1: back, 2: still}, 0.0) == pytest.approx(9.0 + 5.0 + 0.0)
+    assert sum_of_costs({0: moving}, 1.0) == pytest.approx(8.0)

@@ -18,7 +18,7 @@ needs_maps = pytest.mark.skipif(not (MOVINGAI / "random-32-32-10.map").is_file()
 
 # The one-lane door: robots follow about two cells apart (a follower may enter a cell only once the
 # leader reported leaving the leg into it), so the door takes ~2 cells per robot, not the 1 the bound allows.
-RATIO = {"door": 2.5}
+RATIO = {"door": 2.5, "movingai": 2.5}   # movingai: the bottleneck LB is below the min-sum plan the robots set out on
 
 
 def _params():
@@ -107,7 +107,7 @@ def test_the_simulated_run_ends_when_the_coordinator_has_shut_every_robot_down()
     """The core ends the run on the robots' reported states; robots stop once its Shutdown reaches them,
     and the run is judged on where they truly stand then (here the last robot was still settling the final
     centimetres onto its target point when the coordinator, within the tolerance, declared it complete)."""
-    inst = generate("corridor", 6, 347)      # a case of it under the knots robots report (agents/pilot.py)
+    inst = generate("corridor", 6, 419)      # a seed where it happens (found by search; it moves with the rules)
     res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(),
-                   execution._sim_rng("corridor", 6, 347), inst.lower_bound_s)
+                   execution._sim_rng("corridor", 6, 419), inst.lower_bound_s)
     assert res.phase == "complete" and res.complete and res.unfilled == [] and res.refused == 0

@@ -29,6 +29,7 @@ FIXTURES = ROOT / "tests" / "fixtures"
 DOOR_8 = str(FIXTURES / "door-8.toml")
 LATTICE_16 = str(FIXTURES / "lattice-16.toml")
 EXCHANGE_8 = str(FIXTURES / "exchange-8.toml")
+TIGHT_9 = str(ROOT / "scenarios" / "lattice-tight-9.toml")    # 0.5 m lattice on 1 m cells: half-cell locks
 EXCHANGE_8_ASSIGN = "0:6,1:5,2:4,3:7,4:2,5:1,6:3,7:0"     # room A (0..3) -> room B targets (4..7) and back
 DOOR_X = (6.0, 8.0)          # door-8: the lane's cells are columns 6 and 7 (x 6..8 m), row 4
 RUN_TIMEOUT_S = 150          # reform run --timeout (wall seconds)
@@ -67,8 +68,9 @@ def _watched_run(tmp_path: Path, tag: str, scenario: str, speed: str, *extra: st
         cleanup([proc], [run_id])
 
 
-@pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN)],
-                         ids=["door-8", "lattice-16", "exchange-8"])
+@pytest.mark.parametrize("scenario, assign", [(DOOR_8, None), (LATTICE_16, None), (EXCHANGE_8, EXCHANGE_8_ASSIGN),
+                                              (TIGHT_9, None)],
+                         ids=["door-8", "lattice-16", "exchange-8", "lattice-tight-9"])
 def test_family_completes_without_contact(tmp_path, scenario, assign):
     """door-8 (one lane), lattice-16 (1.2 m lattice, 2 spares), exchange-8 (rooms swap, forced): complete, no
     contact."""
@@ -236,12 +238,18 @@ def test_robot_killed_between_plan_and_start_is_replaced(tmp_path):
         assert not [m for m in messages_of(summary["mcap"], RobotState) if m.robot == 0 and m.t > 0]
 
 
-def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
-    """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
+def _coordinator_once_moving(watcher, run_id: str) -> psutil.Process:
+    """The run's coordinator process, once four robots move."""
     moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
     assert watcher.wait(lambda s: moving(s) >= 4, 90.0), "the robots never set off"
     coordinator = find(run_id, "coordinator")
     assert coordinator is not None
+    return coordinator
+
+
+def _freeze_coordinator_once_moving(watcher, run_id: str, seconds: float) -> None:
+    """SIGSTOP the run's coordinator for ``seconds`` once four robots move, as a starved process would stand."""
+    coordinator = _coordinator_once_moving(watcher, run_id)
     coordinator.suspend()
     try:
         time.sleep(seconds)
@@ -292,3 +300,31 @@ def test_a_coordinator_that_stood_still_past_its_time_bound_still_completes(tmp_
     assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
     assert summary["complete"] and summary["robots_lost"] == [] and summary["collisions"] == 0
     assert summary["makespan_s"] > 40.0          # it did run past the original bound
+
+
+def test_a_frozen_coordinator_gets_a_successor_and_when_it_thaws_nobody_obeys_it(tmp_path):
+    """The coordinator is frozen (SIGSTOP) mid-run past ``SILENT_COORDINATOR_S``: ``reform run`` starts a
+    successor with --resume, which claims epoch 1; once every robot obeys it the frozen one is thawed. The
+    thawed one may still send a few grants of epoch 0 before it reads that it was superseded: robots refuse
+    them, and it stops. The run completes, with no contact, judged again from the recording."""
+    from reformation.protocol.messages import MoveGrant
+    from reformation.runtime.session import SILENT_COORDINATOR_S
+
+    with _watched_run(tmp_path, "e", LATTICE_16, "1") as (proc, run_id, watcher):
+        first = _coordinator_once_moving(watcher, run_id)
+        first.suspend()
+        try:
+            obeyed = watcher.wait(lambda s: sum(st.epoch >= 1 for st in s.values()) >= 12,
+                                  SILENT_COORDINATOR_S + 40.0)
+        finally:
+            first.resume()
+        assert obeyed, "no successor took the robots over"
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["collisions"] == 0 and summary["robots_lost"] == []
+        totals, rec = _recheck(summary["mcap"])
+        assert totals.complete and totals.collisions == 0
+        grants = [m.msg for m in rec.messages if isinstance(m.msg, MoveGrant)]
+        assert {g.epoch for g in grants} >= {0, 1}
+        log = (tmp_path / "logs" / run_id / "coordinator.log").read_text()
+        assert "superseded: robot" in log, log[-2000:]        # it stood down on its own
