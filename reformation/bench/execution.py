@@ -53,6 +53,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", action="append", default=[], metavar="FILE",
                         help="simulate a scenario file or built-in (planned with the optimal planner) and print its "
                              "figures, e.g. scenarios/door-12.toml (repeatable)")
+    parser.add_argument("--live-speed", type=_positive, default=None, metavar="S",
+                        help="a live run's timing at --speed S instead of the disturbances: its bus latency, the "
+                             "robots' reports (knots) and the coordinator's reach (one timing model)")
     d = parser.add_argument_group("disturbances (default: the simulator's)")
     d.add_argument("--latency", type=_non_negative, default=None, metavar="S",
                    help="messages arrive after U(0, S) simulated s (default 0.3)")
@@ -69,8 +72,21 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _positive(text: str) -> float:
+    v = _non_negative(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number > 0")
+    return v
+
+
 def disturbances(args: argparse.Namespace) -> dict:
-    """SimConfig fields the command line changed."""
+    """SimConfig fields the command line changed (with --live-speed, a live run's timing)."""
+    if getattr(args, "live_speed", None) is not None:
+        from dataclasses import asdict
+
+        from reformation.bench.simulate import SimConfig
+
+        return asdict(SimConfig.live(args.live_speed))
     pairs = (("latency_s", args.latency), ("jitter", args.jitter), ("stall_rate", args.stall_rate))
     return {k: v for k, v in pairs if v is not None}
 

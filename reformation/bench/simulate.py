@@ -33,7 +33,7 @@ from reformation.coordinator.core import TICK_S, CoordinatorCore, Now, Options
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.execution.traffic import Retarget
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
-from reformation.coordinator.wakeup import Wakeup
+from reformation.coordinator.wakeup import Wakeup, handover_ahead_m
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, parse_key
@@ -57,6 +57,10 @@ _TO_ROBOTS = frozenset({CoordinatorLeaf.START, CoordinatorLeaf.CLOCK, Coordinato
 _TO_ONE_ROBOT = frozenset({RobotLeaf.PLAN, RobotLeaf.GRANT})
 
 
+LIVE_LATENCY_WALL_S = 0.003   # a live run's bus delay on this machine: p50 1-2 ms, p99 10-50 ms (reform run's summary)
+LIVE_TICK_WALL_S = 0.005      # how finely the simulated robots wake (wall s): the process wakes at its knots
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Timing of a simulated run; simulated seconds, metres per simulated second."""
@@ -70,11 +74,23 @@ class SimConfig:
     max_speed: float = 1.0
     max_sim_s: float | None = None  # default: 6 x the lower bound + 120 s
     ahead_m: float | None = None    # default: what covers a round trip at max speed, plus a cell
+    knots_only: bool = False        # robots report as the process does: knots, changes and a 2 s heartbeat only
+    #                                 (default: a state every tick besides the knots)
 
     @property
     def coord_dt(self) -> float:
         """Simulated s between the coordinator's decisions (its wall tick at ``speed``)."""
         return TICK_S * self.speed
+
+    @classmethod
+    def live(cls, speed: float, state_hz: float = 10.0, resolution: float = 1.0, max_speed: float = 1.0,
+             latency_wall_s: float = LIVE_LATENCY_WALL_S, tick_wall_s: float = LIVE_TICK_WALL_S) -> SimConfig:
+        """A live run's timing at ``--speed speed``: bus latency and the robots' wake-up granularity in wall
+        seconds, scaled by the speed; reports as the robot process sends them (knots, changes, heartbeat);
+        the reach the coordinator process grants (``coordinator/wakeup.py``); no injected jitter or stalls."""
+        ahead = handover_ahead_m(Options(speed=speed, state_hz=state_hz, max_speed=max_speed), resolution)
+        return cls(robot_dt=tick_wall_s * speed, speed=speed, latency_s=latency_wall_s * speed, jitter=0.0,
+                   stall_rate=0.0, max_speed=max_speed, ahead_m=ahead, knots_only=True)
 
 
 @dataclass
@@ -151,6 +167,8 @@ class SimRobot:
         self.clock: SimClock | None = None
         self.refused = 0
         self.halted = False        # it heard the Shutdown: it stops where it is, as the process exits
+        self._said: tuple | None = None   # what its last state said (knots_only), and when (virtual wall s)
+        self._said_wall = -math.inf
 
     def sim_t(self, epoch_ns: int) -> float:
         return 0.0 if self.clock is None else self.clock.at(epoch_ns)
@@ -180,6 +198,16 @@ class SimRobot:
         if self.clock is not None and not p.started and epoch_ns >= self.clock.start_wall_ns:
             p.start(now)
         p.tick(now)
+
+    def changed(self, wall_s: float, heartbeat_s: float = 2.0) -> bool:
+        """Whether the process would send its state now: something it says changed (a grant taken, set off,
+        stopped, a new goal or wait), or ``heartbeat_s`` wall s passed since the last one."""
+        f = self.pilot.snapshot()
+        said = tuple(f[k] for k in ("mode", "target", "version", "granted", "waiting_for", "epoch"))
+        if said != self._said or wall_s - self._said_wall >= heartbeat_s:
+            self._said, self._said_wall = said, wall_s
+            return True
+        return False
 
     def state(self, epoch_ns: int, knot: Knot | None = None) -> RobotState:
         """Its state now, or as it was at ``knot`` (a waypoint its last tick passed), sent at ``epoch_ns``."""
@@ -291,7 +319,10 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
             else:
                 bot.tick(ns)
                 # each waypoint passed, as the robot process reports it, then where it is now
-                send_together(-1, [*(bot.state(ns, knot) for knot in p.knots), bot.state(ns)], w)
+                out = [bot.state(ns, knot) for knot in p.knots]
+                if not cfg.knots_only or bot.changed(w):
+                    out.append(bot.state(ns))
+                send_together(-1, out, w)
             xs[r], ys[r] = p.x, p.y
             mode = p.mode
             rest[r] = mode != RobotMode.MOVING

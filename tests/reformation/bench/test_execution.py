@@ -111,3 +111,20 @@ def test_the_simulated_run_ends_when_the_coordinator_has_shut_every_robot_down()
     res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(),
                    execution._sim_rng("corridor", 6, 419), inst.lower_bound_s)
     assert res.phase == "complete" and res.complete and res.unfilled == [] and res.refused == 0
+
+
+def test_the_live_timing_model_reports_as_the_process_does_and_completes():
+    """--live-speed: a live run's latency and reach at x10, robots reporting only knots, changes and a
+    heartbeat; a door case still completes without contact, as it does with a state every tick."""
+    from dataclasses import replace
+
+    live = SimConfig.live(10.0)
+    assert live.knots_only and live.jitter == 0 and live.stall_rate == 0 and live.speed == 10.0
+    assert live.latency_s == pytest.approx(0.03) and live.ahead_m > 1.5
+    inst = generate("door", 8, 0)
+    got = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, live,
+                   execution._sim_rng("door", 8, 0), inst.lower_bound_s)
+    assert got.complete and got.contacts == 0, got
+    every_tick = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
+                          replace(live, knots_only=False), execution._sim_rng("door", 8, 0), inst.lower_bound_s)
+    assert every_tick.complete and every_tick.contacts == 0
