@@ -181,6 +181,14 @@ class CoordinatorCore:
         self._unfilled: list[int] | None = None    # targets unfilled, as last judged (None: judge again)
         self._last_turn = 0.0
 
+    def decide_now(self, wall_s: float) -> bool:
+        """Bring the next traffic decision forward to ``wall_s`` (news from a robot); False before execution."""
+        if self._next_tick is None:
+            return False
+        self._next_tick = min(self._next_tick, wall_s)
+        self.next_turn_s = min(self.next_turn_s, wall_s)
+        return True
+
     @property
     def finished(self) -> bool:
         return self._stage == Stage.DONE

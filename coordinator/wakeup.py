@@ -81,11 +81,8 @@ class Wakeup:
         due = self.due_s()
         if due is None or wall_s < due or core.phase != Phase.EXECUTING:
             return False
-        tick = getattr(core, "_next_tick", None)    # the core's next decision (wall s); None before execution
-        if tick is None:
+        if not core.decide_now(wall_s):
             return False
-        # the core has no public "decide now"; bringing its next tick forward is what a due tick does
-        core._next_tick = min(tick, wall_s)
         self.pending = False
         self.last_s = wall_s
         self.hastened += 1

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from reformation.coordinator.core import Options
+from reformation.coordinator.core import CoordinatorCore, Options
 from reformation.coordinator.wakeup import Wakeup, handover_ahead_m
 from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import PlanAck, RobotState
@@ -26,7 +26,8 @@ def test_news_is_a_waypoint_passed_or_a_change_of_mode_not_progress_along_a_leg(
 
 def test_hastened_decisions_are_coalesced_and_only_while_executing():
     w = Wakeup(min_gap_s=0.005)
-    core = SimpleNamespace(phase=Phase.DISPATCHING, _next_tick=None)
+    core = SimpleNamespace(phase=Phase.DISPATCHING, _next_tick=None, next_turn_s=float("inf"))
+    core.decide_now = lambda wall_s: CoordinatorCore.decide_now(core, wall_s)     # the core's own rule
     w.hear(state())
     assert not w.hasten(core, 1.0)                               # not executing yet: its own pace
     core.phase, core._next_tick = Phase.EXECUTING, 1.05
