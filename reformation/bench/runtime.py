@@ -80,6 +80,8 @@ class Figures:
     cpu_s_by_role_exec: dict      # the same while executing
     mcap: str
     straight_lines: dict | None = None    # what an outside reader drawing straight lines between states finds
+    before_first: int | None = None       # messages sent before the first recorded one of their key
+    through_last: int | None = None       # messages sent up to the last recorded one of each key
     straight_line: str = ""               # the same as one line
 
 
@@ -234,6 +236,22 @@ def _latency_ms(rec, t0_s: float, t1_s: float) -> tuple[float | None, float | No
     return float(p50), float(p99)
 
 
+def _sequence_ends(rec) -> tuple[int, int] | None:
+    """(messages sent before the first recorded one of each key, messages sent up to and including the last
+    recorded one of each key), from the senders' per-key sequence numbers (each key counts from 0)."""
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    for m in rec.messages:
+        if m.msg is None:
+            continue
+        k, q = m.topic, int(m.msg.seq)
+        first[k] = min(first.get(k, q), q)
+        last[k] = max(last.get(k, q), q)
+    if not last:
+        return None
+    return sum(first.values()), sum(q + 1 for q in last.values())
+
+
 def _sent(log_dir: Path) -> int | None:
     """Messages the run's processes published, from the counts they log at exit (None without logs)."""
     if not log_dir.is_dir():
@@ -296,7 +314,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     if not s:
         sys.stderr.write(stderr.decode(errors="replace")[-3000:])
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
-    window, startup, robot_cpu, exec_lat, lines = None, None, {}, (None, None), None
+    window, startup, robot_cpu, exec_lat, lines, ends = None, None, {}, (None, None), None, None
     if Path(mcap).exists():
         from reformation.analysis.straight_lines import read_file as read_straight_lines
         from reformation.protocol.recording import read_recording_file
@@ -310,6 +328,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         if window is not None:
             exec_lat = _latency_ms(rec, *window)
         lines = read_straight_lines(mcap)
+        ends = _sequence_ends(rec)
     rss = list(sampler.rss.values()) or [0.0]
     return Figures(
         scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
@@ -328,6 +347,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         robot_rss_max_mb=max(rss), robot_rss_mean_mb=sum(rss) / len(rss),
         cpu_s_by_role=sampler.cpu_by_role(), cpu_s_by_role_exec=sampler.cpu_by_role(*window) if window else {},
         mcap=mcap, straight_lines=None if lines is None else lines.as_dict(),
+        before_first=None if ends is None else ends[0], through_last=None if ends is None else ends[1],
         straight_line="" if lines is None else lines.line(),
     )
 
@@ -369,6 +389,11 @@ def _print(f: Figures) -> None:
           f"(target <= {TARGETS['robot_rss_mb']:g} MB: {ok(f.robot_rss_max_mb <= TARGETS['robot_rss_mb'])})")
     print(f"  recorder            {f.messages} recorded of {_fmt(f.sent, 'd')} sent "
           f"({f.missing} missing by sequence numbers)")
+    if f.sent is not None and f.through_last is not None:
+        # sent = recorded + gaps + before each key's first recorded message + after its last one
+        after = f.sent - f.through_last
+        print(f"  ... unrecorded      {f.missing} in gaps, {f.before_first} before the first recorded message of "
+              f"their key, {after} after the last (sent as the recorder stopped: no gap shows them)")
     print(f"  {f.straight_line or 'straight-line reader: no recording'}")
     print(f"  recording           {f.mcap}")
 
