@@ -7,6 +7,9 @@ while executing), so no lock guards the fleet. A robot state that is news (a
 waypoint passed, a robot set off or stopped: ``coordinator/wakeup.py``) makes
 the core decide at once, coalesced to one decision per few wall milliseconds,
 so a cell a robot leaves is handed over when it is left, not at the next tick.
+After the process stood still (starved or stopped), it listens for a robot
+heartbeat's time before the next turn, so the core does not judge robots'
+progress (its watchdog) on the states it had before the stall.
 Every decision (discover, plan, dispatch, grant, resend, loss, resume) is the
 core's.
 """
@@ -19,10 +22,12 @@ import queue
 import threading
 import time
 
-from reformation.coordinator.core import CoordinatorCore, Now, Options, Outbox
+from reformation.coordinator.core import STALL_S, CoordinatorCore, Now, Options, Outbox
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.wakeup import Wakeup, handover_ahead_m
 from reformation.protocol.keys import RobotLeaf, coordinator_key, parse_key, robot_wild
+from reformation.protocol.kinds import Phase
+from reformation.protocol.messages import WAITING_STATE_PERIOD_S
 
 __all__ = ["Coordinator", "Options"]
 
@@ -30,6 +35,9 @@ log = logging.getLogger(__name__)
 
 MAX_DRAIN = 20000       # bus items applied per loop turn, so a backlog cannot starve the loop
 FINAL_FLUSH_S = 0.3     # wall s left for the last status and the shutdown to leave before the process ends
+# after the loop stood still: listen this long (wall s, at most the stall itself) before the core judges anyone:
+# every robot that is not parked says where it is within its waiting heartbeat, whatever the bus kept meanwhile
+BACKLOG_S = WAITING_STATE_PERIOD_S + 0.2
 
 
 def now() -> Now:
@@ -73,6 +81,16 @@ class Coordinator:
             self.wakeup.hear(value)
             self.send(self.core.receive(value, now()))
 
+    def take_backlog(self, seconds: float) -> None:
+        """Take what arrives for ``seconds`` (wall)."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            try:
+                item = self.inbox.get(timeout=left)
+            except queue.Empty:
+                return
+            self.handle(item)
+
     def wait(self, until_s: float, stop: threading.Event) -> None:
         """Take what arrives until wall ``until_s`` (the core's next turn) or, sooner, until news that the
         core may decide on now (``Wakeup.due_s``)."""
@@ -107,9 +125,15 @@ class Coordinator:
         self.attach()
         self.warm_up()
         core = self.core
+        last = time.monotonic()
         while not stop.is_set():
             self.drain()
             t0 = time.monotonic()
+            if t0 - last > STALL_S and core.phase == Phase.EXECUTING:
+                # the process stood still (starved, stopped): the states that piled up meanwhile come in a
+                # burst, or were lost on the way; hear every robot again before the core judges its progress
+                self.take_backlog(min(t0 - last, BACKLOG_S))
+                t0 = time.monotonic()
             hastened = self.wakeup.hasten(core, t0)
             out = core.turn(now(), dropped=int(sum(self.bus.dropped.values())))
             if hastened:
@@ -121,6 +145,7 @@ class Coordinator:
                 log.info("%d decisions made at once on news from the robots", self.wakeup.hastened)
                 time.sleep(FINAL_FLUSH_S)
                 return core.exit_code
+            last = time.monotonic()
             self.wait(core.next_turn_s, stop)
         log.info("coordinator stopped; robots carry on with their plans")
         return 130
