@@ -38,6 +38,7 @@ from reformation.protocol.kinds import Refusal, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
     PARKED_STATE_PERIOD_S,
+    PROGRESS_PER_STATE_HZ,
     WAITING_STATE_PERIOD_S,
     Arrival,
     ClockChange,
@@ -57,7 +58,6 @@ PARKED = frozenset({RobotMode.STARTING, RobotMode.READY, RobotMode.IDLE, RobotMo
 HEARTBEAT_S = WAITING_STATE_PERIOD_S          # wall s between states of a waiting robot that say nothing new
 PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its liveliness token says it is alive
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
-PROGRESS_PER_STATE_HZ = 2.5   # states reporting progress only, per wall s, at most this x state_hz (see progress_hz)
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
 

@@ -455,6 +455,8 @@ class CoordinatorCore:
         self.check_stalled(now)
         self.resend(now)
         self.discount_stall(t - self._last_turn, now)
+        if t - self._last_turn > 2 * TICK_S + 0.2:
+            self.pace.stall(t - self._last_turn)
         self._last_turn = t
         if t >= self._next_tick:
             self.pace.lag(t - self._next_tick)

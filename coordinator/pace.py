@@ -36,6 +36,7 @@ class Pace:
     _calm: int = 0
     lowest: float = 1.0                             # the least factor of the run so far
     last_lag_p90_s: float = 0.0
+    _stalled_s: float = 0.0                         # the longest stand-still of the coordinator's loop this window
 
     def reset(self) -> None:
         """Forget the lags so far (those of start-up), keep the senders' offsets."""
@@ -55,6 +56,12 @@ class Pace:
         """A lag measured directly (a tick that ran late, a queue that waited), in wall s."""
         self._lags.append(max(0.0, float(seconds)))
 
+    def stall(self, seconds: float) -> None:
+        """The coordinator's own loop stood still this long (wall s): the machine starved it. One such
+        stand-still says the run is behind even when few late states pile up meanwhile (robots near the
+        end of short grants stop, and say little)."""
+        self._stalled_s = max(self._stalled_s, float(seconds))
+
     def decide(self, now_s: float, adjust: bool = True) -> float | None:
         """At most once a window: the new factor if it changes, else None. ``now_s``: wall s, any origin.
         Without ``adjust`` only the lag is measured (``last_lag_p90_s``)."""
@@ -64,9 +71,10 @@ class Pace:
         if now_s - self._window_start < WINDOW_S:
             return None
         lags, self._lags, self._window_start = sorted(self._lags), [], now_s
+        stalled, self._stalled_s = self._stalled_s, 0.0
         if not lags or not self.enabled:
             return None
-        p90 = lags[min(len(lags) - 1, int(0.9 * len(lags)))]
+        p90 = max(lags[min(len(lags) - 1, int(0.9 * len(lags)))], stalled)
         self.last_lag_p90_s = p90
         if not adjust:
             return None

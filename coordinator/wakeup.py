@@ -20,16 +20,13 @@ from __future__ import annotations
 import math
 
 from reformation.protocol.kinds import Phase
-from reformation.protocol.messages import RobotState
+from reformation.protocol.messages import PROGRESS_PER_STATE_HZ, RobotState
 
 MIN_GAP_S = 0.005        # wall s between two hastened decisions at most once
 AHEAD_CELLS = 1.5        # cells of route a robot is granted ahead of where it reported itself ...
 HANDOVER_PERIODS = 0.3  # ... plus what it covers in this many state periods (1 / state_hz wall s): a report, a
 #                          decision and a grant under way (30 wall ms at 10 Hz; more in a large fleet, whose lower
 #                          state rate says the machine is busier and the round trip longer)
-# the robots' progress budget: states per wall s per unit of state_hz (agents/robot.py has the same; its
-# home would be protocol/messages.py, beside WAITING_STATE_PERIOD_S: a test checks the two agree)
-PROGRESS_PER_STATE_HZ = 2.5
 
 
 def handover_ahead_m(opts, resolution: float) -> float:

@@ -34,10 +34,15 @@ MAX_SPEED_MPS = 1.0
 # idle, spare, not started; its liveliness token says it is alive meanwhile), and after 1 s when waiting.
 PARKED_STATE_PERIOD_S = 5.0
 WAITING_STATE_PERIOD_S = 1.0
+# A moving robot reports every turn and stop at once, and its progress (a waypoint passed straight on, a leg's
+# middle) at most this many states per wall second per unit of its state rate; the coordinator sizes its
+# grants' reach by the same budget.
+PROGRESS_PER_STATE_HZ = 2.5
 
 
 class RobotState(Message, tag="robot_state"):
-    """A robot's pose and intent, published at a fixed wall rate.
+    """A robot's pose and intent, published at every change of velocity (its knots: setting off, each turn,
+    each stop, with their exact simulated time), at a leg's middle for progress, and as a heartbeat.
 
     ``next`` holds the path points the robot will pass through next (its
     committed motion), so states can be interpolated and conflicts predicted.

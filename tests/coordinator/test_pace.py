@@ -1,5 +1,7 @@
 """The real-time factor: down when the run lags, back up after calm windows, offsets between clocks ignored."""
 
+import pytest
+
 from reformation.coordinator import pace
 from reformation.coordinator.pace import Pace
 
@@ -74,3 +76,18 @@ def test_measuring_only_reports_the_lag_and_keeps_the_factor():
         p.lag(lag)
     assert p.decide(2.0, adjust=False) is None
     assert p.factor == 1.0 and p.last_lag_p90_s == 2.0
+
+
+def test_one_stand_still_of_the_coordinators_loop_slows_the_clock():
+    """A 0.8 s freeze with few late states behind it (robots stopped at the ends of short grants) is behind."""
+    from reformation.coordinator.pace import Pace
+
+    p = Pace()
+    p.decide(0.0)
+    for _ in range(50):
+        p.lag(0.0)
+    p.stall(0.8)
+    assert p.decide(1.1) == pytest.approx(0.7) and p.last_lag_p90_s == pytest.approx(0.8)
+    for _ in range(50):
+        p.lag(0.0)
+    assert p.decide(2.2) is None                       # the stand-still counts for its window only

@@ -52,4 +52,4 @@ def test_the_coordinator_assumes_the_progress_budget_the_robots_keep():
     from reformation.agents import robot
     from reformation.coordinator import wakeup
 
-    assert wakeup.PROGRESS_PER_STATE_HZ == robot.PROGRESS_PER_STATE_HZ
+    assert wakeup.PROGRESS_PER_STATE_HZ is robot.PROGRESS_PER_STATE_HZ      # one constant, in protocol.messages

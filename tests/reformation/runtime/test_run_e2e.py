@@ -148,7 +148,8 @@ def test_killed_robot_target_is_reassigned_and_formation_completes(tmp_path):
 @pytest.mark.parametrize("fixture, assign", [(PARKED, "0:0"), (HEAD_ON, "0:0,1:1")], ids=["parked", "head-on"])
 def test_deadlock_is_resolved_and_the_run_ends(tmp_path, fixture, assign):
     """(c) a one-cell corridor: an idle robot parked on the only way (they swap goals), or two robots meeting
-    head-on (a cycle of two waits: goals rotate)."""
+    head-on (they trade goals: a swap of two moving robots that lowers both distances, or, should a wait
+    cycle form first, a rotation)."""
     run_id = new_run_id("c")
     proc = reform("run", fixture, "--run", run_id, "--speed", "10", "--out", str(tmp_path), "--json",
                    "--assign", assign, "--timeout", "80")
@@ -160,9 +161,9 @@ def test_deadlock_is_resolved_and_the_run_ends(tmp_path, fixture, assign):
         moves = messages_of(path, Reassignment)
         assert moves, "the swap of targets was not announced"
         assert any(r.new_robot == 1 for r in moves)          # robot 1 took a goal robot 0 had
-        if fixture == HEAD_ON:                               # a wait cycle of two: goals rotate along it
+        if fixture == HEAD_ON:                               # both took a goal the other had
             rotations = messages_of(path, DeadlockResolution)
-            assert rotations and set(rotations[0].robots) == {0, 1}
+            assert {r.new_robot for r in moves} >= {0, 1} or (rotations and set(rotations[0].robots) == {0, 1})
         assert final_status(path).phase == Phase.COMPLETE
     finally:
         cleanup([proc], [run_id])
