@@ -72,6 +72,7 @@ START_DELAY_S = 0.5     # common start this far after the last ack (wall)
 CLOCK_LEAD_S = 0.2      # a new real-time factor is announced this far ahead of the instant it holds from (wall)
 RESUME_GRACE_S = PARKED_STATE_PERIOD_S + 3.0   # on resume, robots not heard again after this (wall) are lost
 WATCHDOG_SIM_S = 20.0   # a robot alive but not moving on its granted route this long (simulated s) is stalled
+REFUSALS_TO_GIVE_UP = 2  # copies of our grant a robot refused (blocked) after which it is written off
 WATCHDOG_MIN_S = 5.0    # ... and never less than this (wall s): a starved process is not a stalled robot
 LOSS_CONFIRM_S = 1.0    # a robot without token is lost once silent this long (wall s): a killed one in ~1 s
 STALL_S = 1.0           # a loop turn longer than this (wall) is a stall, not counted against the time bound
@@ -245,11 +246,14 @@ class CoordinatorCore:
             v.plan_unacked_s = None
 
     def check_refused(self, st: RobotState, now: Now) -> None:
-        """A robot that refused a grant of ours (its map says a leg is blocked) will not move on it, nor on any
-        re-sent copy: it is written off at once, so the robots behind it route around it or take its goal."""
+        """A robot that keeps refusing a grant of ours (its map says a leg is blocked) will not move on it,
+        nor on any re-sent copy: once it refused again after two copies, it is written off, so the robots
+        behind it route around it or take its goal. (One refusal alone may be of a forged grant.)"""
         bot = self.traffic.bots.get(st.robot)
+        v = self.fleet.view(st.robot)
         if bot is not None and bot.alive and st.refused_why == Refusal.BLOCKED.value and st.version < bot.version \
-                and st.epoch == self.epoch and st.refused > self._refused_seen.get(st.robot, 0):
+                and st.epoch == self.epoch and v.grant_copies >= REFUSALS_TO_GIVE_UP \
+                and st.refused > self._refused_seen.get(st.robot, 0):
             self._refused_seen[st.robot] = st.refused
             self.on_stalled(st.robot, f"it refused grant {bot.version} ({st.refused_why})", now)
 

@@ -268,11 +268,19 @@ def test_a_robot_that_moves_on_is_not_stalled():
     assert rig.core.lost() == []
 
 
-def test_a_refused_grant_writes_the_robot_off_at_once_so_the_queue_goes_on():
+def test_a_grant_refused_copy_after_copy_writes_the_robot_off_so_the_queue_goes_on():
+    """One refusal may be of a forged grant; refusing our grant again after two copies is for good."""
     rig = _hung_rig()
-    rig.state(1, mode=RobotMode.WAITING, plan_id=0, target=0, t=1.0, version=-1, refused=1,
-              refused_why="blocked")
+    refused = 0
+    while not rig.core.lost() and rig.w < 10.0:
+        refused += len(rig.of(MoveGrant, 1, since=rig.w))          # each copy that reached it, refused
+        rig.state(1, mode=RobotMode.WAITING, plan_id=0, target=0, t=1.0, version=-1, refused=refused + 1,
+                  refused_why="blocked")
+        if rig.core.lost():
+            break
+        rig.turn(round(rig.w + 0.05, 6))
     assert rig.core.lost() == [1] and rig.core.traffic.bots[0].goal == 0
+    assert 1.4 <= rig.w < 3.0                                        # after two copies, long before the watchdog
     assert any("robot 1 stalled: it refused grant" in line for _, line in rig.logs)
 
 

@@ -45,7 +45,9 @@ def test_a_given_timeout_is_kept_whatever_the_plan_says():
 @pytest.mark.timeout(240)
 @pytest.mark.processes
 def test_a_run_whose_coordinator_hangs_ends_by_itself_without_timeout(tmp_path):
-    """The coordinator is frozen (SIGSTOP) mid-run and no --timeout is given: the run still ends, as a timeout."""
+    """The coordinator is frozen (SIGSTOP) mid-run and no --timeout is given: the run still ends by itself, as
+    a timeout (the wall limit derived from its plan), or by the verdict of the successor ``reform run`` starts
+    for a coordinator silent for ``SILENT_COORDINATOR_S`` (here: the 20 simulated s bound is long past)."""
     run_id = f"wl-{uuid.uuid4().hex[:8]}"
     proc = subprocess.Popen([sys.executable, "-m", "reformation", "run",
                              str(ROOT / "scenarios" / "small-crossing.toml"),
@@ -86,5 +88,5 @@ def test_a_run_whose_coordinator_hangs_ends_by_itself_without_timeout(tmp_path):
         reader.join(10)
     err = "".join(lines)
     assert proc.returncode == 1, err[-2000:]
-    assert "derived from its plan" in err, err[-2000:]
+    assert "derived from its plan" in err or "time bound 20 simulated s exceeded" in err, err[-2000:]
     assert took < 90              # 2 x (20 s bound - t) / x10 + 30 s, and the orderly stop
