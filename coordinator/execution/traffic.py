@@ -358,8 +358,9 @@ class Traffic:
             if g != b.goal:
                 changes.append(GoalChange(b.robot, b.goal, g, why))
                 b.goal = g
-                self._touch_all()
                 b.version += 1
+        if changes:
+            self._touch_all()
         return changes
 
     # -- the step ------------------------------------------------------------------
@@ -567,8 +568,9 @@ class Traffic:
         """``other`` stands on the cell ``bot`` wants and is on its way somewhere too: trading goals helps when
         it lowers the pair's total distance, or keeps it and lowers the longer of the two (the one ahead in a
         queue takes the deeper goal and goes on, instead of stopping short and being swapped at its goal).
-        Every such trade lowers (total, longest) of the pair, and moves only lower distances, so trades
-        cannot go round in circles."""
+        Every such trade lowers (total, longest) of the pair and moves only lower distances, so these trades
+        alone cannot go round in circles (swaps with parked robots and rotations may raise them: the bench
+        checks that the mix completes)."""
         if bot.goal is None or other.goal is None:
             return False
         d = self.g.dist
