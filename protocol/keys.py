@@ -28,6 +28,7 @@ class RobotLeaf(StrEnum):
     ARRIVAL = "arrival"
     RIGHTOFWAY = "rightofway"
     ALIVE = "alive"          # the robot's liveliness token
+    MX = "mx"                # its negotiation inbox (negotiated execution): other robots put, only it hears
 
 
 class CoordinatorLeaf(StrEnum):

@@ -35,6 +35,8 @@ class RightOfWayKind(str, Enum):
 
     YIELD = "yield"
     RESUME = "resume"
+    STEP_BACK = "step_back"      # negotiated execution: ``robot`` (the higher number) stepped back one body
+    #                              position off ``other``'s way, and waits until it has passed (the paper's rule)
 
 
 @unique
@@ -52,3 +54,14 @@ class Refusal(str, Enum):
     TOO_FAST = "too_fast"        # a plan's max_speed is above the robot's speed limit
     NOT_COORDINATOR = "not_coordinator"   # a plan or command not signed by the run's coordinator
     STALE_EPOCH = "stale_epoch"  # a command from a coordinator older than one it has heard (superseded, resumed)
+    FORGED = "forged"            # a negotiation message without its sender's valid signature
+    REPLAYED = "replayed"        # a negotiation message (sender, sequence number) already taken
+
+
+@unique
+class Execution(str, Enum):
+    """Who decides right-of-way during execution."""
+
+    CENTRAL = "central"          # the coordinator grants every leg (coordinator/execution/traffic.py)
+    NEGOTIATED = "negotiated"    # robots hand cell tokens to each other (agents/negotiation/); the coordinator
+    #                              only plans, starts and watches

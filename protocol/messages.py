@@ -152,6 +152,98 @@ class RightOfWay(Message, tag="right_of_way"):
     y: float
 
 
+Cell = tuple[int, int]
+
+
+class Negotiation(Message, kw_only=True):
+    """A robot-to-robot message of negotiated execution, put on the receiver's ``robot/<to>/mx`` inbox and
+    signed with the sender's own key (``robot``: the sender). ``cell``s are lock cells (``agents/negotiation``)."""
+
+    robot: int
+    to: int
+    epoch: int = 0                     # the plan epoch it belongs to: messages of another epoch are dropped
+
+
+class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
+    """``origin`` asks for the token of ``cell`` (forwarded along the token's trail: ``hops``). It says
+    where it stands and whither it is bound, so the holder can decide a goal swap or a step back."""
+
+    cell: Cell
+    origin: int
+    ask: int                           # the origin's request counter: a reply names it, stale ones are dropped
+    hops: int = 0
+    vertex: Cell = (0, 0)              # the lock cell the origin stands on
+    goal: int | None = None
+    goal_version: int = 0
+
+
+class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):
+    """The token of ``cell`` at ``version`` (every hand-over adds one), re-sent until acknowledged.
+    ``standers``: robots standing (robot, x, y metres) whose disc reaches into the cell without its token;
+    the new holder keeps every leg through it ``2 r`` from them."""
+
+    cell: Cell
+    version: int
+    standers: list[tuple[int, float, float]] = []
+
+
+class CellAck(Negotiation, kw_only=True, tag="cell_ack"):
+    cell: Cell
+    version: int
+
+
+class CellDefer(Negotiation, kw_only=True, tag="cell_defer"):
+    """The holder of ``cell`` needs it now (``reason``): ``to`` waits for ``robot`` (a wait edge). It says
+    where the holder stands and whither it is bound, for swaps and cycle detection."""
+
+    cell: Cell
+    ask: int
+    reason: str
+    vertex: Cell = (0, 0)
+    goal: int | None = None
+    goal_version: int = 0
+    waiting_for: int | None = None     # whom the holder itself waits for (None: nobody)
+
+
+class SwapOffer(Negotiation, kw_only=True, tag="swap_offer"):
+    """A robot standing on the asker's next cell offers its goal (``goal`` at ``goal_version``) for the
+    asker's (``their_goal`` at ``their_version``): a two-party commit; it holds its goal until answered."""
+
+    goal: int | None
+    goal_version: int
+    their_goal: int | None
+    their_version: int
+    cell: Cell
+
+
+class SwapReply(Negotiation, kw_only=True, tag="swap_reply"):
+    """The asker's answer to a ``SwapOffer``: ``accept`` (the goals are traded from now) or not."""
+
+    accept: bool
+    goal_version: int                  # the offerer's goal version the reply answers
+
+
+class Probe(Negotiation, kw_only=True, tag="probe"):
+    """Edge chasing (Chandy-Misra-Haas): ``path`` robots so far each wait for the next; back at
+    ``path[0]`` it is a cycle."""
+
+    path: list[int]
+    goals: list[int | None]
+    versions: list[int]
+
+
+class Rotate(Negotiation, kw_only=True, tag="rotate"):
+    """A wait cycle's goals move one step along it (``cycle[k]`` takes ``goals[k - 1]``), by two-phase
+    commit: ``phase`` prepare, vote (``yes``), commit or abort; ``cycle[0]`` coordinates."""
+
+    phase: str
+    cycle: list[int]
+    goals: list[int | None]
+    versions: list[int]
+    round: int
+    yes: bool = True
+
+
 class PlannedPath(msgspec.Struct, kw_only=True, gc=False):
     robot: int
     target: int
@@ -250,9 +342,18 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     DeadlockResolution,
     PlanMismatch,
     Shutdown,
+    CellRequest,
+    CellGrant,
+    CellAck,
+    CellDefer,
+    SwapOffer,
+    SwapReply,
+    Probe,
+    Rotate,
 )
 
 AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
+    | CellRequest | CellGrant | CellAck | CellDefer | SwapOffer | SwapReply | Probe | Rotate
 )

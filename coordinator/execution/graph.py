@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from reformation.coordinator.planning.geodesic import MOVES, Searcher
+from reformation.protocol.lockcells import MAX_SPLIT, lock_grid  # noqa: F401  (the lock grid, shared with the robots)
 from reformation.protocol.map import Grid
 
 Cell = tuple[int, int]
@@ -43,35 +44,6 @@ def _carries(field: np.ndarray, blocked: np.ndarray, cell: Cell) -> bool:
                     abs(abs(float(field[uy, ux]) - float(field[wy, wx])) - math.sqrt(2.0)) < tol:
                 return True
     return False
-
-
-MAX_SPLIT = 8      # lock cells are never finer than a planning cell / this (point robots: r = 0)
-
-
-def _distinct(grid: Grid, points: np.ndarray) -> bool:
-    cells = grid.cells_of(points)
-    return len({(int(x), int(y)) for x, y in cells}) == len(cells)
-
-
-def lock_grid(grid: Grid, targets: np.ndarray, starts: np.ndarray, radius: float, clearance_m: float = 0.0) -> Grid:
-    """The grid robots lock cells of: the planning grid with each cell split k x k, for the smallest k that
-    gives every target and every start a cell of its own (TSWAP needs one vertex per target and per robot),
-    as long as a cell stays wider than ``2 r + clearance`` (robots at neighbouring centres never touch).
-    A split cell is blocked exactly when its planning cell is, so every lock-cell centre and every edge
-    between them lies in free planning cells: the robots' own map check accepts them.
-
-    When no such k exists (targets closer than a lock cell can be made), the finest allowed grid."""
-    targets = np.asarray(targets, float).reshape(-1, 2)
-    starts = np.asarray(starts, float).reshape(-1, 2)
-    side = 2.0 * float(radius) + float(clearance_m)
-    best, k = grid, 1
-    while True:
-        g = grid if k == 1 else Grid(np.kron(grid.blocked, np.ones((k, k), dtype=bool)), grid.resolution / k)
-        if _distinct(g, targets) and _distinct(g, starts):
-            return g
-        best, k = g, k + 1
-        if grid.resolution / k <= side + 1e-9 or k > MAX_SPLIT:
-            return best
 
 
 class CellGraph:

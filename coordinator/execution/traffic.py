@@ -30,7 +30,7 @@ from enum import Enum
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from reformation.coordinator.execution.geometry import Cell, Point, near, point_segment, swept_cells
+from reformation.protocol.geometry import Cell, Point, near, point_segment, swept_cells
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.protocol.errors import PlanningError
 

@@ -7,7 +7,7 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reformation.coordinator.execution.geometry import point_segment, segment_distance, swept_cells
+from reformation.protocol.geometry import point_segment, segment_distance, swept_cells
 
 
 def test_distances_by_hand():
@@ -51,7 +51,7 @@ def test_near_is_segment_distance_below_clear_with_its_shortcut():
     """The bounding-box shortcut never changes the answer (random segments, points, clearances)."""
     import random
 
-    from reformation.coordinator.execution.geometry import near, segment_distance
+    from reformation.protocol.geometry import near, segment_distance
 
     rng = random.Random(7)
     for _ in range(20000):
@@ -66,7 +66,7 @@ def test_the_segment_square_distance_agrees_with_the_edge_by_edge_one():
     """The clipped form against the plain definition: the least distance to the square's four edges, or 0."""
     import random
 
-    from reformation.coordinator.execution.geometry import _segment_square, segment_distance
+    from reformation.protocol.geometry import _segment_square, segment_distance
 
     def reference(a, b, x0, y0, s):
         x1, y1 = x0 + s, y0 + s

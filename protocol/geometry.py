@@ -1,4 +1,5 @@
-"""PURE plane geometry of robots' discs sweeping segments; metres, plain floats (hot path, no numpy).
+"""PURE plane geometry of robots' discs sweeping segments; metres, plain floats (hot path, no numpy). Shared by the
+coordinator's controller and the robots' negotiation.
 
 A *leg* is a straight segment a robot's centre may travel; a robot standing
 still holds a zero-length leg. Two robots can never touch while each stays on
