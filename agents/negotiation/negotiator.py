@@ -1,12 +1,73 @@
-"""PURE one robot's negotiation (skeleton: the interface the robot process and the simulator drive)."""
+"""PURE one robot's side of negotiated execution: cell tokens, TSWAP's swaps and rotations, the step back.
+
+Safety (no clock, no central party): every lock cell has one token. A robot appends a leg to its route only
+when it holds the token of every cell the leg's disc sweeps (``World.footprint``), and it hands a token on
+only when its own remaining route no longer sweeps that cell. So the remaining routes of two robots never
+share a cell, which keeps their centres ``2 r`` apart. One exception keeps tight formations possible: a
+robot *standing* may hand on a token of a cell its disc reaches into (not the cell it stands in); it then
+rides on the token as a *stander*, and every later holder keeps its legs through that cell ``2 r`` from
+the stander's exact point. Robots whose start discs reach into a cell another robot's token starts in
+begin as its standers. Grants are re-sent until acknowledged; a (cell, version) pair makes copies harmless.
+
+Liveness (TSWAP, Okumura and Defago, negotiated): a robot heads for the next cell on a shortest path to its
+goal and asks the holder of each token it lacks (requests follow the token's trail from its first holder).
+A token not in use goes at once to the lowest-numbered asker; one collected for a leg not yet begun goes to
+a lower-numbered asker and is asked for again later (wound-wait). A robot standing on the cell asked for:
+- parked (at its goal, or without one): offers a goal swap, a two-party commit;
+- waiting, asked by a lower number, with step-backs left: steps back one cell off the asker's way (the
+  paper's rule; a ``step_back`` event), then goes on from there;
+- otherwise it defers: the asker waits for it (a wait edge). A robot waiting long sends a probe along the
+  wait edges (Chandy-Misra-Haas); a probe that comes back closes a cycle, whose lowest-numbered member
+  rotates the goals one step along it by two-phase commit.
+"""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
+from dataclasses import dataclass, field
 
 from reformation.agents.negotiation.world import World
 from reformation.agents.pilot import Event, Pilot
-from reformation.protocol.messages import Negotiation
+from reformation.protocol.kinds import RightOfWayKind
+from reformation.protocol.lockcells import Cell, Point
+from reformation.protocol.messages import (
+    CellAck,
+    CellDefer,
+    CellGrant,
+    CellRequest,
+    Negotiation,
+    Probe,
+    Rotate,
+    SwapOffer,
+    SwapReply,
+)
+
+MAX_HOPS = 48             # a request forwarded this often is dropped (its origin asks again)
+LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
+PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
+STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
+_EPS = 1e-9
+
+
+@dataclass
+class Token:
+    version: int
+    standers: list[tuple[int, float, float]] = field(default_factory=list)
+
+
+@dataclass
+class Want:
+    """A token asked for: the request's id, where it was sent, and when (wall s)."""
+
+    ask: int
+    to: int
+    wall: float
+    deferred_by: int | None = None
+
+
+def _same(p: Point, q: Point) -> bool:
+    return abs(p[0] - q[0]) <= _EPS and abs(p[1] - q[1]) <= _EPS
 
 
 class Negotiator:
@@ -15,28 +76,510 @@ class Negotiator:
     Drive it: ``hear(msg)`` for every authenticated message on its inbox; after each ``pilot.tick(t)``,
     ``step(t, wall)`` returns the messages to put on ``robot/<msg.to>/mx``; ``take_events()`` the
     right-of-way events (step backs, yields, resumes) to publish; ``next_wake_wall()`` when to call
-    ``step`` again if nothing arrives (resends)."""
+    ``step`` again if nothing arrives (resends). ``t`` is simulated s, ``wall`` wall s (any origin)."""
 
     def __init__(self, world: World, robot: int, pilot: Pilot, goal: int | None, *, run: str = "",
-                 epoch: int = 0, resend_wall_s: float = 0.3, step_backs: int = 3):
-        self.world, self.robot, self.pilot, self.run, self.epoch = world, int(robot), pilot, run, int(epoch)
-        self.goal = goal
+                 epoch: int = 0, resend_wall_s: float = 0.3, step_backs: int = STEP_BACKS):
+        self.world, self.g = world, world.graph
+        self.robot, self.pilot, self.run, self.epoch = int(robot), pilot, run, int(epoch)
+        self.goal: int | None = None
         self.goal_version = 0
+        self._set_goal(goal, bump=False)
         self.resend_wall_s = float(resend_wall_s)
         self.budget = int(step_backs)
         self.step_backs = self.swaps = self.rotations = 0
         self.sent: Counter = Counter()
+        self.dropped = 0                                   # messages of another epoch or for someone else
         self._events: list[Event] = []
+        self.held: dict[Cell, Token] = {c: Token(0, world.start_standers(c)) for c in world.home_cells(self.robot)}
+        self.known: dict[Cell, int] = {}                   # highest version of each token seen
+        self.trail: dict[Cell, int] = {}                   # whom I last gave each token
+        self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold or await
+        self.wants: dict[Cell, Want] = {}
+        self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
+        self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
+        self._ask = 0
+        self._deferred: set[tuple] = set()                  # defers sent (no repeats while nothing changed)
+        self.blocked_by: dict[Cell, tuple[int, str, float]] = {}   # cell -> (holder, reason, wall) of its defer
+        self._poked: dict[int, float] = {}
+        self._out: list[Negotiation] = []
+        self._inbox: list[Negotiation] = []
+        self.waiting_for: int | None = None
+        self._waiting_since: float | None = None
+        self._probed_wall = -math.inf
+        self.offer: tuple[int, SwapOffer, float] | None = None      # my swap offer awaiting a reply
+        self.answered: dict[tuple[int, int], bool] = {}             # (offerer, its goal version) -> my answer
+        self.lock: tuple[int, int] | None = None                    # rotation (initiator, round) I voted yes in
+        self.rotation: dict | None = None                           # the rotation I coordinate
+        self._round = 0
+        self.stepping: Cell | None = None                            # the cell I step back into
+        self.gave_way_to: int | None = None
+        self._wall = 0.0
+        self._t = 0.0
 
+    # -- inputs ----------------------------------------------------------------------
     def hear(self, msg: Negotiation) -> None:
-        raise NotImplementedError
+        if msg.to != self.robot or msg.epoch != self.epoch:
+            self.dropped += 1
+            return
+        self._inbox.append(msg)
 
+    def set_goal(self, goal: int | None) -> None:
+        """A goal from outside (a plan at the start, or a coordinator's repair)."""
+        self._set_goal(goal)
+
+    def _set_goal(self, goal: int | None, bump: bool = True) -> None:
+        self.goal = goal
+        if bump:
+            self.goal_version += 1
+        p = self.pilot
+        p.target = goal
+        p.target_xy = None if goal is None else self.world.targets[goal]
+
+    # -- where I am ----------------------------------------------------------------------
+    def _pos(self) -> Point:
+        return (self.pilot.x, self.pilot.y)
+
+    def _end(self) -> Point:
+        return self.pilot.route[-1]
+
+    @property
+    def vertex(self) -> Cell:
+        """The cell my route ends in (TSWAP's vertex)."""
+        return self.g.cell_of(self._end())
+
+    def _standing(self) -> bool:
+        return self.pilot.standing
+
+    def parked(self) -> bool:
+        return self.goal is None or self.vertex == self.g.target_cells[self.goal]
+
+    def _needed(self) -> set[Cell]:
+        """The cells my remaining route sweeps, from where I am."""
+        p = self.pilot
+        pts = [self._pos(), *p.route[p.reached + 1:]]
+        out: set[Cell] = set(self.world.footprint(pts[0], pts[0]))
+        for a, b in zip(pts, pts[1:]):
+            out.update(self.world.footprint(a, b))
+        return out
+
+    # -- the step ------------------------------------------------------------------------
     def step(self, t: float, wall: float) -> list[Negotiation]:
-        raise NotImplementedError
+        self._t, self._wall = t, wall
+        inbox, self._inbox = self._inbox, []
+        for msg in inbox:
+            self._handle(msg)
+        needed = self._needed()
+        self._serve(needed)
+        if self.pilot.started:
+            self._decide(needed)
+        self._resend()
+        out, self._out = self._out, []
+        return out
 
     def take_events(self) -> list[Event]:
         out, self._events = self._events, []
         return out
 
     def next_wake_wall(self) -> float | None:
-        return None
+        due = [w + self.resend_wall_s for _, w in self.unacked.values()]
+        due += [w.wall + self._resend_after(w) for w in self.wants.values()]
+        if self.offer is not None:
+            due.append(self.offer[2] + self.resend_wall_s)
+        if self.waiting_for is not None and self._waiting_since is not None:
+            due.append(max(self._waiting_since, self._probed_wall) + PROBE_AFTER_WALL_S)
+        return min(due) if due else None
+
+    def _send(self, msg: Negotiation) -> None:
+        self.sent[type(msg).__name__] += 1
+        self._out.append(msg)
+
+    def _msg(self, cls, to: int, **kw):
+        return cls(run=self.run, robot=self.robot, to=int(to), epoch=self.epoch, **kw)
+
+    # -- messages ------------------------------------------------------------------------
+    def _handle(self, m: Negotiation) -> None:
+        if isinstance(m, CellRequest):
+            self._on_request(m)
+        elif isinstance(m, CellGrant):
+            self._on_grant(m)
+        elif isinstance(m, CellAck):
+            self.unacked.pop((tuple(m.cell), m.version), None)
+        elif isinstance(m, CellDefer):
+            self._on_defer(m)
+        elif isinstance(m, SwapOffer):
+            self._on_offer(m)
+        elif isinstance(m, SwapReply):
+            self._on_reply(m)
+        elif isinstance(m, Probe):
+            self._on_probe(m)
+        elif isinstance(m, Rotate):
+            self._on_rotate(m)
+
+    def _on_request(self, m: CellRequest) -> None:
+        c = tuple(m.cell)
+        if m.origin == self.robot:
+            return
+        if c in self.held or c in self.wants:
+            self.queue.setdefault(c, {})[m.origin] = m     # served (or forwarded with the token) in _serve
+            return
+        self._forward(m)
+
+    def _forward(self, m: CellRequest) -> None:
+        c = tuple(m.cell)
+        if m.hops >= MAX_HOPS:
+            return
+        to = self.trail.get(c)
+        if to is None:
+            to = self.world.home(c)
+            if to == self.robot:
+                return                                          # nobody known: the origin asks again
+        self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
+                             vertex=tuple(m.vertex), goal=m.goal, goal_version=m.goal_version))
+
+    def _on_grant(self, m: CellGrant) -> None:
+        c = tuple(m.cell)
+        self._send(self._msg(CellAck, m.robot, cell=c, version=m.version))
+        if m.version <= self.known.get(c, -1) or c in self.held:
+            return                                              # a copy
+        self.known[c] = m.version
+        self.held[c] = Token(m.version, [s for s in m.standers if s[0] != self.robot])
+        self.trail.pop(c, None)
+        self.wants.pop(c, None)
+        self.blocked_by.pop(c, None)
+
+    def _on_defer(self, m: CellDefer) -> None:
+        c = tuple(m.cell)
+        w = self.wants.get(c)
+        if w is None or w.ask != m.ask:
+            return
+        w.deferred_by = m.robot
+        w.to = m.robot                                          # it holds the token: ask it next time
+        self.blocked_by[c] = (m.robot, m.reason, self._wall)
+
+    # -- handing tokens on -----------------------------------------------------------------
+    def _serve(self, needed: set[Cell]) -> None:
+        """Answer the queued requests for tokens I hold."""
+        for c in list(self.queue):
+            reqs = self.queue[c]
+            if not reqs:
+                del self.queue[c]
+                continue
+            tok = self.held.get(c)
+            if tok is None:
+                if c not in self.wants:                        # I gave up on it: send them on
+                    for r in reqs.values():
+                        self._forward(r)
+                    del self.queue[c]
+                continue
+            first = min(reqs)
+            m = reqs[first]
+            if c not in needed and (c not in self.reserved or first < self.robot):
+                self._give(c, first, tok)
+                continue
+            if c in needed and self._standing() and self.parked() and c != self.g.cell_of(self._pos()):
+                # my disc only reaches into it: hand it on, and ride on it as a stander
+                tok.standers = [*tok.standers, (self.robot, *self._pos())]
+                self._give(c, first, tok)
+                continue
+            if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
+                self._standing_asked(c, m)
+            for r in list(reqs.values()):
+                self._defer(c, r, "moving" if c in needed and not self._standing() else
+                            "reserved" if c not in needed else "standing")
+
+    def _give(self, c: Cell, to: int, tok: Token) -> None:
+        del self.held[c]
+        self.reserved.discard(c)
+        version = tok.version + 1
+        self.known[c] = version
+        self.trail[c] = to
+        g = self._msg(CellGrant, to, cell=c, version=version, standers=list(tok.standers))
+        self.unacked[(c, version)] = (g, self._wall)
+        self._send(g)
+        reqs = self.queue.pop(c, {})
+        reqs.pop(to, None)
+        for r in reqs.values():                                 # the others ask the new holder
+            self._forward(r)
+
+    def _defer(self, c: Cell, m: CellRequest, reason: str) -> None:
+        key = (c, m.origin, m.ask, reason, self.waiting_for, self.goal_version)
+        if key in self._deferred:
+            return
+        self._deferred.add(key)
+        self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason=reason, vertex=self.vertex,
+                             goal=self.goal, goal_version=self.goal_version, waiting_for=self.waiting_for))
+
+    def _standing_asked(self, c: Cell, m: CellRequest) -> None:
+        """Someone wants the cell I stand in: swap goals if I am parked, step back if it has the lower
+        number (and I have step-backs left), else it waits for me."""
+        if self.offer is not None or self.lock is not None or self.stepping is not None:
+            return
+        if self.parked():
+            if m.goal is None and self.goal is None:
+                return
+            offer = self._msg(SwapOffer, m.origin, goal=self.goal, goal_version=self.goal_version,
+                              their_goal=m.goal, their_version=m.goal_version, cell=c)
+            self.offer = (m.origin, offer, self._wall)
+            self._send(offer)
+            return
+        if m.origin < self.robot and self.budget > 0:
+            self._step_back(m)
+
+    def _step_back(self, m: CellRequest) -> None:
+        """The paper's rule: off the lower number's way by one cell (one body position), then on."""
+        v = self.vertex
+        theirs = {tuple(m.vertex), v}
+        if m.goal is not None:
+            theirs.update(self.g.descending(m.goal, v)[:1])
+            theirs.update(self.g.descending(m.goal, tuple(m.vertex))[:1])
+        mine = self.g.descending(self.goal, v) if self.goal is not None else []
+        options = [u for u in self.g.neighbours(v) if u not in theirs and not self._held_up(u)]
+        options.sort(key=lambda u: (u not in mine, abs(u[0] - v[0]) + abs(u[1] - v[1])))
+        if options:
+            self.stepping = options[0]
+            self.gave_way_to = m.origin
+
+    def _held_up(self, u: Cell, fresh_s: float = 1.5) -> bool:
+        """Whether a robot standing there deferred my request for ``u`` lately."""
+        b = self.blocked_by.get(u)
+        return b is not None and b[1] == "standing" and self._wall - b[2] < fresh_s
+
+    # -- deciding where to go ---------------------------------------------------------------
+    def _decide(self, needed: set[Cell]) -> None:
+        p = self.pilot
+        if not p.standing and p.left_m() > LOOKAHEAD_M:
+            return
+        a = self._end()
+        leg = self._next_leg(a)
+        if leg is None:
+            self.reserved.clear()
+            self._drop_wants(set())
+            self._note_wait(None)
+            return
+        b, why = leg
+        cells = self.world.footprint(a, b)
+        lacking = [c for c in cells if c not in self.held]
+        self.reserved = {c for c in cells if c not in needed}    # kept when they come, unless a lower number asks
+        self._drop_wants(set(lacking))
+        if lacking:
+            for c in lacking:
+                self._ask_for(c)
+            who = [w.deferred_by for c in lacking if (w := self.wants.get(c)) and w.deferred_by is not None]
+            self._note_wait(min(who) if who else None)
+            return
+        for c in cells:
+            s = self.world.clear_of(a, b, self.held[c].standers, self.robot)
+            if s is not None:
+                self._note_wait(s[0])
+                self._poke(s[0], (s[1], s[2]))
+                return
+        self._append(b, why)
+
+    def _next_leg(self, a: Point) -> tuple[Point, str] | None:
+        """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""
+        v = self.g.cell_of(a)
+        if self.stepping is not None:
+            if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
+                return self.g.centre(self.stepping), "step_back"
+            self.stepping = self.gave_way_to = None              # that cell is taken: it waits instead
+        if self.goal is None:
+            return None
+        if v == self.g.target_cells[self.goal]:
+            p = self.world.targets[self.goal]
+            return None if _same(a, p) else (p, "settle")
+        desc = self.g.descending(self.goal, v)
+        if not desc:
+            return None
+        for u in desc:
+            if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(u)) if c not in self.held):
+                return self.g.centre(u), "advance"
+        return self.g.centre(desc[0]), "advance"
+
+    def _append(self, b: Point, why: str) -> None:
+        p = self.pilot
+        p.grant(p.version + 1, len(p.route), [b], self.goal,
+                None if self.goal is None else self.world.targets[self.goal], None, now=self._t)
+        self.reserved.clear()
+        self._note_wait(None)
+        if why == "step_back":
+            self.stepping = None
+            self.budget -= 1
+            self.step_backs += 1
+            self._events.append(Event(RightOfWayKind.STEP_BACK, self._t, p.x, p.y, other=self.gave_way_to))
+            self.gave_way_to = None
+
+    def _ask_for(self, c: Cell) -> None:
+        w = self.wants.get(c)
+        if w is not None:
+            return
+        self._ask += 1
+        to = self.trail.get(c, self.world.home(c))
+        self.wants[c] = Want(self._ask, to, -math.inf)
+
+    def _drop_wants(self, keep: set[Cell]) -> None:
+        for c in [c for c in self.wants if c not in keep]:
+            del self.wants[c]
+
+    def _resend_after(self, w: Want) -> float:
+        return self.resend_wall_s * (4.0 if w.deferred_by is not None else 1.0)
+
+    def _resend(self) -> None:
+        wall = self._wall
+        for c, w in self.wants.items():
+            if wall - w.wall >= self._resend_after(w):
+                w.wall = wall
+                to = w.to if w.to != self.robot else self.world.home(c)
+                if to == self.robot:
+                    continue
+                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=w.ask, vertex=self.vertex,
+                                     goal=self.goal, goal_version=self.goal_version))
+        for key, (g, sent) in list(self.unacked.items()):
+            if wall - sent >= self.resend_wall_s:
+                self.unacked[key] = (g, wall)
+                self._send(g)
+        if self.offer is not None and wall - self.offer[2] >= self.resend_wall_s:
+            self.offer = (self.offer[0], self.offer[1], wall)
+            self._send(self.offer[1])
+        if self.rotation is not None and wall - self.rotation["wall"] >= self.resend_wall_s:
+            self._rotation_send()
+        self._maybe_probe()
+
+    def _note_wait(self, other: int | None) -> None:
+        if other == self.waiting_for:
+            return
+        p = self.pilot
+        if self.waiting_for is not None:
+            self._events.append(Event(RightOfWayKind.RESUME, self._t, p.x, p.y, other=self.waiting_for))
+        if other is not None:
+            self._events.append(Event(RightOfWayKind.YIELD, self._t, p.x, p.y, other=other))
+            p.yields += 1
+        self.waiting_for = other
+        p.waiting_for = other
+        p._told = other
+        self._waiting_since = None if other is None else self._wall
+
+    def _poke(self, robot: int, where: Point) -> None:
+        """A stander is in the way of my next leg: ask it for the cell it stands in, so it decides (a parked
+        one offers a goal swap)."""
+        if self._wall - self._poked.get(robot, -math.inf) < self.resend_wall_s:
+            return
+        self._poked[robot] = self._wall
+        self._send(self._msg(CellRequest, robot, cell=self.g.cell_of(where), origin=self.robot, ask=0,
+                             vertex=self.vertex, goal=self.goal, goal_version=self.goal_version))
+
+    # -- goal swaps ------------------------------------------------------------------------
+    def _on_offer(self, m: SwapOffer) -> None:
+        key = (m.robot, m.goal_version)
+        if key in self.answered:
+            self._send(self._msg(SwapReply, m.robot, accept=self.answered[key], goal_version=m.goal_version))
+            return
+        ok = (m.their_goal == self.goal and m.their_version == self.goal_version and self.lock is None
+              and self.offer is None and self.rotation is None and self.goal is not None)
+        if ok:
+            self._set_goal(m.goal)
+            self.swaps += 1
+        self.answered[key] = ok
+        self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version))
+
+    def _on_reply(self, m: SwapReply) -> None:
+        if self.offer is None or self.offer[0] != m.robot or self.offer[1].goal_version != m.goal_version:
+            return
+        offer = self.offer[1]
+        self.offer = None
+        if m.accept:
+            self._set_goal(offer.their_goal)
+            self.swaps += 1
+
+    # -- wait cycles ---------------------------------------------------------------------------
+    def _maybe_probe(self) -> None:
+        if self.waiting_for is None or self._waiting_since is None or not self._standing():
+            return
+        if not any(b[0] == self.waiting_for and b[1] == "standing" for b in self.blocked_by.values()):
+            return
+        if self._wall - max(self._waiting_since, self._probed_wall) < PROBE_AFTER_WALL_S:
+            return
+        self._probed_wall = self._wall
+        self._send(self._msg(Probe, self.waiting_for, path=[self.robot], goals=[self.goal],
+                             versions=[self.goal_version]))
+
+    def _on_probe(self, m: Probe) -> None:
+        path = list(m.path)
+        if path[0] == self.robot:
+            self._start_rotation(path, list(m.goals), list(m.versions))
+            return
+        if self.robot in path or self.waiting_for is None or not self._standing() or self.parked():
+            return
+        self._send(self._msg(Probe, self.waiting_for, path=[*path, self.robot], goals=[*m.goals, self.goal],
+                             versions=[*m.versions, self.goal_version]))
+
+    def _start_rotation(self, cycle: list[int], goals: list, versions: list[int]) -> None:
+        if min(cycle) != self.robot or self.rotation is not None or self.lock is not None or self.offer is not None:
+            return
+        if goals[0] != self.goal or versions[0] != self.goal_version or len(cycle) < 2:
+            return
+        self._round += 1
+        self.rotation = dict(cycle=cycle, goals=goals, versions=versions, round=self._round, votes={},
+                             phase="prepare", wall=-math.inf)
+        self.lock = (self.robot, self._round)
+        self._rotation_send()
+
+    def _rotation_send(self) -> None:
+        rot = self.rotation
+        rot["wall"] = self._wall
+        for r in rot["cycle"]:
+            if r == self.robot or (rot["phase"] == "prepare" and r in rot["votes"]):
+                continue
+            if rot["phase"] in ("commit", "abort") and rot["votes"].get(r) == "done":
+                continue
+            self._send(self._msg(Rotate, r, phase=rot["phase"], cycle=rot["cycle"], goals=rot["goals"],
+                                 versions=rot["versions"], round=rot["round"]))
+
+    def _on_rotate(self, m: Rotate) -> None:
+        cycle = list(m.cycle)
+        me = (m.cycle[0], m.round)
+        if m.phase == "prepare":
+            k = cycle.index(self.robot) if self.robot in cycle else -1
+            nxt = cycle[(k + 1) % len(cycle)]
+            ok = (k > 0 and (self.lock is None or self.lock == me) and self.offer is None and self.rotation is None
+                  and m.goals[k] == self.goal and m.versions[k] == self.goal_version and self.waiting_for == nxt)
+            if ok:
+                self.lock = me
+            self._send(self._msg(Rotate, m.robot, phase="vote", cycle=cycle, goals=m.goals, versions=m.versions,
+                                 round=m.round, yes=ok))
+        elif m.phase == "commit":
+            if self.lock == me:
+                k = cycle.index(self.robot)
+                self._set_goal(m.goals[k - 1])
+                self.rotations += 1
+                self.lock = None
+            self._send(self._msg(Rotate, m.robot, phase="done", cycle=cycle, goals=m.goals, versions=m.versions,
+                                 round=m.round))
+        elif m.phase == "abort":
+            if self.lock == me:
+                self.lock = None
+            self._send(self._msg(Rotate, m.robot, phase="done", cycle=cycle, goals=m.goals, versions=m.versions,
+                                 round=m.round))
+        elif m.phase in ("vote", "done"):
+            rot = self.rotation
+            if rot is None or rot["round"] != m.round or m.cycle[0] != self.robot:
+                return
+            if m.phase == "vote" and rot["phase"] == "prepare":
+                rot["votes"][m.robot] = m.yes
+                if not m.yes:
+                    self._rotation_end("abort")
+                elif len(rot["votes"]) == len(rot["cycle"]) - 1:
+                    self._set_goal(rot["goals"][-1])
+                    self.rotations += 1
+                    self._rotation_end("commit")
+            elif m.phase == "done" and rot["phase"] in ("commit", "abort"):
+                rot["votes"][m.robot] = "done"
+                if sum(1 for v in rot["votes"].values() if v == "done") == len(rot["cycle"]) - 1:
+                    self.rotation = None
+
+    def _rotation_end(self, phase: str) -> None:
+        rot = self.rotation
+        rot["phase"] = phase
+        rot["votes"] = {}
+        self.lock = None
+        self._rotation_send()

@@ -2,17 +2,16 @@
 each cell token's first holder, and the footprint (cells) a disc sweeps.
 
 Every robot computes this the same way, so a token's first holder (its *home*) needs no message: the
-lowest-numbered robot whose disc at its start reaches into the cell, else the robot whose start is
-nearest the cell's centre (ties: the lower number)."""
+robot that starts in the cell, else the lowest-numbered robot whose disc at its start reaches into it,
+else the robot whose start is nearest the cell's centre."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.protocol.geometry import swept_cells
+from reformation.protocol.geometry import point_segment, swept_cells
 from reformation.protocol.lockcells import Cell, LockGraph, Point, lock_grid
 from reformation.protocol.map import Grid, setup_grid
 from reformation.protocol.messages import RunSetup
@@ -26,7 +25,7 @@ class World:
     radius: float
     starts: list[Point]
     targets: list[Point]
-    _home: dict[Cell, int] = field(default_factory=dict)
+    _homes: np.ndarray | None = None
     _at_start: dict[Cell, list[int]] = field(default_factory=dict)     # cell -> robots whose start disc reaches it
 
     def __post_init__(self):
@@ -58,25 +57,41 @@ class World:
         r = self.radius if self.radius > 0 else 1e-6
         return swept_cells(a, b, r, self.graph.res)
 
+    def homes(self) -> np.ndarray:
+        """(ny, nx) int: the robot holding each lock cell's token at the start (every robot computes it alike)."""
+        if self._homes is None:
+            from scipy.spatial import cKDTree
+
+            g = self.graph.grid
+            iy, ix = np.mgrid[0:g.ny, 0:g.nx]
+            centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
+            _, near = cKDTree(self._xy).query(centres)
+            homes = np.asarray(near, dtype=np.int64).reshape(g.ny, g.nx)
+            for (cx, cy), robots in self._at_start.items():
+                if 0 <= cx < g.nx and 0 <= cy < g.ny:
+                    inside = [r for r in robots if self.graph.cell_of(self.starts[r]) == (cx, cy)]
+                    homes[cy, cx] = min(inside or robots)
+            self._homes = homes
+        return self._homes
+
     def home(self, cell: Cell) -> int:
         """The robot that holds ``cell``'s token at the start."""
-        h = self._home.get(cell)
-        if h is None:
-            at = self._at_start.get(cell)
-            if at:
-                h = min(at)
-            else:
-                cx, cy = self.graph.centre(cell)
-                d = np.hypot(self._xy[:, 0] - cx, self._xy[:, 1] - cy)
-                h = int(np.flatnonzero(d <= d.min() + 1e-9)[0])
-            self._home[cell] = h
-        return h
+        return int(self.homes()[cell[1], cell[0]])
+
+    def home_cells(self, robot: int) -> list[Cell]:
+        """The free lock cells whose token ``robot`` holds at the start."""
+        ys, xs = np.nonzero((self.homes() == robot) & ~self.graph.blocked)
+        return [(int(x), int(y)) for x, y in zip(xs, ys)]
 
     def start_standers(self, cell: Cell) -> list[tuple[int, float, float]]:
         """Robots whose disc at the start reaches into ``cell`` but who do not hold its token there."""
         h = self.home(cell)
         return [(r, *self.starts[r]) for r in self._at_start.get(cell, ()) if r != h]
 
-    def far(self, p: Point, standers) -> bool:
-        """Whether ``p`` keeps ``2 r`` from every stander (robot, x, y)."""
-        return all(math.hypot(p[0] - x, p[1] - y) >= self.clear - 1e-9 for _, x, y in standers)
+    def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple[int, float, float] | None:
+        """A stander (robot, x, y) other than ``me`` that the leg a -> b comes within ``2 r`` of, or None."""
+        for s in standers:
+            r, x, y = s
+            if r != me and point_segment(x, y, a[0], a[1], b[0], b[1]) < self.clear - 1e-9:
+                return s
+        return None

@@ -1,0 +1,121 @@
+"""In-process fleet of negotiating robots: each robot's Pilot and Negotiator over an in-memory bus, in
+virtual time.
+
+It runs the very code the robot process runs in negotiated execution (``agents/negotiation``): no
+coordinator takes part once the goals are given. Between the robots it puts what a real bus and a
+loaded machine do: every message is delayed by up to ``latency_s`` simulated seconds (and may overtake
+others), a share ``loss`` of messages is lost (the protocol re-sends), robots' ticks jitter, and single
+robots stall (they neither move nor hear) for up to ``stall_max_s``. Contacts are judged on the robots'
+true positions every tick. Pure: no clock, no bus; seeded randomness passed in.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reformation.agents.negotiation import Negotiator, World
+from reformation.agents.pilot import Pilot
+from reformation.bench.simulate import SimConfig, SimResult
+from reformation.protocol.kinds import RobotMode
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M, Grid
+
+
+@dataclass
+class NegotiatedResult(SimResult):
+    step_backs: int = 0
+    messages: Counter = field(default_factory=Counter)      # sent, by kind
+    busiest_inbox_per_s: float = 0.0                        # the most messages one robot received per simulated s
+    lost: int = 0
+
+
+def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
+                        assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
+                        lower_bound_s: float | None = None, clearance_m: float = 0.0, loss: float = 0.0,
+                        world: World | None = None) -> NegotiatedResult:
+    """Run one instance (robots at ``starts``, goals ``assignment``) until every target is filled or the bound."""
+    starts = np.asarray(starts, float).reshape(-1, 2)
+    targets = np.asarray(targets, float).reshape(-1, 2)
+    n = len(starts)
+    world = world or World.of(grid, radius, starts, targets, clearance_m)
+    bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
+    pilots = [Pilot(r, tuple(starts[r]), max_speed=cfg.max_speed, halves=False) for r in range(n)]
+    negs = [Negotiator(world, r, pilots[r], assignment.get(r)) for r in range(n)]
+    for p in pilots:
+        p.start(0.0)
+    queue: list = []
+    seq = 0
+    wall_dt = cfg.robot_dt / cfg.speed
+    wall_latency = cfg.latency_s / cfg.speed
+    received = np.zeros(n)
+    lost = 0
+    stalled_until = np.zeros(n)
+    limit = 2 * radius - 1e-6
+    contacts, touching = 0, set()
+    min_sep = math.inf
+    waiting = np.zeros(n)
+    makespan = math.inf
+    tol = ARRIVAL_TOLERANCE_M
+    tx, ty = targets[:, 0], targets[:, 1]
+    ticks = 0
+    w = 0.0
+    filled = np.zeros(len(targets), dtype=bool)
+    while w * cfg.speed <= bound:
+        t = w * cfg.speed
+        while queue and queue[0][0] <= w:
+            _, _, msg = heapq.heappop(queue)
+            received[msg.to] += 1
+            negs[msg.to].hear(msg)
+        xs = np.empty(n)
+        ys = np.empty(n)
+        rest = np.empty(n, dtype=bool)
+        for r in range(n):
+            p, neg = pilots[r], negs[r]
+            if stalled_until[r] <= w and cfg.stall_rate > 0 and rng.random() < cfg.stall_rate * cfg.robot_dt:
+                stalled_until[r] = w + rng.uniform(0.0, cfg.stall_max_s) / cfg.speed
+            if stalled_until[r] > w:
+                p.t = t                                   # a stalled robot loses the time
+            elif not (cfg.jitter > 0 and rng.random() < cfg.jitter):
+                p.tick(t)
+                for msg in neg.step(t, w):
+                    if loss > 0 and rng.random() < loss:
+                        lost += 1
+                        continue
+                    seq += 1
+                    heapq.heappush(queue, (w + rng.uniform(0.0, wall_latency), seq, msg))
+                neg.take_events()
+            xs[r], ys[r] = p.x, p.y
+            rest[r] = p.mode != RobotMode.MOVING
+            if p.mode == RobotMode.WAITING and p.target is not None:
+                waiting[r] += cfg.robot_dt
+        if n > 1:
+            d = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
+            np.fill_diagonal(d, np.inf)
+            min_sep = min(min_sep, float(d.min()))
+            close = set(zip(*np.nonzero(np.triu(d < limit))))
+            contacts += len(close - touching)
+            touching = close
+        near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
+        filled = (near & rest[:, None]).any(axis=0)
+        if filled.all():
+            makespan = t
+            break
+        ticks += 1
+        w = ticks * wall_dt
+    assigned = [r for r in range(n) if assignment.get(r) is not None]
+    sent: Counter = Counter()
+    for neg in negs:
+        sent.update(neg.sent)
+    span = makespan if math.isfinite(makespan) else w * cfg.speed
+    return NegotiatedResult(
+        complete=math.isfinite(makespan), contacts=contacts, makespan_s=makespan, min_separation_m=min_sep,
+        waiting_s=float(waiting[assigned].mean()) if assigned else 0.0, yields=sum(p.yields for p in pilots),
+        swaps=sum(g.swaps for g in negs) // 2, rotations=sum(g.rotations for g in negs), ticks=ticks,
+        unfilled=[] if math.isfinite(makespan) else [int(i) for i in np.flatnonzero(~filled)],
+        phase="complete" if math.isfinite(makespan) else "failed",
+        step_backs=sum(g.step_backs for g in negs), messages=sent,
+        busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost)
