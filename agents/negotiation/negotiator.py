@@ -99,8 +99,9 @@ class Negotiator:
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
-        self._deferred: set[tuple] = set()                  # defers sent (no repeats while nothing changed)
-        self.blocked_by: dict[Cell, tuple[int, str, float]] = {}   # cell -> (holder, reason, wall) of its defer
+        self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
+        self.blocked_by: dict[Cell, tuple] = {}             # cell -> (holder, reason, wall, its vertex) of its defer
+        self.next_cell: Cell | None = None                  # the cell my next leg heads for
         self._poked: dict[int, float] = {}
         self._out: list[Negotiation] = []
         self._inbox: list[Negotiation] = []
@@ -219,6 +220,8 @@ class Negotiator:
     def _on_request(self, m: CellRequest) -> None:
         c = tuple(m.cell)
         if m.origin == self.robot:
+            if c not in self.held and self.trail.get(c, self.robot) != self.robot:
+                self._forward(m)                                # my own request came back along an old trail
             return
         if c in self.held or c in self.wants:
             self.queue.setdefault(c, {})[m.origin] = m     # served (or forwarded with the token) in _serve
@@ -255,7 +258,7 @@ class Negotiator:
             return
         w.deferred_by = m.robot
         w.to = m.robot                                          # it holds the token: ask it next time
-        self.blocked_by[c] = (m.robot, m.reason, self._wall)
+        self.blocked_by[c] = (m.robot, m.reason, self._wall, tuple(m.vertex))
 
     # -- handing tokens on -----------------------------------------------------------------
     def _serve(self, needed: set[Cell]) -> None:
@@ -274,9 +277,17 @@ class Negotiator:
                 continue
             first = min(reqs)
             m = reqs[first]
-            if c not in needed and (c not in self.reserved or first < self.robot):
+            if c not in needed and c not in self.reserved:
                 self._give(c, first, tok)
                 continue
+            if c not in needed:
+                # collected for a leg not begun: a lower number takes it (wound-wait), and so does a robot
+                # standing in my way (it may need the cell to step aside); a robot stepping aside keeps them
+                blockers = self._standing_blockers()
+                takers = [r for r in reqs if (r < self.robot and self.stepping is None) or r in blockers]
+                if takers:
+                    self._give(c, min(takers), tok)
+                    continue
             if c in needed and self._standing() and self.parked() and c != self.g.cell_of(self._pos()):
                 # my disc only reaches into it: hand it on, and ride on it as a stander
                 tok.standers = [*tok.standers, (self.robot, *self._pos())]
@@ -287,6 +298,9 @@ class Negotiator:
             for r in list(reqs.values()):
                 self._defer(c, r, "moving" if c in needed and not self._standing() else
                             "reserved" if c not in needed else "standing")
+
+    def _standing_blockers(self, fresh_s: float = 1.5) -> set[int]:
+        return {b[0] for b in self.blocked_by.values() if b[1] == "standing" and self._wall - b[2] < fresh_s}
 
     def _give(self, c: Cell, to: int, tok: Token) -> None:
         del self.held[c]
@@ -303,10 +317,10 @@ class Negotiator:
             self._forward(r)
 
     def _defer(self, c: Cell, m: CellRequest, reason: str) -> None:
-        key = (c, m.origin, m.ask, reason, self.waiting_for, self.goal_version)
-        if key in self._deferred:
+        said = (m.ask, reason, self.waiting_for, self.goal_version)
+        if self._deferred.get((c, m.origin)) == said:
             return
-        self._deferred.add(key)
+        self._deferred[(c, m.origin)] = said
         self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason=reason, vertex=self.vertex,
                              goal=self.goal, goal_version=self.goal_version, waiting_for=self.waiting_for))
 
@@ -353,11 +367,13 @@ class Negotiator:
         a = self._end()
         leg = self._next_leg(a)
         if leg is None:
+            self.next_cell = None
             self.reserved.clear()
             self._drop_wants(set())
             self._note_wait(None)
             return
         b, why = leg
+        self.next_cell = self.g.cell_of(b)
         cells = self.world.footprint(a, b)
         lacking = [c for c in cells if c not in self.held]
         self.reserved = {c for c in cells if c not in needed}    # kept when they come, unless a lower number asks
@@ -414,7 +430,8 @@ class Negotiator:
         if w is not None:
             return
         self._ask += 1
-        to = self.trail.get(c, self.world.home(c))
+        hint = self.blocked_by.get(c)
+        to = hint[0] if hint is not None else self.trail.get(c, self.world.home(c))
         self.wants[c] = Want(self._ask, to, -math.inf)
 
     def _drop_wants(self, keep: set[Cell]) -> None:
@@ -495,7 +512,7 @@ class Negotiator:
     def _maybe_probe(self) -> None:
         if self.waiting_for is None or self._waiting_since is None or not self._standing():
             return
-        if not any(b[0] == self.waiting_for and b[1] == "standing" for b in self.blocked_by.values()):
+        if not self._waits_on_vertex():
             return
         if self._wall - max(self._waiting_since, self._probed_wall) < PROBE_AFTER_WALL_S:
             return
@@ -503,12 +520,19 @@ class Negotiator:
         self._send(self._msg(Probe, self.waiting_for, path=[self.robot], goals=[self.goal],
                              versions=[self.goal_version]))
 
+    def _waits_on_vertex(self) -> bool:
+        """Whether I wait for a robot standing on the very cell my next leg heads for: TSWAP's wait edge
+        (a wait on a robot beside a diagonal step, or one whose disc only reaches in, is not one)."""
+        return any(b[0] == self.waiting_for and b[1] == "standing" and b[3] == self.next_cell
+                   for b in self.blocked_by.values())
+
     def _on_probe(self, m: Probe) -> None:
         path = list(m.path)
         if path[0] == self.robot:
             self._start_rotation(path, list(m.goals), list(m.versions))
             return
-        if self.robot in path or self.waiting_for is None or not self._standing() or self.parked():
+        if self.robot in path or self.waiting_for is None or not self._standing() or self.parked() \
+                or not self._waits_on_vertex():
             return
         self._send(self._msg(Probe, self.waiting_for, path=[*path, self.robot], goals=[*m.goals, self.goal],
                              versions=[*m.versions, self.goal_version]))

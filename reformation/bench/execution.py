@@ -53,6 +53,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", action="append", default=[], metavar="FILE",
                         help="simulate a scenario file or built-in (planned with the optimal planner) and print its "
                              "figures, e.g. scenarios/door-12.toml (repeatable)")
+    parser.add_argument("--execution", type=_executions, default=["central"], metavar="MODES",
+                        help="central (the coordinator grants legs), negotiated (robots hand cell tokens to each "
+                             "other), or both, comma-separated: rows per mode on the same instances and disturbances "
+                             "(default central)")
+    parser.add_argument("--loss", type=_non_negative, default=0.0, metavar="P",
+                        help="negotiated: the share of robot-to-robot messages lost (re-sent by the protocol; "
+                             "default 0)")
     parser.add_argument("--live-speed", type=_positive, default=None, metavar="S",
                         help="a live run's timing at --speed S instead of the disturbances: its bus latency, the "
                              "robots' reports (knots) and the coordinator's reach (one timing model)")
@@ -70,6 +77,17 @@ def _non_negative(text: str) -> float:
     if not (v >= 0.0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"{text!r}: must be a number >= 0")
     return v
+
+
+def _executions(text: str) -> list[str]:
+    from reformation.protocol.kinds import Execution
+
+    modes = [m.strip() for m in text.split(",") if m.strip()]
+    known = {e.value for e in Execution}
+    bad = [m for m in modes if m not in known]
+    if bad or not modes:
+        raise argparse.ArgumentTypeError(f"{text!r}: modes are {', '.join(sorted(known))}, comma-separated")
+    return list(dict.fromkeys(modes))
 
 
 def _positive(text: str) -> float:
@@ -102,28 +120,42 @@ def _sim_rng(family: str, size, seed: int):
     return np.random.default_rng([zlib.crc32(f"{family}:{size}".encode()), int(seed)])
 
 
-def run_instance(family: str, size, seed: int, config: dict | None = None) -> dict:
+def run_instance(family: str, size, seed: int, config: dict | None = None, execution: str = "central",
+                 loss: float = 0.0) -> dict:
     """Generate, plan and simulate one instance; its figures (wall seconds include planning).
-    ``config``: SimConfig fields to change (the disturbances)."""
+    ``config``: SimConfig fields to change (the disturbances); ``execution``: central or negotiated."""
     from reformation.bench.execution_families import generate
     from reformation.bench.simulate import SimConfig, simulate
 
     t0 = time.perf_counter()
     inst = generate(family, size, seed)
     t1 = time.perf_counter()
-    res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment, SimConfig(**(config or {})),
-                   _sim_rng(family, size, seed), inst.lower_bound_s)
+    extra = {}
+    if execution == "negotiated":
+        from reformation.bench.negotiated import simulate_negotiated
+
+        res = simulate_negotiated(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
+                                  SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
+                                  loss=loss)
+        span = res.makespan_s if res.complete else max(res.ticks, 1) * SimConfig(**(config or {})).robot_dt
+        per = len(inst.starts) * span
+        extra = {"step_backs": int(res.step_backs), "lost": int(res.lost),
+                 "messages_per_robot_s": {k: v / per for k, v in sorted(res.messages.items())} if per else {},
+                 "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
+    else:
+        res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
+                       SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s)
     t2 = time.perf_counter()
     return {
-        "family": family, "size": size, "seed": int(seed), "name": inst.name,
+        "execution": execution, "family": family, "size": size, "seed": int(seed), "name": inst.name,
         "robots": int(len(inst.starts)), "targets": int(len(inst.targets)),
         "complete": bool(res.complete), "contacts": int(res.contacts),
         "makespan_s": float(res.makespan_s), "lower_bound_s": float(inst.lower_bound_s),
         "ratio": float(res.makespan_s / inst.lower_bound_s) if res.complete else math.inf,
         "waiting_s": float(res.waiting_s), "min_separation_m": float(res.min_separation_m),
         "yields": int(res.yields), "swaps": int(res.swaps), "rotations": int(res.rotations),
-        "unfilled": [int(u) for u in res.unfilled],
-        "gen_s": t1 - t0, "sim_s": t2 - t1, "wall_s": t2 - t0,
+        "step_backs": 0, "unfilled": [int(u) for u in res.unfilled],
+        "gen_s": t1 - t0, "sim_s": t2 - t1, "wall_s": t2 - t0, **extra,
     }
 
 
@@ -172,9 +204,9 @@ def summarise(results: list[dict]) -> tuple[list[dict], dict, list[dict]]:
     order = {(f, str(s)): (i, j) for i, f in enumerate(SIZES) for j, s in enumerate(SIZES[f])}
     groups: dict[tuple, list[dict]] = {}
     for r in results:
-        groups.setdefault((r["family"], str(r["size"])), []).append(r)
+        groups.setdefault((r["family"], str(r["size"]), r.get("execution", "central")), []).append(r)
     rows = []
-    for key in sorted(groups, key=lambda k: order.get(k, (99, 99))):
+    for key in sorted(groups, key=lambda k: (order.get(k[:2], (99, 99)), k[2])):
         rows.append(_row(key[0], key[1], groups[key]))
     total = _row("all", "", results)
     flagged = [r for r in sorted(results, key=lambda r: (order.get((r["family"], str(r["size"])), (99, 99)),
@@ -187,8 +219,16 @@ def _row(family: str, size: str, rs: list[dict]) -> dict:
     done = [r for r in rs if r["complete"]]
     ratios = [r["ratio"] for r in done]
     target = target_ratio(family) if family != "all" else None
+    modes = sorted({r.get("execution", "central") for r in rs})
+    msgs: dict[str, float] = {}
+    for r in rs:
+        for k, v in r.get("messages_per_robot_s", {}).items():
+            msgs[k] = msgs.get(k, 0.0) + v / len(rs)
     return {
-        "family": family, "size": size, "instances": len(rs),
+        "execution": ",".join(modes), "family": family, "size": size, "instances": len(rs),
+        "step_backs": sum(r.get("step_backs", 0) for r in rs), "swaps": sum(r["swaps"] for r in rs),
+        "rotations": sum(r["rotations"] for r in rs), "messages_per_robot_s": msgs,
+        "busiest_inbox_per_s": max((r.get("busiest_inbox_per_s", 0.0) for r in rs), default=0.0),
         "robots": max((r["robots"] for r in rs), default=0),
         "complete_pct": 100.0 * len(done) / len(rs) if rs else 0.0,
         "contacts": sum(r["contacts"] for r in rs),
@@ -202,15 +242,19 @@ def _row(family: str, size: str, rs: list[dict]) -> dict:
     }
 
 
-HEADER = (f"{'family':<9} {'size':<14} {'inst':>5} {'robots':>6} {'done %':>7} {'contacts':>8} "
-          f"{'ms/LB mean':>10} {'ms/LB max':>9} {'>tgt':>5} {'wait s':>7} {'wall s/inst':>11}")
+HEADER = (f"{'execution':<10} {'family':<9} {'size':<14} {'inst':>5} {'robots':>6} {'done %':>7} {'contacts':>8} "
+          f"{'ms/LB mean':>10} {'ms/LB max':>9} {'>tgt':>5} {'wait s':>7} {'steps back':>10} {'swaps':>6} "
+          f"{'rot':>5} {'msg/robot/s':>11} {'busiest/s':>9} {'wall s/inst':>11}")
 
 
 def _fmt(row: dict) -> str:
     over = "" if row["over_target"] is None else str(row["over_target"])
-    return (f"{row['family']:<9} {row['size']:<14} {row['instances']:>5} {row['robots']:>6} "
+    per = sum(row["messages_per_robot_s"].values())
+    return (f"{row['execution']:<10} {row['family']:<9} {row['size']:<14} {row['instances']:>5} {row['robots']:>6} "
             f"{row['complete_pct']:>7.1f} {row['contacts']:>8} {row['ratio_mean']:>10.3f} "
-            f"{row['ratio_max']:>9.3f} {over:>5} {row['waiting_mean_s']:>7.2f} {row['wall_mean_s']:>11.3f}")
+            f"{row['ratio_max']:>9.3f} {over:>5} {row['waiting_mean_s']:>7.2f} {row['step_backs']:>10} "
+            f"{row['swaps']:>6} {row['rotations']:>5} {per:>11.2f} {row['busiest_inbox_per_s']:>9.2f} "
+            f"{row['wall_mean_s']:>11.3f}")
 
 
 def _case_text(r: dict) -> str:
@@ -221,7 +265,7 @@ def _case_text(r: dict) -> str:
         why.append(f"{r['contacts']} contacts")
     if r["complete"] and r["ratio"] > target_ratio(r["family"]):
         why.append(f"ms/LB {r['ratio']:.2f}")
-    return f"  {r['family']}:{r['size']}:{r['seed']}  " + ", ".join(why)
+    return f"  {r.get('execution', 'central')} {r['family']}:{r['size']}:{r['seed']}  " + ", ".join(why)
 
 
 def run_scenario(spec: str, config: dict | None = None, seed: int = 0) -> dict:
@@ -262,11 +306,13 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.case:
         for text in args.case:
-            r = run_instance(*_parse_case(text), disturbances(args))
-            print(json.dumps(r, default=str) if args.json else
-                  "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+            for mode in args.execution:
+                r = run_instance(*_parse_case(text), disturbances(args), mode, args.loss)
+                print(json.dumps(r, default=str) if args.json else
+                      "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
         return 0
-    todo = [(*t, disturbances(args)) for t in tasks(args.quick, args.seed, args.family or None)]
+    todo = [(*t, disturbances(args), mode, args.loss) for t in tasks(args.quick, args.seed, args.family or None)
+            for mode in args.execution]
     todo.sort(key=lambda t: -_COST.get(t[0], 1.0) * (1 + (t[1] if isinstance(t[1], int) else 50) / 50))
     load0 = os.getloadavg()
     t0 = time.perf_counter()
