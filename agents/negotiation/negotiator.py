@@ -115,6 +115,7 @@ class Negotiator:
         self._round = 0
         self.stepping: Cell | None = None                            # the cell I step back into
         self.gave_way_to: int | None = None
+        self.vacated: Cell | None = None                             # the cell I stepped back out of
         self._wall = 0.0
         self._t = 0.0
 
@@ -364,6 +365,10 @@ class Negotiator:
         p = self.pilot
         if not p.standing and p.left_m() > LOOKAHEAD_M:
             return
+        if self.vacated is not None:
+            if self.vacated in self.held or not p.standing:
+                return                                  # stepped back: wait until the asker has its cell
+            self.vacated = None
         a = self._end()
         leg = self._next_leg(a)
         if leg is None:
@@ -419,6 +424,7 @@ class Negotiator:
         self.reserved.clear()
         self._note_wait(None)
         if why == "step_back":
+            self.vacated = self.g.cell_of(p.route[-2])
             self.stepping = None
             self.budget -= 1
             self.step_backs += 1

@@ -1,0 +1,119 @@
+"""The robots' negotiation (agents/negotiation): safety by tokens under any delay, loss and stall; the
+paper's step back; goal swaps and rotations that keep one robot per target."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reformation.agents.negotiation import Negotiator, World
+from reformation.agents.pilot import Pilot
+from reformation.bench.negotiated import simulate_negotiated
+from reformation.bench.simulate import SimConfig
+from reformation.protocol.kinds import RightOfWayKind
+from reformation.protocol.map import Grid
+
+OPEN = Grid(np.zeros((6, 12), dtype=bool), 1.0)
+
+
+def _lane() -> Grid:
+    """A 12 m x 3 m map whose middle row is the only lane, with one side pocket at x = 5."""
+    b = np.ones((3, 12), dtype=bool)
+    b[1, :] = False
+    b[2, 5] = False
+    return Grid(b, 1.0)
+
+
+def test_homes_are_the_same_for_every_robot_and_cover_each_free_cell_once():
+    w1 = World.of(OPEN, 0.4, [[0.5, 0.5], [1.35, 0.5], [8.5, 3.5]], [[5.5, 5.5], [6.5, 5.5], [7.5, 5.5]])
+    w2 = World.of(OPEN, 0.4, [[0.5, 0.5], [1.35, 0.5], [8.5, 3.5]], [[5.5, 5.5], [6.5, 5.5], [7.5, 5.5]])
+    assert (w1.homes() == w2.homes()).all()
+    cells = [c for r in range(3) for c in w1.home_cells(r)]
+    assert len(cells) == len(set(cells)) == int((~OPEN.blocked).sum())
+    # robot 1 starts 0.85 m from robot 0 (r = 0.4): its disc reaches into robot 0's cell, whose token robot 0
+    # holds, so robot 1 rides on that token as a stander until it gets it
+    assert w1.home((0, 0)) == 0 and w1.start_standers((0, 0)) == [(1, 1.35, 0.5)]
+
+
+def _run(grid, starts, targets, cfg, seed=0, loss=0.0):
+    assignment = {r: r for r in range(len(targets))}
+    return simulate_negotiated(grid, 0.4, np.array(starts, float), np.array(targets, float), assignment, cfg,
+                               np.random.default_rng(seed), 12.0, loss=loss)
+
+
+def test_a_head_on_meeting_in_an_open_room_completes_without_contact():
+    r = _run(OPEN, [[0.5, 2.5], [11.5, 2.5]], [[11.5, 2.5], [0.5, 2.5]],
+             SimConfig(latency_s=0.05, jitter=0.0, stall_rate=0.0, max_sim_s=120))
+    assert r.complete and r.contacts == 0 and r.min_separation_m >= 0.8 - 1e-6
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_tokens_keep_robots_apart_under_delays_loss_and_stalls(seed):
+    """Safety never depends on timing: whatever the run comes to, no two discs ever overlap."""
+    rng = np.random.default_rng(seed)
+    free = [(x + 0.5, y + 0.5) for y in range(6) for x in range(12)]
+    pick = rng.choice(len(free), size=16, replace=False)
+    starts, targets = [free[i] for i in pick[:8]], [free[i] for i in pick[8:]]
+    cfg = SimConfig(latency_s=0.6, jitter=0.3, stall_rate=0.05, stall_max_s=5.0, max_sim_s=80)
+    r = _run(OPEN, starts, targets, cfg, seed=seed, loss=0.2)
+    assert r.contacts == 0 and r.min_separation_m >= 0.8 - 1e-6
+    assert r.lost > 0
+
+
+def test_one_token_per_cell_at_every_tick():
+    """Between the robots (and the messages in flight) each cell's token is held at most once."""
+    world = World.of(OPEN, 0.4, [[0.5, 2.5], [11.5, 2.5], [5.5, 0.5]], [[11.5, 2.5], [0.5, 2.5], [5.5, 5.5]])
+    pilots = [Pilot(r, world.starts[r], halves=False) for r in range(3)]
+    negs = [Negotiator(world, r, pilots[r], r) for r in range(3)]
+    for p in pilots:
+        p.start(0.0)
+    flight: list = []
+    for k in range(1, 600):
+        t = k * 0.05
+        for m in flight:
+            negs[m.to].hear(m)
+        flight = []
+        for p, n in zip(pilots, negs):
+            p.tick(t)
+            flight += n.step(t, t)
+        held = [c for n in negs for c in n.held]
+        assert len(held) == len(set(held)), f"a token held twice at t={t}"
+    assert all(p.at_target() for p in pilots)
+
+
+def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
+    """Robots 0 and 1 meet head-on in a lane beside a pocket: robot 1 steps into the pocket (the paper's rule:
+    a step_back event, robot 1 giving way to robot 0), robot 0 passes, and both arrive."""
+    grid = _lane()
+    world = World.of(grid, 0.4, [[4.5, 1.5], [5.5, 1.5]], [[10.5, 1.5], [0.5, 1.5]])
+    pilots = [Pilot(r, world.starts[r], halves=False) for r in range(2)]
+    negs = [Negotiator(world, r, pilots[r], r) for r in range(2)]
+    for p in pilots:
+        p.start(0.0)
+    events = []
+    flight: list = []
+    for k in range(1, 1200):
+        t = k * 0.05
+        for m in flight:
+            negs[m.to].hear(m)
+        flight = []
+        for n in negs:
+            n.pilot.tick(t)
+            flight += n.step(t, t)
+            events += [(n.robot, e) for e in n.take_events()]
+        if all(p.at_target() for p in pilots):
+            break
+    assert all(p.at_target() for p in pilots)
+    backs = [(r, e.other) for r, e in events if e.kind == RightOfWayKind.STEP_BACK]
+    assert backs == [(1, 0)]
+    assert negs[1].step_backs == 1 and negs[0].rotations == 0
+
+
+def test_a_swap_keeps_one_robot_per_target():
+    """Robot 1 is parked on the lane cell robot 0 must cross to reach its goal beyond: they trade goals by
+    a two-party commit, and every target ends filled by one robot."""
+    grid = _lane()
+    r = simulate_negotiated(grid, 0.4, np.array([[1.5, 1.5], [5.5, 1.5]]), np.array([[10.5, 1.5], [5.5, 1.5]]),
+                            {0: 0, 1: 1}, SimConfig(latency_s=0.1, jitter=0.0, stall_rate=0.0, max_sim_s=120),
+                            np.random.default_rng(0), 9.0)
+    assert r.complete and r.contacts == 0
