@@ -30,9 +30,9 @@ from enum import Enum
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from reformation.protocol.geometry import Cell, Point, near, point_segment, swept_cells
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.geometry import Cell, Point, near, point_segment, swept_cells
 
 _EPS = 1e-9
 MIN_STEP = 0.2      # cells: a partial leg shorter than this is not worth a grant

@@ -10,10 +10,10 @@ import pytest
 from reformation.agents.orders import take_grant
 from reformation.agents.pilot import Pilot
 from reformation.coordinator.core import move_grant
-from reformation.protocol.geometry import segment_distance
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.coordinator.execution.traffic import Retarget, Traffic
 from reformation.protocol.errors import PlanningError
+from reformation.protocol.geometry import segment_distance
 from reformation.protocol.map import build_grid
 from reformation.protocol.messages import RobotState
 
