@@ -116,6 +116,7 @@ class Negotiator:
         self.stepping: Cell | None = None                            # the cell I step back into
         self.gave_way_to: int | None = None
         self.vacated: Cell | None = None                             # the cell I stepped back out of
+        self._step_options: list[Cell] = []                         # other cells to step back into
         self._wall = 0.0
         self._t = 0.0
 
@@ -224,8 +225,8 @@ class Negotiator:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
             return
-        if c in self.held or c in self.wants:
-            self.queue.setdefault(c, {})[m.origin] = m     # served (or forwarded with the token) in _serve
+        if c in self.held:
+            self.queue.setdefault(c, {})[m.origin] = m     # served (or sent on with the token) in _serve
             return
         self._forward(m)
 
@@ -352,7 +353,7 @@ class Negotiator:
         options = [u for u in self.g.neighbours(v) if u not in theirs and not self._held_up(u)]
         options.sort(key=lambda u: (u not in mine, abs(u[0] - v[0]) + abs(u[1] - v[1])))
         if options:
-            self.stepping = options[0]
+            self.stepping, self._step_options = options[0], options[1:]
             self.gave_way_to = m.origin
 
     def _held_up(self, u: Cell, fresh_s: float = 1.5) -> bool:
@@ -401,9 +402,12 @@ class Negotiator:
         """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""
         v = self.g.cell_of(a)
         if self.stepping is not None:
-            if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
-                return self.g.centre(self.stepping), "step_back"
-            self.stepping = self.gave_way_to = None              # that cell is taken: it waits instead
+            while self.stepping is not None:
+                if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
+                    return self.g.centre(self.stepping), "step_back"
+                # that cell is taken: the next one, else it waits instead
+                self.stepping = self._step_options.pop(0) if self._step_options else None
+            self.gave_way_to = None
         if self.goal is None:
             return None
         if v == self.g.target_cells[self.goal]:
