@@ -419,7 +419,10 @@ class Negotiator:
         for u in desc:
             if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(u)) if c not in self.held):
                 return self.g.centre(u), "advance"
-        return self.g.centre(desc[0]), "advance"
+        # every way is held up by robots standing: wait on a straight step, whose cell is the very one the
+        # robot in the way stands on (a wait edge that probes follow), not on a diagonal's side cells
+        straight = [u for u in desc if u[0] == v[0] or u[1] == v[1]]
+        return self.g.centre((straight or desc)[0]), "advance"
 
     def _append(self, b: Point, why: str) -> None:
         p = self.pilot
