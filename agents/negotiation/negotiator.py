@@ -46,6 +46,7 @@ from reformation.protocol.messages import (
 MAX_HOPS = 48             # a request forwarded this often is dropped (its origin asks again)
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
+REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -94,7 +95,8 @@ class Negotiator:
         self.held: dict[Cell, Token] = {c: Token(0, world.start_standers(c)) for c in world.home_cells(self.robot)}
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
-        self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold or await
+        self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold
+        self._heard: dict[tuple[Cell, int], float] = {}     # (cell, asker) -> wall s its request last came
         self.wants: dict[Cell, Want] = {}
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
@@ -227,6 +229,7 @@ class Negotiator:
             return
         if c in self.held:
             self.queue.setdefault(c, {})[m.origin] = m     # served (or sent on with the token) in _serve
+            self._heard[(c, m.origin)] = self._wall
             return
         self._forward(m)
 
@@ -267,6 +270,8 @@ class Negotiator:
         """Answer the queued requests for tokens I hold."""
         for c in list(self.queue):
             reqs = self.queue[c]
+            for r in [r for r in reqs if self._wall - self._heard.get((c, r), self._wall) > REQUEST_TTL_WALL_S]:
+                del reqs[r]                                     # not asked again for long: it went elsewhere
             if not reqs:
                 del self.queue[c]
                 continue
@@ -517,6 +522,8 @@ class Negotiator:
             return
         offer = self.offer[1]
         self.offer = None
+        if not m.accept:
+            self.queue.get(tuple(offer.cell), {}).pop(m.robot, None)   # it no longer wants it on those terms
         if m.accept:
             self._set_goal(offer.their_goal)
             self.swaps += 1
