@@ -289,14 +289,17 @@ class Negotiator:
                 continue
             if c not in needed:
                 # collected for a leg not begun: a lower number takes it (wound-wait), and so does a robot
-                # standing in my way (it may need the cell to step aside); a robot stepping aside keeps them
-                blockers = self._standing_blockers()
+                # standing in my way or riding on the token as a stander (it may need the cell to step aside;
+                # I cannot use it while it stands there); a robot stepping aside keeps them otherwise
+                blockers = self._standing_blockers() | {st[0] for st in tok.standers}
                 takers = [r for r in reqs if (r < self.robot and self.stepping is None) or r in blockers]
                 if takers:
                     self._give(c, min(takers), tok)
                     continue
-            if c in needed and self._standing() and self.parked() and c != self.g.cell_of(self._pos()):
-                # my disc only reaches into it: hand it on, and ride on it as a stander
+            if c in needed and self._standing() and c != self.g.cell_of(self._pos()) and (
+                    self.parked() or first < self.robot):
+                # my disc only reaches into it (I cannot lend the cell I stand in): hand it on, to anyone if I
+                # am parked, to a lower number if I wait, and ride on it as a stander
                 tok.standers = [*tok.standers, (self.robot, *self._pos())]
                 self._give(c, first, tok)
                 continue
