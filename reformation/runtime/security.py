@@ -5,7 +5,9 @@ or a Shutdown. Zenoh enforces everything here in the router: user/password
 authentication (one generated password per identity), access control (default
 deny: each role may put only its own keys, observers only listen) and a closed
 admin space. The documents are plain data built by pure functions;
-:func:`write_run_security` is the one edge that writes them, privately, to disk.
+:func:`write_run_security` is the one edge that writes them, privately, to disk,
+together with each robot's own signing key and the table of their public keys
+(negotiated execution: robots sign what they put into each other's inboxes).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ RECORDER = "recorder"
 OBSERVER = "observer"      # the dashboard, or any tool that only watches
 LAUNCHER = "launcher"      # `reform run` itself: hears the coordinator's status and shutdown
 OBSERVERS = (RECORDER, OBSERVER, LAUNCHER)
+ROBOT_KEYS_FILE = "robot-keys.json"    # robot number -> public key (hex): what every robot checks its inbox with
 ANY_RUN = "*"              # in a config shipped for multi-host runs: rules that hold for every run id
 
 # Zenoh ACL message kinds (zenoh 1.10).
@@ -31,13 +34,20 @@ EVERYTHING = ("put", "delete", "declare_subscriber", "query", "reply", "declare_
               "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
 
 ROBOT_SAYS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, keys.RobotLeaf.RIGHTOFWAY)
-ROBOT_HEARS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT)
+ROBOT_HEARS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT, keys.RobotLeaf.MX)
+COORDINATOR_TELLS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT)   # what it puts under every robot's number
+ROBOT_TELLS = (keys.RobotLeaf.MX,)   # what a robot may put under every robot's number: the negotiation inboxes
 COORDINATOR_HEARS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, keys.RobotLeaf.ALIVE)
 
 
 def robot_user(robot: int) -> str:
     """The identity (Zenoh user name, certificate common name) of robot ``robot``."""
     return f"robot-{int(robot)}"
+
+
+def robot_signing_file(robot: int | str) -> str:
+    """The file name of robot ``robot``'s private signing key (``{id}`` gives the template)."""
+    return f"robot-{robot}-signing.pem"
 
 
 def identities(robots: Iterable[int]) -> list[str]:
@@ -59,7 +69,9 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
 
     Default deny. Ingress (what a process sends to the router) is what matters:
     robot N may put its state, ack, arrival and right-of-way and declare its
-    liveliness token, and listen to its plan, its grant and the coordinator;
+    liveliness token, put into any robot's negotiation inbox ``robot/*/mx`` (one
+    rule, not one per pair: a robot putting into its own inbox gains nothing), and
+    listen to its plan, its grant, its own inbox and the coordinator;
     the coordinator may put under ``coordinator/**`` and on every robot's plan
     and grant, answer queries on ``coordinator/**`` and listen to the robots;
     recorder, dashboard and launcher may only listen. Egress (what the router
@@ -71,12 +83,14 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
     robots = sorted({int(n) for n in robots})
     rules = [
         _rule("egress", EVERYTHING, [f"{keys.ROOT}/**"], flow="egress"),
-        _rule("coordinator-says", ["put"], [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in ROBOT_HEARS)]),
+        _rule("coordinator-says", ["put"],
+              [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in COORDINATOR_TELLS)]),
         _rule("coordinator-answers", ["declare_queryable", "reply"], [f"{p}/coordinator/**"]),
         _rule("coordinator-hears", READ,
               [f"{p}/coordinator/**", *(f"{p}/robot/*/{leaf}" for leaf in COORDINATOR_HEARS)]),
         _rule("observers-hear", READ, [f"{keys.ROOT}/**"]),
         _rule("robots-hear-the-coordinator", READ, [f"{p}/coordinator/**"]),
+        _rule("robots-tell-robots", ["put"], [f"{p}/robot/*/{leaf}" for leaf in ROBOT_TELLS]),
     ]
     subjects = [{"id": COORDINATOR, subject_field: [COORDINATOR]},
                 {"id": "observers", subject_field: list(OBSERVERS)}]
@@ -90,7 +104,8 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
         rules.append(_rule(f"{user}-hears", READ, [f"{p}/robot/{n}/{leaf}" for leaf in ROBOT_HEARS]))
         subjects.append({"id": user, subject_field: [user]})
         policies.append({"id": user, "subjects": [user],
-                         "rules": ["egress", "robots-hear-the-coordinator", f"{user}-says", f"{user}-hears"]})
+                         "rules": ["egress", "robots-hear-the-coordinator", "robots-tell-robots", f"{user}-says",
+                                   f"{user}-hears"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
@@ -139,9 +154,18 @@ class RunSecurity:
     directory: Path
     router: Path                      # the router's config (password dictionary and ACL in the same folder)
     clients: dict[str, Path]          # identity -> that process's config
+    peer_keys: Path | None = None     # robot number -> public key (JSON, protocol.signing.load_peer_keys)
 
     def config(self, identity: str) -> Path:
         return self.clients[identity]
+
+    def robot_signing_key(self, robot: int) -> Path:
+        """Robot ``robot``'s private signing key (PEM; ``protocol.signing.load_signer``)."""
+        return self.directory / robot_signing_file(int(robot))
+
+    def robot_signing_template(self) -> str:
+        """The robots' signing-key path with ``{id}`` for the robot number (as :meth:`robot_template`)."""
+        return str(self.directory / robot_signing_file("{id}"))
 
     def robot_template(self) -> str:
         """The robots' config path with ``{id}`` for the robot number (``reform fleet`` fills it in)."""
@@ -158,12 +182,29 @@ def _write_private(path: Path, text: str) -> None:
         os.close(fd)
 
 
+def write_robot_keys(directory: Path, robots: Iterable[int]) -> Path:
+    """Each robot's own Ed25519 key (``robot-<n>-signing.pem``, 0600) and the table of their public halves
+    (``robot-keys.json``), in ``directory``; returns the table's path. A key already there is kept, so a
+    second call (a run that moved its port) leaves robots that hold one with a valid table."""
+    from reformation.protocol.signing import load_signer, new_signing_key, peer_keys_json
+
+    publics = {}
+    for n in sorted({int(r) for r in robots}):
+        path = Path(directory) / robot_signing_file(n)
+        publics[n] = (load_signer(path) if path.exists() else new_signing_key(path)).public_hex
+    table = Path(directory) / ROBOT_KEYS_FILE
+    _write_private(table, peer_keys_json(publics))
+    return table
+
+
 def write_run_security(directory: Path, run: str, robots: Iterable[int], *, router_base: Mapping,
-                       client_base: Mapping) -> RunSecurity:
+                       client_base: Mapping, robot_keys: bool = True) -> RunSecurity:
     """Generate and write a run's credentials: a 0700 directory holding 0600 files.
 
     ``router_base`` and ``client_base`` are the Zenoh config documents (nested
-    dicts: mode, endpoints, lease ...) that the secured ones are laid over.
+    dicts: mode, endpoints, lease ...) that the secured ones are laid over. With
+    ``robot_keys`` also every robot's signing key and the public-key table
+    (:func:`write_robot_keys`).
     """
     import json
 
@@ -182,4 +223,5 @@ def write_run_security(directory: Path, run: str, robots: Iterable[int], *, rout
         path = directory / f"{user}.json5"
         _write_private(path, json.dumps(merged(client_base, client_overlay(user, pw))))
         clients[user] = path
-    return RunSecurity(directory, router, clients)
+    peer_keys = write_robot_keys(directory, robots) if robot_keys else None
+    return RunSecurity(directory, router, clients, peer_keys)

@@ -36,14 +36,16 @@ def _allowed(acl: dict, subject: str, message: str, flow: str = "ingress") -> se
             for k in r["key_exprs"]}
 
 
-def test_each_robot_may_put_only_its_own_leaves_and_never_a_plan():
+def test_each_robot_may_put_only_its_own_leaves_and_the_inboxes_and_never_a_plan():
     acl = security.access_control("r1", range(3))
     assert acl["default_permission"] == "deny" and acl["enabled"]
-    assert _allowed(acl, "robot-1", "put") == {f"reform/r1/robot/1/{leaf}"
-                                                for leaf in ("state", "ack", "arrival", "rightofway", "alive")}
+    assert _allowed(acl, "robot-1", "put") == {*(f"reform/r1/robot/1/{leaf}"
+                                                 for leaf in ("state", "ack", "arrival", "rightofway", "alive")),
+                                               "reform/r1/robot/*/mx"}
     assert _allowed(acl, "robot-1", "liveliness_token") >= {"reform/r1/robot/1/alive"}
     assert _allowed(acl, "robot-1", "declare_subscriber") == {"reform/r1/robot/1/plan", "reform/r1/robot/1/grant",
-                                                              "reform/r1/coordinator/**"}
+                                                              "reform/r1/robot/1/mx", "reform/r1/coordinator/**"}
+    assert not any("mx" in k for k in _allowed(acl, "coordinator", "put"))      # only robots talk to robots
     assert not _allowed(acl, "robot-1", "declare_queryable") and not _allowed(acl, "robot-1", "reply")
 
 
@@ -91,7 +93,8 @@ def test_written_credentials_are_private_and_load_in_zenoh(tmp_path):
     sec = security.write_run_security(tmp_path / "z", "r1", range(2), router_base=router, client_base=client)
     assert stat.S_IMODE(sec.directory.stat().st_mode) == 0o700
     files = list(sec.directory.iterdir())
-    assert len(files) == 2 + 4 + 2 and all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
+    # router + passwords, 4 roles, 2 robots' configs, their 2 signing keys and the table of public keys
+    assert len(files) == 2 + 4 + 2 + 2 + 1 and all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
     conf = zenoh.Config.from_file(str(sec.router))
     assert json.loads(conf.get_json("access_control/default_permission")) == "deny"
     assert json.loads(conf.get_json("adminspace/enabled")) is False
@@ -102,6 +105,23 @@ def test_written_credentials_are_private_and_load_in_zenoh(tmp_path):
     assert json.loads(robot.get_json("transport/auth/usrpwd/password")) == users["robot-1"]
     assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7999"]
     assert json.loads(robot.get_json("transport/link/tx/lease")) == 4000      # the bus defaults came along
+
+
+def test_each_robot_gets_its_own_signing_key_and_the_table_of_all_public_keys(tmp_path):
+    from reformation.protocol.signing import load_peer_keys, load_signer
+
+    base = config_document(BusConfig(mode="client", connect=("tcp/127.0.0.1:7999",)))
+    sec = security.write_run_security(tmp_path / "z", "r1", [0, 1, 4], router_base=base, client_base=base)
+    publics = load_peer_keys(sec.peer_keys)
+    assert publics.keys() == {0, 1, 4} and len(set(publics.values())) == 3
+    for n in (0, 1, 4):
+        assert load_signer(sec.robot_signing_key(n)).public_hex == publics[n]
+        assert sec.robot_signing_template().replace("{id}", str(n)) == str(sec.robot_signing_key(n))
+    again = security.write_run_security(tmp_path / "z", "r1", [0, 1, 4], router_base=base, client_base=base)
+    assert load_peer_keys(again.peer_keys) == publics           # written again: the robots' keys are kept
+    bare = security.write_run_security(tmp_path / "b", "r1", [0], router_base=base, client_base=base,
+                                       robot_keys=False)
+    assert bare.peer_keys is None and not list(bare.directory.glob("*signing*"))
 
 
 def _reform(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -166,7 +186,8 @@ def test_reform_credentials_writes_a_multi_host_set(tmp_path):
     assert {f.name for f in where.iterdir()} == {"router.json5", "passwords.txt", "coordinator.json5",
                                                  "recorder.json5", "observer.json5", "launcher.json5",
                                                  "robot-0.json5", "robot-1.json5", "robot-2.json5", "robot-5.json5",
-                                                 "coordinator-signing.pem", "coordinator-key.txt"}
+                                                 "coordinator-signing.pem", "coordinator-key.txt", "robot-keys.json",
+                                                 *(f"robot-{n}-signing.pem" for n in (0, 1, 2, 5))}
     from reformation.protocol.signing import load_signer
 
     public = (where / "coordinator-key.txt").read_text().strip()
