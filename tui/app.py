@@ -37,7 +37,7 @@ class Dashboard(App):
     CSS = """
     Screen { layout: vertical; }
     #bottom { height: 1fr; min-height: 8; }
-    RobotTable { width: 71; }
+    RobotTable { width: 75; }
     EventLog { width: 1fr; }
     """
     BINDINGS = [

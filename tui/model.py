@@ -51,6 +51,7 @@ class EventKind(str, Enum):
     START = "start"
     YIELD = "yield"
     RESUME = "resume"
+    STEP_BACK = "stepback"     # negotiated execution: a robot stepped back one body position for a lower number
     ARRIVAL = "arrival"
     DROPOUT = "dropout"
     REASSIGN = "reassign"
@@ -95,6 +96,7 @@ class RobotView:
     distance_done: float = 0.0
     distance_left: float = 0.0
     yields: int = 0
+    step_backs: int = 0             # times it stepped back for a lower-numbered robot (negotiated execution)
     t: float = 0.0
     last_heard_ns: int = 0
     direct: bool = False            # heard its own state (not only named by a plan or an arrival)
@@ -169,6 +171,11 @@ class Model:
         if self.targets:
             return len(self.targets)
         return sum(1 for r in self.robots.values() if r.target is not None)
+
+    @property
+    def step_backs(self) -> int:
+        """Step-back events heard, over every robot."""
+        return sum(r.step_backs for r in self.robots.values())
 
     @property
     def total_distance(self) -> float:
@@ -330,6 +337,10 @@ class Model:
             r = self.robot(m.robot)
             r.yields += 1
             self._event(m.t, recv_ns, EventKind.YIELD, f"{m.robot} gives way to {m.other}", (m.robot, m.other))
+        elif m.event is RightOfWayKind.STEP_BACK:
+            self.robot(m.robot).step_backs += 1
+            self._event(m.t, recv_ns, EventKind.STEP_BACK, f"robot {m.robot} steps back for robot {m.other}",
+                        (m.robot, m.other))
         else:
             self._event(m.t, recv_ns, EventKind.RESUME, f"{m.robot} goes on after {m.other}", (m.robot, m.other))
 

@@ -5,13 +5,17 @@ from __future__ import annotations
 import threading
 
 from reformation.cli import main
-from reformation.protocol.kinds import RobotMode
-from reformation.protocol.messages import RobotState
+from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.messages import RightOfWay, RobotState
 from reformation.tui.app import make_app
+from reformation.tui.model import EventKind
 from reformation.tui.sources import QueueSource, open_recording
+from reformation.tui.synthetic import T0_NS, Sample, synthetic_run
 from reformation.tui.widgets.events import EventLog
 from reformation.tui.widgets.map import MapView
 from reformation.tui.widgets.robots import RobotTable
+from reformation.tui.widgets.status import Timeline
+from tests.tui.conftest import FakeSource, replay_of, samples_until
 from tests.tui.pilot import SIZE, pilot_test
 
 
@@ -201,3 +205,42 @@ async def test_clicking_a_robot_on_the_map_selects_it(fake_source):
         await pilot.pause()
         assert view.selected == 3 and app.selected == 3
         assert app._table.cursor_row == 3
+
+
+def _step_backs(run: str, t0_ns: int) -> list[Sample]:
+    """Robot 3 steps back twice for robot 2, robot 4 once for robot 0 (negotiated execution)."""
+    events = ((2.1, 3, 2), (2.2, 4, 0), (2.3, 3, 2))
+    return [Sample("rightofway", RightOfWay(run=run, event=RightOfWayKind.STEP_BACK, robot=r, other=o, t=t,
+                                            x=1.0, y=1.0), t0_ns + int(t * 1e9)) for t, r, o in events]
+
+
+@pilot_test
+async def test_step_backs_show_in_the_table_the_event_log_and_the_header():
+    samples = sorted(samples_until(2.5) + _step_backs("demo", T0_NS), key=lambda s: s.recv_ns)
+    app = make_app(FakeSource(samples, T0_NS + int(2.5e9)))
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.frame(force=True)
+        await pilot.pause()
+        text = screen_text(app)
+        assert text.count("stepback robot 3 steps back for") == 2 and "stepback robot 4 steps back for" in text
+        assert [e.text for e in app.model.events if e.kind is EventKind.STEP_BACK] == [
+            "robot 3 steps back for robot 2", "robot 4 steps back for robot 0", "robot 3 steps back for robot 2"]
+        assert "3 step-backs" in text
+        table = app.query_one(RobotTable)
+        backs = {int(row.value): int(table.get_cell(row, "backs").plain) for row in table.rows}
+        assert backs == {0: 0, 1: 0, 2: 0, 3: 2, 4: 1}
+
+
+@pilot_test
+async def test_the_replay_timeline_marks_step_backs_in_their_own_colour():
+    samples = sorted(synthetic_run() + _step_backs("demo", T0_NS), key=lambda s: s.recv_ns)
+    app = make_app(replay_of(samples, playing=False))
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        timeline = app.query_one(Timeline)
+        assert "step back" in timeline.render().plain
+    plain = make_app(replay_of(synthetic_run(), playing=False))
+    async with plain.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        assert "step back" not in plain.query_one(Timeline).render().plain      # only where there are some

@@ -55,6 +55,17 @@ def test_yield_event_names_both_robots():
     assert m.robots[7].yields == 1
 
 
+def test_step_backs_are_counted_per_robot_and_logged_naming_both():
+    m = Model()
+    for t, robot, other in ((4.0, 7, 3), (5.0, 7, 2), (6.0, 5, 3)):
+        m.apply(RightOfWay(run=RUN, event=RightOfWayKind.STEP_BACK, robot=robot, other=other, t=t, x=0, y=0), 5)
+    assert [e.text for e in m.events] == ["robot 7 steps back for robot 3", "robot 7 steps back for robot 2",
+                                          "robot 5 steps back for robot 3"]
+    assert {e.kind for e in m.events} == {EventKind.STEP_BACK} and m.events[0].robots == (7, 3)
+    assert (m.robots[7].step_backs, m.robots[5].step_backs, m.step_backs) == (2, 1, 3)
+    assert m.robots[7].yields == 0 and m.t == 6.0          # a step-back is not a yield
+
+
 def test_dropout_by_liveliness_and_status_is_reported_once():
     m = Model()
     m.apply(state(robot=4), 1)

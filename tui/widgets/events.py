@@ -1,4 +1,4 @@
-"""The event log: plans, acks, start, yields, arrivals, dropouts, reassignments, deadlocks; filterable.
+"""The event log: plans, acks, start, yields, step-backs, arrivals, dropouts, reassignments, deadlocks; filterable.
 
 The filter is a list of words, all of which must match: a number matches
 events naming that robot, any other word matches the kind or the text
@@ -20,6 +20,7 @@ KIND_COLOURS = {
     EventKind.START: "#7dcfff",
     EventKind.YIELD: "#ffd166",
     EventKind.RESUME: "#c0a060",
+    EventKind.STEP_BACK: "#ff9e64",
     EventKind.ARRIVAL: "#4cc9f0",
     EventKind.DROPOUT: "#ef476f",
     EventKind.REASSIGN: "#ff7eb6",

@@ -16,8 +16,8 @@ from reformation.tui.model import Model, RobotView
 from reformation.tui.widgets.map import MODE_COLOURS
 
 COLUMNS = (("robot", "id"), ("mode", "mode"), ("target", "tgt"), ("progress", "progress"),
-           ("done", "done m"), ("left", "left m"), ("yields", "yields"), ("heard", "heard"))
-SORTS = ("robot", "mode", "progress", "left", "yields", "heard")
+           ("done", "done m"), ("left", "left m"), ("yields", "yields"), ("backs", "back"), ("heard", "heard"))
+SORTS = ("robot", "mode", "progress", "left", "yields", "backs", "heard")
 BAR = 8
 _MODE_ORDER = {m: i for i, m in enumerate(
     (RobotMode.LOST, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.MOVING, RobotMode.READY,
@@ -36,7 +36,7 @@ def progress_bar(fraction: float, colour: str) -> Text:
 
 
 class RobotTable(DataTable):
-    """Robots with mode, target, progress, distances, yields and seconds since last heard."""
+    """Robots with mode, target, progress, distances, yields, step-backs and seconds since last heard."""
 
     DEFAULT_CSS = """
     RobotTable { border: round $primary-darken-2; height: 1fr; }
@@ -80,8 +80,8 @@ class RobotTable(DataTable):
         k = self.sort_by
         if k == "mode":
             return (_MODE_ORDER.get(r.mode, 99), r.robot)
-        if k in ("progress", "left", "yields", "done"):
-            value = {"progress": r.progress, "left": r.distance_left, "yields": r.yields,
+        if k in ("progress", "left", "yields", "backs", "done"):
+            value = {"progress": r.progress, "left": r.distance_left, "yields": r.yields, "backs": r.step_backs,
                      "done": r.distance_done}[k]
             return (value, r.robot)
         if k == "heard":
@@ -174,15 +174,15 @@ class RobotTable(DataTable):
         fraction = min(1.0, max(0.0, progress))
         bar = (int(round(progress * 100)), int(round(fraction * BAR)))      # the figure and the filled blocks
         key = (r.robot, r.mode.value, target, bar, f"{r.distance_done:.1f}", f"{r.distance_left:.1f}",
-               r.yields, heard)
+               r.yields, r.step_backs, heard)
         return key, (colour, progress)
 
 
 def _cells(row_input: tuple[tuple, tuple]) -> list[Text]:
     """The cells of one row, from :meth:`RobotTable._row_input`."""
     key, (colour, progress) = row_input
-    robot, mode, target, _, done, left, yields, heard = key
+    robot, mode, target, _, done, left, yields, backs, heard = key
     return [Text(str(robot), style="bold", justify="right"), Text(mode, style=colour),
             Text(target, justify="right"), progress_bar(progress, colour),
             Text(done, justify="right"), Text(left, justify="right"),
-            Text(str(yields), justify="right"), Text(heard, justify="right")]
+            Text(str(yields), justify="right"), Text(str(backs), justify="right"), Text(heard, justify="right")]

@@ -8,7 +8,7 @@ from rich.text import Text
 from textual import events
 from textual.widget import Widget
 
-from reformation.protocol.kinds import Phase
+from reformation.protocol.kinds import Phase, RightOfWayKind
 from reformation.protocol.messages import (
     Arrival,
     DeadlockResolution,
@@ -20,7 +20,10 @@ from reformation.protocol.messages import (
     StartCommand,
 )
 from reformation.tui.messages import SeekRequested
-from reformation.tui.model import NOTABLE, Model
+from reformation.tui.model import NOTABLE, EventKind, Model
+from reformation.tui.widgets.events import KIND_COLOURS
+
+STEP_BACK_COLOUR = KIND_COLOURS[EventKind.STEP_BACK]
 
 PHASE_COLOURS = {
     Phase.DISCOVERING: "#9aa5b1",
@@ -41,6 +44,8 @@ def header_text(model: Model, source, now_ns: int, width: int = 120) -> Text:
     parts.append((f"arrived {model.arrived}/{model.total}", "bold"))
     parts.append((f"{model.total_distance:.1f} m travelled", ""))
     parts.append((f"{model.rate(now_ns):.0f} msg/s", ""))
+    if model.step_backs:
+        parts.append((f"{model.step_backs} step-back{'s' if model.step_backs != 1 else ''}", "#ff9e64"))
     if model.real_time_factor < 1.0:
         parts.append((f"pace x{model.real_time_factor:.2f}", "bold #ffd166"))
     if model.lost:
@@ -87,7 +92,7 @@ def _mark_class(msg) -> tuple[int, str]:
     if isinstance(msg, (Reassignment, DeadlockResolution)):
         return 4, "#ef476f"
     if isinstance(msg, RightOfWay):
-        return 3, "#ffd166"
+        return 3, STEP_BACK_COLOUR if msg.event is RightOfWayKind.STEP_BACK else "#ffd166"
     if isinstance(msg, Arrival):
         return 2, "#4cc9f0"
     if isinstance(msg, (StartCommand, RunSetup, Shutdown)):
@@ -107,6 +112,7 @@ class Timeline(Widget):
         self.source = source
         self._marks = [(ns, *_mark_class(m)) for m, ns in source.items if isinstance(m, NOTABLE)]
         self._mark_times = [ns for ns, _, _ in self._marks]
+        self._step_backs = any(colour == STEP_BACK_COLOUR for _, _, colour in self._marks)
         self._plain = None
 
     def _bar_width(self) -> int:
@@ -151,6 +157,8 @@ class Timeline(Widget):
             info.append("truncated recording  ", style="bold #ef476f")
         info.append("marks: ", style="#6b7394")
         info.append("┃yield ", style="#ffd166")
+        if self._step_backs:            # negotiated runs only: the legend of other recordings stays as it was
+            info.append("┃step back ", style=STEP_BACK_COLOUR)
         info.append("┃arrival ", style="#4cc9f0")
         info.append("┃fault/reassign ", style="#ef476f")
         info.append("│plan/start", style="#7aa2f7")
