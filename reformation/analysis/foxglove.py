@@ -87,7 +87,8 @@ ROBOT_TABLE_SCHEMA: dict = {
             "target": {"type": ["integer", "null"]}, "x": {"type": "number"}, "y": {"type": "number"},
             "speed": {"type": "number"}, "distance_done": {"type": "number"},
             "distance_left": {"type": "number"}, "yields": {"type": "integer"},
-            "waiting_for": {"type": ["integer", "null"]}, "t": {"type": "number"}}}},
+            "waiting_for": {"type": ["integer", "null"]}, "t": {"type": "number"},
+            "step_backs": {"type": "integer", "description": "times it stepped back for a lower number"}}}},
     },
 }
 # The run-independent JSON topics (so a saved layout works for any run): name and JSON Schema.
@@ -132,6 +133,8 @@ MODE_COLORS = {
 }
 _DEFAULT_COLOR = (0.4, 0.4, 0.9)
 STRAIGHT, CURVED, TARGET = (1.0, 0.0, 1.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)
+STEP_BACK = (1.0, 0.35, 0.1)
+STEP_BACK_MARK_S = 5.0     # simulated s a robot's step-back stays marked on it (a ring and "steps back for N")
 
 
 def robot_color(robot: int) -> tuple[float, float, float]:
@@ -200,20 +203,41 @@ def plan_scene(setup: RunSetup, ts_ns: int) -> SceneUpdate:
                   ent("paths", lines=lines, metadata=_meta(plan_id=setup.plan_id, method=setup.method))])
 
 
-def robot_entity(s: RobotState, radius: float, ts_ns: int) -> SceneEntity:
-    """A robot: a disc coloured by mode, its number, its committed motion (``next``) as a thin line."""
+@dataclass(frozen=True)
+class StepBacks:
+    """A robot's step-backs so far: how many, and the last one (simulated s, the robot it gave way to)."""
+
+    count: int
+    t: float
+    other: int
+
+    def marked(self, t: float) -> bool:
+        """Whether a state at simulated ``t`` still shows the last step-back."""
+        return t - self.t <= STEP_BACK_MARK_S
+
+
+def robot_entity(s: RobotState, radius: float, ts_ns: int, backs: StepBacks | None = None) -> SceneEntity:
+    """A robot: a disc coloured by mode, its number, its committed motion (``next``) as a thin line; for a
+    few seconds after it stepped back, an orange ring and ``steps back for N`` (the marker of a step-back)."""
     color = MODE_COLORS.get(s.mode, _DEFAULT_COLOR)
     intent = [_line([(s.x, s.y), *s.next], color, 0.04)] if s.next else []
-    return SceneEntity(timestamp=stamp(ts_ns), frame_id=FRAME, id=f"robot/{s.robot}",
-                       cylinders=[_cylinder(s.x, s.y, 2 * radius, 0.3, color)],
-                       texts=[_text(s.x, s.y, 0.7, s.robot)], lines=intent,
-                       metadata=_meta(mode=_value(s.mode), target="-" if s.target is None else s.target,
-                                      t=f"{s.t:.2f}"))
+    cylinders = [_cylinder(s.x, s.y, 2 * radius, 0.3, color)]
+    texts = [_text(s.x, s.y, 0.7, s.robot)]
+    meta = {"mode": _value(s.mode), "target": "-" if s.target is None else s.target, "t": f"{s.t:.2f}"}
+    if backs is not None:
+        meta["step_backs"] = backs.count
+        if backs.marked(s.t):
+            cylinders.append(_cylinder(s.x, s.y, 3 * radius, 0.05, STEP_BACK, 0.6))
+            texts.append(_text(s.x, s.y, 1.2, f"steps back for {backs.other}", 0.35))
+    return SceneEntity(timestamp=stamp(ts_ns), frame_id=FRAME, id=f"robot/{s.robot}", cylinders=cylinders,
+                       texts=texts, lines=intent, metadata=_meta(**meta))
 
 
-def robots_scene(states, radius: float, ts_ns: int) -> SceneUpdate:
-    """One entity ``robot/<n>`` per robot state given."""
-    return SceneUpdate(entities=[robot_entity(s, radius, ts_ns) for s in sorted(states, key=lambda s: s.robot)])
+def robots_scene(states, radius: float, ts_ns: int, backs: dict[int, StepBacks] | None = None) -> SceneUpdate:
+    """One entity ``robot/<n>`` per robot state given (``backs``: the robots' step-backs, by number)."""
+    backs = backs or {}
+    return SceneUpdate(entities=[robot_entity(s, radius, ts_ns, backs.get(s.robot))
+                                 for s in sorted(states, key=lambda s: s.robot)])
 
 
 def trail_entity(robot: int, points, ts_ns: int) -> SceneEntity:
@@ -232,11 +256,11 @@ def robot_transform(s: RobotState, yaw: float, ts_ns: int) -> FrameTransform:
                           translation=Vector3(x=float(s.x), y=float(s.y), z=0.0), rotation=_quat(yaw))
 
 
-def robot_row(s: RobotState) -> dict:
+def robot_row(s: RobotState, step_backs: int = 0) -> dict:
     return {"robot": s.robot, "mode": _value(s.mode), "target": s.target, "x": round(s.x, 3), "y": round(s.y, 3),
             "speed": round(s.speed, 3), "distance_done": round(s.distance_done, 3),
             "distance_left": round(s.distance_left, 3), "yields": s.yields, "waiting_for": s.waiting_for,
-            "t": round(s.t, 3)}
+            "t": round(s.t, 3), "step_backs": int(step_backs)}
 
 
 def log_message(msg, ts_ns: int) -> Log | None:
@@ -244,7 +268,8 @@ def log_message(msg, ts_ns: int) -> Log | None:
     level, name = LogLevel.Info, "coordinator"
     if isinstance(msg, RightOfWay):
         name = f"robot/{msg.robot}"
-        verb = "gives way to" if msg.event == RightOfWayKind.YIELD else "goes on after"
+        verb = {RightOfWayKind.YIELD: "gives way to", RightOfWayKind.STEP_BACK: "steps back for"}.get(
+            msg.event, "goes on after")
         text = f"t={msg.t:.2f} s: robot {msg.robot} {verb} robot {msg.other} at ({msg.x:.2f}, {msg.y:.2f})"
     elif isinstance(msg, Arrival):
         name = f"robot/{msg.robot}"
@@ -297,6 +322,7 @@ class Translator:
     trail_max_points: int = 2000
     radius: float = 0.5
     robots: dict[int, _RobotDrawing] = field(default_factory=dict)
+    step_backs: dict[int, StepBacks] = field(default_factory=dict)
     _pending: dict[int, RobotState] = field(default_factory=dict)
     _plans: set = field(default_factory=set)
     _last: dict = field(default_factory=dict)         # topic -> last item, for latched()
@@ -326,6 +352,8 @@ class Translator:
         if isinstance(msg, RobotPlan):
             self.radius = float(msg.robot_radius)
             return out
+        if isinstance(msg, RightOfWay) and msg.event == RightOfWayKind.STEP_BACK:
+            self._step_back(msg, ts_ns)
         if isinstance(msg, CoordinatorStatus):
             out.append(self._keep((STATUS_TOPIC, ts_ns, msgspec.to_builtins(msg))))
             key = (msg.phase, tuple(msg.lost), tuple(msg.unfilled))
@@ -381,12 +409,23 @@ class Translator:
         if self._next_ns is None:
             self._next_ns = ts_ns + self.period_ns
 
+    def _step_back(self, m: RightOfWay, ts_ns: int) -> None:
+        """Count it, and draw the robot again with its marker (at once if its state is known)."""
+        before = self.step_backs.get(m.robot)
+        self.step_backs[m.robot] = StepBacks((before.count if before else 0) + 1, float(m.t), int(m.other))
+        r = self.robots.get(m.robot)
+        if r is not None:
+            self._pending[m.robot] = r.state
+            if self._next_ns is None:
+                self._next_ns = ts_ns + self.period_ns
+
     def _robot_items(self, states, ts_ns: int, *, table: bool) -> list[tuple]:
-        out = [(ROBOTS_TOPIC, ts_ns, robots_scene(states, self.radius, ts_ns))]
+        out = [(ROBOTS_TOPIC, ts_ns, robots_scene(states, self.radius, ts_ns, self.step_backs))]
         out += [(TF_TOPIC, ts_ns, robot_transform(s, self.robots[s.robot].yaw, ts_ns))
                 for s in sorted(states, key=lambda s: s.robot)]
         if table:
-            rows = [robot_row(r.state) for _, r in sorted(self.robots.items())]
+            rows = [robot_row(r.state, self.step_backs[n].count if n in self.step_backs else 0)
+                    for n, r in sorted(self.robots.items())]
             out.append((ROBOT_TABLE_TOPIC, ts_ns, {"t": max(row["t"] for row in rows), "robots": rows}))
         return out
 

@@ -57,13 +57,17 @@ class RobotMetrics:
     min_separation: float       # metres, closest approach to any other robot (inf if alone)
     nearest: int | None
     lost: bool = False
+    step_backs: int = 0             # times it stepped back one body position for a lower number (negotiated)
+    step_backs_received: int = 0    # times another robot stepped back for it
 
 
 @dataclass(frozen=True)
 class YieldEvent:
+    """A robot gave way to another at simulated ``t``: a yield, or (in ``RunMetrics.step_backs``) a step-back."""
+
     t: float
-    robot: int      # gave way
-    other: int      # to this one
+    robot: int      # gave way (stepped back)
+    other: int      # to this one (the lower number, for a step-back)
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,8 @@ class Totals:
     sum_of_costs_s: float | None = None   # MAPF's sum of costs: per robot (spares too), simulated s from the
     #                                       common start until it last came to rest where it ends, summed
     step_s: float | None = None           # simulated s of one MAPF step: a cell at full speed (resolution / v)
+    step_backs: int = 0                   # step-back events (negotiated execution): a robot stepped back one
+    #                                       body position for a lower-numbered one (the paper's rule)
 
     @property
     def makespan_over_lb(self) -> float | None:
@@ -125,6 +131,7 @@ class RunMetrics:
     tracks: dict = field(default_factory=dict)     # robot -> Track, its executed motion (tracks.build_track)
     rejected_plans: tuple[str, ...] = ()           # integrity.Integrity.rejected
     inconsistent_plans: tuple[str, ...] = ()       # integrity.Integrity.inconsistent
+    step_backs: tuple[YieldEvent, ...] = ()        # the step-back events, in recorded order
 
 
 # ------------------------------------------------------------------------------------------ replay
@@ -192,6 +199,7 @@ class Replay:
     setup: RunSetup | None = None                  # the first run setup
     plan_ids: set[int] = field(default_factory=set)
     yields: list[YieldEvent] = field(default_factory=list)
+    step_backs: list[YieldEvent] = field(default_factory=list)
     resolutions: int = 0
     reassignments: int = 0
     lost: set[int] = field(default_factory=set)
@@ -220,6 +228,8 @@ class Replay:
         elif isinstance(m, RightOfWay):
             if m.event == RightOfWayKind.YIELD:
                 self.yields.append(YieldEvent(float(m.t), int(m.robot), int(m.other)))
+            elif m.event == RightOfWayKind.STEP_BACK:
+                self.step_backs.append(YieldEvent(float(m.t), int(m.robot), int(m.other)))
         elif isinstance(m, RobotPlan):
             rb = self.robots[m.robot]
             rb.plans.append(m)
@@ -430,6 +440,11 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
     for ev in rp.yields:
         given[ev.robot] += 1
         received[ev.other] += 1
+    backs: dict[int, int] = defaultdict(int)
+    backed_for: dict[int, int] = defaultdict(int)
+    for ev in rp.step_backs:
+        backs[ev.robot] += 1
+        backed_for[ev.other] += 1
     out: list[RobotMetrics] = []
     for r in sorted(set(rp.robots) | set(rp.book.target_of) | set(range(fleet_size(rp)))):
         rb = rp.robots.get(r) or _RobotTally()
@@ -449,7 +464,7 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
             yields_given=given[r], yields_received=received[r],
             waiting_s=standing_time(rb, order), yield_s=yield_time(rb, order),
             min_separation=prox.min_separation.get(r, math.inf), nearest=prox.nearest.get(r),
-            lost=r in rp.lost,
+            lost=r in rp.lost, step_backs=backs[r], step_backs_received=backed_for[r],
         ))
     return tuple(out)
 
@@ -504,6 +519,7 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         lower_bound_s=setup_lower_bound(setup, radius),
         sum_of_costs_s=sum_of_costs(tracks, start.t) if tracks else None,
         step_s=float(setup.resolution) / MAX_SPEED_MPS if setup is not None else None,
+        step_backs=len(rp.step_backs),
     )
 
 
@@ -553,7 +569,7 @@ def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMe
     if not tracks:
         warnings.append("no robot states recorded: no tracks, collisions or separations")
     return RunMetrics(robots, totals, tuple(rp.yields), prox.contacts, rp.setup, tuple(warnings), tracks,
-                      tuple(rp.integrity.rejected()), tuple(rp.integrity.inconsistent()))
+                      tuple(rp.integrity.rejected()), tuple(rp.integrity.inconsistent()), tuple(rp.step_backs))
 
 
 # --------------------------------------------------------------------------------------------- bus

@@ -14,7 +14,7 @@ from reformation.analysis.tables import TOTALS_COLUMNS, totals_row
 
 FORMATS = ("text", "md", "json")
 MAX_CHANNEL_ROWS = 40       # above this, text and Markdown group channels by key pattern
-MAX_EVENT_ROWS = 30         # yields listed in text and Markdown (all of them in JSON and CSV)
+MAX_EVENT_ROWS = 30         # yields and step-backs listed in text and Markdown (all of them in JSON and CSV)
 
 
 def fmt(value, digits: int = 3) -> str:
@@ -62,6 +62,7 @@ def totals_rows(r: Report) -> list[list]:
         ["clearance breaches (closer than 2 r + clearance_m)",
          f"{t.clearance_breaches} (clearance {t.clearance_m:g} m)" if t.clearance_m else "- (no clearance set)"],
         ["yields", str(t.yields)],
+        ["step-backs (robot stepped back for a lower number)", step_backs_text(r)],
         ["waiting (sim s, all robots)", fmt(t.waiting_s, 2)],
         ["giving way (sim s, all robots)", fmt(t.yield_s, 2)],
         ["deadlock resolutions", str(t.deadlock_resolutions)],
@@ -78,13 +79,23 @@ def totals_rows(r: Report) -> list[list]:
     ]
 
 
+def step_backs_text(r: Report, most: int = 5) -> str:
+    """``3 (robot 7: 2, robot 5: 1)``: the total, and the robots that stepped back most."""
+    t = r.totals
+    if not t.step_backs:
+        return "0"
+    by = sorted(((rm.step_backs, rm.robot) for rm in r.metrics.robots if rm.step_backs), key=lambda c: (-c[0], c[1]))
+    listed = ", ".join(f"robot {robot}: {n}" for n, robot in by[:most])
+    return f"{t.step_backs} ({listed}{', ...' if len(by) > most else ''})"
+
+
 ROBOT_HEADERS = ["robot", "target", "planned m", "executed m", "start s", "arrival s", "yields given",
-                 "yields recv", "waiting s", "yield s", "min sep m", "nearest", "lost"]
+                 "yields recv", "step-backs", "waiting s", "yield s", "min sep m", "nearest", "lost"]
 
 
 def robot_rows(r: Report) -> list[list]:
     return [[rm.robot, rm.target, rm.planned_length, rm.executed_length, fmt(rm.start_t, 2),
-             fmt(rm.arrival_t, 2), rm.yields_given, rm.yields_received, fmt(rm.waiting_s, 2),
+             fmt(rm.arrival_t, 2), rm.yields_given, rm.yields_received, rm.step_backs, fmt(rm.waiting_s, 2),
              fmt(rm.yield_s, 2), rm.min_separation, rm.nearest, rm.lost] for rm in r.metrics.robots]
 
 
@@ -144,6 +155,13 @@ def render_one(r: Report, markdown: bool = False) -> str:
             ["t s", "robot", "other"], [[fmt(y.t, 2), y.robot, y.other] for y in shown], markdown)]
         if len(ys) > len(shown):
             out.append(f"... {len(ys) - len(shown)} more (--json or --csv DIR for all)")
+    if r.metrics.step_backs:
+        bs = r.metrics.step_backs
+        shown = bs[:MAX_EVENT_ROWS]
+        out += ["", h("Step-backs (robot stepped back one body position for other)"), table(
+            ["t s", "robot", "other"], [[fmt(b.t, 2), b.robot, b.other] for b in shown], markdown)]
+        if len(bs) > len(shown):
+            out.append(f"... {len(bs) - len(shown)} more (--json or --csv DIR for all)")
     group = len(r.channels) > MAX_CHANNEL_ROWS
     out += ["", h("Bus" + (" (robot channels grouped; --json or --csv DIR for each)" if group else "")),
             table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
@@ -160,14 +178,16 @@ def render_one(r: Report, markdown: bool = False) -> str:
 
 
 COMPARE_HEADERS = ["recording", "run", "method", "objective", "robots", "targets", "complete", "makespan s",
-                   "total m", "longest m", "mean m", "collisions", "yields", "deadlocks", "reassign", "lost",
+                   "total m", "longest m", "mean m", "collisions", "yields", "step-backs", "deadlocks", "reassign",
+                   "lost",
                    "unfilled", "planning s", "messages", "bus lost", "p99 ms", "truncated"]
 
 
 def compare_row(r: Report) -> list:
     t = r.totals
     return [r.source, t.run, t.method, t.objective, t.robots, t.targets, t.complete, t.makespan_s,
-            t.total_length, t.longest_length, t.mean_length, t.collisions, t.yields, t.deadlock_resolutions,
+            t.total_length, t.longest_length, t.mean_length, t.collisions, t.yields, t.step_backs,
+            t.deadlock_resolutions,
             t.reassignments, len(t.robots_lost), len(t.targets_unfilled), t.planning_seconds, r.bus.messages,
             r.bus.lost, r.bus.latency_p99_ms,
             f"{100 * r.read_fraction:.0f}% read" if r.truncated else False]

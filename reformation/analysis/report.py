@@ -57,6 +57,7 @@ class Report:
             "totals": {**asdict(m.totals), "makespan_over_lb": m.totals.makespan_over_lb},
             "robots": [asdict(r) for r in m.robots],
             "yields": [asdict(y) for y in m.yields],
+            "step_backs": [asdict(y) for y in m.step_backs],
             "collisions": [asdict(c) for c in m.contacts],
             "bus": {"totals": asdict(self.bus), "channels": [asdict(c) for c in self.channels]},
             "metadata": self.metadata,

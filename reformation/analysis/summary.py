@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def summarize(mcap_path: Path | str) -> dict:
-    """Planning seconds, makespan, lengths, yields, collisions, bus figures of one recording."""
+    """Planning seconds, makespan, lengths, yields, step-backs, collisions, bus figures of one recording."""
     from reformation.analysis.metrics import bus_metrics, run_metrics
     from reformation.analysis.pace import pace_figures
     from reformation.protocol.recording import read_recording_file
@@ -40,6 +40,7 @@ def summarize(mcap_path: Path | str) -> dict:
         "mean_length": tot.mean_length,
         "total_executed_length": tot.total_executed_length,
         "yields": tot.yields,
+        "step_backs": tot.step_backs,
         "collisions": tot.collisions,
         "clearance_m": tot.clearance_m,
         "clearance_breaches": tot.clearance_breaches,
@@ -91,6 +92,7 @@ def format_summary(s: dict) -> str:
         ("total length", _fmt(s["total_length"], " m", 1)),
         ("mean length", _fmt(s["mean_length"], " m", 2)),
         ("yields", _fmt(s["yields"])),
+        ("step-backs", _fmt(s.get("step_backs", 0))),
         ("collisions", _fmt(s["collisions"])),
         ("deadlocks resolved", _fmt(s["deadlock_resolutions"])),
         ("reassignments", _fmt(s["reassignments"])),

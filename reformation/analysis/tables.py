@@ -1,4 +1,4 @@
-"""Reports as plain tables for data tools: one row per recording, robot, channel, yield or contact.
+"""Reports as plain tables for data tools: one row per recording, robot, channel, yield, step-back or contact.
 
 Column names are snake_case with the unit in the name (``makespan_s``,
 ``planned_length_m``); every table starts with ``recording`` and ``run`` so
@@ -24,16 +24,18 @@ TOTALS_COLUMNS = [
     "collisions", "yields", "deadlock_resolutions", "reassignments", "robots_lost", "lost_robot_ids",
     "targets_unfilled", "unfilled_target_ids", "planning_s", "replans", "sim_duration_s", "robot_radius_m",
     "bus_messages", "bus_bytes", "bus_lost", "bus_undecoded", "bus_latency_p50_ms", "bus_latency_p99_ms",
-    "truncated", "read_fraction",
+    "truncated", "read_fraction", "step_backs",
 ]
 ROBOTS_COLUMNS = [
     "recording", "run", "robot", "target", "planned_length_m", "executed_length_m", "start_t_s", "arrival_t_s",
     "yields_given", "yields_received", "waiting_s", "yield_s", "min_separation_m", "nearest_robot", "lost",
+    "step_backs", "step_backs_received",
 ]
 CHANNELS_COLUMNS = [
     "recording", "run", "topic", "kind", "count", "rate_hz", "latency_p50_ms", "latency_p99_ms", "lost", "bytes",
 ]
 YIELDS_COLUMNS = ["recording", "run", "t_s", "robot", "other"]
+STEP_BACKS_COLUMNS = YIELDS_COLUMNS          # robot stepped back for other (robot > other)
 COLLISIONS_COLUMNS = ["recording", "run", "robot_a", "robot_b", "t_start_s", "t_end_s", "min_distance_m"]
 
 
@@ -50,13 +52,14 @@ def totals_row(r: Report) -> list:
             t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
             _ids(t.robots_lost), len(t.targets_unfilled), _ids(t.targets_unfilled), t.planning_seconds,
             t.replans, t.sim_duration_s, t.robot_radius, b.messages, b.bytes, b.lost, b.undecoded,
-            b.latency_p50_ms, b.latency_p99_ms, r.truncated, r.read_fraction]
+            b.latency_p50_ms, b.latency_p99_ms, r.truncated, r.read_fraction, t.step_backs]
 
 
 def robots_rows(r: Report) -> list[list]:
     run = r.totals.run
     return [[r.source, run, rm.robot, rm.target, rm.planned_length, rm.executed_length, rm.start_t, rm.arrival_t,
-             rm.yields_given, rm.yields_received, rm.waiting_s, rm.yield_s, rm.min_separation, rm.nearest, rm.lost]
+             rm.yields_given, rm.yields_received, rm.waiting_s, rm.yield_s, rm.min_separation, rm.nearest, rm.lost,
+             rm.step_backs, rm.step_backs_received]
             for rm in r.metrics.robots]
 
 
@@ -70,6 +73,10 @@ def yields_rows(r: Report) -> list[list]:
     return [[r.source, r.totals.run, y.t, y.robot, y.other] for y in r.metrics.yields]
 
 
+def step_backs_rows(r: Report) -> list[list]:
+    return [[r.source, r.totals.run, b.t, b.robot, b.other] for b in r.metrics.step_backs]
+
+
 def collisions_rows(r: Report) -> list[list]:
     return [[r.source, r.totals.run, c.a, c.b, c.t_start, c.t_end, c.min_distance] for c in r.metrics.contacts]
 
@@ -81,6 +88,7 @@ def tables(reports: list[Report]) -> dict[str, tuple[list[str], list[list]]]:
         "robots": (ROBOTS_COLUMNS, [row for r in reports for row in robots_rows(r)]),
         "channels": (CHANNELS_COLUMNS, [row for r in reports for row in channels_rows(r)]),
         "yields": (YIELDS_COLUMNS, [row for r in reports for row in yields_rows(r)]),
+        "step_backs": (STEP_BACKS_COLUMNS, [row for r in reports for row in step_backs_rows(r)]),
         "collisions": (COLLISIONS_COLUMNS, [row for r in reports for row in collisions_rows(r)]),
     }
 
@@ -95,7 +103,8 @@ def cell(value):
 
 
 def write_csv_dir(reports: list[Report], directory: str | Path) -> list[Path]:
-    """``totals.csv``, ``robots.csv``, ``channels.csv``, ``yields.csv``, ``collisions.csv`` in ``directory``."""
+    """``totals.csv``, ``robots.csv``, ``channels.csv``, ``yields.csv``, ``step_backs.csv``, ``collisions.csv``
+    in ``directory``."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     written = []

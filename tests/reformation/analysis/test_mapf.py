@@ -164,7 +164,7 @@ def test_export_csv_writes_the_analyze_tables(tmp_path, capsys):
     assert main(["analyze", str(src), "--csv", str(tmp_path / "b")]) == 0
     capsys.readouterr()
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert names == ["channels.csv", "collisions.csv", "robots.csv", "totals.csv", "yields.csv"]
+    assert names == ["channels.csv", "collisions.csv", "robots.csv", "step_backs.csv", "totals.csv", "yields.csv"]
     for name in names:
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
 

@@ -194,8 +194,8 @@ def load(path: Path) -> tuple[list[str], list[dict]]:
 def test_csv_dir_writes_one_table_per_file_with_plain_columns(tmp_path):
     reports = [crossing_report("a.mcap"), crossing_report("b.mcap")]
     paths = write_csv_dir(reports, tmp_path / "out")
-    assert sorted(p.name for p in paths) == ["channels.csv", "collisions.csv", "robots.csv", "totals.csv",
-                                             "yields.csv"]
+    assert sorted(p.name for p in paths) == ["channels.csv", "collisions.csv", "robots.csv", "step_backs.csv",
+                                             "totals.csv", "yields.csv"]
     expected = {"totals": (TOTALS_COLUMNS, 2), "robots": (ROBOTS_COLUMNS, 8), "yields": (YIELDS_COLUMNS, 4),
                 "collisions": (COLLISIONS_COLUMNS, 6),
                 "channels": (CHANNELS_COLUMNS, 2 * len(reports[0].channels))}
