@@ -189,6 +189,11 @@ class PeerVerifier:
         self._windows: dict[int, _Window] = {}
         self._lock = threading.Lock()
 
+    @classmethod
+    def from_file(cls, path: str | Path, **kw) -> PeerVerifier:
+        """The check of an inbox from the run's table of robot keys (``robot-keys.json``)."""
+        return cls(load_peer_keys(path), **kw)
+
     @property
     def forged(self) -> int:
         return self.refused[Refusal.FORGED]

@@ -120,6 +120,7 @@ def test_the_public_key_table_round_trips_and_bad_tables_are_named(tmp_path):
     publics = {n: new_signing_key(tmp_path / f"{n}.pem").public_hex for n in (0, 2, 10)}
     (tmp_path / "keys.json").write_text(peer_keys_json(publics))
     assert load_peer_keys(tmp_path / "keys.json") == publics
+    assert PeerVerifier.from_file(tmp_path / "keys.json", window=4).window == 4
     for text, words in (("[1]", "not an object"), ('{"x": "00"}', "'x' is not a robot number"),
                         ('{"1": "00"}', "robot 1's key '00'"), ("{", "not JSON")):
         (tmp_path / "bad.json").write_text(text)

@@ -97,12 +97,14 @@ class Inbox:
     def __init__(self, bus: Bus, key: str, *, verify=None):
         self.got: queue.SimpleQueue = queue.SimpleQueue()
         self.seen: set = set()
+        self.keys: set[str] = set()
         self.refused: list[str] = []
         self._lock = threading.Lock()
         bus.subscribe(key, self._on, verify=verify, on_forged=self.refused.append)
 
     def _on(self, key, msg) -> None:
         with self._lock:
+            self.keys.add(key)
             self.seen.add(getattr(msg, "ask", None) if isinstance(msg, CellRequest) else getattr(msg, "x", None))
 
     def has(self, mark) -> bool:
@@ -151,6 +153,8 @@ def test_a_robots_credentials_cannot_put_on_another_robots_state(hub):
 def test_only_the_owner_hears_its_inbox(hub):
     robot2 = hub.login("robot-2")
     eaves = Inbox(robot2, hub.inbox(1))           # robot 2 on robot 1's inbox: the router refuses this subscription
+    every = Inbox(robot2, robot_wild(hub.run, RobotLeaf.MX))      # and this one, on every inbox (it hears only
+    #                                                               what robot 2's own inbox brings its session)
     its_own = Inbox(robot2, hub.inbox(2))         # declared after it on the same session: the control
     robot1 = hub.login("robot-1")
     own = Inbox(robot1, hub.inbox(1))
@@ -164,7 +168,7 @@ def test_only_the_owner_hears_its_inbox(hub):
         wait_until(lambda a=ask: own.has(a), 15.0, f"request {ask} heard by robot 1")
     robot0.publish(hub.inbox(2), request(hub.run, 0, 2, ask=5))
     wait_until(lambda: its_own.has(5), 15.0, "the last request into robot 2's own inbox")
-    assert not eaves.seen
+    assert not eaves.seen and every.keys <= {hub.inbox(2)}
 
 
 def test_what_the_router_lets_into_an_inbox_forged_or_replayed_is_refused_and_counted(hub):
