@@ -7,6 +7,9 @@ import queue
 
 import pytest
 import zenoh
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from reformation.protocol import codec
 from reformation.protocol.bus import BusConfig, zenoh_config
@@ -16,6 +19,7 @@ from reformation.protocol.kinds import Refusal
 from reformation.protocol.messages import CellGrant, CellRequest
 from reformation.protocol.signing import (
     PeerVerifier,
+    Signer,
     load_peer_keys,
     new_signing_key,
     peer_keys_json,
@@ -162,3 +166,29 @@ def test_an_inbox_over_zenoh_takes_signed_messages_and_counts_forged_and_replaye
         raw.close()
     assert check.replayed == 1 and check.forged == 2 and refused == [INBOX] * 3
     assert hub.dropped["unsigned"] == 3 and got.empty()
+
+
+# -- the replay window as a property -------------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=120), st.integers(1, 16))
+def test_no_message_is_taken_twice_and_fresh_ones_in_order_always_are(deliveries, window):
+    """Any delivery order with repeats: each message is taken at most once; one never seen before, with a
+    number above every one taken, always is. Keys are made once (signing is the slow part)."""
+    signer = _SIGNER.setdefault(0, Signer(Ed25519PrivateKey.generate()))
+    v = PeerVerifier({0: signer.public_hex}, window=window)
+    taken: set[int] = set()
+    for seq in deliveries:
+        msg = _SIGNED.get(seq) or _SIGNED.setdefault(seq, signed({0: signer}, request(0, seq)))
+        ok = v.refusal(*msg) is None
+        if seq > max(taken, default=-1):
+            assert ok, seq
+        if ok:
+            assert seq not in taken, seq
+            taken.add(seq)
+    assert v.accepted == len(taken) and v.accepted + v.replayed == len(deliveries)
+
+
+_SIGNER: dict = {}
+_SIGNED: dict = {}
