@@ -37,6 +37,7 @@ ROBOT_SAYS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, 
 ROBOT_HEARS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT, keys.RobotLeaf.MX)
 COORDINATOR_TELLS = (keys.RobotLeaf.PLAN, keys.RobotLeaf.GRANT)   # what it puts under every robot's number
 ROBOT_TELLS = (keys.RobotLeaf.MX,)   # what a robot may put under every robot's number: the negotiation inboxes
+LIVELINESS_READ = ("declare_liveliness_subscriber", "liveliness_query")
 COORDINATOR_HEARS = (keys.RobotLeaf.STATE, keys.RobotLeaf.ACK, keys.RobotLeaf.ARRIVAL, keys.RobotLeaf.ALIVE)
 
 
@@ -70,8 +71,10 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
     Default deny. Ingress (what a process sends to the router) is what matters:
     robot N may put its state, ack, arrival and right-of-way and declare its
     liveliness token, put into any robot's negotiation inbox ``robot/*/mx`` (one
-    rule, not one per pair: a robot putting into its own inbox gains nothing), and
-    listen to its plan, its grant, its own inbox and the coordinator;
+    rule, not one per pair: a robot putting into its own inbox gains nothing),
+    listen to its plan, its grant, its own inbox and the coordinator, and watch
+    every robot's liveliness token (negotiated execution: a robot learns of a
+    neighbour's death without a central party; it hears no other robot's data);
     the coordinator may put under ``coordinator/**`` and on every robot's plan
     and grant, answer queries on ``coordinator/**`` and listen to the robots;
     recorder, dashboard and launcher may only listen. Egress (what the router
@@ -91,6 +94,7 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
         _rule("observers-hear", READ, [f"{keys.ROOT}/**"]),
         _rule("robots-hear-the-coordinator", READ, [f"{p}/coordinator/**"]),
         _rule("robots-tell-robots", ["put"], [f"{p}/robot/*/{leaf}" for leaf in ROBOT_TELLS]),
+        _rule("robots-sense-robots", LIVELINESS_READ, [f"{p}/robot/*/{keys.RobotLeaf.ALIVE}"]),
     ]
     subjects = [{"id": COORDINATOR, subject_field: [COORDINATOR]},
                 {"id": "observers", subject_field: list(OBSERVERS)}]
@@ -104,8 +108,8 @@ def access_control(run: str, robots: Iterable[int], *, subject_field: str = "use
         rules.append(_rule(f"{user}-hears", READ, [f"{p}/robot/{n}/{leaf}" for leaf in ROBOT_HEARS]))
         subjects.append({"id": user, subject_field: [user]})
         policies.append({"id": user, "subjects": [user],
-                         "rules": ["egress", "robots-hear-the-coordinator", "robots-tell-robots", f"{user}-says",
-                                   f"{user}-hears"]})
+                         "rules": ["egress", "robots-hear-the-coordinator", "robots-tell-robots",
+                                   "robots-sense-robots", f"{user}-says", f"{user}-hears"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -46,6 +46,8 @@ def test_each_robot_may_put_only_its_own_leaves_and_the_inboxes_and_never_a_plan
     assert _allowed(acl, "robot-1", "declare_subscriber") == {"reform/r1/robot/1/plan", "reform/r1/robot/1/grant",
                                                               "reform/r1/robot/1/mx", "reform/r1/coordinator/**"}
     assert not any("mx" in k for k in _allowed(acl, "coordinator", "put"))      # only robots talk to robots
+    assert "reform/r1/robot/*/alive" in _allowed(acl, "robot-1", "declare_liveliness_subscriber")   # deaths
+    assert "reform/r1/robot/*/alive" in _allowed(acl, "robot-1", "liveliness_query")
     assert not _allowed(acl, "robot-1", "declare_queryable") and not _allowed(acl, "robot-1", "reply")
 
 

@@ -171,6 +171,25 @@ def test_only_the_owner_hears_its_inbox(hub):
     assert not eaves.seen and every.keys <= {hub.inbox(2)}
 
 
+def test_robots_sense_each_others_liveliness_but_hear_no_other_robots_state(hub):
+    robot2 = hub.login("robot-2")
+    tokens: set[str] = set()
+    robot2.watch_liveliness(robot_wild(hub.run, RobotLeaf.ALIVE), lambda k, alive: tokens.add(k) if alive else None)
+    states = Inbox(robot2, robot_key(hub.run, 1, RobotLeaf.STATE))      # refused by the router
+    watcher = hub.login(security.OBSERVER)
+    control = Inbox(watcher, robot_key(hub.run, 1, RobotLeaf.STATE))
+    robot1 = hub.login("robot-1")
+    robot1.liveliness_token(robot_key(hub.run, 1, RobotLeaf.ALIVE))
+    wait_until(lambda: robot_key(hub.run, 1, RobotLeaf.ALIVE) in tokens, 15.0, "robot 1's token seen by robot 2")
+    assert robot2.alive(robot_wild(hub.run, RobotLeaf.ALIVE), timeout_s=5.0) == [robot_key(hub.run, 1, RobotLeaf.ALIVE)]
+    publish_until(lambda: robot1.publish(robot_key(hub.run, 1, RobotLeaf.STATE), state(hub.run, 1, 1.0)),
+                  lambda: control.has(1.0), "robot 1's state heard by an observer")
+    for x in (2.0, 3.0):
+        robot1.publish(robot_key(hub.run, 1, RobotLeaf.STATE), state(hub.run, 1, x))
+        wait_until(lambda v=x: control.has(v), 15.0, f"robot 1's state {x} heard by the observer")
+    assert not states.seen
+
+
 def test_what_the_router_lets_into_an_inbox_forged_or_replayed_is_refused_and_counted(hub):
     """Robot 2 may put into robot 1's inbox, but not as robot 0, and nobody twice with one number."""
     check = PeerVerifier(load_peer_keys(hub.sec.peer_keys))
