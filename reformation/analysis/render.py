@@ -186,8 +186,8 @@ def compare_row(r: Report) -> list:
     t = r.totals
     return [r.source, t.run, t.method, t.objective, t.robots, t.targets, t.complete, t.makespan_s,
             t.total_length, t.longest_length, t.mean_length, t.collisions, t.yields, t.step_backs,
-            t.deadlock_resolutions, t.reassignments, len(t.robots_lost), len(t.targets_unfilled), t.planning_seconds, r.bus.messages,
-            r.bus.lost, r.bus.latency_p99_ms,
+            t.deadlock_resolutions, t.reassignments, len(t.robots_lost), len(t.targets_unfilled), t.planning_seconds,
+            r.bus.messages, r.bus.lost, r.bus.latency_p99_ms,
             f"{100 * r.read_fraction:.0f}% read" if r.truncated else False]
 
 
