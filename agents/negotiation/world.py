@@ -55,7 +55,10 @@ class World:
         """The lock cells a disc sweeps moving a -> b: two footprints without a common cell keep the
         centres ``2 r`` apart (the midpoint of the closest points lies in a cell of both)."""
         r = self.radius if self.radius > 0 else 1e-6
-        return swept_cells(a, b, r, self.graph.res)
+        g = self.graph.grid
+        # cells off the map never matter (two centres on the map have their midpoint on it); blocked cells
+        # do (two discs may reach into one from either side), so they have tokens too
+        return tuple(c for c in swept_cells(a, b, r, self.graph.res) if 0 <= c[0] < g.nx and 0 <= c[1] < g.ny)
 
     def homes(self) -> np.ndarray:
         """(ny, nx) int: the robot holding each lock cell's token at the start (every robot computes it alike)."""
@@ -79,8 +82,8 @@ class World:
         return int(self.homes()[cell[1], cell[0]])
 
     def home_cells(self, robot: int) -> list[Cell]:
-        """The free lock cells whose token ``robot`` holds at the start."""
-        ys, xs = np.nonzero((self.homes() == robot) & ~self.graph.blocked)
+        """The lock cells (blocked ones too) whose token ``robot`` holds at the start."""
+        ys, xs = np.nonzero(self.homes() == robot)
         return [(int(x), int(y)) for x, y in zip(xs, ys)]
 
     def start_standers(self, cell: Cell) -> list[tuple[int, float, float]]:
