@@ -421,6 +421,9 @@ class Negotiator:
         if v == self.g.target_cells[self.goal]:
             p = self.world.targets[self.goal]
             return None if _same(a, p) else (p, "settle")
+        if not _same(a, self.g.centre(v)):
+            return self.g.centre(v), "advance"     # off a start point or target point: to its cell's centre first,
+            #                                        so its disc reaches into no other cell
         desc = self.g.descending(self.goal, v)
         if not desc:
             return None
