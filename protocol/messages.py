@@ -172,6 +172,7 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
     origin: int
     ask: int                           # the origin's request counter: a reply names it, stale ones are dropped
     hops: int = 0
+    withdraw: bool = False             # not a request: the origin left the cell's reach, strike it off the standers
     vertex: Cell = (0, 0)              # the lock cell the origin stands on
     goal: int | None = None
     goal_version: int = 0
@@ -179,12 +180,13 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
 
 class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):
     """The token of ``cell`` at ``version`` (every hand-over adds one), re-sent until acknowledged.
-    ``standers``: robots standing (robot, x, y metres) whose disc reaches into the cell without its token;
-    the new holder keeps every leg through it ``2 r`` from them."""
+    ``standers``: robots (robot, x1, y1, x2, y2 metres) whose disc reaches into the cell without its token,
+    each standing on or retreating along the segment from (x1, y1) to (x2, y2) (its cell's centre); the new
+    holder keeps every leg through the cell ``2 r`` from those segments."""
 
     cell: Cell
     version: int
-    standers: list[tuple[int, float, float]] = []
+    standers: list[tuple[int, float, float, float, float]] = []
 
 
 class CellAck(Negotiation, kw_only=True, tag="cell_ack"):

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 from reformation.agents.negotiation.world import World
 from reformation.agents.pilot import Event, Pilot
+from reformation.protocol.geometry import point_segment
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.lockcells import Cell, Point
 from reformation.protocol.messages import (
@@ -54,7 +55,7 @@ _EPS = 1e-9
 @dataclass
 class Token:
     version: int
-    standers: list[tuple[int, float, float]] = field(default_factory=list)
+    standers: list[tuple[int, float, float, float, float]] = field(default_factory=list)
 
 
 @dataclass
@@ -93,6 +94,14 @@ class Negotiator:
         self.dropped = 0                                   # messages of another epoch or for someone else
         self._events: list[Event] = []
         self.held: dict[Cell, Token] = {c: Token(0, world.start_standers(c)) for c in world.home_cells(self.robot)}
+        # cells my disc reaches into without their tokens (I lent them, or they started elsewhere): the segment
+        # I may retreat along without them (to my cell's centre); struck off their tokens once out of reach
+        self.lent: dict[Cell, tuple[Point, Point]] = {}
+        here = tuple(pilot.route[-1])
+        for c in world.footprint(here, here):
+            if world.home(c) != self.robot:
+                st = world.stander(self.robot, here)
+                self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
         self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold
@@ -175,6 +184,7 @@ class Negotiator:
         for msg in inbox:
             self._handle(msg)
         needed = self._needed()
+        self._withdraw()
         self._serve(needed)
         if self.pilot.started:
             self._decide(needed)
@@ -223,6 +233,13 @@ class Negotiator:
 
     def _on_request(self, m: CellRequest) -> None:
         c = tuple(m.cell)
+        if m.withdraw:
+            tok = self.held.get(c)
+            if tok is not None:
+                tok.standers = [s for s in tok.standers if s[0] != m.origin]
+            else:
+                self._forward(m)
+            return
         if m.origin == self.robot:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
@@ -243,7 +260,7 @@ class Negotiator:
             if to == self.robot:
                 return                                          # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
-                             vertex=tuple(m.vertex), goal=m.goal, goal_version=m.goal_version))
+                             vertex=tuple(m.vertex), goal=m.goal, goal_version=m.goal_version, withdraw=m.withdraw))
 
     def _on_grant(self, m: CellGrant) -> None:
         c = tuple(m.cell)
@@ -251,7 +268,8 @@ class Negotiator:
         if m.version <= self.known.get(c, -1) or c in self.held:
             return                                              # a copy
         self.known[c] = m.version
-        self.held[c] = Token(m.version, [s for s in m.standers if s[0] != self.robot])
+        self.held[c] = Token(m.version, [tuple(s) for s in m.standers if s[0] != self.robot])
+        self.lent.pop(c, None)
         self.trail.pop(c, None)
         self.wants.pop(c, None)
         self.blocked_by.pop(c, None)
@@ -300,7 +318,9 @@ class Negotiator:
                     self.parked() or first < self.robot):
                 # my disc only reaches into it (I cannot lend the cell I stand in): hand it on, to anyone if I
                 # am parked, to a lower number if I wait, and ride on it as a stander
-                tok.standers = [*tok.standers, (self.robot, *self._pos())]
+                st = self.world.stander(self.robot, self._pos())
+                tok.standers = [*tok.standers, st]
+                self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
                 self._give(c, first, tok)
                 continue
             if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
@@ -388,7 +408,7 @@ class Negotiator:
             return
         b, why = leg
         self.next_cell = self.g.cell_of(b)
-        cells = self.world.footprint(a, b)
+        cells = [c for c in self.world.footprint(a, b) if not self._retreat(c, a, b)]
         lacking = [c for c in cells if c not in self.held]
         self.reserved = {c for c in cells if c not in needed}    # kept when they come, unless a lower number asks
         self._drop_wants(set(lacking))
@@ -405,6 +425,25 @@ class Negotiator:
                 self._poke(s[0], (s[1], s[2]))
                 return
         self._append(b, why)
+
+    def _retreat(self, c: Cell, a: Point, b: Point) -> bool:
+        """Whether a -> b keeps to the segment I retreat along from a cell I lent (its holder keeps clear of it)."""
+        seg = self.lent.get(c)
+        if seg is None or not _same(b, seg[1]):
+            return False
+        (x1, y1), (x2, y2) = seg
+        return point_segment(a[0], a[1], x1, y1, x2, y2) <= 1e-9
+
+    def _withdraw(self) -> None:
+        """Struck off the tokens of lent cells my disc no longer reaches (and my route no longer sweeps)."""
+        if not self.lent:
+            return
+        needed = self._needed()
+        for c in [c for c in self.lent if c not in needed]:
+            del self.lent[c]
+            to = self.trail.get(c, self.world.home(c))
+            if to != self.robot:
+                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=0, withdraw=True))
 
     def _next_leg(self, a: Point) -> tuple[Point, str] | None:
         """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""

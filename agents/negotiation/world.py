@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reformation.protocol.geometry import point_segment, swept_cells
+from reformation.protocol.geometry import near, swept_cells
 from reformation.protocol.lockcells import Cell, LockGraph, Point, lock_grid
 from reformation.protocol.map import Grid, setup_grid
 from reformation.protocol.messages import RunSetup
@@ -86,15 +86,21 @@ class World:
         ys, xs = np.nonzero(self.homes() == robot)
         return [(int(x), int(y)) for x, y in zip(xs, ys)]
 
-    def start_standers(self, cell: Cell) -> list[tuple[int, float, float]]:
-        """Robots whose disc at the start reaches into ``cell`` but who do not hold its token there."""
+    def start_standers(self, cell: Cell) -> list[tuple[int, float, float, float, float]]:
+        """Robots whose disc at the start reaches into ``cell`` but who do not hold its token there: each on
+        the segment from its start to its own cell's centre, which it goes along first."""
         h = self.home(cell)
-        return [(r, *self.starts[r]) for r in self._at_start.get(cell, ()) if r != h]
+        return [self.stander(r, self.starts[r]) for r in self._at_start.get(cell, ()) if r != h]
 
-    def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple[int, float, float] | None:
-        """A stander (robot, x, y) other than ``me`` that the leg a -> b comes within ``2 r`` of, or None."""
+    def stander(self, robot: int, p: Point) -> tuple[int, float, float, float, float]:
+        """``robot`` standing at ``p``, to retreat to its cell's centre: the segment others keep clear of."""
+        cx, cy = self.graph.centre(self.graph.cell_of(p))
+        return (int(robot), float(p[0]), float(p[1]), cx, cy)
+
+    def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple | None:
+        """A stander (robot, x1, y1, x2, y2) other than ``me`` whose segment the leg a -> b comes within
+        ``2 r`` of, or None."""
         for s in standers:
-            r, x, y = s
-            if r != me and point_segment(x, y, a[0], a[1], b[0], b[1]) < self.clear - 1e-9:
+            if s[0] != me and near(a, b, (s[1], s[2]), (s[3], s[4]), self.clear - 1e-9):
                 return s
         return None
