@@ -174,6 +174,7 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
     hops: int = 0
     withdraw: bool = False             # not a request: the origin left the cell's reach, strike it off the standers
     vertex: Cell = (0, 0)              # the lock cell the origin stands on
+    toward: Cell | None = None         # the cell its next leg heads for (the cell itself, or one it passes by)
     goal: int | None = None
     goal_version: int = 0
 

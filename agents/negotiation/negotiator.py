@@ -260,7 +260,8 @@ class Negotiator:
             if to == self.robot:
                 return                                          # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
-                             vertex=tuple(m.vertex), goal=m.goal, goal_version=m.goal_version, withdraw=m.withdraw))
+                             vertex=tuple(m.vertex), toward=m.toward, goal=m.goal, goal_version=m.goal_version,
+                             withdraw=m.withdraw))
 
     def _on_grant(self, m: CellGrant) -> None:
         c = tuple(m.cell)
@@ -360,8 +361,8 @@ class Negotiator:
         if self.offer is not None or self.lock is not None or self.stepping is not None:
             return
         if self.parked():
-            if m.goal is None and self.goal is None:
-                return
+            if (m.goal is None and self.goal is None) or (m.toward is not None and tuple(m.toward) != c):
+                return                      # TSWAP trades only with a robot whose next cell this is
             offer = self._msg(SwapOffer, m.origin, goal=self.goal, goal_version=self.goal_version,
                               their_goal=m.goal, their_version=m.goal_version, cell=c)
             self.offer = (m.origin, offer, self._wall)
@@ -513,7 +514,7 @@ class Negotiator:
                 if to == self.robot:
                     continue
                 self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=w.ask, vertex=self.vertex,
-                                     goal=self.goal, goal_version=self.goal_version))
+                                     toward=self.next_cell, goal=self.goal, goal_version=self.goal_version))
         for key, (g, sent) in list(self.unacked.items()):
             if wall - sent >= self.resend_wall_s:
                 self.unacked[key] = (g, wall)
@@ -545,8 +546,9 @@ class Negotiator:
         if self._wall - self._poked.get(robot, -math.inf) < self.resend_wall_s:
             return
         self._poked[robot] = self._wall
-        self._send(self._msg(CellRequest, robot, cell=self.g.cell_of(where), origin=self.robot, ask=0,
-                             vertex=self.vertex, goal=self.goal, goal_version=self.goal_version))
+        cell = self.g.cell_of(where)
+        self._send(self._msg(CellRequest, robot, cell=cell, origin=self.robot, ask=0,
+                             vertex=self.vertex, toward=cell, goal=self.goal, goal_version=self.goal_version))
 
     # -- goal swaps ------------------------------------------------------------------------
     def _on_offer(self, m: SwapOffer) -> None:
