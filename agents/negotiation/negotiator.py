@@ -248,6 +248,10 @@ class Negotiator:
             self.queue.setdefault(c, {})[m.origin] = m     # served (or sent on with the token) in _serve
             self._heard[(c, m.origin)] = self._wall
             return
+        if c in self.lent and c == self.g.cell_of(self._pos()) and self._standing() and (
+                m.toward is not None and tuple(m.toward) == c):
+            self._standing_asked(c, m)                     # it heads into the cell I lent and stand in
+            return
         self._forward(m)
 
     def _forward(self, m: CellRequest) -> None:
@@ -315,10 +319,13 @@ class Negotiator:
                 if takers:
                     self._give(c, min(takers), tok)
                     continue
-            if c in needed and self._standing() and c != self.g.cell_of(self._pos()) and (
-                    self.parked() or first < self.robot):
-                # my disc only reaches into it (I cannot lend the cell I stand in): hand it on, to anyone if I
-                # am parked, to a lower number if I wait, and ride on it as a stander
+            mine = c == self.g.cell_of(self._pos())
+            passing = m.toward is not None and tuple(m.toward) != c
+            if c in needed and self._standing() and (
+                    (not mine and (self.parked() or first < self.robot)) or (mine and self.parked() and passing)):
+                # my disc only reaches into it: hand it on, to anyone if I am parked, to a lower number if I
+                # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
+                # heading into it trades goals with me instead)
                 st = self.world.stander(self.robot, self._pos())
                 tok.standers = [*tok.standers, st]
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
