@@ -217,6 +217,7 @@ class SwapOffer(Negotiation, kw_only=True, tag="swap_offer"):
     their_goal: int | None
     their_version: int
     cell: Cell
+    offer: int = 0                     # the offerer's offer counter: each offer is answered once, copies alike
 
 
 class SwapReply(Negotiation, kw_only=True, tag="swap_reply"):
@@ -224,6 +225,7 @@ class SwapReply(Negotiation, kw_only=True, tag="swap_reply"):
 
     accept: bool
     goal_version: int                  # the offerer's goal version the reply answers
+    offer: int = 0                     # the offer it answers
 
 
 class Probe(Negotiation, kw_only=True, tag="probe"):

@@ -120,7 +120,8 @@ class Negotiator:
         self._waiting_since: float | None = None
         self._probed_wall = -math.inf
         self.offer: tuple[int, SwapOffer, float] | None = None      # my swap offer awaiting a reply
-        self.answered: dict[tuple[int, int], bool] = {}             # (offerer, its goal version) -> my answer
+        self.answered: dict[tuple[int, int], bool] = {}             # (offerer, its offer) -> my answer
+        self._offers = 0
         self.lock: tuple[int, int] | None = None                    # rotation (initiator, round) I voted yes in
         self.rotation: dict | None = None                           # the rotation I coordinate
         self._round = 0
@@ -370,7 +371,8 @@ class Negotiator:
         if self.parked():
             if (m.goal is None and self.goal is None) or (m.toward is not None and tuple(m.toward) != c):
                 return                      # TSWAP trades only with a robot whose next cell this is
-            offer = self._msg(SwapOffer, m.origin, goal=self.goal, goal_version=self.goal_version,
+            self._offers += 1
+            offer = self._msg(SwapOffer, m.origin, offer=self._offers, goal=self.goal, goal_version=self.goal_version,
                               their_goal=m.goal, their_version=m.goal_version, cell=c)
             self.offer = (m.origin, offer, self._wall)
             self._send(offer)
@@ -559,9 +561,10 @@ class Negotiator:
 
     # -- goal swaps ------------------------------------------------------------------------
     def _on_offer(self, m: SwapOffer) -> None:
-        key = (m.robot, m.goal_version)
-        if key in self.answered:
-            self._send(self._msg(SwapReply, m.robot, accept=self.answered[key], goal_version=m.goal_version))
+        key = (m.robot, m.offer)
+        if key in self.answered:                # a copy: the same answer (its first answer may have been lost)
+            self._send(self._msg(SwapReply, m.robot, accept=self.answered[key], goal_version=m.goal_version,
+                                 offer=m.offer))
             return
         ok = (m.their_goal == self.goal and m.their_version == self.goal_version and self.lock is None
               and self.offer is None and self.rotation is None and self.goal is not None)
@@ -569,10 +572,10 @@ class Negotiator:
             self._set_goal(m.goal)
             self.swaps += 1
         self.answered[key] = ok
-        self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version))
+        self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version, offer=m.offer))
 
     def _on_reply(self, m: SwapReply) -> None:
-        if self.offer is None or self.offer[0] != m.robot or self.offer[1].goal_version != m.goal_version:
+        if self.offer is None or self.offer[0] != m.robot or self.offer[1].offer != m.offer:
             return
         offer = self.offer[1]
         self.offer = None
