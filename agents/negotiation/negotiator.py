@@ -316,7 +316,8 @@ class Negotiator:
                 # standing in my way or riding on the token as a stander (it may need the cell to step aside;
                 # I cannot use it while it stands there); a robot stepping aside keeps them otherwise
                 blockers = self._standing_blockers() | {st[0] for st in tok.standers}
-                takers = [r for r in reqs if (r < self.robot and self.stepping is None) or r in blockers]
+                takers = [r for r in reqs if (r < self.robot and self.stepping is None) or r in blockers
+                          or self.parked()]           # settling onto the target point waits for everybody
                 if takers:
                     self._give(c, min(takers), tok)
                     continue
