@@ -125,10 +125,12 @@ class Negotiator:
         self.lock: tuple[int, int] | None = None                    # rotation (initiator, round) I voted yes in
         self.rotation: dict | None = None                           # the rotation I coordinate
         self._round = 0
+        self._ended: set[tuple[int, int]] = set()                   # rotation rounds (initiator, round) ended
         self.stepping: Cell | None = None                            # the cell I step back into
         self.gave_way_to: int | None = None
         self.vacated: Cell | None = None                             # the cell I stepped back out of
         self._step_options: list[Cell] = []                         # other cells to step back into
+        self._vacated_wall = -math.inf
         self._wall = 0.0
         self._t = 0.0
 
@@ -323,8 +325,12 @@ class Negotiator:
                     continue
             mine = c == self.g.cell_of(self._pos())
             passing = m.toward is not None and tuple(m.toward) != c
+            inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
+            if inside and not mine and c in needed and self._standing():
+                first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
             if c in needed and self._standing() and (
-                    (not mine and (self.parked() or first < self.robot)) or (mine and self.parked() and passing)):
+                    (not mine and (self.parked() or first < self.robot or first in inside))
+                    or (mine and self.parked() and passing)):
                 # my disc only reaches into it: hand it on, to anyone if I am parked, to a lower number if I
                 # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
                 # heading into it trades goals with me instead)
@@ -406,9 +412,10 @@ class Negotiator:
         if not p.standing and p.left_m() > LOOKAHEAD_M:
             return
         if self.vacated is not None:
-            if self.vacated in self.held or not p.standing:
+            asked = bool(self.queue.get(self.vacated)) or self._wall - self._vacated_wall < PROBE_AFTER_WALL_S
+            if not p.standing or (self.vacated in self.held and asked):
                 return                                  # stepped back: wait until the asker has its cell
-            self.vacated = None
+            self.vacated = None                         # it has it (or went another way)
         a = self._end()
         leg = self._next_leg(a)
         if leg is None:
@@ -493,6 +500,7 @@ class Negotiator:
         self._note_wait(None)
         if why == "step_back":
             self.vacated = self.g.cell_of(p.route[-2])
+            self._vacated_wall = self._wall
             self.stepping = None
             self.budget -= 1
             self.step_backs += 1
@@ -643,13 +651,14 @@ class Negotiator:
         if m.phase == "prepare":
             k = cycle.index(self.robot) if self.robot in cycle else -1
             nxt = cycle[(k + 1) % len(cycle)]
-            ok = (k > 0 and (self.lock is None or self.lock == me) and self.offer is None and self.rotation is None
+            ok = (k > 0 and me not in self._ended and (self.lock is None or self.lock == me) and self.offer is None and self.rotation is None
                   and m.goals[k] == self.goal and m.versions[k] == self.goal_version and self.waiting_for == nxt)
             if ok:
                 self.lock = me
             self._send(self._msg(Rotate, m.robot, phase="vote", cycle=cycle, goals=m.goals, versions=m.versions,
                                  round=m.round, yes=ok))
         elif m.phase == "commit":
+            self._ended.add(me)           # a prepare overtaken by its commit or abort is refused when it comes
             if self.lock == me:
                 k = cycle.index(self.robot)
                 self._set_goal(m.goals[k - 1])
@@ -658,6 +667,7 @@ class Negotiator:
             self._send(self._msg(Rotate, m.robot, phase="done", cycle=cycle, goals=m.goals, versions=m.versions,
                                  round=m.round))
         elif m.phase == "abort":
+            self._ended.add(me)
             if self.lock == me:
                 self.lock = None
             self._send(self._msg(Rotate, m.robot, phase="done", cycle=cycle, goals=m.goals, versions=m.versions,
@@ -665,6 +675,10 @@ class Negotiator:
         elif m.phase in ("vote", "done"):
             rot = self.rotation
             if rot is None or rot["round"] != m.round or m.cycle[0] != self.robot:
+                if m.phase == "vote" and m.yes and m.cycle[0] == self.robot:
+                    # a yes for a round I ended already (its prepare came late): release the voter
+                    self._send(self._msg(Rotate, m.robot, phase="abort", cycle=cycle, goals=m.goals,
+                                         versions=m.versions, round=m.round))
                 return
             if m.phase == "vote" and rot["phase"] == "prepare":
                 rot["votes"][m.robot] = m.yes
