@@ -63,6 +63,7 @@ class LockGraph:
         self.keep = int(keep)
         self._fields: OrderedDict[int, np.ndarray] = OrderedDict()
         self._nbrs: dict[Cell, tuple[Cell, ...]] = {}
+        self._desc: dict[tuple[int, Cell], list[Cell]] = {}
         self._csr = None
         self.searches = 0
 
@@ -79,6 +80,7 @@ class LockGraph:
         if changed:
             self._fields.clear()
             self._nbrs.clear()
+            self._desc.clear()
             self._csr = None
 
     def free(self, cell: Cell) -> bool:
@@ -157,7 +159,8 @@ class LockGraph:
         self.searches += 1
         self._fields[target] = f
         while len(self._fields) > self.keep:
-            self._fields.popitem(last=False)
+            gone, _ = self._fields.popitem(last=False)
+            self._desc = {k: v for k, v in self._desc.items() if k[0] != gone}
         return f
 
     def dist(self, target: int, cell: Cell) -> float:
@@ -165,8 +168,13 @@ class LockGraph:
         return float(self.field(target)[cell[1], cell[0]])
 
     def descending(self, target: int, cell: Cell) -> list[Cell]:
-        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties)."""
+        """Neighbours strictly nearer the target, nearest first (straight before diagonal on ties); a list the
+        caller must not change."""
+        out = self._desc.get((target, cell))
+        if out is not None:
+            return out
         f = self.field(target)
         here = float(f[cell[1], cell[0]])
         cand = [(float(f[c[1], c[0]]), abs(c[0] - cell[0]) + abs(c[1] - cell[1]), c) for c in self.neighbours(cell)]
-        return [c for d, _, c in sorted(cand) if d < here - 1e-4]
+        out = self._desc[(target, cell)] = [c for d, _, c in sorted(cand) if d < here - 1e-4]
+        return out

@@ -26,6 +26,7 @@ class World:
     starts: list[Point]
     targets: list[Point]
     _homes: np.ndarray | None = None
+    _swept: dict = field(default_factory=dict)                          # footprints computed, by leg
     _at_start: dict[Cell, list[int]] = field(default_factory=dict)     # cell -> robots whose start disc reaches it
 
     def __post_init__(self):
@@ -54,11 +55,18 @@ class World:
     def footprint(self, a: Point, b: Point) -> tuple[Cell, ...]:
         """The lock cells a disc sweeps moving a -> b: two footprints without a common cell keep the
         centres ``2 r`` apart (the midpoint of the closest points lies in a cell of both)."""
-        r = self.radius if self.radius > 0 else 1e-6
-        g = self.graph.grid
-        # cells off the map never matter (two centres on the map have their midpoint on it); blocked cells
-        # do (two discs may reach into one from either side), so they have tokens too
-        return tuple(c for c in swept_cells(a, b, r, self.graph.res) if 0 <= c[0] < g.nx and 0 <= c[1] < g.ny)
+        key = (a[0], a[1], b[0], b[1])
+        out = self._swept.get(key)
+        if out is None:
+            r = self.radius if self.radius > 0 else 1e-6
+            g = self.graph.grid
+            # cells off the map never matter (two centres on the map have their midpoint on it); blocked cells
+            # do (two discs may reach into one from either side), so they have tokens too
+            out = tuple(c for c in swept_cells(a, b, r, self.graph.res) if 0 <= c[0] < g.nx and 0 <= c[1] < g.ny)
+            if len(self._swept) > 100_000:
+                self._swept.clear()
+            self._swept[key] = out
+        return out
 
     def homes(self) -> np.ndarray:
         """(ny, nx) int: the robot holding each lock cell's token at the start (every robot computes it alike)."""

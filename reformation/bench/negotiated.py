@@ -42,6 +42,7 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
     world = world or World.of(grid, radius, starts, targets, clearance_m)
+    world.graph.keep = max(world.graph.keep, len(targets))   # one graph for the whole fleet here: keep every field
     bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
     pilots = [Pilot(r, tuple(starts[r]), max_speed=cfg.max_speed, halves=False) for r in range(n)]
     negs = [Negotiator(world, r, pilots[r], assignment.get(r)) for r in range(n)]
