@@ -99,7 +99,7 @@ class Negotiator:
         self.lent: dict[Cell, tuple[Point, Point]] = {}
         here = tuple(pilot.route[-1])
         for c in world.footprint(here, here):
-            if world.home(c) != self.robot:
+            if world.home(c) != self.robot and world.may_retreat(self.robot, c):
                 st = world.stander(self.robot, here)
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
@@ -328,13 +328,15 @@ class Negotiator:
             inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
             if inside and not mine and c in needed and self._standing():
                 first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
+            st = self.world.stander(self.robot, self._pos())
             if c in needed and self._standing() and (
                     (not mine and (self.parked() or first < self.robot or first in inside))
-                    or (mine and self.parked() and passing)):
+                    or (mine and self.parked() and passing)) and \
+                    self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is None:
                 # my disc only reaches into it: hand it on, to anyone if I am parked, to a lower number if I
                 # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
-                # heading into it trades goals with me instead)
-                st = self.world.stander(self.robot, self._pos())
+                # heading into it trades goals with me instead); only if my segment keeps 2 r from the
+                # standers on it already, so any two standers of a cell keep apart whatever they do
                 tok.standers = [*tok.standers, st]
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
                 self._give(c, first, tok)

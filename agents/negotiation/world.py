@@ -100,6 +100,18 @@ class World:
         h = self.home(cell)
         return [self.stander(r, self.starts[r]) for r in self._at_start.get(cell, ()) if r != h]
 
+    def may_retreat(self, robot: int, cell: Cell) -> bool:
+        """Whether ``robot``, a start stander of ``cell``, may go to its centre without the cell's token: only
+        if its segment keeps ``2 r`` from those of the lower-numbered start standers allowed to (two
+        segments of one cell closer than that would not keep the robots apart going along them)."""
+        allowed: list = []
+        for st in sorted(self.start_standers(cell)):
+            if self.clear_of((st[1], st[2]), (st[3], st[4]), allowed, st[0]) is None:
+                allowed.append(st)
+            if st[0] == robot:
+                return bool(allowed) and allowed[-1][0] == robot
+        return False
+
     def stander(self, robot: int, p: Point) -> tuple[int, float, float, float, float]:
         """``robot`` standing at ``p``, to retreat to its cell's centre: the segment others keep clear of."""
         cx, cy = self.graph.centre(self.graph.cell_of(p))

@@ -117,3 +117,28 @@ def test_a_swap_keeps_one_robot_per_target():
                             {0: 0, 1: 1}, SimConfig(latency_s=0.1, jitter=0.0, stall_rate=0.0, max_sim_s=120),
                             np.random.default_rng(0), 9.0)
     assert r.complete and r.contacts == 0
+
+
+def test_start_standers_allowed_to_retreat_keep_their_segments_apart():
+    """Two robots whose start discs reach into one cell may both go to their centres without its token only
+    if those two segments keep 2 r apart; otherwise the higher number waits for the token."""
+    from itertools import combinations
+
+    from reformation.protocol.geometry import segment_distance
+
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(400):
+        r = float(rng.uniform(0.2, 0.49))
+        pts: list = []
+        while len(pts) < 6:
+            p = rng.uniform(0, 4, 2)
+            if all(np.hypot(*(p - q)) >= 2 * r for q in pts):
+                pts.append(p)
+        w = World.of(Grid(np.zeros((4, 4), dtype=bool), 1.0), r, pts, [[0.5, 0.5]])
+        for c in list(w._at_start):
+            free = [s for s in w.start_standers(c) if w.may_retreat(s[0], c)]
+            for s1, s2 in combinations(free, 2):
+                checked += 1
+                assert segment_distance(s1[1:3], s1[3:5], s2[1:3], s2[3:5]) >= 2 * r - 1e-9
+    assert checked > 0
