@@ -654,7 +654,8 @@ class Negotiator:
             k = cycle.index(self.robot) if self.robot in cycle else -1
             nxt = cycle[(k + 1) % len(cycle)]
             ok = (k > 0 and me not in self._ended and (self.lock is None or self.lock == me) and self.offer is None
-                  and self.rotation is None and m.goals[k] == self.goal and m.versions[k] == self.goal_version and self.waiting_for == nxt)
+                  and self.rotation is None and m.goals[k] == self.goal and m.versions[k] == self.goal_version
+                  and self.waiting_for == nxt)
             if ok:
                 self.lock = me
             self._send(self._msg(Rotate, m.robot, phase="vote", cycle=cycle, goals=m.goals, versions=m.versions,
