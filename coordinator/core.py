@@ -21,6 +21,11 @@ decisions themselves live in pure modules: ``monitor`` (one record per robot),
 ``execution.traffic`` (who may travel which leg next, goal swaps and
 rotations, what a dead robot closes), ``dispatch`` (plans as messages) and
 ``pace`` (the real-time factor).
+
+In negotiated execution (``Options.execution``) the core plans, dispatches and starts exactly the same, and
+then only watches: no Traffic is built and no grant is sent; robots hand cell tokens to each other
+(``agents/negotiation``). It still hears states and liveliness, publishes its status, judges completion from
+the states (every target with a robot at rest on it) and ends the run with Shutdown.
 """
 
 from __future__ import annotations
@@ -36,14 +41,14 @@ import numpy as np
 from reformation.coordinator import dispatch
 from reformation.coordinator.execution.graph import CellGraph, lock_grid
 from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
-from reformation.coordinator.monitor import Fleet, Point, SentPlan
+from reformation.coordinator.monitor import Fleet, Point, SentPlan, unfilled_targets
 from reformation.coordinator.pace import Pace
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import PlanningError, ValidationError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
-from reformation.protocol.kinds import Phase, Refusal, ResolutionKind, RobotMode
-from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length
+from reformation.protocol.kinds import Execution, Phase, Refusal, ResolutionKind, RobotMode
+from reformation.protocol.map import polyline_length
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
     PARKED_STATE_PERIOD_S,
@@ -99,6 +104,7 @@ class Options:
     pace: bool = True                # slow the simulated clock when the machine cannot keep up (coordinator/pace.py)
     ahead_m: float | None = None     # how far ahead grants reach, metres (default from state_hz and speed)
     watchdog_s: float = WATCHDOG_SIM_S   # simulated s without progress on a granted route: stalled (0: never)
+    execution: Execution = Execution.CENTRAL   # negotiated: plan, start and watch only; the robots decide the way
 
 
 @dataclass(frozen=True)
@@ -194,6 +200,11 @@ class CoordinatorCore:
     def finished(self) -> bool:
         return self._stage == Stage.DONE
 
+    @property
+    def negotiated(self) -> bool:
+        """Robots negotiate right-of-way among themselves: this core sends no grants."""
+        return self.o.execution == Execution.NEGOTIATED
+
     # -- inputs --------------------------------------------------------------
     def alive(self, robot: int, alive: bool, now: Now) -> Outbox:
         """A robot's liveliness token appeared (``alive``) or went."""
@@ -241,6 +252,10 @@ class CoordinatorCore:
             self.traffic.report(st.robot, st.reached, (st.x, st.y))
             self.check_consistent(st, now)
             self.check_refused(st, now)
+        elif self.negotiated and not v.written_off and self.clock is not None:
+            self.check_consistent(st, now)
+            if v.planned is not None and st.target != v.planned.target or v.planned is None and st.target is not None:
+                self.note_plan(st.robot, st.target)     # goals traded among robots: the setup shows them
         if st.plan_id >= self._sent_plan_id(st.robot) and v.plan_unacked_s is not None \
                 and st.mode != RobotMode.STARTING:
             v.plan_unacked_s = None
@@ -286,7 +301,7 @@ class CoordinatorCore:
         and send it ours again above the forged one. A state behind what was sent is only late."""
         view = self.fleet.view(st.robot)
         sent = view.plan
-        bot = self.traffic.bots.get(st.robot)
+        bot = self.traffic.bots.get(st.robot) if self.traffic is not None else None
         found = []
         if sent is not None and st.plan_id > sent.plan_id:
             found.append(("plan_id", sent.plan_id, st.plan_id))
@@ -402,7 +417,7 @@ class CoordinatorCore:
             if s.version >= 0 and s.epoch < self.epoch:
                 self._publish(robot_key(self.run_id, r, RobotLeaf.PLAN), dispatch.robot_plan(
                     self.run_id, r, s.plan_id, s.target, [(s.x, s.y), *s.next], max_speed=self.o.max_speed,
-                    robot_radius=self.radius, epoch=self.epoch))
+                    robot_radius=self.radius, epoch=self.epoch, execution=self.o.execution))
         self._claim_sent = now.wall_s
         if first:
             self._log(logging.INFO, "taking run %s over at coordinator epoch %d", self.run_id, self.epoch)
@@ -467,9 +482,10 @@ class CoordinatorCore:
             self._next_tick += TICK_S
             if self._next_tick < t:
                 self._next_tick = t + TICK_S
-            if self.clock is not None:     # from the start command on: grants are there at t = 0
+            if self.clock is not None and self.traffic is not None:   # grants from the start on (central only)
                 self.apply(self.traffic.step(), now)
                 self.regrant(now)
+            if self.clock is not None:
                 factor = self.pace.decide(t)
                 if factor is not None:
                     self.repace(factor, now)
@@ -539,11 +555,18 @@ class CoordinatorCore:
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.STATUS), CoordinatorStatus(
             run=self.run_id, phase=self.phase, t=self.sim_t(now),
             robots_known=len(self.fleet.ready(self.expected)[0]), robots_total=len(self.expected),
-            assigned=0 if self.traffic is None else sum(1 for b in self.traffic.bots.values()
-                                                          if b.alive and b.goal is not None),
+            assigned=self.assigned(),
             arrived=len(self.targets) - len(unfilled), lost=self.lost(), unfilled=unfilled,
             detail=self.detail, dropped=self.dropped, real_time_factor=self.real_time_factor(now),
             mismatches=sum(len(v.mismatches) for v in self.fleet.robots.values()), time_bound_s=self.max_sim_s))
+
+    def assigned(self) -> int:
+        """Robots alive with a goal: the traffic's (central), or as their states say (negotiated)."""
+        if self.traffic is not None:
+            return sum(1 for b in self.traffic.bots.values() if b.alive and b.goal is not None)
+        return sum(1 for v in self.fleet.robots.values()
+                   if not v.written_off and (v.state.target if v.state is not None and v.state.t > 0
+                                             else v.planned.target if v.planned is not None else None) is not None)
 
     def event(self, msg: Message) -> None:
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.EVENT), msg)
@@ -557,17 +580,12 @@ class CoordinatorCore:
         return list(self._unfilled)
 
     def _judge_unfilled(self) -> list[int]:
-        rest = np.array([(v.state.x, v.state.y) for v in self.fleet.robots.values()
-                         if v.state is not None and not v.written_off
-                         and v.state.mode != RobotMode.MOVING and v.state.t > 0], dtype=float).reshape(-1, 2)
-        if not len(rest):
-            return list(range(len(self.targets)))
-        d = np.hypot(self.targets[:, None, 0] - rest[None, :, 0], self.targets[:, None, 1] - rest[None, :, 1])
-        return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
+        return unfilled_targets(self.targets, [v.state for v in self.fleet.robots.values() if not v.written_off])
 
     def _plan_message(self, robot: int, plan: SentPlan) -> RobotPlan:
         return dispatch.robot_plan(self.run_id, robot, plan.plan_id, plan.target, plan.path,
-                                   max_speed=self.o.max_speed, robot_radius=self.radius, epoch=self.epoch)
+                                   max_speed=self.o.max_speed, robot_radius=self.radius, epoch=self.epoch,
+                                   execution=self.o.execution)
 
     def send_plan(self, robot: int, target: int | None, path, now: Now, plan_id: int | None = None) -> None:
         """Send ``robot`` a plan (its target and planned path); without ``plan_id`` a fresh, higher one."""
@@ -755,7 +773,8 @@ class CoordinatorCore:
         self._log(logging.INFO, "planned %d robots -> %d targets in %.3f s (%s), total %.1f m", len(robots),
                   len(self.targets), result.planning_seconds, self.o.method.value, result.total_length)
         full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
-        self.setup = dispatch.run_setup(self.run_id, self.sc, full, result, 0, self.o.speed, self.o.method.value)
+        self.setup = dispatch.run_setup(self.run_id, self.sc, full, result, 0, self.o.speed, self.o.method.value,
+                                        self.o.execution)
         for r in self.fleet.robots.values():
             r.planned = None
         for a in self.setup.assignment:
@@ -765,7 +784,8 @@ class CoordinatorCore:
             self.max_sim_s = dispatch.travel_bound_s(result, self.o.max_speed)
         self.phase = Phase.DISPATCHING
         goals = {a.robot: a.target for a in result.assignment}
-        self.build_traffic(where, goals)
+        if not self.negotiated:         # negotiated: the robots hand the way to each other, nobody grants it
+            self.build_traffic(where, goals)
         by_robot = {a.robot: a for a in result.assignment}
         for r in alive:
             a = by_robot.get(r)
@@ -796,9 +816,11 @@ class CoordinatorCore:
         states = {r: v.state for r, v in self.fleet.robots.items() if v.state is not None and not v.lost}
         self.next_plan_id = max((s.plan_id for s in states.values()), default=0)
         where = self.positions()
-        self.build_traffic({r: where[r] for r in [*states, *self.lost()]}, {r: s.target for r, s in states.items()},
-                           routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
-        if not self.traffic.goals_consistent():
+        if not self.negotiated:
+            self.build_traffic({r: where[r] for r in [*states, *self.lost()]},
+                               {r: s.target for r, s in states.items()},
+                               routes={r: (s.reached, [(s.x, s.y), *s.next], s.version) for r, s in states.items()})
+        if self.traffic is not None and not self.traffic.goals_consistent():
             # two robots on one goal (a swap half-told when the old coordinator died), or a target nobody has
             changes = self.traffic.reassign(Retarget.REPAIR)
             self._log(logging.WARNING, "resumed goals were not one robot per target: %d robots reassigned",
@@ -809,7 +831,7 @@ class CoordinatorCore:
         placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
         full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
         self.setup = dispatch.run_setup(self.run_id, self.sc, full, placeholder, self.next_plan_id,
-                                        self.o.speed, self.o.method.value)
+                                        self.o.speed, self.o.method.value, self.o.execution)
         for r, s in states.items():
             self.note_plan(r, s.target)
         if self._repairs is not None:
@@ -828,7 +850,8 @@ class CoordinatorCore:
         start_wall_ns = now.epoch_ns + int(START_DELAY_S * 1e9)
         self.clock = SimClock.starting(start_wall_ns, self.o.speed)
         self._publish(coordinator_key(self.run_id, CoordinatorLeaf.START), StartCommand(
-            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed, epoch=self.epoch))
+            run=self.run_id, plan_id=0, start_wall_ns=start_wall_ns, speed=self.o.speed, epoch=self.epoch,
+            execution=self.o.execution))
 
     def discount_stall(self, gap_s: float, now: Now) -> None:
         """A loop turn that took ``gap_s`` wall seconds (the driver starved or frozen, or a put blocked on a

@@ -16,6 +16,7 @@ import numpy as np
 from reformation.coordinator.planning.types import Method, Objective, PathAssignment, Plan, Problem
 from reformation.coordinator.scenarios.model import Scenario
 from reformation.protocol.errors import PlanningError, ValidationError
+from reformation.protocol.kinds import Execution
 from reformation.protocol.map import Grid, encode_blocked
 from reformation.protocol.messages import PlannedPath, RobotPlan, RunSetup
 
@@ -105,14 +106,15 @@ def parse_assign(text: str) -> dict[int, int]:
 
 
 def robot_plan(run: str, robot: int, plan_id: int, target: int | None, path, *,
-               max_speed: float, robot_radius: float, epoch: int = 0) -> RobotPlan:
+               max_speed: float, robot_radius: float, epoch: int = 0,
+               execution: Execution = Execution.CENTRAL) -> RobotPlan:
     pts = [(float(x), float(y)) for x, y in np.asarray(path, dtype=float).reshape(-1, 2)]
     return RobotPlan(run=run, robot=robot, plan_id=plan_id, target=target, path=pts,
-                     max_speed=max_speed, robot_radius=robot_radius, epoch=epoch)
+                     max_speed=max_speed, robot_radius=robot_radius, epoch=epoch, execution=execution)
 
 
 def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, speed: float,
-              method: str) -> RunSetup:
+              method: str, execution: Execution = Execution.CENTRAL) -> RunSetup:
     """What a late joiner (dashboard, restarted coordinator) needs: the map, the fleet and the plan."""
     rle = encode_blocked(scenario.grid().blocked) if getattr(scenario, "blocked", None) is not None else []
     return RunSetup(
@@ -130,6 +132,7 @@ def run_setup(run: str, scenario, robots: np.ndarray, plan: Plan, plan_id: int, 
         ],
         total_length=float(plan.total_length), speed=float(speed), blocked_rle=rle,
         objective=plan.objective.value, clearance_m=float(getattr(scenario, "clearance_m", 0.0)),
+        execution=execution,
     )
 
 

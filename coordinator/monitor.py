@@ -15,12 +15,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reformation.protocol.kinds import RobotMode
+from reformation.protocol.map import ARRIVAL_TOLERANCE_M
 from reformation.protocol.messages import Arrival, PlannedPath, RobotState
 
 Point = tuple[float, float]
 
 # modes a robot reports only once it runs a plan (a coordinator seeing these resumes the run)
 BEYOND_READY = frozenset({RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.ARRIVED})
+
+
+def unfilled_targets(targets, states) -> list[int]:
+    """The targets ((M, 2) metres) without a robot at rest within the arrival tolerance, judged by position from
+    ``states`` (the latest RobotState of each robot, None skipped): a robot moving, or not started (t = 0), fills
+    none, so one passing over a target on its way elsewhere does not count. The one rule of completion for the
+    coordinator, and for ``reform run`` when it watches a negotiated run whose coordinator died."""
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    rest = np.array([(s.x, s.y) for s in states if s is not None and s.mode != RobotMode.MOVING and s.t > 0],
+                    dtype=float).reshape(-1, 2)
+    if not len(rest):
+        return list(range(len(targets)))
+    d = np.hypot(targets[:, None, 0] - rest[None, :, 0], targets[:, None, 1] - rest[None, :, 1])
+    return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
 
 
 @dataclass(frozen=True)

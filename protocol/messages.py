@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import msgspec
 
-from reformation.protocol.kinds import Phase, ResolutionKind, RightOfWayKind, RobotMode
+from reformation.protocol.kinds import Execution, Phase, ResolutionKind, RightOfWayKind, RobotMode
 
 SCHEMA_VERSION = 1
 
@@ -80,6 +80,7 @@ class RobotPlan(Message, tag="robot_plan"):
     max_speed: float = MAX_SPEED_MPS   # metres per simulated second
     robot_radius: float = 0.5          # metres
     epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
+    execution: Execution = Execution.CENTRAL   # who decides right-of-way: the coordinator's grants, or the robots
 
 
 class MoveGrant(Message, tag="move_grant"):
@@ -114,6 +115,7 @@ class StartCommand(Message, tag="start"):
     start_wall_ns: int
     speed: float
     epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
+    execution: Execution = Execution.CENTRAL   # the run's mode, again (a robot that missed its plan's)
 
 
 class ClockChange(Message, tag="clock"):
@@ -272,6 +274,7 @@ class RunSetup(Message, tag="run_setup"):
     blocked_rle: list[int] = []
     objective: str = "sum"             # what the optimal assignment minimised: sum, makespan or squares
     clearance_m: float = 0.0           # metres kept free between discs, and between a disc and an obstacle
+    execution: Execution = Execution.CENTRAL   # central: the coordinator grants legs; negotiated: robots do
 
 
 class CoordinatorStatus(Message, tag="coordinator_status"):

@@ -21,7 +21,7 @@ from reformation.coordinator.core import (
 )
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.coordinator.scenarios.model import Scenario
-from reformation.protocol.kinds import Phase, RobotMode
+from reformation.protocol.kinds import Execution, Phase, RobotMode
 from reformation.protocol.map import ARRIVAL_TOLERANCE_M
 from reformation.protocol.messages import (
     ClockChange,
@@ -452,3 +452,55 @@ def test_a_small_run_completes_driven_by_the_core_with_the_robots_own_pilot():
     for t, (x, y) in enumerate(targets):
         assert min(np.hypot(p.x - x, p.y - y) for p in pilots) <= ARRIVAL_TOLERANCE_M, t
     assert pilots[2].mode == RobotMode.IDLE
+
+
+# -- negotiated execution: plan, start, watch ------------------------------------------------------------------
+
+
+def test_in_negotiated_execution_the_core_plans_and_starts_as_ever_and_sends_no_grant():
+    """--execution negotiated: the same plans, setup and common start, each saying the mode; then no Traffic and
+    no MoveGrant however long the robots take, while the status goes on."""
+    rig = Rig([[0.5, 1.5], [7.5, 1.5], [3.5, 3.5]], [[7.5, 2.5], [0.5, 2.5]], {0: 0, 1: 1},
+              execution=Execution.NEGOTIATED)
+    rig.execute(range(3))
+    assert rig.core.traffic is None
+    assert {p.robot: (p.target, p.execution) for p in rig.of(RobotPlan)} == {
+        0: (0, Execution.NEGOTIATED), 1: (1, Execution.NEGOTIATED), 2: (None, Execution.NEGOTIATED)}
+    assert rig.of(RunSetup)[0].execution == Execution.NEGOTIATED
+    assert rig.of(StartCommand)[0].execution == Execution.NEGOTIATED
+    for r, xy in ((0, (2.0, 1.5)), (1, (6.0, 1.5))):      # the robots move on what they negotiated
+        rig.state(r, xy=xy, mode=RobotMode.MOVING, t=1.0, plan_id=0, target=r)
+    rig.run_until(rig.w + 5.0)
+    assert rig.of(MoveGrant) == [] and not rig.core.finished
+    status = rig.of(CoordinatorStatus)[-1]
+    assert status.phase == Phase.EXECUTING and status.assigned == 2 and status.unfilled == [0, 1]
+
+
+def test_in_negotiated_execution_completion_is_judged_from_the_states_alone():
+    """A robot passing over a target fills nothing; at rest within the tolerance it does. Goals the robots
+    traded among themselves show in the setup. Complete: the status, then Shutdown, exit 0."""
+    rig = Rig([[0.5, 1.5], [7.5, 1.5]], [[7.5, 2.5], [0.5, 2.5]], {0: 0, 1: 1}, execution=Execution.NEGOTIATED)
+    rig.execute([0, 1])
+    rig.state(0, xy=(7.5, 2.5), mode=RobotMode.MOVING, t=8.0, plan_id=0, target=1)   # over target 0, moving
+    rig.state(1, xy=(0.5, 2.53), mode=RobotMode.ARRIVED, t=8.0, plan_id=0, target=0)  # traded goals
+    rig.turn(rig.w + 0.1)
+    assert not rig.core.finished and rig.core.unfilled() == [0]
+    assert {a.robot: a.target for a in rig.of(RunSetup)[-1].assignment} == {0: 1, 1: 0}
+    rig.state(0, xy=(7.5 + ARRIVAL_TOLERANCE_M / 2, 2.5), mode=RobotMode.WAITING, t=9.0, plan_id=0, target=1)
+    rig.turn(rig.w + 0.1)
+    assert rig.core.finished and rig.core.exit_code == 0 and rig.core.phase == Phase.COMPLETE
+    assert rig.of(CoordinatorStatus)[-1].phase == Phase.COMPLETE
+    assert rig.of(Shutdown)[0].reason.startswith("complete: formation complete: 2 targets at t = ")
+    assert rig.of(MoveGrant) == []
+
+
+def test_a_resumed_coordinator_in_negotiated_execution_only_watches():
+    """Restarted with --resume in negotiated mode, the core claims its epoch as ever but builds no Traffic and
+    repairs nothing by grant: the robots' own goals stand."""
+    rig = Rig([[0.5, 1.5], [0.5, 3.5]], [[6.5, 1.5], [6.5, 3.5]], {}, execution=Execution.NEGOTIATED)
+    for r, y in ((0, 1.5), (1, 3.5)):
+        rig.alive(r)
+        rig.state(r, xy=(2.5, y), mode=RobotMode.MOVING, t=5.0, plan_id=0, target=r)
+    rig.run_until(1.0)
+    assert rig.core.phase == Phase.EXECUTING and rig.core.traffic is None
+    assert rig.of(MoveGrant) == [] and all(p.execution == Execution.NEGOTIATED for p in rig.of(RobotPlan))
