@@ -19,6 +19,16 @@ right-of-way is granted to it leg by leg (``coordinator/execution``), so its
 cost does not grow with the fleet. Bounded in time: it exits on Shutdown, on
 SIGTERM/SIGINT, or when it has nothing left to do and no coordinator has been
 heard for ``idle_exit_s`` wall seconds.
+
+In negotiated execution (the mode its plan, its start and the RunSetup carry) the
+robot hears its neighbours instead: it keeps the RunSetup, builds the World and its
+Negotiator (``agents/negotiation``) from it and its plan's target, and every loop
+hands the Negotiator what came on its own ``robot/<id>/mx`` inbox, steps it after the
+pilot's tick, puts each message it returns on the receiver's inbox, publishes its
+events (step back, yield, resume) as RightOfWay, and wakes when it asks to be
+stepped again. Grants from the coordinator are ignored then. Messages on the inbox
+that are not negotiation messages for this robot, or fail the sender's signature
+check, are counted and dropped.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ import logging
 import queue
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass
 
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
@@ -34,7 +45,7 @@ from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
-from reformation.protocol.kinds import Refusal, RobotMode
+from reformation.protocol.kinds import Execution, Refusal, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
     PARKED_STATE_PERIOD_S,
@@ -43,6 +54,7 @@ from reformation.protocol.messages import (
     Arrival,
     ClockChange,
     MoveGrant,
+    Negotiation,
     PlanAck,
     RightOfWay,
     RobotPlan,
@@ -60,6 +72,9 @@ PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its l
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
+MAX_EARLY = 10000          # negotiation messages kept from before its Negotiator exists (resends repeat the rest)
+SETUP_ASK_S = 2.0          # negotiated, with a plan but no RunSetup yet: ask the coordinator's queryable this often
+SETUP_ASK_TIMEOUT_S = 1.0  # ... waiting this long (wall s) for its answer
 
 
 @dataclass(frozen=True)
@@ -69,12 +84,20 @@ class Forged:
     key: str
 
 
+@dataclass(frozen=True)
+class Dropped:
+    """Something on the negotiation inbox that is not taken (``reason``: forged, not_negotiation, not_for_me)."""
+
+    reason: str
+    key: str
+
+
 class RobotNode:
     """One robot on the bus. ``run_loop`` returns the exit code."""
 
     def __init__(self, bus, robot: int, position: tuple[float, float], *, state_hz: float = 10.0,
                  map_info: MapInfo | None = None, idle_exit_s: float = 120.0, speed_limit: float = MAX_SPEED_MPS,
-                 verifier=None):
+                 verifier=None, execution: Execution | None = None, mx_verifier=None):
         self.bus, self.run_id, self.robot = bus, bus.run, int(robot)
         self.state_hz = float(state_hz)
         self.map = map_info
@@ -94,7 +117,19 @@ class RobotNode:
         self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
         self.last_state_wall = 0.0
         self.reason = ""
-        self.setup_sub = None                   # heard only until the map is known
+        self.setup_sub = None                   # heard only until the run setup (and so the map) is known
+        # negotiated execution
+        self.asked_execution = execution        # what the command line said (None: follow the coordinator)
+        self.execution: Execution | None = None  # the coordinator's mode, from its plan or start
+        self.mx_verifier = mx_verifier          # checks a negotiation message's sender signature (None: unsigned)
+        self.setup: RunSetup | None = None      # the run setup: every robot builds the same World from it
+        self.setup_asked = -SETUP_ASK_S
+        self.early: list = []                   # negotiation messages heard before its Negotiator was built
+        self.neg = None                         # agents.negotiation.Negotiator, once plan and setup are known
+        self.mx: queue.SimpleQueue = queue.SimpleQueue()   # negotiation messages heard, for the loop
+        self.mx_dropped: Counter = Counter()    # inbox items dropped, by reason
+        self.mx_heard = 0
+        self.ignored_grants = 0                 # grants from the coordinator, ignored in negotiated execution
 
     # -- callbacks: store only -------------------------------------------------------
     def _on_command(self, key: str, msg) -> None:
@@ -106,6 +141,19 @@ class RobotNode:
         self.inbox.put(Forged(key))
         self.wake.set()
 
+    def _on_mx(self, key: str, msg) -> None:
+        if not isinstance(msg, Negotiation):
+            self.mx.put(Dropped("not_negotiation", key))
+        elif msg.to != self.robot:
+            self.mx.put(Dropped("not_for_me", key))
+        else:
+            self.mx.put(msg)
+        self.wake.set()
+
+    def _on_mx_forged(self, key: str) -> None:
+        self.mx.put(Dropped("forged", key))
+        self.wake.set()
+
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
         checked = {"verify": self.verifier, "on_forged": self._on_forged}
@@ -114,8 +162,11 @@ class RobotNode:
         b.subscribe(robot_key(run, n, RobotLeaf.GRANT), self._on_command, **checked)
         for leaf in (CoordinatorLeaf.START, CoordinatorLeaf.SHUTDOWN, CoordinatorLeaf.CLOCK):
             b.subscribe(coordinator_key(run, leaf), self._on_command, **checked)
-        if self.map is None:    # the setup is large and re-sent as goals change: hear it only for the map
-            self.setup_sub = b.subscribe(coordinator_key(run, CoordinatorLeaf.SETUP), self._on_command, **checked)
+        # the setup is large and re-sent as goals change: heard once, for the map and (negotiated) the World
+        self.setup_sub = b.subscribe(coordinator_key(run, CoordinatorLeaf.SETUP), self._on_command, **checked)
+        # its negotiation inbox (negotiated execution; silent otherwise): other robots put, only it hears
+        b.subscribe(robot_key(run, n, RobotLeaf.MX), self._on_mx, verify=self.mx_verifier,
+                    on_forged=self._on_mx_forged)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
@@ -139,6 +190,21 @@ class RobotNode:
         self.refused_why = kind.value
         log.warning("robot %d: refused %s (%s): %s", self.robot, what, kind.value, why)
 
+    @property
+    def negotiated(self) -> bool:
+        return self.execution == Execution.NEGOTIATED
+
+    def follow_mode(self, mode: Execution) -> None:
+        """The coordinator's execution mode, from its plan or start: the robot follows it (the first heard
+        holds, as its plan's negotiation does), whatever its own command line said."""
+        if self.execution is not None:
+            return
+        self.execution = Execution(mode)
+        if self.asked_execution is not None and self.asked_execution != self.execution:
+            log.warning("robot %d: started with --execution %s, but the coordinator runs %s: following it",
+                        self.robot, self.asked_execution.value, self.execution.value)
+        log.info("robot %d: %s execution", self.robot, self.execution.value)
+
     def _handle(self, msg) -> None:
         p = self.pilot
         if isinstance(msg, (StartCommand, ClockChange, Shutdown)) and not heed(p, msg):
@@ -149,11 +215,16 @@ class RobotNode:
             if taken.refusal:
                 self.refuse(f"plan {msg.plan_id}", taken.refusal)
                 return
+            self.follow_mode(msg.execution)
             if taken.new:
                 log.info("robot %d: plan %d, target %s", self.robot, msg.plan_id, msg.target)
             if taken.ack:
                 self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ACK),
                                  PlanAck(run=self.run_id, robot=self.robot, plan_id=msg.plan_id))
+        elif isinstance(msg, MoveGrant) and msg.robot == self.robot and self.negotiated:
+            self.ignored_grants += 1            # negotiated: the way is the robots' to hand over, not granted
+            if self.ignored_grants == 1:
+                log.warning("robot %d: a grant in negotiated execution, ignored (and any more)", self.robot)
         elif isinstance(msg, MoveGrant) and msg.robot == self.robot:
             taken = take_grant(p, self.map, msg, self.sim_time())
             if taken.refusal:
@@ -161,6 +232,7 @@ class RobotNode:
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg
+                self.follow_mode(msg.execution)
                 self.clock = follow_clock(self.clock, msg)
                 log.info("robot %d: start at x%g", self.robot, msg.speed)
         elif isinstance(msg, ClockChange):
@@ -171,11 +243,92 @@ class RobotNode:
         elif isinstance(msg, Shutdown):
             self.reason = f"shutdown: {msg.reason}"
             self.stop.set()
-        elif isinstance(msg, RunSetup) and self.map is None:
-            self.map = map_from_setup(msg)
-            if self.setup_sub is not None:
-                self.bus.undeclare(self.setup_sub)
-                self.setup_sub = None
+        elif isinstance(msg, RunSetup) and self.setup is None:
+            self.take_setup(msg)
+
+    def take_setup(self, setup: RunSetup) -> None:
+        """The first run setup heard: the map (unless given), and what the World is built from."""
+        self.setup = setup
+        if self.map is None:
+            self.map = map_from_setup(setup)
+        if self.setup_sub is not None:
+            self.bus.undeclare(self.setup_sub)
+            self.setup_sub = None
+
+    # -- negotiated execution ---------------------------------------------------------
+    def ask_setup(self) -> None:
+        """Negotiated, with a plan but without the setup (it went by before this robot listened): ask the
+        coordinator's queryable, at most every ``SETUP_ASK_S``."""
+        now = time.monotonic()
+        if now - self.setup_asked < SETUP_ASK_S:
+            return
+        self.setup_asked = now
+        for msg in self.bus.get(coordinator_key(self.run_id, CoordinatorLeaf.SETUP), SETUP_ASK_TIMEOUT_S):
+            if isinstance(msg, RunSetup) and self.setup is None:
+                self.take_setup(msg)
+
+    def build_negotiator(self) -> None:
+        """Once negotiated, with its plan and the setup: the World every robot computes alike, and its
+        Negotiator over its own pilot, bound for its plan's target, at the epoch of that plan."""
+        if self.neg is not None or not self.negotiated or self.pilot.plan_id < 0:
+            return
+        if self.setup is None:
+            self.ask_setup()
+            if self.setup is None:
+                return
+        from reformation.agents.negotiation import Negotiator, World
+
+        world = World.from_setup(self.setup)
+        self.neg = Negotiator(world, self.robot, self.pilot, self.pilot.target, run=self.run_id,
+                              epoch=self.pilot.epoch)
+        g = world.graph.grid
+        log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
+                 world.graph.res, g.nx, g.ny)
+
+    def negotiate(self) -> None:
+        """What came on the inbox to the Negotiator, then one step of it after the pilot's last tick: its
+        messages out, each on its receiver's inbox, and its events as RightOfWay."""
+        self.build_negotiator()
+        neg = self.neg
+        while True:
+            try:
+                item = self.mx.get_nowait()
+            except queue.Empty:
+                break
+            if isinstance(item, Dropped):
+                self.mx_dropped[item.reason] += 1
+                if self.mx_dropped[item.reason] == 1:
+                    log.warning("robot %d: dropped a message on its inbox (%s, %s); further ones are counted",
+                                self.robot, item.reason, item.key)
+            elif neg is not None:
+                self.mx_heard += 1
+                self.heard_wall = time.monotonic()
+                neg.hear(item)
+            elif len(self.early) < MAX_EARLY:
+                self.early.append(item)     # a neighbour negotiates already; this robot will once it can
+            else:
+                self.mx_dropped["early_overflow"] += 1
+        if neg is None:
+            return
+        if self.early:
+            for item in self.early:
+                neg.hear(item)
+            self.mx_heard += len(self.early)
+            self.early = []
+        p = self.pilot
+        standing = p.standing
+        for m in neg.step(p.t, time.monotonic()):
+            self.bus.publish(robot_key(self.run_id, m.to, RobotLeaf.MX), m)
+        self.publish_events(neg.take_events(), negotiated=True)
+        if p.started and standing and not p.standing:
+            self.publish_state()                # it sets off on legs it now holds
+
+    def neg_wait_s(self) -> float | None:
+        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
+        if self.neg is None:
+            return None
+        due = self.neg.next_wake_wall()
+        return None if due is None else max(due - time.monotonic(), MIN_WAIT_S)
 
 
     def apply(self) -> list:
@@ -195,6 +348,8 @@ class RobotNode:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
         elif p.standing:
             self.publish_state(if_changed=True)  # a plan, goal or wait while it stands: say so now
+        if self.negotiated:
+            self.negotiate()                    # (it says so itself when it sets off on legs it now holds)
         return events
 
     def tick(self) -> list:
@@ -212,6 +367,8 @@ class RobotNode:
         """The state now (or as it was at ``knot``); with ``if_changed``, a state that says nothing new waits
         for the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot(knot)
+        if self.neg is not None:
+            fields.update(target=self.neg.goal, goal_version=self.neg.goal_version, step_backs=self.neg.step_backs)
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
                                          "waiting_for", "epoch")) + (self.refused,)
         now = time.monotonic()
@@ -231,6 +388,8 @@ class RobotNode:
         if self.clock is not None and not p.started and time.time_ns() >= self.clock.start_wall_ns:
             p.start(now)
         events += self.tick()
+        if self.negotiated and not self.stop.is_set():
+            self.negotiate()                    # after the tick: legs it left free their cells
         if p.started and not p.standing:
             if time.monotonic() - self.last_state_wall >= 0.5 / MIN_STATE_HZ:
                 self.publish_state()          # no knot for long (a long leg, a slow clock): where it is now
@@ -238,8 +397,12 @@ class RobotNode:
             self.publish_state(if_changed=True)
         self.publish_events(events)
 
-    def publish_events(self, events: list) -> None:
+    def publish_events(self, events: list, *, negotiated: bool = False) -> None:
+        """Arrivals and right-of-way events. Negotiating, the right-of-way events are the Negotiator's
+        (``negotiated``): the pilot's own yields, echoes of the same wait, are not published twice."""
         for e in events:
+            if self.negotiated and not negotiated and e.kind in (RightOfWayKind.YIELD, RightOfWayKind.RESUME):
+                continue
             if e.kind == ARRIVAL:
                 self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ARRIVAL), Arrival(
                     run=self.run_id, robot=self.robot, target=int(e.target), t=e.t, x=e.x, y=e.y,
@@ -281,7 +444,8 @@ class RobotNode:
         wait = self.heartbeat_s()
         if self.clock is not None and not p.started:
             wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
-        return wait
+        neg = self.neg_wait_s()
+        return wait if neg is None else min(wait, neg)
 
     def moving_wait_s(self, periodic_s: float) -> float:
         """Wall s to wait while moving: until the periodic state is due (``periodic_s``) or, sooner, just past
@@ -289,6 +453,9 @@ class RobotNode:
         knot = self.knot_wall_s()
         if knot is not None:
             periodic_s = min(periodic_s, knot + KNOT_SLACK_S)
+        neg = self.neg_wait_s()
+        if neg is not None:
+            periodic_s = min(periodic_s, neg)
         return max(periodic_s, MIN_WAIT_S)
 
     def run_loop(self) -> int:
@@ -311,6 +478,13 @@ class RobotNode:
                 if self.wake.wait(delay):
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
+        if self.negotiated:
+            neg = self.neg
+            log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
+                     "%d grants ignored", self.robot, self.mx_heard, dict(self.mx_dropped) or "none",
+                     dict(neg.sent) if neg is not None else "nothing (no negotiator)",
+                     getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
+                     self.ignored_grants)
         log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
                  self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0

@@ -68,6 +68,8 @@ class RobotState(Message, tag="robot_state"):
     refused: int = 0                   # plans and grants it refused so far (agents/vetting.py)
     refused_why: str = ""              # the kind of the last refusal (protocol.kinds.Refusal)
     epoch: int = 0                     # the highest coordinator epoch it has heard (it obeys only that one)
+    goal_version: int = 0              # negotiated execution: its goal's version (each swap or rotation adds one)
+    step_backs: int = 0                # negotiated execution: times it stepped back one body position so far
 
 
 class RobotPlan(Message, tag="robot_plan"):

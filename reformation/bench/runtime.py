@@ -45,6 +45,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object per run")
     parser.add_argument("--insecure", action="store_true",
                         help="runs without bus security (reform run --insecure), to measure what it costs")
+    from reformation.protocol.kinds import Execution
+
+    parser.add_argument("--execution", choices=[e.value for e in Execution], default=Execution.CENTRAL.value,
+                        help="who decides right-of-way in every run (reform run --execution; default central)")
 
 
 @dataclass
@@ -83,6 +87,8 @@ class Figures:
     before_first: int | None = None       # messages sent before the first recorded one of their key
     through_last: int | None = None       # messages sent up to the last recorded one of each key
     straight_line: str = ""               # the same as one line
+    execution: str = "central"            # who decided right-of-way (reform run --execution)
+    negotiation: dict | None = None       # negotiated: messages on the robots' inboxes, by kind, and their rates
 
 
 def _interrupt(signum, _frame):
@@ -280,11 +286,11 @@ def _exec_window(mcap: str) -> tuple[float, float] | None:
 
 
 def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, timeout_s: float,
-             insecure: bool = False) -> Figures:
+             insecure: bool = False, execution: str = "central") -> Figures:
     run_id = f"bench-{robots}-{int(time.time())}"
     cmd = [sys.executable, "-m", "reformation", "run", spec, "--run", run_id, "--speed", f"{speed:g}",
            "--method", method, "--out", str(out), "--json", "--timeout", f"{timeout_s:g}",
-           *(["--insecure"] if insecure else [])]
+           "--execution", execution, *(["--insecure"] if insecure else [])]
     t0 = time.time()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sampler = _Sampler(proc.pid)
@@ -314,7 +320,7 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
     if not s:
         sys.stderr.write(stderr.decode(errors="replace")[-3000:])
     mcap = s.get("mcap", str(out / f"{run_id}.mcap"))
-    window, startup, robot_cpu, exec_lat, lines, ends = None, None, {}, (None, None), None, None
+    window, startup, robot_cpu, exec_lat, lines, ends, inboxes = None, None, {}, (None, None), None, None, None
     if Path(mcap).exists():
         from reformation.analysis.straight_lines import read_file as read_straight_lines
         from reformation.protocol.recording import read_recording_file
@@ -329,6 +335,8 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
             exec_lat = _latency_ms(rec, *window)
         lines = read_straight_lines(mcap)
         ends = _sequence_ends(rec)
+        if execution == "negotiated" and window is not None:
+            inboxes = _inboxes(rec, window, robots)
     rss = list(sampler.rss.values()) or [0.0]
     return Figures(
         scenario=spec, robots=robots, exit_code=proc.returncode, complete=bool(s.get("complete")),
@@ -349,7 +357,31 @@ def run_once(spec: str, robots: int, out: Path, *, speed: float, method: str, ti
         mcap=mcap, straight_lines=None if lines is None else lines.as_dict(),
         before_first=None if ends is None else ends[0], through_last=None if ends is None else ends[1],
         straight_line="" if lines is None else lines.line(),
+        execution=execution, negotiation=inboxes,
     )
+
+
+def _inboxes(rec, window: tuple[float, float], robots: int) -> dict:
+    """Negotiation messages recorded while executing: count by kind, per robot per wall second, and the
+    busiest inbox's rate (messages per wall second)."""
+    from collections import Counter
+
+    from reformation.protocol.codec import kind_of
+    from reformation.protocol.messages import Negotiation
+
+    t0, t1 = window
+    wall = max(t1 - t0, 1e-9)
+    kinds: Counter = Counter()
+    inbox: Counter = Counter()
+    for m in rec.messages:
+        if isinstance(m.msg, Negotiation) and t0 <= m.log_time_ns / 1e9 <= t1:
+            kinds[kind_of(m.msg)] += 1
+            inbox[m.msg.to] += 1
+    total = sum(kinds.values())
+    busiest = inbox.most_common(1)
+    return {"messages": total, "by_kind": dict(kinds), "per_robot_per_s": round(total / wall / max(robots, 1), 2),
+            "busiest_inbox": busiest[0][0] if busiest else None,
+            "busiest_inbox_per_s": round(busiest[0][1] / wall, 2) if busiest else 0.0}
 
 
 def _fmt(v, spec: str = ".1f") -> str:
@@ -359,7 +391,7 @@ def _fmt(v, spec: str = ".1f") -> str:
 def _print(f: Figures) -> None:
     ok = lambda good: "ok" if good else "MISSED"  # noqa: E731
     at50 = lambda good: ok(good) if f.robots == 50 else "a target at 50 robots"  # noqa: E731
-    print(f"runtime: {f.scenario} ({f.robots} robot processes)")
+    print(f"runtime: {f.scenario} ({f.robots} robot processes, {f.execution} execution)")
     print(f"  completion          {'complete' if f.complete else 'INCOMPLETE'} (exit {f.exit_code}), "
           f"makespan {_fmt(f.makespan_s)} simulated s, {f.wall_s:.1f} s wall "
           f"({_fmt(f.exec_wall_s)} s executing)")
@@ -394,6 +426,11 @@ def _print(f: Figures) -> None:
         after = f.sent - f.through_last
         print(f"  ... unrecorded      {f.missing} in gaps, {f.before_first} before the first recorded message of "
               f"their key, {after} after the last (sent as the recorder stopped: no gap shows them)")
+    if f.negotiation is not None:
+        n = f.negotiation
+        print(f"  negotiation         {n['messages']} messages while executing, {n['per_robot_per_s']} per robot per "
+              f"wall s; busiest inbox robot {n['busiest_inbox']} at {n['busiest_inbox_per_s']}/s; by kind "
+              f"{n['by_kind']}")
     print(f"  {f.straight_line or 'straight-line reader: no recording'}")
     print(f"  recording           {f.mcap}")
 
@@ -405,7 +442,7 @@ def run(args: argparse.Namespace) -> int:
     for n in counts:
         spec = args.scenario or f"paper-{args.layout}:{_targets_for(n)}x{n}"
         f = run_once(spec, n, out, speed=args.speed, method=args.method, timeout_s=args.timeout,
-                     insecure=args.insecure)
+                     insecure=args.insecure, execution=args.execution)
         if args.json:
             print(json.dumps(asdict(f)), flush=True)
         else:

@@ -14,7 +14,7 @@ import json
 import subprocess
 import sys
 
-from reformation.commands.argtypes import non_negative_int, positive, public_key
+from reformation.commands.argtypes import add_execution_argument, non_negative_int, positive, public_key
 from reformation.protocol.errors import ScenarioError
 from reformation.protocol.messages import MAX_SPEED_MPS
 
@@ -48,6 +48,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--coordinator-key", type=public_key, default=None, metavar="HEX",
                         help="the run's coordinator public key (Ed25519, hex; `reform run` passes it): commands "
                              "without its signature are refused (default: not checked)")
+    add_execution_argument(parser, follow=True)
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     add_bus_arguments(parser)
 
@@ -82,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.agents.robot import RobotNode
     from reformation.agents.vetting import MapInfo
     from reformation.protocol.bus import Bus, bus_config_from_args
+    from reformation.protocol.kinds import Execution
 
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
                         format=f"%(asctime)s robot-{args.id} %(levelname)s %(message)s")
@@ -105,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
                                         "(no --coordinator-key)", args.id)
     with Bus(bus_config_from_args(args), args.run, f"robot-{args.id}") as bus:
         node = RobotNode(bus, args.id, at, state_hz=args.state_hz, map_info=map_info, idle_exit_s=args.idle_exit,
-                         speed_limit=args.max_speed, verifier=verifier)
+                         speed_limit=args.max_speed, verifier=verifier,
+                         execution=None if args.execution is None else Execution(args.execution))
 
         def on_signal(signum, _frame):
             node.reason = signal.Signals(signum).name

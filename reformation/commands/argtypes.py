@@ -97,6 +97,24 @@ def public_key(text: str) -> str:
     return text
 
 
+EXECUTIONS = ("central", "negotiated")        # mirrors protocol.kinds.Execution (kept import-free)
+DEFAULT_EXECUTION = "central"               # until negotiated execution passes the benchmark central does
+
+
+def add_execution_argument(parser: argparse.ArgumentParser, *, follow: bool = False) -> None:
+    """``--execution negotiated|central``: who decides right-of-way while the robots move. With ``follow`` (a
+    robot, a fleet) the default is to follow the coordinator's mode, which its plan and start carry."""
+    if follow:
+        parser.add_argument("--execution", choices=EXECUTIONS, default=None,
+                            help="the execution mode this robot expects (default: the coordinator's, which its plan "
+                                 "carries; the coordinator's is followed either way, a mismatch is logged)")
+    else:
+        parser.add_argument("--execution", choices=EXECUTIONS, default=DEFAULT_EXECUTION,
+                            help=f"central: the coordinator grants every leg; negotiated: it plans, starts and "
+                                 f"watches, and the robots hand cell tokens to each other (default "
+                                 f"{DEFAULT_EXECUTION})")
+
+
 METHODS = ("optimal", "paper", "control")     # mirrors coordinator.planning.types.Method (kept import-free)
 OBJECTIVES = ("sum", "makespan", "squares")   # mirrors coordinator.planning.types.Objective (kept import-free)
 

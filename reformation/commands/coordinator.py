@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from reformation.commands.argtypes import (
+    add_execution_argument,
     add_planning_arguments,
     add_scenario_arguments,
     assignment,
@@ -27,6 +28,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", required=True, help="run id (letters, digits, _ and -)")
     add_scenario_arguments(parser, "scenario: TOML path, paper-1[:TxR], movingai:<map> (default: the built-in default)")
     add_planning_arguments(parser)
+    add_execution_argument(parser)
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second")
     parser.add_argument("--expect", type=non_negative_int, default=None,
                         help="robots to wait for (default: all of the scenario)")
@@ -62,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.coordinator.scenario import DEFAULT_SCENARIO, load_scenario
     from reformation.coordinator.service import Coordinator, Options
     from reformation.protocol.bus import Bus, bus_config_from_args
+    from reformation.protocol.kinds import Execution
 
     check_objective(args.method, args.objective)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s coordinator %(levelname)s %(message)s")
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         method=Method(args.method), seed=args.seed, speed=args.speed, expect=args.expect,
         wait_timeout_s=args.wait_timeout, state_hz=args.state_hz, max_sim_s=args.max_sim_time,
         max_speed=args.max_speed, resume=args.resume, pace=not args.fixed_pace,
-        assign=args.assign or None,
+        assign=args.assign or None, execution=Execution(args.execution),
     )
     if opts.assign:
         check_assignment(opts.assign, scenario)

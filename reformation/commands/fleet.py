@@ -18,7 +18,15 @@ from __future__ import annotations
 
 import argparse
 
-from reformation.commands.argtypes import add_scenario_arguments, format_ids, parse_ids, positive, public_key, run_id
+from reformation.commands.argtypes import (
+    add_execution_argument,
+    add_scenario_arguments,
+    format_ids,
+    parse_ids,
+    positive,
+    public_key,
+    run_id,
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -32,6 +40,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--coordinator-key", type=public_key, default=None, metavar="HEX",
                         help="the coordinator's public signing key (`reform credentials` prints it): the robots "
                              "refuse commands it did not sign (default: not checked)")
+    add_execution_argument(parser, follow=True)
     parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                         help="extra argument for every robot process (repeatable), e.g. --agent-arg=--idle-exit=60")
     parser.add_argument("--logs", default=None, metavar="DIR",
@@ -108,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
     launcher = RobotLauncher(args.run, bus_args, args.state_hz,
                              positions=[(float(x), float(y)) for x, y in scenario.robots],
                              agent_args=[*args.agent_arg, *(["--coordinator-key", args.coordinator_key]
-                                                            if args.coordinator_key else [])])
+                                                            if args.coordinator_key else []),
+                                         *(["--execution", args.execution] if args.execution else [])])
     intro = (f"starting {len(args.ids)} robots ({format_ids(args.ids)}) of {scenario.name} on "
              f"{', '.join(args.connect) or args.zenoh_config}"
              + (f"; logs in {log_dir}" if log_dir is not None else ""))

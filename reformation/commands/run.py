@@ -16,11 +16,13 @@ from __future__ import annotations
 import argparse
 
 from reformation.commands.argtypes import (
+    add_execution_argument,
     add_foxglove_option,
     add_planning_arguments,
     add_scen_arguments,
     assignment,
     foxglove_port,
+    non_negative_int,
     positive,
 )
 
@@ -30,6 +32,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="TOML path, paper-1[:TxR], paper-2, paper-3, movingai:<map> (default: paper-1)")
     add_planning_arguments(parser)
     add_scen_arguments(parser)
+    add_execution_argument(parser)
+    parser.add_argument("--restarts", type=non_negative_int, default=None, metavar="N",
+                        help="times a coordinator that died or fell silent is restarted with --resume (default "
+                             "2); in negotiated execution with 0, reform run itself judges completion from the "
+                             "robots' states once the coordinator is gone")
     parser.add_argument("--speed", type=positive, default=10.0, help="simulated seconds per wall second (default 10)")
     parser.add_argument("--out-dir", "--out", dest="out", default="recordings", metavar="DIR",
                         help="directory of the MCAP file and logs (default recordings/; --out is the same)")
@@ -75,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from reformation.protocol.keys import check_run
     from reformation.runtime.local_run import run_here
     from reformation.runtime.processes import run_id_default
-    from reformation.runtime.session import RunConfig
+    from reformation.runtime.session import MAX_RESTARTS, RunConfig
 
     check_objective(args.method, args.objective)
     spec = scenario_spec(args, DEFAULT_SCENARIO)
@@ -95,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
                     keep_logs=not args.no_logs, port=args.port, connect=tuple(args.connect),
                     robot_positions=[(float(x), float(y)) for x, y in scenario.robots],
                     state_hz=args.state_hz, listen=tuple(args.listen), mode=args.mode,
-                    zenoh_config=args.zenoh_config, secure=not args.insecure)
+                    zenoh_config=args.zenoh_config, secure=not args.insecure, execution=args.execution,
+                    restarts=MAX_RESTARTS if args.restarts is None else args.restarts,
+                    targets=[(float(x), float(y)) for x, y in scenario.targets])
     title = (f"{scenario.name}, {len(scenario.robots)} robots -> {len(scenario.targets)} targets, "
-             f"method {args.method}, speed x{args.speed:g}")
+             f"method {args.method}, speed x{args.speed:g}, {args.execution} execution")
     return run_here(cfg, title=title, targets=len(scenario.targets), foxglove_port=foxglove_port(args),
                     json_out=args.json)
 

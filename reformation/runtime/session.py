@@ -1,7 +1,11 @@
 """One ``reform run``: start every process, follow the coordinator's status, stop, summarise.
 
 The launcher joins the bus itself as a client of the router, only to hear
-the coordinator's status (progress) and shutdown; it decides nothing.
+the coordinator's status (progress) and shutdown; it decides nothing, with one
+exception: in negotiated execution, once the coordinator died and may not be
+restarted (``--restarts``), the robots go on by themselves, so the launcher hears
+their states and judges completion by the coordinator's own rule
+(``coordinator.monitor.unfilled_targets``), then stops the processes.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ log = logging.getLogger(__name__)
 
 # What a forked robot runs, ``reform agent ...``, and what the fork server imports once for all robots.
 ROBOT_ENTRY = "reformation.cli:main"
-ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus",
+ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "reformation.agents.negotiation",
+                 "reformation.protocol.bus",
                  "reformation.protocol.codec", "reformation.protocol.signing",
                  "cryptography.hazmat.primitives.asymmetric.ed25519",
                  "cryptography.hazmat.primitives.serialization", "cryptography.exceptions")
@@ -32,7 +37,7 @@ def fork_robot(name: str, argv: list[str], log_path: Path | None):
 
     return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=ROBOT_PRELOAD)
 
-MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
+MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume (default of --restarts)
 SILENT_COORDINATOR_S = 10.0   # wall s without a status, while executing, after which a frozen coordinator gets a
 #                               successor (--resume, a higher epoch); the frozen one is left alone and stands down
 FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
@@ -118,6 +123,10 @@ class RunConfig:
     mode: str = "client"               # Zenoh mode of the children
     zenoh_config: str | None = None    # a Zenoh config file: the router's and the base of every child's
     secure: bool = True                # per-run credentials, access control, closed admin space (own router only)
+    execution: str = "central"         # central or negotiated (protocol.kinds.Execution), for every process
+    restarts: int = MAX_RESTARTS       # times a dead or silent coordinator is restarted with --resume
+    targets: list[tuple[float, float]] | None = None   # the scenario's targets (metres): to judge completion
+    #                                    from the robots' states when a negotiated run lost its coordinator
 
     @property
     def mcap_path(self) -> Path:
@@ -194,6 +203,8 @@ class RunSession:
         self.bus = None
         self.coordinator_argv: list[str] = []
         self.restarts = 0
+        self.states: queue.SimpleQueue = queue.SimpleQueue()   # robot states, heard only once judging them
+        self.judged = False                 # completion was judged from the robots' states (no coordinator)
 
     @property
     def secured(self) -> bool:
@@ -285,10 +296,11 @@ class RunSession:
         common = ["--run", cfg.run_id, "--scenario", cfg.scenario, *self.client_args("coordinator")]
         wait = max(30.0, 0.6 * cfg.robots)
         coord = ["coordinator", *common, "--method", cfg.method, "--speed", f"{cfg.speed:g}",
-                 "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
+                 "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", "--execution", cfg.execution,
+                 *cfg.coordinator_args]
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
-        agent_args = list(cfg.agent_args)
+        agent_args = ["--execution", cfg.execution, *cfg.agent_args]
         if self.signer is not None:     # commands signed by the coordinator, checked by every robot
             coord += ["--signing-key", str(self.security.directory / SIGNING_KEY_FILE)]
             agent_args += ["--coordinator-key", self.signer.public_hex]
@@ -372,20 +384,22 @@ class RunSession:
             if shutdown is not None:
                 break
             if coord is not None and not coord.alive:
-                if self.restarts >= MAX_RESTARTS:
+                if self.restarts >= cfg.restarts:
+                    if self.can_judge(last):
+                        return self.judge_from_states(coord, limit, last)
                     break
                 # the robots carry on with their plans; a new coordinator picks the run up from them
                 self.restarts += 1
                 log.warning("the coordinator exited (status %s); restarting it with --resume (%d of %d)",
-                            coord.proc.returncode, self.restarts, MAX_RESTARTS)
+                            coord.proc.returncode, self.restarts, cfg.restarts)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
             elif coord is not None and executing and time.monotonic() - heard_at > SILENT_COORDINATOR_S \
-                    and self.restarts < MAX_RESTARTS:
+                    and self.restarts < cfg.restarts:
                 # alive but silent (frozen, starved): a successor takes over at a higher epoch, which the robots
                 # obey from then on; the silent one, should it wake, finds itself superseded and stops
                 self.restarts += 1
                 log.warning("no coordinator status for %.0f s; starting a successor with --resume (%d of %d)",
-                            SILENT_COORDINATOR_S, self.restarts, MAX_RESTARTS)
+                            SILENT_COORDINATOR_S, self.restarts, cfg.restarts)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
                 heard_at = time.monotonic()
             if robots and not any(c.alive for c in robots):
@@ -414,6 +428,68 @@ class RunSession:
         return Outcome("coordinator-died", "the coordinator exited without a final status"
                        + (f": {failure_line(coord.name, code, coord.log_path)}" if coord else ""), 1, last)
 
+    # -- a negotiated run without its coordinator ---------------------------------------
+    def can_judge(self, last) -> bool:
+        """Whether the launcher may judge the run itself: negotiated execution, the targets known, and the
+        coordinator gone after the robots were started (its last status said executing)."""
+        from reformation.protocol.kinds import Execution, Phase
+
+        return (self.cfg.execution == Execution.NEGOTIATED.value and self.cfg.targets is not None
+                and last is not None and last.phase == Phase.EXECUTING and self.bus is not None)
+
+    def judge_from_states(self, coord, limit: WallLimit, last) -> Outcome:
+        """The coordinator died for good while the robots negotiate: hear every robot's state and end the run
+        once every target has a robot at rest on it (the coordinator's rule), or at the wall limit, or when
+        every robot exited; robots that are parked say where they are at least every heartbeat."""
+        from reformation.coordinator.monitor import unfilled_targets
+        from reformation.protocol.keys import RobotLeaf, robot_wild
+        from reformation.protocol.kinds import Phase
+        from reformation.protocol.messages import RobotState
+
+        cfg = self.cfg
+        log.warning("the coordinator exited (status %s) and is not restarted (--restarts %d): the robots go on "
+                    "negotiating; judging completion from their states", coord.proc.returncode, cfg.restarts)
+        self.bus.subscribe(robot_wild(cfg.run_id, RobotLeaf.STATE), lambda k, m: self.states.put(m))
+        robots = [c for c in self.procs.children if c.name.startswith("robot-")]
+        latest: dict[int, RobotState] = {}
+        shown = time.monotonic()
+        while True:
+            try:
+                latest_msg = self.states.get(timeout=0.2)
+                while True:
+                    if isinstance(latest_msg, RobotState):
+                        latest[latest_msg.robot] = latest_msg
+                    latest_msg = self.states.get_nowait()
+            except queue.Empty:
+                pass
+            unfilled = unfilled_targets(cfg.targets, latest.values())
+            t = max((st.t for st in latest.values()), default=0.0)
+            done = not unfilled
+            if self.progress is not None and (done or time.monotonic() - shown >= 1.0):
+                shown = time.monotonic()
+                self.progress(self.status_of(last, Phase.COMPLETE if done else Phase.EXECUTING, t, unfilled,
+                                             len(latest)))
+            if done:
+                self.judged = True
+                return Outcome("complete", f"formation complete: {len(cfg.targets)} targets at t = {t:.1f} s, "
+                                           "judged from the robots' states (the coordinator died)", 0, last)
+            if self.stop.is_set():
+                return Outcome("interrupted", "stopped by the user", 130, last)
+            if robots and not any(c.alive for c in robots):
+                return Outcome("failed", f"every robot process exited with targets {unfilled} unfilled "
+                                         "(the coordinator died)", 1, last)
+            if limit.passed():
+                return Outcome("timeout", f"{limit.why()}; the coordinator died, targets {unfilled} unfilled",
+                               1, last)
+
+    def status_of(self, last, phase, t: float, unfilled: list[int], heard: int):
+        """A status as the launcher sees the run without its coordinator (shown, never published)."""
+        import msgspec
+
+        n = len(self.cfg.targets or ())
+        return msgspec.structs.replace(last, phase=phase, t=t, arrived=n - len(unfilled), unfilled=unfilled,
+                                       robots_known=heard, detail="judged from the robots' states")
+
     def failed_children(self) -> list:
         """Children that already exited with an error (before the orderly stop): name, status, one-line summary."""
         out = []
@@ -427,7 +503,7 @@ class RunSession:
         """Let robots exit on the Shutdown they heard, then stop whatever is left, recorder last."""
         try:
             robots = [c for c in self.procs.children if c.name.startswith("robot-")]
-            if not self.stop.is_set():
+            if not self.stop.is_set() and not self.judged:     # (judged: no Shutdown came, none will)
                 self.procs.wait_exit(robots, 5.0)
             if self.bus is not None:
                 bus, self.bus = self.bus, None
