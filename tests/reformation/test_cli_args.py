@@ -37,6 +37,11 @@ CASES = [
      "--coordinator-key"),
     (["run", SMALL, "--method", "control", "--objective", "squares"], "--objective"),
     (["coordinator", "--run", "r", SMALL, "--method", "paper", "--objective", "makespan"], "--objective"),
+    (["run", SMALL, "--execution", "anarchic"], "--execution"),
+    (["run", SMALL, "--restarts", "-1"], "--restarts"),
+    (["coordinator", "--run", "r", SMALL, "--execution", "both"], "--execution"),
+    (["agent", "--id", "0", "--run", "r", "--at", "1,1", "--execution", "x"], "--execution"),
+    (["bench", "runtime", "--execution", "central,negotiated"], "--execution"),
 ]
 
 
@@ -78,3 +83,28 @@ def test_foxglove_is_a_flag_that_never_takes_the_scenario_for_a_port():
     args = build_parser(["run"]).parse_args(["run", "paper-1", "--foxglove-port", "9000"])
     assert foxglove_port(args) == 9000
     assert foxglove_port(build_parser(["run"]).parse_args(["run", "paper-1"])) is None
+
+
+def test_execution_parses_on_every_process_and_reaches_the_children():
+    """--execution on run, coordinator, agent, fleet and bench runtime: central by default where the mode is
+    decided (run, coordinator, bench runtime), the coordinator's own where it is followed (agent, fleet); reform
+    run hands it to the coordinator and every robot, and --restarts to the session."""
+    from reformation.cli import build_parser
+    from reformation.coordinator.core import Options
+    from reformation.protocol.kinds import Execution
+    from reformation.runtime.session import MAX_RESTARTS, RunConfig
+
+    cases = {"run": ["run", SMALL], "coordinator": ["coordinator", "--run", "r", SMALL],
+             "agent": ["agent", "--id", "0", "--run", "r", "--at", "1,1"],
+             "fleet": ["fleet", "--ids", "0-1", "--run", "r", "--connect", "tcp/127.0.0.1:7447"],
+             "bench": ["bench", "runtime"]}
+    for name, argv in cases.items():
+        parser = build_parser([name])
+        default = parser.parse_args(argv).execution
+        assert default == (None if name in ("agent", "fleet") else "central"), name
+        for mode in ("negotiated", "central"):
+            assert parser.parse_args([*argv, "--execution", mode]).execution == mode, name
+    assert Options().execution == Execution.CENTRAL
+    args = build_parser(["run"]).parse_args(["run", SMALL, "--restarts", "0"])
+    assert args.restarts == 0 and build_parser(["run"]).parse_args(["run", SMALL]).restarts is None
+    assert RunConfig(scenario=SMALL, run_id="r", robots=1).restarts == MAX_RESTARTS
