@@ -460,6 +460,27 @@ class RobotNode:
 
     def run_loop(self) -> int:
         self.subscribe()
+        try:
+            self.loop()
+        except NotImplementedError as exc:
+            # a build whose Negotiator is only its interface: the robot cannot negotiate, so it says so and
+            # leaves (the run fails at once, rather than waiting for its time bound)
+            log.error("robot %d: negotiated execution is not available in this build (%s): exiting", self.robot,
+                      exc or "Negotiator not implemented")
+            return 1
+        if self.negotiated:
+            neg = self.neg
+            log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
+                     "%d grants ignored", self.robot, self.mx_heard, dict(self.mx_dropped) or "none",
+                     dict(neg.sent) if neg is not None else "nothing (no negotiator)",
+                     getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
+                     self.ignored_grants)
+        log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
+                 self.reason or "stopped", self.refused, sum(self.bus.published.values()))
+        return 0
+
+    def loop(self) -> None:
+        """Step, then sleep until the next knot, heartbeat or negotiation wake-up, or until woken by news."""
         nxt = time.monotonic()
         while not self.stop.is_set():
             self.late_s = max(0.0, time.monotonic() - nxt)
@@ -478,13 +499,3 @@ class RobotNode:
                 if self.wake.wait(delay):
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
-        if self.negotiated:
-            neg = self.neg
-            log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
-                     "%d grants ignored", self.robot, self.mx_heard, dict(self.mx_dropped) or "none",
-                     dict(neg.sent) if neg is not None else "nothing (no negotiator)",
-                     getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
-                     self.ignored_grants)
-        log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
-                 self.reason or "stopped", self.refused, sum(self.bus.published.values()))
-        return 0
