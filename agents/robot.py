@@ -72,6 +72,7 @@ PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its l
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
+NEGOTIATION_EPOCH = 0      # the epoch of every negotiation message: one World, one set of tokens per run
 MAX_EARLY = 10000          # negotiation messages kept from before its Negotiator exists (resends repeat the rest)
 SETUP_ASK_S = 2.0          # negotiated, with a plan but no RunSetup yet: ask the coordinator's queryable this often
 SETUP_ASK_TIMEOUT_S = 1.0  # ... waiting this long (wall s) for its answer
@@ -269,7 +270,9 @@ class RobotNode:
 
     def build_negotiator(self) -> None:
         """Once negotiated, with its plan and the setup: the World every robot computes alike, and its
-        Negotiator over its own pilot, bound for its plan's target, at the epoch of that plan."""
+        Negotiator over its own pilot, bound for its plan's target. Every robot negotiates in the same epoch
+        (``NEGOTIATION_EPOCH``) whichever coordinator epoch it heard: a coordinator resumed with --resume
+        claims a higher one, which changes none of the tokens the robots hand each other."""
         if self.neg is not None or not self.negotiated or self.pilot.plan_id < 0:
             return
         if self.setup is None:
@@ -280,7 +283,7 @@ class RobotNode:
 
         world = World.from_setup(self.setup)
         self.neg = Negotiator(world, self.robot, self.pilot, self.pilot.target, run=self.run_id,
-                              epoch=self.pilot.epoch)
+                              epoch=NEGOTIATION_EPOCH)
         g = world.graph.grid
         log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
                  world.graph.res, g.nx, g.ny)
