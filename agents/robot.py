@@ -152,7 +152,8 @@ class RobotNode:
         self.wake.set()
 
     def _on_mx_forged(self, key: str) -> None:
-        self.mx.put(Dropped("forged", key))
+        last = getattr(self.mx_verifier, "last", None)       # protocol.signing.PeerVerifier: forged or replayed
+        self.mx.put(Dropped(str(getattr(last[0], "value", last[0])) if last else "forged", key))
         self.wake.set()
 
     def subscribe(self) -> None:

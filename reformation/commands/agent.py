@@ -49,6 +49,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the run's coordinator public key (Ed25519, hex; `reform run` passes it): commands "
                              "without its signature are refused (default: not checked)")
     add_execution_argument(parser, follow=True)
+    parser.add_argument("--signing-key", default=None, metavar="FILE",
+                        help="this robot's own Ed25519 private key (PEM): what it puts into other robots' "
+                             "negotiation inboxes is signed with it (`reform run` makes one per robot)")
+    parser.add_argument("--robot-keys", default=None, metavar="FILE",
+                        help="every robot's public key (JSON, robot number -> hex): its negotiation inbox takes "
+                             "only messages signed by the robot they name, and each once (default: not checked)")
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     add_bus_arguments(parser)
 
@@ -105,10 +111,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         logging.getLogger("agent").info("robot %d: commands are not checked for the coordinator's signature "
                                         "(no --coordinator-key)", args.id)
-    with Bus(bus_config_from_args(args), args.run, f"robot-{args.id}") as bus:
+    signer, peers = _negotiation_keys(args)
+    with Bus(bus_config_from_args(args), args.run, f"robot-{args.id}", signer=signer) as bus:
         node = RobotNode(bus, args.id, at, state_hz=args.state_hz, map_info=map_info, idle_exit_s=args.idle_exit,
                          speed_limit=args.max_speed, verifier=verifier,
-                         execution=None if args.execution is None else Execution(args.execution))
+                         execution=None if args.execution is None else Execution(args.execution), mx_verifier=peers)
 
         def on_signal(signum, _frame):
             node.reason = signal.Signals(signum).name
@@ -118,3 +125,23 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
         return node.run_loop()
+
+
+def _negotiation_keys(args):
+    """(this robot's signer, the check on its inbox) from ``--signing-key`` and ``--robot-keys`` (each None
+    when not given); SigningError names a key file that does not load."""
+    import logging
+
+    signer = peers = None
+    if args.signing_key is not None:
+        from reformation.protocol.signing import load_signer
+
+        signer = load_signer(args.signing_key)
+    if args.robot_keys is not None:
+        from reformation.protocol.signing import PeerVerifier, load_peer_keys
+
+        peers = PeerVerifier(load_peer_keys(args.robot_keys))
+    else:
+        logging.getLogger("agent").info("robot %d: negotiation messages are not checked for their sender's "
+                                        "signature (no --robot-keys)", args.id)
+    return signer, peers

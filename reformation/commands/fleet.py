@@ -42,7 +42,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "refuse commands it did not sign (default: not checked)")
     add_execution_argument(parser, follow=True)
     parser.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
-                        help="extra argument for every robot process (repeatable), e.g. --agent-arg=--idle-exit=60")
+                        help="extra argument for every robot process (repeatable; {id} in it is the robot's "
+                             "number), e.g. --agent-arg=--idle-exit=60 or "
+                             "--agent-arg=--signing-key=keys/robot-{id}-signing.pem")
     parser.add_argument("--logs", default=None, metavar="DIR",
                         help="directory of the robots' logs (default recordings/logs/RUN/)")
     parser.add_argument("--no-logs", action="store_true", help="keep no robot logs")

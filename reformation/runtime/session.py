@@ -85,8 +85,9 @@ class RobotLauncher:
         else:
             raise LaunchError(f"robot {n}: neither a start position nor a scenario to take it from")
         bus = [a.replace("{id}", str(n)) for a in self.bus_args]    # e.g. --zenoh-config DIR/robot-{id}.json5
+        own = [a.replace("{id}", str(n)) for a in self.agent_args]  # e.g. --signing-key DIR/robot-{id}-signing.pem
         return ["agent", "--id", str(n), "--run", self.run_id, *where, *bus,
-                "--state-hz", f"{self.state_hz:g}", *self.agent_args]
+                "--state-hz", f"{self.state_hz:g}", *own]
 
     def start(self, procs: Processes, ids, stop: threading.Event | None = None) -> list:
         """Start robots ``ids`` in order (until ``stop`` is set); their :class:`Child` records."""
@@ -304,6 +305,10 @@ class RunSession:
         if self.signer is not None:     # commands signed by the coordinator, checked by every robot
             coord += ["--signing-key", str(self.security.directory / SIGNING_KEY_FILE)]
             agent_args += ["--coordinator-key", self.signer.public_hex]
+        peer_keys = getattr(self.security, "peer_keys", None)
+        if peer_keys is not None and cfg.execution == "negotiated":
+            # each robot signs what it puts into the others' inboxes with its own key, and checks its own inbox
+            agent_args += ["--signing-key", self.security.robot_signing_template(), "--robot-keys", str(peer_keys)]
         hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
