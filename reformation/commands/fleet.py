@@ -120,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
                              positions=[(float(x), float(y)) for x, y in scenario.robots],
                              agent_args=[*args.agent_arg, *(["--coordinator-key", args.coordinator_key]
                                                             if args.coordinator_key else []),
-                                         *(["--execution", args.execution] if args.execution else [])])
+                                         *(["--execution", args.execution] if args.execution else [])],
+                             execution=args.execution)
     intro = (f"starting {len(args.ids)} robots ({format_ids(args.ids)}) of {scenario.name} on "
              f"{', '.join(args.connect) or args.zenoh_config}"
              + (f"; logs in {log_dir}" if log_dir is not None else ""))

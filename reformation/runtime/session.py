@@ -24,18 +24,27 @@ log = logging.getLogger(__name__)
 
 # What a forked robot runs, ``reform agent ...``, and what the fork server imports once for all robots.
 ROBOT_ENTRY = "reformation.cli:main"
-ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "reformation.agents.negotiation",
-                 "reformation.protocol.bus",
+ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "reformation.protocol.bus",
                  "reformation.protocol.codec", "reformation.protocol.signing",
                  "cryptography.hazmat.primitives.asymmetric.ed25519",
                  "cryptography.hazmat.primitives.serialization", "cryptography.exceptions")
 
 
-def fork_robot(name: str, argv: list[str], log_path: Path | None):
+# ... and in negotiated execution also what every robot's Negotiator needs: imported once in the fork server, not
+# by each robot as it builds its World (scipy's graph search: ~0.3 s CPU a robot, all at the start, on 2 cores)
+NEGOTIATION_PRELOAD = ("reformation.agents.negotiation", "scipy.sparse", "scipy.sparse.csgraph", "scipy.spatial")
+
+
+def fork_robot(name: str, argv: list[str], log_path: Path | None, preload: tuple[str, ...] = ROBOT_PRELOAD):
     """A robot process forked from the fork server (no interpreter start each)."""
     from reformation.runtime.forkserver import fork
 
-    return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=ROBOT_PRELOAD)
+    return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=preload)
+
+
+def fork_negotiating_robot(name: str, argv: list[str], log_path: Path | None):
+    """A robot process of a negotiated run, forked from a fork server that holds the Negotiator's imports."""
+    return fork_robot(name, argv, log_path, preload=ROBOT_PRELOAD + NEGOTIATION_PRELOAD)
 
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume (default of --restarts)
 SILENT_COORDINATOR_S = 10.0   # wall s without a status, while executing, after which a frozen coordinator gets a
@@ -71,6 +80,7 @@ class RobotLauncher:
     scenario: str | None = None                   # used only when positions is None
     agent_args: list[str] = field(default_factory=list)
     forked: bool = True                           # from the fork server (see reformation/runtime/forkserver.py)
+    execution: str | None = None                  # negotiated: the fork server preloads the Negotiator's imports
 
     @staticmethod
     def child_name(n: int) -> str:
@@ -95,7 +105,8 @@ class RobotLauncher:
         for n in ids:
             if stop is not None and stop.is_set():
                 break
-            started.append(procs.start(self.child_name(n), self.argv(n), fork=fork_robot if self.forked else None))
+            fork = fork_negotiating_robot if self.execution == "negotiated" else fork_robot
+            started.append(procs.start(self.child_name(n), self.argv(n), fork=fork if self.forked else None))
         return started
 
 
@@ -314,7 +325,7 @@ class RunSession:
         self.coordinator_argv = coord
         p.start("coordinator", coord)
         RobotLauncher(cfg.run_id, self.client_args("robot-{id}"), hz, positions=cfg.robot_positions,
-                      scenario=cfg.scenario, agent_args=agent_args).start(p, range(cfg.robots))
+                      scenario=cfg.scenario, agent_args=agent_args, execution=cfg.execution).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
         from reformation.protocol.bus import Bus, BusConfig
