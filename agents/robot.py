@@ -44,6 +44,7 @@ from reformation.agents.orders import STALE, follow_clock, heed, take_grant, tak
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
+from reformation.protocol.errors import BusError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
 from reformation.protocol.kinds import Execution, Refusal, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
@@ -260,14 +261,23 @@ class RobotNode:
     # -- negotiated execution ---------------------------------------------------------
     def ask_setup(self) -> None:
         """Negotiated, with a plan but without the setup (it went by before this robot listened): ask the
-        coordinator's queryable, at most every ``SETUP_ASK_S``."""
+        coordinator's queryable, at most every ``SETUP_ASK_S``, from a thread of its own (a query waits up to
+        ``SETUP_ASK_TIMEOUT_S``, the loop does not); the answer comes in like any message."""
         now = time.monotonic()
         if now - self.setup_asked < SETUP_ASK_S:
             return
         self.setup_asked = now
-        for msg in self.bus.get(coordinator_key(self.run_id, CoordinatorLeaf.SETUP), SETUP_ASK_TIMEOUT_S):
-            if isinstance(msg, RunSetup) and self.setup is None:
-                self.take_setup(msg)
+        key = coordinator_key(self.run_id, CoordinatorLeaf.SETUP)
+
+        def ask() -> None:
+            try:
+                for msg in self.bus.get(key, SETUP_ASK_TIMEOUT_S):
+                    if isinstance(msg, RunSetup):
+                        self._on_command(key, msg)
+            except BusError as exc:          # closed while asking: the robot is leaving
+                log.debug("robot %d: asking for the setup failed: %s", self.robot, exc)
+
+        threading.Thread(target=ask, name=f"robot-{self.robot}-setup", daemon=True).start()
 
     def build_negotiator(self) -> None:
         """Once negotiated, with its plan and the setup: the World every robot computes alike, and its
@@ -278,8 +288,7 @@ class RobotNode:
             return
         if self.setup is None:
             self.ask_setup()
-            if self.setup is None:
-                return
+            return
         from reformation.agents.negotiation import Negotiator, World
 
         world = World.from_setup(self.setup)

@@ -42,6 +42,8 @@ class StandInBus:
         self.sent: list[tuple[str, object]] = []
         self.published: Counter = Counter()
         self.subs: dict[str, tuple] = {}
+        self.asked: list[str] = []
+        self.answers: list = []                  # what a query for the setup returns
         self.lock = threading.Lock()
 
     def publish(self, key, msg, **_):
@@ -63,8 +65,9 @@ class StandInBus:
     def undeclare(self, key):
         self.subs.pop(key, None)
 
-    def get(self, *_, **__):
-        return []
+    def get(self, key, *_, **__):
+        self.asked.append(key)
+        return list(self.answers)
 
     def of(self, kind, key: str | None = None) -> list:
         with self.lock:
@@ -209,6 +212,27 @@ def test_a_robot_in_central_execution_builds_no_negotiator_and_hears_nobody_on_i
                                                                   points=[GOAL], target=0, target_xy=GOAL))
         _wait(lambda: node.pilot.version == 1, what="the grant")
         assert node.execution == Execution.CENTRAL and stand_in.made == [] and node.ignored_grants == 0
+    finally:
+        node.stop.set()
+        node.wake.set()
+        loop.join(10.0)
+
+
+def test_a_negotiating_robot_that_missed_the_setup_asks_for_it_and_then_negotiates(stand_in):
+    """Its plan came, the setup went by before it listened: it asks the coordinator's queryable (from a thread,
+    the loop goes on) and builds its Negotiator from the answer."""
+    bus = StandInBus()
+    bus.answers = [_setup()]
+    node = RobotNode(bus, 0, START, state_hz=10.0, idle_exit_s=60.0)
+    loop = threading.Thread(target=node.run_loop, daemon=True)
+    loop.start()
+    try:
+        _wait(lambda: robot_key(RUN, 0, RobotLeaf.PLAN) in bus.subs, what="the robot's subscriptions")
+        bus.deliver(robot_key(RUN, 0, RobotLeaf.PLAN), RobotPlan(run=RUN, robot=0, plan_id=0, target=0,
+                                                                 path=[START, GOAL], execution=Execution.NEGOTIATED))
+        _wait(lambda: stand_in.made, what="the Negotiator")
+        assert bus.asked == [coordinator_key(RUN, CoordinatorLeaf.SETUP)]
+        assert node.setup is not None and stand_in.made[0].world.targets == [GOAL, OTHER_GOAL]
     finally:
         node.stop.set()
         node.wake.set()
