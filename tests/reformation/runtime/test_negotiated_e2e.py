@@ -80,15 +80,17 @@ def test_a_negotiated_head_on_exchange_completes_without_contact_and_without_a_g
         cleanup([proc], [run_id])
 
 
-def test_a_negotiated_run_completes_when_its_coordinator_is_killed_and_not_restarted(tmp_path):
+@pytest.mark.parametrize("security", ["secured", "insecure"])
+def test_a_negotiated_run_completes_when_its_coordinator_is_killed_and_not_restarted(tmp_path, security):
     """--restarts 0: the coordinator is SIGKILLed once two robots move; nobody replaces it, the robots finish
     by themselves, and reform run judges the formation complete from their states and exits 0."""
     run_id, port = new_run_id("c"), free_port()
-    proc = _run(run_id, tmp_path, "--restarts", "0", speed="2", port=port)
+    insecure = security == "insecure"
+    proc = _run(run_id, tmp_path, "--restarts", "0", *(["--insecure"] if insecure else []), speed="2", port=port)
     watcher = None
     try:
         assert wait_port("127.0.0.1", port, 30.0, proc)
-        watcher = Watcher(tmp_path, run_id)
+        watcher = Watcher(f"tcp/127.0.0.1:{port}" if insecure else tmp_path, run_id)
         moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
         assert watcher.wait(lambda s: moving(s) >= 2, 90.0), "the robots never set off"
         coordinator = find(run_id, "coordinator")
