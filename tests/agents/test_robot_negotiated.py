@@ -237,3 +237,25 @@ def test_a_negotiating_robot_that_missed_the_setup_asks_for_it_and_then_negotiat
         node.stop.set()
         node.wake.set()
         loop.join(10.0)
+
+
+def test_refused_inbox_messages_are_counted_by_the_verifier_s_reason():
+    """The inbox's check (protocol.signing.PeerVerifier: ``last`` says why it refused) names each drop:
+    forged, replayed; without a reason it is counted as forged."""
+    from reformation.protocol.kinds import Refusal
+
+    class Check:
+        last = None
+
+    bus, check = StandInBus(), Check()
+    node = RobotNode(bus, 0, START, mx_verifier=check)
+    node.subscribe()
+    mx = robot_key(RUN, 0, RobotLeaf.MX)
+    assert bus.subs[mx][1]["verify"] is check
+    node._on_mx_forged(mx)
+    check.last = (Refusal.REPLAYED, "seq 3 again")
+    node._on_mx_forged(mx)
+    check.last = (Refusal.FORGED, "not signed by robot 1")
+    node._on_mx_forged(mx)
+    node.negotiate()
+    assert node.mx_dropped == Counter(forged=2, replayed=1)
