@@ -75,6 +75,7 @@ KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes,
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
 NEGOTIATION_EPOCH = 0      # the epoch of every negotiation message: one World, one set of tokens per run
 MAX_EARLY = 10000          # negotiation messages kept from before its Negotiator exists (resends repeat the rest)
+STALE_WAKE_S = 0.3         # a Negotiator's timer already past at its last step is asked again this much later
 SETUP_ASK_S = 2.0          # negotiated, with a plan but no RunSetup yet: ask the coordinator's queryable this often
 SETUP_ASK_TIMEOUT_S = 1.0  # ... waiting this long (wall s) for its answer
 
@@ -127,6 +128,8 @@ class RobotNode:
         self.setup: RunSetup | None = None      # the run setup: every robot builds the same World from it
         self.setup_asked = -SETUP_ASK_S
         self.early: list = []                   # negotiation messages heard before its Negotiator was built
+        self.neg_wall = -float("inf")           # wall s of the Negotiator's last step
+        self.stale_wakes = 0                    # due times it gave that its last step had already passed
         self.neg = None                         # agents.negotiation.Negotiator, once plan and setup are known
         self.mx: queue.SimpleQueue = queue.SimpleQueue()   # negotiation messages heard, for the loop
         self.mx_dropped: Counter = Counter()    # inbox items dropped, by reason
@@ -330,18 +333,26 @@ class RobotNode:
             self.early = []
         p = self.pilot
         standing = p.standing
-        for m in neg.step(p.t, time.monotonic()):
+        self.neg_wall = time.monotonic()
+        for m in neg.step(p.t, self.neg_wall):
             self.bus.publish(robot_key(self.run_id, m.to, RobotLeaf.MX), m)
         self.publish_events(neg.take_events(), negotiated=True)
         if p.started and standing and not p.standing:
             self.publish_state()                # it sets off on legs it now holds
 
     def neg_wait_s(self) -> float | None:
-        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
+        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never).
+        A due time no later than its last step is a timer that step chose not to act on (its resends were
+        rescheduled past it): it is asked again a resend period later, not every millisecond."""
         if self.neg is None:
             return None
         due = self.neg.next_wake_wall()
-        return None if due is None else max(due - time.monotonic(), MIN_WAIT_S)
+        if due is None:
+            return None
+        if due <= self.neg_wall:
+            self.stale_wakes += 1
+            due = self.neg_wall + float(getattr(self.neg, "resend_wall_s", STALE_WAKE_S))
+        return max(due - time.monotonic(), MIN_WAIT_S)
 
 
     def apply(self) -> list:
@@ -484,10 +495,10 @@ class RobotNode:
         if self.negotiated:
             neg = self.neg
             log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
-                     "%d grants ignored", self.robot, self.mx_heard, dict(self.mx_dropped) or "none",
-                     dict(neg.sent) if neg is not None else "nothing (no negotiator)",
+                     "%d grants ignored; %d stale wake-ups", self.robot, self.mx_heard,
+                     dict(self.mx_dropped) or "none", dict(neg.sent) if neg is not None else "nothing (no negotiator)",
                      getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
-                     self.ignored_grants)
+                     self.ignored_grants, self.stale_wakes)
         log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
                  self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0

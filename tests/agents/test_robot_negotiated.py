@@ -259,3 +259,28 @@ def test_refused_inbox_messages_are_counted_by_the_verifier_s_reason():
     node._on_mx_forged(mx)
     node.negotiate()
     assert node.mx_dropped == Counter(forged=2, replayed=1)
+
+
+def test_a_negotiator_timer_left_in_the_past_does_not_make_the_robot_spin(stand_in, monkeypatch):
+    """A due time its last step already passed (a timer it chose not to act on) is asked again a resend
+    period later: a waiting robot steps a few times a second, not a thousand."""
+    monkeypatch.setattr(stand_in, "next_wake_wall", lambda self: 0.0)
+    bus = StandInBus()
+    node = RobotNode(bus, 0, START, state_hz=10.0, idle_exit_s=60.0)
+    loop = threading.Thread(target=node.run_loop, daemon=True)
+    loop.start()
+    try:
+        _wait(lambda: robot_key(RUN, 0, RobotLeaf.PLAN) in bus.subs, what="the robot's subscriptions")
+        bus.deliver(coordinator_key(RUN, CoordinatorLeaf.SETUP), _setup())
+        bus.deliver(robot_key(RUN, 0, RobotLeaf.PLAN), RobotPlan(run=RUN, robot=0, plan_id=0, target=0,
+                                                                 path=[START, GOAL], execution=Execution.NEGOTIATED))
+        _wait(lambda: stand_in.made, what="the Negotiator")
+        neg = stand_in.made[0]
+        before = len(neg.steps)
+        time.sleep(1.0)
+        assert len(neg.steps) - before <= 12, f"{len(neg.steps) - before} steps in 1 s"
+        assert node.stale_wakes > 0
+    finally:
+        node.stop.set()
+        node.wake.set()
+        loop.join(10.0)
