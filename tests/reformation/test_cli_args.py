@@ -108,3 +108,17 @@ def test_execution_parses_on_every_process_and_reaches_the_children():
     args = build_parser(["run"]).parse_args(["run", SMALL, "--restarts", "0"])
     assert args.restarts == 0 and build_parser(["run"]).parse_args(["run", SMALL]).restarts is None
     assert RunConfig(scenario=SMALL, run_id="r", robots=1).restarts == MAX_RESTARTS
+
+
+def test_a_robot_s_own_arguments_name_its_own_files():
+    """{id} in the robots' extra arguments is each robot's number (its own signing key), as in its bus arguments;
+    a negotiated launcher forks from the fork server that holds the Negotiator's imports."""
+    from reformation.runtime.session import RobotLauncher
+
+    launcher = RobotLauncher("r", ["--zenoh-config", "d/robot-{id}.json5"], 10.0, positions=[(0.5, 0.5), (1.5, 0.5)],
+                             agent_args=["--execution", "negotiated", "--signing-key", "d/robot-{id}-signing.pem"],
+                             execution="negotiated")
+    argv = launcher.argv(1)
+    assert argv[argv.index("--zenoh-config") + 1] == "d/robot-1.json5"
+    assert argv[argv.index("--signing-key") + 1] == "d/robot-1-signing.pem"
+    assert argv[argv.index("--execution") + 1] == "negotiated"
