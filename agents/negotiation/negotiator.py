@@ -46,6 +46,7 @@ from reformation.protocol.messages import (
 MAX_HOPS = 48             # a request forwarded this often is dropped (its origin asks again)
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
+REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -94,7 +95,8 @@ class Negotiator:
         self.held: dict[Cell, Token] = {c: Token(0, world.start_standers(c)) for c in world.home_cells(self.robot)}
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
-        self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold or await
+        self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold
+        self._heard: dict[tuple[Cell, int], float] = {}     # (cell, asker) -> wall s its request last came
         self.wants: dict[Cell, Want] = {}
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
@@ -116,6 +118,7 @@ class Negotiator:
         self.stepping: Cell | None = None                            # the cell I step back into
         self.gave_way_to: int | None = None
         self.vacated: Cell | None = None                             # the cell I stepped back out of
+        self._step_options: list[Cell] = []                         # other cells to step back into
         self._wall = 0.0
         self._t = 0.0
 
@@ -224,8 +227,9 @@ class Negotiator:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
             return
-        if c in self.held or c in self.wants:
-            self.queue.setdefault(c, {})[m.origin] = m     # served (or forwarded with the token) in _serve
+        if c in self.held:
+            self.queue.setdefault(c, {})[m.origin] = m     # served (or sent on with the token) in _serve
+            self._heard[(c, m.origin)] = self._wall
             return
         self._forward(m)
 
@@ -266,6 +270,8 @@ class Negotiator:
         """Answer the queued requests for tokens I hold."""
         for c in list(self.queue):
             reqs = self.queue[c]
+            for r in [r for r in reqs if self._wall - self._heard.get((c, r), self._wall) > REQUEST_TTL_WALL_S]:
+                del reqs[r]                                     # not asked again for long: it went elsewhere
             if not reqs:
                 del self.queue[c]
                 continue
@@ -352,7 +358,7 @@ class Negotiator:
         options = [u for u in self.g.neighbours(v) if u not in theirs and not self._held_up(u)]
         options.sort(key=lambda u: (u not in mine, abs(u[0] - v[0]) + abs(u[1] - v[1])))
         if options:
-            self.stepping = options[0]
+            self.stepping, self._step_options = options[0], options[1:]
             self.gave_way_to = m.origin
 
     def _held_up(self, u: Cell, fresh_s: float = 1.5) -> bool:
@@ -401,9 +407,12 @@ class Negotiator:
         """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""
         v = self.g.cell_of(a)
         if self.stepping is not None:
-            if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
-                return self.g.centre(self.stepping), "step_back"
-            self.stepping = self.gave_way_to = None              # that cell is taken: it waits instead
+            while self.stepping is not None:
+                if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
+                    return self.g.centre(self.stepping), "step_back"
+                # that cell is taken: the next one, else it waits instead
+                self.stepping = self._step_options.pop(0) if self._step_options else None
+            self.gave_way_to = None
         if self.goal is None:
             return None
         if v == self.g.target_cells[self.goal]:
@@ -415,7 +424,10 @@ class Negotiator:
         for u in desc:
             if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(u)) if c not in self.held):
                 return self.g.centre(u), "advance"
-        return self.g.centre(desc[0]), "advance"
+        # every way is held up by robots standing: wait on a straight step, whose cell is the very one the
+        # robot in the way stands on (a wait edge that probes follow), not on a diagonal's side cells
+        straight = [u for u in desc if u[0] == v[0] or u[1] == v[1]]
+        return self.g.centre((straight or desc)[0]), "advance"
 
     def _append(self, b: Point, why: str) -> None:
         p = self.pilot
@@ -510,6 +522,8 @@ class Negotiator:
             return
         offer = self.offer[1]
         self.offer = None
+        if not m.accept:
+            self.queue.get(tuple(offer.cell), {}).pop(m.robot, None)   # it no longer wants it on those terms
         if m.accept:
             self._set_goal(offer.their_goal)
             self.swaps += 1
