@@ -355,8 +355,9 @@ class RobotNode:
         return max(due - time.monotonic(), MIN_WAIT_S)
 
 
-    def apply(self) -> list:
-        """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives)."""
+    def apply(self, negotiate: bool = True) -> list:
+        """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives); then,
+        negotiating (unless the caller steps the Negotiator itself after a later tick), what its inbox brought."""
         self.wake.clear()
         p = self.pilot
         events = self.tick() if p.started else []
@@ -372,7 +373,7 @@ class RobotNode:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
         elif p.standing:
             self.publish_state(if_changed=True)  # a plan, goal or wait while it stands: say so now
-        if self.negotiated:
+        if self.negotiated and negotiate:
             self.negotiate()                    # (it says so itself when it sets off on legs it now holds)
         return events
 
@@ -406,7 +407,7 @@ class RobotNode:
 
     def step(self) -> None:
         """One tick: commands, motion, then the state and events."""
-        events = self.apply()
+        events = self.apply(negotiate=False)
         p = self.pilot
         now = self.sim_time()
         if self.clock is not None and not p.started and time.time_ns() >= self.clock.start_wall_ns:
