@@ -496,10 +496,10 @@ class RobotNode:
         if self.negotiated:
             neg = self.neg
             log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
-                     "%d grants ignored; %d stale wake-ups", self.robot, self.mx_heard,
+                     "%d grants ignored; %d stale wake-ups; payloads the bus dropped %s", self.robot, self.mx_heard,
                      dict(self.mx_dropped) or "none", dict(neg.sent) if neg is not None else "nothing (no negotiator)",
                      getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
-                     self.ignored_grants, self.stale_wakes)
+                     self.ignored_grants, self.stale_wakes, dict(getattr(self.bus, "dropped", {})) or "none")
         log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
                  self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0
