@@ -354,7 +354,6 @@ class RobotNode:
             due = self.neg_wall + float(getattr(self.neg, "resend_wall_s", STALE_WAKE_S))
         return max(due - time.monotonic(), MIN_WAIT_S)
 
-
     def apply(self, negotiate: bool = True) -> list:
         """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives); then,
         negotiating (unless the caller steps the Negotiator itself after a later tick), what its inbox brought."""
