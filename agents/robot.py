@@ -37,9 +37,9 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
 from dataclasses import dataclass
 
+from reformation.agents.inbox import Inbox, refused, sorted_out
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
@@ -55,7 +55,6 @@ from reformation.protocol.messages import (
     Arrival,
     ClockChange,
     MoveGrant,
-    Negotiation,
     PlanAck,
     RightOfWay,
     RobotPlan,
@@ -73,9 +72,6 @@ PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its l
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
-NEGOTIATION_EPOCH = 0      # the epoch of every negotiation message: one World, one set of tokens per run
-MAX_EARLY = 10000          # negotiation messages kept from before its Negotiator exists (resends repeat the rest)
-STALE_WAKE_S = 0.3         # a Negotiator's timer already past at its last step is asked again this much later
 SETUP_ASK_S = 2.0          # negotiated, with a plan but no RunSetup yet: ask the coordinator's queryable this often
 SETUP_ASK_TIMEOUT_S = 1.0  # ... waiting this long (wall s) for its answer
 
@@ -87,12 +83,6 @@ class Forged:
     key: str
 
 
-@dataclass(frozen=True)
-class Dropped:
-    """Something on the negotiation inbox that is not taken (``reason``: forged, not_negotiation, not_for_me)."""
-
-    reason: str
-    key: str
 
 
 class RobotNode:
@@ -127,13 +117,8 @@ class RobotNode:
         self.mx_verifier = mx_verifier          # checks a negotiation message's sender signature (None: unsigned)
         self.setup: RunSetup | None = None      # the run setup: every robot builds the same World from it
         self.setup_asked = -SETUP_ASK_S
-        self.early: list = []                   # negotiation messages heard before its Negotiator was built
-        self.neg_wall = -float("inf")           # wall s of the Negotiator's last step
-        self.stale_wakes = 0                    # due times it gave that its last step had already passed
-        self.neg = None                         # agents.negotiation.Negotiator, once plan and setup are known
-        self.mx: queue.SimpleQueue = queue.SimpleQueue()   # negotiation messages heard, for the loop
-        self.mx_dropped: Counter = Counter()    # inbox items dropped, by reason
-        self.mx_heard = 0
+        self.mx: queue.SimpleQueue = queue.SimpleQueue()   # what its inbox brought, for the loop
+        self.inbox_mx = Inbox(self.robot)       # ... sorted, counted, and its Negotiator once plan and setup are known
         self.ignored_grants = 0                 # grants from the coordinator, ignored in negotiated execution
 
     # -- callbacks: store only -------------------------------------------------------
@@ -147,18 +132,17 @@ class RobotNode:
         self.wake.set()
 
     def _on_mx(self, key: str, msg) -> None:
-        if not isinstance(msg, Negotiation):
-            self.mx.put(Dropped("not_negotiation", key))
-        elif msg.to != self.robot:
-            self.mx.put(Dropped("not_for_me", key))
-        else:
-            self.mx.put(msg)
+        self.mx.put(sorted_out(key, msg, self.robot))
         self.wake.set()
 
     def _on_mx_forged(self, key: str) -> None:
-        last = getattr(self.mx_verifier, "last", None)       # protocol.signing.PeerVerifier: forged or replayed
-        self.mx.put(Dropped(str(getattr(last[0], "value", last[0])) if last else "forged", key))
+        self.mx.put(refused(key, self.mx_verifier))         # protocol.signing.PeerVerifier: forged or replayed
         self.wake.set()
+
+    @property
+    def neg(self):
+        """Its Negotiator (agents.negotiation), once negotiated with its plan and the setup; else None."""
+        return self.inbox_mx.neg
 
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
@@ -283,76 +267,47 @@ class RobotNode:
         threading.Thread(target=ask, name=f"robot-{self.robot}-setup", daemon=True).start()
 
     def build_negotiator(self) -> None:
-        """Once negotiated, with its plan and the setup: the World every robot computes alike, and its
-        Negotiator over its own pilot, bound for its plan's target. Every robot negotiates in the same epoch
-        (``NEGOTIATION_EPOCH``) whichever coordinator epoch it heard: a coordinator resumed with --resume
-        claims a higher one, which changes none of the tokens the robots hand each other."""
+        """Once negotiated, with its plan and the setup: its Negotiator (``agents/inbox.py``)."""
         if self.neg is not None or not self.negotiated or self.pilot.plan_id < 0:
             return
         if self.setup is None:
             self.ask_setup()
             return
-        from reformation.agents.negotiation import Negotiator, World
-
-        world = World.from_setup(self.setup)
-        self.neg = Negotiator(world, self.robot, self.pilot, self.pilot.target, run=self.run_id,
-                              epoch=NEGOTIATION_EPOCH)
-        g = world.graph.grid
+        neg = self.inbox_mx.build(self.setup, self.pilot, self.run_id)
+        g = neg.world.graph.grid
         log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
-                 world.graph.res, g.nx, g.ny)
+                 g.resolution, g.nx, g.ny)
 
     def negotiate(self) -> None:
         """What came on the inbox to the Negotiator, then one step of it after the pilot's last tick: its
         messages out, each on its receiver's inbox, and its events as RightOfWay."""
         self.build_negotiator()
-        neg = self.neg
+        box = self.inbox_mx
         while True:
             try:
                 item = self.mx.get_nowait()
             except queue.Empty:
                 break
-            if isinstance(item, Dropped):
-                self.mx_dropped[item.reason] += 1
-                if self.mx_dropped[item.reason] == 1:
-                    log.warning("robot %d: dropped a message on its inbox (%s, %s); further ones are counted",
-                                self.robot, item.reason, item.key)
-            elif neg is not None:
-                self.mx_heard += 1
+            if box.take(item):
+                log.warning("robot %d: dropped a message on its inbox (%s, %s); further ones are counted",
+                            self.robot, item.reason, item.key)
+            elif box.neg is not None:
                 self.heard_wall = time.monotonic()
-                neg.hear(item)
-            elif len(self.early) < MAX_EARLY:
-                self.early.append(item)     # a neighbour negotiates already; this robot will once it can
-            else:
-                self.mx_dropped["early_overflow"] += 1
-        if neg is None:
+        if box.neg is None:
             return
-        if self.early:
-            for item in self.early:
-                neg.hear(item)
-            self.mx_heard += len(self.early)
-            self.early = []
         p = self.pilot
         standing = p.standing
-        self.neg_wall = time.monotonic()
-        for m in neg.step(p.t, self.neg_wall):
+        out, events = box.step(p.t, time.monotonic())
+        for m in out:
             self.bus.publish(robot_key(self.run_id, m.to, RobotLeaf.MX), m)
-        self.publish_events(neg.take_events(), negotiated=True)
+        self.publish_events(events, negotiated=True)
         if p.started and standing and not p.standing:
             self.publish_state()                # it sets off on legs it now holds
 
     def neg_wait_s(self) -> float | None:
-        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never).
-        A due time no later than its last step is a timer that step chose not to act on (its resends were
-        rescheduled past it): it is asked again a resend period later, not every millisecond."""
-        if self.neg is None:
-            return None
-        due = self.neg.next_wake_wall()
-        if due is None:
-            return None
-        if due <= self.neg_wall:
-            self.stale_wakes += 1
-            due = self.neg_wall + float(getattr(self.neg, "resend_wall_s", STALE_WAKE_S))
-        return max(due - time.monotonic(), MIN_WAIT_S)
+        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
+        wait = self.inbox_mx.wait_s(time.monotonic())
+        return None if wait is None else max(wait, MIN_WAIT_S)
 
     def apply(self, negotiate: bool = True) -> list:
         """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives); then,
@@ -493,12 +448,8 @@ class RobotNode:
                       exc or "Negotiator not implemented")
             return 1
         if self.negotiated:
-            neg = self.neg
-            log.info("robot %d: negotiated: heard %d, dropped %s, sent %s; %d step backs, %d swaps, %d rotations; "
-                     "%d grants ignored; %d stale wake-ups; payloads the bus dropped %s", self.robot, self.mx_heard,
-                     dict(self.mx_dropped) or "none", dict(neg.sent) if neg is not None else "nothing (no negotiator)",
-                     getattr(neg, "step_backs", 0), getattr(neg, "swaps", 0), getattr(neg, "rotations", 0),
-                     self.ignored_grants, self.stale_wakes, dict(getattr(self.bus, "dropped", {})) or "none")
+            log.info("robot %d: negotiated: %s; %d grants ignored; payloads the bus dropped %s", self.robot,
+                     self.inbox_mx.summary(), self.ignored_grants, dict(getattr(self.bus, "dropped", {})) or "none")
         log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
                  self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0

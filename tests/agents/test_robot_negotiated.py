@@ -172,8 +172,8 @@ def test_a_negotiating_robot_hands_its_inbox_to_the_negotiator_and_puts_what_it_
         bus.deliver(mx, CellRequest(run=RUN, robot=1, to=3, cell=(1, 0), origin=1, ask=2))
         bus.deliver(mx, PlanAck(run=RUN, robot=1, plan_id=0))
         node._on_mx_forged(mx)
-        _wait(lambda: sum(node.mx_dropped.values()) == 3, what="three drops")
-        assert node.mx_dropped == Counter(not_for_me=1, not_negotiation=1, forged=1) and neg.heard == [early]
+        _wait(lambda: sum(node.inbox_mx.dropped.values()) == 3, what="three drops")
+        assert node.inbox_mx.dropped == Counter(not_for_me=1, not_negotiation=1, forged=1) and neg.heard == [early]
         # a grant from the coordinator is ignored: the route is the Negotiator's
         bus.deliver(robot_key(RUN, 0, RobotLeaf.GRANT), MoveGrant(run=RUN, robot=0, version=1, first=1,
                                                                   points=[(0.5, 1.5)], target=0))
@@ -258,7 +258,7 @@ def test_refused_inbox_messages_are_counted_by_the_verifier_s_reason():
     check.last = (Refusal.FORGED, "not signed by robot 1")
     node._on_mx_forged(mx)
     node.negotiate()
-    assert node.mx_dropped == Counter(forged=2, replayed=1)
+    assert node.inbox_mx.dropped == Counter(forged=2, replayed=1)
 
 
 def test_a_negotiator_timer_left_in_the_past_does_not_make_the_robot_spin(stand_in, monkeypatch):
@@ -279,7 +279,7 @@ def test_a_negotiator_timer_left_in_the_past_does_not_make_the_robot_spin(stand_
         before = len(neg.steps)
         time.sleep(1.0)
         assert len(neg.steps) - before <= 12, f"{len(neg.steps) - before} steps in 1 s"
-        assert node.stale_wakes > 0
+        assert node.inbox_mx.stale_wakes > 0
     finally:
         node.stop.set()
         node.wake.set()

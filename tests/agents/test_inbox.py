@@ -1,0 +1,58 @@
+"""The pure part between a robot's negotiation inbox and its Negotiator (``agents/inbox.py``)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from reformation.agents.inbox import NEGOTIATION_EPOCH, Dropped, Inbox, refused, sorted_out
+from reformation.protocol.kinds import Refusal
+from reformation.protocol.messages import CellRequest, PlanAck
+
+KEY = "reform/r/robot/0/mx"
+
+
+class Neg:
+    def __init__(self, due=None):
+        self.heard, self.due, self.resend_wall_s = [], due, 0.3
+
+    def hear(self, msg):
+        self.heard.append(msg)
+
+    def next_wake_wall(self):
+        return self.due
+
+
+def _request(to: int = 0, ask: int = 1) -> CellRequest:
+    return CellRequest(run="r", robot=1, to=to, cell=(1, 0), origin=1, ask=ask)
+
+
+def test_only_negotiation_messages_for_this_robot_are_taken_and_every_drop_is_named():
+    assert sorted_out(KEY, _request(), 0) == _request()
+    assert sorted_out(KEY, _request(to=3), 0) == Dropped("not_for_me", KEY)
+    assert sorted_out(KEY, PlanAck(run="r", robot=1, plan_id=0), 0) == Dropped("not_negotiation", KEY)
+
+    class Check:
+        last = (Refusal.REPLAYED, "seq 3 again")
+
+    assert refused(KEY, Check()) == Dropped("replayed", KEY) and refused(KEY, None) == Dropped("forged", KEY)
+    box = Inbox(0)
+    assert box.take(Dropped("forged", KEY)) and not box.take(Dropped("forged", KEY))   # logged once
+    assert box.dropped == Counter(forged=2)
+
+
+def test_messages_before_the_negotiator_exists_are_kept_and_heard_first():
+    box = Inbox(0)
+    box.take(_request(ask=1))
+    box.neg = Neg()
+    box.take(_request(ask=2))
+    assert [m.ask for m in box.neg.heard] == [2] and len(box.early) == 1     # (build() hears the early ones first)
+    assert NEGOTIATION_EPOCH == 0
+
+
+def test_a_timer_its_last_step_passed_is_asked_again_a_resend_period_later():
+    box = Inbox(0, neg=Neg(due=10.0))
+    box.last_wall = 9.0
+    assert box.wait_s(9.5) == 0.5                   # due ahead: as given
+    box.last_wall = 10.0
+    assert abs(box.wait_s(10.0) - 0.3) < 1e-9 and box.stale_wakes == 1
+    assert Inbox(0).wait_s(0.0) is None and Inbox(0, neg=Neg(due=None)).wait_s(0.0) is None
