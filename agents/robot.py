@@ -26,9 +26,9 @@ Negotiator (``agents/negotiation``) from it and its plan's target, and every loo
 hands the Negotiator what came on its own ``robot/<id>/mx`` inbox, steps it after the
 pilot's tick, puts each message it returns on the receiver's inbox, publishes its
 events (step back, yield, resume) as RightOfWay, and wakes when it asks to be
-stepped again. Grants from the coordinator are ignored then. Messages on the inbox
-that are not negotiation messages for this robot, or fail the sender's signature
-check, are counted and dropped.
+stepped again (``agents/inbox.py`` holds that state). Grants from the coordinator
+are ignored then. Messages on the inbox that are not negotiation messages for this
+robot, or fail the sender's signature check, are counted and dropped.
 """
 
 from __future__ import annotations
