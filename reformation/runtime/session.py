@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reformation.protocol.endpoints import DEFAULT_PORT, Endpoint, default_endpoint, free_port, port_is_free
-from reformation.runtime.processes import LaunchError, Processes, failure_line, listens_on, wait_port
+from reformation.runtime.processes import LaunchError, Processes, exit_status, failure_line, listens_on, wait_port
 
 log = logging.getLogger(__name__)
 
@@ -402,7 +402,7 @@ class RunSession:
             if coord is not None and not coord.alive:
                 if self.restarts >= cfg.restarts:
                     if self.can_judge(last):
-                        return self.judge_from_states(coord, limit, last)
+                        return self.judge_from_states(limit, last, f"exited ({exit_status(coord.proc.returncode)})")
                     break
                 # the robots carry on with their plans; a new coordinator picks the run up from them
                 self.restarts += 1
@@ -418,6 +418,11 @@ class RunSession:
                             SILENT_COORDINATOR_S, self.restarts, cfg.restarts)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
                 heard_at = time.monotonic()
+            elif coord is not None and executing and time.monotonic() - heard_at > SILENT_COORDINATOR_S \
+                    and self.can_judge(last):
+                # frozen, and no successor may be started: the negotiating robots go on without it
+                return self.judge_from_states(limit, last, f"fell silent ({SILENT_COORDINATOR_S:.0f} s without a "
+                                                           "status)")
             if robots and not any(c.alive for c in robots):
                 # (robots leave on the coordinator's shutdown too: give that message a moment to arrive)
                 robots_gone_at = robots_gone_at or time.monotonic()
@@ -453,8 +458,9 @@ class RunSession:
         return (self.cfg.execution == Execution.NEGOTIATED.value and self.cfg.targets is not None
                 and last is not None and last.phase == Phase.EXECUTING and self.bus is not None)
 
-    def judge_from_states(self, coord, limit: WallLimit, last) -> Outcome:
-        """The coordinator died for good while the robots negotiate: hear every robot's state and end the run
+    def judge_from_states(self, limit: WallLimit, last, why: str) -> Outcome:
+        """The coordinator is gone for good (``why``: exited, fell silent) while the robots negotiate and no
+        successor may be started: hear every robot's state and end the run
         once every target has a robot at rest on it (the coordinator's rule), or at the wall limit, or when
         every robot exited; robots that are parked say where they are at least every heartbeat."""
         from reformation.coordinator.monitor import unfilled_targets
@@ -463,8 +469,8 @@ class RunSession:
         from reformation.protocol.messages import RobotState
 
         cfg = self.cfg
-        log.warning("the coordinator exited (status %s) and is not restarted (--restarts %d): the robots go on "
-                    "negotiating; judging completion from their states", coord.proc.returncode, cfg.restarts)
+        log.warning("the coordinator %s and is not replaced (--restarts %d): the robots go on negotiating; judging "
+                    "completion from their states", why, cfg.restarts)
         self.bus.subscribe(robot_wild(cfg.run_id, RobotLeaf.STATE), lambda k, m: self.states.put(m))
         robots = [c for c in self.procs.children if c.name.startswith("robot-")]
         latest: dict[int, RobotState] = {}
@@ -487,15 +493,15 @@ class RunSession:
                                              len(latest)))
             if done:
                 self.judged = True
-                return Outcome("complete", f"formation complete: {len(cfg.targets)} targets at t = {t:.1f} s, "
-                                           "judged from the robots' states (the coordinator died)", 0, last)
+                return Outcome("complete", f"formation complete: {len(cfg.targets)} targets, judged from the robots' "
+                                           f"states at t = {t:.1f} s (the coordinator {why})", 0, last)
             if self.stop.is_set():
                 return Outcome("interrupted", "stopped by the user", 130, last)
             if robots and not any(c.alive for c in robots):
                 return Outcome("failed", f"every robot process exited with targets {unfilled} unfilled "
-                                         "(the coordinator died)", 1, last)
+                                         f"(the coordinator {why})", 1, last)
             if limit.passed():
-                return Outcome("timeout", f"{limit.why()}; the coordinator died, targets {unfilled} unfilled",
+                return Outcome("timeout", f"{limit.why()}; the coordinator {why}, targets {unfilled} unfilled",
                                1, last)
 
     def status_of(self, last, phase, t: float, unfilled: list[int], heard: int):
