@@ -138,9 +138,9 @@ def _negotiation_keys(args):
 
         signer = load_signer(args.signing_key)
     if args.robot_keys is not None:
-        from reformation.protocol.signing import PeerVerifier, load_peer_keys
+        from reformation.protocol.signing import PeerVerifier
 
-        peers = PeerVerifier(load_peer_keys(args.robot_keys))
+        peers = PeerVerifier.from_file(args.robot_keys)
     else:
         logging.getLogger("agent").info("robot %d: negotiation messages are not checked for their sender's "
                                         "signature (no --robot-keys)", args.id)
