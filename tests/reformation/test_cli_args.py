@@ -122,3 +122,26 @@ def test_a_robot_s_own_arguments_name_its_own_files():
     assert argv[argv.index("--zenoh-config") + 1] == "d/robot-1.json5"
     assert argv[argv.index("--signing-key") + 1] == "d/robot-1-signing.pem"
     assert argv[argv.index("--execution") + 1] == "negotiated"
+
+
+def test_an_agent_given_its_keys_signs_with_its_own_and_checks_its_inbox_with_the_table(tmp_path):
+    """--signing-key and --robot-keys: the robot's bus signs with its own key, and its inbox check takes a
+    message signed by the robot it names and refuses one that robot 1 signed as robot 0."""
+    from reformation.cli import build_parser
+    from reformation.commands.agent import _negotiation_keys
+    from reformation.protocol import codec
+    from reformation.protocol.messages import CellRequest
+    from reformation.protocol.signing import load_signer
+    from reformation.runtime.security import robot_signing_file, write_robot_keys
+
+    table = write_robot_keys(tmp_path, [0, 1, 2])
+    argv = ["agent", "--id", "2", "--run", "r", "--at", "1,1", "--signing-key", str(tmp_path / robot_signing_file(2)),
+            "--robot-keys", str(table)]
+    signer, check = _negotiation_keys(build_parser(["agent"]).parse_args(argv))
+    assert signer.public_hex == load_signer(tmp_path / robot_signing_file(2)).public_hex
+    key = "reform/r/robot/2/mx"
+    payload = codec.encode(CellRequest(run="r", robot=0, to=2, cell=(1, 1), origin=0, ask=1, seq=0))
+    assert check.check(key, payload, load_signer(tmp_path / robot_signing_file(0)).sign(key, payload))
+    assert not check.check(key, payload, load_signer(tmp_path / robot_signing_file(1)).sign(key, payload))
+    none, nothing = _negotiation_keys(build_parser(["agent"]).parse_args(argv[:7]))
+    assert none is None and nothing is None
