@@ -829,7 +829,12 @@ class CoordinatorCore:
         for r, s in states.items():
             self.fleet.view(r).plan = SentPlan(s.plan_id, s.target, np.array([(s.x, s.y), *s.next]).reshape(-1, 2))
         placeholder = Plan(method=self.o.method, assignment=(), planning_seconds=0.0, params={"resumed": True})
-        full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
+        if self.negotiated:
+            # the robots' World (token homes) is built from the setup's robots: a robot that builds it from this
+            # setup (a late joiner) must find the starts the others built theirs from, not where robots are now
+            full = np.asarray(self.sc.robots, dtype=float).reshape(-1, 2)[:len(self.expected)]
+        else:
+            full = np.array([where[r] for r in self.expected], dtype=float).reshape(-1, 2)
         self.setup = dispatch.run_setup(self.run_id, self.sc, full, placeholder, self.next_plan_id,
                                         self.o.speed, self.o.method.value, self.o.execution)
         for r, s in states.items():

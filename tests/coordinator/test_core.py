@@ -504,3 +504,5 @@ def test_a_resumed_coordinator_in_negotiated_execution_only_watches():
     rig.run_until(1.0)
     assert rig.core.phase == Phase.EXECUTING and rig.core.traffic is None
     assert rig.of(MoveGrant) == [] and all(p.execution == Execution.NEGOTIATED for p in rig.of(RobotPlan))
+    # a late joiner builds its World from this setup: the starts every robot built theirs from, not where they are
+    assert rig.of(RunSetup)[-1].robots == [(0.5, 1.5), (0.5, 3.5)]
