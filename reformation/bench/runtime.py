@@ -244,13 +244,17 @@ def _latency_ms(rec, t0_s: float, t1_s: float) -> tuple[float | None, float | No
 
 def _sequence_ends(rec) -> tuple[int, int] | None:
     """(messages sent before the first recorded one of each key, messages sent up to and including the last
-    recorded one of each key), from the senders' per-key sequence numbers (each key counts from 0)."""
-    first: dict[str, int] = {}
-    last: dict[str, int] = {}
+    recorded one of each key), from the senders' per-key sequence numbers (each key counts from 0; a negotiation
+    inbox once per sender)."""
+    from reformation.protocol.messages import Negotiation
+
+    first: dict[tuple, int] = {}
+    last: dict[tuple, int] = {}
     for m in rec.messages:
         if m.msg is None:
             continue
-        k, q = m.topic, int(m.msg.seq)
+        # a robot's inbox takes every neighbour's messages, each numbered by its sender: one sequence per sender
+        k, q = (m.topic, m.msg.robot if isinstance(m.msg, Negotiation) else None), int(m.msg.seq)
         first[k] = min(first.get(k, q), q)
         last[k] = max(last.get(k, q), q)
     if not last:

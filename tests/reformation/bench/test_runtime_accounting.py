@@ -24,3 +24,30 @@ def test_messages_before_the_first_and_through_the_last_recorded_of_each_key():
     sent = 6 + 4
     assert sent - through == 2                  # b's 2 and 3: after its last recorded message
     assert _sequence_ends(SimpleNamespace(messages=[])) is None
+
+
+def _mx(to: int, sender: int, seq: int, log_s: float = 1.0, kind=None) -> RecordedMessage:
+    from reformation.protocol.messages import CellAck, CellRequest
+
+    if kind is CellAck:
+        msg = CellAck(run="r", seq=seq, robot=sender, to=to, cell=(0, 0), version=1)
+    else:
+        msg = CellRequest(run="r", seq=seq, robot=sender, to=to, cell=(0, 0), origin=sender, ask=seq)
+    return RecordedMessage(topic=f"reform/r/robot/{to}/mx", log_time_ns=int(log_s * 1e9), publish_time_ns=0,
+                           sequence=seq, msg=msg, payload=b"")
+
+
+def test_an_inbox_numbers_each_sender_apart():
+    """robot 0's inbox: robots 1 and 2 each number their messages to it from 0, so nothing is missing."""
+    rec = SimpleNamespace(messages=[_mx(0, 1, 0), _mx(0, 2, 0), _mx(0, 1, 1), _mx(0, 2, 1)])
+    assert _sequence_ends(rec) == (0, 4)
+
+
+def test_the_negotiation_figures_count_by_kind_and_find_the_busiest_inbox():
+    from reformation.bench.runtime import _inboxes
+    from reformation.protocol.messages import CellAck
+
+    rec = SimpleNamespace(messages=[_mx(0, 1, 0), _mx(0, 2, 0), _mx(1, 0, 0, kind=CellAck), _mx(0, 1, 1, log_s=9.0)])
+    n = _inboxes(rec, (0.5, 2.5), robots=2)          # the last is after the window
+    assert n["messages"] == 3 and n["by_kind"] == {"cell_request": 2, "cell_ack": 1}
+    assert n["busiest_inbox"] == 0 and n["busiest_inbox_per_s"] == 1.0 and n["per_robot_per_s"] == 0.75
