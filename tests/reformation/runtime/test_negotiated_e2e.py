@@ -3,8 +3,9 @@
 The robots hand cell tokens to each other on their own inboxes (``robot/<id>/mx``); the coordinator plans,
 starts and watches, and sends no grant. A 4-robot head-on exchange (``tests/fixtures/exchange-4.toml``) must
 end complete with no contact, judged by the run's summary and again from its MCAP file; and it must still end
-complete when the coordinator is SIGKILLed mid-execution and not restarted (``--restarts 0``): ``reform run``
-then judges completion from the robots' states, stops the processes and exits 0.
+complete when the coordinator is SIGKILLed mid-execution, whether a successor takes over (it only watches too)
+or none may (``--restarts 0``: ``reform run`` then judges completion from the robots' states, stops the
+processes and exits 0).
 
 These tests need the Negotiator's body (``agents/negotiation/negotiator.py``) and, on the secured bus, access
 rules that let a robot put into other robots' inboxes: without either they fail (robots exit naming the
@@ -105,6 +106,33 @@ def test_a_negotiated_run_completes_when_its_coordinator_is_killed_and_not_resta
         assert time.monotonic() - killed_at < RUN_TIMEOUT_S
         assert not (tmp_path / "logs" / run_id / "coordinator-1.log").exists(), "the coordinator was restarted"
         _check_recording(summary["mcap"])
+    finally:
+        if watcher is not None:
+            watcher.close()
+        cleanup([proc], [run_id])
+
+
+def test_a_negotiated_run_whose_coordinator_is_killed_is_picked_up_by_a_successor_that_only_watches(tmp_path):
+    """The default --restarts: the coordinator is SIGKILLed once two robots move; reform run starts a successor
+    with --resume, which claims the next epoch, sends no grant either, and ends the run complete."""
+    run_id, port = new_run_id("r"), free_port()
+    proc = _run(run_id, tmp_path, speed="2", port=port)
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = Watcher(tmp_path, run_id)
+        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+        assert watcher.wait(lambda s: moving(s) >= 2, 90.0), "the robots never set off"
+        coordinator = find(run_id, "coordinator")
+        assert coordinator is not None
+        coordinator.kill()
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 60)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["complete"] and summary["collisions"] == 0
+        assert "restarting it with --resume" in err
+        assert (tmp_path / "logs" / run_id / "coordinator-1.log").exists()
+        assert final_status(summary["mcap"]).phase == Phase.COMPLETE
+        _check_recording(summary["mcap"])              # no grant from either coordinator
     finally:
         if watcher is not None:
             watcher.close()
