@@ -46,6 +46,7 @@ def fork_negotiating_robot(name: str, argv: list[str], log_path: Path | None):
     """A robot process of a negotiated run, forked from a fork server that holds the Negotiator's imports."""
     return fork_robot(name, argv, log_path, preload=ROBOT_PRELOAD + NEGOTIATION_PRELOAD)
 
+
 MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume (default of --restarts)
 SILENT_COORDINATOR_S = 10.0   # wall s without a status, while executing, after which a frozen coordinator gets a
 #                               successor (--resume, a higher epoch); the frozen one is left alone and stands down
@@ -217,6 +218,7 @@ class RunSession:
         self.restarts = 0
         self.states: queue.SimpleQueue = queue.SimpleQueue()   # robot states, heard only once judging them
         self.judged = False                 # completion was judged from the robots' states (no coordinator)
+        self.executed = False               # some coordinator said the run was executing: the robots have started
 
     @property
     def secured(self) -> bool:
@@ -388,6 +390,7 @@ class RunSession:
                 if isinstance(msg, CoordinatorStatus):
                     last = msg
                     heard_at, executing = time.monotonic(), msg.phase == Phase.EXECUTING
+                    self.executed |= executing
                     limit.heard(msg)
                     if msg.phase in (Phase.COMPLETE, Phase.FAILED):
                         final = msg
@@ -452,11 +455,12 @@ class RunSession:
     # -- a negotiated run without its coordinator ---------------------------------------
     def can_judge(self, last) -> bool:
         """Whether the launcher may judge the run itself: negotiated execution, the targets known, and the
-        coordinator gone after the robots were started (its last status said executing)."""
-        from reformation.protocol.kinds import Execution, Phase
+        coordinator gone after the robots were started (a coordinator's status said executing: a successor that
+        died before it got that far leaves the robots negotiating all the same)."""
+        from reformation.protocol.kinds import Execution
 
         return (self.cfg.execution == Execution.NEGOTIATED.value and self.cfg.targets is not None
-                and last is not None and last.phase == Phase.EXECUTING and self.bus is not None)
+                and self.executed and last is not None and self.bus is not None)
 
     def judge_from_states(self, limit: WallLimit, last, why: str) -> Outcome:
         """The coordinator is gone for good (``why``: exited, fell silent) while the robots negotiate and no
