@@ -120,6 +120,7 @@ class RobotNode:
         self.mx: queue.SimpleQueue = queue.SimpleQueue()   # what its inbox brought, for the loop
         self.inbox_mx = Inbox(self.robot)       # ... sorted, counted, and its Negotiator once plan and setup are known
         self.ignored_grants = 0                 # grants from the coordinator, ignored in negotiated execution
+        self.turns = self.woken = 0             # loop turns (ticks), and wake-ups by news between them
 
     # -- callbacks: store only -------------------------------------------------------
     def _on_command(self, key: str, msg) -> None:
@@ -361,6 +362,7 @@ class RobotNode:
 
     def step(self) -> None:
         """One tick: commands, motion, then the state and events."""
+        self.turns += 1
         events = self.apply(negotiate=False)
         p = self.pilot
         now = self.sim_time()
@@ -448,8 +450,9 @@ class RobotNode:
                       exc or "Negotiator not implemented")
             return 1
         if self.negotiated:
-            log.info("robot %d: negotiated: %s; %d grants ignored; payloads the bus dropped %s", self.robot,
-                     self.inbox_mx.summary(), self.ignored_grants, dict(getattr(self.bus, "dropped", {})) or "none")
+            log.info("robot %d: negotiated: %s; %d grants ignored; payloads the bus dropped %s; %d ticks, %d wake-ups "
+                     "by news", self.robot, self.inbox_mx.summary(), self.ignored_grants,
+                     dict(getattr(self.bus, "dropped", {})) or "none", self.turns, self.woken)
         log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
                  self.reason or "stopped", self.refused, sum(self.bus.published.values()))
         return 0
@@ -472,5 +475,6 @@ class RobotNode:
                 nxt = now + self.period_s()
             while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:
                 if self.wake.wait(delay):
+                    self.woken += 1
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
