@@ -248,6 +248,8 @@ class CoordinatorCore:
         if st.late_ms:
             self.pace.lag(st.late_ms / 1e3)
         v = self.fleet.view(st.robot)
+        if self.negotiated and v.written_off and self.clock is not None:
+            self.on_back(st.robot)          # it talks again (a starved process whose lease lapsed): it is back
         if self.traffic is not None and not v.written_off:
             self.traffic.report(st.robot, st.reached, (st.x, st.y))
             self.check_consistent(st, now)
@@ -719,8 +721,16 @@ class CoordinatorCore:
             self.note_plan(robot, None)
 
     def on_back(self, robot: int) -> None:
-        """A robot declared lost is alive again: what it held stays closed, so it stays where it is."""
-        self.fleet.view(robot).lost = False
+        """A robot declared lost is alive again: what it held stays closed, so it stays where it is. In
+        negotiated execution this core closed nothing and took no goal away (its tokens are the robots'):
+        the robot is simply part of the run again, and fills a target it stands on."""
+        v = self.fleet.view(robot)
+        v.lost = False
+        if self.negotiated:
+            v.lost_at = None
+            self._unfilled = None
+            self._log(logging.WARNING, "robot %d is back after being declared lost", robot)
+            return
         self._log(logging.WARNING, "robot %d is back after being declared lost; it stays where it stands", robot)
 
     def give_up_on(self, missing: list[int], why: str, now: Now) -> None:

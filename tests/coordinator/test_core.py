@@ -506,3 +506,21 @@ def test_a_resumed_coordinator_in_negotiated_execution_only_watches():
     assert rig.of(MoveGrant) == [] and all(p.execution == Execution.NEGOTIATED for p in rig.of(RobotPlan))
     # a late joiner builds its World from this setup: the starts every robot built theirs from, not where they are
     assert rig.of(RunSetup)[-1].robots == [(0.5, 1.5), (0.5, 3.5)]
+
+
+def test_in_negotiated_execution_a_robot_declared_lost_that_talks_again_is_back_and_fills_its_target():
+    """A starved robot's token lapses and it falls silent: lost. The core closed nothing for it (the robots hold
+    the tokens), so once it talks again it is part of the run again, and the target it stands on is filled."""
+    rig = Rig([[0.5, 1.5], [7.5, 1.5]], [[7.5, 2.5], [0.5, 2.5]], {0: 0, 1: 1}, execution=Execution.NEGOTIATED)
+    rig.execute([0, 1])
+    rig.state(0, xy=(7.5, 2.5), mode=RobotMode.ARRIVED, t=8.0, plan_id=0, target=0)
+    rig.state(1, xy=(3.0, 2.5), mode=RobotMode.MOVING, t=8.0, plan_id=0, target=1)
+    rig.alive(1, False)
+    rig.run_until(rig.w + 3.0)
+    rig.state(0, xy=(7.5, 2.5), mode=RobotMode.ARRIVED, t=9.0, plan_id=0, target=0)
+    rig.run_until(rig.w + 3.0)
+    assert rig.core.lost() == [1] and not rig.core.finished
+    rig.state(1, xy=(0.5, 2.5), mode=RobotMode.ARRIVED, t=12.0, plan_id=0, target=1)
+    rig.turn(rig.w + 0.1)
+    assert rig.core.lost() == [] and rig.core.finished and rig.core.exit_code == 0
+    assert any("robot 1 is back" in line for _, line in rig.logs) and rig.of(MoveGrant) == []
