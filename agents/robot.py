@@ -19,6 +19,16 @@ right-of-way is granted to it leg by leg (``coordinator/execution``), so its
 cost does not grow with the fleet. Bounded in time: it exits on Shutdown, on
 SIGTERM/SIGINT, or when it has nothing left to do and no coordinator has been
 heard for ``idle_exit_s`` wall seconds.
+
+In negotiated execution (the mode its plan, its start and the RunSetup carry) the
+robot hears its neighbours instead: it keeps the RunSetup, builds the World and its
+Negotiator (``agents/negotiation``) from it and its plan's target, and every loop
+hands the Negotiator what came on its own ``robot/<id>/mx`` inbox, steps it after the
+pilot's tick, puts each message it returns on the receiver's inbox, publishes its
+events (step back, yield, resume) as RightOfWay, and wakes when it asks to be
+stepped again (``agents/inbox.py`` holds that state). Grants from the coordinator
+are ignored then. Messages on the inbox that are not negotiation messages for this
+robot, or fail the sender's signature check, are counted and dropped.
 """
 
 from __future__ import annotations
@@ -29,12 +39,14 @@ import threading
 import time
 from dataclasses import dataclass
 
+from reformation.agents.inbox import Inbox, refused, sorted_out
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
+from reformation.protocol.errors import BusError
 from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
-from reformation.protocol.kinds import Refusal, RobotMode
+from reformation.protocol.kinds import Execution, Refusal, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
     PARKED_STATE_PERIOD_S,
@@ -60,6 +72,8 @@ PARKED_HEARTBEAT_S = PARKED_STATE_PERIOD_S    # the same for a parked one: its l
 MIN_STATE_HZ = 0.5         # a moving robot reports at least this often (wall), however slow the clock
 KNOT_SLACK_S = 0.0005      # wall s past a knot's due time that the robot wakes, so the waypoint is passed then
 MIN_WAIT_S = 0.001         # wall s: the shortest sleep of the loop (no spinning on knots a few us apart)
+SETUP_ASK_S = 2.0          # negotiated, with a plan but no RunSetup yet: ask the coordinator's queryable this often
+SETUP_ASK_TIMEOUT_S = 1.0  # ... waiting this long (wall s) for its answer
 
 
 @dataclass(frozen=True)
@@ -69,12 +83,14 @@ class Forged:
     key: str
 
 
+
+
 class RobotNode:
     """One robot on the bus. ``run_loop`` returns the exit code."""
 
     def __init__(self, bus, robot: int, position: tuple[float, float], *, state_hz: float = 10.0,
                  map_info: MapInfo | None = None, idle_exit_s: float = 120.0, speed_limit: float = MAX_SPEED_MPS,
-                 verifier=None):
+                 verifier=None, execution: Execution | None = None, mx_verifier=None):
         self.bus, self.run_id, self.robot = bus, bus.run, int(robot)
         self.state_hz = float(state_hz)
         self.map = map_info
@@ -94,7 +110,17 @@ class RobotNode:
         self.last_state: tuple | None = None    # what the last published state said, and when (wall s)
         self.last_state_wall = 0.0
         self.reason = ""
-        self.setup_sub = None                   # heard only until the map is known
+        self.setup_sub = None                   # heard only until the run setup (and so the map) is known
+        # negotiated execution
+        self.asked_execution = execution        # what the command line said (None: follow the coordinator)
+        self.execution: Execution | None = None  # the coordinator's mode, from its plan or start
+        self.mx_verifier = mx_verifier          # checks a negotiation message's sender signature (None: unsigned)
+        self.setup: RunSetup | None = None      # the run setup: every robot builds the same World from it
+        self.setup_asked = -SETUP_ASK_S
+        self.mx: queue.SimpleQueue = queue.SimpleQueue()   # what its inbox brought, for the loop
+        self.inbox_mx = Inbox(self.robot)       # ... sorted, counted, and its Negotiator once plan and setup are known
+        self.ignored_grants = 0                 # grants from the coordinator, ignored in negotiated execution
+        self.turns = self.woken = 0             # loop turns (ticks), and wake-ups by news between them
 
     # -- callbacks: store only -------------------------------------------------------
     def _on_command(self, key: str, msg) -> None:
@@ -106,6 +132,19 @@ class RobotNode:
         self.inbox.put(Forged(key))
         self.wake.set()
 
+    def _on_mx(self, key: str, msg) -> None:
+        self.mx.put(sorted_out(key, msg, self.robot))
+        self.wake.set()
+
+    def _on_mx_forged(self, key: str) -> None:
+        self.mx.put(refused(key, self.mx_verifier))         # protocol.signing.PeerVerifier: forged or replayed
+        self.wake.set()
+
+    @property
+    def neg(self):
+        """Its Negotiator (agents.negotiation), once negotiated with its plan and the setup; else None."""
+        return self.inbox_mx.neg
+
     def subscribe(self) -> None:
         b, run, n = self.bus, self.run_id, self.robot
         checked = {"verify": self.verifier, "on_forged": self._on_forged}
@@ -114,8 +153,11 @@ class RobotNode:
         b.subscribe(robot_key(run, n, RobotLeaf.GRANT), self._on_command, **checked)
         for leaf in (CoordinatorLeaf.START, CoordinatorLeaf.SHUTDOWN, CoordinatorLeaf.CLOCK):
             b.subscribe(coordinator_key(run, leaf), self._on_command, **checked)
-        if self.map is None:    # the setup is large and re-sent as goals change: hear it only for the map
-            self.setup_sub = b.subscribe(coordinator_key(run, CoordinatorLeaf.SETUP), self._on_command, **checked)
+        # the setup is large and re-sent as goals change: heard once, for the map and (negotiated) the World
+        self.setup_sub = b.subscribe(coordinator_key(run, CoordinatorLeaf.SETUP), self._on_command, **checked)
+        # its negotiation inbox (negotiated execution; silent otherwise): other robots put, only it hears
+        b.subscribe(robot_key(run, n, RobotLeaf.MX), self._on_mx, verify=self.mx_verifier,
+                    on_forged=self._on_mx_forged)
 
     def sim_time(self) -> float:
         """Simulated seconds since the common start (0 before it)."""
@@ -139,6 +181,21 @@ class RobotNode:
         self.refused_why = kind.value
         log.warning("robot %d: refused %s (%s): %s", self.robot, what, kind.value, why)
 
+    @property
+    def negotiated(self) -> bool:
+        return self.execution == Execution.NEGOTIATED
+
+    def follow_mode(self, mode: Execution) -> None:
+        """The coordinator's execution mode, from its plan or start: the robot follows it (the first heard
+        holds, as its plan's negotiation does), whatever its own command line said."""
+        if self.execution is not None:
+            return
+        self.execution = Execution(mode)
+        if self.asked_execution is not None and self.asked_execution != self.execution:
+            log.warning("robot %d: started with --execution %s, but the coordinator runs %s: following it",
+                        self.robot, self.asked_execution.value, self.execution.value)
+        log.info("robot %d: %s execution", self.robot, self.execution.value)
+
     def _handle(self, msg) -> None:
         p = self.pilot
         if isinstance(msg, (StartCommand, ClockChange, Shutdown)) and not heed(p, msg):
@@ -149,11 +206,16 @@ class RobotNode:
             if taken.refusal:
                 self.refuse(f"plan {msg.plan_id}", taken.refusal)
                 return
+            self.follow_mode(msg.execution)
             if taken.new:
                 log.info("robot %d: plan %d, target %s", self.robot, msg.plan_id, msg.target)
             if taken.ack:
                 self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ACK),
                                  PlanAck(run=self.run_id, robot=self.robot, plan_id=msg.plan_id))
+        elif isinstance(msg, MoveGrant) and msg.robot == self.robot and self.negotiated:
+            self.ignored_grants += 1            # negotiated: the way is the robots' to hand over, not granted
+            if self.ignored_grants == 1:
+                log.warning("robot %d: a grant in negotiated execution, ignored (and any more)", self.robot)
         elif isinstance(msg, MoveGrant) and msg.robot == self.robot:
             taken = take_grant(p, self.map, msg, self.sim_time())
             if taken.refusal:
@@ -161,6 +223,7 @@ class RobotNode:
         elif isinstance(msg, StartCommand):
             if self.start_cmd is None:
                 self.start_cmd = msg
+                self.follow_mode(msg.execution)
                 self.clock = follow_clock(self.clock, msg)
                 log.info("robot %d: start at x%g", self.robot, msg.speed)
         elif isinstance(msg, ClockChange):
@@ -171,15 +234,85 @@ class RobotNode:
         elif isinstance(msg, Shutdown):
             self.reason = f"shutdown: {msg.reason}"
             self.stop.set()
-        elif isinstance(msg, RunSetup) and self.map is None:
-            self.map = map_from_setup(msg)
-            if self.setup_sub is not None:
-                self.bus.undeclare(self.setup_sub)
-                self.setup_sub = None
+        elif isinstance(msg, RunSetup) and self.setup is None:
+            self.take_setup(msg)
 
+    def take_setup(self, setup: RunSetup) -> None:
+        """The first run setup heard: the map (unless given), and what the World is built from."""
+        self.setup = setup
+        if self.map is None:
+            self.map = map_from_setup(setup)
+        if self.setup_sub is not None:
+            self.bus.undeclare(self.setup_sub)
+            self.setup_sub = None
 
-    def apply(self) -> list:
-        """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives)."""
+    # -- negotiated execution ---------------------------------------------------------
+    def ask_setup(self) -> None:
+        """Negotiated, with a plan but without the setup (it went by before this robot listened): ask the
+        coordinator's queryable, at most every ``SETUP_ASK_S``, from a thread of its own (a query waits up to
+        ``SETUP_ASK_TIMEOUT_S``, the loop does not); the answer comes in like any message."""
+        now = time.monotonic()
+        if now - self.setup_asked < SETUP_ASK_S:
+            return
+        self.setup_asked = now
+        key = coordinator_key(self.run_id, CoordinatorLeaf.SETUP)
+
+        def ask() -> None:
+            try:
+                for msg in self.bus.get(key, SETUP_ASK_TIMEOUT_S):
+                    if isinstance(msg, RunSetup):
+                        self._on_command(key, msg)
+            except BusError as exc:          # closed while asking: the robot is leaving
+                log.debug("robot %d: asking for the setup failed: %s", self.robot, exc)
+
+        threading.Thread(target=ask, name=f"robot-{self.robot}-setup", daemon=True).start()
+
+    def build_negotiator(self) -> None:
+        """Once negotiated, with its plan and the setup: its Negotiator (``agents/inbox.py``)."""
+        if self.neg is not None or not self.negotiated or self.pilot.plan_id < 0:
+            return
+        if self.setup is None:
+            self.ask_setup()
+            return
+        neg = self.inbox_mx.build(self.setup, self.pilot, self.run_id)
+        g = neg.world.graph.grid
+        log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
+                 g.resolution, g.nx, g.ny)
+
+    def negotiate(self) -> None:
+        """What came on the inbox to the Negotiator, then one step of it after the pilot's last tick: its
+        messages out, each on its receiver's inbox, and its events as RightOfWay."""
+        self.build_negotiator()
+        box = self.inbox_mx
+        while True:
+            try:
+                item = self.mx.get_nowait()
+            except queue.Empty:
+                break
+            if box.take(item):
+                log.warning("robot %d: dropped a message on its inbox (%s, %s); further ones are counted",
+                            self.robot, item.reason, item.key)
+            elif box.neg is not None:
+                self.heard_wall = time.monotonic()
+        if box.neg is None:
+            return
+        p = self.pilot
+        standing = p.standing
+        out, events = box.step(p.t, time.monotonic())
+        for m in out:
+            self.bus.publish(robot_key(self.run_id, m.to, RobotLeaf.MX), m)
+        self.publish_events(events, negotiated=True)
+        if p.started and standing and not p.standing:
+            self.publish_state()                # it sets off on legs it now holds
+
+    def neg_wait_s(self) -> float | None:
+        """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
+        wait = self.inbox_mx.wait_s(time.monotonic())
+        return None if wait is None else max(wait, MIN_WAIT_S)
+
+    def apply(self, negotiate: bool = True) -> list:
+        """Commands that arrived, and motion up to now (a grant starts moving a robot when it arrives); then,
+        negotiating (unless the caller steps the Negotiator itself after a later tick), what its inbox brought."""
         self.wake.clear()
         p = self.pilot
         events = self.tick() if p.started else []
@@ -195,6 +328,8 @@ class RobotNode:
             self.publish_state()                # it sets off now: a knot for whoever interpolates states
         elif p.standing:
             self.publish_state(if_changed=True)  # a plan, goal or wait while it stands: say so now
+        if self.negotiated and negotiate:
+            self.negotiate()                    # (it says so itself when it sets off on legs it now holds)
         return events
 
     def tick(self) -> list:
@@ -212,6 +347,8 @@ class RobotNode:
         """The state now (or as it was at ``knot``); with ``if_changed``, a state that says nothing new waits
         for the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot(knot)
+        if self.neg is not None:
+            fields.update(target=self.neg.goal, goal_version=self.neg.goal_version, step_backs=self.neg.step_backs)
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
                                          "waiting_for", "epoch")) + (self.refused,)
         now = time.monotonic()
@@ -225,12 +362,15 @@ class RobotNode:
 
     def step(self) -> None:
         """One tick: commands, motion, then the state and events."""
-        events = self.apply()
+        self.turns += 1
+        events = self.apply(negotiate=False)
         p = self.pilot
         now = self.sim_time()
         if self.clock is not None and not p.started and time.time_ns() >= self.clock.start_wall_ns:
             p.start(now)
         events += self.tick()
+        if self.negotiated and not self.stop.is_set():
+            self.negotiate()                    # after the tick: legs it left free their cells
         if p.started and not p.standing:
             if time.monotonic() - self.last_state_wall >= 0.5 / MIN_STATE_HZ:
                 self.publish_state()          # no knot for long (a long leg, a slow clock): where it is now
@@ -238,8 +378,12 @@ class RobotNode:
             self.publish_state(if_changed=True)
         self.publish_events(events)
 
-    def publish_events(self, events: list) -> None:
+    def publish_events(self, events: list, *, negotiated: bool = False) -> None:
+        """Arrivals and right-of-way events. Negotiating, the right-of-way events are the Negotiator's
+        (``negotiated``): the pilot's own yields, echoes of the same wait, are not published twice."""
         for e in events:
+            if self.negotiated and not negotiated and e.kind in (RightOfWayKind.YIELD, RightOfWayKind.RESUME):
+                continue
             if e.kind == ARRIVAL:
                 self.bus.publish(robot_key(self.run_id, self.robot, RobotLeaf.ARRIVAL), Arrival(
                     run=self.run_id, robot=self.robot, target=int(e.target), t=e.t, x=e.x, y=e.y,
@@ -281,7 +425,8 @@ class RobotNode:
         wait = self.heartbeat_s()
         if self.clock is not None and not p.started:
             wait = min(wait, max((self.clock.start_wall_ns - time.time_ns()) / 1e9, 0.0))
-        return wait
+        neg = self.neg_wait_s()
+        return wait if neg is None else min(wait, neg)
 
     def moving_wait_s(self, periodic_s: float) -> float:
         """Wall s to wait while moving: until the periodic state is due (``periodic_s``) or, sooner, just past
@@ -289,10 +434,31 @@ class RobotNode:
         knot = self.knot_wall_s()
         if knot is not None:
             periodic_s = min(periodic_s, knot + KNOT_SLACK_S)
+        neg = self.neg_wait_s()
+        if neg is not None:
+            periodic_s = min(periodic_s, neg)
         return max(periodic_s, MIN_WAIT_S)
 
     def run_loop(self) -> int:
         self.subscribe()
+        try:
+            self.loop()
+        except NotImplementedError as exc:
+            # a build whose Negotiator is only its interface: the robot cannot negotiate, so it says so and
+            # leaves (the run fails at once, rather than waiting for its time bound)
+            log.error("robot %d: negotiated execution is not available in this build (%s): exiting", self.robot,
+                      exc or "Negotiator not implemented")
+            return 1
+        if self.negotiated:
+            log.info("robot %d: negotiated: %s; %d grants ignored; payloads the bus dropped %s; %d ticks, %d wake-ups "
+                     "by news", self.robot, self.inbox_mx.summary(), self.ignored_grants,
+                     dict(getattr(self.bus, "dropped", {})) or "none", self.turns, self.woken)
+        log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
+                 self.reason or "stopped", self.refused, sum(self.bus.published.values()))
+        return 0
+
+    def loop(self) -> None:
+        """Step, then sleep until the next knot, heartbeat or negotiation wake-up, or until woken by news."""
         nxt = time.monotonic()
         while not self.stop.is_set():
             self.late_s = max(0.0, time.monotonic() - nxt)
@@ -309,8 +475,6 @@ class RobotNode:
                 nxt = now + self.period_s()
             while not self.stop.is_set() and (delay := nxt - time.monotonic()) > 0:
                 if self.wake.wait(delay):
+                    self.woken += 1
                     self.publish_events(self.apply())
                     nxt = min(nxt, time.monotonic() + self.period_s())   # it may have set off, or been told to start
-        log.info("robot %d: exiting (%s); %d plans or grants refused; sent %d messages", self.robot,
-                 self.reason or "stopped", self.refused, sum(self.bus.published.values()))
-        return 0

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import msgspec
 
-from reformation.protocol.kinds import Phase, ResolutionKind, RightOfWayKind, RobotMode
+from reformation.protocol.kinds import Execution, Phase, ResolutionKind, RightOfWayKind, RobotMode
 
 SCHEMA_VERSION = 1
 
@@ -68,6 +68,8 @@ class RobotState(Message, tag="robot_state"):
     refused: int = 0                   # plans and grants it refused so far (agents/vetting.py)
     refused_why: str = ""              # the kind of the last refusal (protocol.kinds.Refusal)
     epoch: int = 0                     # the highest coordinator epoch it has heard (it obeys only that one)
+    goal_version: int = 0              # negotiated execution: its goal's version (each swap or rotation adds one)
+    step_backs: int = 0                # negotiated execution: times it stepped back one body position so far
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -80,6 +82,7 @@ class RobotPlan(Message, tag="robot_plan"):
     max_speed: float = MAX_SPEED_MPS   # metres per simulated second
     robot_radius: float = 0.5          # metres
     epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
+    execution: Execution = Execution.CENTRAL   # who decides right-of-way: the coordinator's grants, or the robots
 
 
 class MoveGrant(Message, tag="move_grant"):
@@ -114,6 +117,7 @@ class StartCommand(Message, tag="start"):
     start_wall_ns: int
     speed: float
     epoch: int = 0                     # the sending coordinator's epoch: robots obey only the highest they heard
+    execution: Execution = Execution.CENTRAL   # the run's mode, again (a robot that missed its plan's)
 
 
 class ClockChange(Message, tag="clock"):
@@ -277,6 +281,7 @@ class RunSetup(Message, tag="run_setup"):
     blocked_rle: list[int] = []
     objective: str = "sum"             # what the optimal assignment minimised: sum, makespan or squares
     clearance_m: float = 0.0           # metres kept free between discs, and between a disc and an obstacle
+    execution: Execution = Execution.CENTRAL   # central: the coordinator grants legs; negotiated: robots do
 
 
 class CoordinatorStatus(Message, tag="coordinator_status"):

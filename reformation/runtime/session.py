@@ -1,7 +1,11 @@
 """One ``reform run``: start every process, follow the coordinator's status, stop, summarise.
 
 The launcher joins the bus itself as a client of the router, only to hear
-the coordinator's status (progress) and shutdown; it decides nothing.
+the coordinator's status (progress) and shutdown; it decides nothing, with one
+exception: in negotiated execution, once the coordinator died and may not be
+restarted (``--restarts``), the robots go on by themselves, so the launcher hears
+their states and judges completion by the coordinator's own rule
+(``coordinator.monitor.unfilled_targets``), then stops the processes.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reformation.protocol.endpoints import DEFAULT_PORT, Endpoint, default_endpoint, free_port, port_is_free
-from reformation.runtime.processes import LaunchError, Processes, failure_line, listens_on, wait_port
+from reformation.runtime.processes import LaunchError, Processes, exit_status, failure_line, listens_on, wait_port
 
 log = logging.getLogger(__name__)
 
@@ -26,13 +30,24 @@ ROBOT_PRELOAD = ("reformation.commands.agent", "reformation.agents.robot", "refo
                  "cryptography.hazmat.primitives.serialization", "cryptography.exceptions")
 
 
-def fork_robot(name: str, argv: list[str], log_path: Path | None):
+# ... and in negotiated execution also what every robot's Negotiator needs: imported once in the fork server, not
+# by each robot as it builds its World (scipy's graph search: ~0.3 s CPU a robot, all at the start, on 2 cores)
+NEGOTIATION_PRELOAD = ("reformation.agents.negotiation", "scipy.sparse", "scipy.sparse.csgraph", "scipy.spatial")
+
+
+def fork_robot(name: str, argv: list[str], log_path: Path | None, preload: tuple[str, ...] = ROBOT_PRELOAD):
     """A robot process forked from the fork server (no interpreter start each)."""
     from reformation.runtime.forkserver import fork
 
-    return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=ROBOT_PRELOAD)
+    return fork(name, argv, log_path, target=ROBOT_ENTRY, preload=preload)
 
-MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume
+
+def fork_negotiating_robot(name: str, argv: list[str], log_path: Path | None):
+    """A robot process of a negotiated run, forked from a fork server that holds the Negotiator's imports."""
+    return fork_robot(name, argv, log_path, preload=ROBOT_PRELOAD + NEGOTIATION_PRELOAD)
+
+
+MAX_RESTARTS = 2        # times a coordinator that died is restarted with --resume (default of --restarts)
 SILENT_COORDINATOR_S = 10.0   # wall s without a status, while executing, after which a frozen coordinator gets a
 #                               successor (--resume, a higher epoch); the frozen one is left alone and stands down
 FLEET_STATES_PER_S = 600.0   # state messages per wall second the whole fleet may send by default
@@ -66,6 +81,7 @@ class RobotLauncher:
     scenario: str | None = None                   # used only when positions is None
     agent_args: list[str] = field(default_factory=list)
     forked: bool = True                           # from the fork server (see reformation/runtime/forkserver.py)
+    execution: str | None = None                  # negotiated: the fork server preloads the Negotiator's imports
 
     @staticmethod
     def child_name(n: int) -> str:
@@ -80,8 +96,9 @@ class RobotLauncher:
         else:
             raise LaunchError(f"robot {n}: neither a start position nor a scenario to take it from")
         bus = [a.replace("{id}", str(n)) for a in self.bus_args]    # e.g. --zenoh-config DIR/robot-{id}.json5
+        own = [a.replace("{id}", str(n)) for a in self.agent_args]  # e.g. --signing-key DIR/robot-{id}-signing.pem
         return ["agent", "--id", str(n), "--run", self.run_id, *where, *bus,
-                "--state-hz", f"{self.state_hz:g}", *self.agent_args]
+                "--state-hz", f"{self.state_hz:g}", *own]
 
     def start(self, procs: Processes, ids, stop: threading.Event | None = None) -> list:
         """Start robots ``ids`` in order (until ``stop`` is set); their :class:`Child` records."""
@@ -89,7 +106,8 @@ class RobotLauncher:
         for n in ids:
             if stop is not None and stop.is_set():
                 break
-            started.append(procs.start(self.child_name(n), self.argv(n), fork=fork_robot if self.forked else None))
+            fork = fork_negotiating_robot if self.execution == "negotiated" else fork_robot
+            started.append(procs.start(self.child_name(n), self.argv(n), fork=fork if self.forked else None))
         return started
 
 
@@ -118,6 +136,10 @@ class RunConfig:
     mode: str = "client"               # Zenoh mode of the children
     zenoh_config: str | None = None    # a Zenoh config file: the router's and the base of every child's
     secure: bool = True                # per-run credentials, access control, closed admin space (own router only)
+    execution: str = "central"         # central or negotiated (protocol.kinds.Execution), for every process
+    restarts: int = MAX_RESTARTS       # times a dead or silent coordinator is restarted with --resume
+    targets: list[tuple[float, float]] | None = None   # the scenario's targets (metres): to judge completion
+    #                                    from the robots' states when a negotiated run lost its coordinator
 
     @property
     def mcap_path(self) -> Path:
@@ -194,6 +216,9 @@ class RunSession:
         self.bus = None
         self.coordinator_argv: list[str] = []
         self.restarts = 0
+        self.states: queue.SimpleQueue = queue.SimpleQueue()   # robot states, heard only once judging them
+        self.judged = False                 # completion was judged from the robots' states (no coordinator)
+        self.executed = False               # some coordinator said the run was executing: the robots have started
 
     @property
     def secured(self) -> bool:
@@ -285,19 +310,24 @@ class RunSession:
         common = ["--run", cfg.run_id, "--scenario", cfg.scenario, *self.client_args("coordinator")]
         wait = max(30.0, 0.6 * cfg.robots)
         coord = ["coordinator", *common, "--method", cfg.method, "--speed", f"{cfg.speed:g}",
-                 "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", *cfg.coordinator_args]
+                 "--expect", str(cfg.robots), "--wait-timeout", f"{wait:g}", "--execution", cfg.execution,
+                 *cfg.coordinator_args]
         if cfg.seed is not None:
             coord += ["--seed", str(cfg.seed)]
-        agent_args = list(cfg.agent_args)
+        agent_args = ["--execution", cfg.execution, *cfg.agent_args]
         if self.signer is not None:     # commands signed by the coordinator, checked by every robot
             coord += ["--signing-key", str(self.security.directory / SIGNING_KEY_FILE)]
             agent_args += ["--coordinator-key", self.signer.public_hex]
+        peer_keys = getattr(self.security, "peer_keys", None)
+        if peer_keys is not None and cfg.execution == "negotiated":
+            # each robot signs what it puts into the others' inboxes with its own key, and checks its own inbox
+            agent_args += ["--signing-key", self.security.robot_signing_template(), "--robot-keys", str(peer_keys)]
         hz = cfg.state_hz if cfg.state_hz is not None else default_state_hz(cfg.robots)
         coord += ["--state-hz", f"{hz:g}"]
         self.coordinator_argv = coord
         p.start("coordinator", coord)
         RobotLauncher(cfg.run_id, self.client_args("robot-{id}"), hz, positions=cfg.robot_positions,
-                      scenario=cfg.scenario, agent_args=agent_args).start(p, range(cfg.robots))
+                      scenario=cfg.scenario, agent_args=agent_args, execution=cfg.execution).start(p, range(cfg.robots))
 
     def join_bus(self) -> None:
         from reformation.protocol.bus import Bus, BusConfig
@@ -360,6 +390,7 @@ class RunSession:
                 if isinstance(msg, CoordinatorStatus):
                     last = msg
                     heard_at, executing = time.monotonic(), msg.phase == Phase.EXECUTING
+                    self.executed |= executing
                     limit.heard(msg)
                     if msg.phase in (Phase.COMPLETE, Phase.FAILED):
                         final = msg
@@ -372,22 +403,29 @@ class RunSession:
             if shutdown is not None:
                 break
             if coord is not None and not coord.alive:
-                if self.restarts >= MAX_RESTARTS:
+                if self.restarts >= cfg.restarts:
+                    if self.can_judge(last):
+                        return self.judge_from_states(limit, last, f"exited ({exit_status(coord.proc.returncode)})")
                     break
                 # the robots carry on with their plans; a new coordinator picks the run up from them
                 self.restarts += 1
                 log.warning("the coordinator exited (status %s); restarting it with --resume (%d of %d)",
-                            coord.proc.returncode, self.restarts, MAX_RESTARTS)
+                            coord.proc.returncode, self.restarts, cfg.restarts)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
             elif coord is not None and executing and time.monotonic() - heard_at > SILENT_COORDINATOR_S \
-                    and self.restarts < MAX_RESTARTS:
+                    and self.restarts < cfg.restarts:
                 # alive but silent (frozen, starved): a successor takes over at a higher epoch, which the robots
                 # obey from then on; the silent one, should it wake, finds itself superseded and stops
                 self.restarts += 1
                 log.warning("no coordinator status for %.0f s; starting a successor with --resume (%d of %d)",
-                            SILENT_COORDINATOR_S, self.restarts, MAX_RESTARTS)
+                            SILENT_COORDINATOR_S, self.restarts, cfg.restarts)
                 coord = self.procs.start(f"coordinator-{self.restarts}", [*self.coordinator_argv, "--resume"])
                 heard_at = time.monotonic()
+            elif coord is not None and executing and time.monotonic() - heard_at > SILENT_COORDINATOR_S \
+                    and self.can_judge(last):
+                # frozen, and no successor may be started: the negotiating robots go on without it
+                return self.judge_from_states(limit, last, f"fell silent ({SILENT_COORDINATOR_S:.0f} s without a "
+                                                           "status)")
             if robots and not any(c.alive for c in robots):
                 # (robots leave on the coordinator's shutdown too: give that message a moment to arrive)
                 robots_gone_at = robots_gone_at or time.monotonic()
@@ -414,6 +452,70 @@ class RunSession:
         return Outcome("coordinator-died", "the coordinator exited without a final status"
                        + (f": {failure_line(coord.name, code, coord.log_path)}" if coord else ""), 1, last)
 
+    # -- a negotiated run without its coordinator ---------------------------------------
+    def can_judge(self, last) -> bool:
+        """Whether the launcher may judge the run itself: negotiated execution, the targets known, and the
+        coordinator gone after the robots were started (a coordinator's status said executing: a successor that
+        died before it got that far leaves the robots negotiating all the same)."""
+        from reformation.protocol.kinds import Execution
+
+        return (self.cfg.execution == Execution.NEGOTIATED.value and self.cfg.targets is not None
+                and self.executed and last is not None and self.bus is not None)
+
+    def judge_from_states(self, limit: WallLimit, last, why: str) -> Outcome:
+        """The coordinator is gone for good (``why``: exited, fell silent) while the robots negotiate and no
+        successor may be started: hear every robot's state and end the run
+        once every target has a robot at rest on it (the coordinator's rule), or at the wall limit, or when
+        every robot exited; robots that are parked say where they are at least every heartbeat."""
+        from reformation.coordinator.monitor import unfilled_targets
+        from reformation.protocol.keys import RobotLeaf, robot_wild
+        from reformation.protocol.kinds import Phase
+        from reformation.protocol.messages import RobotState
+
+        cfg = self.cfg
+        log.warning("the coordinator %s and is not replaced (--restarts %d): the robots go on negotiating; judging "
+                    "completion from their states", why, cfg.restarts)
+        self.bus.subscribe(robot_wild(cfg.run_id, RobotLeaf.STATE), lambda k, m: self.states.put(m))
+        robots = [c for c in self.procs.children if c.name.startswith("robot-")]
+        latest: dict[int, RobotState] = {}
+        shown = time.monotonic()
+        while True:
+            try:
+                latest_msg = self.states.get(timeout=0.2)
+                while True:
+                    if isinstance(latest_msg, RobotState):
+                        latest[latest_msg.robot] = latest_msg
+                    latest_msg = self.states.get_nowait()
+            except queue.Empty:
+                pass
+            unfilled = unfilled_targets(cfg.targets, latest.values())
+            t = max((st.t for st in latest.values()), default=0.0)
+            done = not unfilled
+            if self.progress is not None and (done or time.monotonic() - shown >= 1.0):
+                shown = time.monotonic()
+                self.progress(self.status_of(last, Phase.COMPLETE if done else Phase.EXECUTING, t, unfilled,
+                                             len(latest)))
+            if done:
+                self.judged = True
+                return Outcome("complete", f"formation complete: {len(cfg.targets)} targets, judged from the robots' "
+                                           f"states at t = {t:.1f} s (the coordinator {why})", 0, last)
+            if self.stop.is_set():
+                return Outcome("interrupted", "stopped by the user", 130, last)
+            if robots and not any(c.alive for c in robots):
+                return Outcome("failed", f"every robot process exited with targets {unfilled} unfilled "
+                                         f"(the coordinator {why})", 1, last)
+            if limit.passed():
+                return Outcome("timeout", f"{limit.why()}; the coordinator {why}, targets {unfilled} unfilled",
+                               1, last)
+
+    def status_of(self, last, phase, t: float, unfilled: list[int], heard: int):
+        """A status as the launcher sees the run without its coordinator (shown, never published)."""
+        import msgspec
+
+        n = len(self.cfg.targets or ())
+        return msgspec.structs.replace(last, phase=phase, t=t, arrived=n - len(unfilled), unfilled=unfilled,
+                                       robots_known=heard, detail="judged from the robots' states")
+
     def failed_children(self) -> list:
         """Children that already exited with an error (before the orderly stop): name, status, one-line summary."""
         out = []
@@ -427,7 +529,7 @@ class RunSession:
         """Let robots exit on the Shutdown they heard, then stop whatever is left, recorder last."""
         try:
             robots = [c for c in self.procs.children if c.name.startswith("robot-")]
-            if not self.stop.is_set():
+            if not self.stop.is_set() and not self.judged:     # (judged: no Shutdown came, none will)
                 self.procs.wait_exit(robots, 5.0)
             if self.bus is not None:
                 bus, self.bus = self.bus, None
