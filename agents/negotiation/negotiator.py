@@ -122,6 +122,7 @@ class Negotiator:
         self.offer: tuple[int, SwapOffer, float] | None = None      # my swap offer awaiting a reply
         self.answered: dict[tuple[int, int], bool] = {}             # (offerer, its offer) -> my answer
         self._offers = 0
+        self._traded: set[tuple[int, int, int]] = set()            # (asker, its goal version, mine) weighed
         self.lock: tuple[int, int] | None = None                    # rotation (initiator, round) I voted yes in
         self.rotation: dict | None = None                           # the rotation I coordinate
         self._round = 0
@@ -343,6 +344,8 @@ class Negotiator:
                 continue
             if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
                 self._standing_asked(c, m)
+            elif c in needed and c == self.vertex and not self.parked():
+                self._trade(c, m)
             for r in list(reqs.values()):
                 self._defer(c, r, "moving" if c in needed and not self._standing() else
                             "reserved" if c not in needed else "standing")
@@ -387,7 +390,37 @@ class Negotiator:
             self._send(offer)
             return
         if m.origin < self.robot and self.budget > 0:
-            self._step_back(m)
+            self._step_back(m)                  # the paper's rule first, where it applies
+        else:
+            self._trade(c, m)
+
+    def _trade(self, c: Cell, m: CellRequest) -> bool:
+        """The asker heads into my vertex and we are both on our way: offer to trade goals when that lowers
+        our total distance, or keeps it and lowers the longer one (the one ahead in a queue takes the deeper
+        goal and goes on instead of stopping short). Such trades only ever lower (total, longest) of a pair,
+        so they alone cannot go round in circles."""
+        if (self.offer is not None or self.lock is not None or self.stepping is not None or self.goal is None
+                or m.goal is None or m.toward is None or tuple(m.toward) != c):
+            return False
+        key = (m.origin, m.goal_version, self.goal_version)
+        if key in self._traded:
+            return False
+        self._traded.add(key)
+        v, u = self.vertex, tuple(m.vertex)
+        d = self.g.dist
+        now = (d(self.goal, v), d(m.goal, u))
+        then = (d(m.goal, v), d(self.goal, u))
+        if not all(math.isfinite(x) for x in (*now, *then)):
+            return False
+        total_now, total_then = sum(now), sum(then)
+        if not (total_then < total_now - 1e-6 or (abs(total_then - total_now) <= 1e-6 and max(then) < max(now) - 1e-6)):
+            return False
+        self._offers += 1
+        offer = self._msg(SwapOffer, m.origin, offer=self._offers, goal=self.goal, goal_version=self.goal_version,
+                          their_goal=m.goal, their_version=m.goal_version, cell=c)
+        self.offer = (m.origin, offer, self._wall)
+        self._send(offer)
+        return True
 
     def _step_back(self, m: CellRequest) -> None:
         """The paper's rule: off the lower number's way by one cell (one body position), then on."""
