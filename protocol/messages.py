@@ -176,7 +176,8 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
     origin: int
     ask: int                           # the origin's request counter: a reply names it, stale ones are dropped
     hops: int = 0
-    withdraw: bool = False             # not a request: the origin left the cell's reach, strike it off the standers
+    withdraw: bool = False             # not a request: the origin left the cell's reach; strike its lending ``ask``
+    #                                    off the standers
     vertex: Cell = (0, 0)              # the lock cell the origin stands on
     toward: Cell | None = None         # the cell its next leg heads for (the cell itself, or one it passes by)
     goal: int | None = None
@@ -185,13 +186,14 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
 
 class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):
     """The token of ``cell`` at ``version`` (every hand-over adds one), re-sent until acknowledged.
-    ``standers``: robots (robot, x1, y1, x2, y2 metres) whose disc reaches into the cell without its token,
-    each standing on or retreating along the segment from (x1, y1) to (x2, y2) (its cell's centre); the new
-    holder keeps every leg through the cell ``2 r`` from those segments."""
+    ``standers``: robots (robot, x1, y1, x2, y2 metres, lending) whose disc reaches into the cell without its
+    token, each standing on or retreating along the segment from (x1, y1) to (x2, y2) (its cell's centre);
+    the new holder keeps every leg through the cell ``2 r`` from those segments. ``lending`` numbers the
+    robot's lendings, so a withdrawal strikes off only the one it names."""
 
     cell: Cell
     version: int
-    standers: list[tuple[int, float, float, float, float]] = []
+    standers: list[tuple[int, float, float, float, float, int]] = []
 
 
 class CellAck(Negotiation, kw_only=True, tag="cell_ack"):

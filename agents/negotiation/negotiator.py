@@ -55,7 +55,7 @@ _EPS = 1e-9
 @dataclass
 class Token:
     version: int
-    standers: list[tuple[int, float, float, float, float]] = field(default_factory=list)
+    standers: list[tuple[int, float, float, float, float, int]] = field(default_factory=list)
 
 
 @dataclass
@@ -96,12 +96,13 @@ class Negotiator:
         self.held: dict[Cell, Token] = {c: Token(0, world.start_standers(c)) for c in world.home_cells(self.robot)}
         # cells my disc reaches into without their tokens (I lent them, or they started elsewhere): the segment
         # I may retreat along without them (to my cell's centre); struck off their tokens once out of reach
-        self.lent: dict[Cell, tuple[Point, Point]] = {}
+        self.lent: dict[Cell, tuple[Point, Point, int]] = {}       # cell -> (segment, its lending's number)
+        self._lends = 0
         here = tuple(pilot.route[-1])
         for c in world.footprint(here, here):
             if world.home(c) != self.robot and world.may_retreat(self.robot, c):
                 st = world.stander(self.robot, here)
-                self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
+                self.lent[c] = ((st[1], st[2]), (st[3], st[4]), 0)
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
         self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold
@@ -240,7 +241,8 @@ class Negotiator:
         if m.withdraw:
             tok = self.held.get(c)
             if tok is not None:
-                tok.standers = [s for s in tok.standers if s[0] != m.origin]
+                # only the lending it names: a late withdrawal must not strike off a later lending
+                tok.standers = [s for s in tok.standers if not (s[0] == m.origin and s[5] == m.ask)]
             else:
                 self._forward(m)
             return
@@ -329,7 +331,7 @@ class Negotiator:
             inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
             if inside and not mine and c in needed and self._standing():
                 first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
-            st = self.world.stander(self.robot, self._pos())
+            st = self.world.stander(self.robot, self._pos(), self._lends + 1)
             if c in needed and self._standing() and (
                     (not mine and (self.parked() or first < self.robot or first in inside))
                     or (mine and self.parked() and passing)) and \
@@ -338,8 +340,9 @@ class Negotiator:
                 # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
                 # heading into it trades goals with me instead); only if my segment keeps 2 r from the
                 # standers on it already, so any two standers of a cell keep apart whatever they do
+                self._lends += 1
                 tok.standers = [*tok.standers, st]
-                self.lent[c] = ((st[1], st[2]), (st[3], st[4]))
+                self.lent[c] = ((st[1], st[2]), (st[3], st[4]), self._lends)
                 self._give(c, first, tok)
                 continue
             if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
@@ -482,6 +485,7 @@ class Negotiator:
     def _retreat(self, c: Cell, a: Point, b: Point) -> bool:
         """Whether a -> b keeps to the segment I retreat along from a cell I lent (its holder keeps clear of it)."""
         seg = self.lent.get(c)
+        seg = None if seg is None else seg[:2]
         if seg is None or not _same(b, seg[1]):
             return False
         (x1, y1), (x2, y2) = seg
@@ -493,10 +497,10 @@ class Negotiator:
             return
         needed = self._needed()
         for c in [c for c in self.lent if c not in needed]:
-            del self.lent[c]
+            lend = self.lent.pop(c)[2]
             to = self.trail.get(c, self.world.home(c))
             if to != self.robot:
-                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=0, withdraw=True))
+                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True))
 
     def _next_leg(self, a: Point) -> tuple[Point, str] | None:
         """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""

@@ -94,7 +94,7 @@ class World:
         ys, xs = np.nonzero(self.homes() == robot)
         return [(int(x), int(y)) for x, y in zip(xs, ys)]
 
-    def start_standers(self, cell: Cell) -> list[tuple[int, float, float, float, float]]:
+    def start_standers(self, cell: Cell) -> list[tuple[int, float, float, float, float, int]]:
         """Robots whose disc at the start reaches into ``cell`` but who do not hold its token there: each on
         the segment from its start to its own cell's centre, which it goes along first."""
         h = self.home(cell)
@@ -112,10 +112,11 @@ class World:
                 return bool(allowed) and allowed[-1][0] == robot
         return False
 
-    def stander(self, robot: int, p: Point) -> tuple[int, float, float, float, float]:
-        """``robot`` standing at ``p``, to retreat to its cell's centre: the segment others keep clear of."""
+    def stander(self, robot: int, p: Point, lend: int = 0) -> tuple[int, float, float, float, float, int]:
+        """``robot`` standing at ``p``, to retreat to its cell's centre: the segment others keep clear of, and
+        the number of the lending (0 at the start) that a withdrawal names."""
         cx, cy = self.graph.centre(self.graph.cell_of(p))
-        return (int(robot), float(p[0]), float(p[1]), cx, cy)
+        return (int(robot), float(p[0]), float(p[1]), cx, cy, int(lend))
 
     def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple | None:
         """A stander (robot, x1, y1, x2, y2) other than ``me`` whose segment the leg a -> b comes within

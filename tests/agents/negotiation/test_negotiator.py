@@ -32,7 +32,7 @@ def test_homes_are_the_same_for_every_robot_and_cover_each_free_cell_once():
     assert len(cells) == len(set(cells)) == OPEN.blocked.size
     # robot 1 starts 0.85 m from robot 0 (r = 0.4): its disc reaches into robot 0's cell, whose token robot 0
     # holds, so robot 1 rides on that token as a stander (retreating to its centre, 1.5 m) until it gets it
-    assert w1.home((0, 0)) == 0 and w1.start_standers((0, 0)) == [(1, 1.35, 0.5, 1.5, 0.5)]
+    assert w1.home((0, 0)) == 0 and w1.start_standers((0, 0)) == [(1, 1.35, 0.5, 1.5, 0.5, 0)]
 
 
 def _run(grid, starts, targets, cfg, seed=0, loss=0.0):
