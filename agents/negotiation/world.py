@@ -102,14 +102,17 @@ class World:
 
     def may_retreat(self, robot: int, cell: Cell) -> bool:
         """Whether ``robot``, a start stander of ``cell``, may go to its centre without the cell's token: only
-        if its segment keeps ``2 r`` from those of the lower-numbered start standers allowed to (two
-        segments of one cell closer than that would not keep the robots apart going along them)."""
-        allowed: list = []
+        if its segment keeps ``2 r`` from the token's first holder standing at its start and from the
+        segments of the lower-numbered start standers allowed to (two segments of one cell closer than
+        that would not keep the robots apart going along them)."""
+        h = self.home(cell)
+        hx, hy = self.starts[h]
+        allowed: list = [(h, hx, hy, hx, hy, 0)]     # the holder stands at its start until it moves (checked)
         for st in sorted(self.start_standers(cell)):
             if self.clear_of((st[1], st[2]), (st[3], st[4]), allowed, st[0]) is None:
                 allowed.append(st)
             if st[0] == robot:
-                return bool(allowed) and allowed[-1][0] == robot
+                return allowed[-1][0] == robot
         return False
 
     def stander(self, robot: int, p: Point, lend: int = 0) -> tuple[int, float, float, float, float, int]:

@@ -121,7 +121,8 @@ def test_a_swap_keeps_one_robot_per_target():
 
 def test_start_standers_allowed_to_retreat_keep_their_segments_apart():
     """Two robots whose start discs reach into one cell may both go to their centres without its token only
-    if those two segments keep 2 r apart; otherwise the higher number waits for the token."""
+    if those two segments keep 2 r apart, and apart from the token's holder standing at its start;
+    otherwise the higher number waits for the token."""
     from itertools import combinations
 
     from reformation.protocol.geometry import segment_distance
@@ -138,7 +139,31 @@ def test_start_standers_allowed_to_retreat_keep_their_segments_apart():
         w = World.of(Grid(np.zeros((4, 4), dtype=bool), 1.0), r, pts, [[0.5, 0.5]])
         for c in list(w._at_start):
             free = [s for s in w.start_standers(c) if w.may_retreat(s[0], c)]
-            for s1, s2 in combinations(free, 2):
+            hx, hy = w.starts[w.home(c)]
+            for s1, s2 in combinations([(w.home(c), hx, hy, hx, hy, 0), *free], 2):
                 checked += 1
                 assert segment_distance(s1[1:3], s1[3:5], s2[1:3], s2[3:5]) >= 2 * r - 1e-9
     assert checked > 0
+
+
+def _scatter(rng, n: int, r: float, size=(12.0, 6.0)) -> list:
+    pts: list = []
+    while len(pts) < n:
+        p = rng.uniform((0.05, 0.05), (size[0] - 0.05, size[1] - 0.05))
+        if all(np.hypot(*(p - q)) >= 2 * r + 1e-6 for q in pts):
+            pts.append(p)
+    return pts
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_off_centre_starts_and_targets_keep_apart_under_disturbances(seed):
+    """Points anywhere (discs reaching into neighbour cells: lendings, standers, withdrawals) and targets
+    packed 2 r apart: still no two discs ever overlap, under delays, reordering, 20 % loss and stalls."""
+    rng = np.random.default_rng(100 + seed)
+    r = 0.3
+    pts = _scatter(rng, 20, r)
+    starts, targets = pts[:10], pts[10:]
+    cfg = SimConfig(latency_s=0.6, jitter=0.3, stall_rate=0.05, stall_max_s=5.0, max_sim_s=60)
+    res = simulate_negotiated(OPEN, r, np.array(starts), np.array(targets), {k: k for k in range(10)}, cfg,
+                              np.random.default_rng(seed), 12.0, loss=0.2)
+    assert res.contacts == 0 and res.min_separation_m >= 2 * r - 1e-6
