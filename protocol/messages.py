@@ -201,6 +201,15 @@ class CellAck(Negotiation, kw_only=True, tag="cell_ack"):
     version: int
 
 
+class CellMoved(Negotiation, kw_only=True, tag="cell_moved"):
+    """To a token's home: its token is now with ``holder`` at ``version`` (so requests, which go to the home
+    first, reach the holder in two hops instead of following a long trail)."""
+
+    cell: Cell
+    version: int
+    holder: int
+
+
 class CellDefer(Negotiation, kw_only=True, tag="cell_defer"):
     """The holder of ``cell`` needs it now (``reason``): ``to`` waits for ``robot`` (a wait edge). It says
     where the holder stands and whither it is bound, for swaps and cycle detection."""
@@ -358,6 +367,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     CellGrant,
     CellAck,
     CellDefer,
+    CellMoved,
     SwapOffer,
     SwapReply,
     Probe,
@@ -367,5 +377,5 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
 AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
-    | CellRequest | CellGrant | CellAck | CellDefer | SwapOffer | SwapReply | Probe | Rotate
+    | CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
 )

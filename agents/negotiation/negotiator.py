@@ -36,6 +36,7 @@ from reformation.protocol.messages import (
     CellAck,
     CellDefer,
     CellGrant,
+    CellMoved,
     CellRequest,
     Negotiation,
     Probe,
@@ -227,6 +228,11 @@ class Negotiator:
             self.unacked.pop((tuple(m.cell), m.version), None)
         elif isinstance(m, CellDefer):
             self._on_defer(m)
+        elif isinstance(m, CellMoved):
+            c = tuple(m.cell)
+            if c not in self.held and m.version > self.known.get(c, -1):
+                self.known[c] = m.version
+                self.trail[c] = m.holder                    # I am its home: where requests go next
         elif isinstance(m, SwapOffer):
             self._on_offer(m)
         elif isinstance(m, SwapReply):
@@ -264,11 +270,14 @@ class Negotiator:
         c = tuple(m.cell)
         if m.hops >= MAX_HOPS:
             return
-        to = self.trail.get(c)
+        home = self.world.home(c)
+        # the home knows where its token went (CellMoved); a robot that is not the home sends a request there
+        # first, and follows its own trail only for a request that went round already (the home's news late)
+        to = self.trail.get(c) if home == self.robot or m.hops >= 2 else home
         if to is None:
-            to = self.world.home(c)
-            if to == self.robot:
-                return                                          # nobody known: the origin asks again
+            to = home
+        if to == self.robot:
+            return                                              # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
                              vertex=tuple(m.vertex), toward=m.toward, goal=m.goal, goal_version=m.goal_version,
                              withdraw=m.withdraw))
@@ -365,6 +374,9 @@ class Negotiator:
         g = self._msg(CellGrant, to, cell=c, version=version, standers=list(tok.standers))
         self.unacked[(c, version)] = (g, self._wall)
         self._send(g)
+        home = self.world.home(c)
+        if home not in (self.robot, to):
+            self._send(self._msg(CellMoved, home, cell=c, version=version, holder=to))
         reqs = self.queue.pop(c, {})
         reqs.pop(to, None)
         for r in reqs.values():                                 # the others ask the new holder
