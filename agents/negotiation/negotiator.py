@@ -328,10 +328,11 @@ class Negotiator:
             if c not in needed:
                 # collected for a leg not begun: a lower number takes it (wound-wait), and so does a robot
                 # standing in my way or riding on the token as a stander (it may need the cell to step aside;
-                # I cannot use it while it stands there); a robot stepping aside keeps them otherwise
+                # I cannot use it while it stands there); a robot stepping aside keeps them from the one it gives
+                # way to (who would only give them back)
                 blockers = self._standing_blockers() | {st[0] for st in tok.standers}
-                takers = [r for r in reqs if (r < self.robot and self.stepping is None) or r in blockers
-                          or self.parked()]           # settling onto the target point waits for everybody
+                takers = [r for r in reqs if (r < self.robot and (self.stepping is None or r != self.gave_way_to))
+                          or r in blockers or self.parked()]   # settling onto the target point waits for everybody
                 if takers:
                     self._give(c, min(takers), tok)
                     continue
