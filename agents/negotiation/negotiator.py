@@ -207,8 +207,9 @@ class Negotiator:
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
-        if self.waiting_for is not None and self._waiting_since is not None:
-            due.append(max(self._waiting_since, self._probed_wall) + PROBE_AFTER_WALL_S)
+        if self.waiting_for is not None and self._waiting_since is not None and self._standing() \
+                and self._waits_on_vertex():
+            due.append(max(self._waiting_since, self._probed_wall) + PROBE_AFTER_WALL_S)   # a probe it will send
         return min(due) if due else None
 
     def _send(self, msg: Negotiation) -> None:
