@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 from reformation.agents.negotiation.world import World
 from reformation.agents.pilot import Event, Pilot
+from reformation.agents.policy import better_traded
 from reformation.protocol.geometry import point_segment
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.lockcells import Cell, Point
@@ -412,10 +413,8 @@ class Negotiator:
             self._trade(c, m)
 
     def _trade(self, c: Cell, m: CellRequest) -> bool:
-        """The asker heads into my vertex and we are both on our way: offer to trade goals when that lowers
-        our total distance, or keeps it and lowers the longer one (the one ahead in a queue takes the deeper
-        goal and goes on instead of stopping short). Such trades only ever lower (total, longest) of a pair,
-        so they alone cannot go round in circles."""
+        """The asker heads into my vertex and we are both on our way: offer to trade goals when
+        ``agents.policy.better_traded`` says so (the rule central execution uses too)."""
         if (self.offer is not None or self.lock is not None or self.stepping is not None or self.goal is None
                 or m.goal is None or m.toward is None or tuple(m.toward) != c):
             return False
@@ -425,12 +424,7 @@ class Negotiator:
         self._traded.add(key)
         v, u = self.vertex, tuple(m.vertex)
         d = self.g.dist
-        now = (d(self.goal, v), d(m.goal, u))
-        then = (d(m.goal, v), d(self.goal, u))
-        if not all(math.isfinite(x) for x in (*now, *then)):
-            return False
-        total_now, total_then = sum(now), sum(then)
-        if not (total_then < total_now - 1e-6 or (abs(total_then - total_now) <= 1e-6 and max(then) < max(now) - 1e-6)):
+        if not better_traded((d(self.goal, v), d(m.goal, u)), (d(m.goal, v), d(self.goal, u))):
             return False
         self._offers += 1
         offer = self._msg(SwapOffer, m.origin, offer=self._offers, goal=self.goal, goal_version=self.goal_version,

@@ -30,6 +30,7 @@ from enum import Enum
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from reformation.agents.policy import better_traded
 from reformation.coordinator.execution.graph import CellGraph
 from reformation.protocol.errors import PlanningError
 from reformation.protocol.geometry import Cell, Point, near, point_segment, swept_cells
@@ -565,21 +566,14 @@ class Traffic:
         return Verdict.WAIT, j
 
     def _better_swapped(self, bot: Bot, other: Bot) -> bool:
-        """``other`` stands on the cell ``bot`` wants and is on its way somewhere too: trading goals helps when
-        it lowers the pair's total distance, or keeps it and lowers the longer of the two (the one ahead in a
-        queue takes the deeper goal and goes on, instead of stopping short and being swapped at its goal).
-        Every such trade lowers (total, longest) of the pair and moves only lower distances, so these trades
-        alone cannot go round in circles (swaps with parked robots and rotations may raise them: the bench
-        checks that the mix completes)."""
+        """``other`` stands on the cell ``bot`` wants and is on its way somewhere too: trade goals when
+        ``agents.policy.better_traded`` says so (swaps with parked robots and rotations may raise the pair's
+        distances: the bench checks that the mix completes)."""
         if bot.goal is None or other.goal is None:
             return False
         d = self.g.dist
-        now = (d(bot.goal, bot.vertex), d(other.goal, other.vertex))
-        then = (d(other.goal, bot.vertex), d(bot.goal, other.vertex))
-        if not all(math.isfinite(x) for x in (*now, *then)):
-            return False
-        total_now, total_then = now[0] + now[1], then[0] + then[1]
-        return total_then < total_now - 1e-6 or (abs(total_then - total_now) <= 1e-6 and max(then) < max(now) - 1e-6)
+        return better_traded((d(bot.goal, bot.vertex), d(other.goal, other.vertex)),
+                             (d(other.goal, bot.vertex), d(bot.goal, other.vertex)))
 
     def _in_way(self, bot: Bot) -> int | None:
         """The robot on ``bot``'s next cell, or (a diagonal step) on one of its two side cells."""
