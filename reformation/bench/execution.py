@@ -226,8 +226,8 @@ def _row(family: str, size: str, rs: list[dict]) -> dict:
             msgs[k] = msgs.get(k, 0.0) + v / len(rs)
     return {
         "execution": ",".join(modes), "family": family, "size": size, "instances": len(rs),
-        "step_backs": sum(r.get("step_backs", 0) for r in rs), "swaps": sum(r["swaps"] for r in rs),
-        "rotations": sum(r["rotations"] for r in rs), "messages_per_robot_s": msgs,
+        "step_backs": sum(r.get("step_backs", 0) for r in rs), "swaps": sum(r.get("swaps", 0) for r in rs),
+        "rotations": sum(r.get("rotations", 0) for r in rs), "messages_per_robot_s": msgs,
         "busiest_inbox_per_s": max((r.get("busiest_inbox_per_s", 0.0) for r in rs), default=0.0),
         "robots": max((r["robots"] for r in rs), default=0),
         "complete_pct": 100.0 * len(done) / len(rs) if rs else 0.0,

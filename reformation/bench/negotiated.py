@@ -20,9 +20,9 @@ import numpy as np
 
 from reformation.agents.negotiation import Negotiator, World
 from reformation.agents.pilot import Pilot
-from reformation.bench.simulate import SimConfig, SimResult
+from reformation.bench.simulate import Referee, SimConfig, SimResult
 from reformation.protocol.kinds import RobotMode
-from reformation.protocol.map import ARRIVAL_TOLERANCE_M, Grid
+from reformation.protocol.map import Grid
 
 
 @dataclass
@@ -55,13 +55,9 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     received = np.zeros(n)
     lost = 0
     stalled_until = np.zeros(n)
-    limit = 2 * radius - 1e-6
-    contacts, touching = 0, set()
-    min_sep = math.inf
+    referee = Referee(radius, targets)
     waiting = np.zeros(n)
     makespan = math.inf
-    tol = ARRIVAL_TOLERANCE_M
-    tx, ty = targets[:, 0], targets[:, 1]
     ticks = 0
     w = 0.0
     filled = np.zeros(len(targets), dtype=bool)
@@ -93,15 +89,7 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
             rest[r] = p.mode != RobotMode.MOVING
             if p.mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
-        if n > 1:
-            d = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
-            np.fill_diagonal(d, np.inf)
-            min_sep = min(min_sep, float(d.min()))
-            close = set(zip(*np.nonzero(np.triu(d < limit))))
-            contacts += len(close - touching)
-            touching = close
-        near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
-        filled = (near & rest[:, None]).any(axis=0)
+        filled = referee.see(xs, ys, rest)
         if filled.all():
             makespan = t
             break
@@ -113,7 +101,8 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         sent.update(neg.sent)
     span = makespan if math.isfinite(makespan) else w * cfg.speed
     return NegotiatedResult(
-        complete=math.isfinite(makespan), contacts=contacts, makespan_s=makespan, min_separation_m=min_sep,
+        complete=math.isfinite(makespan), contacts=referee.contacts, makespan_s=makespan,
+        min_separation_m=referee.min_sep,
         waiting_s=float(waiting[assigned].mean()) if assigned else 0.0, yields=sum(p.yields for p in pilots),
         swaps=sum(g.swaps for g in negs) // 2, rotations=sum(g.rotations for g in negs), ticks=ticks,
         unfilled=[] if math.isfinite(makespan) else [int(i) for i in np.flatnonzero(~filled)],

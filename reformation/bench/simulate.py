@@ -109,6 +109,31 @@ class SimResult:
     phase: str = ""                 # the coordinator's phase at the end
 
 
+@dataclass
+class Referee:
+    """Judges the robots' true positions every tick, whatever drives them: contacts (pairs newly closer
+    than ``2 r``), the least separation (metres), and the targets a robot at rest fills."""
+
+    radius: float
+    targets: np.ndarray
+    contacts: int = 0
+    min_sep: float = math.inf
+    touching: set = field(default_factory=set)
+
+    def see(self, xs: np.ndarray, ys: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        """Positions (metres) and which robots are at rest this tick; the targets filled."""
+        if len(xs) > 1:
+            d = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
+            np.fill_diagonal(d, np.inf)
+            self.min_sep = min(self.min_sep, float(d.min()))
+            close = set(zip(*np.nonzero(np.triu(d < 2 * self.radius - 1e-6))))
+            self.contacts += len(close - self.touching)
+            self.touching = close
+        tx, ty = self.targets[:, 0], self.targets[:, 1]
+        near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= ARRIVAL_TOLERANCE_M
+        return (near & rest[:, None]).any(axis=0)
+
+
 def default_ahead_m(cfg: SimConfig, res: float) -> float:
     """Grants that reach this far keep a robot moving while its report and the next grant travel."""
     return cfg.max_speed * (2 * cfg.latency_s + cfg.coord_dt + cfg.robot_dt) + res
@@ -271,13 +296,9 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     for r in range(n):             # liveliness tokens, then states, reach the coordinator with the same delays
         send(-1, ("alive", r), 0.0)
     stalled_until = np.zeros(n)    # virtual wall s
-    limit = 2 * radius - 1e-6
-    contacts, touching = 0, set()
-    min_sep = math.inf
+    referee = Referee(radius, targets)
     waiting = np.zeros(n)
     makespan = math.inf
-    tol = ARRIVAL_TOLERANCE_M
-    tx, ty = targets[:, 0], targets[:, 1]
     ticks = 0
     w = 0.0
     sim_t = 0.0
@@ -328,24 +349,14 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
             rest[r] = mode != RobotMode.MOVING
             if mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
-        dx = xs[:, None] - xs[None, :]
-        dy = ys[:, None] - ys[None, :]
-        d = np.sqrt(dx * dx + dy * dy)
-        np.fill_diagonal(d, np.inf)
-        if n > 1:
-            min_sep = min(min_sep, float(d.min()))
-        close = set(zip(*np.nonzero(np.triu(d < limit))))
-        contacts += len(close - touching)
-        touching = close
         sim_t = core.sim_t(Now(w, ns))           # the common clock: 0 until the common start
-        near = np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]) <= tol
-        filled = (near & rest[:, None]).any(axis=0)
+        filled = referee.see(xs, ys, rest)
         if sim_t > 0 and filled.all() and core.traffic is not None and not core.traffic.unfillable:
             makespan = sim_t
             break
     assigned = [r for r in range(n) if assignment.get(r) is not None]
     unfilled = [] if math.isfinite(makespan) else [int(t) for t in np.flatnonzero(~filled)]
-    return SimResult(complete=math.isfinite(makespan), contacts=contacts, makespan_s=makespan,
-                     min_separation_m=min_sep, waiting_s=float(waiting[assigned].mean()) if assigned else 0.0,
+    return SimResult(complete=math.isfinite(makespan), contacts=referee.contacts, makespan_s=makespan,
+                     min_separation_m=referee.min_sep, waiting_s=float(waiting[assigned].mean()) if assigned else 0.0,
                      yields=sum(b.pilot.yields for b in robots), swaps=swaps, rotations=rotations, ticks=ticks,
                      unfilled=unfilled, refused=sum(b.refused for b in robots), phase=core.phase.value)

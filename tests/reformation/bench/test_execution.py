@@ -128,3 +128,20 @@ def test_the_live_timing_model_reports_as_the_process_does_and_completes():
     every_tick = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
                           replace(live, knots_only=False), execution._sim_rng("door", 8, 0), inst.lower_bound_s)
     assert every_tick.complete and every_tick.contacts == 0
+
+
+def test_both_modes_run_side_by_side_on_one_instance():
+    """--execution central,negotiated: the same instance and disturbances in both modes, rows per mode."""
+    args = argparse.ArgumentParser()
+    execution.configure(args)
+    ns = args.parse_args(["--execution", "central,negotiated"])
+    assert ns.execution == ["central", "negotiated"]
+    with pytest.raises(SystemExit):
+        args.parse_args(["--execution", "central,telepathy"])
+    rs = [execution.run_instance("corridor", 4, 0, {}, mode) for mode in ns.execution]
+    assert [r["execution"] for r in rs] == ["central", "negotiated"]
+    assert all(r["complete"] and r["contacts"] == 0 for r in rs)
+    assert rs[1]["messages_per_robot_s"] and rs[1]["busiest_inbox_per_s"] > 0
+    rows, total, _ = execution.summarise(rs)
+    assert [row["execution"] for row in rows] == ["central", "negotiated"]
+    assert total["instances"] == 2
