@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from reformation.coordinator.planning.geodesic import MOVES, Searcher
-from reformation.protocol.lockcells import MAX_SPLIT, lock_grid  # noqa: F401  (the lock grid, shared with the robots)
+from reformation.protocol.lockcells import MAX_SPLIT, LockGraph, lock_grid  # noqa: F401  (shared with the robots)
 from reformation.protocol.map import Grid
 
 Cell = tuple[int, int]
@@ -46,23 +46,14 @@ def _carries(field: np.ndarray, blocked: np.ndarray, cell: Cell) -> bool:
     return False
 
 
-class CellGraph:
-    """Free cells, their neighbours, and per-target distance fields (cells units)."""
+class CellGraph(LockGraph):
+    """Free cells, their neighbours (``LockGraph``'s), and every target's distance field (cells units), all
+    searched up front and searched again only where a dead robot's closed cells change them."""
 
     def __init__(self, grid: Grid, targets: np.ndarray):
-        self.grid = grid
-        self.res = float(grid.resolution)
-        self.targets: list[Point] = [(float(x), float(y)) for x, y in np.asarray(targets, float).reshape(-1, 2)]
-        self.target_cells: list[Cell] = [grid.cell_of(x, y) for x, y in self.targets]
-        self.closed = np.zeros_like(grid.blocked, dtype=bool)     # cells closed by dead robots
-        self._nbrs: dict[Cell, tuple[Cell, ...]] = {}
-        self._desc: dict[tuple[int, Cell], list[Cell]] = {}     # (target, cell) -> its descent, until a rebuild
+        super().__init__(grid, targets)
         self.fields: list[np.ndarray] = []
         self.rebuild()
-
-    @property
-    def blocked(self) -> np.ndarray:
-        return self.grid.blocked | self.closed
 
     def rebuild(self, only: list[int] | None = None) -> None:
         """Neighbour lists and distance fields (float32 cells) after a change of the closed cells; with
@@ -100,32 +91,6 @@ class CellGraph:
             for ix, iy in new:
                 f[iy, ix] = np.inf
         self.rebuild(only=stale)
-
-    def free(self, cell: Cell) -> bool:
-        ix, iy = cell
-        return 0 <= ix < self.grid.nx and 0 <= iy < self.grid.ny and not (
-            self.grid.blocked[iy, ix] or self.closed[iy, ix])
-
-    def neighbours(self, cell: Cell) -> tuple[Cell, ...]:
-        out = self._nbrs.get(cell)
-        if out is None:
-            ix, iy = cell
-            nb = []
-            for dx, dy in MOVES.tolist():
-                c = (ix + dx, iy + dy)
-                if not self.free(c):
-                    continue
-                if dx and dy and not (self.free((ix + dx, iy)) and self.free((ix, iy + dy))):
-                    continue
-                nb.append(c)
-            out = self._nbrs[cell] = tuple(nb)
-        return out
-
-    def centre(self, cell: Cell) -> Point:
-        return ((cell[0] + 0.5) * self.res, (cell[1] + 0.5) * self.res)
-
-    def cell_of(self, p: Point) -> Cell:
-        return self.grid.cell_of(p[0], p[1])
 
     def dist(self, target: int, cell: Cell) -> float:
         """Geodesic distance in cells from ``cell`` to target ``target`` (inf if cut off)."""
