@@ -60,39 +60,19 @@ def test_tokens_keep_robots_apart_under_delays_loss_and_stalls(seed):
     assert r.lost > 0
 
 
-def test_one_token_per_cell_at_every_tick():
-    """Between the robots (and the messages in flight) each cell's token is held at most once."""
-    world = World.of(OPEN, 0.4, [[0.5, 2.5], [11.5, 2.5], [5.5, 0.5]], [[11.5, 2.5], [0.5, 2.5], [5.5, 5.5]])
-    pilots = [Pilot(r, world.starts[r], halves=False) for r in range(3)]
-    negs = [Negotiator(world, r, pilots[r], r) for r in range(3)]
+def _fleet(world: World):
+    pilots = [Pilot(r, world.starts[r], halves=False) for r in range(len(world.starts))]
+    negs = [Negotiator(world, r, pilots[r], r) for r in range(len(world.starts))]
     for p in pilots:
         p.start(0.0)
-    flight: list = []
-    for k in range(1, 600):
-        t = k * 0.05
-        for m in flight:
-            negs[m.to].hear(m)
-        flight = []
-        for p, n in zip(pilots, negs):
-            p.tick(t)
-            flight += n.step(t, t)
-        held = [c for n in negs for c in n.held]
-        assert len(held) == len(set(held)), f"a token held twice at t={t}"
-    assert all(p.at_target() for p in pilots)
+    return pilots, negs
 
 
-def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
-    """Robots 0 and 1 meet head-on in a lane beside a pocket: robot 1 steps into the pocket (the paper's rule:
-    a step_back event, robot 1 giving way to robot 0), robot 0 passes, and both arrive."""
-    grid = _lane()
-    world = World.of(grid, 0.4, [[4.5, 1.5], [5.5, 1.5]], [[10.5, 1.5], [0.5, 1.5]])
-    pilots = [Pilot(r, world.starts[r], halves=False) for r in range(2)]
-    negs = [Negotiator(world, r, pilots[r], r) for r in range(2)]
-    for p in pilots:
-        p.start(0.0)
-    events = []
-    flight: list = []
-    for k in range(1, 1200):
+def _drive(negs, ticks: int, after_tick=None) -> list:
+    """Lock-step: every message sent in one tick arrives at the next; returns (robot, event) pairs.
+    ``after_tick(t)`` is called after every tick and stops the run when it returns True."""
+    events, flight = [], []
+    for k in range(1, ticks):
         t = k * 0.05
         for m in flight:
             negs[m.to].hear(m)
@@ -101,8 +81,30 @@ def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
             n.pilot.tick(t)
             flight += n.step(t, t)
             events += [(n.robot, e) for e in n.take_events()]
-        if all(p.at_target() for p in pilots):
+        if after_tick is not None and after_tick(t):
             break
+    return events
+
+
+def test_one_token_per_cell_at_every_tick():
+    """Between the robots (and the messages in flight) each cell's token is held at most once."""
+    world = World.of(OPEN, 0.4, [[0.5, 2.5], [11.5, 2.5], [5.5, 0.5]], [[11.5, 2.5], [0.5, 2.5], [5.5, 5.5]])
+    pilots, negs = _fleet(world)
+
+    def once(t):
+        held = [c for n in negs for c in n.held]
+        assert len(held) == len(set(held)), f"a token held twice at t={t}"
+
+    _drive(negs, 600, once)
+    assert all(p.at_target() for p in pilots)
+
+
+def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
+    """Robots 0 and 1 meet head-on in a lane beside a pocket: robot 1 steps into the pocket (the paper's rule:
+    a step_back event, robot 1 giving way to robot 0), robot 0 passes, and both arrive."""
+    world = World.of(_lane(), 0.4, [[4.5, 1.5], [5.5, 1.5]], [[10.5, 1.5], [0.5, 1.5]])
+    pilots, negs = _fleet(world)
+    events = _drive(negs, 1200, lambda t: all(p.at_target() for p in pilots))
     assert all(p.at_target() for p in pilots)
     backs = [(r, e.other) for r, e in events if e.kind == RightOfWayKind.STEP_BACK]
     assert backs == [(1, 0)]
