@@ -31,6 +31,7 @@ from reformation.protocol.messages import (
     DeadlockResolution,
     Message,
     MoveGrant,
+    Negotiation,
     Reassignment,
     RightOfWay,
     RobotPlan,
@@ -626,6 +627,16 @@ def sequence_gaps(seqs: Sequence[int]) -> int:
     return lost
 
 
+def _channel_gaps(entries: Sequence[Entry], idx: np.ndarray, seq: np.ndarray) -> int:
+    """Sequence gaps of one channel, counted per sender: many robots put on one robot's negotiation inbox,
+    each numbering its own messages on it (the ``robot`` field names the sender)."""
+    senders = np.fromiter((m.robot if isinstance(m := entries[i].msg, Negotiation) else -1 for i in idx),
+                          dtype=np.int64, count=len(idx))
+    if (senders == senders[0]).all() if len(senders) else True:
+        return sequence_gaps(seq[idx])
+    return sum(sequence_gaps(seq[idx][senders == s]) for s in np.unique(senders))
+
+
 def _pct(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else 0.0
 
@@ -655,7 +666,7 @@ def bus_metrics(entries: Sequence[Entry]) -> tuple[tuple[ChannelStats, ...], Bus
             topic=names[k], kind=str(kind), count=len(idx),
             rate_hz=float((len(idx) - 1) / span_s) if span_s > 0 else 0.0,
             latency_p50_ms=float(p50), latency_p99_ms=float(p99),
-            lost=sequence_gaps(seq[idx]), bytes=int(size[idx].sum()),
+            lost=_channel_gaps(entries, idx, seq), bytes=int(size[idx].sum()),
         ))
     channels.sort(key=lambda c: c.topic)
     totals = BusTotals(

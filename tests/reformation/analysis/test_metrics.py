@@ -291,3 +291,15 @@ def test_sum_of_costs_counts_each_robot_until_it_last_came_to_rest_spares_includ
     still = Track(2, np.array([0.0, 9.0]), np.array([[9, 9], [9, 9]], float))
     assert sum_of_costs({0: moving, 1: back, 2: still}, 0.0) == pytest.approx(9.0 + 5.0 + 0.0)
     assert sum_of_costs({0: moving}, 1.0) == pytest.approx(8.0)
+
+
+def test_an_inbox_written_by_many_robots_counts_gaps_per_sender():
+    """Negotiation inboxes: every sender numbers its own messages on the key, so gaps are per sender."""
+    from reformation.protocol.messages import CellAck
+
+    entries = []
+    for k, (sender, seq) in enumerate([(1, 0), (2, 0), (1, 1), (2, 1), (1, 2), (2, 3)]):   # robot 2's seq 2 lost
+        msg = CellAck(run=RUN, robot=sender, to=0, seq=seq, cell=(0, 0), version=k)
+        entries.append(_Entry("reform/r/robot/0/mx", k * 1000, k * 1000, 0, msg, b"x"))
+    channels, totals = bus_metrics(entries)
+    assert [c.lost for c in channels] == [1] and totals.lost == 1
