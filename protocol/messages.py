@@ -221,6 +221,7 @@ class CellDefer(Negotiation, kw_only=True, tag="cell_defer"):
     goal: int | None = None
     goal_version: int = 0
     waiting_for: int | None = None     # whom the holder itself waits for (None: nobody)
+    n: int = 0                         # the holder's defer counter: an older defer overtaken by a newer is dropped
 
 
 class SwapOffer(Negotiation, kw_only=True, tag="swap_offer"):

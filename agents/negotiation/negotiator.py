@@ -50,6 +50,7 @@ MAX_HOPS = 48             # a request forwarded this often is dropped (its origi
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
 REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
+SETTLE_BACKOFF_WALL_S = 1.0   # a parked robot that gave up a token it wanted for settling waits this long
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -114,6 +115,8 @@ class Negotiator:
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
         self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
+        self._defers = 0
+        self._defer_seen: dict[tuple[Cell, int], int] = {}  # (cell, holder) -> the newest defer number taken
         self.blocked_by: dict[Cell, tuple] = {}             # cell -> (holder, reason, wall, its vertex) of its defer
         self.next_cell: Cell | None = None                  # the cell my next leg heads for
         self._poked: dict[int, float] = {}
@@ -135,6 +138,7 @@ class Negotiator:
         self.vacated: Cell | None = None                             # the cell I stepped back out of
         self._step_options: list[Cell] = []                         # other cells to step back into
         self._vacated_wall = -math.inf
+        self._settle_after = -math.inf                              # wall s: settling waits while others pass
         self._wall = 0.0
         self._t = 0.0
 
@@ -258,8 +262,10 @@ class Negotiator:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
             return
-        if c in self.held:
-            self.queue.setdefault(c, {})[m.origin] = m     # served (or sent on with the token) in _serve
+        if c in self.held or (m.hops > 0 and c not in self.trail and self.world.home(c) != self.robot):
+            # mine, or sent on to me by the home while the token is on its way to me (it said I have it):
+            # queued, served or sent on with the token in _serve (not bounced back and forth meanwhile)
+            self.queue.setdefault(c, {})[m.origin] = m
             self._heard[(c, m.origin)] = self._wall
             return
         if c in self.lent and c == self.g.cell_of(self._pos()) and self._standing() and (
@@ -299,8 +305,9 @@ class Negotiator:
     def _on_defer(self, m: CellDefer) -> None:
         c = tuple(m.cell)
         w = self.wants.get(c)
-        if w is None or w.ask != m.ask:
-            return
+        if w is None or w.ask != m.ask or m.n < self._defer_seen.get((c, m.robot), 0):
+            return                                              # not for this want, or overtaken by a newer defer
+        self._defer_seen[(c, m.robot)] = m.n
         w.deferred_by = m.robot
         w.to = m.robot                                          # it holds the token: ask it next time
         self.blocked_by[c] = (m.robot, m.reason, self._wall, tuple(m.vertex))
@@ -317,11 +324,11 @@ class Negotiator:
                 continue
             tok = self.held.get(c)
             if tok is None:
-                if c not in self.wants:                        # I gave up on it: send them on
+                if c in self.trail:                             # it went on from me: send them after it
                     for r in reqs.values():
                         self._forward(r)
                     del self.queue[c]
-                continue
+                continue                                        # still on its way to me: they wait here
             first = min(reqs)
             m = reqs[first]
             if c not in needed and c not in self.reserved:
@@ -336,6 +343,8 @@ class Negotiator:
                 takers = [r for r in reqs if (r < self.robot and (self.stepping is None or r != self.gave_way_to))
                           or r in blockers or self.parked()]   # settling onto the target point waits for everybody
                 if takers:
+                    if self.parked():
+                        self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S   # and does not ask straight back
                     self._give(c, min(takers), tok)
                     continue
             mine = c == self.g.cell_of(self._pos())
@@ -390,8 +399,10 @@ class Negotiator:
         if self._deferred.get((c, m.origin)) == said:
             return
         self._deferred[(c, m.origin)] = said
+        self._defers += 1
         self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason=reason, vertex=self.vertex,
-                             goal=self.goal, goal_version=self.goal_version, waiting_for=self.waiting_for))
+                             goal=self.goal, goal_version=self.goal_version, waiting_for=self.waiting_for,
+                             n=self._defers))
 
     def _standing_asked(self, c: Cell, m: CellRequest) -> None:
         """Someone wants the cell I stand in: swap goals if I am parked, step back if it has the lower
@@ -524,7 +535,7 @@ class Negotiator:
             return None
         if v == self.g.target_cells[self.goal]:
             p = self.world.targets[self.goal]
-            return None if _same(a, p) else (p, "settle")
+            return None if _same(a, p) or self._wall < self._settle_after else (p, "settle")
         if not _same(a, self.g.centre(v)):
             return self.g.centre(v), "advance"     # off a start point or target point: to its cell's centre first,
             #                                        so its disc reaches into no other cell
