@@ -148,20 +148,14 @@ def render_one(r: Report, markdown: bool = False) -> str:
             ["robots", "from s", "to s", "closest m"],
             [[f"{c.a}-{c.b}", fmt(c.t_start, 2), fmt(c.t_end, 2), c.min_distance] for c in r.metrics.contacts],
             markdown)]
-    if r.metrics.yields:
-        ys = r.metrics.yields
-        shown = ys[:MAX_EVENT_ROWS]
-        out += ["", h("Yields (robot gave way to other)"), table(
-            ["t s", "robot", "other"], [[fmt(y.t, 2), y.robot, y.other] for y in shown], markdown)]
-        if len(ys) > len(shown):
-            out.append(f"... {len(ys) - len(shown)} more (--json or --csv DIR for all)")
-    if r.metrics.step_backs:
-        bs = r.metrics.step_backs
-        shown = bs[:MAX_EVENT_ROWS]
-        out += ["", h("Step-backs (robot stepped back one body position for other)"), table(
-            ["t s", "robot", "other"], [[fmt(b.t, 2), b.robot, b.other] for b in shown], markdown)]
-        if len(bs) > len(shown):
-            out.append(f"... {len(bs) - len(shown)} more (--json or --csv DIR for all)")
+    for title, events in (("Yields (robot gave way to other)", r.metrics.yields),
+                          ("Step-backs (robot stepped back one body position for other)", r.metrics.step_backs)):
+        if events:
+            shown = events[:MAX_EVENT_ROWS]
+            out += ["", h(title), table(
+                ["t s", "robot", "other"], [[fmt(e.t, 2), e.robot, e.other] for e in shown], markdown)]
+            if len(events) > len(shown):
+                out.append(f"... {len(events) - len(shown)} more (--json or --csv DIR for all)")
     group = len(r.channels) > MAX_CHANNEL_ROWS
     out += ["", h("Bus" + (" (robot channels grouped; --json or --csv DIR for each)" if group else "")),
             table(CHANNEL_HEADERS, channel_rows(r.channels, group), markdown)]
