@@ -441,14 +441,7 @@ class RobotNode:
 
     def run_loop(self) -> int:
         self.subscribe()
-        try:
-            self.loop()
-        except NotImplementedError as exc:
-            # a build whose Negotiator is only its interface: the robot cannot negotiate, so it says so and
-            # leaves (the run fails at once, rather than waiting for its time bound)
-            log.error("robot %d: negotiated execution is not available in this build (%s): exiting", self.robot,
-                      exc or "Negotiator not implemented")
-            return 1
+        self.loop()
         if self.negotiated:
             log.info("robot %d: negotiated: %s; %d grants ignored; payloads the bus dropped %s; %d ticks, %d wake-ups "
                      "by news", self.robot, self.inbox_mx.summary(), self.ignored_grants,

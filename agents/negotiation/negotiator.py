@@ -195,7 +195,7 @@ class Negotiator:
         for msg in inbox:
             self._handle(msg)
         needed = self._needed()
-        self._withdraw()
+        self._withdraw(needed)
         self._serve(needed)
         if self.pilot.started:
             self._decide(needed)
@@ -510,11 +510,8 @@ class Negotiator:
         (x1, y1), (x2, y2) = seg
         return point_segment(a[0], a[1], x1, y1, x2, y2) <= 1e-9
 
-    def _withdraw(self) -> None:
-        """Struck off the tokens of lent cells my disc no longer reaches (and my route no longer sweeps)."""
-        if not self.lent:
-            return
-        needed = self._needed()
+    def _withdraw(self, needed: set[Cell]) -> None:
+        """Struck off the tokens of lent cells my disc no longer reaches (``needed``: what my route sweeps)."""
         for c in [c for c in self.lent if c not in needed]:
             lend = self.lent.pop(c)[2]
             to = self.trail.get(c, self.world.home(c))
