@@ -278,6 +278,9 @@ class RobotNode:
         g = neg.world.graph.grid
         log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
                  g.resolution, g.nx, g.ny)
+        if self.mx_verifier is None:      # said only when it matters: central execution has no such messages
+            log.info("robot %d: negotiation messages are not checked for their sender's signature (no --robot-keys)",
+                     self.robot)
 
     def negotiate(self) -> None:
         """What came on the inbox to the Negotiator, then one step of it after the pilot's last tick: its

@@ -130,7 +130,6 @@ def run(args: argparse.Namespace) -> int:
 def _negotiation_keys(args):
     """(this robot's signer, the check on its inbox) from ``--signing-key`` and ``--robot-keys`` (each None
     when not given); SigningError names a key file that does not load."""
-    import logging
 
     signer = peers = None
     if args.signing_key is not None:
@@ -141,7 +140,4 @@ def _negotiation_keys(args):
         from reformation.protocol.signing import PeerVerifier
 
         peers = PeerVerifier.from_file(args.robot_keys)
-    else:
-        logging.getLogger("agent").info("robot %d: negotiation messages are not checked for their sender's "
-                                        "signature (no --robot-keys)", args.id)
     return signer, peers
