@@ -9,6 +9,12 @@ instance's lower bound, waiting, wall seconds per instance. Rows that miss the
 targets (complete, 0 contacts, makespan <= 2 x LB; 1.2 x for the paper layouts)
 are listed with seeds to reproduce: ``reform bench execution --case door:32:7``.
 
+``--kill-coordinator-at F`` kills the coordinator in the simulator once the common clock reaches
+F x the instance's lower bound, never to restart: in central execution its core decides and sends nothing
+from then on (robots coast to the end of their grants and stand, so the instance fails at its time bound
+unless it was complete by then); in negotiated execution it took no part after the start anyway. Rows and
+instances carry ``kill_coordinator_at`` (F, or None) and instances ``coordinator_killed_s``.
+
 Nothing here asserts; the tests hold the assertions.
 """
 
@@ -60,6 +66,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loss", type=_non_negative, default=0.0, metavar="P",
                         help="negotiated: the share of robot-to-robot messages lost (re-sent by the protocol; "
                              "default 0)")
+    parser.add_argument("--kill-coordinator-at", type=_non_negative, default=None, metavar="F",
+                        help="kill the coordinator once the common clock reaches F x each instance's lower bound, "
+                             "never restarted (central: no grants from then on; negotiated: it has no part then)")
     parser.add_argument("--live-speed", type=_positive, default=None, metavar="S",
                         help="a live run's timing at --speed S instead of the disturbances: its bus latency, the "
                              "robots' reports (knots) and the coordinator's reach (one timing model)")
@@ -121,22 +130,24 @@ def _sim_rng(family: str, size, seed: int):
 
 
 def run_instance(family: str, size, seed: int, config: dict | None = None, execution: str = "central",
-                 loss: float = 0.0) -> dict:
+                 loss: float = 0.0, kill_coordinator_at: float | None = None) -> dict:
     """Generate, plan and simulate one instance; its figures (wall seconds include planning).
-    ``config``: SimConfig fields to change (the disturbances); ``execution``: central or negotiated."""
+    ``config``: SimConfig fields to change (the disturbances); ``execution``: central or negotiated;
+    ``kill_coordinator_at``: the coordinator dies at this fraction of the instance's lower bound (None: never)."""
     from reformation.bench.execution_families import generate
     from reformation.bench.simulate import SimConfig, simulate
 
     t0 = time.perf_counter()
     inst = generate(family, size, seed)
     t1 = time.perf_counter()
+    kill_s = None if kill_coordinator_at is None else kill_coordinator_at * inst.lower_bound_s
     extra = {}
     if execution == "negotiated":
         from reformation.bench.negotiated import simulate_negotiated
 
         res = simulate_negotiated(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
                                   SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
-                                  loss=loss)
+                                  loss=loss, kill_coordinator_s=kill_s)
         span = res.makespan_s if res.complete else max(res.ticks, 1) * SimConfig(**(config or {})).robot_dt
         per = len(inst.starts) * span
         extra = {"step_backs": int(res.step_backs), "lost": int(res.lost),
@@ -144,7 +155,8 @@ def run_instance(family: str, size, seed: int, config: dict | None = None, execu
                  "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
     else:
         res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
-                       SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s)
+                       SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
+                       kill_coordinator_s=kill_s)
     t2 = time.perf_counter()
     return {
         "execution": execution, "family": family, "size": size, "seed": int(seed), "name": inst.name,
@@ -155,6 +167,7 @@ def run_instance(family: str, size, seed: int, config: dict | None = None, execu
         "waiting_s": float(res.waiting_s), "min_separation_m": float(res.min_separation_m),
         "yields": int(res.yields), "swaps": int(res.swaps), "rotations": int(res.rotations),
         "step_backs": 0, "unfilled": [int(u) for u in res.unfilled],
+        "kill_coordinator_at": kill_coordinator_at, "coordinator_killed_s": res.coordinator_killed_s,
         "gen_s": t1 - t0, "sim_s": t2 - t1, "wall_s": t2 - t0, **extra,
     }
 
@@ -220,12 +233,15 @@ def _row(family: str, size: str, rs: list[dict]) -> dict:
     ratios = [r["ratio"] for r in done]
     target = target_ratio(family) if family != "all" else None
     modes = sorted({r.get("execution", "central") for r in rs})
+    kills = {r.get("kill_coordinator_at") for r in rs}
     msgs: dict[str, float] = {}
     for r in rs:
         for k, v in r.get("messages_per_robot_s", {}).items():
             msgs[k] = msgs.get(k, 0.0) + v / len(rs)
     return {
         "execution": ",".join(modes), "family": family, "size": size, "instances": len(rs),
+        "kill_coordinator_at": kills.pop() if len(kills) == 1 else None,
+        "killed": sum(r.get("coordinator_killed_s") is not None for r in rs),
         "step_backs": sum(r.get("step_backs", 0) for r in rs), "swaps": sum(r.get("swaps", 0) for r in rs),
         "rotations": sum(r.get("rotations", 0) for r in rs), "messages_per_robot_s": msgs,
         "busiest_inbox_per_s": max((r.get("busiest_inbox_per_s", 0.0) for r in rs), default=0.0),
@@ -268,8 +284,9 @@ def _case_text(r: dict) -> str:
     return f"  {r.get('execution', 'central')} {r['family']}:{r['size']}:{r['seed']}  " + ", ".join(why)
 
 
-def run_scenario(spec: str, config: dict | None = None, seed: int = 0) -> dict:
-    """Plan a scenario (file or built-in) with the optimal planner and simulate it; its figures."""
+def run_scenario(spec: str, config: dict | None = None, seed: int = 0,
+                 kill_coordinator_at: float | None = None) -> dict:
+    """Plan a scenario (file or built-in) with the optimal planner and simulate it (central); its figures."""
     import zlib
 
     import numpy as np
@@ -287,12 +304,14 @@ def run_scenario(spec: str, config: dict | None = None, seed: int = 0) -> dict:
     lb = lower_bound(grid, sc.robots, sc.targets, sc.robot_radius).seconds
     cfg = SimConfig(**(config or {}))
     res = simulate(grid, sc.robot_radius, sc.robots, sc.targets, {a.robot: a.target for a in p.assignment}, cfg,
-                   np.random.default_rng([zlib.crc32(sc.name.encode()), seed]), lb, clearance_m=sc.clearance_m)
+                   np.random.default_rng([zlib.crc32(sc.name.encode()), seed]), lb, clearance_m=sc.clearance_m,
+                   kill_coordinator_s=None if kill_coordinator_at is None else kill_coordinator_at * lb)
     return {
         "scenario": sc.name, "robots": int(sc.n_robots), "targets": int(sc.n_targets), "speed": cfg.speed,
         "complete": bool(res.complete), "contacts": int(res.contacts), "makespan_s": float(res.makespan_s),
         "lower_bound_s": float(lb), "ratio": float(res.makespan_s / lb) if res.complete and lb else math.inf,
         "min_separation_m": float(res.min_separation_m), "swaps": int(res.swaps), "rotations": int(res.rotations),
+        "kill_coordinator_at": kill_coordinator_at, "coordinator_killed_s": res.coordinator_killed_s,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -300,19 +319,19 @@ def run_scenario(spec: str, config: dict | None = None, seed: int = 0) -> dict:
 def run(args: argparse.Namespace) -> int:
     if args.scenario:
         for spec in args.scenario:
-            r = run_scenario(spec, disturbances(args), args.seed)
+            r = run_scenario(spec, disturbances(args), args.seed, args.kill_coordinator_at)
             print(json.dumps(r, default=str) if args.json else
                   "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
         return 0
     if args.case:
         for text in args.case:
             for mode in args.execution:
-                r = run_instance(*_parse_case(text), disturbances(args), mode, args.loss)
+                r = run_instance(*_parse_case(text), disturbances(args), mode, args.loss, args.kill_coordinator_at)
                 print(json.dumps(r, default=str) if args.json else
                       "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
         return 0
-    todo = [(*t, disturbances(args), mode, args.loss) for t in tasks(args.quick, args.seed, args.family or None)
-            for mode in args.execution]
+    todo = [(*t, disturbances(args), mode, args.loss, args.kill_coordinator_at)
+            for t in tasks(args.quick, args.seed, args.family or None) for mode in args.execution]
     todo.sort(key=lambda t: -_COST.get(t[0], 1.0) * (1 + (t[1] if isinstance(t[1], int) else 50) / 50))
     load0 = os.getloadavg()
     t0 = time.perf_counter()
@@ -339,6 +358,7 @@ def run(args: argparse.Namespace) -> int:
     rows, total, flagged = summarise(results)
     if args.json:
         json.dump({"quick": args.quick, "seed": args.seed, "workers": workers, "wall_s": wall,
+                   "kill_coordinator_at": args.kill_coordinator_at,
                    "loadavg_start": load0, "loadavg_end": load1, "rows": rows, "total": total,
                    "flagged": flagged}, sys.stdout, indent=2, default=str)
         sys.stdout.write("\n")
@@ -356,10 +376,16 @@ def run(args: argparse.Namespace) -> int:
     cfg = SimConfig(**disturbances(args))
     print(f"disturbances: delays U(0, {cfg.latency_s:g}) s, {cfg.jitter:.0%} ticks missed, "
           f"{cfg.stall_rate:g} stalls of up to {cfg.stall_max_s:g} s per robot per s")
+    if args.kill_coordinator_at is not None:
+        killed = sum(r["coordinator_killed_s"] is not None for r in results)
+        print(f"coordinator killed at {args.kill_coordinator_at:g} x LB of each instance, never restarted "
+              f"({killed} of {len(results)} instances ran that long; central: no grants after it)")
     print("targets: complete, 0 contacts, ms/LB <= 2.0 (paper <= 1.2); '>tgt' counts completed instances "
           "over the ratio target; ms/LB over completed instances")
     if flagged:
-        print(f"\n{len(flagged)} instances miss a target (reproduce: reform bench execution --case F:SIZE:SEED):")
+        again = "" if args.kill_coordinator_at is None else f" --kill-coordinator-at {args.kill_coordinator_at:g}"
+        print(f"\n{len(flagged)} instances miss a target (reproduce: reform bench execution --case F:SIZE:SEED"
+              f"{again}):")
         shown: dict[str, int] = {}
         for r in flagged:
             key = f"{r['family']}:{r['size']}"

@@ -7,6 +7,12 @@ loaded machine do: every message is delayed by up to ``latency_s`` simulated sec
 others), a share ``loss`` of messages is lost (the protocol re-sends), robots' ticks jitter, and single
 robots stall (they neither move nor hear) for up to ``stall_max_s``. Contacts are judged on the robots'
 true positions every tick. Pure: no clock, no bus; seeded randomness passed in.
+
+The coordinator's part here is all before the common start: it gives the goals (``assignment``) and the
+start (every robot sets off at t = 0). Live it would also re-pace the clock and end the run with Shutdown;
+here the clock keeps its pace and the referee ends the run. So a coordinator killed at any t >= 0
+(``kill_coordinator_s``) changes nothing for the robots: its death is recorded
+(``coordinator_killed_s``, once the clock reaches it), and nothing the robots do reads it.
 """
 
 from __future__ import annotations
@@ -36,8 +42,11 @@ class NegotiatedResult(SimResult):
 def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
                         assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
                         lower_bound_s: float | None = None, clearance_m: float = 0.0, loss: float = 0.0,
-                        world: World | None = None) -> NegotiatedResult:
-    """Run one instance (robots at ``starts``, goals ``assignment``) until every target is filled or the bound."""
+                        world: World | None = None, kill_coordinator_s: float | None = None) -> NegotiatedResult:
+    """Run one instance (robots at ``starts``, goals ``assignment``) until every target is filled or the bound.
+    ``kill_coordinator_s``: the coordinator dies at this simulated s (after it gave the goals and the start)."""
+    if kill_coordinator_s is not None and not kill_coordinator_s >= 0:
+        raise ValueError(f"kill_coordinator_s {kill_coordinator_s}: the common clock starts at 0")
     starts = np.asarray(starts, float).reshape(-1, 2)
     targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
@@ -45,9 +54,11 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     world.graph.keep = max(world.graph.keep, len(targets))   # one graph for the whole fleet here: keep every field
     bound = cfg.max_sim_s if cfg.max_sim_s is not None else 6.0 * (lower_bound_s or 60.0) + 120.0
     pilots = [Pilot(r, tuple(starts[r]), max_speed=cfg.max_speed, halves=False) for r in range(n)]
+    # the coordinator's part: the goals and the common start, both before t = 0
     negs = [Negotiator(world, r, pilots[r], assignment.get(r)) for r in range(n)]
     for p in pilots:
         p.start(0.0)
+    killed_s: float | None = None
     queue: list = []
     seq = 0
     wall_dt = cfg.robot_dt / cfg.speed
@@ -63,6 +74,8 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     filled = np.zeros(len(targets), dtype=bool)
     while w * cfg.speed <= bound:
         t = w * cfg.speed
+        if killed_s is None and kill_coordinator_s is not None and t >= kill_coordinator_s:
+            killed_s = t                                  # it would hear states and send nothing the robots need
         while queue and queue[0][0] <= w:
             _, _, msg = heapq.heappop(queue)
             received[msg.to] += 1
@@ -108,4 +121,5 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         unfilled=[] if math.isfinite(makespan) else [int(i) for i in np.flatnonzero(~filled)],
         phase="complete" if math.isfinite(makespan) else "failed",
         step_backs=sum(g.step_backs for g in negs), messages=sent,
-        busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost)
+        busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost,
+        coordinator_killed_s=killed_s)

@@ -10,6 +10,11 @@ simulated seconds (and may overtake others), robots' ticks jitter, and single
 robots stall for up to ``stall_max_s``. Contacts are judged on the robots' true
 positions every robot tick. Pure: no clock, no bus; seeded randomness passed in.
 
+The coordinator may be killed (``kill_coordinator_s``, on the common clock) and never restarted: from
+then on its core hears nothing, decides nothing and sends nothing (what it sent before is still
+delivered); robots coast to the end of the legs they were granted and stand, and the run ends when the
+true positions fill every target or at the time bound.
+
 Time: a virtual wall clock (seconds from 0) drives the core, as the wall clock
 drives the process; simulated time runs ``speed`` times faster, as a run's
 ``--speed``, so the core's 0.05 s decision tick is ``coord_dt`` simulated s. As
@@ -107,6 +112,7 @@ class SimResult:
     unfilled: list[int] = field(default_factory=list)     # targets the true positions leave unfilled at the end
     refused: int = 0                # plans and grants robots refused (agents/vetting.py): 0 unless a bug
     phase: str = ""                 # the coordinator's phase at the end
+    coordinator_killed_s: float | None = None   # simulated s (common clock) the coordinator was killed; None: never
 
 
 @dataclass
@@ -241,8 +247,13 @@ class SimRobot:
 
 def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
              assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
-             lower_bound_s: float | None = None, clearance_m: float = 0.0) -> SimResult:
-    """Run one instance (robots already at ``starts``, the plan ``assignment``) to completion or the time bound."""
+             lower_bound_s: float | None = None, clearance_m: float = 0.0,
+             kill_coordinator_s: float | None = None) -> SimResult:
+    """Run one instance (robots already at ``starts``, the plan ``assignment``) to completion or the time bound.
+    ``kill_coordinator_s``: the coordinator dies once the common clock reaches this (simulated s after the
+    common start, so after it sent the start) and is never restarted; None: it lives."""
+    if kill_coordinator_s is not None and not kill_coordinator_s >= 0:
+        raise ValueError(f"kill_coordinator_s {kill_coordinator_s}: the common clock starts at 0")
     starts = np.asarray(starts, float).reshape(-1, 2)
     targets = np.asarray(targets, float).reshape(-1, 2)
     n = len(starts)
@@ -303,6 +314,7 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     w = 0.0
     sim_t = 0.0
     filled = np.zeros(len(targets), dtype=bool)
+    killed_s: float | None = None  # the common clock's time when the coordinator died
     # the run ends when the robots' true positions fill every target, at the time bound, or once every robot
     # has heard the coordinator's Shutdown (it ended the run, judging by reported states) and stopped
     while sim_t <= bound and not all(b.halted for b in robots):
@@ -313,13 +325,15 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
                 ack = robots[to].hear(msg, now.epoch_ns)
                 if ack is not None:
                     send(-1, ack, w)
+            elif killed_s is not None:
+                continue                           # nobody listens on the coordinator's keys any more
             elif isinstance(msg, tuple):
                 post(core.alive(msg[1], True, now), w)
             else:
                 wakeup.hear(msg)
                 post(core.receive(msg, now), w)
         # as the process: news from a robot makes the core decide at once (once per batch here)
-        if wakeup.hasten(core, w) or w >= core.next_turn_s - 1e-9:
+        if killed_s is None and (wakeup.hasten(core, w) or w >= core.next_turn_s - 1e-9):
             post(core.turn(Now(w, epoch(w))), w)
         ticks += 1
         w = ticks * wall_dt
@@ -350,6 +364,9 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
             if mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
         sim_t = core.sim_t(Now(w, ns))           # the common clock: 0 until the common start
+        if (killed_s is None and kill_coordinator_s is not None and core.clock is not None
+                and ns >= core.clock.start_wall_ns and sim_t >= kill_coordinator_s):
+            killed_s = sim_t                     # the clock goes on as the robots keep it (pure, as they heard it)
         filled = referee.see(xs, ys, rest)
         if sim_t > 0 and filled.all() and core.traffic is not None and not core.traffic.unfillable:
             makespan = sim_t
@@ -359,4 +376,5 @@ def simulate(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
     return SimResult(complete=math.isfinite(makespan), contacts=referee.contacts, makespan_s=makespan,
                      min_separation_m=referee.min_sep, waiting_s=float(waiting[assigned].mean()) if assigned else 0.0,
                      yields=sum(b.pilot.yields for b in robots), swaps=swaps, rotations=rotations, ticks=ticks,
-                     unfilled=unfilled, refused=sum(b.refused for b in robots), phase=core.phase.value)
+                     unfilled=unfilled, refused=sum(b.refused for b in robots), phase=core.phase.value,
+                     coordinator_killed_s=killed_s)

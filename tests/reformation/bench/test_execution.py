@@ -145,3 +145,29 @@ def test_both_modes_run_side_by_side_on_one_instance():
     rows, total, _ = execution.summarise(rs)
     assert [row["execution"] for row in rows] == ["central", "negotiated"]
     assert total["instances"] == 2
+
+
+def test_a_killed_coordinator_stops_central_execution_and_not_negotiated():
+    """--kill-coordinator-at 0.3: at 0.3 x LB the coordinator dies for good. Central robots coast to the end
+    of their grants and stand, so the instance that completes with a living coordinator never does;
+    negotiating robots never needed it after the start and complete as they do with it, without contact."""
+    args = argparse.ArgumentParser()
+    execution.configure(args)
+    ns = args.parse_args(["--execution", "central,negotiated", "--kill-coordinator-at", "0.3"])
+    assert ns.kill_coordinator_at == 0.3
+    with pytest.raises(SystemExit):
+        args.parse_args(["--kill-coordinator-at", "-1"])
+    alive = {m: execution.run_instance("corridor", 4, 0, {}, m) for m in ns.execution}
+    killed = {m: execution.run_instance("corridor", 4, 0, {}, m, 0.0, 0.3) for m in ns.execution}
+    lb = alive["central"]["lower_bound_s"]
+    assert all(r["complete"] and r["contacts"] == 0 and r["coordinator_killed_s"] is None for r in alive.values())
+    assert alive["central"]["makespan_s"] > 0.3 * lb       # it had work left when the coordinator died
+    c = killed["central"]
+    assert c["coordinator_killed_s"] == pytest.approx(0.3 * lb, abs=0.2)
+    assert not c["complete"] and c["unfilled"] and c["contacts"] == 0
+    n = killed["negotiated"]
+    assert n["complete"] and n["contacts"] == 0 and n["coordinator_killed_s"] == pytest.approx(0.3 * lb, abs=0.2)
+    assert n["makespan_s"] == alive["negotiated"]["makespan_s"]
+    rows, _, _ = execution.summarise(list(killed.values()))
+    assert [(r["execution"], r["kill_coordinator_at"], r["complete_pct"]) for r in rows] == [
+        ("central", 0.3, 0.0), ("negotiated", 0.3, 100.0)]
