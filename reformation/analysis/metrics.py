@@ -22,7 +22,7 @@ import numpy as np
 
 from reformation.analysis.integrity import Integrity
 from reformation.analysis.tracks import DEFAULT_DT, Contact, Proximity, Track, build_track, proximity
-from reformation.protocol.kinds import RightOfWayKind, RobotMode
+from reformation.protocol.kinds import Execution, RightOfWayKind, RobotMode
 from reformation.protocol.map import ARRIVAL_TOLERANCE_M, polyline_length, setup_grid
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
@@ -60,6 +60,9 @@ class RobotMetrics:
     lost: bool = False
     step_backs: int = 0             # times it stepped back one body position for a lower number (negotiated)
     step_backs_received: int = 0    # times another robot stepped back for it
+    negotiation_msgs_sent: int = 0  # negotiation messages it sent (recorded on the receivers' inboxes)
+    negotiation_msgs_per_moving_wall_s: float | None = None   # see negotiation_rate; None: not negotiated or
+    #                                                           it never moved
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,11 @@ class Totals:
     step_s: float | None = None           # simulated s of one MAPF step: a cell at full speed (resolution / v)
     step_backs: int = 0                   # step-back events (negotiated execution): a robot stepped back one
     #                                       body position for a lower-numbered one (the paper's rule)
+    execution: str = ""                   # negotiated (Replay.negotiated), else the first setup's ("": none)
+    negotiation_messages: int = 0         # negotiation messages recorded, all senders
+    negotiation_msgs_per_moving_robot_wall_s_mean: float | None = None   # negotiation_rate, mean over the robots
+    negotiation_msgs_per_moving_robot_wall_s_max: float | None = None    # that moved (None: not negotiated)
+    negotiation_msgs_per_moving_robot_wall_s_max_robot: int | None = None   # the robot of the max
 
     @property
     def makespan_over_lb(self) -> float | None:
@@ -155,6 +163,8 @@ class _RobotTally:
     plans: list[RobotPlan] = field(default_factory=list)
     arrivals: list[Arrival] = field(default_factory=list)
     sent: dict = field(default_factory=dict)           # target -> metres of the plan that last sent it there
+    mx_sent_ns: list[int] = field(default_factory=list)   # sender's stamp (wall ns) of each negotiation message
+    #                                                       it sent
     sent_target: object = "none"                       # the target of the last plan heard (sentinel: none yet)
 
     def order(self) -> np.ndarray:
@@ -209,6 +219,12 @@ class Replay:
     first_setup_ns: int | None = None              # publish stamp of the first run setup
     integrity: Integrity = field(default_factory=Integrity)
 
+    @property
+    def negotiated(self) -> bool:
+        """Negotiated execution: the setup or the start says so, or robots sent negotiation messages."""
+        said = [x.execution for x in (self.setup, self.start) if x is not None]
+        return Execution.NEGOTIATED in said or any(rb.mx_sent_ns for rb in self.robots.values())
+
     def feed(self, m: Message) -> None:
         self.integrity.feed(m)
         if isinstance(m, RobotState):
@@ -222,6 +238,8 @@ class Replay:
             rb.stamp_ns.append(m.stamp_ns)
             rb.nexts.append(m.next)
             rb.reached.append(m.reached)
+        elif isinstance(m, Negotiation):
+            self.robots[m.robot].mx_sent_ns.append(int(m.stamp_ns))      # ``robot`` is the sender
         elif isinstance(m, MoveGrant):
             rb = self.robots[m.robot]
             if m.first <= len(rb.route):        # append-only, as the robot applies it
@@ -425,6 +443,22 @@ def yield_time(rb: _RobotTally, order: np.ndarray) -> float:
     return float(dur[giving].sum())
 
 
+def negotiation_rate(rb: _RobotTally) -> float | None:
+    """Negotiation messages per moving robot per wall second, for one robot: the negotiation messages it
+    *sent* (those it received do not count) stamped within its moving span, over that span in wall seconds.
+    Its moving span runs from its first to its last recorded state in mode ``moving`` (ends included, stops
+    in between included), by wall time. Wall times are the senders' stamps (``stamp_ns``, the MCAP publish
+    time; states and negotiation messages of a robot carry its own process's clock). None when it has no
+    moving span: fewer than two moving states at distinct wall times. The issue's target: <= 30 at
+    ``--speed 10``."""
+    moving = [ns for ns, mode in zip(rb.stamp_ns, rb.mode) if mode == RobotMode.MOVING and ns > 0]
+    if len(moving) < 2 or max(moving) <= min(moving):
+        return None
+    a, b = min(moving), max(moving)
+    sent = np.asarray(rb.mx_sent_ns, dtype=np.int64)
+    return float(((sent >= a) & (sent <= b)).sum() / ((b - a) / 1e9))
+
+
 def planned_length(rb: _RobotTally, target: int | None) -> float:
     """Metres of the plan that sent it to ``target`` (the last one that changed its target to it)."""
     if target is None:
@@ -446,6 +480,7 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
     for ev in rp.step_backs:
         backs[ev.robot] += 1
         backed_for[ev.other] += 1
+    negotiated = rp.negotiated
     out: list[RobotMetrics] = []
     for r in sorted(set(rp.robots) | set(rp.book.target_of) | set(range(fleet_size(rp)))):
         rb = rp.robots.get(r) or _RobotTally()
@@ -466,6 +501,8 @@ def robot_figures(rp: Replay, tracks: dict[int, Track], prox: Proximity,
             waiting_s=standing_time(rb, order), yield_s=yield_time(rb, order),
             min_separation=prox.min_separation.get(r, math.inf), nearest=prox.nearest.get(r),
             lost=r in rp.lost, step_backs=backs[r], step_backs_received=backed_for[r],
+            negotiation_msgs_sent=len(rb.mx_sent_ns),
+            negotiation_msgs_per_moving_wall_s=negotiation_rate(rb) if negotiated else None,
         ))
     return tuple(out)
 
@@ -499,6 +536,9 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
     total = sum(rm.planned_length for rm in assigned)
     total_exec = sum(rm.executed_length for rm in assigned)
     all_t = [t for rb in rp.robots.values() for t in rb.t]
+    rates = [(rm.negotiation_msgs_per_moving_wall_s, rm.robot) for rm in robots
+             if rm.negotiation_msgs_per_moving_wall_s is not None]
+    busiest = max(rates, key=lambda c: (c[0], -c[1]), default=(None, None))
     return Totals(
         robots=fleet_size(rp), targets=target_count(rp), assigned=len(assigned), arrived=len(arrived),
         complete=complete, makespan_s=None if makespan is None else float(makespan),
@@ -521,6 +561,11 @@ def run_totals(rp: Replay, robots: tuple[RobotMetrics, ...], prox: Proximity,
         sum_of_costs_s=sum_of_costs(tracks, start.t) if tracks else None,
         step_s=float(setup.resolution) / MAX_SPEED_MPS if setup is not None else None,
         step_backs=len(rp.step_backs),
+        execution=Execution.NEGOTIATED.value if rp.negotiated else setup.execution.value if setup else "",
+        negotiation_messages=sum(rm.negotiation_msgs_sent for rm in robots),
+        negotiation_msgs_per_moving_robot_wall_s_mean=float(np.mean([v for v, _ in rates])) if rates else None,
+        negotiation_msgs_per_moving_robot_wall_s_max=busiest[0],
+        negotiation_msgs_per_moving_robot_wall_s_max_robot=busiest[1],
     )
 
 

@@ -63,6 +63,7 @@ def totals_rows(r: Report) -> list[list]:
          f"{t.clearance_breaches} (clearance {t.clearance_m:g} m)" if t.clearance_m else "- (no clearance set)"],
         ["yields", str(t.yields)],
         ["step-backs (robot stepped back for a lower number)", step_backs_text(r)],
+        *negotiation_rows(r),
         ["waiting (sim s, all robots)", fmt(t.waiting_s, 2)],
         ["giving way (sim s, all robots)", fmt(t.yield_s, 2)],
         ["deadlock resolutions", str(t.deadlock_resolutions)],
@@ -79,6 +80,19 @@ def totals_rows(r: Report) -> list[list]:
     ]
 
 
+def negotiation_rows(r: Report) -> list[list]:
+    """Negotiated runs only: the negotiation messages, and those each robot sent per wall s of its moving span
+    (``metrics.negotiation_rate``), mean and max over the robots that moved."""
+    t = r.totals
+    if t.execution != "negotiated" and not t.negotiation_messages:
+        return []
+    mx = t.negotiation_msgs_per_moving_robot_wall_s_max
+    who = "" if mx is None else f" (robot {t.negotiation_msgs_per_moving_robot_wall_s_max_robot})"
+    return [["negotiation messages (sent, recorded)", str(t.negotiation_messages)],
+            ["negotiation msgs sent per moving robot per wall s (mean / max)",
+             f"{fmt(t.negotiation_msgs_per_moving_robot_wall_s_mean, 2)} / {fmt(mx, 2)}{who}"]]
+
+
 def step_backs_text(r: Report, most: int = 5) -> str:
     """``3 (robot 7: 2, robot 5: 1)``: the total, and the robots that stepped back most."""
     t = r.totals
@@ -93,10 +107,23 @@ ROBOT_HEADERS = ["robot", "target", "planned m", "executed m", "start s", "arriv
                  "yields recv", "step-backs", "waiting s", "yield s", "min sep m", "nearest", "lost"]
 
 
+MX_HEADER = "mx sent / moving wall s"    # negotiated runs: metrics.negotiation_rate per robot
+
+
+def _negotiated(r: Report) -> bool:
+    return bool(negotiation_rows(r))
+
+
+def robot_headers(r: Report) -> list[str]:
+    return ROBOT_HEADERS + [MX_HEADER] if _negotiated(r) else ROBOT_HEADERS
+
+
 def robot_rows(r: Report) -> list[list]:
+    mx = _negotiated(r)
     return [[rm.robot, rm.target, rm.planned_length, rm.executed_length, fmt(rm.start_t, 2),
              fmt(rm.arrival_t, 2), rm.yields_given, rm.yields_received, rm.step_backs, fmt(rm.waiting_s, 2),
-             fmt(rm.yield_s, 2), rm.min_separation, rm.nearest, rm.lost] for rm in r.metrics.robots]
+             fmt(rm.yield_s, 2), rm.min_separation, rm.nearest, rm.lost]
+            + ([fmt(rm.negotiation_msgs_per_moving_wall_s, 2)] if mx else []) for rm in r.metrics.robots]
 
 
 CHANNEL_HEADERS = ["topic", "kind", "count", "rate Hz", "lat p50 ms", "lat p99 ms", "lost", "bytes"]
@@ -142,7 +169,7 @@ def render_one(r: Report, markdown: bool = False) -> str:
     if r.truncated:
         out.append(("**" if markdown else "") + truncation_note(r) + ("**" if markdown else ""))
     out += ["", h("Totals"), table(["figure", "value"], totals_rows(r), markdown, left=2)]
-    out += ["", h("Robots"), table(ROBOT_HEADERS, robot_rows(r), markdown, left=0)]
+    out += ["", h("Robots"), table(robot_headers(r), robot_rows(r), markdown, left=0)]
     if r.metrics.contacts:
         out += ["", h("Collisions (contact episodes)"), table(
             ["robots", "from s", "to s", "closest m"],

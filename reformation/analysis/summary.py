@@ -41,6 +41,9 @@ def summarize(mcap_path: Path | str) -> dict:
         "total_executed_length": tot.total_executed_length,
         "yields": tot.yields,
         "step_backs": tot.step_backs,
+        "execution": tot.execution,
+        "negotiation_msgs_per_moving_robot_wall_s_mean": tot.negotiation_msgs_per_moving_robot_wall_s_mean,
+        "negotiation_msgs_per_moving_robot_wall_s_max": tot.negotiation_msgs_per_moving_robot_wall_s_max,
         "collisions": tot.collisions,
         "clearance_m": tot.clearance_m,
         "clearance_breaches": tot.clearance_breaches,
@@ -93,6 +96,9 @@ def format_summary(s: dict) -> str:
         ("mean length", _fmt(s["mean_length"], " m", 2)),
         ("yields", _fmt(s["yields"])),
         ("step-backs", _fmt(s.get("step_backs", 0))),
+        *([("negotiation msgs", f"{_fmt(s['negotiation_msgs_per_moving_robot_wall_s_mean'], '', 1)} mean, "
+                                f"{_fmt(s['negotiation_msgs_per_moving_robot_wall_s_max'], '', 1)} max sent per "
+                                "moving robot per wall s")] if s.get("execution") == "negotiated" else []),
         ("collisions", _fmt(s["collisions"])),
         ("deadlocks resolved", _fmt(s["deadlock_resolutions"])),
         ("reassignments", _fmt(s["reassignments"])),

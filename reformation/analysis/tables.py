@@ -24,12 +24,13 @@ TOTALS_COLUMNS = [
     "collisions", "yields", "deadlock_resolutions", "reassignments", "robots_lost", "lost_robot_ids",
     "targets_unfilled", "unfilled_target_ids", "planning_s", "replans", "sim_duration_s", "robot_radius_m",
     "bus_messages", "bus_bytes", "bus_lost", "bus_undecoded", "bus_latency_p50_ms", "bus_latency_p99_ms",
-    "truncated", "read_fraction", "step_backs",
+    "truncated", "read_fraction", "step_backs", "execution", "negotiation_messages",
+    "negotiation_msgs_per_moving_robot_wall_s_mean", "negotiation_msgs_per_moving_robot_wall_s_max",
 ]
 ROBOTS_COLUMNS = [
     "recording", "run", "robot", "target", "planned_length_m", "executed_length_m", "start_t_s", "arrival_t_s",
     "yields_given", "yields_received", "waiting_s", "yield_s", "min_separation_m", "nearest_robot", "lost",
-    "step_backs", "step_backs_received",
+    "step_backs", "step_backs_received", "negotiation_msgs_sent", "negotiation_msgs_per_moving_wall_s",
 ]
 CHANNELS_COLUMNS = [
     "recording", "run", "topic", "kind", "count", "rate_hz", "latency_p50_ms", "latency_p99_ms", "lost", "bytes",
@@ -52,14 +53,16 @@ def totals_row(r: Report) -> list:
             t.collisions, t.yields, t.deadlock_resolutions, t.reassignments, len(t.robots_lost),
             _ids(t.robots_lost), len(t.targets_unfilled), _ids(t.targets_unfilled), t.planning_seconds,
             t.replans, t.sim_duration_s, t.robot_radius, b.messages, b.bytes, b.lost, b.undecoded,
-            b.latency_p50_ms, b.latency_p99_ms, r.truncated, r.read_fraction, t.step_backs]
+            b.latency_p50_ms, b.latency_p99_ms, r.truncated, r.read_fraction, t.step_backs, t.execution,
+            t.negotiation_messages, t.negotiation_msgs_per_moving_robot_wall_s_mean,
+            t.negotiation_msgs_per_moving_robot_wall_s_max]
 
 
 def robots_rows(r: Report) -> list[list]:
     run = r.totals.run
     return [[r.source, run, rm.robot, rm.target, rm.planned_length, rm.executed_length, rm.start_t, rm.arrival_t,
              rm.yields_given, rm.yields_received, rm.waiting_s, rm.yield_s, rm.min_separation, rm.nearest, rm.lost,
-             rm.step_backs, rm.step_backs_received]
+             rm.step_backs, rm.step_backs_received, rm.negotiation_msgs_sent, rm.negotiation_msgs_per_moving_wall_s]
             for rm in r.metrics.robots]
 
 
