@@ -182,6 +182,11 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
     toward: Cell | None = None         # the cell its next leg heads for (the cell itself, or one it passes by)
     goal: int | None = None
     goal_version: int = 0
+    leg: tuple[float, float, float, float] | None = None   # the origin's next leg (x1, y1, x2, y2 metres)
+    nudge: bool = False                # not a request: the receiver, standing in ``cell``, is in the way of
+    #                                    the origin's leg into ``toward``
+    narrow_to: tuple[float, float, int] | None = None   # with ``withdraw``: the origin stands on (x, y) metres
+    #                                    only, no longer on its way back; the new lending's number
 
 
 class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from reformation.agents.negotiation.world import World
 from reformation.agents.pilot import Event, Pilot
 from reformation.agents.policy import better_traded
-from reformation.protocol.geometry import point_segment
+from reformation.protocol.geometry import near, point_segment
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.lockcells import Cell, Point
 from reformation.protocol.messages import (
@@ -119,6 +119,7 @@ class Negotiator:
         self._defer_seen: dict[tuple[Cell, int], int] = {}  # (cell, holder) -> the newest defer number taken
         self.blocked_by: dict[Cell, tuple] = {}             # cell -> (holder, reason, wall, its vertex) of its defer
         self.next_cell: Cell | None = None                  # the cell my next leg heads for
+        self._leg: tuple[float, float, float, float] | None = None   # and that leg (metres)
         self._poked: dict[int, float] = {}
         self._out: list[Negotiation] = []
         self._inbox: list[Negotiation] = []
@@ -139,6 +140,7 @@ class Negotiator:
         self._step_options: list[Cell] = []                         # other cells to step back into
         self._vacated_wall = -math.inf
         self._settle_after = -math.inf                              # wall s: settling waits while others pass
+        self._make_room = False                                     # nudged: back to my cell's centre
         self._wall = 0.0
         self._t = 0.0
 
@@ -178,6 +180,40 @@ class Negotiator:
 
     def parked(self) -> bool:
         return self.goal is None or self.vertex == self.g.target_cells[self.goal]
+
+    def _settled(self) -> bool:
+        """Standing on my goal's exact point."""
+        return self.goal is not None and self._standing() and _same(self._pos(), self.world.targets[self.goal])
+
+    def _asker_leg(self, m: CellRequest) -> tuple[Point, Point] | None:
+        """The leg ``m``'s asker likely takes next: from its vertex's centre into ``toward``, onto its target
+        point if that is its goal's cell, else to the centre (a guess: the asker checks its true leg itself)."""
+        if m.leg is not None:
+            x1, y1, x2, y2 = m.leg
+            return (x1, y1), (x2, y2)
+        if m.toward is None:
+            return None
+        u = tuple(m.toward)
+        a = self.g.centre(tuple(m.vertex))
+        return a, (self.world.targets[m.goal] if m.goal is not None and self.g.target_cells[m.goal] == u
+                   else self.g.centre(u))
+
+    def _lending(self, m: CellRequest) -> tuple | None:
+        """What I stand as if I lend a cell to ``m``'s asker: my way back to my cell's centre, or, settled on
+        my target point, that point only when the way back would crowd the asker's leg; None when even that
+        would (the asker could not use the cell while I stand: it waits for me instead)."""
+        st = self.world.stander(self.robot, self._pos(), self._lends + 1)
+        leg = self._asker_leg(m)
+        if leg is None or not near(*leg, (st[1], st[2]), (st[3], st[4]), self.world.clear - 1e-9):
+            return st
+        if not self._settled():
+            return None
+        st = self.world.stander(self.robot, self._pos(), self._lends + 1, settled=True)
+        return None if near(*leg, (st[1], st[2]), (st[3], st[4]), self.world.clear - 1e-9) else st
+
+    def _settling(self, m: CellRequest) -> bool:
+        """Whether ``m``'s asker stands in its goal's cell (it asks to settle onto the target point)."""
+        return m.goal is not None and self.g.target_cells[m.goal] == tuple(m.vertex)
 
     def _needed(self) -> set[Cell]:
         """The cells my remaining route sweeps, from where I am."""
@@ -254,9 +290,16 @@ class Negotiator:
             tok = self.held.get(c)
             if tok is not None:
                 # only the lending it names: a late withdrawal must not strike off a later lending
-                tok.standers = [s for s in tok.standers if not (s[0] == m.origin and s[5] == m.ask)]
+                kept = [s for s in tok.standers if not (s[0] == m.origin and s[5] == m.ask)]
+                if m.narrow_to is not None and len(kept) < len(tok.standers):
+                    x, y, n = m.narrow_to
+                    kept.append((m.origin, float(x), float(y), float(x), float(y), int(n)))
+                tok.standers = kept
             else:
                 self._forward(m)
+            return
+        if m.nudge:
+            self._on_nudge(m)
             return
         if m.origin == self.robot:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
@@ -288,7 +331,7 @@ class Negotiator:
             return                                              # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
                              vertex=tuple(m.vertex), toward=m.toward, goal=m.goal, goal_version=m.goal_version,
-                             withdraw=m.withdraw))
+                             withdraw=m.withdraw, narrow_to=m.narrow_to, leg=m.leg))
 
     def _on_grant(self, m: CellGrant) -> None:
         c = tuple(m.cell)
@@ -341,7 +384,8 @@ class Negotiator:
                 # way to (who would only give them back)
                 blockers = self._standing_blockers() | {st[0] for st in tok.standers}
                 takers = [r for r in reqs if (r < self.robot and (self.stepping is None or r != self.gave_way_to))
-                          or r in blockers or self.parked()]   # settling onto the target point waits for everybody
+                          or r in blockers or (self.parked() and not self._settling(reqs[r]))]
+                #           settling onto the target point waits for everybody on the way
                 if takers:
                     if self.parked():
                         self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S   # and does not ask straight back
@@ -352,8 +396,8 @@ class Negotiator:
             inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
             if inside and not mine and c in needed and self._standing():
                 first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
-            st = self.world.stander(self.robot, self._pos(), self._lends + 1)
-            if c in needed and self._standing() and (
+            st = self._lending(m)
+            if st is not None and c in needed and self._standing() and (
                     (not mine and (self.parked() or first < self.robot or first in inside))
                     or (mine and self.parked() and passing)) and \
                     self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is None:
@@ -366,6 +410,11 @@ class Negotiator:
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), self._lends)
                 self._give(c, first, tok)
                 continue
+            if st is None and not mine and c in needed and self._settled() and not self._make_room:
+                # settled, my point is in the way of its leg through a cell my disc only reaches into: back
+                # to my cell's centre, and settle again once it has passed
+                self._make_room = True
+                self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S
             if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
                 self._standing_asked(c, m)
             elif c in needed and c == self.vertex and not self.parked():
@@ -476,13 +525,14 @@ class Negotiator:
         a = self._end()
         leg = self._next_leg(a)
         if leg is None:
-            self.next_cell = None
+            self.next_cell = self._leg = None
             self.reserved.clear()
             self._drop_wants(set())
             self._note_wait(None)
             return
         b, why = leg
         self.next_cell = self.g.cell_of(b)
+        self._leg = (a[0], a[1], b[0], b[1])
         cells = [c for c in self.world.footprint(a, b) if not self._retreat(c, a, b)]
         lacking = [c for c in cells if c not in self.held]
         self.reserved = {c for c in cells if c not in needed}    # kept when they come, unless a lower number asks
@@ -497,7 +547,7 @@ class Negotiator:
             s = self.world.clear_of(a, b, self.held[c].standers, self.robot)
             if s is not None:
                 self._note_wait(s[0])
-                self._poke(s[0], (s[1], s[2]))
+                self._poke(s[0], (s[1], s[2]), why)
                 return
         self._append(b, why)
 
@@ -532,6 +582,10 @@ class Negotiator:
             return None
         if v == self.g.target_cells[self.goal]:
             p = self.world.targets[self.goal]
+            if self._make_room:
+                if not _same(a, self.g.centre(v)):
+                    return self.g.centre(v), "make_room"
+                self._make_room = False
             return None if _same(a, p) or self._wall < self._settle_after else (p, "settle")
         if not _same(a, self.g.centre(v)):
             return self.g.centre(v), "advance"     # off a start point or target point: to its cell's centre first,
@@ -553,6 +607,8 @@ class Negotiator:
                 None if self.goal is None else self.world.targets[self.goal], None, now=self._t)
         self.reserved.clear()
         self._note_wait(None)
+        if why == "make_room":
+            self._make_room = False
         if why == "step_back":
             self.vacated = self.g.cell_of(p.route[-2])
             self._vacated_wall = self._wall
@@ -587,7 +643,8 @@ class Negotiator:
                 if to == self.robot:
                     continue
                 self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=w.ask, vertex=self.vertex,
-                                     toward=self.next_cell, goal=self.goal, goal_version=self.goal_version))
+                                     toward=self.next_cell, goal=self.goal, goal_version=self.goal_version,
+                                     leg=self._leg))
         for key, (g, sent) in list(self.unacked.items()):
             if wall - sent >= self.resend_wall_s:
                 self.unacked[key] = (g, wall)
@@ -613,15 +670,51 @@ class Negotiator:
         p._told = other
         self._waiting_since = None if other is None else self._wall
 
-    def _poke(self, robot: int, where: Point) -> None:
+    def _poke(self, robot: int, where: Point, why: str) -> None:
         """A stander is in the way of my next leg: ask it for the cell it stands in, so it decides (a parked
-        one offers a goal swap)."""
+        one offers a goal swap), or, when I only settle beside it or pass it by, nudge it (it keeps to its
+        point only, or makes room)."""
         if self._wall - self._poked.get(robot, -math.inf) < self.resend_wall_s:
             return
         self._poked[robot] = self._wall
         cell = self.g.cell_of(where)
-        self._send(self._msg(CellRequest, robot, cell=cell, origin=self.robot, ask=0,
-                             vertex=self.vertex, toward=cell, goal=self.goal, goal_version=self.goal_version))
+        nudge = why == "settle" or self.next_cell != cell
+        self._send(self._msg(CellRequest, robot, cell=cell, origin=self.robot, ask=0, vertex=self.vertex,
+                             toward=self.next_cell if nudge else cell, goal=self.goal,
+                             goal_version=self.goal_version, nudge=nudge, leg=self._leg))
+
+    def _on_nudge(self, m: CellRequest) -> None:
+        """I stand in the way of ``m``'s asker, whose leg heads into another cell. Settled on my target point:
+        if only my way back to my cell's centre crowds its leg, I give that up (and stand on my point only);
+        if my point does, I go back to the centre and settle again once it has passed. Otherwise it is asked
+        for the cell I stand in, as any request."""
+        c = tuple(m.cell)
+        leg = self._asker_leg(m)
+        if self._settled() and leg is not None and c == self.vertex and not _same(self._pos(), self.g.centre(c)):
+            p = self._pos()
+            if not near(*leg, p, p, self.world.clear - 1e-9):
+                self._narrow()
+            else:
+                self._make_room = True
+                self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S
+            return
+        self._on_request(CellRequest(run=m.run, robot=m.robot, to=m.to, epoch=m.epoch, cell=c, origin=m.origin,
+                                     ask=0, hops=m.hops, vertex=m.vertex, toward=c, goal=m.goal,
+                                     goal_version=m.goal_version))
+
+    def _narrow(self) -> None:
+        """Stand on my point only in every cell I lent (I no longer retreat along my way to the centre: to move,
+        I ask for the tokens like anyone)."""
+        p = self._pos()
+        for c, (seg, lend) in [(c, (v[:2], v[2])) for c, v in self.lent.items()]:
+            if _same(seg[0], seg[1]):
+                continue
+            self._lends += 1
+            self.lent[c] = (p, p, self._lends)
+            to = self.trail.get(c, self.world.home(c))
+            if to != self.robot:
+                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
+                                     narrow_to=(p[0], p[1], self._lends)))
 
     # -- goal swaps ------------------------------------------------------------------------
     def _on_offer(self, m: SwapOffer) -> None:

@@ -115,10 +115,13 @@ class World:
                 return allowed[-1][0] == robot
         return False
 
-    def stander(self, robot: int, p: Point, lend: int = 0) -> tuple[int, float, float, float, float, int]:
+    def stander(self, robot: int, p: Point, lend: int = 0, *, settled: bool = False
+                ) -> tuple[int, float, float, float, float, int]:
         """``robot`` standing at ``p``, to retreat to its cell's centre: the segment others keep clear of, and
-        the number of the lending (0 at the start) that a withdrawal names."""
-        cx, cy = self.graph.centre(self.graph.cell_of(p))
+        the number of the lending (0 at the start) that a withdrawal names. A robot ``settled`` on its target
+        point keeps only that point (targets closer than a cell apart leave no room to retreat): to move again
+        it asks for the lent tokens like anyone."""
+        cx, cy = p if settled else self.graph.centre(self.graph.cell_of(p))
         return (int(robot), float(p[0]), float(p[1]), cx, cy, int(lend))
 
     def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple | None:

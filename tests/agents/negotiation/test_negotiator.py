@@ -12,6 +12,7 @@ from reformation.bench.negotiated import simulate_negotiated
 from reformation.bench.simulate import SimConfig
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.map import Grid
+from reformation.protocol.messages import CellRequest
 
 OPEN = Grid(np.zeros((6, 12), dtype=bool), 1.0)
 
@@ -169,3 +170,35 @@ def test_off_centre_starts_and_targets_keep_apart_under_disturbances(seed):
     res = simulate_negotiated(OPEN, r, np.array(starts), np.array(targets), {k: k for k in range(10)}, cfg,
                               np.random.default_rng(seed), 12.0, loss=0.2)
     assert res.contacts == 0 and res.min_separation_m >= 2 * r - 1e-6
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_lattice_tighter_than_a_cell_completes_under_disturbances(seed):
+    """Nine targets 0.5 m apart (r = 0.2 m, 1 m map cells, so 0.5 m lock cells with every target on a
+    corner): a robot settled on its point reaches into its neighbours' cells, so settling waits on the
+    neighbours, keeps to its point only when its way back would crowd a neighbour's, and goes back to its
+    centre when its point is in the way of a robot passing by."""
+    targets = [[5.5 + 0.5 * i, 2.5 + 0.5 * j] for i in range(3) for j in range(3)]
+    starts = [[0.5 + (k // 6), 0.5 + k % 6] for k in range(9)] + [[11.5, 5.5]]
+    order = sorted(range(9), key=lambda k: (targets[k][0], targets[k][1]))
+    r = simulate_negotiated(OPEN, 0.2, np.array(starts, float), np.array(targets, float),
+                            {k: order[k] for k in range(9)}, SimConfig(max_sim_s=150),
+                            np.random.default_rng(seed), 14.0)
+    assert r.complete and r.contacts == 0 and r.min_separation_m >= 0.4 - 1e-6
+
+
+def test_a_narrowed_lending_replaces_only_the_one_it_names():
+    """A stander that gives up its way back stands on its point only: the holder swaps that lending for
+    the point, and a late narrowing of a lending already struck off adds nothing."""
+    world = World.of(OPEN, 0.4, [[0.5, 0.5], [1.35, 0.5]], [[5.5, 5.5], [6.5, 5.5]])
+    holder = Negotiator(world, 0, Pilot(0, (0.5, 0.5), halves=False), 0)
+    cell = (0, 0)
+    assert holder.held[cell].standers == [(1, 1.35, 0.5, 1.5, 0.5, 0)]
+    narrow = dict(run="", robot=1, to=0, epoch=0, cell=cell, origin=1, withdraw=True)
+    holder.hear(CellRequest(ask=0, narrow_to=(1.35, 0.5, 1), **narrow))
+    holder.step(0.0, 0.0)
+    assert holder.held[cell].standers == [(1, 1.35, 0.5, 1.35, 0.5, 1)]
+    holder.hear(CellRequest(ask=0, narrow_to=(1.35, 0.5, 2), **narrow))     # names lending 0, gone already
+    holder.hear(CellRequest(ask=1, **narrow))                                # the point's own withdrawal
+    holder.step(0.0, 0.1)
+    assert holder.held[cell].standers == []
