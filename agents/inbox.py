@@ -92,13 +92,14 @@ class Inbox:
         out = self.neg.step(t, wall)
         return out, self.neg.take_events()
 
-    def wait_s(self, now: float) -> float | None:
-        """Wall s from ``now`` until the Negotiator is next due with nothing arriving (None: never). A due
+    def wait_s(self, now: float, rate: float = 1.0) -> float | None:
+        """Wall s from ``now`` until the Negotiator is next due with nothing arriving (None: never); ``rate``:
+        the run's simulated s per wall s now. A due
         time no later than its last step is a timer that step chose not to act on (its resends were
         rescheduled past it): it is asked again a resend period later, not every millisecond."""
         if self.neg is None:
             return None
-        due = self.neg.next_wake_wall()
+        due = self.neg.next_wake_wall(rate)
         if due is None:
             return None
         if due <= self.last_wall:

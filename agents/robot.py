@@ -310,7 +310,11 @@ class RobotNode:
 
     def neg_wait_s(self) -> float | None:
         """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
-        wait = self.inbox_mx.wait_s(time.monotonic())
+        rate = 1.0
+        if self.clock is not None:
+            seg = self.clock.segment(time.time_ns())
+            rate = seg.speed * seg.factor
+        wait = self.inbox_mx.wait_s(time.monotonic(), rate)
         return None if wait is None else max(wait, MIN_WAIT_S)
 
     def apply(self, negotiate: bool = True) -> list:

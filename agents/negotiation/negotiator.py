@@ -50,7 +50,9 @@ MAX_HOPS = 48             # a request forwarded this often is dropped (its origi
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
 REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
-SETTLE_BACKOFF_WALL_S = 1.0   # a parked robot that gave up a token it wanted for settling waits this long
+SETTLE_BACKOFF_S = 2.0       # a parked robot that gave up a token it wanted for settling waits this long
+#                              (simulated s: a robot passing by clears a cell in about (cell + 2 r) / v),
+SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -139,7 +141,8 @@ class Negotiator:
         self.vacated: Cell | None = None                             # the cell I stepped back out of
         self._step_options: list[Cell] = []                         # other cells to step back into
         self._vacated_wall = -math.inf
-        self._settle_after = -math.inf                              # wall s: settling waits while others pass
+        self._settle_after = (-math.inf, -math.inf)                 # (simulated s, wall s): settling waits
+        #                                                             while others pass
         self._make_room = False                                     # nudged: back to my cell's centre
         self._wall = 0.0
         self._t = 0.0
@@ -215,6 +218,9 @@ class Negotiator:
         """Whether ``m``'s asker stands in its goal's cell (it asks to settle onto the target point)."""
         return m.goal is not None and self.g.target_cells[m.goal] == tuple(m.vertex)
 
+    def _back_off(self) -> None:
+        self._settle_after = (self._t + SETTLE_BACKOFF_S, self._wall + SETTLE_BACKOFF_WALL_S)
+
     def _needed(self) -> set[Cell]:
         """The cells my remaining route sweeps, from where I am."""
         p = self.pilot
@@ -243,8 +249,12 @@ class Negotiator:
         out, self._events = self._events, []
         return out
 
-    def next_wake_wall(self) -> float | None:
+    def next_wake_wall(self, rate: float = 1.0) -> float | None:
+        """Wall s when ``step`` is next due with nothing arriving; ``rate``: simulated s per wall s now."""
         due = [w + self.resend_wall_s for _, w in self.unacked.values()]
+        t_due, wall_due = self._settle_after
+        if wall_due > self._wall or t_due > self._t:          # a settle held back: due when both have passed
+            due.append(max(wall_due, self._wall + max(t_due - self._t, 0.0) / max(rate, 1e-6)))
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
@@ -388,7 +398,7 @@ class Negotiator:
                 #           settling onto the target point waits for everybody on the way
                 if takers:
                     if self.parked():
-                        self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S   # and does not ask straight back
+                        self._back_off()                               # and does not ask straight back
                     self._give(c, min(takers), tok)
                     continue
             mine = c == self.g.cell_of(self._pos())
@@ -414,9 +424,11 @@ class Negotiator:
                 # settled, my point is in the way of its leg through a cell my disc only reaches into: back
                 # to my cell's centre, and settle again once it has passed
                 self._make_room = True
-                self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S
+                self._back_off()
             if c in needed and self._standing() and c == self.g.cell_of(self._pos()):
-                self._standing_asked(c, m)
+                into = [r for r in sorted(reqs) if reqs[r].toward is not None and tuple(reqs[r].toward) == c]
+                # parked: the goal swap is for a robot heading into the cell, even when a lower number passes by
+                self._standing_asked(c, reqs[into[0]] if into and self.parked() else m)
             elif c in needed and c == self.vertex and not self.parked():
                 self._trade(c, m)
             for r in list(reqs.values()):
@@ -586,7 +598,8 @@ class Negotiator:
                 if not _same(a, self.g.centre(v)):
                     return self.g.centre(v), "make_room"
                 self._make_room = False
-            return None if _same(a, p) or self._wall < self._settle_after else (p, "settle")
+            wait = self._t < self._settle_after[0] or self._wall < self._settle_after[1]
+            return None if _same(a, p) or wait else (p, "settle")
         if not _same(a, self.g.centre(v)):
             return self.g.centre(v), "advance"     # off a start point or target point: to its cell's centre first,
             #                                        so its disc reaches into no other cell
@@ -696,7 +709,7 @@ class Negotiator:
                 self._narrow()
             else:
                 self._make_room = True
-                self._settle_after = self._wall + SETTLE_BACKOFF_WALL_S
+                self._back_off()
             return
         self._on_request(CellRequest(run=m.run, robot=m.robot, to=m.to, epoch=m.epoch, cell=c, origin=m.origin,
                                      ask=0, hops=m.hops, vertex=m.vertex, toward=c, goal=m.goal,

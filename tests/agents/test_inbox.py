@@ -18,7 +18,7 @@ class Neg:
     def hear(self, msg):
         self.heard.append(msg)
 
-    def next_wake_wall(self):
+    def next_wake_wall(self, rate=1.0):
         return self.due
 
 

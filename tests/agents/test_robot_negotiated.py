@@ -114,7 +114,7 @@ class StandInNegotiator:
         out, self._events = self._events, []
         return out
 
-    def next_wake_wall(self) -> float | None:
+    def next_wake_wall(self, rate: float = 1.0) -> float | None:
         return time.monotonic() + 0.05
 
 
@@ -264,7 +264,7 @@ def test_refused_inbox_messages_are_counted_by_the_verifier_s_reason():
 def test_a_negotiator_timer_left_in_the_past_does_not_make_the_robot_spin(stand_in, monkeypatch):
     """A due time its last step already passed (a timer it chose not to act on) is asked again a resend
     period later: a waiting robot steps a few times a second, not a thousand."""
-    monkeypatch.setattr(stand_in, "next_wake_wall", lambda self: 0.0)
+    monkeypatch.setattr(stand_in, "next_wake_wall", lambda self, rate=1.0: 0.0)
     bus = StandInBus()
     node = RobotNode(bus, 0, START, state_hz=10.0, idle_exit_s=60.0)
     loop = threading.Thread(target=node.run_loop, daemon=True)
