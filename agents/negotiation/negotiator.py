@@ -110,8 +110,10 @@ class Negotiator:
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), 0)
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
+        self._gave_me: dict[Cell, tuple[int, float]] = {}  # who last gave me each token, and when (wall s)
         self.queue: dict[Cell, dict[int, CellRequest]] = {}   # requests for tokens I hold
         self._heard: dict[tuple[Cell, int], float] = {}     # (cell, asker) -> wall s its request last came
+        self._since: dict[tuple[Cell, int], tuple[int, float]] = {}   # (cell, asker) -> (its ask, wall s first heard)
         self.wants: dict[Cell, Want] = {}
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
@@ -320,6 +322,8 @@ class Negotiator:
             # queued, served or sent on with the token in _serve (not bounced back and forth meanwhile)
             self.queue.setdefault(c, {})[m.origin] = m
             self._heard[(c, m.origin)] = self._wall
+            if self._since.get((c, m.origin), (None,))[0] != m.ask:
+                self._since[(c, m.origin)] = (m.ask, self._wall)
             return
         if c in self.lent and c == self.g.cell_of(self._pos()) and self._standing() and (
                 m.toward is not None and tuple(m.toward) == c):
@@ -349,6 +353,9 @@ class Negotiator:
         if m.version <= self.known.get(c, -1) or c in self.held:
             return                                              # a copy
         self.known[c] = m.version
+        self._gave_me[c] = (m.robot, self._wall)
+        if len(self._gave_me) > 4096:
+            self._gave_me.clear()
         self.held[c] = Token(m.version, [tuple(s) for s in m.standers if s[0] != self.robot])
         self.lent.pop(c, None)
         self.trail.pop(c, None)
@@ -456,10 +463,15 @@ class Negotiator:
             self._forward(r)
 
     def _defer(self, c: Cell, m: CellRequest, reason: str) -> None:
-        said = (m.ask, reason, self.waiting_for, self.goal_version)
-        if self._deferred.get((c, m.origin)) == said:
-            return
-        self._deferred[(c, m.origin)] = said
+        said = (m.ask, reason, self.vertex)       # what the asker acts on; the rest rides along as news
+        last = self._deferred.get((c, m.origin))
+        if last is not None and last[0] == said and self._heard.get((c, m.origin), -math.inf) <= last[1]:
+            return                                 # said already, and not asked again since (a re-ask is
+            #                                        answered again: it keeps the asker's news fresh)
+        if reason == "moving" and self._wall - self._since.get((c, m.origin), (m.ask, -math.inf))[1] \
+                < self.resend_wall_s / 2:
+            return                                 # passing through: likely handed on before the asker asks again
+        self._deferred[(c, m.origin)] = (said, self._wall)
         self._defers += 1
         self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason=reason, vertex=self.vertex,
                              goal=self.goal, goal_version=self.goal_version, waiting_for=self.waiting_for,
@@ -637,8 +649,19 @@ class Negotiator:
             return
         self._ask += 1
         hint = self.blocked_by.get(c)
-        to = hint[0] if hint is not None else self.trail.get(c, self.world.home(c))
+        to = hint[0] if hint is not None else self.trail.get(c, self._likely_holder(c))
         self.wants[c] = Want(self._ask, to, -math.inf)
+
+    def _likely_holder(self, c: Cell) -> int:
+        """Whom to ask first for a token I know nothing of: the robot that lately gave me the token of a cell
+        beside it (the robot ahead of me, who went that way), else its home (who knows)."""
+        best = None
+        for n in self.g.neighbours(c):
+            got = self._gave_me.get(n)
+            if got is not None and got[0] != self.robot and self._wall - got[1] < 3.0 and (
+                    best is None or got[1] > best[1]):
+                best = got
+        return best[0] if best is not None else self.world.home(c)
 
     def _drop_wants(self, keep: set[Cell]) -> None:
         for c in [c for c in self.wants if c not in keep]:
