@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from reformation.agents.pilot import Event, Pilot
-from reformation.protocol.messages import Negotiation, RunSetup
+from reformation.protocol.messages import Negotiation, NegotiationBundle, RunSetup
 
 MAX_EARLY = 10000          # negotiation messages kept from before its Negotiator exists (resends repeat the rest)
 STALE_WAKE_S = 0.3         # a Negotiator's timer already past at its last step is asked again this much later
@@ -43,6 +43,17 @@ def refused(key: str, check) -> Dropped:
     """A message the inbox's check refused; its reason is the check's last refusal (``PeerVerifier.last``)."""
     last = getattr(check, "last", None)
     return Dropped(str(getattr(last[0], "value", last[0])) if last else "forged", key)
+
+
+def bundled(out: list[Negotiation]) -> list[Negotiation]:
+    """What to put for ``out`` (one step's messages, in order): one message per receiver, the several for
+    one receiver in a :class:`NegotiationBundle`."""
+    by_to: dict[int, list[Negotiation]] = {}
+    for m in out:
+        by_to.setdefault(m.to, []).append(m)
+    return [ms[0] if len(ms) == 1 else
+            NegotiationBundle(run=ms[0].run, robot=ms[0].robot, to=to, epoch=ms[0].epoch, items=ms)
+            for to, ms in by_to.items()]
 
 
 @dataclass
@@ -76,6 +87,18 @@ class Inbox:
         if isinstance(item, Dropped):
             self.dropped[item.reason] += 1
             return self.dropped[item.reason] == 1
+        if isinstance(item, NegotiationBundle):
+            for m in item.items:
+                if m.robot != item.robot or m.to != item.to:
+                    # signed by the bundle's sender, in another's name or for another robot: refused
+                    self.dropped["forged" if m.robot != item.robot else "not_for_me"] += 1
+                else:
+                    self._hear(m)
+            return False
+        self._hear(item)
+        return False
+
+    def _hear(self, item: Negotiation) -> None:
         if self.neg is not None:
             self.heard += 1
             self.neg.hear(item)
@@ -83,20 +106,19 @@ class Inbox:
             self.early.append(item)         # a neighbour negotiates already; this robot will once it can
         else:
             self.dropped["early_overflow"] += 1
-        return False
 
     def step(self, t: float, wall: float) -> tuple[list[Negotiation], list[Event]]:
         """The Negotiator's step after the pilot's tick at simulated ``t``: (messages to put, each on its
-        ``to``'s inbox; right-of-way events to publish)."""
+        ``to``'s inbox, bundled per receiver; right-of-way events to publish)."""
         self.last_wall = wall
-        out = self.neg.step(t, wall)
+        out = bundled(self.neg.step(t, wall))
         return out, self.neg.take_events()
 
     def wait_s(self, now: float, rate: float = 1.0) -> float | None:
         """Wall s from ``now`` until the Negotiator is next due with nothing arriving (None: never); ``rate``:
-        the run's simulated s per wall s now. A due
-        time no later than its last step is a timer that step chose not to act on (its resends were
-        rescheduled past it): it is asked again a resend period later, not every millisecond."""
+        the run's simulated s per wall s now. A due time no later than its last step is a timer that step
+        chose not to act on (its resends were rescheduled past it): it is asked again a resend period later,
+        not every millisecond."""
         if self.neg is None:
             return None
         due = self.neg.next_wake_wall(rate)

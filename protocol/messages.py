@@ -270,6 +270,16 @@ class Rotate(Negotiation, kw_only=True, tag="rotate"):
     yes: bool = True
 
 
+NegotiationItem = CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
+
+
+class NegotiationBundle(Negotiation, kw_only=True, tag="negotiation_bundle"):
+    """What one step of a robot's negotiation puts for one other robot, as one bus message (one signature,
+    one sequence number): ``items`` all have the bundle's ``robot`` and ``to``."""
+
+    items: list[NegotiationItem]
+
+
 class PlannedPath(msgspec.Struct, kw_only=True, gc=False):
     robot: int
     target: int
@@ -378,10 +388,12 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     SwapReply,
     Probe,
     Rotate,
+    NegotiationBundle,
 )
 
 AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
     | CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
+    | NegotiationBundle
 )

@@ -53,6 +53,7 @@ REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgo
 SETTLE_BACKOFF_S = 2.0       # a parked robot that gave up a token it wanted for settling waits this long
 #                              (simulated s: a robot passing by clears a cell in about (cell + 2 r) / v),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
+ACK_DELAY_WALL_S = 0.1    # a grant is acknowledged with the next message to its granter, or after this long
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -116,6 +117,7 @@ class Negotiator:
         self._since: dict[tuple[Cell, int], tuple[int, float]] = {}   # (cell, asker) -> (its ask, wall s first heard)
         self.wants: dict[Cell, Want] = {}
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
+        self._acks: dict[int, list[tuple[Cell, int, float]]] = {}   # granter -> (cell, version, wall s) to ack
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
         self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
@@ -240,12 +242,27 @@ class Negotiator:
             self._handle(msg)
         needed = self._needed()
         self._withdraw(needed)
-        self._serve(needed)
         if self.pilot.started:
+            # a token that came with a request for it is used first, then served (else two robots that
+            # each would yield it to the other hand it back and forth within one step)
             self._decide(needed)
+            needed = self._needed()
+        self._serve(needed)
         self._resend()
+        self._flush_acks()
         out, self._out = self._out, []
         return out
+
+    def _flush_acks(self) -> None:
+        """Acknowledge grants with the next message to their granter, or once ``ACK_DELAY_WALL_S`` passed
+        (well within its resend period): they then travel in one bundle."""
+        going = {m.to for m in self._out}
+        for to in list(self._acks):
+            acks = self._acks[to]
+            if to in going or self._wall - acks[0][2] >= ACK_DELAY_WALL_S:
+                for c, version, _ in acks:
+                    self._send(self._msg(CellAck, to, cell=c, version=version))
+                del self._acks[to]
 
     def take_events(self) -> list[Event]:
         out, self._events = self._events, []
@@ -254,6 +271,7 @@ class Negotiator:
     def next_wake_wall(self, rate: float = 1.0) -> float | None:
         """Wall s when ``step`` is next due with nothing arriving; ``rate``: simulated s per wall s now."""
         due = [w + self.resend_wall_s for _, w in self.unacked.values()]
+        due += [acks[0][2] + ACK_DELAY_WALL_S for acks in self._acks.values()]
         t_due, wall_due = self._settle_after
         if wall_due > self._wall or t_due > self._t:          # a settle held back: due when both have passed
             due.append(max(wall_due, self._wall + max(t_due - self._t, 0.0) / max(rate, 1e-6)))
@@ -349,7 +367,7 @@ class Negotiator:
 
     def _on_grant(self, m: CellGrant) -> None:
         c = tuple(m.cell)
-        self._send(self._msg(CellAck, m.robot, cell=c, version=m.version))
+        self._acks.setdefault(m.robot, []).append((c, m.version, self._wall))
         if m.version <= self.known.get(c, -1) or c in self.held:
             return                                              # a copy
         self.known[c] = m.version

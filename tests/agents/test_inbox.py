@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from collections import Counter
 
-from reformation.agents.inbox import NEGOTIATION_EPOCH, Dropped, Inbox, refused, sorted_out
+from reformation.agents.inbox import NEGOTIATION_EPOCH, Dropped, Inbox, bundled, refused, sorted_out
+from reformation.protocol import codec
 from reformation.protocol.kinds import Refusal
-from reformation.protocol.messages import CellRequest, PlanAck
+from reformation.protocol.messages import CellAck, CellRequest, NegotiationBundle, PlanAck
 
 KEY = "reform/r/robot/0/mx"
 
@@ -56,3 +57,21 @@ def test_a_timer_its_last_step_passed_is_asked_again_a_resend_period_later():
     box.last_wall = 10.0
     assert abs(box.wait_s(10.0) - 0.3) < 1e-9 and box.stale_wakes == 1
     assert Inbox(0).wait_s(0.0) is None and Inbox(0, neg=Neg(due=None)).wait_s(0.0) is None
+
+
+def test_one_steps_messages_for_one_robot_go_as_one_bundle_and_arrive_as_they_were():
+    ack = CellAck(run="r", robot=1, to=0, cell=(2, 0), version=3)
+    out = bundled([_request(ask=1), _request(to=2, ask=2), ack])
+    assert [type(m) for m in out] == [NegotiationBundle, CellRequest]
+    assert out[0].items == [_request(ask=1), ack] and (out[0].robot, out[0].to) == (1, 0)
+    wire = codec.decode(codec.encode(out[0]))           # a bus message like any other
+    box = Inbox(0, neg=Neg())
+    box.take(sorted_out(KEY, wire, 0))
+    assert box.neg.heard == [_request(ask=1), ack] and box.heard == 2
+
+
+def test_a_bundle_item_in_another_robots_name_or_for_another_robot_is_refused():
+    forged = CellRequest(run="r", robot=5, to=0, cell=(1, 0), origin=5, ask=1)
+    box = Inbox(0, neg=Neg())
+    box.take(NegotiationBundle(run="r", robot=1, to=0, items=[forged, _request(to=3), _request()]))
+    assert box.neg.heard == [_request()] and box.dropped == Counter(forged=1, not_for_me=1)
