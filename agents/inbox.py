@@ -30,6 +30,27 @@ class Dropped:
     key: str
 
 
+@dataclass(frozen=True)
+class Lost:
+    """A robot's liveliness token went (its process died or lost the bus): the Negotiator is told."""
+
+    robot: int
+
+
+def lost_robot(key: str, alive: bool, me: int) -> Lost | None:
+    """What a liveliness change on ``key`` means for robot ``me``: a peer lost, or nothing."""
+    from reformation.protocol.errors import ProtocolError
+    from reformation.protocol.keys import parse_key
+
+    try:
+        parsed = parse_key(key)
+    except ProtocolError:
+        return None
+    if alive or parsed.robot is None or parsed.robot == me:
+        return None
+    return Lost(parsed.robot)
+
+
 def sorted_out(key: str, msg, robot: int) -> Negotiation | Dropped:
     """What a message on robot ``robot``'s inbox ``key`` is: a negotiation message for it, or a drop."""
     if not isinstance(msg, Negotiation):
@@ -67,6 +88,7 @@ class Inbox:
     heard: int = 0                          # messages handed to the Negotiator
     stale_wakes: int = 0                    # due times its last step had already passed
     last_wall: float = float("-inf")        # wall s of the Negotiator's last step
+    lost: list = field(default_factory=list)   # robots whose liveliness token went
 
     def build(self, setup: RunSetup, pilot: Pilot, run: str):
         """The World every robot computes alike from ``setup``, and the Negotiator over ``pilot``, bound for
@@ -78,12 +100,19 @@ class Inbox:
                               epoch=NEGOTIATION_EPOCH)
         for msg in self.early:
             self.neg.hear(msg)
+        for robot in self.lost:
+            self.neg.peer_lost(robot)
         self.heard += len(self.early)
         self.early = []
         return self.neg
 
-    def take(self, item: Negotiation | Dropped) -> bool:
+    def take(self, item: Negotiation | Dropped | Lost) -> bool:
         """One queued item; True when it is the first drop of its reason (worth a log line)."""
+        if isinstance(item, Lost):
+            self.lost.append(item.robot)
+            if self.neg is not None:
+                self.neg.peer_lost(item.robot)
+            return False
         if isinstance(item, Dropped):
             self.dropped[item.reason] += 1
             return self.dropped[item.reason] == 1

@@ -39,13 +39,13 @@ import threading
 import time
 from dataclasses import dataclass
 
-from reformation.agents.inbox import Inbox, refused, sorted_out
+from reformation.agents.inbox import Inbox, lost_robot, refused, sorted_out
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
 from reformation.protocol.clock import SimClock
 from reformation.protocol.errors import BusError
-from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
 from reformation.protocol.kinds import Execution, Refusal, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     MAX_SPEED_MPS,
@@ -135,6 +135,12 @@ class RobotNode:
     def _on_mx(self, key: str, msg) -> None:
         self.mx.put(sorted_out(key, msg, self.robot))
         self.wake.set()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        lost = lost_robot(key, alive, self.robot)
+        if lost is not None:
+            self.mx.put(lost)
+            self.wake.set()
 
     def _on_mx_forged(self, key: str) -> None:
         self.mx.put(refused(key, self.mx_verifier))         # protocol.signing.PeerVerifier: forged or replayed
@@ -275,6 +281,8 @@ class RobotNode:
             self.ask_setup()
             return
         neg = self.inbox_mx.build(self.setup, self.pilot, self.run_id)
+        # a neighbour's death is told by its liveliness token going (no central party): tokens it took are closed
+        self.bus.watch_liveliness(robot_wild(self.run_id, RobotLeaf.ALIVE), self._on_alive)
         g = neg.world.graph.grid
         log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
                  g.resolution, g.nx, g.ny)

@@ -54,6 +54,7 @@ SETTLE_BACKOFF_S = 2.0       # a parked robot that gave up a token it wanted for
 #                              (simulated s: a robot passing by clears a cell in about (cell + 2 r) / v),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
 ACK_DELAY_WALL_S = 0.1    # a grant is acknowledged with the next message to its granter, or after this long
+CLOSE_AFTER_WALL_S = 1.0  # a home closes a lost robot's cells once the living holders had this long to speak
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -118,6 +119,9 @@ class Negotiator:
         self.wants: dict[Cell, Want] = {}
         self.unacked: dict[tuple[Cell, int], tuple[CellGrant, float]] = {}
         self._acks: dict[int, list[tuple[Cell, int, float]]] = {}   # granter -> (cell, version, wall s) to ack
+        self.dead: set[int] = set()                                 # robots lost (liveliness)
+        self._dead_wall: dict[int, float] = {}                      # and when I heard (wall s)
+        self.closed: set[Cell] = set()                              # cells whose token went with a lost robot
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
         self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
@@ -156,6 +160,8 @@ class Negotiator:
         if msg.to != self.robot or msg.epoch != self.epoch:
             self.dropped += 1
             return
+        if not isinstance(msg, CellGrant) and (msg.robot in self.dead or getattr(msg, "origin", None) in self.dead):
+            return              # late news from a lost robot (a grant it sent is a token, and is taken)
         self._inbox.append(msg)
 
     def set_goal(self, goal: int | None) -> None:
@@ -278,6 +284,10 @@ class Negotiator:
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
+        if self._dead_wall:
+            close = max(self._dead_wall.values()) + CLOSE_AFTER_WALL_S
+            if close > self._wall:
+                due.append(close)                               # requests wait to be told: closed
         if self.waiting_for is not None and self._waiting_since is not None and self._standing() \
                 and self._waits_on_vertex():
             due.append(max(self._waiting_since, self._probed_wall) + PROBE_AFTER_WALL_S)   # a probe it will send
@@ -335,7 +345,7 @@ class Negotiator:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
             return
-        if c in self.held or (m.hops > 0 and c not in self.trail and self.world.home(c) != self.robot):
+        if c in self.held or (m.hops > 0 and c not in self.trail and self._home(c) != self.robot):
             # mine, or sent on to me by the home while the token is on its way to me (it said I have it):
             # queued, served or sent on with the token in _serve (not bounced back and forth meanwhile)
             self.queue.setdefault(c, {})[m.origin] = m
@@ -353,17 +363,82 @@ class Negotiator:
         c = tuple(m.cell)
         if m.hops >= MAX_HOPS:
             return
-        home = self.world.home(c)
+        home = self._home(c)
         # the home knows where its token went (CellMoved); a robot that is not the home sends a request there
         # first, and follows its own trail only for a request that went round already (the home's news late)
         to = self.trail.get(c) if home == self.robot or m.hops >= 2 else home
         if to is None:
             to = home
+        if to in self.dead or (to == self.robot and self.world.home(c) in self.dead):
+            if home != self.robot:
+                to = home                                       # the home (its deputy) knows better
+            elif not m.withdraw:
+                self._closed_or_wait(c, m)
+                return
         if to == self.robot:
             return                                              # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
                              vertex=tuple(m.vertex), toward=m.toward, goal=m.goal, goal_version=m.goal_version,
                              withdraw=m.withdraw, narrow_to=m.narrow_to, leg=m.leg))
+
+    # -- a robot lost ----------------------------------------------------------------------------
+    def peer_lost(self, robot: int) -> None:
+        """``robot`` is gone (its liveliness token went): its body may stand anywhere its tokens cover, so
+        every token it holds, or that was on its way to it, is closed for good; the cells it was home to get a
+        deputy; every robot tells the homes where the tokens it holds are (news the lost one sent may be lost
+        with it). Safety does not depend on this (a lost robot's tokens are never handed on): only liveness."""
+        if robot == self.robot or robot in self.dead:
+            return
+        self.dead.add(robot)
+        self._dead_wall[robot] = self._wall
+        for reqs in self.queue.values():
+            reqs.pop(robot, None)
+        for key in [k for k, (g, _) in self.unacked.items() if g.to == robot]:
+            del self.unacked[key]                               # the home's trail says it went there: closed
+        for c, w in self.wants.items():
+            if w.to == robot or w.deferred_by == robot:
+                w.to, w.deferred_by, w.wall = self._home(c), None, -math.inf
+        for c in [c for c, b in self.blocked_by.items() if b[0] == robot]:
+            del self.blocked_by[c]
+        if self.offer is not None and self.offer[0] == robot:
+            self.offer = None
+        if self.rotation is not None and robot in self.rotation["cycle"]:
+            self._rotation_end("abort")
+        if self.lock is not None and self.lock[0] == robot:
+            self.lock = None
+        if self.waiting_for == robot:
+            self._note_wait(None)
+        self._acks.pop(robot, None)
+        for c, tok in self.held.items():
+            h = self._home(c)
+            if tok.version > 0 and h != self.robot:
+                self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
+
+    def _home(self, c: Cell) -> int:
+        """Whom requests for ``c``'s token go to first: its home, or its deputy once the home is lost."""
+        h = self.world.home(c)
+        return h if h not in self.dead else self.world.deputy(c, self.dead)
+
+    def _closed_or_wait(self, c: Cell, m: CellRequest) -> None:
+        """I am the home (or deputy) of ``c``, and its token went to a lost robot, or I know nothing of it and
+        its first holder is lost: closed, once the living holders had ``CLOSE_AFTER_WALL_S`` to say they hold
+        it (the request waits here meanwhile)."""
+        since = max(self._dead_wall.get(r, -math.inf) for r in self.dead)
+        if self._wall - since < CLOSE_AFTER_WALL_S:
+            self.queue.setdefault(c, {})[m.origin] = m
+            self._heard[(c, m.origin)] = self._wall
+            return
+        self._close(c)
+        self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason="closed", vertex=self.vertex,
+                             goal=self.goal, goal_version=self.goal_version, n=0))
+
+    def _close(self, c: Cell) -> None:
+        """A cell whose token is lost with a robot: never entered again (routes go round it)."""
+        if c not in self.closed:
+            self.closed.add(c)
+            self.g.close([c])
+        self.wants.pop(c, None)
+        self.blocked_by.pop(c, None)
 
     def _on_grant(self, m: CellGrant) -> None:
         c = tuple(m.cell)
@@ -382,6 +457,9 @@ class Negotiator:
 
     def _on_defer(self, m: CellDefer) -> None:
         c = tuple(m.cell)
+        if m.reason == "closed":
+            self._close(c)
+            return
         w = self.wants.get(c)
         if w is None or w.ask != m.ask or m.n < self._defer_seen.get((c, m.robot), 0):
             return                                              # not for this want, or overtaken by a newer defer
@@ -402,7 +480,8 @@ class Negotiator:
                 continue
             tok = self.held.get(c)
             if tok is None:
-                if c in self.trail:                             # it went on from me: send them after it
+                if c in self.trail or self.world.home(c) in self.dead:   # it went on from me: after it
+                    #                                                       (or to be closed, its home lost)
                     for r in reqs.values():
                         self._forward(r)
                     del self.queue[c]
@@ -472,7 +551,7 @@ class Negotiator:
         g = self._msg(CellGrant, to, cell=c, version=version, standers=list(tok.standers))
         self.unacked[(c, version)] = (g, self._wall)
         self._send(g)
-        home = self.world.home(c)
+        home = self._home(c)
         if home not in (self.robot, to):
             self._send(self._msg(CellMoved, home, cell=c, version=version, holder=to))
         reqs = self.queue.pop(c, {})
@@ -606,7 +685,7 @@ class Negotiator:
         """Struck off the tokens of lent cells my disc no longer reaches (``needed``: what my route sweeps)."""
         for c in [c for c in self.lent if c not in needed]:
             lend = self.lent.pop(c)[2]
-            to = self.trail.get(c, self.world.home(c))
+            to = self.trail.get(c, self._home(c))
             if to != self.robot:
                 self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True))
 
@@ -679,7 +758,7 @@ class Negotiator:
             if got is not None and got[0] != self.robot and self._wall - got[1] < 3.0 and (
                     best is None or got[1] > best[1]):
                 best = got
-        return best[0] if best is not None else self.world.home(c)
+        return best[0] if best is not None else self._home(c)
 
     def _drop_wants(self, keep: set[Cell]) -> None:
         for c in [c for c in self.wants if c not in keep]:
@@ -690,12 +769,19 @@ class Negotiator:
 
     def _resend(self) -> None:
         wall = self._wall
+        closing: list[Cell] = []
         for c, w in self.wants.items():
             if wall - w.wall >= self._resend_after(w):
                 w.wall = wall
-                to = w.to if w.to != self.robot else self.world.home(c)
+                to = w.to if w.to != self.robot else self._home(c)
                 if to == self.robot:
-                    continue
+                    # I am the home (a lost one's deputy): where I know it went, else closed in good time
+                    to = self.trail.get(c, self.robot)
+                    if to == self.robot or to in self.dead:
+                        if self.dead and self._wall - max(self._dead_wall.values()) >= CLOSE_AFTER_WALL_S and (
+                                to in self.dead or self.world.home(c) in self.dead):
+                            closing.append(c)
+                        continue
                 self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=w.ask, vertex=self.vertex,
                                      toward=self.next_cell, goal=self.goal, goal_version=self.goal_version,
                                      leg=self._leg))
@@ -708,6 +794,8 @@ class Negotiator:
             self._send(self.offer[1])
         if self.rotation is not None and wall - self.rotation["wall"] >= self.resend_wall_s:
             self._rotation_send()
+        for c in closing:
+            self._close(c)
         self._maybe_probe()
 
     def _note_wait(self, other: int | None) -> None:
@@ -765,7 +853,7 @@ class Negotiator:
                 continue
             self._lends += 1
             self.lent[c] = (p, p, self._lends)
-            to = self.trail.get(c, self.world.home(c))
+            to = self.trail.get(c, self._home(c))
             if to != self.robot:
                 self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
                                      narrow_to=(p[0], p[1], self._lends)))

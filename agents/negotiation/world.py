@@ -28,6 +28,7 @@ class World:
     _homes: np.ndarray | None = None
     _swept: dict = field(default_factory=dict)                          # footprints computed, by leg
     _at_start: dict[Cell, list[int]] = field(default_factory=dict)     # cell -> robots whose start disc reaches it
+    _tree: object = None                                                # cKDTree of the starts, when asked for
 
     def __post_init__(self):
         for r, p in enumerate(self.starts):
@@ -88,6 +89,20 @@ class World:
     def home(self, cell: Cell) -> int:
         """The robot that holds ``cell``'s token at the start."""
         return int(self.homes()[cell[1], cell[0]])
+
+    def deputy(self, cell: Cell, dead) -> int:
+        """Who keeps ``cell``'s token's whereabouts once its home and maybe others are ``dead`` (a set): the
+        living robot whose start is nearest the cell's centre (every robot computes it alike)."""
+        from scipy.spatial import cKDTree
+
+        if self._tree is None:
+            self._tree = cKDTree(self._xy)
+        k = min(len(self.starts), len(dead) + 1)
+        _, near = self._tree.query(self.graph.centre(cell), k=k)
+        for r in ([int(near)] if k == 1 else [int(x) for x in near]):
+            if r not in dead:
+                return r
+        return self.home(cell)
 
     def home_cells(self, robot: int) -> list[Cell]:
         """The lock cells (blocked ones too) whose token ``robot`` holds at the start."""

@@ -37,14 +37,20 @@ class NegotiatedResult(SimResult):
     messages: Counter = field(default_factory=Counter)      # sent, by kind
     busiest_inbox_per_s: float = 0.0                        # the most messages one robot received per simulated s
     lost: int = 0
+    dead: list[int] = field(default_factory=list)          # robots that died (``deaths``)
+    closed_cells: int = 0                                   # cells closed with them (the most any robot knew)
 
 
 def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
                         assignment: dict[int, int], cfg: SimConfig, rng: np.random.Generator,
                         lower_bound_s: float | None = None, clearance_m: float = 0.0, loss: float = 0.0,
-                        world: World | None = None, kill_coordinator_s: float | None = None) -> NegotiatedResult:
+                        world: World | None = None, kill_coordinator_s: float | None = None,
+                        deaths: dict[int, float] | None = None, detect_wall_s: float = 1.0) -> NegotiatedResult:
     """Run one instance (robots at ``starts``, goals ``assignment``) until every target is filled or the bound.
-    ``kill_coordinator_s``: the coordinator dies at this simulated s (after it gave the goals and the start)."""
+    ``kill_coordinator_s``: the coordinator dies at this simulated s (after it gave the goals and the start).
+    ``deaths``: robot -> simulated s at which its process dies: it stops where it is (its body stays, and
+    counts for contacts), hears and sends nothing; ``detect_wall_s`` later the others learn it (liveliness).
+    With deaths the run is complete once every living robot bound for a target rests on it."""
     if kill_coordinator_s is not None and not kill_coordinator_s >= 0:
         raise ValueError(f"kill_coordinator_s {kill_coordinator_s}: the common clock starts at 0")
     starts = np.asarray(starts, float).reshape(-1, 2)
@@ -59,6 +65,9 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     for p in pilots:
         p.start(0.0)
     killed_s: float | None = None
+    deaths = dict(deaths or {})
+    dead: dict[int, float] = {}                           # robot -> wall s it died
+    told: set[int] = set()
     queue: list = []
     seq = 0
     wall_dt = cfg.robot_dt / cfg.speed
@@ -76,8 +85,19 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         t = w * cfg.speed
         if killed_s is None and kill_coordinator_s is not None and t >= kill_coordinator_s:
             killed_s = t                                  # it would hear states and send nothing the robots need
+        for r, at in deaths.items():
+            if r not in dead and t >= at:
+                dead[r] = w
+        for r, died in dead.items():
+            if r not in told and w - died >= detect_wall_s:
+                told.add(r)
+                for k in range(n):
+                    if k not in dead:
+                        negs[k].peer_lost(r)
         while queue and queue[0][0] <= w:
             _, _, msg = heapq.heappop(queue)
+            if msg.to in dead:
+                continue
             received[msg.to] += 1
             negs[msg.to].hear(msg)
         xs = np.empty(n)
@@ -87,7 +107,9 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
             p, neg = pilots[r], negs[r]
             if stalled_until[r] <= w and cfg.stall_rate > 0 and rng.random() < cfg.stall_rate * cfg.robot_dt:
                 stalled_until[r] = w + rng.uniform(0.0, cfg.stall_max_s) / cfg.speed
-            if stalled_until[r] > w:
+            if r in dead:
+                pass                                      # it stands where it died
+            elif stalled_until[r] > w:
                 p.t = t                                   # a stalled robot loses the time
             elif not (cfg.jitter > 0 and rng.random() < cfg.jitter):
                 p.tick(t)
@@ -103,7 +125,8 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
             if p.mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
         filled = referee.see(xs, ys, rest)
-        if filled.all():
+        if filled.all() or (dead and all(filled[g.goal] and pilots[k].at_target() and rest[k]
+                                         for k, g in enumerate(negs) if k not in dead and g.goal is not None)):
             makespan = t
             break
         ticks += 1
@@ -118,8 +141,9 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         min_separation_m=referee.min_sep,
         waiting_s=float(waiting[assigned].mean()) if assigned else 0.0, yields=sum(p.yields for p in pilots),
         swaps=sum(g.swaps for g in negs) // 2, rotations=sum(g.rotations for g in negs), ticks=ticks,
-        unfilled=[] if math.isfinite(makespan) else [int(i) for i in np.flatnonzero(~filled)],
+        unfilled=[int(i) for i in np.flatnonzero(~filled)],
         phase="complete" if math.isfinite(makespan) else "failed",
         step_backs=sum(g.step_backs for g in negs), messages=sent,
         busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost,
-        coordinator_killed_s=killed_s)
+        coordinator_killed_s=killed_s, dead=sorted(dead),
+        closed_cells=max((len(g.closed) for g in negs), default=0))

@@ -13,7 +13,7 @@ import pytest
 
 from reformation.agents.pilot import Event
 from reformation.agents.robot import RobotNode
-from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key
+from reformation.protocol.keys import CoordinatorLeaf, RobotLeaf, coordinator_key, robot_key, robot_wild
 from reformation.protocol.kinds import Execution, RightOfWayKind, RobotMode
 from reformation.protocol.messages import (
     CellGrant,
@@ -62,6 +62,10 @@ class StandInBus:
     def liveliness_token(self, *_):
         return object()
 
+    def watch_liveliness(self, key, cb):
+        self.subs[f"alive:{key}"] = (cb, {})
+        return key
+
     def undeclare(self, key):
         self.subs.pop(key, None)
 
@@ -90,7 +94,11 @@ class StandInNegotiator:
         self.steps: list[tuple[float, float]] = []
         self._events: list = []
         self._out: list = []
+        self.lost: list[int] = []
         StandInNegotiator.made.append(self)
+
+    def peer_lost(self, robot: int) -> None:
+        self.lost.append(robot)
 
     def hear(self, msg) -> None:
         self.heard.append(msg)
@@ -160,6 +168,12 @@ def test_a_negotiating_robot_hands_its_inbox_to_the_negotiator_and_puts_what_it_
         assert neg.world.targets == [GOAL, OTHER_GOAL]          # the World from the setup the robot kept
         assert node.setup is not None and coordinator_key(RUN, CoordinatorLeaf.SETUP) not in bus.subs
         _wait(lambda: neg.heard == [early], what="the early request to be heard")
+        # liveliness: a neighbour's token going tells the Negotiator; one appearing, or its own, tells nothing
+        watch = f"alive:{robot_wild(RUN, RobotLeaf.ALIVE)}"
+        for key, alive in ((robot_key(RUN, 1, RobotLeaf.ALIVE), True), (robot_key(RUN, 0, RobotLeaf.ALIVE), False),
+                           (robot_key(RUN, 1, RobotLeaf.ALIVE), False)):
+            bus.subs[watch][0](key, alive)
+        _wait(lambda: neg.lost == [1], what="robot 1's loss to reach the Negotiator")
         # its answer goes on the asker's inbox; the step back on its own rightofway key, robot > other fails
         # nothing here: the stand-in steps back for robot 1 (the real one never does for a higher number)
         grants = lambda: bus.of(CellGrant, robot_key(RUN, 1, RobotLeaf.MX))  # noqa: E731

@@ -202,3 +202,18 @@ def test_a_narrowed_lending_replaces_only_the_one_it_names():
     holder.hear(CellRequest(ask=1, **narrow))                                # the point's own withdrawal
     holder.step(0.0, 0.1)
     assert holder.held[cell].standers == []
+
+
+@pytest.mark.parametrize("cfg", [SimConfig(latency_s=0.05, jitter=0.0, stall_rate=0.0, max_sim_s=120),
+                                 SimConfig(max_sim_s=120)], ids=["calm", "disturbed"])
+def test_a_robot_lost_mid_run_closes_its_cells_and_the_others_go_round_it(cfg):
+    """Three rows of four robots cross an open room; robot 5 dies a second in, in the middle row, right in
+    front of robot 4. Its body stays where it stopped; the homes (or their deputies, robot 5 was home to
+    cells itself) close the cells whose tokens it took with it, robot 4 goes round, and every living robot
+    arrives without touching anyone, the lost one included."""
+    starts = [[0.5 + (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
+    targets = [[11.5 - (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
+    r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
+                            cfg, np.random.default_rng(0), 12.0, deaths={5: 1.0})
+    assert r.dead == [5] and r.complete and r.unfilled == [5]
+    assert r.contacts == 0 and r.min_separation_m >= 0.8 - 1e-6 and r.closed_cells >= 1
