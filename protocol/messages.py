@@ -270,7 +270,39 @@ class Rotate(Negotiation, kw_only=True, tag="rotate"):
     yes: bool = True
 
 
-NegotiationItem = CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
+class GoalCensus(Negotiation, kw_only=True, tag="goal_census"):
+    """After a robot is lost: the sender's goal (None: a spare), for the lowest-numbered living robot, who
+    gives the targets nobody claims to spares. ``round``: how many robots the sender knows lost. Re-sent
+    until acknowledged."""
+
+    goal: int | None
+    round: int
+
+
+class CensusAck(Negotiation, kw_only=True, tag="census_ack"):
+    """The census taker heard the sender's ``GoalCensus`` of ``round``."""
+
+    round: int
+
+
+class TakeGoal(Negotiation, kw_only=True, tag="take_goal"):
+    """The census taker gives target ``goal`` (claimed by no living robot) to the spare it is sent to;
+    re-sent until answered. A spare accepts only while it has no goal."""
+
+    goal: int
+    round: int
+
+
+class TakeReply(Negotiation, kw_only=True, tag="take_reply"):
+    """A spare's answer to ``TakeGoal``: ``accept`` (the goal is its own from now) or not."""
+
+    goal: int
+    round: int
+    accept: bool
+
+
+NegotiationItem = (CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
+                   | GoalCensus | CensusAck | TakeGoal | TakeReply)
 
 
 class NegotiationBundle(Negotiation, kw_only=True, tag="negotiation_bundle"):
@@ -388,6 +420,10 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     SwapReply,
     Probe,
     Rotate,
+    GoalCensus,
+    CensusAck,
+    TakeGoal,
+    TakeReply,
     NegotiationBundle,
 )
 
@@ -395,5 +431,5 @@ AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
     | CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
-    | NegotiationBundle
+    | GoalCensus | CensusAck | TakeGoal | TakeReply | NegotiationBundle
 )

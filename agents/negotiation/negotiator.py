@@ -39,11 +39,15 @@ from reformation.protocol.messages import (
     CellGrant,
     CellMoved,
     CellRequest,
+    CensusAck,
+    GoalCensus,
     Negotiation,
     Probe,
     Rotate,
     SwapOffer,
     SwapReply,
+    TakeGoal,
+    TakeReply,
 )
 
 MAX_HOPS = 48             # a request forwarded this often is dropped (its origin asks again)
@@ -122,6 +126,13 @@ class Negotiator:
         self.dead: set[int] = set()                                 # robots lost (liveliness)
         self._dead_wall: dict[int, float] = {}                      # and when I heard (wall s)
         self.closed: set[Cell] = set()                              # cells whose token went with a lost robot
+        # after a loss: my goal told to the census taker (the lowest-numbered living robot) until it acks;
+        # as the census taker, the goals heard this round and the targets given to spares (round -> ...)
+        self._census_told: tuple[int, float] | None = None          # (round, wall s last sent)
+        self._census_acked = 0
+        self._census: dict[int, dict[int, int | None]] = {}
+        self._takes: dict[int, tuple[int, int, float]] = {}        # target -> (spare, round, wall s sent)
+        self._took: dict[tuple[int, int], bool] = {}               # (target, round) -> my answer
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
         self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
@@ -284,6 +295,9 @@ class Negotiator:
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
+        if self._census_told is not None and self._census_acked < self._census_told[0]:
+            due.append(self._census_told[1] + self.resend_wall_s)
+        due += [v[2] + self.resend_wall_s for v in self._takes.values()]
         if self._dead_wall:
             close = max(self._dead_wall.values()) + CLOSE_AFTER_WALL_S
             if close > self._wall:
@@ -323,6 +337,8 @@ class Negotiator:
             self._on_probe(m)
         elif isinstance(m, Rotate):
             self._on_rotate(m)
+        elif isinstance(m, GoalCensus | CensusAck | TakeGoal | TakeReply):
+            self._on_census(m)
 
     def _on_request(self, m: CellRequest) -> None:
         c = tuple(m.cell)
@@ -409,10 +425,90 @@ class Negotiator:
         if self.waiting_for == robot:
             self._note_wait(None)
         self._acks.pop(robot, None)
+        self._census_told = (len(self.dead), -math.inf)          # tell the census taker my goal (in _resend)
         for c, tok in self.held.items():
             h = self._home(c)
             if tok.version > 0 and h != self.robot:
                 self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
+
+    def _taker(self) -> int:
+        """The census taker: the lowest-numbered robot not known lost."""
+        return next(r for r in range(len(self.world.starts)) if r not in self.dead)
+
+    def _census_step(self) -> None:
+        """Tell the census taker my goal until it acknowledges; as the taker, once every living robot has
+        told me, give each target nobody claims to the lowest-numbered spare (one each), until answered."""
+        told = self._census_told
+        if told is not None and self._census_acked < told[0] and self._wall - told[1] >= self.resend_wall_s:
+            self._census_told = (told[0], self._wall)
+            taker = self._taker()
+            census = GoalCensus(run=self.run, robot=self.robot, to=taker, epoch=self.epoch, goal=self.goal,
+                                round=told[0])
+            if taker == self.robot:
+                self._on_census(census)
+            else:
+                self._send(self._msg(GoalCensus, taker, goal=self.goal, round=told[0]))
+        if not self.dead or self._taker() != self.robot:
+            return
+        rnd = len(self.dead)
+        heard = self._census.get(rnd, {})
+        living = [r for r in range(len(self.world.starts)) if r not in self.dead]
+        if any(r not in heard for r in living):
+            return
+        claimed = {g for g in heard.values() if g is not None}
+        orphans = [k for k in range(len(self.world.targets)) if k not in claimed]
+        spares = sorted(r for r, g in heard.items() if g is None)
+        for k in orphans:
+            given = self._takes.get(k)
+            if given is not None and given[1] == rnd and given[0] in spares:
+                if self._wall - given[2] >= self.resend_wall_s:         # not answered yet: again
+                    self._takes[k] = (given[0], rnd, self._wall)
+                    self._give_target(given[0], k, rnd)
+                continue
+            busy = {v[0] for v in self._takes.values() if v[1] == rnd}
+            free = [r for r in spares if r not in busy]
+            if free:                                                     # the lowest number wins
+                self._takes[k] = (free[0], rnd, self._wall)
+                self._give_target(free[0], k, rnd)
+
+    def _give_target(self, spare: int, k: int, rnd: int) -> None:
+        if spare == self.robot:
+            self._on_census(TakeGoal(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch, goal=k,
+                                     round=rnd))
+        else:
+            self._send(self._msg(TakeGoal, spare, goal=k, round=rnd))
+
+    def _on_census(self, m) -> None:
+        if isinstance(m, GoalCensus):
+            if m.round == len(self.dead) and self._taker() == self.robot:
+                self._census.setdefault(m.round, {})[m.robot] = m.goal
+                if m.robot != self.robot:
+                    self._send(self._msg(CensusAck, m.robot, round=m.round))
+                else:
+                    self._census_acked = max(self._census_acked, m.round)
+        elif isinstance(m, CensusAck):
+            self._census_acked = max(self._census_acked, m.round)
+        elif isinstance(m, TakeGoal):
+            key = (m.goal, m.round)
+            if key not in self._took:
+                self._took[key] = self.goal is None and self.offer is None and self.lock is None
+                if self._took[key]:
+                    self._set_goal(m.goal)
+            if m.robot == self.robot:
+                self._on_census(TakeReply(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch,
+                                          goal=m.goal, round=m.round, accept=self._took[key]))
+            else:
+                self._send(self._msg(TakeReply, m.robot, goal=m.goal, round=m.round, accept=self._took[key]))
+        elif isinstance(m, TakeReply):
+            given = self._takes.get(m.goal)
+            if given is None or given[0] != m.robot or given[1] != m.round:
+                return
+            heard = self._census.get(m.round, {})
+            if m.accept:
+                heard[m.robot] = m.goal                   # claimed now: not given again
+            else:
+                heard[m.robot] = -1                       # no spare any more (it traded its None away)
+            del self._takes[m.goal]
 
     def _home(self, c: Cell) -> int:
         """Whom requests for ``c``'s token go to first: its home, or its deputy once the home is lost."""
@@ -796,6 +892,7 @@ class Negotiator:
             self._rotation_send()
         for c in closing:
             self._close(c)
+        self._census_step()
         self._maybe_probe()
 
     def _note_wait(self, other: int | None) -> None:

@@ -39,6 +39,7 @@ class NegotiatedResult(SimResult):
     lost: int = 0
     dead: list[int] = field(default_factory=list)          # robots that died (``deaths``)
     closed_cells: int = 0                                   # cells closed with them (the most any robot knew)
+    taken: list[tuple[int, int]] = field(default_factory=list)   # (spare, target) a lost robot's target went to
 
 
 def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
@@ -146,4 +147,5 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         step_backs=sum(g.step_backs for g in negs), messages=sent,
         busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost,
         coordinator_killed_s=killed_s, dead=sorted(dead),
-        closed_cells=max((len(g.closed) for g in negs), default=0))
+        closed_cells=max((len(g.closed) for g in negs), default=0),
+        taken=sorted((g.robot, k) for g in negs for (k, _), ok in g._took.items() if ok))
