@@ -318,6 +318,8 @@ class RobotNode:
 
     def neg_wait_s(self) -> float | None:
         """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
+        if self.inbox_mx.neg is None:
+            return None
         rate = 1.0
         if self.clock is not None:
             seg = self.clock.segment(time.time_ns())
