@@ -30,15 +30,21 @@ class Dropped:
     key: str
 
 
+LOST_AFTER_WALL_S = 3.0    # a peer's liveliness token gone this long (not back meanwhile) is a robot lost
+
+
 @dataclass(frozen=True)
-class Lost:
-    """A robot's liveliness token went (its process died or lost the bus): the Negotiator is told."""
+class Liveliness:
+    """A peer's liveliness token came (``alive``) or went (its process died, or its session dropped for a
+    while: a loaded router lets leases lapse and tokens come back, so a loss counts only after
+    ``LOST_AFTER_WALL_S`` without the token)."""
 
     robot: int
+    alive: bool
 
 
-def lost_robot(key: str, alive: bool, me: int) -> Lost | None:
-    """What a liveliness change on ``key`` means for robot ``me``: a peer lost, or nothing."""
+def liveliness(key: str, alive: bool, me: int) -> Liveliness | None:
+    """What a liveliness change on ``key`` means for robot ``me`` (None: its own, or not a robot's)."""
     from reformation.protocol.errors import ProtocolError
     from reformation.protocol.keys import parse_key
 
@@ -46,9 +52,9 @@ def lost_robot(key: str, alive: bool, me: int) -> Lost | None:
         parsed = parse_key(key)
     except ProtocolError:
         return None
-    if alive or parsed.robot is None or parsed.robot == me:
+    if parsed.robot is None or parsed.robot == me:
         return None
-    return Lost(parsed.robot)
+    return Liveliness(parsed.robot, bool(alive))
 
 
 def sorted_out(key: str, msg, robot: int) -> Negotiation | Dropped:
@@ -88,7 +94,8 @@ class Inbox:
     heard: int = 0                          # messages handed to the Negotiator
     stale_wakes: int = 0                    # due times its last step had already passed
     last_wall: float = float("-inf")        # wall s of the Negotiator's last step
-    lost: list = field(default_factory=list)   # robots whose liveliness token went
+    lost: list = field(default_factory=list)   # robots lost (liveliness token gone LOST_AFTER_WALL_S)
+    going: dict = field(default_factory=dict)  # robot -> wall s its token went (None: not stepped since)
 
     def build(self, setup: RunSetup, pilot: Pilot, run: str):
         """The World every robot computes alike from ``setup``, and the Negotiator over ``pilot``, bound for
@@ -100,18 +107,18 @@ class Inbox:
                               epoch=NEGOTIATION_EPOCH)
         for msg in self.early:
             self.neg.hear(msg)
-        for robot in self.lost:
-            self.neg.peer_lost(robot)
+
         self.heard += len(self.early)
         self.early = []
         return self.neg
 
-    def take(self, item: Negotiation | Dropped | Lost) -> bool:
+    def take(self, item: Negotiation | Dropped | Liveliness) -> bool:
         """One queued item; True when it is the first drop of its reason (worth a log line)."""
-        if isinstance(item, Lost):
-            self.lost.append(item.robot)
-            if self.neg is not None:
-                self.neg.peer_lost(item.robot)
+        if isinstance(item, Liveliness):
+            if item.alive:
+                self.going.pop(item.robot, None)          # back (or first seen): not lost
+            elif item.robot not in self.lost:
+                self.going.setdefault(item.robot, None)   # stamped at the next step
             return False
         if isinstance(item, Dropped):
             self.dropped[item.reason] += 1
@@ -140,6 +147,13 @@ class Inbox:
         """The Negotiator's step after the pilot's tick at simulated ``t``: (messages to put, each on its
         ``to``'s inbox, bundled per receiver; right-of-way events to publish)."""
         self.last_wall = wall
+        for robot, since in list(self.going.items()):
+            if since is None:
+                self.going[robot] = wall
+            elif wall - since >= LOST_AFTER_WALL_S:
+                del self.going[robot]
+                self.lost.append(robot)
+                self.neg.peer_lost(robot)
         out = bundled(self.neg.step(t, wall))
         return out, self.neg.take_events()
 
@@ -151,6 +165,9 @@ class Inbox:
         if self.neg is None:
             return None
         due = self.neg.next_wake_wall(rate)
+        gone = [w + LOST_AFTER_WALL_S for w in self.going.values() if w is not None]
+        if gone:
+            due = min([due, *gone]) if due is not None else min(gone)
         if due is None:
             return None
         if due <= self.last_wall:

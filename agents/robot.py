@@ -39,7 +39,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from reformation.agents.inbox import Inbox, lost_robot, refused, sorted_out
+from reformation.agents.inbox import Inbox, liveliness, refused, sorted_out
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
@@ -137,9 +137,9 @@ class RobotNode:
         self.wake.set()
 
     def _on_alive(self, key: str, alive: bool) -> None:
-        lost = lost_robot(key, alive, self.robot)
-        if lost is not None:
-            self.mx.put(lost)
+        change = liveliness(key, alive, self.robot)
+        if change is not None:
+            self.mx.put(change)
             self.wake.set()
 
     def _on_mx_forged(self, key: str) -> None:

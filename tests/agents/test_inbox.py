@@ -4,7 +4,17 @@ from __future__ import annotations
 
 from collections import Counter
 
-from reformation.agents.inbox import NEGOTIATION_EPOCH, Dropped, Inbox, bundled, refused, sorted_out
+from reformation.agents.inbox import (
+    LOST_AFTER_WALL_S,
+    NEGOTIATION_EPOCH,
+    Dropped,
+    Inbox,
+    Liveliness,
+    bundled,
+    liveliness,
+    refused,
+    sorted_out,
+)
 from reformation.protocol import codec
 from reformation.protocol.kinds import Refusal
 from reformation.protocol.messages import CellAck, CellRequest, NegotiationBundle, PlanAck
@@ -21,6 +31,15 @@ class Neg:
 
     def next_wake_wall(self, rate=1.0):
         return self.due
+
+    def peer_lost(self, robot):
+        self.lost = [*getattr(self, "lost", []), robot]
+
+    def step(self, t, wall):
+        return []
+
+    def take_events(self):
+        return []
 
 
 def _request(to: int = 0, ask: int = 1) -> CellRequest:
@@ -75,3 +94,23 @@ def test_a_bundle_item_in_another_robots_name_or_for_another_robot_is_refused():
     box = Inbox(0, neg=Neg())
     box.take(NegotiationBundle(run="r", robot=1, to=0, items=[forged, _request(to=3), _request()]))
     assert box.neg.heard == [_request()] and box.dropped == Counter(forged=1, not_for_me=1)
+
+
+def test_a_peer_is_lost_only_when_its_liveliness_token_stays_gone():
+    """A loaded router lets a session's lease lapse and the token come back: that flap loses nobody; a
+    token gone for LOST_AFTER_WALL_S is a robot lost, told to the Negotiator once."""
+    assert liveliness("reform/r/robot/3/alive", False, 0) == Liveliness(3, False)
+    assert liveliness("reform/r/robot/0/alive", False, 0) is None and liveliness("bogus", False, 0) is None
+    box = Inbox(0, neg=Neg())
+    box.take(Liveliness(3, False))
+    box.step(0.0, 10.0)
+    box.take(Liveliness(3, True))                         # back within the grace: not lost
+    box.step(0.0, 10.0 + LOST_AFTER_WALL_S)
+    box.take(Liveliness(4, False))
+    box.step(0.0, 20.0)
+    assert abs(box.wait_s(20.0) - LOST_AFTER_WALL_S) < 1e-9     # it wakes when the grace is over
+    box.step(0.0, 20.0 + LOST_AFTER_WALL_S)
+    box.take(Liveliness(4, False))                        # said again: lost already
+    box.step(0.0, 30.0)
+    box.step(0.0, 40.0)
+    assert box.neg.lost == [4] and box.lost == [4]
