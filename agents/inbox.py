@@ -30,7 +30,7 @@ class Dropped:
     key: str
 
 
-LOST_AFTER_WALL_S = 3.0    # a peer's liveliness token gone this long (not back meanwhile) is a robot lost
+LOST_AFTER_WALL_S = 5.0    # a peer's liveliness token gone this long (not back meanwhile) is a robot lost
 
 
 @dataclass(frozen=True)

@@ -130,6 +130,7 @@ class Negotiator:
         # as the census taker, the goals heard this round and the targets given to spares (round -> ...)
         self._census_told: tuple[int, float] | None = None          # (round, wall s last sent)
         self._census_acked = 0
+        self._census_wait = 0.0                                     # wall s until the census is re-sent
         self._census: dict[int, dict[int, int | None]] = {}
         self._takes: dict[int, tuple[int, int, float]] = {}        # target -> (spare, round, wall s sent)
         self._took: dict[tuple[int, int], bool] = {}               # (target, round) -> my answer
@@ -296,7 +297,7 @@ class Negotiator:
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
         if self._census_told is not None and self._census_acked < self._census_told[0]:
-            due.append(self._census_told[1] + self.resend_wall_s)
+            due.append(self._census_told[1] + self._census_wait)
         due += [v[2] + self.resend_wall_s for v in self._takes.values()]
         if self._dead_wall:
             close = max(self._dead_wall.values()) + CLOSE_AFTER_WALL_S
@@ -439,7 +440,9 @@ class Negotiator:
         """Tell the census taker my goal until it acknowledges; as the taker, once every living robot has
         told me, give each target nobody claims to the lowest-numbered spare (one each), until answered."""
         told = self._census_told
-        if told is not None and self._census_acked < told[0] and self._wall - told[1] >= self.resend_wall_s:
+        if told is not None and self._census_acked < told[0] and self._wall - told[1] >= self._census_wait:
+            # one taker hears the whole fleet: re-sent ever more slowly (doubling, up to 5 wall s)
+            self._census_wait = self.resend_wall_s if told[1] == -math.inf else min(2 * self._census_wait, 5.0)
             self._census_told = (told[0], self._wall)
             taker = self._taker()
             census = GoalCensus(run=self.run, robot=self.robot, to=taker, epoch=self.epoch, goal=self.goal,

@@ -24,7 +24,15 @@ from reformation.analysis.metrics import run_metrics
 from reformation.protocol.endpoints import free_port
 from reformation.protocol.keys import parse_key
 from reformation.protocol.kinds import Execution, Phase, RightOfWayKind
-from reformation.protocol.messages import MoveGrant, Negotiation, RightOfWay, RunSetup
+from reformation.protocol.messages import (
+    GoalCensus,
+    MoveGrant,
+    Negotiation,
+    NegotiationBundle,
+    RightOfWay,
+    RobotPlan,
+    RunSetup,
+)
 from reformation.protocol.recording import read_recording_file
 from reformation.runtime.processes import wait_port
 from tests.harness import ROOT, Watcher, cleanup, final_status, find, finish, new_run_id, reform
@@ -133,6 +141,43 @@ def test_a_negotiated_run_whose_coordinator_is_killed_is_picked_up_by_a_successo
         assert (tmp_path / "logs" / run_id / "coordinator-1.log").exists()
         assert final_status(summary["mcap"]).phase == Phase.COMPLETE
         _check_recording(summary["mcap"])              # no grant from either coordinator
+    finally:
+        if watcher is not None:
+            watcher.close()
+        cleanup([proc], [run_id])
+
+
+def test_a_robot_killed_in_a_negotiated_run_is_replaced_by_the_spare_without_the_coordinator(tmp_path):
+    """lattice-tight-9 (10 robots, 9 targets 0.5 m apart; the plan leaves robot 0 spare): robot 3 is SIGKILLed
+    as soon as two robots move, near its start. The others see its liveliness token go, close the cells it
+    took, take a census of goals at robot 0 (the lowest number alive), and the spare takes robot 3's target:
+    the formation completes with 0 contacts, and the coordinator never planned again."""
+    scenario = str(ROOT / "scenarios" / "lattice-tight-9.toml")
+    run_id, port, victim_id = new_run_id("d"), free_port(), 3
+    proc = reform("run", scenario, "--run", run_id, "--execution", "negotiated", "--speed", "5", "--insecure",
+                  "--out", str(tmp_path), "--json", "--timeout", str(RUN_TIMEOUT_S), "--port", str(port))
+    watcher = None
+    try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
+        watcher = Watcher(f"tcp/127.0.0.1:{port}", run_id)
+        moving = lambda s: sum(1 for st in s.values() if st.mode.value == "moving")  # noqa: E731
+        assert watcher.wait(lambda s: moving(s) >= 2, 90.0), "the robots never set off"
+        victim = find(run_id, "agent", f"--id {victim_id}")
+        assert victim is not None
+        victim.kill()
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 60)
+        assert code == 0, f"{summary.get('outcome')}: {summary.get('detail')}\n{err[-3000:]}"
+        assert summary["outcome"] == "complete" and summary["collisions"] == 0
+        assert victim_id in summary["robots_lost"]
+        rec = read_recording_file(summary["mcap"])
+        msgs = [m.msg for m in rec.messages if m.msg is not None]
+        items = [i for m in msgs if isinstance(m, Negotiation)
+                 for i in (m.items if isinstance(m, NegotiationBundle) else [m])]
+        census = [i for i in items if isinstance(i, GoalCensus)]
+        assert census and all(c.to == 0 and c.round == 1 for c in census), census[:3]
+        first = next(m for m in msgs if isinstance(m, RobotPlan) and m.robot == 0)
+        assert first.target is None, "robot 0 was not the plan's spare"
+        assert [m for m in msgs if isinstance(m, MoveGrant)] == []
     finally:
         if watcher is not None:
             watcher.close()
