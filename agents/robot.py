@@ -39,7 +39,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from reformation.agents.inbox import Inbox, liveliness, refused, sorted_out
+from reformation.agents.inbox import Inbox, Liveliness, liveliness, refused, sorted_out
 from reformation.agents.orders import STALE, follow_clock, heed, take_grant, take_plan
 from reformation.agents.pilot import ARRIVAL, Knot, Pilot
 from reformation.agents.vetting import MapInfo, map_from_setup
@@ -281,8 +281,15 @@ class RobotNode:
             self.ask_setup()
             return
         neg = self.inbox_mx.build(self.setup, self.pilot, self.run_id)
-        # a neighbour's death is told by its liveliness token going (no central party): tokens it took are closed
-        self.bus.watch_liveliness(robot_wild(self.run_id, RobotLeaf.ALIVE), self._on_alive)
+        # a neighbour's death is told by its liveliness token going (no central party): tokens it took are closed;
+        # one of the setup's robots without a token now (it never joined, or died before this robot listened)
+        # counts as gone from now, unless its token comes
+        wild = robot_wild(self.run_id, RobotLeaf.ALIVE)
+        self.bus.watch_liveliness(wild, self._on_alive)
+        here = {c.robot for key in self.bus.alive(wild) if (c := liveliness(key, True, self.robot)) is not None}
+        for r in range(len(self.setup.robots)):
+            if r != self.robot and r not in here:
+                self.inbox_mx.take(Liveliness(r, False))
         g = neg.world.graph.grid
         log.info("robot %d: negotiating, goal %s, lock cells of %g m (%d x %d)", self.robot, self.pilot.target,
                  g.resolution, g.nx, g.ny)

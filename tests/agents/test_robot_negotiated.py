@@ -66,6 +66,9 @@ class StandInBus:
         self.subs[f"alive:{key}"] = (cb, {})
         return key
 
+    def alive(self, key, *_, **__):
+        return [key.replace("*", str(r)) for r in (0, 1)]      # both robots of the setup are here
+
     def undeclare(self, key):
         self.subs.pop(key, None)
 
