@@ -263,8 +263,10 @@ class Negotiator:
         if self.pilot.started:
             # a token that came with a request for it is used first, then served (else two robots that
             # each would yield it to the other hand it back and forth within one step)
+            legs = len(self.pilot.route)
             self._decide(needed)
-            needed = self._needed()
+            if len(self.pilot.route) != legs:
+                needed = self._needed()                     # a leg appended: it sweeps more
         self._serve(needed)
         self._resend()
         self._flush_acks()

@@ -77,7 +77,8 @@ class World:
             g = self.graph.grid
             iy, ix = np.mgrid[0:g.ny, 0:g.nx]
             centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
-            _, near = cKDTree(self._xy).query(centres)
+            self._tree = self._tree or cKDTree(self._xy)
+            _, near = self._tree.query(centres)
             homes = np.asarray(near, dtype=np.int64).reshape(g.ny, g.nx)
             for (cx, cy), robots in self._at_start.items():
                 if 0 <= cx < g.nx and 0 <= cy < g.ny:
@@ -95,8 +96,7 @@ class World:
         living robot whose start is nearest the cell's centre (every robot computes it alike)."""
         from scipy.spatial import cKDTree
 
-        if self._tree is None:
-            self._tree = cKDTree(self._xy)
+        self._tree = self._tree or cKDTree(self._xy)
         k = min(len(self.starts), len(dead) + 1)
         _, near = self._tree.query(self.graph.centre(cell), k=k)
         for r in ([int(near)] if k == 1 else [int(x) for x in near]):
