@@ -273,16 +273,20 @@ class Rotate(Negotiation, kw_only=True, tag="rotate"):
 class GoalCensus(Negotiation, kw_only=True, tag="goal_census"):
     """After a robot is lost: the sender's goal (None: a spare), for the lowest-numbered living robot, who
     gives the targets nobody claims to spares. ``round``: how many robots the sender knows lost. Re-sent
-    until acknowledged."""
+    until acknowledged. ``pending``: a goal the sender may be about to take (its swap offer or rotation vote
+    is out), counted as claimed too: a trade caught halfway must not make a target look lost."""
 
     goal: int | None
     round: int
+    pending: int | None = None
 
 
 class CensusAck(Negotiation, kw_only=True, tag="census_ack"):
-    """The census taker heard the sender's ``GoalCensus`` of ``round``."""
+    """The census taker heard the sender's ``GoalCensus`` of ``round``; ``done``: it has heard every living
+    robot (robots trade no goals between telling theirs and this, so the census is one consistent picture)."""
 
     round: int
+    done: bool = False
 
 
 class TakeGoal(Negotiation, kw_only=True, tag="take_goal"):

@@ -57,6 +57,9 @@ REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgo
 SETTLE_BACKOFF_S = 2.0       # a parked robot that gave up a token it wanted for settling waits this long
 #                              (simulated s: a robot passing by clears a cell in about (cell + 2 r) / v),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
+STEP_GIVE_UP_WALL_S = 1.0  # a step back not begun this long is given up (every cell beside me is taken: a jam),
+NO_STEP_WALL_S = 3.0       # and for this long I trade instead of stepping back
+CENSUS_FREEZE_WALL_S = 10.0  # after a loss a robot trades no goals until the census is done, or this long
 ACK_DELAY_WALL_S = 0.1    # a grant is acknowledged with the next message to its granter, or after this long
 CLOSE_AFTER_WALL_S = 1.0  # a home closes a lost robot's cells once the living holders had this long to speak
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
@@ -131,7 +134,11 @@ class Negotiator:
         self._census_told: tuple[int, float] | None = None          # (round, wall s last sent)
         self._census_acked = 0
         self._census_wait = 0.0                                     # wall s until the census is re-sent
+        self._census_done = 0                                       # the last round the taker said is done
+        self._frozen_until = -math.inf                              # no goal trades before this (wall s)
+        self._lock_goal: int | None = None                          # the goal my rotation vote would give me
         self._census: dict[int, dict[int, int | None]] = {}
+        self._census_pending: dict[int, set[int]] = {}              # round -> goals told as pending
         self._takes: dict[int, tuple[int, int, float]] = {}        # target -> (spare, round, wall s sent)
         self._took: dict[tuple[int, int], bool] = {}               # (target, round) -> my answer
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
@@ -151,12 +158,14 @@ class Negotiator:
         self.offer: tuple[int, SwapOffer, float] | None = None      # my swap offer awaiting a reply
         self.answered: dict[tuple[int, int], bool] = {}             # (offerer, its offer) -> my answer
         self._offers = 0
-        self._traded: set[tuple[int, int, int]] = set()            # (asker, its goal version, mine) weighed
+        self._traded: set[tuple] = set()        # (asker, its goal version, mine, my vertex, its vertex) weighed
         self.lock: tuple[int, int] | None = None                    # rotation (initiator, round) I voted yes in
         self.rotation: dict | None = None                           # the rotation I coordinate
         self._round = 0
         self._ended: set[tuple[int, int]] = set()                   # rotation rounds (initiator, round) ended
         self.stepping: Cell | None = None                            # the cell I step back into
+        self._stepping_wall = -math.inf                              # since when (wall s)
+        self._no_step_until = -math.inf                              # a step back failed: none before (wall s)
         self.gave_way_to: int | None = None
         self.vacated: Cell | None = None                             # the cell I stepped back out of
         self._step_options: list[Cell] = []                         # other cells to step back into
@@ -429,10 +438,24 @@ class Negotiator:
             self._note_wait(None)
         self._acks.pop(robot, None)
         self._census_told = (len(self.dead), -math.inf)          # tell the census taker my goal (in _resend)
+        self._frozen_until = self._wall + CENSUS_FREEZE_WALL_S   # and trade no goals until it is done
         for c, tok in self.held.items():
             h = self._home(c)
             if tok.version > 0 and h != self.robot:
                 self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
+
+    def _frozen(self) -> bool:
+        """Whether a census is under way (after a loss, until its taker says it is done): no goal trades."""
+        told = self._census_told
+        return told is not None and self._census_done < told[0] and self._wall < self._frozen_until
+
+    def _pending_goal(self) -> int | None:
+        """The goal my swap offer or rotation vote, still out, may give me."""
+        if self.offer is not None:
+            return self.offer[1].their_goal
+        if self.rotation is not None and self.rotation["phase"] == "prepare":
+            return self.rotation["goals"][-1]
+        return self._lock_goal if self.lock is not None else None
 
     def _taker(self) -> int:
         """The census taker: the lowest-numbered robot not known lost."""
@@ -447,12 +470,13 @@ class Negotiator:
             self._census_wait = self.resend_wall_s if told[1] == -math.inf else min(2 * self._census_wait, 5.0)
             self._census_told = (told[0], self._wall)
             taker = self._taker()
+            pending = self._pending_goal()
             census = GoalCensus(run=self.run, robot=self.robot, to=taker, epoch=self.epoch, goal=self.goal,
-                                round=told[0])
+                                round=told[0], pending=pending)
             if taker == self.robot:
                 self._on_census(census)
             else:
-                self._send(self._msg(GoalCensus, taker, goal=self.goal, round=told[0]))
+                self._send(self._msg(GoalCensus, taker, goal=self.goal, round=told[0], pending=pending))
         if not self.dead or self._taker() != self.robot:
             return
         rnd = len(self.dead)
@@ -460,7 +484,12 @@ class Negotiator:
         living = [r for r in range(len(self.world.starts)) if r not in self.dead]
         if any(r not in heard for r in living):
             return
-        claimed = {g for g in heard.values() if g is not None}
+        if self._census_done < rnd:                                     # the picture is complete: trades may go on
+            self._census_done = rnd
+            for r in living:
+                if r != self.robot:
+                    self._send(self._msg(CensusAck, r, round=rnd, done=True))
+        claimed = {g for g in heard.values() if g is not None} | self._census_pending.get(rnd, set())
         orphans = [k for k in range(len(self.world.targets)) if k not in claimed]
         spares = sorted(r for r, g in heard.items() if g is None)
         for k in orphans:
@@ -487,12 +516,16 @@ class Negotiator:
         if isinstance(m, GoalCensus):
             if m.round == len(self.dead) and self._taker() == self.robot:
                 self._census.setdefault(m.round, {})[m.robot] = m.goal
+                if m.pending is not None:
+                    self._census_pending.setdefault(m.round, set()).add(m.pending)
                 if m.robot != self.robot:
                     self._send(self._msg(CensusAck, m.robot, round=m.round))
                 else:
                     self._census_acked = max(self._census_acked, m.round)
         elif isinstance(m, CensusAck):
             self._census_acked = max(self._census_acked, m.round)
+            if m.done:
+                self._census_done = max(self._census_done, m.round)
         elif isinstance(m, TakeGoal):
             key = (m.goal, m.round)
             if key not in self._took:
@@ -614,7 +647,7 @@ class Negotiator:
             st = self._lending(m)
             if st is not None and c in needed and self._standing() and (
                     (not mine and (self.parked() or first < self.robot or first in inside))
-                    or (mine and self.parked() and passing)) and \
+                    or (mine and passing and (self.parked() or first < self.robot))) and \
                     self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is None:
                 # my disc only reaches into it: hand it on, to anyone if I am parked, to a lower number if I
                 # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
@@ -678,7 +711,7 @@ class Negotiator:
     def _standing_asked(self, c: Cell, m: CellRequest) -> None:
         """Someone wants the cell I stand in: swap goals if I am parked, step back if it has the lower
         number (and I have step-backs left), else it waits for me."""
-        if self.offer is not None or self.lock is not None or self.stepping is not None:
+        if self.offer is not None or self.lock is not None or self._frozen():
             return
         if self.parked():
             if (m.goal is None and self.goal is None) or (m.toward is not None and tuple(m.toward) != c):
@@ -689,25 +722,26 @@ class Negotiator:
             self.offer = (m.origin, offer, self._wall)
             self._send(offer)
             return
-        if m.origin < self.robot and self.budget > 0:
+        if self.stepping is None and m.origin < self.robot and self.budget > 0 and self._wall >= self._no_step_until:
             self._step_back(m)                  # the paper's rule first, where it applies
         else:
-            self._trade(c, m)
+            self._trade(c, m)                   # (a step back not yet begun gives way to a trade)
 
     def _trade(self, c: Cell, m: CellRequest) -> bool:
         """The asker heads into my vertex and we are both on our way: offer to trade goals when
         ``agents.policy.better_traded`` says so (the rule central execution uses too)."""
-        if (self.offer is not None or self.lock is not None or self.stepping is not None or self.goal is None
+        if (self.offer is not None or self.lock is not None or self.goal is None or self._frozen()
                 or m.goal is None or m.toward is None or tuple(m.toward) != c):
             return False
-        key = (m.origin, m.goal_version, self.goal_version)
+        v, u = self.vertex, tuple(m.vertex)
+        key = (m.origin, m.goal_version, self.goal_version, v, u)     # weighed again once either robot moved
         if key in self._traded:
             return False
         self._traded.add(key)
-        v, u = self.vertex, tuple(m.vertex)
         d = self.g.dist
         if not better_traded((d(self.goal, v), d(m.goal, u)), (d(m.goal, v), d(self.goal, u))):
             return False
+        self.stepping, self.gave_way_to = None, None                    # a trade instead of a step back
         self._offers += 1
         offer = self._msg(SwapOffer, m.origin, offer=self._offers, goal=self.goal, goal_version=self.goal_version,
                           their_goal=m.goal, their_version=m.goal_version, cell=c)
@@ -728,6 +762,7 @@ class Negotiator:
         if options:
             self.stepping, self._step_options = options[0], options[1:]
             self.gave_way_to = m.origin
+            self._stepping_wall = self._wall
 
     def _held_up(self, u: Cell, fresh_s: float = 1.5) -> bool:
         """Whether a robot standing there deferred my request for ``u`` lately."""
@@ -793,6 +828,9 @@ class Negotiator:
     def _next_leg(self, a: Point) -> tuple[Point, str] | None:
         """The next leg's end from my route's end ``a``, and why (advance, settle, step_back)."""
         v = self.g.cell_of(a)
+        if self.stepping is not None and self._wall - self._stepping_wall > STEP_GIVE_UP_WALL_S:
+            self.stepping = self.gave_way_to = None     # no cell beside me comes free: a jam, trade instead
+            self._no_step_until = self._wall + NO_STEP_WALL_S
         if self.stepping is not None:
             while self.stepping is not None:
                 if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
@@ -968,7 +1006,7 @@ class Negotiator:
                                  offer=m.offer))
             return
         ok = (m.their_goal == self.goal and m.their_version == self.goal_version and self.lock is None
-              and self.offer is None and self.rotation is None and self.goal is not None)
+              and self.offer is None and self.rotation is None and self.goal is not None and not self._frozen())
         if ok:
             self._set_goal(m.goal)
             self.swaps += 1
@@ -1016,7 +1054,8 @@ class Negotiator:
                              versions=[*m.versions, self.goal_version]))
 
     def _start_rotation(self, cycle: list[int], goals: list, versions: list[int]) -> None:
-        if min(cycle) != self.robot or self.rotation is not None or self.lock is not None or self.offer is not None:
+        if (min(cycle) != self.robot or self.rotation is not None or self.lock is not None or self.offer is not None
+                or self._frozen()):
             return
         if goals[0] != self.goal or versions[0] != self.goal_version or len(cycle) < 2:
             return
@@ -1045,9 +1084,9 @@ class Negotiator:
             nxt = cycle[(k + 1) % len(cycle)]
             ok = (k > 0 and me not in self._ended and (self.lock is None or self.lock == me) and self.offer is None
                   and self.rotation is None and m.goals[k] == self.goal and m.versions[k] == self.goal_version
-                  and self.waiting_for == nxt)
+                  and self.waiting_for == nxt and not self._frozen())
             if ok:
-                self.lock = me
+                self.lock, self._lock_goal = me, m.goals[k - 1]
             self._send(self._msg(Rotate, m.robot, phase="vote", cycle=cycle, goals=m.goals, versions=m.versions,
                                  round=m.round, yes=ok))
         elif m.phase == "commit":

@@ -215,7 +215,7 @@ def test_a_robot_lost_mid_run_closes_its_cells_and_the_others_go_round_it(cfg):
     targets = [[11.5 - (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
     r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
                             cfg, np.random.default_rng(0), 12.0, deaths={5: 1.0})
-    assert r.dead == [5] and r.complete and r.unfilled == [5]
+    assert r.dead == [5] and r.complete and len(r.unfilled) == 1     # its goal then (it may have traded by then)
     assert r.contacts == 0 and r.min_separation_m >= 0.8 - 1e-6 and r.closed_cells >= 1
 
 
@@ -228,4 +228,4 @@ def test_a_lost_robots_target_goes_to_the_lowest_numbered_spare():
     r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
                             SimConfig(max_sim_s=120), np.random.default_rng(0), 12.0, deaths={5: 1.0})
     assert r.complete and r.unfilled == [] and r.contacts == 0
-    assert r.taken == [(12, 5)]
+    assert [spare for spare, _ in r.taken] == [12]      # the lost robot's goal then (it may have traded by then)
