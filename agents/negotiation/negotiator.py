@@ -645,14 +645,15 @@ class Negotiator:
             if inside and not mine and c in needed and self._standing():
                 first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
             st = self._lending(m)
+            lend_to = self.parked() or first < self.robot or first == self.waiting_for
             if st is not None and c in needed and self._standing() and (
-                    (not mine and (self.parked() or first < self.robot or first in inside))
-                    or (mine and passing and (self.parked() or first < self.robot))) and \
+                    (not mine and (lend_to or first in inside)) or (mine and passing and lend_to)) and \
                     self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is None:
-                # my disc only reaches into it: hand it on, to anyone if I am parked, to a lower number if I
-                # wait, and ride on it as a stander; the cell I am parked in only to a robot passing by (one
-                # heading into it trades goals with me instead); only if my segment keeps 2 r from the
-                # standers on it already, so any two standers of a cell keep apart whatever they do
+                # its leg keeps clear of me: hand it on and ride on it as a stander, to anyone if I am parked,
+                # else to a lower number or the robot I wait for (its move frees me); the cell I stand in only
+                # to a robot passing by (one heading into it trades goals with me or makes me step back); only
+                # if my segment keeps 2 r from the standers on it already, so any two standers of a cell keep
+                # apart whatever they do
                 self._lends += 1
                 tok.standers = [*tok.standers, st]
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), self._lends)
