@@ -57,8 +57,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--case", action="append", default=[], metavar="FAMILY:SIZE:SEED",
                         help="run one instance and print its figures, e.g. door:32:7 or movingai:random:50:3")
     parser.add_argument("--scenario", action="append", default=[], metavar="FILE",
-                        help="simulate a scenario file or built-in (planned with the optimal planner) and print its "
-                             "figures, e.g. scenarios/door-12.toml (repeatable)")
+                        help="simulate a scenario file or built-in (planned with the optimal planner) in each "
+                             "--execution mode and print its figures, e.g. scenarios/door-12.toml (repeatable)")
     parser.add_argument("--execution", type=_executions, default=["central"], metavar="MODES",
                         help="central (the coordinator grants legs), negotiated (robots hand cell tokens to each "
                              "other), or both, comma-separated: rows per mode on the same instances and disturbances "
@@ -285,8 +285,9 @@ def _case_text(r: dict) -> str:
 
 
 def run_scenario(spec: str, config: dict | None = None, seed: int = 0,
-                 kill_coordinator_at: float | None = None) -> dict:
-    """Plan a scenario (file or built-in) with the optimal planner and simulate it (central); its figures."""
+                 kill_coordinator_at: float | None = None, execution: str = "central", loss: float = 0.0) -> dict:
+    """Plan a scenario (file or built-in) with the optimal planner and simulate it in ``execution`` mode; its
+    figures."""
     import zlib
 
     import numpy as np
@@ -303,25 +304,38 @@ def run_scenario(spec: str, config: dict | None = None, seed: int = 0,
     p = plan(sc.problem(), Method.OPTIMAL)
     lb = lower_bound(grid, sc.robots, sc.targets, sc.robot_radius).seconds
     cfg = SimConfig(**(config or {}))
-    res = simulate(grid, sc.robot_radius, sc.robots, sc.targets, {a.robot: a.target for a in p.assignment}, cfg,
-                   np.random.default_rng([zlib.crc32(sc.name.encode()), seed]), lb, clearance_m=sc.clearance_m,
-                   kill_coordinator_s=None if kill_coordinator_at is None else kill_coordinator_at * lb)
+    kill_s = None if kill_coordinator_at is None else kill_coordinator_at * lb
+    rng = np.random.default_rng([zlib.crc32(sc.name.encode()), seed])
+    assignment = {a.robot: a.target for a in p.assignment}
+    extra = {}
+    if execution == "negotiated":
+        from reformation.bench.negotiated import simulate_negotiated
+
+        res = simulate_negotiated(grid, sc.robot_radius, sc.robots, sc.targets, assignment, cfg, rng, lb,
+                                  clearance_m=sc.clearance_m, loss=loss, kill_coordinator_s=kill_s)
+        extra = {"step_backs": int(res.step_backs), "messages": int(sum(res.messages.values())),
+                 "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
+    else:
+        res = simulate(grid, sc.robot_radius, sc.robots, sc.targets, assignment, cfg, rng, lb,
+                       clearance_m=sc.clearance_m, kill_coordinator_s=kill_s)
     return {
-        "scenario": sc.name, "robots": int(sc.n_robots), "targets": int(sc.n_targets), "speed": cfg.speed,
-        "complete": bool(res.complete), "contacts": int(res.contacts), "makespan_s": float(res.makespan_s),
-        "lower_bound_s": float(lb), "ratio": float(res.makespan_s / lb) if res.complete and lb else math.inf,
+        "execution": execution, "scenario": sc.name, "robots": int(sc.n_robots), "targets": int(sc.n_targets),
+        "speed": cfg.speed, "complete": bool(res.complete), "contacts": int(res.contacts),
+        "makespan_s": float(res.makespan_s), "lower_bound_s": float(lb),
+        "ratio": float(res.makespan_s / lb) if res.complete and lb else math.inf,
         "min_separation_m": float(res.min_separation_m), "swaps": int(res.swaps), "rotations": int(res.rotations),
         "kill_coordinator_at": kill_coordinator_at, "coordinator_killed_s": res.coordinator_killed_s,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": time.perf_counter() - t0, **extra,
     }
 
 
 def run(args: argparse.Namespace) -> int:
     if args.scenario:
         for spec in args.scenario:
-            r = run_scenario(spec, disturbances(args), args.seed, args.kill_coordinator_at)
-            print(json.dumps(r, default=str) if args.json else
-                  "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+            for mode in args.execution:
+                r = run_scenario(spec, disturbances(args), args.seed, args.kill_coordinator_at, mode, args.loss)
+                print(json.dumps(r, default=str) if args.json else
+                      "  ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
         return 0
     if args.case:
         for text in args.case:

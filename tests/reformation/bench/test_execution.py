@@ -171,3 +171,18 @@ def test_a_killed_coordinator_stops_central_execution_and_not_negotiated():
     rows, _, _ = execution.summarise(list(killed.values()))
     assert [(r["execution"], r["kill_coordinator_at"], r["complete_pct"]) for r in rows] == [
         ("central", 0.3, 0.0), ("negotiated", 0.3, 100.0)]
+
+
+def test_a_scenario_file_runs_in_every_mode_asked(capsys):
+    """--scenario with --execution central,negotiated: one row per mode, each in its own mode."""
+    args = argparse.ArgumentParser()
+    execution.configure(args)
+    ns = args.parse_args(["--scenario", "tests/fixtures/door-8.toml", "--execution", "central,negotiated",
+                          "--json"])
+    assert execution.run(ns) == 0
+    import json
+
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
+    assert [r["execution"] for r in rows] == ["central", "negotiated"]
+    assert all(r["complete"] and r["contacts"] == 0 for r in rows)
+    assert "step_backs" in rows[1] and rows[1]["messages"] > 0 and "step_backs" not in rows[0]
