@@ -12,7 +12,7 @@ from reformation.bench.negotiated import simulate_negotiated
 from reformation.bench.simulate import SimConfig
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.map import Grid
-from reformation.protocol.messages import CellRequest
+from reformation.protocol.messages import CellRequest, CensusAck, GoalCensus, SwapOffer, SwapReply, TakeGoal
 
 OPEN = Grid(np.zeros((6, 12), dtype=bool), 1.0)
 
@@ -229,3 +229,47 @@ def test_a_lost_robots_target_goes_to_the_lowest_numbered_spare():
                             SimConfig(max_sim_s=120), np.random.default_rng(0), 12.0, deaths={5: 1.0})
     assert r.complete and r.unfilled == [] and r.contacts == 0
     assert [spare for spare, _ in r.taken] == [12]      # the lost robot's goal then (it may have traded by then)
+
+
+def _five() -> list[Negotiator]:
+    """Robots 0-4 in a row on the open map; targets 0-3 given 0->0, 1->1, 2->3, 3->2; robot 4 a spare."""
+    starts = [[0.5 + 2 * k, 0.5] for k in range(5)]
+    targets = [[0.5 + 2 * k, 5.5] for k in range(4)]
+    world = World.of(OPEN, 0.4, starts, targets)
+    goals = {0: 0, 1: 1, 2: 3, 3: 2, 4: None}
+    return [Negotiator(world, r, Pilot(r, tuple(starts[r]), halves=False), goals[r]) for r in range(5)]
+
+
+def _replies(out) -> list[bool]:
+    return [m.accept for m in out if isinstance(m, SwapReply)]
+
+
+def test_goal_trades_wait_while_a_census_is_taken():
+    """After a loss a robot tells the census taker its goal and trades none until the taker says it has heard
+    everyone: an offer meanwhile is refused, one after the taker's done is taken."""
+    r1 = _five()[1]
+    r1.peer_lost(2)
+    out = r1.step(0.0, 0.0)
+    assert [(m.to, m.goal, m.round) for m in out if isinstance(m, GoalCensus)] == [(0, 1, 1)]
+    offer = dict(run="", robot=3, to=1, epoch=0, goal=2, goal_version=0, their_goal=1, their_version=0, cell=(2, 0))
+    r1.hear(SwapOffer(offer=1, **offer))
+    assert _replies(r1.step(0.0, 0.1)) == [False] and r1.goal == 1
+    r1.hear(CensusAck(run="", robot=0, to=1, epoch=0, round=1, done=True))
+    r1.hear(SwapOffer(offer=2, **offer))
+    assert _replies(r1.step(0.0, 0.2)) == [True] and r1.goal == 2
+
+
+@pytest.mark.parametrize("pending", [2, None], ids=["pending-counted", "pending-untold"])
+def test_a_goal_halfway_through_a_trade_is_counted_as_claimed(pending):
+    """Robot 1 offered robot 3 its goal 1 for 3's goal 2; 3 accepted (it now claims 1) and robot 2 (goal 3)
+    is lost before 1 hears the reply. Robot 1 tells its goal and, pending, goal 2: the taker gives the spare
+    only goal 3, the lost robot's. Untold, goal 2 would look lost too and go to the spare, and once robot 1
+    hears the reply two robots would claim it."""
+    r0 = _five()[0]
+    r0.peer_lost(2)
+    r0.step(0.0, 0.0)
+    for robot, goal, pend in ((1, 1, pending), (3, 1, None), (4, None, None)):
+        r0.hear(GoalCensus(run="", robot=robot, to=0, epoch=0, goal=goal, round=1, pending=pend))
+    out = r0.step(0.0, 0.1)
+    assert [(m.to, m.goal) for m in out if isinstance(m, TakeGoal)] == [(4, 3 if pending is not None else 2)]
+    assert sorted(m.to for m in out if isinstance(m, CensusAck) and m.done) == [1, 3, 4]
