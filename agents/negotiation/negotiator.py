@@ -846,7 +846,10 @@ class Negotiator:
             if self._make_room:
                 if not _same(a, self.g.centre(v)):
                     return self.g.centre(v), "make_room"
+                if not self.pilot.standing:
+                    return None                     # on my way back: the back-off counts from my arrival there
                 self._make_room = False
+                self._back_off()
             wait = self._t < self._settle_after[0] or self._wall < self._settle_after[1]
             return None if _same(a, p) or wait else (p, "settle")
         if not _same(a, self.g.centre(v)):
@@ -869,8 +872,6 @@ class Negotiator:
                 None if self.goal is None else self.world.targets[self.goal], None, now=self._t)
         self.reserved.clear()
         self._note_wait(None)
-        if why == "make_room":
-            self._make_room = False
         if why == "step_back":
             self.vacated = self.g.cell_of(p.route[-2])
             self._vacated_wall = self._wall
