@@ -5,7 +5,7 @@ decodes :mod:`protocol.messages` and never lets a bad payload or a failing
 callback escape into Zenoh's threads.
 
 Defaults are safe for one machine: loopback endpoints only, multicast
-scouting off, gossip only where peers need it (:func:`gossips`), a 4 s lease
+scouting off, gossip only where peers need it (:func:`gossips`), a 10 s lease
 (a killed process is noticed at once as its socket closes, a frozen one then).
 Prefer a star: one router (``reform router``) or one listening peer, with
 every other process a client connected to it (a peer mesh costs O(N^2) links).
@@ -46,8 +46,9 @@ class BusConfig:
     listen: tuple[str, ...] = ()
     mode: str = "peer"
     config_file: str | None = None
-    lease_ms: int = 4000    # a link silent this long is closed: a frozen process is noticed then, a killed one at
+    lease_ms: int = 10000   # a link silent this long is closed: a frozen process is noticed then, a killed one at
                             # once (its socket closes); shorter leases cut starved processes off a loaded machine
+                            # (4 s lost 21 of 42,097 messages with 200 negotiating robots on 2 cores, 10 s none)
     gossip: bool = False
     connect_timeout_ms: int = 10000    # a client waits this long at open for its router to be up
 

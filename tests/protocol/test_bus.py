@@ -211,7 +211,7 @@ def test_bus_arguments_and_defaults(tmp_path):
     for mode, connect, on in [("client", hub, False), ("peer", hub, True), ("peer", (), False), ("router", (), True)]:
         gossip = config_value(zenoh_config(BusConfig(mode=mode, connect=connect)), "scouting/gossip/enabled")
         assert gossip is on, (mode, connect)
-    assert config_value(conf, "transport/link/tx/lease") == BusConfig().lease_ms == 4000
+    assert config_value(conf, "transport/link/tx/lease") == BusConfig().lease_ms == 10000
     assert all("127.0.0.1" in e for e in config_value(conf, "listen/endpoints"))
 
     path = tmp_path / "z.json5"

@@ -106,7 +106,7 @@ def test_written_credentials_are_private_and_load_in_zenoh(tmp_path):
     assert json.loads(robot.get_json("transport/auth/usrpwd/user")) == "robot-1"
     assert json.loads(robot.get_json("transport/auth/usrpwd/password")) == users["robot-1"]
     assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7999"]
-    assert json.loads(robot.get_json("transport/link/tx/lease")) == 4000      # the bus defaults came along
+    assert json.loads(robot.get_json("transport/link/tx/lease")) == BusConfig().lease_ms   # the bus defaults came along
 
 
 def test_each_robot_gets_its_own_signing_key_and_the_table_of_all_public_keys(tmp_path):
