@@ -55,7 +55,7 @@ LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this littl
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
 REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
 SETTLE_BACKOFF_S = 0.3       # a parked robot that gave up a token it wanted for settling waits this long
-#                              (simulated s; longer kept tight lattices jammed: lattice-6 mean 2.86 at 0.7),
+#                              (simulated s, from when it stands at its centre again; 2 s slowed lattices),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
 STEP_GIVE_UP_WALL_S = 1.0  # a step back not begun this long is given up (every cell beside me is taken: a jam),
 NO_STEP_WALL_S = 3.0       # and for this long I trade instead of stepping back
