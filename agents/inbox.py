@@ -30,7 +30,9 @@ class Dropped:
     key: str
 
 
-LOST_AFTER_WALL_S = 5.0    # a peer's liveliness token gone this long (not back meanwhile) is a robot lost
+LOST_AFTER_WALL_S = 5.0    # a peer's liveliness token gone this long (not back meanwhile) is a robot lost,
+MASS_LOST_AFTER_WALL_S = 30.0   # or this long while more than MASS_SHARE of the fleet's tokens are gone at once:
+MASS_SHARE = 0.1                # that is more likely my own link or the router starved than that many deaths
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ class Inbox:
     last_wall: float = float("-inf")        # wall s of the Negotiator's last step
     lost: list = field(default_factory=list)   # robots lost (liveliness token gone LOST_AFTER_WALL_S)
     going: dict = field(default_factory=dict)  # robot -> wall s its token went (None: not stepped since)
+    fleet: int = 0                          # robots in the run (from the setup; 0: unknown)
 
     def build(self, setup: RunSetup, pilot: Pilot, run: str):
         """The World every robot computes alike from ``setup``, and the Negotiator over ``pilot``, bound for
@@ -105,6 +108,7 @@ class Inbox:
 
         self.neg = Negotiator(World.from_setup(setup), self.robot, pilot, pilot.target, run=run,
                               epoch=NEGOTIATION_EPOCH)
+        self.fleet = len(setup.robots)
         for msg in self.early:
             self.neg.hear(msg)
 
@@ -147,15 +151,23 @@ class Inbox:
         """The Negotiator's step after the pilot's tick at simulated ``t``: (messages to put, each on its
         ``to``'s inbox, bundled per receiver; right-of-way events to publish)."""
         self.last_wall = wall
+        after = self.lost_after_s()
         for robot, since in list(self.going.items()):
             if since is None:
                 self.going[robot] = wall
-            elif wall - since >= LOST_AFTER_WALL_S:
+            elif wall - since >= after:
                 del self.going[robot]
                 self.lost.append(robot)
                 self.neg.peer_lost(robot)
         out = bundled(self.neg.step(t, wall))
         return out, self.neg.take_events()
+
+    def lost_after_s(self) -> float:
+        """Wall s a token must stay gone to count as a robot lost: longer while many are gone at once (500
+        processes starting on 2 cores let links lapse by the hundred, and every robot whose own link dropped saw
+        the whole fleet go; robots taken for lost that way are shut out for good)."""
+        many = len(self.going) > max(2, MASS_SHARE * self.fleet)
+        return MASS_LOST_AFTER_WALL_S if many else LOST_AFTER_WALL_S
 
     def wait_s(self, now: float, rate: float = 1.0) -> float | None:
         """Wall s from ``now`` until the Negotiator is next due with nothing arriving (None: never); ``rate``:
@@ -165,7 +177,8 @@ class Inbox:
         if self.neg is None:
             return None
         due = self.neg.next_wake_wall(rate)
-        gone = [w + LOST_AFTER_WALL_S for w in self.going.values() if w is not None]
+        after = self.lost_after_s()
+        gone = [w + after for w in self.going.values() if w is not None]
         if gone:
             due = min([due, *gone]) if due is not None else min(gone)
         if due is None:

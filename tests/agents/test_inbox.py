@@ -6,6 +6,7 @@ from collections import Counter
 
 from reformation.agents.inbox import (
     LOST_AFTER_WALL_S,
+    MASS_LOST_AFTER_WALL_S,
     NEGOTIATION_EPOCH,
     Dropped,
     Inbox,
@@ -114,3 +115,31 @@ def test_a_peer_is_lost_only_when_its_liveliness_token_stays_gone():
     box.step(0.0, 30.0)
     box.step(0.0, 40.0)
     assert box.neg.lost == [4] and box.lost == [4]
+
+
+def test_many_tokens_gone_at_once_wait_longer_before_anyone_counts_as_lost():
+    """In a fleet of 100, 20 tokens going at once is more likely this robot's own link or a starved router
+    than 20 deaths: none counts as lost after the usual grace, and those back in time are not lost at all;
+    those still gone after the longer grace are. One token gone alone keeps the usual grace."""
+    box = Inbox(0, neg=Neg(), fleet=100)
+    for r in range(1, 21):
+        box.take(Liveliness(r, False))
+    box.step(0.0, 0.0)
+    box.step(0.0, LOST_AFTER_WALL_S + 1.0)
+    assert box.lost == []
+    assert abs(box.wait_s(LOST_AFTER_WALL_S + 1.0) - (MASS_LOST_AFTER_WALL_S - LOST_AFTER_WALL_S - 1.0)) < 1e-9
+    for r in range(1, 16):
+        box.take(Liveliness(r, True))                     # the link came back for most
+    box.step(0.0, LOST_AFTER_WALL_S + 2.0)
+    assert sorted(box.lost) == [16, 17, 18, 19, 20]       # the rest stayed gone: the usual grace, long passed
+    box.take(Liveliness(30, False))
+    for r in range(31, 51):
+        box.take(Liveliness(r, False))
+    box.step(0.0, 50.0)
+    box.step(0.0, 50.0 + MASS_LOST_AFTER_WALL_S)          # gone all along: lost after the longer grace
+    assert sorted(box.lost)[5:] == list(range(30, 51))
+    box.take(Liveliness(60, False))
+    box.step(0.0, 100.0)
+    assert abs(box.wait_s(100.0) - LOST_AFTER_WALL_S) < 1e-9
+    box.step(0.0, 100.0 + LOST_AFTER_WALL_S)
+    assert box.lost[-1] == 60
