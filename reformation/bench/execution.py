@@ -129,34 +129,42 @@ def _sim_rng(family: str, size, seed: int):
     return np.random.default_rng([zlib.crc32(f"{family}:{size}".encode()), int(seed)])
 
 
+def _simulate(execution: str, grid, radius: float, starts, targets, assignment: dict, cfg, rng, lower_bound_s: float,
+              *, clearance_m: float = 0.0, loss: float = 0.0, kill_s: float | None = None) -> tuple:
+    """One simulated run in ``execution`` mode: its result and, negotiated, the negotiation's figures (messages
+    per robot per simulated s by kind, over the makespan, or the whole run when incomplete)."""
+    if execution != "negotiated":
+        from reformation.bench.simulate import simulate
+
+        return simulate(grid, radius, starts, targets, assignment, cfg, rng, lower_bound_s, clearance_m=clearance_m,
+                        kill_coordinator_s=kill_s), {}
+    from reformation.bench.negotiated import simulate_negotiated
+
+    res = simulate_negotiated(grid, radius, starts, targets, assignment, cfg, rng, lower_bound_s,
+                              clearance_m=clearance_m, loss=loss, kill_coordinator_s=kill_s)
+    span = res.makespan_s if res.complete else max(res.ticks, 1) * cfg.robot_dt
+    per = len(starts) * span
+    return res, {"step_backs": int(res.step_backs), "lost": int(res.lost),
+                 "messages": int(sum(res.messages.values())),
+                 "messages_per_robot_s": {k: v / per for k, v in sorted(res.messages.items())} if per else {},
+                 "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
+
+
 def run_instance(family: str, size, seed: int, config: dict | None = None, execution: str = "central",
                  loss: float = 0.0, kill_coordinator_at: float | None = None) -> dict:
     """Generate, plan and simulate one instance; its figures (wall seconds include planning).
     ``config``: SimConfig fields to change (the disturbances); ``execution``: central or negotiated;
     ``kill_coordinator_at``: the coordinator dies at this fraction of the instance's lower bound (None: never)."""
     from reformation.bench.execution_families import generate
-    from reformation.bench.simulate import SimConfig, simulate
+    from reformation.bench.simulate import SimConfig
 
     t0 = time.perf_counter()
     inst = generate(family, size, seed)
     t1 = time.perf_counter()
     kill_s = None if kill_coordinator_at is None else kill_coordinator_at * inst.lower_bound_s
-    extra = {}
-    if execution == "negotiated":
-        from reformation.bench.negotiated import simulate_negotiated
-
-        res = simulate_negotiated(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
-                                  SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
-                                  loss=loss, kill_coordinator_s=kill_s)
-        span = res.makespan_s if res.complete else max(res.ticks, 1) * SimConfig(**(config or {})).robot_dt
-        per = len(inst.starts) * span
-        extra = {"step_backs": int(res.step_backs), "lost": int(res.lost),
-                 "messages_per_robot_s": {k: v / per for k, v in sorted(res.messages.items())} if per else {},
-                 "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
-    else:
-        res = simulate(inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
-                       SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
-                       kill_coordinator_s=kill_s)
+    res, extra = _simulate(execution, inst.grid, inst.radius, inst.starts, inst.targets, inst.assignment,
+                           SimConfig(**(config or {})), _sim_rng(family, size, seed), inst.lower_bound_s,
+                           loss=loss, kill_s=kill_s)
     t2 = time.perf_counter()
     return {
         "execution": execution, "family": family, "size": size, "seed": int(seed), "name": inst.name,
@@ -292,7 +300,7 @@ def run_scenario(spec: str, config: dict | None = None, seed: int = 0,
 
     import numpy as np
 
-    from reformation.bench.simulate import SimConfig, simulate
+    from reformation.bench.simulate import SimConfig
     from reformation.coordinator.planning.lower_bound import lower_bound
     from reformation.coordinator.planning.pipeline import plan
     from reformation.coordinator.planning.types import Method
@@ -305,19 +313,10 @@ def run_scenario(spec: str, config: dict | None = None, seed: int = 0,
     lb = lower_bound(grid, sc.robots, sc.targets, sc.robot_radius).seconds
     cfg = SimConfig(**(config or {}))
     kill_s = None if kill_coordinator_at is None else kill_coordinator_at * lb
-    rng = np.random.default_rng([zlib.crc32(sc.name.encode()), seed])
-    assignment = {a.robot: a.target for a in p.assignment}
-    extra = {}
-    if execution == "negotiated":
-        from reformation.bench.negotiated import simulate_negotiated
-
-        res = simulate_negotiated(grid, sc.robot_radius, sc.robots, sc.targets, assignment, cfg, rng, lb,
-                                  clearance_m=sc.clearance_m, loss=loss, kill_coordinator_s=kill_s)
-        extra = {"step_backs": int(res.step_backs), "messages": int(sum(res.messages.values())),
-                 "busiest_inbox_per_s": float(res.busiest_inbox_per_s)}
-    else:
-        res = simulate(grid, sc.robot_radius, sc.robots, sc.targets, assignment, cfg, rng, lb,
-                       clearance_m=sc.clearance_m, kill_coordinator_s=kill_s)
+    res, extra = _simulate(execution, grid, sc.robot_radius, sc.robots, sc.targets,
+                           {a.robot: a.target for a in p.assignment}, cfg,
+                           np.random.default_rng([zlib.crc32(sc.name.encode()), seed]), lb,
+                           clearance_m=sc.clearance_m, loss=loss, kill_s=kill_s)
     return {
         "execution": execution, "scenario": sc.name, "robots": int(sc.n_robots), "targets": int(sc.n_targets),
         "speed": cfg.speed, "complete": bool(res.complete), "contacts": int(res.contacts),
