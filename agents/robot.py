@@ -372,9 +372,10 @@ class RobotNode:
         for the heartbeat, so a parked robot costs little while its liveliness token says it is alive."""
         fields = self.pilot.snapshot(knot)
         if self.neg is not None:
-            fields.update(target=self.neg.goal, goal_version=self.neg.goal_version, step_backs=self.neg.step_backs)
+            fields.update(target=self.neg.goal, goal_version=self.neg.goal_version, step_backs=self.neg.step_backs,
+                          unfillable=list(self.neg.unfillable))
         said = tuple(fields[k] for k in ("mode", "x", "y", "target", "plan_id", "version", "reached", "granted",
-                                         "waiting_for", "epoch")) + (self.refused,)
+                                         "waiting_for", "epoch")) + (self.refused, tuple(fields.get("unfillable", ())))
         now = time.monotonic()
         if if_changed and said == self.last_state and now - self.last_state_wall < self.heartbeat_s():
             return

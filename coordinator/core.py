@@ -41,7 +41,7 @@ import numpy as np
 from reformation.coordinator import dispatch
 from reformation.coordinator.execution.graph import CellGraph, lock_grid
 from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
-from reformation.coordinator.monitor import Fleet, Point, SentPlan, unfilled_targets
+from reformation.coordinator.monitor import Fleet, Point, SentPlan, told_unfillable, unfilled_targets
 from reformation.coordinator.pace import Pace
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.protocol.clock import SimClock
@@ -493,12 +493,14 @@ class CoordinatorCore:
                     self.repace(factor, now)
             self.publish_setup()
         unfilled = self.unfilled()
-        gone = sorted(self.traffic.unfillable) if self.traffic is not None else []
+        gone = sorted(self.traffic.unfillable) if self.traffic is not None else self.told_unfillable()
         if not unfilled:
             self.detail = f"formation complete: {len(self.targets)} targets at t = {self.sim_t(now):.1f} s"
             return self._finish(True, now)
         if set(unfilled) <= set(gone):
-            self.detail = f"targets {gone} cannot be filled ({self.traffic.why_unfillable()}); the rest are filled"
+            why = self.traffic.why_unfillable() if self.traffic is not None else \
+                f"no living robot can reach them, as the robots' census after losing {self.lost()} found"
+            self.detail = f"targets {gone} cannot be filled ({why}); the rest are filled"
             return self._finish(False, now)
         if self.max_sim_s is not None and self.sim_t(now) > self.max_sim_s:
             self.detail = (f"time bound {self.max_sim_s:.0f} simulated s exceeded; "
@@ -580,6 +582,12 @@ class CoordinatorCore:
         if self._unfilled is None:
             self._unfilled = self._judge_unfilled()
         return list(self._unfilled)
+
+    def told_unfillable(self) -> list[int]:
+        """Negotiated: the targets the robots' census says no living robot can reach (central: none told)."""
+        if not self.negotiated:
+            return []
+        return told_unfillable(v.state for v in self.fleet.robots.values() if not v.written_off)
 
     def _judge_unfilled(self) -> list[int]:
         return unfilled_targets(self.targets, [v.state for v in self.fleet.robots.values() if not v.written_off])

@@ -38,6 +38,13 @@ def unfilled_targets(targets, states) -> list[int]:
     return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
 
 
+def told_unfillable(states) -> list[int]:
+    """Negotiated execution: the targets the robots' census taker found no living robot can reach any more
+    (it says so in its states), from ``states`` (None skipped). With every other target filled, the run ends
+    FAILED naming them, as when the coordinator's own traffic gives targets up."""
+    return sorted({int(t) for s in states if s is not None for t in s.unfillable})
+
+
 @dataclass(frozen=True)
 class SentPlan:
     """A plan as sent to a robot: its id, target (None: stay idle) and planned path ((K, 2) metres)."""

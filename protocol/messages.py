@@ -70,6 +70,8 @@ class RobotState(Message, tag="robot_state"):
     epoch: int = 0                     # the highest coordinator epoch it has heard (it obeys only that one)
     goal_version: int = 0              # negotiated execution: its goal's version (each swap or rotation adds one)
     step_backs: int = 0                # negotiated execution: times it stepped back one body position so far
+    unfillable: list[int] = []         # negotiated execution, from the census taker: targets no living robot can
+    #                                    reach any more (cells closed with lost robots cut them off, or none left)
 
 
 class RobotPlan(Message, tag="robot_plan"):
@@ -279,6 +281,12 @@ class GoalCensus(Negotiation, kw_only=True, tag="goal_census"):
     goal: int | None
     round: int
     pending: int | None = None
+    seq: int = 0                       # the sender's tell counter (acknowledged by number)
+    version: int = 0                   # the sender's goal version: of two claims of one robot, the higher stands
+    gave: list[tuple[int, int, int | None]] = []   # (robot, its goal version, goal): who took my earlier goals in a
+    #                                    swap or rotation (so a goal in passing never looks unclaimed)
+    cannot: list[int] = []             # targets the sender can no longer reach (it gave them up or refused them)
+    closed: list[Cell] = []            # cells it knows closed with lost robots (the taker passes them on to all)
 
 
 class CensusAck(Negotiation, kw_only=True, tag="census_ack"):
@@ -287,6 +295,8 @@ class CensusAck(Negotiation, kw_only=True, tag="census_ack"):
 
     round: int
     done: bool = False
+    seq: int = 0                       # the tell heard (0 with ``done`` alone)
+    closed: list[Cell] = []            # with ``done``: every cell the taker knows closed (close them too)
 
 
 class TakeGoal(Negotiation, kw_only=True, tag="take_goal"):
@@ -295,6 +305,7 @@ class TakeGoal(Negotiation, kw_only=True, tag="take_goal"):
 
     goal: int
     round: int
+    n: int = 0                         # the taker's offer number: a re-sent offer is answered as before, a new one anew
 
 
 class TakeReply(Negotiation, kw_only=True, tag="take_reply"):
@@ -303,6 +314,10 @@ class TakeReply(Negotiation, kw_only=True, tag="take_reply"):
     goal: int
     round: int
     accept: bool
+    n: int = 0                         # the offer answered
+    cannot: bool = False               # refused because the spare cannot reach it (it stays a spare)
+    goal_now: int | None = None        # the sender's goal now (a refusal: it may have traded its None away)
+    version: int = 0                   # and its version
 
 
 NegotiationItem = (CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate

@@ -132,15 +132,26 @@ class Negotiator:
         # after a loss: my goal told to the census taker (the lowest-numbered living robot) until it acks;
         # as the census taker, the goals heard this round and the targets given to spares (round -> ...)
         self._census_told: tuple[int, float] | None = None          # (round, wall s last sent)
-        self._census_acked = 0
+        self._tell_seq = 0                                          # my tells so far (a loss, a goal given up)
+        self._acked_seq = 0                                         # the newest the taker acknowledged
         self._census_wait = 0.0                                     # wall s until the census is re-sent
         self._census_done = 0                                       # the last round the taker said is done
         self._frozen_until = -math.inf                              # no goal trades before this (wall s)
         self._lock_goal: int | None = None                          # the goal my rotation vote would give me
         self._census: dict[int, dict[int, int | None]] = {}
-        self._census_pending: dict[int, set[int]] = {}              # round -> goals told as pending
-        self._takes: dict[int, tuple[int, int, float]] = {}        # target -> (spare, round, wall s sent)
-        self._took: dict[tuple[int, int], bool] = {}               # (target, round) -> my answer
+        self._census_pending: dict[int, dict[int, int]] = {}        # round -> robot -> the goal it told as pending
+        self._takes: dict[int, tuple[int, int, float, int]] = {}   # target -> (spare, round, wall s sent, offer)
+        self._took: dict[tuple[int, int, int], bool] = {}          # (target, round, offer) -> my answer
+        self._take_n = 0                                           # as the taker: offers made
+        self._told_seq: dict[int, int] = {}                        # as the taker: robot -> its newest tell heard
+        self._census_ver: dict[int, dict[int, int]] = {}           # as the taker: round -> robot -> its claim's version
+        self._census_by: dict[int, set[int]] = {}                  # as the taker: round -> robots that told me
+        self._gave: list[tuple[int, int, int | None, int]] = []    # (robot, version, goal, my tell) not yet acked
+        self._cannot_by: dict[int, set[int]] = {}                  # as the taker: target -> robots that cannot reach it
+        self._closed_sent = 0                                      # as the taker: closed cells last passed on (count)
+        self._closed_sent_wall = -math.inf
+        self.cannot: set[int] = set()                              # targets I can no longer reach (closed cells)
+        self.unfillable: list[int] = []                            # as the taker: targets no living robot can reach
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
         self._deferred: dict[tuple, tuple] = {}             # (cell, asker) -> what my last defer said
@@ -189,10 +200,15 @@ class Negotiator:
         """A goal from outside (a plan at the start, or a coordinator's repair)."""
         self._set_goal(goal)
 
-    def _set_goal(self, goal: int | None, bump: bool = True) -> None:
+    def _set_goal(self, goal: int | None, bump: bool = True, gave: tuple[int, int, int | None] | None = None) -> None:
+        """``gave``: (robot, its new goal version, my old goal), when a trade passed my old goal to it."""
         self.goal = goal
         if bump:
             self.goal_version += 1
+            if self.dead:
+                self._tell()                # after a loss the census taker keeps track of who has which goal
+                if gave is not None:
+                    self._gave.append((*gave, self._tell_seq))
         p = self.pilot
         p.target = goal
         p.target_xy = None if goal is None else self.world.targets[goal]
@@ -307,7 +323,7 @@ class Negotiator:
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
-        if self._census_told is not None and self._census_acked < self._census_told[0]:
+        if self._census_told is not None and self._acked_seq < self._tell_seq:
             due.append(self._census_told[1] + self._census_wait)
         due += [v[2] + self.resend_wall_s for v in self._takes.values()]
         if self._dead_wall:
@@ -437,7 +453,7 @@ class Negotiator:
         if self.waiting_for == robot:
             self._note_wait(None)
         self._acks.pop(robot, None)
-        self._census_told = (len(self.dead), -math.inf)          # tell the census taker my goal (in _resend)
+        self._tell()                                             # tell the census taker my goal (in _resend)
         self._frozen_until = self._wall + CENSUS_FREEZE_WALL_S   # and trade no goals until it is done
         for c, tok in self.held.items():
             h = self._home(c)
@@ -461,92 +477,187 @@ class Negotiator:
         """The census taker: the lowest-numbered robot not known lost."""
         return next(r for r in range(len(self.world.starts)) if r not in self.dead)
 
+    def _tell(self) -> None:
+        """Tell the census taker my goal (again): after a loss, or once I gave a goal up (in ``_resend``)."""
+        self._tell_seq += 1
+        self._census_told = (len(self.dead), -math.inf)
+        self._census_wait = 0.0
+
     def _census_step(self) -> None:
         """Tell the census taker my goal until it acknowledges; as the taker, once every living robot has
-        told me, give each target nobody claims to the lowest-numbered spare (one each), until answered."""
+        told me, give each target nobody claims to the lowest-numbered spare that has not said it cannot
+        reach it (one each), until answered. A target no spare is left for is unfillable."""
         told = self._census_told
-        if told is not None and self._census_acked < told[0] and self._wall - told[1] >= self._census_wait:
+        if told is not None and self._acked_seq < self._tell_seq and self._wall - told[1] >= self._census_wait:
             # one taker hears the whole fleet: re-sent ever more slowly (doubling, up to 5 wall s)
             self._census_wait = self.resend_wall_s if told[1] == -math.inf else min(2 * self._census_wait, 5.0)
-            self._census_told = (told[0], self._wall)
+            self._census_told = (len(self.dead), self._wall)
             taker = self._taker()
-            pending = self._pending_goal()
-            census = GoalCensus(run=self.run, robot=self.robot, to=taker, epoch=self.epoch, goal=self.goal,
-                                round=told[0], pending=pending)
+            # a trade caught by the loss is pending until the census is done (none starts meanwhile)
+            pending = self._pending_goal() if self._census_done < len(self.dead) else None
+            gave = [(r, v, g) for r, v, g, seq in self._gave if seq > self._acked_seq]
+            kw = dict(goal=self.goal, round=len(self.dead), pending=pending, seq=self._tell_seq,
+                      version=self.goal_version, gave=gave,
+                      cannot=sorted(self.cannot), closed=sorted(self.closed))
             if taker == self.robot:
-                self._on_census(census)
+                self._on_census(GoalCensus(run=self.run, robot=self.robot, to=taker, epoch=self.epoch, **kw))
             else:
-                self._send(self._msg(GoalCensus, taker, goal=self.goal, round=told[0], pending=pending))
+                self._send(self._msg(GoalCensus, taker, **kw))
         if not self.dead or self._taker() != self.robot:
             return
         rnd = len(self.dead)
         heard = self._census.get(rnd, {})
         living = [r for r in range(len(self.world.starts)) if r not in self.dead]
-        if any(r not in heard for r in living):
+        told_me = self._census_by.get(rnd, set())
+        if any(r not in told_me for r in living):
             return
         if self._census_done < rnd:                                     # the picture is complete: trades may go on
             self._census_done = rnd
-            for r in living:
-                if r != self.robot:
-                    self._send(self._msg(CensusAck, r, round=rnd, done=True))
-        claimed = {g for g in heard.values() if g is not None} | self._census_pending.get(rnd, set())
+            self._pass_closed(living, force=True)
+        else:
+            self._pass_closed(living)
+        claimed = {g for g in heard.values() if g is not None} | set(self._census_pending.get(rnd, {}).values())
         orphans = [k for k in range(len(self.world.targets)) if k not in claimed]
-        spares = sorted(r for r, g in heard.items() if g is None)
+        spares = sorted(r for r, g in heard.items() if g is None and r not in self.dead)
+        unfillable = []
         for k in orphans:
+            able = [r for r in spares if r not in self._cannot_by.get(k, ())]
+            if not able:
+                unfillable.append(k)                                     # nobody left who can reach it
+                continue
             given = self._takes.get(k)
-            if given is not None and given[1] == rnd and given[0] in spares:
+            if given is not None and given[1] == rnd and given[0] in able:
                 if self._wall - given[2] >= self.resend_wall_s:         # not answered yet: again
-                    self._takes[k] = (given[0], rnd, self._wall)
-                    self._give_target(given[0], k, rnd)
+                    self._takes[k] = (given[0], rnd, self._wall, given[3])
+                    self._give_target(given[0], k, rnd, given[3])
                 continue
             busy = {v[0] for v in self._takes.values() if v[1] == rnd}
-            free = [r for r in spares if r not in busy]
+            free = [r for r in able if r not in busy]
             if free:                                                     # the lowest number wins
-                self._takes[k] = (free[0], rnd, self._wall)
-                self._give_target(free[0], k, rnd)
+                self._take_n += 1
+                self._takes[k] = (free[0], rnd, self._wall, self._take_n)
+                self._give_target(free[0], k, rnd, self._take_n)
+        self.unfillable = unfillable
 
-    def _give_target(self, spare: int, k: int, rnd: int) -> None:
+    def _pass_closed(self, living: list[int], force: bool = False) -> None:
+        """As the taker, with the census done: every living robot hears the cells I know closed, when there
+        are new ones (at most once a resend period), so robots waiting far from them route round them or
+        give up goals behind them, too."""
+        if not force and (len(self.closed) <= self._closed_sent or
+                          self._wall - self._closed_sent_wall < self.resend_wall_s):
+            return
+        self._closed_sent, self._closed_sent_wall = len(self.closed), self._wall
+        for r in living:
+            if r != self.robot:
+                self._send(self._msg(CensusAck, r, round=len(self.dead), done=True, closed=sorted(self.closed)))
+
+    def _give_target(self, spare: int, k: int, rnd: int, n: int) -> None:
         if spare == self.robot:
             self._on_census(TakeGoal(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch, goal=k,
-                                     round=rnd))
+                                     round=rnd, n=n))
         else:
-            self._send(self._msg(TakeGoal, spare, goal=k, round=rnd))
+            self._send(self._msg(TakeGoal, spare, goal=k, round=rnd, n=n))
 
     def _on_census(self, m) -> None:
         if isinstance(m, GoalCensus):
             if m.round == len(self.dead) and self._taker() == self.robot:
-                self._census.setdefault(m.round, {})[m.robot] = m.goal
-                if m.pending is not None:
-                    self._census_pending.setdefault(m.round, set()).add(m.pending)
+                self._census_by.setdefault(m.round, set()).add(m.robot)
+                self._claim(m.round, m.robot, m.goal, m.version)
+                for r, v, g in m.gave:
+                    self._claim(m.round, int(r), g, int(v))
+                if m.seq >= self._told_seq.get(m.robot, -1):          # a later tell replaces an earlier one
+                    self._told_seq[m.robot] = m.seq
+                    pending = self._census_pending.setdefault(m.round, {})
+                    pending.pop(m.robot, None)
+                    if m.pending is not None:
+                        pending[m.robot] = m.pending
+                for k in m.cannot:
+                    self._cannot_by.setdefault(int(k), set()).add(m.robot)
+                self._hear_closed(m.closed)
                 if m.robot != self.robot:
-                    self._send(self._msg(CensusAck, m.robot, round=m.round))
+                    self._send(self._msg(CensusAck, m.robot, round=m.round, seq=m.seq))
                 else:
-                    self._census_acked = max(self._census_acked, m.round)
+                    self._acked_seq = max(self._acked_seq, m.seq)
+                    self._gave = [x for x in self._gave if x[3] > self._acked_seq]
         elif isinstance(m, CensusAck):
-            self._census_acked = max(self._census_acked, m.round)
+            if m.seq:
+                self._acked_seq = max(self._acked_seq, m.seq)
+                self._gave = [x for x in self._gave if x[3] > self._acked_seq]
             if m.done:
                 self._census_done = max(self._census_done, m.round)
+            self._hear_closed(m.closed)
         elif isinstance(m, TakeGoal):
-            key = (m.goal, m.round)
+            key = (m.goal, m.round, m.n)
+            cannot = False
+            if key not in self._took and self.goal is None and (self.offer is not None or self.lock is not None):
+                return                                    # a spare in the middle of a trade: asked again later
             if key not in self._took:
-                self._took[key] = self.goal is None and self.offer is None and self.lock is None
+                free = self.goal is None
+                cannot = free and not self._can_reach(m.goal)
+                if cannot:
+                    self.cannot.add(m.goal)
+                self._took[key] = free and not cannot
                 if self._took[key]:
                     self._set_goal(m.goal)
+            cannot = cannot or m.goal in self.cannot
+            reply = dict(goal=m.goal, round=m.round, n=m.n, accept=self._took[key], cannot=cannot and not self._took[key],
+                         goal_now=self.goal, version=self.goal_version)
             if m.robot == self.robot:
-                self._on_census(TakeReply(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch,
-                                          goal=m.goal, round=m.round, accept=self._took[key]))
+                self._on_census(TakeReply(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch, **reply))
             else:
-                self._send(self._msg(TakeReply, m.robot, goal=m.goal, round=m.round, accept=self._took[key]))
+                self._send(self._msg(TakeReply, m.robot, **reply))
         elif isinstance(m, TakeReply):
             given = self._takes.get(m.goal)
-            if given is None or given[0] != m.robot or given[1] != m.round:
+            if given is None or given[0] != m.robot or given[1] != m.round or given[3] != m.n:
                 return
-            heard = self._census.get(m.round, {})
-            if m.accept:
-                heard[m.robot] = m.goal                   # claimed now: not given again
-            else:
-                heard[m.robot] = -1                       # no spare any more (it traded its None away)
+            self._claim(m.round, m.robot, m.goal_now, m.version)   # claimed now, or what it has instead
+            if m.cannot:
+                self._cannot_by.setdefault(m.goal, set()).add(m.robot)   # still a spare, for another target
             del self._takes[m.goal]
+
+    def _claim(self, rnd: int, robot: int, goal: int | None, version: int) -> None:
+        """As the taker: ``robot`` has ``goal`` at ``version``; of two claims of one robot the newer stands."""
+        if robot in self.dead:
+            return
+        versions = self._census_ver.setdefault(rnd, {})
+        if version >= versions.get(robot, -1):
+            versions[robot] = version
+            self._census.setdefault(rnd, {})[robot] = goal
+
+    # -- goals out of reach (after losses) -------------------------------------------------------
+    def _hear_closed(self, cells) -> None:
+        """Cells another robot knows closed: closed for me too, but for those whose token I hold (a home
+        that closed one too early, before my word reached it, must not cut me off where I stand)."""
+        for c in cells:
+            c = (int(c[0]), int(c[1]))
+            if c not in self.held and c not in self.closed:
+                self._close(c, told=False)
+
+    def _can_reach(self, goal: int) -> bool:
+        """Whether closed cells leave me a way to ``goal``'s cell and onto its point (no cells closed: yes)."""
+        if not self.closed or (goal == self.goal and self._settled()):
+            return True
+        v = self.vertex
+        if not self.g.free(v):
+            return True                     # my own cell closed by hearsay: I cannot judge from here
+        if not math.isfinite(self.g.dist(goal, v)):
+            return False
+        cell, p = self.g.target_cells[goal], self.world.targets[goal]
+        return not any(c in self.closed for c in self.world.footprint(self.g.centre(cell), p))
+
+    def _give_up_unreachable(self) -> None:
+        """A goal closed cells cut me off from is given up: I am a spare that cannot take it, and say so."""
+        goal = self.goal
+        if goal is None or not self.closed or self.offer is not None or self.lock is not None \
+                or self.rotation is not None or self._can_reach(goal):
+            return
+        self.cannot.add(goal)
+        self._set_goal(None)
+        self.next_cell = self._leg = None
+        self.reserved.clear()
+        self._drop_wants(set())
+        self._note_wait(None)
+        self._tell()
 
     def _home(self, c: Cell) -> int:
         """Whom requests for ``c``'s token go to first: its home, or its deputy once the home is lost."""
@@ -566,11 +677,14 @@ class Negotiator:
         self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason="closed", vertex=self.vertex,
                              goal=self.goal, goal_version=self.goal_version, n=0))
 
-    def _close(self, c: Cell) -> None:
-        """A cell whose token is lost with a robot: never entered again (routes go round it)."""
+    def _close(self, c: Cell, told: bool = True) -> None:
+        """A cell whose token is lost with a robot: never entered again (routes go round it). Learnt first
+        hand (not ``told`` by the taker), the census taker hears it with my next tell, to pass it on."""
         if c not in self.closed:
             self.closed.add(c)
             self.g.close([c])
+            if told:
+                self._tell()
         self.wants.pop(c, None)
         self.blocked_by.pop(c, None)
 
@@ -715,8 +829,15 @@ class Negotiator:
         if self.offer is not None or self.lock is not None or self._frozen():
             return
         if self.parked():
-            if (m.goal is None and self.goal is None) or (m.toward is not None and tuple(m.toward) != c):
+            passing = m.toward is not None and tuple(m.toward) != c
+            if self.goal is None and self.dead and m.goal is not None and self.stepping is None and (
+                    passing or m.goal in self.cannot):
+                self._step_back(m)          # a spare (a goal given up after a loss) in the way steps aside
+                return
+            if (m.goal is None and self.goal is None) or passing:
                 return                      # TSWAP trades only with a robot whose next cell this is
+            if m.goal in self.cannot:
+                return                      # a goal cut off from me: it waits (and hears of the closed cells)
             self._offers += 1
             offer = self._msg(SwapOffer, m.origin, offer=self._offers, goal=self.goal, goal_version=self.goal_version,
                               their_goal=m.goal, their_version=m.goal_version, cell=c)
@@ -732,7 +853,7 @@ class Negotiator:
         """The asker heads into my vertex and we are both on our way: offer to trade goals when
         ``agents.policy.better_traded`` says so (the rule central execution uses too)."""
         if (self.offer is not None or self.lock is not None or self.goal is None or self._frozen()
-                or m.goal is None or m.toward is None or tuple(m.toward) != c):
+                or m.goal is None or m.goal in self.cannot or m.toward is None or tuple(m.toward) != c):
             return False
         v, u = self.vertex, tuple(m.vertex)
         key = (m.origin, m.goal_version, self.goal_version, v, u)     # weighed again once either robot moved
@@ -773,6 +894,7 @@ class Negotiator:
     # -- deciding where to go ---------------------------------------------------------------
     def _decide(self, needed: set[Cell]) -> None:
         p = self.pilot
+        self._give_up_unreachable()
         if not p.standing and p.left_m() > LOOKAHEAD_M:
             return
         if self.vacated is not None:
@@ -876,9 +998,10 @@ class Negotiator:
             self.vacated = self.g.cell_of(p.route[-2])
             self._vacated_wall = self._wall
             self.stepping = None
-            self.budget -= 1
-            self.step_backs += 1
-            self._events.append(Event(RightOfWayKind.STEP_BACK, self._t, p.x, p.y, other=self.gave_way_to))
+            if self.goal is not None:           # a spare stepping aside keeps no count: it has nowhere to be
+                self.budget -= 1
+                self.step_backs += 1
+                self._events.append(Event(RightOfWayKind.STEP_BACK, self._t, p.x, p.y, other=self.gave_way_to))
             self.gave_way_to = None
 
     def _ask_for(self, c: Cell) -> None:
@@ -1008,9 +1131,10 @@ class Negotiator:
                                  offer=m.offer))
             return
         ok = (m.their_goal == self.goal and m.their_version == self.goal_version and self.lock is None
-              and self.offer is None and self.rotation is None and self.goal is not None and not self._frozen())
+              and self.offer is None and self.rotation is None and self.goal is not None and not self._frozen()
+              and m.goal not in self.cannot)
         if ok:
-            self._set_goal(m.goal)
+            self._set_goal(m.goal, gave=(m.robot, m.goal_version + 1, self.goal))
             self.swaps += 1
         self.answered[key] = ok
         self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version, offer=m.offer))
@@ -1023,7 +1147,7 @@ class Negotiator:
         if not m.accept:
             self.queue.get(tuple(offer.cell), {}).pop(m.robot, None)   # it no longer wants it on those terms
         if m.accept:
-            self._set_goal(offer.their_goal)
+            self._set_goal(offer.their_goal, gave=(m.robot, offer.their_version + 1, self.goal))
             self.swaps += 1
 
     # -- wait cycles ---------------------------------------------------------------------------
@@ -1059,7 +1183,7 @@ class Negotiator:
         if (min(cycle) != self.robot or self.rotation is not None or self.lock is not None or self.offer is not None
                 or self._frozen()):
             return
-        if goals[0] != self.goal or versions[0] != self.goal_version or len(cycle) < 2:
+        if goals[0] != self.goal or versions[0] != self.goal_version or len(cycle) < 2 or goals[-1] in self.cannot:
             return
         self._round += 1
         self.rotation = dict(cycle=cycle, goals=goals, versions=versions, round=self._round, votes={},
@@ -1086,7 +1210,7 @@ class Negotiator:
             nxt = cycle[(k + 1) % len(cycle)]
             ok = (k > 0 and me not in self._ended and (self.lock is None or self.lock == me) and self.offer is None
                   and self.rotation is None and m.goals[k] == self.goal and m.versions[k] == self.goal_version
-                  and self.waiting_for == nxt and not self._frozen())
+                  and self.waiting_for == nxt and not self._frozen() and m.goals[k - 1] not in self.cannot)
             if ok:
                 self.lock, self._lock_goal = me, m.goals[k - 1]
             self._send(self._msg(Rotate, m.robot, phase="vote", cycle=cycle, goals=m.goals, versions=m.versions,
@@ -1095,7 +1219,8 @@ class Negotiator:
             self._ended.add(me)           # a prepare overtaken by its commit or abort is refused when it comes
             if self.lock == me:
                 k = cycle.index(self.robot)
-                self._set_goal(m.goals[k - 1])
+                j = (k + 1) % len(cycle)             # who takes my goal
+                self._set_goal(m.goals[k - 1], gave=(cycle[j], m.versions[j] + 1, m.goals[k]))
                 self.rotations += 1
                 self.lock = None
             self._send(self._msg(Rotate, m.robot, phase="done", cycle=cycle, goals=m.goals, versions=m.versions,
@@ -1119,7 +1244,7 @@ class Negotiator:
                 if not m.yes:
                     self._rotation_end("abort")
                 elif len(rot["votes"]) == len(rot["cycle"]) - 1:
-                    self._set_goal(rot["goals"][-1])
+                    self._set_goal(rot["goals"][-1], gave=(rot["cycle"][1], rot["versions"][1] + 1, rot["goals"][0]))
                     self.rotations += 1
                     self._rotation_end("commit")
             elif m.phase == "done" and rot["phase"] in ("commit", "abort"):

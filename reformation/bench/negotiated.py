@@ -40,6 +40,7 @@ class NegotiatedResult(SimResult):
     dead: list[int] = field(default_factory=list)          # robots that died (``deaths``)
     closed_cells: int = 0                                   # cells closed with them (the most any robot knew)
     taken: list[tuple[int, int]] = field(default_factory=list)   # (spare, target) a lost robot's target went to
+    unfillable: list[int] = field(default_factory=list)     # targets the census taker found no living robot can reach
 
 
 def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: np.ndarray,
@@ -51,7 +52,9 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
     ``kill_coordinator_s``: the coordinator dies at this simulated s (after it gave the goals and the start).
     ``deaths``: robot -> simulated s at which its process dies: it stops where it is (its body stays, and
     counts for contacts), hears and sends nothing; ``detect_wall_s`` later the others learn it (liveliness).
-    With deaths the run is complete once every living robot bound for a target rests on it."""
+    With deaths the run also ends (``makespan_s``; FAILED, not complete) once every living robot bound for a
+    target rests on it and the census taker has declared every other target unfillable (``unfillable``: no
+    living robot can reach it), as a coordinator ends such a run."""
     if kill_coordinator_s is not None and not kill_coordinator_s >= 0:
         raise ValueError(f"kill_coordinator_s {kill_coordinator_s}: the common clock starts at 0")
     starts = np.asarray(starts, float).reshape(-1, 2)
@@ -127,7 +130,8 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
                 waiting[r] += cfg.robot_dt
         filled = referee.see(xs, ys, rest)
         if filled.all() or (dead and all(filled[g.goal] and pilots[k].at_target() and rest[k]
-                                         for k, g in enumerate(negs) if k not in dead and g.goal is not None)):
+                                         for k, g in enumerate(negs) if k not in dead and g.goal is not None)
+                            and set(np.flatnonzero(~filled).tolist()) <= set(_taker(negs, dead).unfillable)):
             makespan = t
             break
         ticks += 1
@@ -138,14 +142,20 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         sent.update(neg.sent)
     span = makespan if math.isfinite(makespan) else w * cfg.speed
     return NegotiatedResult(
-        complete=math.isfinite(makespan), contacts=referee.contacts, makespan_s=makespan,
+        complete=bool(filled.all()), contacts=referee.contacts, makespan_s=makespan,
         min_separation_m=referee.min_sep,
         waiting_s=float(waiting[assigned].mean()) if assigned else 0.0, yields=sum(p.yields for p in pilots),
         swaps=sum(g.swaps for g in negs) // 2, rotations=sum(g.rotations for g in negs), ticks=ticks,
         unfilled=[int(i) for i in np.flatnonzero(~filled)],
-        phase="complete" if math.isfinite(makespan) else "failed",
+        phase="complete" if filled.all() else "failed",
         step_backs=sum(g.step_backs for g in negs), messages=sent,
         busiest_inbox_per_s=float(received.max() / span) if span > 0 else 0.0, lost=lost,
         coordinator_killed_s=killed_s, dead=sorted(dead),
         closed_cells=max((len(g.closed) for g in negs), default=0),
-        taken=sorted((g.robot, k) for g in negs for (k, _), ok in g._took.items() if ok))
+        taken=sorted((g.robot, k) for g in negs for (k, _, _), ok in g._took.items() if ok),
+        unfillable=list(_taker(negs, dead).unfillable) if dead else [])
+
+
+def _taker(negs: list[Negotiator], dead) -> Negotiator:
+    """The census taker: the lowest-numbered living robot."""
+    return next(g for g in negs if g.robot not in dead)

@@ -467,7 +467,7 @@ class RunSession:
         successor may be started: hear every robot's state and end the run
         once every target has a robot at rest on it (the coordinator's rule), or at the wall limit, or when
         every robot exited; robots that are parked say where they are at least every heartbeat."""
-        from reformation.coordinator.monitor import unfilled_targets
+        from reformation.coordinator.monitor import told_unfillable, unfilled_targets
         from reformation.protocol.keys import RobotLeaf, robot_wild
         from reformation.protocol.kinds import Phase
         from reformation.protocol.messages import RobotState
@@ -499,6 +499,12 @@ class RunSession:
                 self.judged = True
                 return Outcome("complete", f"formation complete: {len(cfg.targets)} targets, judged from the robots' "
                                            f"states at t = {t:.1f} s (the coordinator {why})", 0, last)
+            gone = told_unfillable(latest.values())
+            if set(unfilled) <= set(gone):
+                self.judged = True
+                return Outcome("failed", f"targets {gone} cannot be filled (no living robot can reach them, as the "
+                                         f"robots' census found); the rest are filled, judged from the robots' states "
+                                         f"at t = {t:.1f} s (the coordinator {why})", 1, last)
             if self.stop.is_set():
                 return Outcome("interrupted", "stopped by the user", 130, last)
             if robots and not any(c.alive for c in robots):

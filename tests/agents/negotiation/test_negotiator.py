@@ -3,6 +3,8 @@ paper's step back; goal swaps and rotations that keep one robot per target."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,15 @@ from reformation.bench.negotiated import simulate_negotiated
 from reformation.bench.simulate import SimConfig
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.map import Grid
-from reformation.protocol.messages import CellRequest, CensusAck, GoalCensus, SwapOffer, SwapReply, TakeGoal
+from reformation.protocol.messages import (
+    CellRequest,
+    CensusAck,
+    GoalCensus,
+    SwapOffer,
+    SwapReply,
+    TakeGoal,
+    TakeReply,
+)
 
 OPEN = Grid(np.zeros((6, 12), dtype=bool), 1.0)
 
@@ -215,20 +225,23 @@ def test_a_robot_lost_mid_run_closes_its_cells_and_the_others_go_round_it(cfg):
     targets = [[11.5 - (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
     r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
                             cfg, np.random.default_rng(0), 12.0, deaths={5: 1.0})
-    assert r.dead == [5] and r.complete and len(r.unfilled) == 1     # its goal then (it may have traded by then)
+    # no spare: its goal then (it may have traded by then) is given up, and the run ends with the rest filled
+    assert r.dead == [5] and not r.complete and len(r.unfilled) == 1 and r.unfilled == r.unfillable
+    assert math.isfinite(r.makespan_s)
     assert r.contacts == 0 and r.min_separation_m >= 0.8 - 1e-6 and r.closed_cells >= 1
 
 
 def test_a_lost_robots_target_goes_to_the_lowest_numbered_spare():
     """The same crossing with two spares standing by (robots 12 and 13): after robot 5 is lost, every living
-    robot tells the census taker (robot 0, the lowest number alive) its goal; the one target nobody claims
-    goes to spare 12, and the formation completes."""
+    robot tells the census taker (robot 0, the lowest number alive) its goal, and again whenever a trade moves
+    it; the one target nobody claims goes to one spare (the lowest-numbered when it is given: goal swaps with
+    spares move who the spares are), and the formation completes."""
     starts = [[0.5 + (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)] + [[5.5, 5.5], [6.5, 0.5]]
     targets = [[11.5 - (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
     r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
                             SimConfig(max_sim_s=120), np.random.default_rng(0), 12.0, deaths={5: 1.0})
     assert r.complete and r.unfilled == [] and r.contacts == 0
-    assert [spare for spare, _ in r.taken] == [12]      # the lost robot's goal then (it may have traded by then)
+    assert len(r.taken) == 1 and r.unfillable == []     # the lost robot's goal then (it may have traded by then)
 
 
 def _five() -> list[Negotiator]:
@@ -273,3 +286,67 @@ def test_a_goal_halfway_through_a_trade_is_counted_as_claimed(pending):
     out = r0.step(0.0, 0.1)
     assert [(m.to, m.goal) for m in out if isinstance(m, TakeGoal)] == [(4, 3 if pending is not None else 2)]
     assert sorted(m.to for m in out if isinstance(m, CensusAck) and m.done) == [1, 3, 4]
+
+
+def test_a_goal_cut_off_by_closed_cells_is_given_up_and_told():
+    """After robot 2's loss the taker passes on the cells it knows closed; robot 3's goal (target 2, in a cell
+    robot 2 was home to) lies in one. Robot 3 gives the goal up, says it cannot reach target 2, and takes
+    it in no trade."""
+    r3 = _five()[3]
+    r3.pilot.start(0.0)
+    r3.peer_lost(2)
+    r3.step(0.0, 0.0)
+    cell = r3.g.target_cells[2]
+    r3.hear(CensusAck(run="", robot=0, to=3, epoch=0, round=1, done=True, closed=[cell]))
+    out = r3.step(0.0, 0.1)
+    assert r3.goal is None and r3.cannot == {2} and cell in r3.closed
+    assert [(m.goal, m.cannot) for m in out if isinstance(m, GoalCensus)] == [(None, [2])]
+    offer = dict(run="", robot=1, to=3, epoch=0, goal=2, goal_version=5, their_goal=None,
+                 their_version=r3.goal_version, cell=(6, 0))
+    r3.hear(SwapOffer(offer=1, **offer))
+    assert _replies(r3.step(0.0, 0.2)) == [False] and r3.goal is None
+
+
+def test_a_spare_that_cannot_reach_a_target_refuses_it_and_the_target_is_declared_unfillable():
+    """Robot 2 (goal 3) is lost and target 3's cell is closed with it. The taker (robot 0) offers target 3
+    to spare 4, which refuses (it cannot reach it); with no other spare the taker declares target 3
+    unfillable, and says so (a robot's state carries it)."""
+    negs = _five()
+    r0, r4 = negs[0], negs[4]
+    for r in (r0, r4):
+        r.peer_lost(2)
+        r.step(0.0, 0.0)
+    r4.hear(CensusAck(run="", robot=0, to=4, epoch=0, round=1, done=True, closed=[r4.g.target_cells[3]]))
+    r4.step(0.0, 0.05)
+    for robot, goal in ((1, 1), (3, 2), (4, None)):
+        r0.hear(GoalCensus(run="", robot=robot, to=0, epoch=0, goal=goal, round=1, seq=1))
+    offers = [m for m in r0.step(0.0, 0.1) if isinstance(m, TakeGoal)]
+    assert [(m.to, m.goal) for m in offers] == [(4, 3)] and r0.unfillable == []
+    r4.hear(offers[0])
+    replies = [m for m in r4.step(0.0, 0.15) if isinstance(m, TakeReply)]
+    assert [(m.accept, m.cannot) for m in replies] == [(False, True)] and r4.goal is None and 3 in r4.cannot
+    r0.hear(replies[0])
+    out = r0.step(0.0, 0.2)
+    assert not any(isinstance(m, TakeGoal) for m in out) and r0.unfillable == [3]
+
+
+def test_a_robot_lost_in_a_one_lane_door_ends_the_run_with_the_cut_off_targets_named():
+    """door-12: robot 3 dies in the door's lane (simulated t = 5 s), so no robot still west of it can reach
+    any target east. Every robot cut off gives its goal up, the taker declares those targets unfillable,
+    and the run ends well before its time bound, FAILED, with the robots already through on their targets
+    and no contact."""
+    from reformation.coordinator.planning.lower_bound import lower_bound
+    from reformation.coordinator.planning.pipeline import plan
+    from reformation.coordinator.planning.types import Method
+    from reformation.coordinator.scenarios.load import load_scenario
+
+    sc = load_scenario("scenarios/door-12.toml")
+    grid = sc.grid()
+    asg = {a.robot: a.target for a in plan(sc.problem(), Method.OPTIMAL).assignment}
+    lb = lower_bound(grid, sc.robots, sc.targets, sc.robot_radius).seconds
+    cfg = SimConfig(latency_s=0.05, jitter=0.0, stall_rate=0.0, max_sim_s=150)
+    r = simulate_negotiated(grid, sc.robot_radius, sc.robots, sc.targets, asg, cfg, np.random.default_rng(0), lb,
+                            deaths={3: 5.0}, detect_wall_s=2.0)
+    assert r.dead == [3] and r.contacts == 0
+    assert math.isfinite(r.makespan_s) and r.makespan_s < 60.0 and not r.complete
+    assert r.unfilled == r.unfillable and 1 < len(r.unfillable) < 12     # cut off, beyond its own target
