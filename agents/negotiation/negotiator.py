@@ -600,7 +600,8 @@ class Negotiator:
                 if self._took[key]:
                     self._set_goal(m.goal)
             cannot = cannot or m.goal in self.cannot
-            reply = dict(goal=m.goal, round=m.round, n=m.n, accept=self._took[key], cannot=cannot and not self._took[key],
+            ok = self._took[key]
+            reply = dict(goal=m.goal, round=m.round, n=m.n, accept=ok, cannot=cannot and not ok,
                          goal_now=self.goal, version=self.goal_version)
             if m.robot == self.robot:
                 self._on_census(TakeReply(run=self.run, robot=self.robot, to=self.robot, epoch=self.epoch, **reply))
