@@ -281,7 +281,7 @@ class GoalCensus(Negotiation, kw_only=True, tag="goal_census"):
     goal: int | None
     round: int
     pending: int | None = None
-    seq: int = 0                       # the sender's tell counter (acknowledged by number)
+    tell: int = 0                      # the sender's tell counter (acknowledged by number)
     version: int = 0                   # the sender's goal version: of two claims of one robot, the higher stands
     gave: list[tuple[int, int, int | None]] = []   # (robot, its goal version, goal): who took my earlier goals in a
     #                                    swap or rotation (so a goal in passing never looks unclaimed)
@@ -295,7 +295,7 @@ class CensusAck(Negotiation, kw_only=True, tag="census_ack"):
 
     round: int
     done: bool = False
-    seq: int = 0                       # the tell heard (0 with ``done`` alone)
+    tell: int = 0                      # the tell heard (0 with ``done`` alone)
     closed: list[Cell] = []            # with ``done``: every cell the taker knows closed (close them too)
 
 

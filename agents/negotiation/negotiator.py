@@ -496,7 +496,7 @@ class Negotiator:
             # a trade caught by the loss is pending until the census is done (none starts meanwhile)
             pending = self._pending_goal() if self._census_done < len(self.dead) else None
             gave = [(r, v, g) for r, v, g, seq in self._gave if seq > self._acked_seq]
-            kw = dict(goal=self.goal, round=len(self.dead), pending=pending, seq=self._tell_seq,
+            kw = dict(goal=self.goal, round=len(self.dead), pending=pending, tell=self._tell_seq,
                       version=self.goal_version, gave=gave,
                       cannot=sorted(self.cannot), closed=sorted(self.closed))
             if taker == self.robot:
@@ -565,8 +565,8 @@ class Negotiator:
                 self._claim(m.round, m.robot, m.goal, m.version)
                 for r, v, g in m.gave:
                     self._claim(m.round, int(r), g, int(v))
-                if m.seq >= self._told_seq.get(m.robot, -1):          # a later tell replaces an earlier one
-                    self._told_seq[m.robot] = m.seq
+                if m.tell >= self._told_seq.get(m.robot, -1):          # a later tell replaces an earlier one
+                    self._told_seq[m.robot] = m.tell
                     pending = self._census_pending.setdefault(m.round, {})
                     pending.pop(m.robot, None)
                     if m.pending is not None:
@@ -575,13 +575,13 @@ class Negotiator:
                     self._cannot_by.setdefault(int(k), set()).add(m.robot)
                 self._hear_closed(m.closed)
                 if m.robot != self.robot:
-                    self._send(self._msg(CensusAck, m.robot, round=m.round, seq=m.seq))
+                    self._send(self._msg(CensusAck, m.robot, round=m.round, tell=m.tell))
                 else:
-                    self._acked_seq = max(self._acked_seq, m.seq)
+                    self._acked_seq = max(self._acked_seq, m.tell)
                     self._gave = [x for x in self._gave if x[3] > self._acked_seq]
         elif isinstance(m, CensusAck):
-            if m.seq:
-                self._acked_seq = max(self._acked_seq, m.seq)
+            if m.tell:
+                self._acked_seq = max(self._acked_seq, m.tell)
                 self._gave = [x for x in self._gave if x[3] > self._acked_seq]
             if m.done:
                 self._census_done = max(self._census_done, m.round)

@@ -98,6 +98,7 @@ class StandInNegotiator:
         self._events: list = []
         self._out: list = []
         self.lost: list[int] = []
+        self.unfillable: list[int] = []                 # what a census taker publishes in its state
         StandInNegotiator.made.append(self)
 
     def peer_lost(self, robot: int) -> None:

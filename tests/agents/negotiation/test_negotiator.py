@@ -319,7 +319,7 @@ def test_a_spare_that_cannot_reach_a_target_refuses_it_and_the_target_is_declare
     r4.hear(CensusAck(run="", robot=0, to=4, epoch=0, round=1, done=True, closed=[r4.g.target_cells[3]]))
     r4.step(0.0, 0.05)
     for robot, goal in ((1, 1), (3, 2), (4, None)):
-        r0.hear(GoalCensus(run="", robot=robot, to=0, epoch=0, goal=goal, round=1, seq=1))
+        r0.hear(GoalCensus(run="", robot=robot, to=0, epoch=0, goal=goal, round=1, tell=1))
     offers = [m for m in r0.step(0.0, 0.1) if isinstance(m, TakeGoal)]
     assert [(m.to, m.goal) for m in offers] == [(4, 3)] and r0.unfillable == []
     r4.hear(offers[0])

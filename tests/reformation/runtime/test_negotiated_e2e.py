@@ -182,3 +182,39 @@ def test_a_robot_killed_in_a_negotiated_run_is_replaced_by_the_spare_without_the
         if watcher is not None:
             watcher.close()
         cleanup([proc], [run_id])
+
+
+def test_a_robot_killed_on_its_target_in_a_negotiated_run_ends_it_failed_naming_that_target(tmp_path):
+    """small-crossing, negotiated: the first robot to arrive is SIGKILLed while others still move. Its
+    tokens close with it (the cells it was home to and never handed on too: nothing tells where in them its
+    body stands), so nobody can fill its target, nor any the closed cells cut off. The robots cut off give
+    their goals up, the census taker declares those targets unfillable, and the coordinator ends the run
+    FAILED (not at its time bound) naming them, once the others are on theirs, with no contact."""
+    scenario = str(ROOT / "scenarios" / "small-crossing.toml")
+    run_id = new_run_id("u")
+    proc = reform("run", scenario, "--run", run_id, "--execution", "negotiated", "--speed", "4", "--out",
+                  str(tmp_path), "--json", "--timeout", str(RUN_TIMEOUT_S))
+    watcher = None
+    try:
+        watcher = Watcher(tmp_path, run_id)
+        arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
+        moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
+        assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
+        victim = arrived(dict(watcher.states))[0]
+        target = watcher.states[victim].target
+        agent = find(run_id, "agent", f"--id {victim}")
+        assert agent is not None
+        agent.kill()
+        killed_at = time.monotonic()
+        code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
+        assert time.monotonic() - killed_at < 60.0, "the run waited for its time bound"
+        assert code == 1 and summary["outcome"] == "failed", summary
+        assert summary["collisions"] == 0 and victim in summary["robots_lost"]
+        final = final_status(summary["mcap"])
+        assert final.phase == Phase.FAILED and target in final.unfilled, (final.unfilled, target, final.detail)
+        assert "cannot be filled" in final.detail, final.detail
+        assert all(str(t) in final.detail for t in final.unfilled), final.detail
+    finally:
+        if watcher is not None:
+            watcher.close()
+        cleanup([proc], [run_id])
