@@ -320,8 +320,25 @@ class TakeReply(Negotiation, kw_only=True, tag="take_reply"):
     version: int = 0                   # and its version
 
 
+class HomeTouch(Negotiation, kw_only=True, tag="home_touch"):
+    """To the witness of ``cells`` (each cell's nearest start but its home's): the sender, their home, is about
+    to enter them or hand their tokens on for the first time. Re-sent until acknowledged; only then does it.
+    Should the home be lost, its witness takes over the tokens of its cells never touched: the home's body
+    is in none of them, and no other token of them exists."""
+
+    cells: list[Cell]
+    n: int                             # the sender's touch counter, named by the acknowledgement (and ordering
+    #                                    the tellings of one cell: the highest stands)
+    untouch: bool = False              # the reverse: it holds them still, never handed on, is in none of them,
+    #                                    and will tell again before it touches them
+
+
+class HomeTouchAck(Negotiation, kw_only=True, tag="home_touch_ack"):
+    n: int
+
+
 NegotiationItem = (CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
-                   | GoalCensus | CensusAck | TakeGoal | TakeReply)
+                   | GoalCensus | CensusAck | TakeGoal | TakeReply | HomeTouch | HomeTouchAck)
 
 
 class NegotiationBundle(Negotiation, kw_only=True, tag="negotiation_bundle"):
@@ -443,6 +460,8 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     CensusAck,
     TakeGoal,
     TakeReply,
+    HomeTouch,
+    HomeTouchAck,
     NegotiationBundle,
 )
 
@@ -450,5 +469,5 @@ AnyMessage = (
     RobotState | RobotPlan | MoveGrant | PlanAck | StartCommand | ClockChange | Arrival | RightOfWay | RunSetup
     | CoordinatorStatus | Reassignment | DeadlockResolution | PlanMismatch | Shutdown
     | CellRequest | CellGrant | CellAck | CellDefer | CellMoved | SwapOffer | SwapReply | Probe | Rotate
-    | GoalCensus | CensusAck | TakeGoal | TakeReply | NegotiationBundle
+    | GoalCensus | CensusAck | TakeGoal | TakeReply | HomeTouch | HomeTouchAck | NegotiationBundle
 )

@@ -41,6 +41,8 @@ from reformation.protocol.messages import (
     CellRequest,
     CensusAck,
     GoalCensus,
+    HomeTouch,
+    HomeTouchAck,
     Negotiation,
     Probe,
     Rotate,
@@ -61,6 +63,8 @@ STEP_GIVE_UP_WALL_S = 1.0  # a step back not begun this long is given up (every 
 NO_STEP_WALL_S = 3.0       # and for this long I trade instead of stepping back
 CENSUS_FREEZE_WALL_S = 10.0  # after a loss a robot trades no goals until the census is done, or this long
 ACK_DELAY_WALL_S = 0.1    # a grant is acknowledged with the next message to its granter, or after this long
+UNTOUCH_AFTER_WALL_S = 3.0  # an untouched home cell told touched but unused this long is told untouched again
+TOUCH_NEAR_CELLS = 0        # a home telling its witness of a cell tells it of its untouched cells this near too
 CLOSE_AFTER_WALL_S = 1.0  # a home closes a lost robot's cells once the living holders had this long to speak
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
@@ -117,6 +121,18 @@ class Negotiator:
             if world.home(c) != self.robot and world.may_retreat(self.robot, c):
                 st = world.stander(self.robot, here)
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), 0)
+        # tokens of my home cells never touched (not in my start's reach): I enter them or hand them on only
+        # once their witness knows (HomeTouch); lost, I leave them to it (my body is in none of them)
+        start = world.start_cells(self.robot)
+        self.untouched: set[Cell] = {c for c in self.held if c not in start and world.witness(c) >= 0}
+        self._touching: dict[Cell, int] = {}                 # cell -> the HomeTouch telling it, not yet acked
+        self._touch_due: set[Cell] = set()                   # cells to tell their witness with the next resend
+        self._touches: dict[int, tuple[int, list[Cell], float, bool]] = {}   # n -> (witness, cells, wall s sent,
+        #                                                      untouch)
+        self._touch_n = 0
+        self._told_touched: dict[Cell, float] = {}           # cells my witness knows touched, never handed on: since
+        self._last_needed: set[Cell] = set()
+        self.touched: dict[int, dict[Cell, tuple[int, bool]]] = {}   # as a witness: home -> cell -> (n, touched)
         self.known: dict[Cell, int] = {}                   # highest version of each token seen
         self.trail: dict[Cell, int] = {}                   # whom I last gave each token
         self._gave_me: dict[Cell, tuple[int, float]] = {}  # who last gave me each token, and when (wall s)
@@ -293,6 +309,7 @@ class Negotiator:
             if len(self.pilot.route) != legs:
                 needed = self._needed()                     # a leg appended: it sweeps more
         self._serve(needed)
+        self._last_needed = needed
         self._resend()
         self._flush_acks()
         out, self._out = self._out, []
@@ -326,6 +343,7 @@ class Negotiator:
         if self._census_told is not None and self._acked_seq < self._tell_seq:
             due.append(self._census_told[1] + self._census_wait)
         due += [v[2] + self.resend_wall_s for v in self._takes.values()]
+        due += [v[2] + self.resend_wall_s for v in self._touches.values()]
         if self._dead_wall:
             close = max(self._dead_wall.values()) + CLOSE_AFTER_WALL_S
             if close > self._wall:
@@ -367,6 +385,22 @@ class Negotiator:
             self._on_rotate(m)
         elif isinstance(m, GoalCensus | CensusAck | TakeGoal | TakeReply):
             self._on_census(m)
+        elif isinstance(m, HomeTouch):
+            told = self.touched.setdefault(m.robot, {})
+            for x, y in m.cells:
+                if m.n > told.get((int(x), int(y)), (-1, False))[0]:       # tellings overtaken are stale
+                    told[(int(x), int(y))] = (m.n, not m.untouch)
+            self._send(self._msg(HomeTouchAck, m.robot, n=m.n))
+        elif isinstance(m, HomeTouchAck):
+            sent = self._touches.pop(m.n, None)
+            for c in sent[1] if sent is not None else ():
+                if self._touching.get(c) == m.n:
+                    del self._touching[c]
+                    if sent[3]:
+                        self.untouched.add(c)
+                    else:
+                        self.untouched.discard(c)
+                        self._told_touched[c] = self._wall
 
     def _on_request(self, m: CellRequest) -> None:
         c = tuple(m.cell)
@@ -388,6 +422,9 @@ class Negotiator:
         if m.origin == self.robot:
             if c not in self.held and self.trail.get(c, self.robot) != self.robot:
                 self._forward(m)                                # my own request came back along an old trail
+            elif c not in self.held and self.world.home(c) in self.dead and self._home(c) == self.robot and \
+                    self._wall - max(self._dead_wall.values()) >= CLOSE_AFTER_WALL_S:
+                self._close(c)                                  # I keep its whereabouts and know none: closed
             return
         if c in self.held or (m.hops > 0 and c not in self.trail and self._home(c) != self.robot):
             # mine, or sent on to me by the home while the token is on its way to me (it said I have it):
@@ -459,6 +496,27 @@ class Negotiator:
             h = self._home(c)
             if tok.version > 0 and h != self.robot:
                 self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
+        self._take_over(robot)
+        # cells whose witness is gone are mine to touch untold (nobody would take them over)
+        self.untouched = {c for c in self.untouched if self.world.witness(c) != robot}
+        self._touching = {c: n for c, n in self._touching.items() if self.world.witness(c) != robot}
+        self._touches = {n: v for n, v in self._touches.items() if v[0] != robot}
+        self._told_touched = {c: t for c, t in self._told_touched.items() if self.world.witness(c) != robot}
+        self._touch_due = {c for c in self._touch_due if self.world.witness(c) != robot}
+
+    def _take_over(self, home: int) -> None:
+        """As the witness of cells of a lost ``home``: the tokens it never touched (it told me of every one it
+        touched before it did, and its start reached into none of these) are mine now. No other token of
+        them exists, and its body is in none of them."""
+        touched = {c for c, (_, on) in self.touched.get(home, {}).items() if on} | self.world.start_cells(home)
+        for c in self.world.home_cells(home):
+            if self.world.witness(c) != self.robot or c in touched or c in self.held:
+                continue
+            self.held[c] = Token(1, self.world.start_standers(c))
+            self.known[c] = max(self.known.get(c, -1), 1)
+            self.wants.pop(c, None)
+            self.blocked_by.pop(c, None)
+            self.trail.pop(c, None)
 
     def _frozen(self) -> bool:
         """Whether a census is under way (after a loss, until its taker says it is done): no goal trades."""
@@ -728,6 +786,8 @@ class Negotiator:
                 del self.queue[c]
                 continue
             tok = self.held.get(c)
+            if tok is not None and not self._may_touch(c):
+                continue                                        # handed on once its witness knows
             if tok is None:
                 if c in self.trail or self.world.home(c) in self.dead:   # it went on from me: after it
                     #                                                       (or to be closed, its home lost)
@@ -788,6 +848,51 @@ class Negotiator:
             for r in list(reqs.values()):
                 self._defer(c, r, "moving" if c in needed and not self._standing() else
                             "reserved" if c not in needed else "standing")
+
+    def _may_touch(self, c: Cell) -> bool:
+        """Whether I may enter ``c`` or hand its token on: not an untouched home cell of mine, or its witness
+        knows. Else its witness is told (with my untouched cells within ``TOUCH_NEAR_CELLS``: each cell told
+        touched and not handed on closes should I be lost)."""
+        if c in self._touching:
+            return False                    # told touched (or untouched again): not before the answer
+        if c not in self.untouched:
+            return True
+        if c not in self._touch_due:
+            w = self.world.witness(c)
+            self._touch_due.update(u for u in self.untouched
+                                   if max(abs(u[0] - c[0]), abs(u[1] - c[1])) <= TOUCH_NEAR_CELLS
+                                   and u not in self._touching and self.world.witness(u) == w)
+        return False
+
+    def _touch_step(self) -> None:
+        """Tell the witnesses the cells due (one HomeTouch each), and again those not acknowledged; and tell
+        them untouched again the cells told touched that I still hold, never handed on, outside my route and
+        unasked for, for ``UNTOUCH_AFTER_WALL_S`` (told for a hand-over or a move that did not come)."""
+        idle = [c for c, since in self._told_touched.items()
+                if self._wall - since >= UNTOUCH_AFTER_WALL_S and c not in self._touching]
+        back = set()
+        for c in idle:
+            tok = self.held.get(c)
+            if tok is None or tok.version > 0 or self.world.witness(c) in self.dead:
+                del self._told_touched[c]                       # handed on: touched for good
+            elif c not in self._last_needed and c not in self.reserved and not self.queue.get(c):
+                back.add(c)
+                del self._told_touched[c]
+        for untouch, due in ((False, self._touch_due), (True, back)):
+            by: dict[int, list[Cell]] = {}
+            for c in sorted(due):
+                by.setdefault(self.world.witness(c), []).append(c)
+            for w, cells in by.items():
+                self._touch_n += 1
+                self._touches[self._touch_n] = (w, cells, self._wall, untouch)
+                for c in cells:
+                    self._touching[c] = self._touch_n
+                self._send(self._msg(HomeTouch, w, cells=cells, n=self._touch_n, untouch=untouch))
+        self._touch_due.clear()
+        for n, (w, cells, sent, untouch) in list(self._touches.items()):
+            if self._wall - sent >= self.resend_wall_s:
+                self._touches[n] = (w, cells, self._wall, untouch)
+                self._send(self._msg(HomeTouch, w, cells=cells, n=n, untouch=untouch))
 
     def _standing_blockers(self, fresh_s: float = 1.5) -> set[int]:
         return {b[0] for b in self.blocked_by.values() if b[1] == "standing" and self._wall - b[2] < fresh_s}
@@ -915,6 +1020,7 @@ class Negotiator:
         self.next_cell = self.g.cell_of(b)
         self._leg = (a[0], a[1], b[0], b[1])
         cells = [c for c in self.world.footprint(a, b) if not self._retreat(c, a, b)]
+        untold = [c for c in cells if not self._may_touch(c)]     # their witness is told now, meanwhile
         lacking = [c for c in cells if c not in self.held]
         self.reserved = {c for c in cells if c not in needed}    # kept when they come, unless a lower number asks
         self._drop_wants(set(lacking))
@@ -924,6 +1030,8 @@ class Negotiator:
             who = [w.deferred_by for c in lacking if (w := self.wants.get(c)) and w.deferred_by is not None]
             self._note_wait(min(who) if who else None)
             return
+        if untold:
+            return                                      # until the witness of my untouched home cells knows
         for c in cells:
             s = self.world.clear_of(a, b, self.held[c].standers, self.robot)
             if s is not None:
@@ -1061,6 +1169,7 @@ class Negotiator:
             self._rotation_send()
         for c in closing:
             self._close(c)
+        self._touch_step()
         self._census_step()
         self._maybe_probe()
 

@@ -29,6 +29,7 @@ class World:
     _swept: dict = field(default_factory=dict)                          # footprints computed, by leg
     _at_start: dict[Cell, list[int]] = field(default_factory=dict)     # cell -> robots whose start disc reaches it
     _tree: object = None                                                # cKDTree of the starts, when asked for
+    _witnesses: np.ndarray | None = None
 
     def __post_init__(self):
         for r, p in enumerate(self.starts):
@@ -87,16 +88,45 @@ class World:
             self._homes = homes
         return self._homes
 
+    def witnesses(self) -> np.ndarray:
+        """(ny, nx) int: each lock cell's witness, the robot whose start is nearest its centre but its home's
+        (-1 with one robot): a home tells it before it first touches an untouched token of the cell, and it
+        takes the token over should the home be lost before."""
+        if self._witnesses is None:
+            from scipy.spatial import cKDTree
+
+            homes = self.homes()
+            self._tree = self._tree or cKDTree(self._xy)
+            g = self.graph.grid
+            if len(self.starts) < 2:
+                self._witnesses = np.full_like(homes, -1)
+            else:
+                iy, ix = np.mgrid[0:g.ny, 0:g.nx]
+                centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
+                _, near2 = self._tree.query(centres, k=2)
+                near2 = np.asarray(near2, dtype=np.int64).reshape(g.ny, g.nx, 2)
+                self._witnesses = np.where(near2[..., 0] == homes, near2[..., 1], near2[..., 0])
+        return self._witnesses
+
+    def witness(self, cell: Cell) -> int:
+        return int(self.witnesses()[cell[1], cell[0]])
+
+    def start_cells(self, robot: int) -> set[Cell]:
+        """The cells ``robot``'s disc reaches into at its start (touched from the start: no witness is told)."""
+        p = self.starts[robot]
+        return set(self.footprint(p, p))
+
     def home(self, cell: Cell) -> int:
         """The robot that holds ``cell``'s token at the start."""
         return int(self.homes()[cell[1], cell[0]])
 
     def deputy(self, cell: Cell, dead) -> int:
-        """Who keeps ``cell``'s token's whereabouts once its home and maybe others are ``dead`` (a set): the
-        living robot whose start is nearest the cell's centre (every robot computes it alike)."""
-        from scipy.spatial import cKDTree
-
-        self._tree = self._tree or cKDTree(self._xy)
+        """Who keeps ``cell``'s token's whereabouts once its home and maybe others are ``dead`` (a set): its
+        witness if alive, else the living robot whose start is nearest the cell's centre (every robot computes
+        it alike)."""
+        w = self.witness(cell)
+        if w >= 0 and w not in dead:
+            return w                        # its witness, who may hold the token if the home never touched it
         k = min(len(self.starts), len(dead) + 1)
         _, near = self._tree.query(self.graph.centre(cell), k=k)
         for r in ([int(near)] if k == 1 else [int(x) for x in near]):

@@ -128,6 +128,8 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
             rest[r] = p.mode != RobotMode.MOVING
             if p.mode == RobotMode.WAITING and p.target is not None:
                 waiting[r] += cfg.robot_dt
+        if dead:                                          # a lost robot's body fills no target (the coordinator's rule)
+            rest[list(dead)] = False
         filled = referee.see(xs, ys, rest)
         if filled.all() or (dead and all(filled[g.goal] and pilots[k].at_target() and rest[k]
                                          for k, g in enumerate(negs) if k not in dead and g.goal is not None)
