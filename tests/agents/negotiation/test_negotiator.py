@@ -15,9 +15,12 @@ from reformation.bench.simulate import SimConfig
 from reformation.protocol.kinds import RightOfWayKind
 from reformation.protocol.map import Grid
 from reformation.protocol.messages import (
+    CellGrant,
     CellRequest,
     CensusAck,
     GoalCensus,
+    HomeTouch,
+    HomeTouchAck,
     SwapOffer,
     SwapReply,
     TakeGoal,
@@ -350,3 +353,35 @@ def test_a_robot_lost_in_a_one_lane_door_ends_the_run_with_the_cut_off_targets_n
     assert r.dead == [3] and r.contacts == 0
     assert math.isfinite(r.makespan_s) and r.makespan_s < 60.0 and not r.complete
     assert r.unfilled == r.unfillable and 1 < len(r.unfillable) < 12     # cut off, beyond its own target
+
+
+def test_a_home_hands_an_untouched_token_on_only_once_its_witness_knows():
+    """Robot 2 is home to cell (5, 3), whose witness is robot 3 (the next nearest start). Asked for it, robot 2
+    first tells robot 3 (HomeTouch) and hands the token on only once robot 3 has acknowledged: should robot 2
+    be lost, robot 3 knows which of its tokens may be anywhere and which never left it."""
+    r2 = _five()[2]
+    cell = (5, 3)
+    assert r2.world.home(cell) == 2 and r2.world.witness(cell) == 3 and cell in r2.untouched
+    r2.hear(CellRequest(run="", robot=3, to=2, epoch=0, cell=cell, origin=3, ask=1, vertex=(6, 3), toward=cell))
+    out = r2.step(0.0, 0.0)
+    touch = [m for m in out if isinstance(m, HomeTouch)]
+    assert [(m.to, m.cells, m.untouch) for m in touch] == [(3, [cell], False)]
+    assert not any(isinstance(m, CellGrant) for m in out)
+    r2.hear(HomeTouchAck(run="", robot=3, to=2, epoch=0, n=touch[0].n))
+    out = r2.step(0.0, 0.1)
+    assert [(m.to, tuple(m.cell)) for m in out if isinstance(m, CellGrant)] == [(3, cell)] and cell not in r2.untouched
+
+
+def test_the_witness_takes_over_the_untouched_tokens_of_a_lost_home_and_no_other():
+    """Robot 3 witnesses cells of robot 2's home column 5. Robot 2 told it it touched (5, 3) and then lost:
+    robot 3 takes over the tokens of (5, 0), (5, 1), (5, 2), (5, 4) and (5, 5), never touched (robot 2's
+    body is in none of them, and no other token of them exists), but not (5, 3), nor the cells whose
+    witness is another robot, nor the cells robot 2's start reached into."""
+    r3 = _five()[3]
+    r3.hear(HomeTouch(run="", robot=2, to=3, epoch=0, cells=[(5, 3)], n=1))
+    acks = [m for m in r3.step(0.0, 0.0) if isinstance(m, HomeTouchAck)]
+    assert [(m.to, m.n) for m in acks] == [(2, 1)]
+    r3.peer_lost(2)
+    taken = sorted(c for c in r3.held if r3.world.home(c) == 2)
+    assert taken == [(5, 0), (5, 1), (5, 2), (5, 4), (5, 5)]
+    assert all(r3.world.witness(c) == 3 for c in taken) and r3.world.start_cells(2) == {(4, 0)}
