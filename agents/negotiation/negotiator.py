@@ -148,8 +148,8 @@ class Negotiator:
         # after a loss: my goal told to the census taker (the lowest-numbered living robot) until it acks;
         # as the census taker, the goals heard this round and the targets given to spares (round -> ...)
         self._census_told: tuple[int, float] | None = None          # (round, wall s last sent)
-        self._tell_seq = 0                                          # my tells so far (a loss, a goal given up)
-        self._acked_seq = 0                                         # the newest the taker acknowledged
+        self._tell_n = 0                                            # my tells so far (a loss, a goal change)
+        self._tell_acked = 0                                        # the newest the taker acknowledged
         self._census_wait = 0.0                                     # wall s until the census is re-sent
         self._census_done = 0                                       # the last round the taker said is done
         self._frozen_until = -math.inf                              # no goal trades before this (wall s)
@@ -159,7 +159,7 @@ class Negotiator:
         self._takes: dict[int, tuple[int, int, float, int]] = {}   # target -> (spare, round, wall s sent, offer)
         self._took: dict[tuple[int, int, int], bool] = {}          # (target, round, offer) -> my answer
         self._take_n = 0                                           # as the taker: offers made
-        self._told_seq: dict[int, int] = {}                        # as the taker: robot -> its newest tell heard
+        self._tell_heard: dict[int, int] = {}                      # as the taker: robot -> its newest tell heard
         self._census_ver: dict[int, dict[int, int]] = {}           # as the taker: round -> robot -> its claim's version
         self._census_by: dict[int, set[int]] = {}                  # as the taker: round -> robots that told me
         self._gave: list[tuple[int, int, int | None, int]] = []    # (robot, version, goal, my tell) not yet acked
@@ -224,7 +224,7 @@ class Negotiator:
             if self.dead:
                 self._tell()                # after a loss the census taker keeps track of who has which goal
                 if gave is not None:
-                    self._gave.append((*gave, self._tell_seq))
+                    self._gave.append((*gave, self._tell_n))
         p = self.pilot
         p.target = goal
         p.target_xy = None if goal is None else self.world.targets[goal]
@@ -340,7 +340,7 @@ class Negotiator:
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
-        if self._census_told is not None and self._acked_seq < self._tell_seq:
+        if self._census_told is not None and self._tell_acked < self._tell_n:
             due.append(self._census_told[1] + self._census_wait)
         due += [v[2] + self.resend_wall_s for v in self._takes.values()]
         due += [v[2] + self.resend_wall_s for v in self._touches.values()]
@@ -512,8 +512,9 @@ class Negotiator:
         for c in self.world.home_cells(home):
             if self.world.witness(c) != self.robot or c in touched or c in self.held:
                 continue
-            self.held[c] = Token(1, self.world.start_standers(c))
+            self.held[c] = Token(1, [st for st in self.world.start_standers(c) if st[0] != self.robot])
             self.known[c] = max(self.known.get(c, -1), 1)
+            self.lent.pop(c, None)
             self.wants.pop(c, None)
             self.blocked_by.pop(c, None)
             self.trail.pop(c, None)
@@ -537,7 +538,7 @@ class Negotiator:
 
     def _tell(self) -> None:
         """Tell the census taker my goal (again): after a loss, or once I gave a goal up (in ``_resend``)."""
-        self._tell_seq += 1
+        self._tell_n += 1
         self._census_told = (len(self.dead), -math.inf)
         self._census_wait = 0.0
 
@@ -546,15 +547,15 @@ class Negotiator:
         told me, give each target nobody claims to the lowest-numbered spare that has not said it cannot
         reach it (one each), until answered. A target no spare is left for is unfillable."""
         told = self._census_told
-        if told is not None and self._acked_seq < self._tell_seq and self._wall - told[1] >= self._census_wait:
+        if told is not None and self._tell_acked < self._tell_n and self._wall - told[1] >= self._census_wait:
             # one taker hears the whole fleet: re-sent ever more slowly (doubling, up to 5 wall s)
             self._census_wait = self.resend_wall_s if told[1] == -math.inf else min(2 * self._census_wait, 5.0)
             self._census_told = (len(self.dead), self._wall)
             taker = self._taker()
             # a trade caught by the loss is pending until the census is done (none starts meanwhile)
             pending = self._pending_goal() if self._census_done < len(self.dead) else None
-            gave = [(r, v, g) for r, v, g, seq in self._gave if seq > self._acked_seq]
-            kw = dict(goal=self.goal, round=len(self.dead), pending=pending, tell=self._tell_seq,
+            gave = [(r, v, g) for r, v, g, n in self._gave if n > self._tell_acked]
+            kw = dict(goal=self.goal, round=len(self.dead), pending=pending, tell=self._tell_n,
                       version=self.goal_version, gave=gave,
                       cannot=sorted(self.cannot), closed=sorted(self.closed))
             if taker == self.robot:
@@ -623,8 +624,8 @@ class Negotiator:
                 self._claim(m.round, m.robot, m.goal, m.version)
                 for r, v, g in m.gave:
                     self._claim(m.round, int(r), g, int(v))
-                if m.tell >= self._told_seq.get(m.robot, -1):          # a later tell replaces an earlier one
-                    self._told_seq[m.robot] = m.tell
+                if m.tell >= self._tell_heard.get(m.robot, -1):          # a later tell replaces an earlier one
+                    self._tell_heard[m.robot] = m.tell
                     pending = self._census_pending.setdefault(m.round, {})
                     pending.pop(m.robot, None)
                     if m.pending is not None:
@@ -635,12 +636,12 @@ class Negotiator:
                 if m.robot != self.robot:
                     self._send(self._msg(CensusAck, m.robot, round=m.round, tell=m.tell))
                 else:
-                    self._acked_seq = max(self._acked_seq, m.tell)
-                    self._gave = [x for x in self._gave if x[3] > self._acked_seq]
+                    self._tell_acked = max(self._tell_acked, m.tell)
+                    self._gave = [x for x in self._gave if x[3] > self._tell_acked]
         elif isinstance(m, CensusAck):
             if m.tell:
-                self._acked_seq = max(self._acked_seq, m.tell)
-                self._gave = [x for x in self._gave if x[3] > self._acked_seq]
+                self._tell_acked = max(self._tell_acked, m.tell)
+                self._gave = [x for x in self._gave if x[3] > self._tell_acked]
             if m.done:
                 self._census_done = max(self._census_done, m.round)
             self._hear_closed(m.closed)
@@ -711,12 +712,11 @@ class Negotiator:
                 or self.rotation is not None or self._can_reach(goal):
             return
         self.cannot.add(goal)
-        self._set_goal(None)
+        self._set_goal(None)                    # (told to the taker, as every goal change after a loss)
         self.next_cell = self._leg = None
         self.reserved.clear()
         self._drop_wants(set())
         self._note_wait(None)
-        self._tell()
 
     def _home(self, c: Cell) -> int:
         """Whom requests for ``c``'s token go to first: its home, or its deputy once the home is lost."""
@@ -815,24 +815,28 @@ class Negotiator:
                     self._give(c, min(takers), tok)
                     continue
             mine = c == self.g.cell_of(self._pos())
-            passing = m.toward is not None and tuple(m.toward) != c
             inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
             if inside and not mine and c in needed and self._standing():
                 first, m = inside[0], reqs[inside[0]]   # it stands there: nobody else can use the cell anyway
             st = self._lending(m)
-            lend_to = self.parked() or first < self.robot or first == self.waiting_for
-            if st is not None and c in needed and self._standing() and (
-                    (not mine and (lend_to or first in inside)) or (mine and passing and lend_to)) and \
-                    self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is None:
+            lend = self._lend_to(c, first, m, st, mine, inside, tok, needed)
+            if lend is None and c in needed and self._standing():
+                # the first asker's leg would crowd me: another it may be lent to (the robot I wait for first)
+                for r in sorted((r for r in reqs if r != first), key=lambda r: (r != self.waiting_for, r)):
+                    lend = self._lend_to(c, r, reqs[r], self._lending(reqs[r]), mine, inside, tok, needed)
+                    if lend is not None:
+                        break
+            if lend is not None:
                 # its leg keeps clear of me: hand it on and ride on it as a stander, to anyone if I am parked,
                 # else to a lower number or the robot I wait for (its move frees me); the cell I stand in only
                 # to a robot passing by (one heading into it trades goals with me or makes me step back); only
                 # if my segment keeps 2 r from the standers on it already, so any two standers of a cell keep
                 # apart whatever they do
+                to, st = lend
                 self._lends += 1
                 tok.standers = [*tok.standers, st]
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), self._lends)
-                self._give(c, first, tok)
+                self._give(c, to, tok)
                 continue
             if st is None and not mine and c in needed and self._settled() and not self._make_room:
                 # settled, my point is in the way of its leg through a cell my disc only reaches into: back
@@ -893,6 +897,19 @@ class Negotiator:
             if self._wall - sent >= self.resend_wall_s:
                 self._touches[n] = (w, cells, self._wall, untouch)
                 self._send(self._msg(HomeTouch, w, cells=cells, n=n, untouch=untouch))
+
+    def _lend_to(self, c: Cell, r: int, m: CellRequest, st: tuple | None, mine: bool, inside: list[int],
+                 tok: Token, needed: set[Cell]) -> tuple[int, tuple] | None:
+        """(``r``, my stander entry) when I, standing, may lend ``c`` to its asker ``r``, else None."""
+        if st is None or c not in needed or not self._standing():
+            return None
+        passing = m.toward is not None and tuple(m.toward) != c
+        lend_to = self.parked() or r < self.robot or r == self.waiting_for
+        if not ((not mine and (lend_to or r in inside)) or (mine and passing and lend_to)):
+            return None
+        if self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is not None:
+            return None
+        return r, st
 
     def _standing_blockers(self, fresh_s: float = 1.5) -> set[int]:
         return {b[0] for b in self.blocked_by.values() if b[1] == "standing" and self._wall - b[2] < fresh_s}
