@@ -806,8 +806,9 @@ class Negotiator:
                 # I cannot use it while it stands there); a robot stepping aside keeps them from the one it gives
                 # way to (who would only give them back)
                 blockers = self._standing_blockers() | {st[0] for st in tok.standers}
-                takers = [r for r in reqs if (r < self.robot and (self.stepping is None or r != self.gave_way_to))
-                          or r in blockers or (self.parked() and not self._settling(reqs[r]))]
+                takers = [r for r in reqs if ((r < self.robot and (self.stepping is None or r != self.gave_way_to))
+                                              or r in blockers or (self.parked() and not self._settling(reqs[r])))
+                          and not self._frees(reqs[r])]
                 #           settling onto the target point waits for everybody on the way
                 if takers:
                     if self.parked():
@@ -897,6 +898,17 @@ class Negotiator:
             if self._wall - sent >= self.resend_wall_s:
                 self._touches[n] = (w, cells, self._wall, untouch)
                 self._send(self._msg(HomeTouch, w, cells=cells, n=n, untouch=untouch))
+
+    def _frees(self, m: CellRequest) -> bool:
+        """Whether the leg I collect tokens for takes me out of the way of ``m``'s asker's leg, which my body
+        crowds where I stand: then the tokens are no use to it before I have gone (giving them up, I would
+        ask again, it would give them back: a settle in a tight lattice never came)."""
+        leg = self._asker_leg(m)
+        if self._leg is None or leg is None:
+            return False
+        p, b = self._pos(), (self._leg[2], self._leg[3])
+        clear = self.world.clear - 1e-9
+        return near(*leg, p, p, clear) and not near(*leg, b, b, clear)
 
     def _lend_to(self, c: Cell, r: int, m: CellRequest, st: tuple | None, mine: bool, inside: list[int],
                  tok: Token, needed: set[Cell]) -> tuple[int, tuple] | None:
