@@ -65,6 +65,20 @@ def find(run_id: str, *want: str) -> psutil.Process | None:
     return None
 
 
+def kill_first_arrived(watcher, run_id: str, within_s: float = 90.0):
+    """Wait until a robot has arrived on its target while others still move, and SIGKILL its agent process:
+    (the robot, its target, monotonic s of the kill)."""
+    arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
+    moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
+    assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), within_s), "nobody arrived while others moved"
+    victim = arrived(dict(watcher.states))[0]
+    target = watcher.states[victim].target
+    agent = find(run_id, "agent", f"--id {victim}")
+    assert agent is not None, f"robot {victim}'s agent process not found"
+    agent.kill()
+    return victim, target, time.monotonic()
+
+
 def has_word(cmd: list[str], word: str) -> bool:
     if " " in word:   # "--id 3": consecutive arguments
         a, b = word.split(" ", 1)

@@ -23,7 +23,18 @@ from reformation.protocol.kinds import Phase, RobotMode
 from reformation.protocol.messages import CoordinatorStatus, RobotState, RunSetup
 from reformation.protocol.recording import read_recording_file
 from reformation.runtime.processes import wait_port
-from tests.harness import ROOT, Watcher, cleanup, final_status, find, finish, messages_of, new_run_id, reform
+from tests.harness import (
+    ROOT,
+    Watcher,
+    cleanup,
+    final_status,
+    find,
+    finish,
+    kill_first_arrived,
+    messages_of,
+    new_run_id,
+    reform,
+)
 
 FIXTURES = ROOT / "tests" / "fixtures"
 DOOR_8 = str(FIXTURES / "door-8.toml")
@@ -197,14 +208,7 @@ def test_robot_killed_on_its_target_gives_that_target_up_at_once(tmp_path):
     target for good, so nobody else can fill it: the run ends FAILED soon after (not at its time bound),
     naming that target and why, with no contact."""
     with _watched_run(tmp_path, "t", str(ROOT / "scenarios" / "small-crossing.toml"), "4") as (proc, run_id, watcher):
-        arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
-        moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
-        assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
-        victim = arrived(dict(watcher.states))[0]
-        agent = find(run_id, "agent", f"--id {victim}")
-        assert agent is not None
-        agent.kill()
-        killed_at = time.monotonic()
+        victim, _, killed_at = kill_first_arrived(watcher, run_id)
         code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert time.monotonic() - killed_at < 40.0, "the run waited for its time bound"
         assert code == 1 and summary["outcome"] == "failed", summary

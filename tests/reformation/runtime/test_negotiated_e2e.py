@@ -35,7 +35,7 @@ from reformation.protocol.messages import (
 )
 from reformation.protocol.recording import read_recording_file
 from reformation.runtime.processes import wait_port
-from tests.harness import ROOT, Watcher, cleanup, final_status, find, finish, new_run_id, reform
+from tests.harness import ROOT, Watcher, cleanup, final_status, find, finish, kill_first_arrived, new_run_id, reform
 
 EXCHANGE_4 = str(ROOT / "tests" / "fixtures" / "exchange-4.toml")
 ASSIGN = "0:0,1:1,2:2,3:3"        # each robot to the far end, head-on with the robot facing it
@@ -197,15 +197,7 @@ def test_a_robot_killed_on_its_target_in_a_negotiated_run_ends_it_failed_naming_
     watcher = None
     try:
         watcher = Watcher(tmp_path, run_id)
-        arrived = lambda s: [r for r, st in s.items() if st.mode.value == "arrived" and st.target is not None]  # noqa: E731
-        moving = lambda s: [r for r, st in s.items() if st.mode.value == "moving"]  # noqa: E731
-        assert watcher.wait(lambda s: bool(arrived(s)) and bool(moving(s)), 90.0), "nobody arrived while others moved"
-        victim = arrived(dict(watcher.states))[0]
-        target = watcher.states[victim].target
-        agent = find(run_id, "agent", f"--id {victim}")
-        assert agent is not None
-        agent.kill()
-        killed_at = time.monotonic()
+        victim, target, killed_at = kill_first_arrived(watcher, run_id)
         code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
         assert time.monotonic() - killed_at < 60.0, "the run waited for its time bound"
         assert code == 1 and summary["outcome"] == "failed", summary
