@@ -91,3 +91,12 @@ def test_drop_counter_counts_all_and_logs_once_per_sender(caplog):
     assert drops.counts == {"malformed": 3, "run": 1}
     assert drops.total == 4
     assert len([r for r in caplog.records if "dropped payload" in r.message]) == 2
+
+
+def test_no_message_redefines_the_envelope_fields_the_bus_stamps():
+    """The bus stamps ``run``, ``seq`` and ``stamp_ns`` on every message it publishes (``seq`` numbers a key's
+    messages, for the recorder's gaps and the inboxes' replay window): a message's own field of one of those
+    names would lose its value on a live bus, while the in-memory simulator kept it (GoalCensus had a ``seq``)."""
+    envelope = {"v", "run", "seq", "stamp_ns"}
+    clashes = {cls.__name__: sorted(envelope & set(vars(cls).get("__annotations__", {}))) for cls in ALL_MESSAGES}
+    assert {name: names for name, names in clashes.items() if names} == {}
