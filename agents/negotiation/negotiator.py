@@ -703,7 +703,12 @@ class Negotiator:
         if not math.isfinite(self.g.dist(goal, v)):
             return False
         cell, p = self.g.target_cells[goal], self.world.targets[goal]
-        return not any(c in self.closed for c in self.world.footprint(self.g.centre(cell), p))
+        if v == cell:                       # in its cell: onto the point from where I stand
+            return not self._shut(self._end(), p) or not self._shut(self.g.centre(cell), p)
+        desc = self.g.descending(goal, v)
+        if desc and all(self._shut(self.g.centre(v), self.g.centre(u)) for u in desc):
+            return False                    # every step on is swept into a closed cell
+        return not self._shut(self.g.centre(cell), p)
 
     def _give_up_unreachable(self) -> None:
         """A goal closed cells cut me off from is given up: I am a spare that cannot take it, and say so."""
@@ -1094,7 +1099,8 @@ class Negotiator:
             self._no_step_until = self._wall + NO_STEP_WALL_S
         if self.stepping is not None:
             while self.stepping is not None:
-                if not any(self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
+                if not self._shut(a, self.g.centre(self.stepping)) and not any(
+                        self._held_up(c) for c in self.world.footprint(a, self.g.centre(self.stepping))):
                     return self.g.centre(self.stepping), "step_back"
                 # that cell is taken: the next one, else it waits instead
                 self.stepping = self._step_options.pop(0) if self._step_options else None
@@ -1103,6 +1109,8 @@ class Negotiator:
             return None
         if v == self.g.target_cells[self.goal]:
             p = self.world.targets[self.goal]
+            if self._make_room and self._shut(a, self.g.centre(v)):
+                self._make_room = False             # the way back crosses a closed cell: I stay on my point
             if self._make_room:
                 if not _same(a, self.g.centre(v)):
                     return self.g.centre(v), "make_room"
@@ -1111,11 +1119,11 @@ class Negotiator:
                 self._make_room = False
                 self._back_off()
             wait = self._t < self._settle_after[0] or self._wall < self._settle_after[1]
-            return None if _same(a, p) or wait else (p, "settle")
+            return None if _same(a, p) or wait or self._shut(a, p) else (p, "settle")
         if not _same(a, self.g.centre(v)):
             return self.g.centre(v), "advance"     # off a start point or target point: to its cell's centre first,
             #                                        so its disc reaches into no other cell
-        desc = self.g.descending(self.goal, v)
+        desc = [u for u in self.g.descending(self.goal, v) if not self._shut(a, self.g.centre(u))]
         if not desc:
             return None
         for u in desc:
@@ -1125,6 +1133,10 @@ class Negotiator:
         # robot in the way stands on (a wait edge that probes follow), not on a diagonal's side cells
         straight = [u for u in desc if u[0] == v[0] or u[1] == v[1]]
         return self.g.centre((straight or desc)[0]), "advance"
+
+    def _shut(self, a: Point, b: Point) -> bool:
+        """Whether the leg a -> b sweeps a closed cell (its token went with a lost robot: never to be had)."""
+        return bool(self.closed) and any(c in self.closed for c in self.world.footprint(a, b))
 
     def _append(self, b: Point, why: str) -> None:
         p = self.pilot
