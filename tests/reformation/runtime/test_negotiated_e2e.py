@@ -191,11 +191,12 @@ def test_a_robot_killed_on_its_target_in_a_negotiated_run_ends_it_failed_naming_
     their goals up, the census taker declares those targets unfillable, and the coordinator ends the run
     FAILED (not at its time bound) naming them, once the others are on theirs, with no contact."""
     scenario = str(ROOT / "scenarios" / "small-crossing.toml")
-    run_id = new_run_id("u")
+    run_id, port = new_run_id("u"), free_port()
     proc = reform("run", scenario, "--run", run_id, "--execution", "negotiated", "--speed", "4", "--out",
-                  str(tmp_path), "--json", "--timeout", str(RUN_TIMEOUT_S))
+                  str(tmp_path), "--json", "--timeout", str(RUN_TIMEOUT_S), "--port", str(port))
     watcher = None
     try:
+        assert wait_port("127.0.0.1", port, 30.0, proc)
         watcher = Watcher(tmp_path, run_id)
         victim, target, killed_at = kill_first_arrived(watcher, run_id)
         code, summary, err = finish(proc, RUN_TIMEOUT_S + 40)
