@@ -636,12 +636,10 @@ class Negotiator:
                 if m.robot != self.robot:
                     self._send(self._msg(CensusAck, m.robot, round=m.round, tell=m.tell))
                 else:
-                    self._tell_acked = max(self._tell_acked, m.tell)
-                    self._gave = [x for x in self._gave if x[3] > self._tell_acked]
+                    self._acked(m.tell)
         elif isinstance(m, CensusAck):
             if m.tell:
-                self._tell_acked = max(self._tell_acked, m.tell)
-                self._gave = [x for x in self._gave if x[3] > self._tell_acked]
+                self._acked(m.tell)
             if m.done:
                 self._census_done = max(self._census_done, m.round)
             self._hear_closed(m.closed)
@@ -674,6 +672,11 @@ class Negotiator:
             if m.cannot:
                 self._cannot_by.setdefault(m.goal, set()).add(m.robot)   # still a spare, for another target
             del self._takes[m.goal]
+
+    def _acked(self, tell: int) -> None:
+        """The taker heard my tell number ``tell``: what it said (and the hand-overs before) need not go again."""
+        self._tell_acked = max(self._tell_acked, tell)
+        self._gave = [x for x in self._gave if x[3] > self._tell_acked]
 
     def _claim(self, rnd: int, robot: int, goal: int | None, version: int) -> None:
         """As the taker: ``robot`` has ``goal`` at ``version``; of two claims of one robot the newer stands."""

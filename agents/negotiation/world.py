@@ -70,17 +70,22 @@ class World:
             self._swept[key] = out
         return out
 
+    def _query_centres(self, k: int) -> np.ndarray:
+        """(ny, nx, k) int: the k robots whose starts are nearest each lock cell's centre, nearest first."""
+        from scipy.spatial import cKDTree
+
+        g = self.graph.grid
+        iy, ix = np.mgrid[0:g.ny, 0:g.nx]
+        centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
+        self._tree = self._tree or cKDTree(self._xy)
+        _, near = self._tree.query(centres, k=k)
+        return np.asarray(near, dtype=np.int64).reshape(g.ny, g.nx, k)
+
     def homes(self) -> np.ndarray:
         """(ny, nx) int: the robot holding each lock cell's token at the start (every robot computes it alike)."""
         if self._homes is None:
-            from scipy.spatial import cKDTree
-
             g = self.graph.grid
-            iy, ix = np.mgrid[0:g.ny, 0:g.nx]
-            centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
-            self._tree = self._tree or cKDTree(self._xy)
-            _, near = self._tree.query(centres)
-            homes = np.asarray(near, dtype=np.int64).reshape(g.ny, g.nx)
+            homes = self._query_centres(1)[..., 0]
             for (cx, cy), robots in self._at_start.items():
                 if 0 <= cx < g.nx and 0 <= cy < g.ny:
                     inside = [r for r in robots if self.graph.cell_of(self.starts[r]) == (cx, cy)]
@@ -93,19 +98,12 @@ class World:
         (-1 with one robot): a home tells it before it first touches an untouched token of the cell, and it
         takes the token over should the home be lost before."""
         if self._witnesses is None:
-            from scipy.spatial import cKDTree
-
             homes = self.homes()
-            self._tree = self._tree or cKDTree(self._xy)
-            g = self.graph.grid
             if len(self.starts) < 2:
                 self._witnesses = np.full_like(homes, -1)
             else:
-                iy, ix = np.mgrid[0:g.ny, 0:g.nx]
-                centres = np.stack([(ix.ravel() + 0.5) * g.resolution, (iy.ravel() + 0.5) * g.resolution], axis=1)
-                _, near2 = self._tree.query(centres, k=2)
-                near2 = np.asarray(near2, dtype=np.int64).reshape(g.ny, g.nx, 2)
-                self._witnesses = np.where(near2[..., 0] == homes, near2[..., 1], near2[..., 0])
+                near = self._query_centres(2)
+                self._witnesses = np.where(near[..., 0] == homes, near[..., 1], near[..., 0])
         return self._witnesses
 
     def witness(self, cell: Cell) -> int:
