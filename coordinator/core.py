@@ -41,7 +41,7 @@ import numpy as np
 from reformation.coordinator import dispatch
 from reformation.coordinator.execution.graph import CellGraph, lock_grid
 from reformation.coordinator.execution.traffic import Bot, Retarget, StepResult, Traffic
-from reformation.coordinator.monitor import Fleet, Point, SentPlan, told_unfillable, unfilled_targets
+from reformation.coordinator.monitor import Fleet, Point, SentPlan, TargetIndex, told_unfillable
 from reformation.coordinator.pace import Pace
 from reformation.coordinator.planning.types import Method, PathAssignment, Plan
 from reformation.protocol.clock import SimClock
@@ -186,6 +186,8 @@ class CoordinatorCore:
         self._refused_seen: dict[int, int] = {}   # robot -> refusals already acted on
         self._repairs: StepResult | None = None   # goal changes a resume found necessary, to publish
         self._unfilled: list[int] | None = None    # targets unfilled, as last judged (None: judge again)
+        self._index = TargetIndex(self.targets)
+        self._fills: dict[int, tuple[int, ...]] = {}    # robot -> the targets its last state fills
         self._last_turn = 0.0
 
     def decide_now(self, wall_s: float) -> bool:
@@ -239,10 +241,10 @@ class CoordinatorCore:
         return 0 if v is None or v.plan is None else v.plan.plan_id
 
     def _on_state(self, st: RobotState, now: Now) -> None:
-        old = self.fleet.robots[st.robot].state if st.robot in self.fleet.robots else None
-        if old is None or (old.mode == RobotMode.MOVING) != (st.mode == RobotMode.MOVING) or (
-                st.mode != RobotMode.MOVING and (old.x, old.y) != (st.x, st.y)) or (old.t > 0) != (st.t > 0):
-            self._unfilled = None          # who stands where changed: the filled targets are judged again
+        fills = self._index.fills(st)
+        if fills != self._fills.get(st.robot, ()):
+            self._fills[st.robot] = fills
+            self._unfilled = None          # who fills which target changed: the filled targets are judged again
         self.fleet.on_state(st, now.wall_s)
         self.pace.delivery(st.robot, now.epoch_ns, st.stamp_ns)
         if st.late_ms:
@@ -590,7 +592,7 @@ class CoordinatorCore:
         return told_unfillable(v.state for v in self.fleet.robots.values() if not v.written_off)
 
     def _judge_unfilled(self) -> list[int]:
-        return unfilled_targets(self.targets, [v.state for v in self.fleet.robots.values() if not v.written_off])
+        return self._index.unfilled(self._fills.get(r, ()) for r, v in self.fleet.robots.items() if not v.written_off)
 
     def _plan_message(self, robot: int, plan: SentPlan) -> RobotPlan:
         return dispatch.robot_plan(self.run_id, robot, plan.plan_id, plan.target, plan.path,

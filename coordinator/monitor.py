@@ -24,18 +24,43 @@ Point = tuple[float, float]
 BEYOND_READY = frozenset({RobotMode.MOVING, RobotMode.YIELDING, RobotMode.WAITING, RobotMode.ARRIVED})
 
 
+class TargetIndex:
+    """The targets ((M, 2) metres) bucketed by metre, to tell in O(1) which targets one state fills: the one
+    rule of completion (``fills``), for the coordinator (per state, as states come) and for ``reform run``
+    when it watches a negotiated run whose coordinator died (``unfilled_targets``)."""
+
+    def __init__(self, targets):
+        self.targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+        self._buckets: dict[tuple[int, int], list[int]] = {}
+        for t, (x, y) in enumerate(self.targets.tolist()):
+            self._buckets.setdefault((math.floor(x), math.floor(y)), []).append(t)
+
+    def fills(self, state: RobotState | None) -> tuple[int, ...]:
+        """The targets ``state``'s robot fills: at rest within the arrival tolerance of them. A robot moving, or
+        not started (t = 0), fills none, so one passing over a target on its way elsewhere does not count."""
+        if state is None or state.mode == RobotMode.MOVING or not state.t > 0:
+            return ()
+        x, y = float(state.x), float(state.y)
+        out = []
+        for bx in range(math.floor(x - ARRIVAL_TOLERANCE_M), math.floor(x + ARRIVAL_TOLERANCE_M) + 1):
+            for by in range(math.floor(y - ARRIVAL_TOLERANCE_M), math.floor(y + ARRIVAL_TOLERANCE_M) + 1):
+                for t in self._buckets.get((bx, by), ()):
+                    tx, ty = self.targets[t]
+                    if math.hypot(tx - x, ty - y) <= ARRIVAL_TOLERANCE_M:
+                        out.append(t)
+        return tuple(out)
+
+    def unfilled(self, fills) -> list[int]:
+        """The targets no entry of ``fills`` (each a ``fills`` result) names."""
+        filled = {t for f in fills for t in f}
+        return [t for t in range(len(self.targets)) if t not in filled]
+
+
 def unfilled_targets(targets, states) -> list[int]:
     """The targets ((M, 2) metres) without a robot at rest within the arrival tolerance, judged by position from
-    ``states`` (the latest RobotState of each robot, None skipped): a robot moving, or not started (t = 0), fills
-    none, so one passing over a target on its way elsewhere does not count. The one rule of completion for the
-    coordinator, and for ``reform run`` when it watches a negotiated run whose coordinator died."""
-    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
-    rest = np.array([(s.x, s.y) for s in states if s is not None and s.mode != RobotMode.MOVING and s.t > 0],
-                    dtype=float).reshape(-1, 2)
-    if not len(rest):
-        return list(range(len(targets)))
-    d = np.hypot(targets[:, None, 0] - rest[None, :, 0], targets[:, None, 1] - rest[None, :, 1])
-    return [int(t) for t in np.flatnonzero(~(d <= ARRIVAL_TOLERANCE_M).any(axis=1))]
+    ``states`` (the latest RobotState of each robot, None skipped): ``TargetIndex.fills``."""
+    index = TargetIndex(targets)
+    return index.unfilled(index.fills(s) for s in states)
 
 
 def told_unfillable(states) -> list[int]:

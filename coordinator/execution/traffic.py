@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -80,7 +81,7 @@ class Leg:
     b: Point
     cells: tuple[Cell, ...]
 
-    @property
+    @cached_property
     def length(self) -> float:
         return math.hypot(self.b[0] - self.a[0], self.b[1] - self.a[1])
 
@@ -97,6 +98,7 @@ class Bot:
     reached: int = 0                                    # last waypoint it reported passing
     pos: Point = (0.0, 0.0)                             # last reported position
     held: list[Leg] = field(default_factory=list)
+    ahead: float = 0.0                                  # metres of ``held`` (a reserved rest not counted)
     pending: Leg | None = None                          # rest of a leg granted in part: reserved, not yet its
     alive: bool = True
     waiting_for: int | None = None
@@ -219,6 +221,7 @@ class Traffic:
                 if s is not None:
                     s.discard(bot.robot)
         bot.held = legs
+        bot.ahead = sum(h.length for h in legs if h is not bot.pending)
         for leg in legs:
             for c in leg.cells:
                 stamp[c] = n
@@ -376,8 +379,9 @@ class Traffic:
         """It has nothing granted ahead (as far as it has reported)."""
         return bot.reached >= bot.granted - 1
 
-    def _ahead_m(self, bot: Bot) -> float:
-        return sum(h.length for h in bot.held if h is not bot.pending)
+    @staticmethod
+    def _ahead_m(bot: Bot) -> float:
+        return bot.ahead
 
     def step(self) -> StepResult:
         out = StepResult()
