@@ -575,7 +575,8 @@ class Negotiator:
             self._pass_closed(living, force=True)
         else:
             self._pass_closed(living)
-        claimed = {g for g in heard.values() if g is not None} | set(self._census_pending.get(rnd, {}).values())
+        claimed = {g for g in heard.values() if g is not None} | {
+            g for r, g in self._census_pending.get(rnd, {}).items() if r not in self.dead}
         orphans = [k for k in range(len(self.world.targets)) if k not in claimed]
         spares = sorted(r for r, g in heard.items() if g is None and r not in self.dead)
         unfillable = []
@@ -623,7 +624,7 @@ class Negotiator:
                 self._census_by.setdefault(m.round, set()).add(m.robot)
                 self._claim(m.round, m.robot, m.goal, m.version)
                 for r, v, g in m.gave:
-                    self._claim(m.round, int(r), g, int(v))
+                    self._claim(m.round, int(r), g, int(v), told_by=m.robot)
                 if m.tell >= self._tell_heard.get(m.robot, -1):          # a later tell replaces an earlier one
                     self._tell_heard[m.robot] = m.tell
                     pending = self._census_pending.setdefault(m.round, {})
@@ -678,14 +679,22 @@ class Negotiator:
         self._tell_acked = max(self._tell_acked, tell)
         self._gave = [x for x in self._gave if x[3] > self._tell_acked]
 
-    def _claim(self, rnd: int, robot: int, goal: int | None, version: int) -> None:
-        """As the taker: ``robot`` has ``goal`` at ``version``; of two claims of one robot the newer stands."""
+    def _claim(self, rnd: int, robot: int, goal: int | None, version: int, told_by: int | None = None) -> None:
+        """As the taker: ``robot`` has ``goal`` at ``version``; of two claims of one robot the newer stands.
+        A claim told by another robot (one that handed ``robot`` its goal in a trade) leaves the goal ``robot``
+        held before in flight: it stays claimed, as pending, until ``robot`` tells where it went (in a
+        rotation it goes on to a third robot, whose claim may come later: else it looked unclaimed and went
+        to a spare as well)."""
         if robot in self.dead:
             return
         versions = self._census_ver.setdefault(rnd, {})
         if version >= versions.get(robot, -1):
+            heard = self._census.setdefault(rnd, {})
+            old = heard.get(robot)
+            if told_by is not None and told_by != robot and old is not None and old != goal:
+                self._census_pending.setdefault(rnd, {})[robot] = old
             versions[robot] = version
-            self._census.setdefault(rnd, {})[robot] = goal
+            heard[robot] = goal
 
     # -- goals out of reach (after losses) -------------------------------------------------------
     def _hear_closed(self, cells) -> None:
@@ -823,6 +832,14 @@ class Negotiator:
                         self._back_off()                               # and does not ask straight back
                     self._give(c, min(takers), tok)
                     continue
+            leave = self._leaving(c, reqs, tok, needed)
+            if leave is not None:
+                # moving on, out of its asker's way for good: it rides on the token until its disc is out
+                to, st = leave
+                self.lent[c] = ((st[1], st[2]), (st[3], st[4]), st[5])
+                tok.standers = [*tok.standers, st]
+                self._give(c, to, tok)
+                continue
             mine = c == self.g.cell_of(self._pos())
             inside = [st[0] for st in tok.standers if st[0] in reqs]      # askers standing in the cell itself
             if inside and not mine and c in needed and self._standing():
@@ -930,6 +947,34 @@ class Negotiator:
         if self.world.clear_of((st[1], st[2]), (st[3], st[4]), tok.standers, self.robot) is not None:
             return None
         return r, st
+
+    def _leaving(self, c: Cell, reqs: dict[int, CellRequest], tok: Token, needed: set[Cell]
+                 ) -> tuple[int, tuple] | None:
+        """(asker, my stander entry) when I, moving, may hand ``c`` on before my disc has left it (close
+        following): only the rest of my current leg still sweeps it, and the asker's leg keeps ``2 r`` from
+        that rest, which is all of me ``c`` will ever hold; the lowest-numbered such asker. The token's
+        holders keep clear of the rest of my leg, as of any stander's segment, until I withdraw (my disc
+        is out of the cell). Before, a follower waited until the leader's disc had left the cell: 1.8 m
+        centre to centre, against the 0.8 m the bodies need."""
+        p = self.pilot
+        if c not in needed or self._standing() or not p.started:
+            return None
+        rest = p.route[p.reached + 1:]
+        if not rest:
+            return None
+        fp = self.world.footprint
+        if c in fp(rest[-1], rest[-1]) or any(c in fp(a, b) for a, b in zip(rest, rest[1:])):
+            return None                                 # my route comes back into it, or ends in reach of it
+        here, end = self._pos(), rest[0]
+        if self.world.clear_of(here, end, tok.standers, self.robot) is not None:
+            return None
+        clear = self.world.clear - 1e-9
+        for r in sorted(reqs):
+            leg = self._asker_leg(reqs[r])
+            if leg is not None and not self._frees(reqs[r]) and not near(*leg, here, end, clear):
+                self._lends += 1
+                return r, (self.robot, float(here[0]), float(here[1]), float(end[0]), float(end[1]), self._lends)
+        return None
 
     def _standing_blockers(self, fresh_s: float = 1.5) -> set[int]:
         return {b[0] for b in self.blocked_by.values() if b[1] == "standing" and self._wall - b[2] < fresh_s}

@@ -125,6 +125,30 @@ def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
     assert negs[1].step_backs == 1 and negs[0].rotations == 0
 
 
+def test_a_follower_takes_the_cell_its_leader_is_leaving_before_the_leaders_disc_is_out():
+    """Close following: robot 1 follows robot 0 east along the lane. Robot 0 hands on a cell it is leaving as
+    soon as robot 1's leg keeps 2 r from the rest of its own leg, riding on the token until its disc is out;
+    robot 1 so follows closer than an exclusive hand-over allows (1.95 m here: the leader's disc out of the
+    cell, 1.9 m, plus a tick), and never within 2 r."""
+    world = World.of(_lane(), 0.4, [[2.5, 1.5], [1.5, 1.5]], [[10.5, 1.5], [8.5, 1.5]])
+    pilots, negs = _fleet(world)
+    gaps, early = [], []
+
+    def watch(t):
+        a, b = pilots
+        gap = math.hypot(a.x - b.x, a.y - b.y)
+        assert gap >= 0.8 - 1e-6, f"contact at t={t}"
+        if not a.standing and not b.standing:
+            gaps.append(gap)
+        early.extend(c for c, tok in negs[1].held.items() if any(st[0] == 0 for st in tok.standers))
+        return all(p.at_target() for p in pilots)
+
+    _drive(negs, 1200, watch)
+    assert all(p.at_target() for p in pilots)
+    assert early, "robot 0 never handed on a cell its disc was still in"
+    assert min(gaps) < 1.9
+
+
 def test_a_swap_keeps_one_robot_per_target():
     """Robot 1 is parked on the lane cell robot 0 must cross to reach its goal beyond: they trade goals by
     a two-party commit, and every target ends filled by one robot."""
@@ -289,6 +313,21 @@ def test_a_goal_halfway_through_a_trade_is_counted_as_claimed(pending):
     out = r0.step(0.0, 0.1)
     assert [(m.to, m.goal) for m in out if isinstance(m, TakeGoal)] == [(4, 3 if pending is not None else 2)]
     assert sorted(m.to for m in out if isinstance(m, CensusAck) and m.done) == [1, 3, 4]
+
+
+def test_a_goal_handed_on_in_a_rotation_stays_claimed_until_its_holder_tells():
+    """After robot 2's loss robots 1, 3 and 4 rotate goals: 1 gives goal 1 to 3, 3 gives goal 2 to 4, and 4
+    (a spare) gives nothing to 1. Robot 1's tell comes first and says 3 has goal 1 now. Goal 2 is then in
+    flight (3 has not told where it went): the taker keeps it claimed and gives the spares only goal 3, the
+    lost robot's. Counted unclaimed, goal 2 would go to a spare while robot 4 takes it in the rotation."""
+    r0 = _five()[0]
+    r0.peer_lost(2)
+    r0.step(0.0, 0.0)
+    for robot, goal in ((1, 1), (3, 2), (4, None)):
+        r0.hear(GoalCensus(run="", robot=robot, to=0, epoch=0, goal=goal, round=1, tell=1, version=0))
+    r0.hear(GoalCensus(run="", robot=1, to=0, epoch=0, goal=None, round=1, tell=2, version=1, gave=[(3, 1, 1)]))
+    out = r0.step(0.0, 0.1)
+    assert [(m.to, m.goal) for m in out if isinstance(m, TakeGoal)] == [(1, 3)]
 
 
 def test_a_goal_cut_off_by_closed_cells_is_given_up_and_told():
