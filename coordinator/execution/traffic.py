@@ -8,8 +8,7 @@ goal (Okumura and Defago's TSWAP):
 
 * the cell is free and the leg to it keeps ``2 r`` from every leg any other
   robot holds: granted (the robot glides on without stopping while grants
-  stay ahead of it), unless a robot beside the cell reaches it sooner: then
-  that one goes first;
+  stay ahead of it);
 * the cell is another robot's vertex and that robot is parked (at its goal,
   or has none): the two swap goals;
 * the cell's robot waits in turn on a chain that comes back to the asker:
@@ -39,7 +38,6 @@ from reformation.protocol.geometry import Cell, Point, near, point_segment, swep
 
 _EPS = 1e-9
 MIN_STEP = 0.2      # cells: a partial leg shorter than this is not worth a grant
-SOONER_M = 0.3      # metres: a robot this much nearer a free cell than the one asking for it goes first
 
 
 class Retarget(str, Enum):
@@ -472,34 +470,6 @@ class Traffic:
         self._grant(bot, leg)
         return None
 
-    def _sooner(self, bot: Bot, u: Cell) -> int | None:
-        """A robot that reaches the free cell ``u`` sooner than ``bot``: its frontier beside ``u``, ``u`` its
-        next cell, nearer ``u`` by travel (metres) by ``SOONER_M``, and held up by nothing standing. ``bot``
-        waits for it instead of claiming ``u`` first: number order alone let a robot two cells from a door
-        claim the way in while one beside it waited. Each such wait is for a robot strictly nearer, so
-        chains of them end."""
-        g = self.g
-        cu = g.centre(u)
-        mine = self._ahead_m(bot) + math.dist(bot.route[-1], cu)
-        best, who = mine - SOONER_M, None
-        for w in g.neighbours(u):
-            j = self.occupant.get(w)
-            if j is None or j == bot.robot:
-                continue
-            o = self.bots[j]
-            if not o.alive or o.goal is None or self.parked(o) or not _same(o.route[-1], g.centre(w)):
-                continue
-            desc = g.descending(o.goal, w)
-            if not desc or desc[0] != u:
-                continue
-            theirs = self._ahead_m(o) + math.dist(o.route[-1], cu)
-            if theirs >= best:
-                continue
-            k = self.blocker(j, o.route[-1], cu)[1]
-            if k is None or (k != bot.robot and not self._standing(self.bots[k])):
-                best, who = theirs, j
-        return who
-
     def _blockers(self, robot: int, leg: Leg) -> list[int]:
         """Every robot holding a leg within 2 r of ``leg``."""
         out = []
@@ -568,10 +538,6 @@ class Traffic:
             if j is not None:
                 if u == desc[0]:
                     break
-                continue
-            j = self._sooner(bot, u)
-            if j is not None:
-                geo = j if geo is None else geo
                 continue
             j = self._try(bot, cv, g.centre(u), u)
             if j is None:

@@ -107,21 +107,6 @@ def test_the_lower_number_gets_a_contested_cell_and_the_other_waits_for_it():
     assert any(w.robot == 1 and w.other == 0 and not w.resumed for w in res.waits)
 
 
-def test_a_free_cell_goes_to_the_robot_that_reaches_it_first_not_the_first_to_claim_it():
-    # the lane north from (3, 3) again: robot 0 is granted up to (2, 3) but still stands three cells west,
-    # robot 1 stands beside (3, 3); 0 claims first in number order, but 1 is there sooner and goes first
-    grid = build_grid((7.0, 7.0), 1.0, [[0, 4.4, 2.6, 7], [4.4, 4.4, 7, 7]], R)
-    graph = CellGraph(grid, np.array([[3.5, 6.5], [3.5, 5.5]]))
-    traffic = Traffic(graph, R, {0: (0.5, 3.5), 1: (4.5, 3.5)}, {0: 0, 1: 1}, ahead_m=3.0)
-    res = traffic.step()
-    assert traffic.bots[0].vertex == (2, 3) and traffic.bots[0].waiting_for == 1
-    assert (3.5, 3.5) in traffic.bots[1].route           # it went first, on into the lane
-    assert any(w.robot == 0 and w.other == 1 and not w.resumed for w in res.waits)
-    traffic = Traffic(graph, R, {0: (0.5, 3.5), 1: (4.5, 3.5)}, {0: 0, 1: 1}, ahead_m=3.0)
-    drive(traffic, check=held_apart)
-    assert traffic.complete(0.05)
-
-
 def test_a_dead_robot_closes_its_cells_cuts_targets_off_and_the_living_are_reassigned():
     grid = corridor()
     graph = CellGraph(grid, np.array([[10.5, 2.5], [3.5, 2.5]]))
