@@ -593,11 +593,12 @@ def setup_lower_bound(setup: RunSetup | None, radius: float, v: float = MAX_SPEE
     return float(lb) if math.isfinite(lb) else None
 
 
-def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT) -> RunMetrics:
-    """Per-robot figures and totals from a run's messages in recorded order."""
+def run_metrics(messages: Iterable[Message], *, dt: float = DEFAULT_DT, radius_m: float | None = None) -> RunMetrics:
+    """Per-robot figures and totals from a run's messages in recorded order. ``radius_m``: the robots' radius
+    when the recording names none (a run that ended before its setup went out), as its scenario said."""
     rp = replay(messages)
     warnings: list[str] = []
-    radius = rp.radius
+    radius = rp.radius if rp.radius is not None else radius_m
     if radius is None:
         radius = DEFAULT_RADIUS
         warnings.append(f"no robot radius recorded: collisions judged with {DEFAULT_RADIUS} m")

@@ -6,14 +6,15 @@ import math
 from pathlib import Path
 
 
-def summarize(mcap_path: Path | str) -> dict:
-    """Planning seconds, makespan, lengths, yields, step-backs, collisions, bus figures of one recording."""
+def summarize(mcap_path: Path | str, radius_m: float | None = None) -> dict:
+    """Planning seconds, makespan, lengths, yields, step-backs, collisions, bus figures of one recording.
+    ``radius_m``: the robots' radius if the recording names none (``reform run`` passes its scenario's)."""
     from reformation.analysis.metrics import bus_metrics, run_metrics
     from reformation.analysis.pace import pace_figures
     from reformation.protocol.recording import read_recording_file
 
     rec = read_recording_file(str(mcap_path))
-    metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None])
+    metrics = run_metrics([m.msg for m in rec.messages if m.msg is not None], radius_m=radius_m)
     _, bus = bus_metrics(rec.messages)
     tot = metrics.totals
     pace = pace_figures(rec.messages)
@@ -63,6 +64,7 @@ def summarize(mcap_path: Path | str) -> dict:
         "real_time_factor_min": pace.lowest,
         "recording_truncated": bool(rec.truncated),
         "mcap": str(mcap_path),
+        "warnings": list(metrics.warnings),
     }
 
 
@@ -111,6 +113,7 @@ def format_summary(s: dict) -> str:
         ("messages recorded", f"{s['messages_recorded']} ({s['messages_missing']} missing, "
                               f"latency p99 {_fmt(s['latency_p99_ms'], ' ms', 1)})"),
         ("recording", s["mcap"] + (" (truncated)" if s["recording_truncated"] else "")),
+        *(("warning", w) for w in s.get("warnings", ())),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

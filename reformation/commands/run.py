@@ -107,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
                     targets=[(float(x), float(y)) for x, y in scenario.targets])
     title = (f"{scenario.name}, {len(scenario.robots)} robots -> {len(scenario.targets)} targets, "
              f"method {args.method}, speed x{args.speed:g}, {args.execution} execution")
-    return run_here(cfg, title=title, targets=len(scenario.targets), foxglove_port=foxglove_port(args),
+    return run_here(cfg, title=title, targets=len(scenario.targets), radius_m=scenario.robot_radius,
+                    foxglove_port=foxglove_port(args),
                     json_out=args.json)
 
 

@@ -12,10 +12,11 @@ import sys
 from reformation.runtime.session import RunConfig, RunSession
 
 
-def run_here(cfg: RunConfig, *, title: str, targets: int, foxglove_port: int | None = None,
+def run_here(cfg: RunConfig, *, title: str, targets: int, radius_m: float, foxglove_port: int | None = None,
              json_out: bool = False) -> int:
     """Run ``cfg`` to its end and print its summary (JSON with ``json_out``); the run's exit status.
-    ``title`` names the run on its first line; ``targets``: the scenario's target count (progress)."""
+    ``title`` names the run on its first line; ``targets``: the scenario's target count (progress);
+    ``radius_m``: its robots' radius, to judge contacts should the run end before its setup is recorded."""
     from reformation.analysis.summary import format_summary, summarize
     from reformation.runtime.foxglove_bridge import start_in_run
 
@@ -69,7 +70,7 @@ def run_here(cfg: RunConfig, *, title: str, targets: int, foxglove_port: int | N
     if not cfg.mcap_path.exists():
         print(f"reform run {run_id}: no recording was written", file=sys.stderr)
         return outcome.exit_code or 1
-    summary = summarize(cfg.mcap_path)
+    summary = summarize(cfg.mcap_path, radius_m=radius_m)
     summary["outcome"] = outcome.phase
     summary["detail"] = outcome.detail
     if json_out:
