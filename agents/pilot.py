@@ -84,6 +84,7 @@ class Pilot:
         self._told: int | None = None        # the robot it last published giving way to
         self.stop_t: float | None = None     # simulated s at which the last tick brought it to a stop
         self.knots: list[Knot] = []          # the waypoints the last tick passed, with their exact times
+        self.hold: Point | None = None       # negotiated: a point of the last leg it must not pass yet
 
     # -- inputs -------------------------------------------------------------------
     def set_plan(self, plan_id: int, target: int | None, path) -> bool:
@@ -118,6 +119,16 @@ class Pilot:
         self.waiting_for = waiting_for
         return True
 
+    def stop_here(self) -> None:
+        """Give up the rest of a held last leg: the route ends where it stands (negotiated: its leader was
+        lost, or never moved on). A robot may always stop: what it holds only shrinks."""
+        if self.hold is not None and self.reached == len(self.route) - 2:
+            self.route[-1] = (self.x, self.y)
+            self.reached = len(self.route) - 1
+        elif self.hold is not None and self.reached < len(self.route) - 2:
+            self.route.pop()                     # the held leg is not begun yet: dropped
+        self.hold = None
+
     def start(self, t: float) -> None:
         if not self.started:
             self.started, self.t = True, float(t)
@@ -139,6 +150,17 @@ class Pilot:
         budget = dt * self.max_speed
         moved = 0.0
         while budget > 1e-12 and self.reached < len(self.route) - 1:
+            if self.hold is not None and self.reached == len(self.route) - 2:
+                hx, hy = self.hold
+                dh = math.hypot(hx - self.x, hy - self.y)
+                if dh <= budget:                                # up to the hold, and it stops there
+                    if dh > 1e-12:
+                        self.x, self.y = hx, hy
+                        moved += dh
+                        self.knots.append(Knot(min(t0 + moved / self.max_speed, self.t), hx, hy, self.reached,
+                                               self.distance + moved, turn=True, stop=True))
+                    budget = 0.0
+                    break
             bx, by = self.route[self.reached + 1]
             d = math.hypot(bx - self.x, by - self.y)
             to_mid = self._to_mid(d)

@@ -188,7 +188,9 @@ class CellRequest(Negotiation, kw_only=True, tag="cell_request"):
     nudge: bool = False                # not a request: the receiver, standing in ``cell``, is in the way of
     #                                    the origin's leg into ``toward``
     narrow_to: tuple[float, float, int] | None = None   # with ``withdraw``: the origin stands on (x, y) metres
-    #                                    only, no longer on its way back; the new lending's number
+    #                                    only, no longer on its way back; the new lending's number. For a
+    #                                    lending it made moving on: it is now on (x, y) and the rest of its leg,
+    stopped: bool = False              # ... unless ``stopped``: it gave the rest up and stands on (x, y)
 
 
 class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):
@@ -201,6 +203,8 @@ class CellGrant(Negotiation, kw_only=True, tag="cell_grant"):
     cell: Cell
     version: int
     standers: list[tuple[int, float, float, float, float, int]] = []
+    leaving: list[tuple[int, int]] = []   # (robot, lending) of standers moving on along their segment: out of
+    #                                      the cell once their current leg is done, whatever anybody does
 
 
 class CellAck(Negotiation, kw_only=True, tag="cell_ack"):

@@ -66,6 +66,9 @@ ACK_DELAY_WALL_S = 0.1    # a grant is acknowledged with the next message to its
 UNTOUCH_AFTER_WALL_S = 3.0  # an untouched home cell told touched but unused this long is told untouched again
 TOUCH_NEAR_CELLS = 0        # a home telling its witness of a cell tells it of its untouched cells this near too
 CLOSE_AFTER_WALL_S = 1.0  # a home closes a lost robot's cells once the living holders had this long to speak
+NARROW_M = 0.25          # a robot leaving a cell it handed on narrows its segment on it every this many metres
+HOLDS = True
+HOLD_GIVE_UP_WALL_S = 4.0  # a hold that has not moved on for this long is given up: the robot stops where it is
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
 
@@ -74,6 +77,7 @@ _EPS = 1e-9
 class Token:
     version: int
     standers: list[tuple[int, float, float, float, float, int]] = field(default_factory=list)
+    leaving: set[tuple[int, int]] = field(default_factory=set)     # (robot, lending) of standers moving on
 
 
 @dataclass
@@ -115,6 +119,8 @@ class Negotiator:
         # cells my disc reaches into without their tokens (I lent them, or they started elsewhere): the segment
         # I may retreat along without them (to my cell's centre); struck off their tokens once out of reach
         self.lent: dict[Cell, tuple[Point, Point, int]] = {}       # cell -> (segment, its lending's number)
+        self._leaving_lent: set[Cell] = set()                       # ... of them, those I lent moving on
+        self._hold_wall = -math.inf                                 # when my hold last moved on (wall s)
         self._lends = 0
         here = tuple(pilot.route[-1])
         for c in world.footprint(here, here):
@@ -301,6 +307,8 @@ class Negotiator:
             self._handle(msg)
         needed = self._needed()
         self._withdraw(needed)
+        if self.dead:
+            self._close_bodies()
         if self.pilot.started:
             # a token that came with a request for it is used first, then served (else two robots that
             # each would yield it to the other hand it back and forth within one step)
@@ -408,10 +416,19 @@ class Negotiator:
             tok = self.held.get(c)
             if tok is not None:
                 # only the lending it names: a late withdrawal must not strike off a later lending
-                kept = [s for s in tok.standers if not (s[0] == m.origin and s[5] == m.ask)]
-                if m.narrow_to is not None and len(kept) < len(tok.standers):
+                # its lendings up to the one it names (lendings are numbered on: one it told of since stays,
+                # and one whose withdrawal or narrowing went astray goes with the next)
+                gone = [s for s in tok.standers if s[0] == m.origin and s[5] <= m.ask]
+                kept = [s for s in tok.standers if not (s[0] == m.origin and s[5] <= m.ask)]
+                if m.narrow_to is not None and gone:
                     x, y, n = m.narrow_to
-                    kept.append((m.origin, float(x), float(y), float(x), float(y), int(n)))
+                    last = max(gone, key=lambda s: s[5])
+                    if (m.origin, last[5]) in tok.leaving and not m.stopped:   # the rest of its leg from (x, y)
+                        kept.append((m.origin, float(x), float(y), last[3], last[4], int(n)))
+                        tok.leaving.add((m.origin, int(n)))
+                    else:
+                        kept.append((m.origin, float(x), float(y), float(x), float(y), int(n)))
+                tok.leaving -= {(r, n) for r, n in tok.leaving if r == m.origin and n <= m.ask}
                 tok.standers = kept
             else:
                 self._forward(m)
@@ -496,6 +513,7 @@ class Negotiator:
             h = self._home(c)
             if tok.version > 0 and h != self.robot:
                 self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
+        self._close_bodies()
         self._take_over(robot)
         # cells whose witness is gone are mine to touch untold (nobody would take them over)
         self.untouched = {c for c in self.untouched if self.world.witness(c) != robot}
@@ -740,6 +758,14 @@ class Negotiator:
         h = self.world.home(c)
         return h if h not in self.dead else self.world.deputy(c, self.dead)
 
+    def _close_bodies(self) -> None:
+        """Close the cells I hold that a lost robot's body reaches into (it was moving on out of them when it
+        died), but the ones I stand in: I may still leave those, and close them once out."""
+        mine = set(self.world.footprint(self._pos(), self._pos()))
+        for c in [c for c, tok in self.held.items() if c not in mine and c not in self.closed
+                  and any(st[0] in self.dead for st in tok.standers)]:
+            self._close(c)
+
     def _closed_or_wait(self, c: Cell, m: CellRequest) -> None:
         """I am the home (or deputy) of ``c``, and its token went to a lost robot, or I know nothing of it and
         its first holder is lost: closed, once the living holders had ``CLOSE_AFTER_WALL_S`` to say they hold
@@ -773,7 +799,8 @@ class Negotiator:
         self._gave_me[c] = (m.robot, self._wall)
         if len(self._gave_me) > 4096:
             self._gave_me.clear()
-        self.held[c] = Token(m.version, [tuple(s) for s in m.standers if s[0] != self.robot])
+        self.held[c] = Token(m.version, [tuple(s) for s in m.standers if s[0] != self.robot],
+                             {(int(r), int(n)) for r, n in m.leaving if r != self.robot})
         self.lent.pop(c, None)
         self.trail.pop(c, None)
         self.wants.pop(c, None)
@@ -803,6 +830,12 @@ class Negotiator:
                 del self.queue[c]
                 continue
             tok = self.held.get(c)
+            if tok is not None and c in self.closed:
+                for m in reqs.values():                         # a lost robot's body reaches into it
+                    self._send(self._msg(CellDefer, m.origin, cell=c, ask=m.ask, reason="closed", vertex=self.vertex,
+                                         goal=self.goal, goal_version=self.goal_version, n=0))
+                del self.queue[c]
+                continue
             if tok is not None and not self._may_touch(c):
                 continue                                        # handed on once its witness knows
             if tok is None:
@@ -838,6 +871,7 @@ class Negotiator:
                 to, st = leave
                 self.lent[c] = ((st[1], st[2]), (st[3], st[4]), st[5])
                 tok.standers = [*tok.standers, st]
+                tok.leaving.add((st[0], st[5]))
                 self._give(c, to, tok)
                 continue
             mine = c == self.g.cell_of(self._pos())
@@ -971,8 +1005,13 @@ class Negotiator:
         clear = self.world.clear - 1e-9
         for r in sorted(reqs):
             leg = self._asker_leg(reqs[r])
-            if leg is not None and not self._frees(reqs[r]) and not near(*leg, here, end, clear):
+            if leg is None or (not HOLDS and self._frees(reqs[r])):
+                continue
+            # HOLD: its leg may come near my rest: it then goes only as far as keeps 2 r from it (a hold), and
+            # on as I narrow my segment and once I withdraw; only its leg's start must keep clear of my rest
+            if (HOLDS and not near(leg[0], leg[0], here, end, clear)) or not near(*leg, here, end, clear):
                 self._lends += 1
+                self._leaving_lent.add(c)
                 return r, (self.robot, float(here[0]), float(here[1]), float(end[0]), float(end[1]), self._lends)
         return None
 
@@ -985,7 +1024,8 @@ class Negotiator:
         version = tok.version + 1
         self.known[c] = version
         self.trail[c] = to
-        g = self._msg(CellGrant, to, cell=c, version=version, standers=list(tok.standers))
+        g = self._msg(CellGrant, to, cell=c, version=version, standers=list(tok.standers),
+                      leaving=sorted(tok.leaving))
         self.unacked[(c, version)] = (g, self._wall)
         self._send(g)
         home = self._home(c)
@@ -1083,6 +1123,10 @@ class Negotiator:
     def _decide(self, needed: set[Cell]) -> None:
         p = self.pilot
         self._give_up_unreachable()
+        if p.hold is not None:
+            self._update_hold()
+            if p.hold is not None:
+                return                                  # held behind a robot moving on: no further leg yet
         if not p.standing and p.left_m() > LOOKAHEAD_M:
             return
         if self.vacated is not None:
@@ -1114,13 +1158,73 @@ class Negotiator:
             return
         if untold:
             return                                      # until the witness of my untouched home cells knows
+        movers = []
         for c in cells:
-            s = self.world.clear_of(a, b, self.held[c].standers, self.robot)
-            if s is not None:
-                self._note_wait(s[0])
-                self._poke(s[0], (s[1], s[2]), why)
-                return
+            tok = self.held[c]
+            for s in self.world.all_near(a, b, tok.standers, self.robot):
+                if not (HOLDS and (s[0], s[5]) in tok.leaving and p.started and s[0] not in self.dead
+                        and not near(a, a, (s[1], s[2]), (s[3], s[4]), self.world.clear - 1e-9)):
+                    self._note_wait(s[0])
+                    self._poke(s[0], (s[1], s[2]), why)
+                    return
+                movers.append(s)
         self._append(b, why)
+        if movers:
+            p.hold = a
+            self._hold_wall = self._wall
+            self._update_hold()
+
+    def _stop_here(self) -> None:
+        """End my route where I stand; the cells I handed on while moving on learn that I stand here now."""
+        self.pilot.stop_here()
+        here = self._pos()
+        for c in sorted(self._leaving_lent):
+            if c not in self.lent:
+                continue
+            lend = self.lent[c][2]
+            self._lends += 1
+            self.lent[c] = (here, here, self._lends)
+            to = self.trail.get(c, self._home(c))
+            if to != self.robot:
+                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
+                                     narrow_to=(here[0], here[1], self._lends), stopped=True))
+        self._leaving_lent.clear()
+
+    def _hold_at(self, a: Point, b: Point, movers) -> Point:
+        """The farthest point q of a -> b such that a -> q keeps ``2 r`` from the segments of ``movers``."""
+        clear = self.world.clear - 1e-9
+        lo, hi = 0.0, 1.0
+        if not any(near(a, b, (s[1], s[2]), (s[3], s[4]), clear) for s in movers):
+            return b
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            q = (a[0] + mid * (b[0] - a[0]), a[1] + mid * (b[1] - a[1]))
+            if any(near(a, q, (s[1], s[2]), (s[3], s[4]), clear) for s in movers):
+                hi = mid
+            else:
+                lo = mid
+        return (a[0] + lo * (b[0] - a[0]), a[1] + lo * (b[1] - a[1]))
+
+    def _update_hold(self) -> None:
+        """Move my hold on as the robots moving on ahead narrow their segments; lift it once none is near.
+        Should one of them be lost, or the hold not move for ``HOLD_GIVE_UP_WALL_S``, I stop where I am."""
+        p = self.pilot
+        a, b = p.route[-2], p.route[-1]
+        movers = [s for c in self.world.footprint(a, b) if c in self.held
+                  for s in self.world.all_near(a, b, self.held[c].standers, self.robot)]
+        q = self._hold_at(a, b, movers)
+        if _same(q, b):
+            p.hold = None
+            return
+        h = p.hold
+        if any(s[0] in self.dead for s in movers) or (
+                _same(q, h) and self._wall - self._hold_wall > HOLD_GIVE_UP_WALL_S and _same(self._pos(), h)):
+            self._stop_here()
+            return
+        if not _same(q, h):
+            self._hold_wall = self._wall
+        if math.hypot(q[0] - a[0], q[1] - a[1]) > math.hypot(h[0] - a[0], h[1] - a[1]):
+            p.hold = q
 
     def _retreat(self, c: Cell, a: Point, b: Point) -> bool:
         """Whether a -> b keeps to the segment I retreat along from a cell I lent (its holder keeps clear of it)."""
@@ -1132,8 +1236,21 @@ class Negotiator:
         return point_segment(a[0], a[1], x1, y1, x2, y2) <= 1e-9
 
     def _withdraw(self, needed: set[Cell]) -> None:
-        """Struck off the tokens of lent cells my disc no longer reaches (``needed``: what my route sweeps)."""
+        """Struck off the tokens of lent cells my disc no longer reaches (``needed``: what my route sweeps);
+        a cell I am leaving, narrowed to the rest of my leg from where I am every ``NARROW_M``."""
+        here = self._pos()
+        for c in [c for c in self._leaving_lent if c in self.lent and c in needed]:
+            (x1, y1), end, _ = self.lent[c]
+            if math.hypot(here[0] - x1, here[1] - y1) >= NARROW_M:
+                lend = self.lent[c][2]
+                self._lends += 1
+                self.lent[c] = (here, end, self._lends)
+                to = self.trail.get(c, self._home(c))
+                if to != self.robot:
+                    self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
+                                         narrow_to=(here[0], here[1], self._lends)))
         for c in [c for c in self.lent if c not in needed]:
+            self._leaving_lent.discard(c)
             lend = self.lent.pop(c)[2]
             to = self.trail.get(c, self._home(c))
             if to != self.robot:
@@ -1209,6 +1326,8 @@ class Negotiator:
         self._ask += 1
         hint = self.blocked_by.get(c)
         to = hint[0] if hint is not None else self.trail.get(c, self._likely_holder(c))
+        if to in self.dead:
+            to = self._home(c)                  # the home (its deputy) knows where the token went since
         self.wants[c] = Want(self._ask, to, -math.inf)
 
     def _likely_holder(self, c: Cell) -> int:
@@ -1217,7 +1336,7 @@ class Negotiator:
         best = None
         for n in self.g.neighbours(c):
             got = self._gave_me.get(n)
-            if got is not None and got[0] != self.robot and self._wall - got[1] < 3.0 and (
+            if got is not None and got[0] != self.robot and got[0] not in self.dead and self._wall - got[1] < 3.0 and (
                     best is None or got[1] > best[1]):
                 best = got
         return best[0] if best is not None else self._home(c)

@@ -167,6 +167,10 @@ class World:
         cx, cy = p if settled else self.graph.centre(self.graph.cell_of(p))
         return (int(robot), float(p[0]), float(p[1]), cx, cy, int(lend))
 
+    def all_near(self, a: Point, b: Point, standers, me: int) -> list[tuple]:
+        """Every stander other than ``me`` whose segment the leg a -> b comes within ``2 r`` of."""
+        return [s for s in standers if s[0] != me and near(a, b, (s[1], s[2]), (s[3], s[4]), self.clear - 1e-9)]
+
     def clear_of(self, a: Point, b: Point, standers, me: int) -> tuple | None:
         """A stander (robot, x1, y1, x2, y2) other than ``me`` whose segment the leg a -> b comes within
         ``2 r`` of, or None."""
