@@ -121,6 +121,7 @@ class Negotiator:
         self.lent: dict[Cell, tuple[Point, Point, int]] = {}       # cell -> (segment, its lending's number)
         self._leaving_lent: set[Cell] = set()                       # ... of them, those I lent moving on
         self._hold_wall = -math.inf                                 # when my hold last moved on (wall s)
+        self._closed_by_body: set[Cell] = set()                     # cells I closed: a lost robot's body is in them
         self._lends = 0
         here = tuple(pilot.route[-1])
         for c in world.footprint(here, here):
@@ -173,6 +174,7 @@ class Negotiator:
         self._closed_sent = 0                                      # as the taker: closed cells last passed on (count)
         self._closed_sent_wall = -math.inf
         self.cannot: set[int] = set()                              # targets I can no longer reach (closed cells)
+        self.given_up: list[int] = []                              # goals I gave up for it, in order
         self.unfillable: list[int] = []                            # as the taker: targets no living robot can reach
         self.reserved: set[Cell] = set()                   # collected for the next leg, not yet in use
         self._ask = 0
@@ -729,7 +731,9 @@ class Negotiator:
             return True
         v = self.vertex
         if not self.g.free(v):
-            return True                     # my own cell closed by hearsay: I cannot judge from here
+            # my own cell closed: by a lost robot's body beside me, I can go nowhere (every leg from here sweeps
+            # it); by hearsay, I cannot judge from here
+            return v not in self._closed_by_body
         if not math.isfinite(self.g.dist(goal, v)):
             return False
         cell, p = self.g.target_cells[goal], self.world.targets[goal]
@@ -747,6 +751,7 @@ class Negotiator:
                 or self.rotation is not None or self._can_reach(goal):
             return
         self.cannot.add(goal)
+        self.given_up.append(goal)
         self._set_goal(None)                    # (told to the taker, as every goal change after a loss)
         self.next_cell = self._leg = None
         self.reserved.clear()
@@ -760,11 +765,11 @@ class Negotiator:
 
     def _close_bodies(self) -> None:
         """Close the cells I hold that a lost robot's body reaches into (it was moving on out of them when it
-        died), but the ones I stand in: I may still leave those, and close them once out."""
-        mine = set(self.world.footprint(self._pos(), self._pos()))
-        for c in [c for c, tok in self.held.items() if c not in mine and c not in self.closed
+        died, and I followed it closely). Should I stand in one, I can go nowhere: my goal is cut off."""
+        for c in [c for c, tok in self.held.items() if c not in self.closed
                   and any(st[0] in self.dead for st in tok.standers)]:
             self._close(c)
+            self._closed_by_body.add(c)
 
     def _closed_or_wait(self, c: Cell, m: CellRequest) -> None:
         """I am the home (or deputy) of ``c``, and its token went to a lost robot, or I know nothing of it and

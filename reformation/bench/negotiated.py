@@ -40,6 +40,7 @@ class NegotiatedResult(SimResult):
     dead: list[int] = field(default_factory=list)          # robots that died (``deaths``)
     closed_cells: int = 0                                   # cells closed with them (the most any robot knew)
     taken: list[tuple[int, int]] = field(default_factory=list)   # (spare, target) a lost robot's target went to
+    given_up: list[tuple[int, int]] = field(default_factory=list)  # (robot, target) goals given up, cut off
     unfillable: list[int] = field(default_factory=list)     # targets the census taker found no living robot can reach
 
 
@@ -155,6 +156,7 @@ def simulate_negotiated(grid: Grid, radius: float, starts: np.ndarray, targets: 
         coordinator_killed_s=killed_s, dead=sorted(dead),
         closed_cells=max((len(g.closed) for g in negs), default=0),
         taken=sorted((g.robot, k) for g in negs for (k, _, _), ok in g._took.items() if ok),
+        given_up=sorted((g.robot, k) for g in negs for k in g.given_up),
         unfillable=list(_taker(negs, dead).unfillable) if dead else [])
 
 

@@ -262,13 +262,16 @@ def test_a_lost_robots_target_goes_to_the_lowest_numbered_spare():
     """The same crossing with two spares standing by (robots 12 and 13): after robot 5 is lost, every living
     robot tells the census taker (robot 0, the lowest number alive) its goal, and again whenever a trade moves
     it; the one target nobody claims goes to one spare (the lowest-numbered when it is given: goal swaps with
-    spares move who the spares are), and the formation completes."""
+    spares move who the spares are), and the formation completes. A robot that followed robot 5 closely and
+    stands beside its body cannot leave and gives its goal up: that one goes to a spare too, and no more."""
     starts = [[0.5 + (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)] + [[5.5, 5.5], [6.5, 0.5]]
     targets = [[11.5 - (k % 4), 0.5 + 2 * (k // 4)] for k in range(12)]
     r = simulate_negotiated(OPEN, 0.4, np.array(starts, float), np.array(targets, float), {k: k for k in range(12)},
                             SimConfig(max_sim_s=120), np.random.default_rng(0), 12.0, deaths={5: 1.0})
     assert r.complete and r.unfilled == [] and r.contacts == 0
-    assert len(r.taken) == 1 and r.unfillable == []     # the lost robot's goal then (it may have traded by then)
+    # the lost robot's goal then (it may have traded by then), and each goal given up
+    assert len(r.taken) == 1 + len(r.given_up) and r.unfillable == []
+    assert len({k for _, k in r.taken}) == len(r.taken)
 
 
 def _five() -> list[Negotiator]:
