@@ -153,7 +153,9 @@ class Pilot:
             if self.hold is not None and self.reached == len(self.route) - 2:
                 hx, hy = self.hold
                 dh = math.hypot(hx - self.x, hy - self.y)
-                if dh <= budget:                                # up to the hold, and it stops there
+                bx, by = self.route[-1]
+                to_mid = self._to_mid(math.hypot(bx - self.x, by - self.y))
+                if dh <= budget and not 1e-12 < to_mid < dh:    # up to the hold, and it stops there
                     if dh > 1e-12:
                         self.x, self.y = hx, hy
                         moved += dh
@@ -172,6 +174,7 @@ class Pilot:
                 d -= to_mid
                 self.knots.append(Knot(min(t0 + moved / self.max_speed, self.t), self.x, self.y, self.reached,
                                        self.distance + moved, mid=True))
+                continue                                        # (a hold may come before the leg's end)
             if d <= budget:
                 self.x, self.y = bx, by
                 self.reached += 1
@@ -218,9 +221,23 @@ class Pilot:
             math.hypot(p[0] - self.x, p[1] - self.y) <= self.tolerance
 
     @property
+    def held(self) -> bool:
+        """Standing at its hold, part way along its last leg, until the hold moves on."""
+        h = self.hold
+        return h is not None and self.reached == len(self.route) - 2 and \
+            math.hypot(h[0] - self.x, h[1] - self.y) <= 1e-9
+
+    @property
+    def halted(self) -> bool:
+        """Not moving, and not about to until something changes: at the end of its route, or at its hold."""
+        return self.standing or self.held
+
+    @property
     def mode(self) -> RobotMode:
         if not self.started:
             return RobotMode.READY if self.plan_id >= 0 else RobotMode.STARTING
+        if self.held:
+            return RobotMode.WAITING
         if self.reached < len(self.route) - 1:
             return RobotMode.MOVING
         if self.target is None:
@@ -243,15 +260,18 @@ class Pilot:
 
     def next_knot(self) -> tuple[float, bool] | None:
         """(simulated s until its next knot, whether its velocity changes there); None while it stands."""
-        if not self.started or self.standing or self.max_speed <= 0:
+        if not self.started or self.halted or self.max_speed <= 0:
             return None
         bx, by = self.route[self.reached + 1]
         d = math.hypot(bx - self.x, by - self.y)
         to_mid = self._to_mid(d)
-        if to_mid > 1e-12:
-            return to_mid / self.max_speed, False
         k = self.reached + 1
-        return d / self.max_speed, k == len(self.route) - 1 or self._turns(k)
+        ahead, turn = (to_mid, False) if to_mid > 1e-12 else (d, k == len(self.route) - 1 or self._turns(k))
+        if self.hold is not None and k == len(self.route) - 1:
+            dh = math.hypot(self.hold[0] - self.x, self.hold[1] - self.y)
+            if dh < ahead:
+                return dh / self.max_speed, True            # it stops at its hold first
+        return ahead / self.max_speed, turn
 
     def _turns(self, k: int) -> bool:
         """Whether the route changes direction at waypoint ``k`` (one with legs on both sides)."""
@@ -278,9 +298,10 @@ class Pilot:
                                                        self.speed, self.mode)
         else:
             t, x, y, reached, distance = knot.t, knot.x, knot.y, knot.reached, knot.distance
-            moving = reached < len(self.route) - 1
+            moving = reached < len(self.route) - 1 and not (knot.stop and self.hold is not None)
             speed = self.max_speed if moving else 0.0
-            mode = RobotMode.MOVING if moving else self.mode   # the last knot of a tick that ended the route
+            mode = RobotMode.MOVING if moving else (     # the last knot of a tick that ended the route, or held
+                RobotMode.WAITING if knot.stop and reached < len(self.route) - 1 else self.mode)
         nxt = [(float(a), float(b)) for a, b in self.route[reached + 1:]]
         return dict(
             robot=self.robot, t=t, x=x, y=y, mode=mode, target=self.target,

@@ -315,13 +315,13 @@ class RobotNode:
         if box.neg is None:
             return
         p = self.pilot
-        standing = p.standing
+        halted = p.halted
         out, events = box.step(p.t, time.monotonic())
         for m in out:
             self.bus.publish(robot_key(self.run_id, m.to, RobotLeaf.MX), m)
         self.publish_events(events, negotiated=True)
-        if p.started and standing and not p.standing:
-            self.publish_state()                # it sets off on legs it now holds
+        if p.started and halted and not p.halted:
+            self.publish_state()                # it sets off on legs it now holds, or its hold moved on
 
     def neg_wait_s(self) -> float | None:
         """Wall s until the Negotiator is next due with nothing arriving (None: not negotiating, or never)."""
@@ -445,7 +445,7 @@ class RobotNode:
         """Wall s to the next tick: its next knot (or the least state rate) while it moves, the heartbeat
         while it stands (a grant wakes it at once), and never past the common start."""
         p = self.pilot
-        if p.started and not p.standing:
+        if p.started and not p.halted:
             return self.moving_wait_s(1.0 / MIN_STATE_HZ)
         wait = self.heartbeat_s()
         if self.clock is not None and not p.started:

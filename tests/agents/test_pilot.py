@@ -92,3 +92,44 @@ def test_without_halves_only_waypoints_are_knots_and_a_grant_that_finds_it_stand
     p.tick(20.0)
     (k,) = p.knots
     assert k.t == pytest.approx(12.0 + 2 ** 0.5 / 0.5) and (k.x, k.y, k.stop, k.turn) == (1.0, 1.0, True, True)
+
+
+def test_a_hold_stops_it_part_way_with_a_knot_and_moving_it_on_sets_it_off_again():
+    """Negotiated close following: on its last leg it goes no further than its hold, stops there (a state
+    for whoever draws straight lines between states), and goes on from there once the hold moves."""
+    p = Pilot(0, (0.0, 0.0), halves=True)
+    p.grant(0, 1, [(2.0, 0.0)], 0, (2.0, 0.0))
+    p.start(0.0)
+    p.hold = (0.7, 0.0)
+    assert p.next_knot() == pytest.approx((0.7, True))           # the hold comes before the leg's middle
+    p.tick(1.0)
+    assert (p.x, p.y) == (0.7, 0.0) and p.held and p.halted and not p.standing
+    assert p.mode == RobotMode.WAITING and p.next_knot() is None
+    (k,) = p.knots
+    assert k.stop and k.turn and k.t == pytest.approx(0.7)
+    assert p.snapshot(k)["mode"] == RobotMode.WAITING and p.snapshot(k)["speed"] == 0.0
+    p.tick(2.0)
+    assert (p.x, p.y) == (0.7, 0.0) and p.knots == []
+    p.hold = (1.6, 0.0)
+    assert not p.halted and p.next_knot() == pytest.approx((0.3, False))    # the middle, then the hold
+    p.tick(3.0)
+    assert [kn.mid for kn in p.knots] == [True, False] and (p.x, p.y) == (1.6, 0.0)
+    p.hold = None
+    p.tick(4.0)
+    assert (p.x, p.y) == (2.0, 0.0) and p.standing
+
+
+def test_stopping_here_ends_the_route_where_it_stands_or_drops_a_held_leg_not_begun():
+    p = Pilot(0, (0.0, 0.0), halves=False)
+    p.grant(0, 1, [(1.0, 0.0), (2.0, 0.0)], 0, (2.0, 0.0))
+    p.start(0.0)
+    p.hold = (1.5, 0.0)
+    p.tick(0.5)
+    p.stop_here()                                   # still on the first leg: the held one is dropped
+    assert p.route == [(0.0, 0.0), (1.0, 0.0)] and p.hold is None
+    p.grant(1, 2, [(2.0, 0.0)], 0, (2.0, 0.0))
+    p.hold = (1.5, 0.0)
+    p.tick(3.0)
+    assert p.held
+    p.stop_here()
+    assert p.route[-1] == (1.5, 0.0) and p.standing and p.hold is None

@@ -127,9 +127,11 @@ def test_the_higher_number_steps_back_for_the_lower_in_a_lane():
 
 def test_a_follower_takes_the_cell_its_leader_is_leaving_before_the_leaders_disc_is_out():
     """Close following: robot 1 follows robot 0 east along the lane. Robot 0 hands on a cell it is leaving as
-    soon as robot 1's leg keeps 2 r from the rest of its own leg, riding on the token until its disc is out;
-    robot 1 so follows closer than an exclusive hand-over allows (1.95 m here: the leader's disc out of the
-    cell, 1.9 m, plus a tick), and never within 2 r."""
+    soon as only the rest of its current leg sweeps it, riding on the token until its disc is out and
+    narrowing its segment on it as it goes; robot 1 takes its leg into the cell at once but holds 2 r behind
+    that segment, moving on as it narrows. So robot 1 follows closer than an exclusive hand-over allows
+    (1.95 m here: the leader's disc out of the cell, 1.9 m, plus a tick), closer than waiting for its whole
+    leg to keep 2 r from the leader's rest (1.8 m), and never within 2 r."""
     world = World.of(_lane(), 0.4, [[2.5, 1.5], [1.5, 1.5]], [[10.5, 1.5], [8.5, 1.5]])
     pilots, negs = _fleet(world)
     gaps, early = [], []
@@ -146,7 +148,7 @@ def test_a_follower_takes_the_cell_its_leader_is_leaving_before_the_leaders_disc
     _drive(negs, 1200, watch)
     assert all(p.at_target() for p in pilots)
     assert early, "robot 0 never handed on a cell its disc was still in"
-    assert min(gaps) < 1.9
+    assert min(gaps) < 1.2 and sorted(gaps)[len(gaps) // 2] < 1.5
 
 
 def test_a_swap_keeps_one_robot_per_target():
