@@ -67,7 +67,6 @@ UNTOUCH_AFTER_WALL_S = 3.0  # an untouched home cell told touched but unused thi
 TOUCH_NEAR_CELLS = 0        # a home telling its witness of a cell tells it of its untouched cells this near too
 CLOSE_AFTER_WALL_S = 1.0  # a home closes a lost robot's cells once the living holders had this long to speak
 NARROW_M = 0.25          # a robot leaving a cell it handed on narrows its segment on it every this many metres
-HOLDS = True
 HOLD_GIVE_UP_WALL_S = 4.0  # a hold that has not moved on for this long is given up: the robot stops where it is
 STEP_BACKS = 3            # how often a robot may step back (bounded: TSWAP's termination argument holds)
 _EPS = 1e-9
@@ -348,6 +347,13 @@ class Negotiator:
         if wall_due > self._wall or t_due > self._t:          # a settle held back: due when both have passed
             due.append(max(wall_due, self._wall + max(t_due - self._t, 0.0) / max(rate, 1e-6)))
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
+        p = self.pilot
+        if self._leaving_lent and p.started and not p.halted and p.max_speed > 0:
+            here = self._pos()                                  # my next narrowing, moving on at full speed
+            for c in self._leaving_lent & set(self.lent):
+                (x1, y1), _, _ = self.lent[c]
+                left = max(NARROW_M - math.hypot(here[0] - x1, here[1] - y1), 0.0)
+                due.append(self._wall + left / p.max_speed / max(rate, 1e-6))
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
         if self._census_told is not None and self._tell_acked < self._tell_n:
@@ -1010,11 +1016,11 @@ class Negotiator:
         clear = self.world.clear - 1e-9
         for r in sorted(reqs):
             leg = self._asker_leg(reqs[r])
-            if leg is None or (not HOLDS and self._frees(reqs[r])):
+            if leg is None:
                 continue
-            # HOLD: its leg may come near my rest: it then goes only as far as keeps 2 r from it (a hold), and
-            # on as I narrow my segment and once I withdraw; only its leg's start must keep clear of my rest
-            if (HOLDS and not near(leg[0], leg[0], here, end, clear)) or not near(*leg, here, end, clear):
+            # its leg may come near my rest: it then goes only as far as keeps 2 r from it (its hold), on as I
+            # narrow my segment, and all the way once I withdraw; so only its leg's start must keep clear of it
+            if not near(leg[0], leg[0], here, end, clear):
                 self._lends += 1
                 self._leaving_lent.add(c)
                 return r, (self.robot, float(here[0]), float(here[1]), float(end[0]), float(end[1]), self._lends)
@@ -1167,7 +1173,7 @@ class Negotiator:
         for c in cells:
             tok = self.held[c]
             for s in self.world.all_near(a, b, tok.standers, self.robot):
-                if not (HOLDS and (s[0], s[5]) in tok.leaving and p.started and s[0] not in self.dead
+                if not ((s[0], s[5]) in tok.leaving and p.started and s[0] not in self.dead
                         and not near(a, a, (s[1], s[2]), (s[3], s[4]), self.world.clear - 1e-9)):
                     self._note_wait(s[0])
                     self._poke(s[0], (s[1], s[2]), why)
@@ -1212,17 +1218,19 @@ class Negotiator:
 
     def _update_hold(self) -> None:
         """Move my hold on as the robots moving on ahead narrow their segments; lift it once none is near.
-        Should one of them be lost, or the hold not move for ``HOLD_GIVE_UP_WALL_S``, I stop where I am."""
+        Should one of them be lost, or stop (it stands on a point now), or the hold not move for
+        ``HOLD_GIVE_UP_WALL_S``, I stop where I am."""
         p = self.pilot
         a, b = p.route[-2], p.route[-1]
-        movers = [s for c in self.world.footprint(a, b) if c in self.held
-                  for s in self.world.all_near(a, b, self.held[c].standers, self.robot)]
+        near_by = [(s, (s[0], s[5]) in self.held[c].leaving) for c in self.world.footprint(a, b) if c in self.held
+                   for s in self.world.all_near(a, b, self.held[c].standers, self.robot)]
+        movers = [s for s, _ in near_by]
         q = self._hold_at(a, b, movers)
         if _same(q, b):
             p.hold = None
             return
         h = p.hold
-        if any(s[0] in self.dead for s in movers) or (
+        if any(s[0] in self.dead or not leaving for s, leaving in near_by) or (
                 _same(q, h) and self._wall - self._hold_wall > HOLD_GIVE_UP_WALL_S and _same(self._pos(), h)):
             self._stop_here()
             return
