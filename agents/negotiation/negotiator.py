@@ -423,9 +423,8 @@ class Negotiator:
         if m.withdraw:
             tok = self.held.get(c)
             if tok is not None:
-                # only the lending it names: a late withdrawal must not strike off a later lending
-                # its lendings up to the one it names (lendings are numbered on: one it told of since stays,
-                # and one whose withdrawal or narrowing went astray goes with the next)
+                # its lendings up to the one it names: a late withdrawal must not strike off a later lending,
+                # and one whose withdrawal or narrowing went astray goes with the next
                 gone = [s for s in tok.standers if s[0] == m.origin and s[5] <= m.ask]
                 kept = [s for s in tok.standers if not (s[0] == m.origin and s[5] <= m.ask)]
                 if m.narrow_to is not None and gone:
@@ -521,7 +520,6 @@ class Negotiator:
             h = self._home(c)
             if tok.version > 0 and h != self.robot:
                 self._send(self._msg(CellMoved, h, cell=c, version=tok.version, holder=self.robot))
-        self._close_bodies()
         self._take_over(robot)
         # cells whose witness is gone are mine to touch untold (nobody would take them over)
         self.untouched = {c for c in self.untouched if self.world.witness(c) != robot}
@@ -1189,17 +1187,20 @@ class Negotiator:
         """End my route where I stand; the cells I handed on while moving on learn that I stand here now."""
         self.pilot.stop_here()
         here = self._pos()
-        for c in sorted(self._leaving_lent):
-            if c not in self.lent:
-                continue
-            lend = self.lent[c][2]
-            self._lends += 1
-            self.lent[c] = (here, here, self._lends)
-            to = self.trail.get(c, self._home(c))
-            if to != self.robot:
-                self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
-                                     narrow_to=(here[0], here[1], self._lends), stopped=True))
+        for c in sorted(self._leaving_lent & set(self.lent)):
+            self._narrow_leaving(c, here, here, stopped=True)
         self._leaving_lent.clear()
+
+    def _narrow_leaving(self, c: Cell, here: Point, end: Point, stopped: bool = False) -> None:
+        """Tell the holder of ``c``, a cell I lent moving on, that I am on ``here`` -> ``end`` of it only now
+        (a new lending; ``stopped``: on ``here`` only, no longer moving on)."""
+        lend = self.lent[c][2]
+        self._lends += 1
+        self.lent[c] = (here, end, self._lends)
+        to = self.trail.get(c, self._home(c))
+        if to != self.robot:
+            self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
+                                 narrow_to=(here[0], here[1], self._lends), stopped=stopped))
 
     def _hold_at(self, a: Point, b: Point, movers) -> Point:
         """The farthest point q of a -> b such that a -> q keeps ``2 r`` from the segments of ``movers``."""
@@ -1255,13 +1256,7 @@ class Negotiator:
         for c in [c for c in self._leaving_lent if c in self.lent and c in needed]:
             (x1, y1), end, _ = self.lent[c]
             if math.hypot(here[0] - x1, here[1] - y1) >= NARROW_M:
-                lend = self.lent[c][2]
-                self._lends += 1
-                self.lent[c] = (here, end, self._lends)
-                to = self.trail.get(c, self._home(c))
-                if to != self.robot:
-                    self._send(self._msg(CellRequest, to, cell=c, origin=self.robot, ask=lend, withdraw=True,
-                                         narrow_to=(here[0], here[1], self._lends)))
+                self._narrow_leaving(c, here, end)
         for c in [c for c in self.lent if c not in needed]:
             self._leaving_lent.discard(c)
             lend = self.lent.pop(c)[2]
@@ -1349,8 +1344,8 @@ class Negotiator:
         best = None
         for n in self.g.neighbours(c):
             got = self._gave_me.get(n)
-            if got is not None and got[0] != self.robot and got[0] not in self.dead and self._wall - got[1] < 3.0 and (
-                    best is None or got[1] > best[1]):
+            if got is not None and got[0] != self.robot and got[0] not in self.dead and \
+                    self._wall - got[1] < 3.0 and (best is None or got[1] > best[1]):
                 best = got
         return best[0] if best is not None else self._home(c)
 
