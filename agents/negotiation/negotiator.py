@@ -118,7 +118,8 @@ class Negotiator:
         # cells my disc reaches into without their tokens (I lent them, or they started elsewhere): the segment
         # I may retreat along without them (to my cell's centre); struck off their tokens once out of reach
         self.lent: dict[Cell, tuple[Point, Point, int]] = {}       # cell -> (segment, its lending's number)
-        self._leaving_lent: set[Cell] = set()                       # ... of them, those I lent moving on
+        self._leaving_lent: dict[Cell, tuple[Point, Point]] = {}    # ... of them, those I lent moving on: the
+        #                                                             leg of the robot I lent it to
         self._hold_wall = -math.inf                                 # when my hold last moved on (wall s)
         self._closed_by_body: set[Cell] = set()                     # cells I closed: a lost robot's body is in them
         self._lends = 0
@@ -347,13 +348,6 @@ class Negotiator:
         if wall_due > self._wall or t_due > self._t:          # a settle held back: due when both have passed
             due.append(max(wall_due, self._wall + max(t_due - self._t, 0.0) / max(rate, 1e-6)))
         due += [w.wall + self._resend_after(w) for w in self.wants.values()]
-        p = self.pilot
-        if self._leaving_lent and p.started and not p.halted and p.max_speed > 0:
-            here = self._pos()                                  # my next narrowing, moving on at full speed
-            for c in self._leaving_lent & set(self.lent):
-                (x1, y1), _, _ = self.lent[c]
-                left = max(NARROW_M - math.hypot(here[0] - x1, here[1] - y1), 0.0)
-                due.append(self._wall + left / p.max_speed / max(rate, 1e-6))
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
         if self._census_told is not None and self._tell_acked < self._tell_n:
@@ -1020,7 +1014,7 @@ class Negotiator:
             # narrow my segment, and all the way once I withdraw; so only its leg's start must keep clear of it
             if not near(leg[0], leg[0], here, end, clear):
                 self._lends += 1
-                self._leaving_lent.add(c)
+                self._leaving_lent[c] = leg
                 return r, (self.robot, float(here[0]), float(here[1]), float(end[0]), float(end[1]), self._lends)
         return None
 
@@ -1187,7 +1181,7 @@ class Negotiator:
         """End my route where I stand; the cells I handed on while moving on learn that I stand here now."""
         self.pilot.stop_here()
         here = self._pos()
-        for c in sorted(self._leaving_lent & set(self.lent)):
+        for c in sorted(set(self._leaving_lent) & set(self.lent)):
             self._narrow_leaving(c, here, here, stopped=True)
         self._leaving_lent.clear()
 
@@ -1253,12 +1247,13 @@ class Negotiator:
         """Struck off the tokens of lent cells my disc no longer reaches (``needed``: what my route sweeps);
         a cell I am leaving, narrowed to the rest of my leg from where I am every ``NARROW_M``."""
         here = self._pos()
-        for c in [c for c in self._leaving_lent if c in self.lent and c in needed]:
+        for c, leg in [(c, leg) for c, leg in self._leaving_lent.items() if c in self.lent and c in needed]:
             (x1, y1), end, _ = self.lent[c]
-            if math.hypot(here[0] - x1, here[1] - y1) >= NARROW_M:
+            # only while it holds behind me: once my rest keeps clear of its leg it goes on without news
+            if math.hypot(here[0] - x1, here[1] - y1) >= NARROW_M and near(*leg, (x1, y1), end, self.world.clear):
                 self._narrow_leaving(c, here, end)
         for c in [c for c in self.lent if c not in needed]:
-            self._leaving_lent.discard(c)
+            self._leaving_lent.pop(c, None)
             lend = self.lent.pop(c)[2]
             to = self.trail.get(c, self._home(c))
             if to != self.robot:
