@@ -478,7 +478,7 @@ class Negotiator:
             return                                              # nobody known: the origin asks again
         self._send(self._msg(CellRequest, to, cell=c, origin=m.origin, ask=m.ask, hops=m.hops + 1,
                              vertex=tuple(m.vertex), toward=m.toward, goal=m.goal, goal_version=m.goal_version,
-                             withdraw=m.withdraw, narrow_to=m.narrow_to, leg=m.leg))
+                             withdraw=m.withdraw, narrow_to=m.narrow_to, stopped=m.stopped, leg=m.leg))
 
     # -- a robot lost ----------------------------------------------------------------------------
     def peer_lost(self, robot: int) -> None:
