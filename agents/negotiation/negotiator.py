@@ -1457,6 +1457,11 @@ class Negotiator:
         if ok:
             self._set_goal(m.goal, gave=(m.robot, m.goal_version + 1, self.goal))
             self.swaps += 1
+        elif (m.their_goal, m.their_version) != (self.goal, self.goal_version) and (
+                w := self.wants.get(tuple(m.cell))) is not None:
+            # offered on my old goal: it dropped my request, so I ask again now with my goal as it is (else a
+            # deferred want waits four resend periods, 12 simulated s at --speed 10)
+            w.wall, w.deferred_by = -math.inf, None
         self.answered[key] = ok
         self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version, offer=m.offer))
 

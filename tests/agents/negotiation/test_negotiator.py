@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from reformation.agents.negotiation import Negotiator, World
+from reformation.agents.negotiation.negotiator import Want
 from reformation.agents.pilot import Pilot
 from reformation.bench.negotiated import simulate_negotiated
 from reformation.bench.simulate import SimConfig
@@ -302,6 +303,26 @@ def test_goal_trades_wait_while_a_census_is_taken():
     r1.hear(CensusAck(run="", robot=0, to=1, epoch=0, round=1, done=True))
     r1.hear(SwapOffer(offer=2, **offer))
     assert _replies(r1.step(0.0, 0.2)) == [True] and r1.goal == 2
+
+
+@pytest.mark.parametrize("stale", [True, False], ids=["offered-on-an-old-goal", "offered-on-my-goal"])
+def test_an_offer_on_an_old_goal_is_refused_and_the_cell_asked_for_again_at_once(stale):
+    """Robot 1 waits for a cell robot 3 stands in (deferred: it would ask again only after four resend
+    periods). Robot 3 offers a trade for the goal robot 1 had when it asked, and drops its request once
+    refused: robot 1 asks again at once, with its goal as it is now. A refusal on its goal as it is (here:
+    a census under way) leaves the request where it was."""
+    r1 = _five()[1]
+    cell = (2, 0)
+    r1.wants[cell] = Want(ask=7, to=3, wall=0.0, deferred_by=3)
+    if not stale:
+        r1.peer_lost(4)                                  # a census under way: it trades no goal
+        r1.step(0.0, 0.0)
+    offer = dict(run="", robot=3, to=1, epoch=0, goal=2, goal_version=0, cell=cell, offer=1)
+    r1.hear(SwapOffer(their_goal=0 if stale else 1, their_version=0, **offer))
+    out = r1.step(0.0, 0.1)
+    assert _replies(out) == [False] and r1.goal == 1
+    asked = [(m.to, tuple(m.cell), m.ask, m.goal) for m in out if isinstance(m, CellRequest) and not m.withdraw]
+    assert asked == ([(3, cell, 7, 1)] if stale else [])
 
 
 @pytest.mark.parametrize("pending", [2, None], ids=["pending-counted", "pending-untold"])
