@@ -56,6 +56,8 @@ MAX_HOPS = 48             # a request forwarded this often is dropped (its origi
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
 REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
+DEFERRED_RESEND_S = 5.0   # a deferred request is asked again after this long (simulated s: four wall-clock
+DEFERRED_RESENDS = 4      # resend periods, as before, grew with --speed to 12 s at 10), or that many periods
 SETTLE_BACKOFF_S = 0.3       # a parked robot that gave up a token it wanted for settling waits this long
 #                              (simulated s, from when it stands at its centre again; 2 s slowed lattices),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
@@ -81,12 +83,13 @@ class Token:
 
 @dataclass
 class Want:
-    """A token asked for: the request's id, where it was sent, and when (wall s)."""
+    """A token asked for: the request's id, where it was sent, and when (wall s, and simulated s)."""
 
     ask: int
     to: int
     wall: float
     deferred_by: int | None = None
+    t: float = -math.inf
 
 
 def _same(p: Point, q: Point) -> bool:
@@ -347,7 +350,7 @@ class Negotiator:
         t_due, wall_due = self._settle_after
         if wall_due > self._wall or t_due > self._t:          # a settle held back: due when both have passed
             due.append(max(wall_due, self._wall + max(t_due - self._t, 0.0) / max(rate, 1e-6)))
-        due += [w.wall + self._resend_after(w) for w in self.wants.values()]
+        due += [self._resend_due(w, rate) for w in self.wants.values()]
         if self.offer is not None:
             due.append(self.offer[2] + self.resend_wall_s)
         if self._census_told is not None and self._tell_acked < self._tell_n:
@@ -1348,15 +1351,30 @@ class Negotiator:
         for c in [c for c in self.wants if c not in keep]:
             del self.wants[c]
 
-    def _resend_after(self, w: Want) -> float:
-        return self.resend_wall_s * (4.0 if w.deferred_by is not None else 1.0)
+    def _resend_due(self, w: Want, rate: float) -> float:
+        """Wall s when ``w`` is asked again: a resend period after it was sent; a deferred one (its holder
+        grants it unasked when it can) once ``DEFERRED_RESEND_S`` simulated s passed too, and at the latest
+        ``DEFERRED_RESENDS`` periods after, well inside ``REQUEST_TTL_WALL_S`` (``rate``: simulated s per
+        wall s now)."""
+        due = w.wall + self.resend_wall_s
+        if w.deferred_by is not None:
+            by_sim = self._wall + max(w.t + DEFERRED_RESEND_S - self._t, 0.0) / max(rate, 1e-6)
+            due = max(due, min(by_sim, w.wall + DEFERRED_RESENDS * self.resend_wall_s))
+        return due
+
+    def _resend_now(self, w: Want) -> bool:
+        since = self._wall - w.wall
+        if since < self.resend_wall_s:
+            return False
+        return w.deferred_by is None or self._t - w.t >= DEFERRED_RESEND_S or \
+            since >= DEFERRED_RESENDS * self.resend_wall_s
 
     def _resend(self) -> None:
         wall = self._wall
         closing: list[Cell] = []
         for c, w in self.wants.items():
-            if wall - w.wall >= self._resend_after(w):
-                w.wall = wall
+            if self._resend_now(w):
+                w.wall, w.t = wall, self._t
                 to = w.to if w.to != self.robot else self._home(c)
                 if to == self.robot:
                     # I am the home (a lost one's deputy): where I know it went, else closed in good time

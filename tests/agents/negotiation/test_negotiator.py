@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from reformation.agents.negotiation import Negotiator, World
-from reformation.agents.negotiation.negotiator import Want
+from reformation.agents.negotiation.negotiator import DEFERRED_RESEND_S, DEFERRED_RESENDS, Want
 from reformation.agents.pilot import Pilot
 from reformation.bench.negotiated import simulate_negotiated
 from reformation.bench.simulate import SimConfig
@@ -323,6 +323,25 @@ def test_an_offer_on_an_old_goal_is_refused_and_the_cell_asked_for_again_at_once
     assert _replies(out) == [False] and r1.goal == 1
     asked = [(m.to, tuple(m.cell), m.ask, m.goal) for m in out if isinstance(m, CellRequest) and not m.withdraw]
     assert asked == ([(3, cell, 7, 1)] if stale else [])
+
+
+@pytest.mark.parametrize("speed", [10.0, 1.0], ids=["fast-run", "slow-run"])
+def test_a_deferred_request_is_asked_again_after_simulated_seconds_or_four_resend_periods(speed):
+    """A deferred request is asked again once ``DEFERRED_RESEND_S`` simulated s passed (four wall-clock
+    resend periods alone made it 12 simulated s at --speed 10), and never later than four periods (the
+    holder forgets a request not repeated for ``REQUEST_TTL_WALL_S``)."""
+    r1 = _five()[1]
+    cell = (2, 0)
+    r1.wants[cell] = Want(ask=7, to=3, wall=0.0, deferred_by=3, t=0.0)
+    due = min(DEFERRED_RESEND_S / speed, DEFERRED_RESENDS * r1.resend_wall_s)
+    assert r1._resend_due(r1.wants[cell], speed) == pytest.approx(due)
+
+    def asked(wall):
+        out = r1.step(wall * speed, wall)
+        return [m.to for m in out if isinstance(m, CellRequest) and tuple(m.cell) == cell and not m.withdraw]
+
+    assert asked(0.9 * due) == []
+    assert asked(due + 1e-9) == [3]
 
 
 @pytest.mark.parametrize("pending", [2, None], ids=["pending-counted", "pending-untold"])
