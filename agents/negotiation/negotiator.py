@@ -56,8 +56,8 @@ MAX_HOPS = 48             # a request forwarded this often is dropped (its origi
 LOOKAHEAD_M = 1.0         # a moving robot asks for its next leg once this little of its route is left
 PROBE_AFTER_WALL_S = 0.6  # a robot waiting this long on a standing one sends a probe along the wait edges
 REQUEST_TTL_WALL_S = 3.0  # a queued request not repeated for this long is forgotten (askers repeat theirs)
-DEFERRED_RESEND_S = 5.0   # a deferred request is asked again after this long (simulated s: four wall-clock
-DEFERRED_RESENDS = 4      # resend periods, as before, grew with --speed to 12 s at 10), or that many periods
+DEFERRED_RESEND_S = 5.0   # a deferred request is asked again after this long (simulated s), or after
+DEFERRED_RESENDS = 4      # this many resend periods if sooner (wall-clock periods alone: 12 s at --speed 10)
 SETTLE_BACKOFF_S = 0.3       # a parked robot that gave up a token it wanted for settling waits this long
 #                              (simulated s, from when it stands at its centre again; 2 s slowed lattices),
 SETTLE_BACKOFF_WALL_S = 0.3  # and at least this long (wall s: a round trip of messages)
