@@ -1478,7 +1478,7 @@ class Negotiator:
         elif (m.their_goal, m.their_version) != (self.goal, self.goal_version) and (
                 w := self.wants.get(tuple(m.cell))) is not None:
             # offered on my old goal: it dropped my request, so I ask again now with my goal as it is (else a
-            # deferred want waits four resend periods, 12 simulated s at --speed 10)
+            # deferred want waits for the deferred resend, _resend_due)
             w.wall, w.deferred_by = -math.inf, None
         self.answered[key] = ok
         self._send(self._msg(SwapReply, m.robot, accept=ok, goal_version=m.goal_version, offer=m.offer))
